@@ -1,0 +1,47 @@
+# Quadrotor teleoperation with input delay — the two commands a fresh machine needs:
+#   make run    set up .venv if missing, start slave + master, print the page URL
+#   make test   set up .venv if missing, run the test suite
+PY      ?= python3
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+CONFIG  ?= configs/default.toml
+ARGS    ?=
+
+.PHONY: setup test run bench figures lint chromium netem-check clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --upgrade pip
+	$(VPY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy $(VPY) -m pytest
+
+lint: $(STAMP)
+	$(VPY) -m ruff check .
+
+# Slave and master together; joystick if one is connected, otherwise the scripted pilot.
+run: $(STAMP)
+	$(VPY) -m master --config $(CONFIG) --spawn-slave --pilot auto --record build/run.mcap $(ARGS)
+
+# Long measurements, not part of `make test`.
+bench: $(STAMP)
+	$(VPY) -m pip install --quiet -e '.[bench]' || echo "bench extra (rotorpy) not installable: comparison row skipped"
+	$(VPY) -m common.sim.bench --out build/bench.json
+
+figures: $(STAMP)
+	$(VPY) -m common.sim.experiments --out figures
+
+# Debian chromium for the headless browser tests (never `playwright install`).
+chromium:
+	@test -x /usr/bin/chromium || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium)
+
+netem-check: $(STAMP)
+	$(VPY) -m common.link.netem check
+
+clean:
+	rm -rf build .pytest_cache .ruff_cache
