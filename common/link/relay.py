@@ -1,0 +1,493 @@
+"""User-space UDP impairment relay between master and slave on 127.0.0.1 (SPEC 6).
+
+For kernels without ``sch_netem`` (the development machines), the relay sits between
+the two processes and applies the same netem-like parameters as
+:mod:`common.link.netem`, through the pure model :class:`~common.link.impairment.
+ImpairmentEngine`::
+
+    master ──► 127.0.0.1:master_sends_to ─┐ relay ┌─► 127.0.0.1:to_slave  ──► slave
+    master ◄── 127.0.0.1:to_master ◄──────┘       └── 127.0.0.1:slave_sends_to ◄── slave
+
+The master sends to ``master_sends_to`` instead of the slave's port and the slave to
+``slave_sends_to`` instead of the master's. Datagrams for the slave leave from the
+``slave_sends_to`` socket (and those for the master from ``master_sends_to``), so a
+process that answers to the source address of what it receives goes through the relay
+too. ``up`` is master→slave, ``down`` slave→master.
+
+One thread runs the whole relay: ``select`` on the two sockets with a timeout computed
+from a heap of scheduled departures, the thread's timer slack set to 1 µs where Linux
+allows it. ``select`` still wakes some tens of µs late, so the relay wakes early by the
+oversleep it measured (a running mean, at most 0.2 ms) and spins the last stretch: packets
+leave within a few tens of µs of their time and the spin costs at most that per
+departure, not a core.
+Memory is bounded: the engine's ``limit`` (packets) and ``max_queue_bytes`` per
+direction; over either, a datagram is dropped and counted as overflow.
+
+Library use (what the master does when given ``--impair``)::
+
+    relay = Relay.between(master_port, slave_port, impair="delay 100ms 10ms", seed=1)
+    ... master sends to relay.ports.master_sends_to, slave to relay.ports.slave_sends_to
+    relay.stats().up.delay_mean_ms
+    relay.stop()
+
+Command line::
+
+    python -m common.link.relay --listen-master 47001 --listen-slave 47002 \\
+        --to-master 47000 --to-slave 47003 --impair "delay 50ms 5ms loss 1%" --seed 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import heapq
+import json
+import logging
+import math
+import os
+import select
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+
+from common.link.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
+
+__all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayStats", "main"]
+
+log = logging.getLogger(__name__)
+
+LOOPBACK = "127.0.0.1"
+MAX_DATAGRAM = 65535
+DEFAULT_MAX_QUEUE_BYTES = 16 * 1024 * 1024
+_DRAIN = 64  # datagrams read per socket per wake-up (fairness between directions)
+_PR_SET_TIMERSLACK = 29
+_INITIAL_MARGIN_NS = 50_000  # select() oversleeps ~50 µs here even with 1 µs slack
+_MAX_MARGIN_NS = 200_000  # never spin longer than this before a departure
+
+
+@dataclass(frozen=True)
+class RelayPorts:
+    """Where each process sends instead of its peer's port."""
+
+    master_sends_to: int
+    slave_sends_to: int
+
+
+@dataclass(frozen=True)
+class DirectionStats:
+    """Counters and measured delays of one direction (``up`` master→slave)."""
+
+    name: str
+    received: int = 0
+    sent: int = 0
+    lost: int = 0
+    outage: int = 0
+    overflow: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    corrupted: int = 0
+    send_errors: int = 0
+    queued: int = 0
+    # added delay actually applied: send time − receive time, measured (ms)
+    delay_mean_ms: float = math.nan
+    delay_std_ms: float = math.nan
+    delay_p50_ms: float = math.nan
+    delay_p99_ms: float = math.nan
+    delay_max_ms: float = math.nan
+    # lateness of the scheduler: time sendto() is called − scheduled time (ms)
+    late_mean_ms: float = math.nan
+    late_p99_ms: float = math.nan
+    late_max_ms: float = math.nan
+
+    @property
+    def dropped(self) -> int:
+        return self.lost + self.outage + self.overflow
+
+    def summary(self) -> str:
+        return (f"{self.name}: in {self.received} out {self.sent} dropped {self.dropped} "
+                f"(loss {self.lost}, outage {self.outage}, overflow {self.overflow}) "
+                f"dup {self.duplicated} reord {self.reordered} corrupt {self.corrupted}; "
+                f"delay mean {self.delay_mean_ms:.3f} ms p99 {self.delay_p99_ms:.3f} ms; "
+                f"late mean {self.late_mean_ms:.3f} ms p99 {self.late_p99_ms:.3f} ms")
+
+
+@dataclass(frozen=True)
+class RelayStats:
+    up: DirectionStats
+    down: DirectionStats
+    uptime_s: float
+
+    def to_dict(self) -> dict:
+        return {"uptime_s": self.uptime_s, "up": asdict(self.up), "down": asdict(self.down)}
+
+
+class _Direction:
+    """Mutable per-direction state, owned by the relay thread (lock for snapshots)."""
+
+    def __init__(self, name: str, engine: ImpairmentEngine, out_sock: socket.socket,
+                 dest: tuple[str, int], samples: int) -> None:
+        self.name, self.engine, self.out_sock, self.dest = name, engine, out_sock, dest
+        self.received = self.sent = self.send_errors = self.overflow = 0
+        self.queued = self.queued_bytes = 0
+        self.n = 0
+        self.sum_ns = self.sum2 = 0.0
+        self.max_ns = 0
+        self.late_sum = 0.0
+        self.late_max = 0
+        self.delays: deque[int] = deque(maxlen=samples)
+        self.lates: deque[int] = deque(maxlen=samples)
+
+    def record(self, delay_ns: int, late_ns: int) -> None:
+        self.sent += 1
+        self.n += 1
+        self.sum_ns += delay_ns
+        self.sum2 += float(delay_ns) * delay_ns
+        self.max_ns = max(self.max_ns, delay_ns)
+        self.late_sum += late_ns
+        self.late_max = max(self.late_max, late_ns)
+        self.delays.append(delay_ns)
+        self.lates.append(late_ns)
+
+    def snapshot(self) -> DirectionStats:
+        c = self.engine.counts
+        kw: dict = {}
+        if self.n:
+            mean = self.sum_ns / self.n
+            var = max(0.0, self.sum2 / self.n - mean * mean)
+            d = sorted(self.delays)
+            la = sorted(self.lates)
+            kw = dict(delay_mean_ms=mean / 1e6, delay_std_ms=math.sqrt(var) / 1e6,
+                      delay_p50_ms=_quantile(d, 0.5) / 1e6, delay_p99_ms=_quantile(d, 0.99) / 1e6,
+                      delay_max_ms=self.max_ns / 1e6, late_mean_ms=self.late_sum / self.n / 1e6,
+                      late_p99_ms=_quantile(la, 0.99) / 1e6, late_max_ms=self.late_max / 1e6)
+        return DirectionStats(
+            self.name, received=self.received, sent=self.sent, lost=c.lost, outage=c.outage,
+            overflow=c.overflow + self.overflow, duplicated=c.duplicated,
+            reordered=c.reordered, corrupted=c.corrupted, send_errors=self.send_errors,
+            queued=self.queued, **kw)
+
+
+def _quantile(sorted_vals: list[int], q: float) -> float:
+    if not sorted_vals:
+        return math.nan
+    k = min(len(sorted_vals) - 1, max(0, math.ceil(q * len(sorted_vals)) - 1))
+    return float(sorted_vals[k])
+
+
+def _set_timer_slack(ns: int) -> bool:
+    """Ask Linux for a tight timer slack for this thread (default 50 µs); best effort."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+class Relay:
+    """A two-port UDP relay applying a :class:`LinkImpairment`; one thread.
+
+    Ports given as 0 are chosen by the system (see :attr:`ports` after construction).
+    Times of the impairment (``outage``) count from :meth:`start`.
+    """
+
+    def __init__(self, *, listen_master: int, listen_slave: int, to_master: int,
+                 to_slave: int, impair: LinkImpairment | str | None = None, seed: int = 0,
+                 host: str = LOOPBACK, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
+                 samples: int = 100_000) -> None:
+        if isinstance(impair, str) or impair is None:
+            impair = LinkImpairment.parse(impair or None)
+        for name, port in (("listen_master", listen_master), ("listen_slave", listen_slave),
+                           ("to_master", to_master), ("to_slave", to_slave)):
+            if not 0 <= port <= 65535:
+                raise ValueError(f"relay {name} port must be in [0, 65535], got {port}")
+        if to_master == 0 or to_slave == 0:
+            raise ValueError("relay to_master and to_slave ports must be given (not 0)")
+        self.impairment = impair
+        self.seed = seed
+        self.host = host
+        self.max_queue_bytes = max_queue_bytes
+        self._sock_m = self._bind(host, listen_master)
+        try:
+            self._sock_s = self._bind(host, listen_slave)
+        except OSError:
+            self._sock_m.close()
+            raise
+        self._wake_r, self._wake_w = socket.socketpair()
+        for s in (self._sock_m, self._sock_s, self._wake_r):
+            s.setblocking(False)
+        self.ports = RelayPorts(self._sock_m.getsockname()[1], self._sock_s.getsockname()[1])
+        # seeds: up = 2·seed, down = 2·seed + 1 (independent streams per direction)
+        self._up = _Direction("up", ImpairmentEngine(impair.up, 2 * seed), self._sock_s,
+                              (host, to_slave), samples)
+        self._down = _Direction("down", ImpairmentEngine(impair.down, 2 * seed + 1),
+                                self._sock_m, (host, to_master), samples)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._origin_ns = 0
+        self._closed = False
+
+    @staticmethod
+    def _bind(host: str, port: int) -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 * 1024 * 1024)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            s.close()
+            raise OSError(exc.errno, f"relay cannot bind {host}:{port}: {exc.strerror}") \
+                from None
+        return s
+
+    @classmethod
+    def between(cls, master_port: int, slave_port: int, *,
+                impair: LinkImpairment | str | None = None, impair_up: str | None = None,
+                impair_down: str | None = None, seed: int = 0, start: bool = True,
+                **kwargs) -> Relay:
+        """A relay for a master receiving on ``master_port`` and a slave receiving on
+        ``slave_port``, on two free ports (:attr:`ports`); started unless ``start=False``.
+
+        ``impair`` applies to both directions; ``impair_up`` (master→slave) and
+        ``impair_down`` (slave→master) override it.
+        """
+        if isinstance(impair, LinkImpairment):
+            if impair_up or impair_down:
+                raise ValueError("give impair as a LinkImpairment or strings, not both")
+            link = impair
+        else:
+            link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
+        relay = cls(listen_master=0, listen_slave=0, to_master=master_port,
+                    to_slave=slave_port, impair=link, seed=seed, **kwargs)
+        if start:
+            relay.start()
+        return relay
+
+    # -- life cycle -------------------------------------------------------------------
+    def start(self) -> Relay:
+        if self._thread is not None:
+            raise RuntimeError("relay already started")
+        if self._closed:
+            raise RuntimeError("relay is closed")
+        self._origin_ns = time.monotonic_ns()
+        self._thread = threading.Thread(target=self._run, name="impair-relay", daemon=True)
+        self._thread.start()
+        log.info("relay started: master sends to %s:%d, slave sends to %s:%d; up: %s; "
+                 "down: %s", self.host, self.ports.master_sends_to, self.host,
+                 self.ports.slave_sends_to, self.impairment.up, self.impairment.down)
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread and close the sockets; queued datagrams are discarded."""
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+        if self._thread is not None:
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                log.warning("relay thread did not stop within %.1f s", timeout)
+        if not self._closed:
+            self._closed = True
+            for s in (self._sock_m, self._sock_s, self._wake_r, self._wake_w):
+                s.close()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def elapsed_s(self) -> float:
+        """Seconds since :meth:`start` (the time base of outages)."""
+        return (time.monotonic_ns() - self._origin_ns) / 1e9 if self._origin_ns else 0.0
+
+    def stats(self) -> RelayStats:
+        with self._lock:
+            return RelayStats(self._up.snapshot(), self._down.snapshot(), self.elapsed_s())
+
+    def __enter__(self) -> Relay:
+        if self._thread is None:
+            self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- the loop ---------------------------------------------------------------------
+    def _run(self) -> None:
+        _set_timer_slack(1000)
+        heap: list[tuple[int, int, bytes, _Direction, int]] = []
+        seq = 0
+        origin = self._origin_ns
+        readers = {self._sock_m.fileno(): (self._sock_m, self._up),
+                   self._sock_s.fileno(): (self._sock_s, self._down)}
+        rlist = [self._sock_m, self._sock_s, self._wake_r]
+        lock = self._lock
+        margin = _INITIAL_MARGIN_NS
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic_ns()
+                while heap and heap[0][0] <= now:
+                    due, _, data, d, arrival = heapq.heappop(heap)
+                    try:
+                        late = time.monotonic_ns() - due
+                        d.out_sock.sendto(data, d.dest)
+                        sent_ns = time.monotonic_ns()
+                        with lock:
+                            d.queued -= 1
+                            d.queued_bytes -= len(data)
+                            d.record(sent_ns - arrival, late)
+                    except OSError as exc:
+                        with lock:
+                            d.queued -= 1
+                            d.queued_bytes -= len(data)
+                            d.send_errors += 1
+                        log.debug("relay %s: send to %s failed: %s", d.name, d.dest, exc)
+                    now = time.monotonic_ns()
+                if not heap:
+                    ready, _, _ = select.select(rlist, [], [])
+                else:
+                    # wake ``margin`` early (the measured oversleep), then spin the rest
+                    wake = heap[0][0] - margin
+                    timeout = max(0, wake - now)
+                    ready, _, _ = select.select(rlist, [], [], timeout / 1e9)
+                    if timeout and not ready:
+                        over = time.monotonic_ns() - wake
+                        margin = min(_MAX_MARGIN_NS, max(0, margin + (over - margin) // 8))
+                    if not ready:
+                        due = heap[0][0]
+                        while time.monotonic_ns() < due:
+                            pass
+                for sock in ready:
+                    if sock is self._wake_r:
+                        with contextlib.suppress(OSError):
+                            sock.recv(64)
+                        continue
+                    _, d = readers[sock.fileno()]
+                    for _ in range(_DRAIN):
+                        try:
+                            data = sock.recv(MAX_DATAGRAM)
+                        except (BlockingIOError, InterruptedError):
+                            break
+                        except OSError as exc:  # e.g. ICMP errors surfaced on the socket
+                            log.debug("relay %s: recv failed: %s", d.name, exc)
+                            break
+                        t_ns = time.monotonic_ns()
+                        with lock:
+                            d.received += 1
+                            if d.queued_bytes + len(data) > self.max_queue_bytes:
+                                d.overflow += 1
+                                continue
+                            deps = d.engine.submit((t_ns - origin) / 1e9, data)
+                            for dep in deps:
+                                due = origin + round(dep.time_s * 1e9)
+                                heapq.heappush(heap, (due, seq, dep.data, d, t_ns))
+                                seq += 1
+                                d.queued += 1
+                                d.queued_bytes += len(dep.data)
+        except Exception:  # pragma: no cover - logged, the thread must not die silently
+            log.exception("relay thread failed")
+            raise
+
+
+# -- command line -------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m common.link.relay",
+        description="User-space UDP impairment relay between master and slave on 127.0.0.1 "
+                    "(the netem-free equivalent of `python -m common.link.netem run`).")
+    p.add_argument("--listen-master", type=int, required=True, metavar="PORT",
+                   help="port the master sends to instead of the slave's (0 = any free)")
+    p.add_argument("--listen-slave", type=int, required=True, metavar="PORT",
+                   help="port the slave sends to instead of the master's (0 = any free)")
+    p.add_argument("--to-master", type=int, required=True, metavar="PORT",
+                   help="port the master receives on")
+    p.add_argument("--to-slave", type=int, required=True, metavar="PORT",
+                   help="port the slave receives on")
+    p.add_argument("--impair", default="", metavar="SPEC",
+                   help='netem-like string for both directions, e.g. "delay 100ms 10ms loss 1%%"')
+    p.add_argument("--impair-up", default="", metavar="SPEC", help="master→slave only")
+    p.add_argument("--impair-down", default="", metavar="SPEC", help="slave→master only")
+    p.add_argument("--config", metavar="TOML",
+                   help="read [impair] both/up/down/seed from this file when no --impair* given")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--stats-every", type=float, default=0.0, metavar="S",
+                   help="print statistics every S seconds")
+    p.add_argument("--json", action="store_true", help="print ready line and stats as JSON")
+    return p
+
+
+def _link_from_args(args: argparse.Namespace) -> tuple[LinkImpairment, int]:
+    seed = args.seed
+    if not (args.impair or args.impair_up or args.impair_down) and args.config:
+        from common.config import ConfigFile
+
+        sec = ConfigFile.load(args.config).section("impair", required=False)
+        link = LinkImpairment.from_section(sec)
+        if seed is None:
+            seed = sec.int("seed", 0)
+    else:
+        link = LinkImpairment.parse(args.impair or None, up=args.impair_up or None,
+                                    down=args.impair_down or None)
+    return link, 0 if seed is None else seed
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        link, seed = _link_from_args(args)
+        relay = Relay(listen_master=args.listen_master, listen_slave=args.listen_slave,
+                      to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed)
+    except (ImpairmentError, ValueError, OSError) as exc:
+        print(f"relay: {exc}", file=sys.stderr)
+        return 2
+
+    def emit(kind: str) -> None:
+        st = relay.stats()
+        if args.json:
+            print(json.dumps({"event": kind, **st.to_dict()}), flush=True)
+        else:
+            print(f"[{st.uptime_s:8.2f} s] {st.up.summary()}", flush=True)
+            print(f"[{st.uptime_s:8.2f} s] {st.down.summary()}", flush=True)
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    relay.start()
+    if args.json:
+        print(json.dumps({"event": "ready", "master_sends_to": relay.ports.master_sends_to,
+                          "slave_sends_to": relay.ports.slave_sends_to, "pid": os.getpid(),
+                          "up": str(link.up), "down": str(link.down), "seed": seed}),
+              flush=True)
+    else:
+        print(f"relay ready: master sends to {LOOPBACK}:{relay.ports.master_sends_to}, "
+              f"slave sends to {LOOPBACK}:{relay.ports.slave_sends_to}; "
+              f"up: {link.up}; down: {link.down}; seed {seed}", flush=True)
+    deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
+    next_stats = time.monotonic() + args.stats_every if args.stats_every > 0 else math.inf
+    try:
+        while not stop.is_set() and relay.running:
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            if now >= next_stats:
+                emit("stats")
+                next_stats += args.stats_every
+            stop.wait(min(0.2, max(0.0, min(deadline, next_stats) - now)))
+    finally:
+        emit("final")
+        relay.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
