@@ -1,0 +1,316 @@
+"""Wire format of the link: msgpack maps, strict validation, optional HMAC (SPEC 6).
+
+A datagram is ``body`` or, when a shared key is configured, ``body || tag`` where
+
+* ``body`` is one msgpack map ``{v, t, id, ss, n, ts, ec, eh, es, p}`` (version, type,
+  sender id, session id, sequence number, send stamp, echo stamp, echo hold time, echo
+  session, payload map with the short keys below);
+* ``tag`` is HMAC-SHA256(key, body) truncated to its first 16 bytes (128 bits, the
+  truncation RFC 2104 §5 allows; forging one still takes ~2^128 tries per datagram).
+
+:func:`decode` trusts nothing: it checks the size before reading anything, the tag
+before parsing (constant-time compare), parses with msgpack limits so a hostile datagram
+cannot make it allocate much, then checks the exact schema (every key present, no extra
+key, exact types and lengths), finite numbers, unit quaternions and physical bounds.
+Every failure is a :class:`Rejected` with a short stable reason code (:data:`REASONS`);
+no other exception escapes (a fuzz test holds it to that).
+
+:func:`encode` applies the same semantic checks, so a process never puts on the wire
+something its peer would reject (a NaN from a diverged simulation raises here, at the
+sender, where it can be debugged).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+from typing import Any, Final
+
+import msgpack
+
+from common.link.protocol import (
+    MAX_DATAGRAM_BYTES,
+    VERSION,
+    Command,
+    Header,
+    Message,
+    MessageType,
+    Mode,
+    Reference,
+    StateReport,
+    check_header,
+    check_payload,
+    message_type,
+)
+
+#: Length of the truncated HMAC-SHA256 tag appended to the body when a key is set.
+TAG_BYTES: Final = 16
+
+#: Shortest shared key accepted (bytes).
+MIN_KEY_BYTES: Final = 16
+
+#: Every reason code :class:`Rejected` can carry (stable: stats and logs use them).
+REASONS: Final = (
+    "too_large",            # datagram longer than max_bytes
+    "not_msgpack",          # not one well-formed msgpack object within the limits
+    "schema",               # wrong/missing/extra keys, wrong types or lengths
+    "non_finite",           # NaN or infinity
+    "not_unit_quaternion",  # | ‖q‖ − 1 | > 1e-3
+    "out_of_bounds",        # physically absurd value
+    "bad_version",          # unknown protocol version
+    "bad_type",             # unknown message type
+    "unexpected_type",      # known type, but not the one this receiver takes
+    "missing_mac",          # a key is configured and the datagram carries no tag
+    "bad_mac",              # tag present but wrong (forged, corrupted or other key)
+    "unexpected_mac",       # no key configured here but the datagram carries a tag
+    "stale",                # sequence number older than the newest accepted
+    "duplicate",            # sequence number already accepted
+    "old_session",          # a session of this sender that was already replaced
+    "unknown_sender",       # sender id other than the one this endpoint accepts
+    "internal",             # decode raised something else (a bug; never seen in tests)
+)
+
+_HEADER_KEYS: Final = frozenset({"v", "t", "id", "ss", "n", "ts", "ec", "eh", "es", "p"})
+#: Wire keys of a Reference payload → dataclass field.
+REFERENCE_KEYS: Final = {
+    "x": "xi_v", "xd": "xi_dot_v", "q": "q_v", "qy": "q_vpsi",
+    "c": "command", "cn": "command_counter", "pl": "pilot",
+}
+#: Wire keys of a StateReport payload → dataclass field.
+STATE_KEYS: Final = {
+    "x": "xi_r", "xd": "xi_dot_r", "q": "q_r", "w": "omega_r", "rw": "rotor_speeds_rad_s",
+    "md": "mode", "fs": "failsafe", "ar": "armed", "lh": "loop_hz",
+    "pe": "period_error_p99_ms", "ov": "overruns", "ra": "ref_age_ms",
+    "na": "refs_accepted", "nr": "refs_rejected", "ca": "command_ack",
+}
+_REF_SET: Final = frozenset(REFERENCE_KEYS)
+_STATE_SET: Final = frozenset(STATE_KEYS)
+_COMMANDS: Final = frozenset(c.value for c in Command)
+_MODES: Final = frozenset(m.value for m in Mode)
+_U64: Final = 2**64 - 1
+
+# msgpack limits: far above what a valid message needs, far below what could hurt.
+_UNPACK_LIMITS: Final = {
+    "max_str_len": 128,
+    "max_bin_len": 0,
+    "max_array_len": 8,
+    "max_map_len": 24,
+    "max_ext_len": 0,
+}
+
+
+class Rejected(ValueError):  # noqa: N818 - the name says what happened to the datagram
+    """A datagram (or a message about to be sent) failed validation.
+
+    ``reason`` is one of :data:`REASONS` (count it); ``detail`` is a human hint for logs.
+    """
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+def check_key(key: bytes | None) -> bytes | None:
+    """Return ``key`` if usable as a shared HMAC key (None means no authentication)."""
+    if key is None:
+        return None
+    if not isinstance(key, bytes | bytearray):
+        raise TypeError(f"HMAC key must be bytes, got {type(key).__name__}")
+    if len(key) < MIN_KEY_BYTES:
+        raise ValueError(
+            f"HMAC key is {len(key)} bytes; use at least {MIN_KEY_BYTES} random bytes "
+            "(e.g. `python -c 'import secrets; print(secrets.token_hex(32))'`)"
+        )
+    return bytes(key)
+
+
+def mac_tag(key: bytes, body: bytes) -> bytes:
+    """The truncated HMAC-SHA256 tag of ``body``."""
+    return hmac.digest(key, body, hashlib.sha256)[:TAG_BYTES]
+
+
+# ---------------------------------------------------------------------------------------
+# encode
+# ---------------------------------------------------------------------------------------
+def _reference_wire(r: Reference) -> dict[str, Any]:
+    return {
+        "x": list(r.xi_v), "xd": list(r.xi_dot_v), "q": list(r.q_v), "qy": list(r.q_vpsi),
+        "c": r.command.value, "cn": r.command_counter, "pl": r.pilot,
+    }
+
+
+def _state_wire(s: StateReport) -> dict[str, Any]:
+    return {
+        "x": list(s.xi_r), "xd": list(s.xi_dot_r), "q": list(s.q_r), "w": list(s.omega_r),
+        "rw": list(s.rotor_speeds_rad_s), "md": s.mode.value, "fs": s.failsafe,
+        "ar": s.armed, "lh": s.loop_hz, "pe": s.period_error_p99_ms, "ov": s.overruns,
+        "ra": s.ref_age_ms, "na": s.refs_accepted, "nr": s.refs_rejected,
+        "ca": s.command_ack,
+    }
+
+
+def encode(msg: Message, key: bytes | None = None, *,
+           max_bytes: int = MAX_DATAGRAM_BYTES) -> bytes:
+    """Pack ``msg`` into one datagram (with a tag if ``key``); :class:`Rejected` if invalid."""
+    if msg.version != VERSION:
+        raise Rejected("bad_version", f"this code speaks version {VERSION}, not {msg.version}")
+    reason = check_header(msg.header) or check_payload(msg.payload)
+    if reason is not None:
+        raise Rejected(reason, f"refusing to send an invalid {type(msg.payload).__name__}")
+    h = msg.header
+    mtype = message_type(msg.payload)
+    payload = (_reference_wire(msg.payload) if mtype is MessageType.REFERENCE
+               else _state_wire(msg.payload))  # type: ignore[arg-type]
+    wire = {
+        "v": VERSION, "t": mtype.value, "id": h.sender, "ss": h.session, "n": h.seq,
+        "ts": h.stamp_ns, "ec": h.echo_stamp_ns, "eh": h.echo_hold_ns, "es": h.echo_session,
+        "p": payload,
+    }
+    data = msgpack.packb(wire, use_bin_type=True)
+    if key is not None:
+        data += mac_tag(key, data)
+    if len(data) > max_bytes:
+        raise Rejected("too_large", f"{len(data)} bytes > max {max_bytes}")
+    return data
+
+
+# ---------------------------------------------------------------------------------------
+# decode
+# ---------------------------------------------------------------------------------------
+def _unpack(body: bytes) -> Any:
+    return msgpack.unpackb(body, raw=False, strict_map_key=True, use_list=True,
+                           **_UNPACK_LIMITS)
+
+
+def _parses_whole(data: bytes) -> bool:
+    try:
+        return isinstance(_unpack(data), dict)
+    except (ValueError, TypeError, msgpack.UnpackException):
+        return False
+
+
+def _schema(detail: str) -> Rejected:
+    return Rejected("schema", detail)
+
+
+def _floats(v: Any, n: int, name: str) -> tuple[float, ...]:
+    if type(v) is not list or len(v) != n or any(type(x) is not float for x in v):
+        raise _schema(f"{name} must be a list of {n} floats")
+    return tuple(v)
+
+
+def _float(v: Any, name: str) -> float:
+    if type(v) is not float:
+        raise _schema(f"{name} must be a float")
+    return v
+
+
+def _uint(v: Any, name: str) -> int:
+    if type(v) is not int or not 0 <= v <= _U64:
+        raise _schema(f"{name} must be an unsigned integer")
+    return v
+
+
+def _str(v: Any, name: str) -> str:
+    if type(v) is not str:
+        raise _schema(f"{name} must be a string")
+    return v
+
+
+def _reference(p: dict[str, Any]) -> Reference:
+    if p.keys() != _REF_SET:
+        raise _schema("reference payload keys differ from the schema")
+    c = _str(p["c"], "command")
+    if c not in _COMMANDS:
+        raise _schema(f"unknown command {c[:16]!r}")
+    return Reference(
+        xi_v=_floats(p["x"], 3, "xi_v"), xi_dot_v=_floats(p["xd"], 3, "xi_dot_v"),
+        q_v=_floats(p["q"], 4, "q_v"), q_vpsi=_floats(p["qy"], 4, "q_vpsi"),
+        command=Command(c), command_counter=_uint(p["cn"], "command_counter"),
+        pilot=_str(p["pl"], "pilot"),
+    )
+
+
+def _state(p: dict[str, Any]) -> StateReport:
+    if p.keys() != _STATE_SET:
+        raise _schema("state payload keys differ from the schema")
+    md = _str(p["md"], "mode")
+    if md not in _MODES:
+        raise _schema(f"unknown mode {md[:16]!r}")
+    if type(p["ar"]) is not bool:
+        raise _schema("armed must be a bool")
+    ra = p["ra"]
+    return StateReport(
+        xi_r=_floats(p["x"], 3, "xi_r"), xi_dot_r=_floats(p["xd"], 3, "xi_dot_r"),
+        q_r=_floats(p["q"], 4, "q_r"), omega_r=_floats(p["w"], 3, "omega_r"),
+        rotor_speeds_rad_s=_floats(p["rw"], 4, "rotor_speeds_rad_s"),
+        mode=Mode(md), failsafe=_str(p["fs"], "failsafe"), armed=p["ar"],
+        loop_hz=_float(p["lh"], "loop_hz"),
+        period_error_p99_ms=_float(p["pe"], "period_error_p99_ms"),
+        overruns=_uint(p["ov"], "overruns"),
+        ref_age_ms=None if ra is None else _float(ra, "ref_age_ms"),
+        refs_accepted=_uint(p["na"], "refs_accepted"),
+        refs_rejected=_uint(p["nr"], "refs_rejected"),
+        command_ack=_uint(p["ca"], "command_ack"),
+    )
+
+
+def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGRAM_BYTES,
+           expect: MessageType | None = None) -> Message:
+    """Validate one datagram and return its :class:`Message`, or raise :class:`Rejected`.
+
+    ``key``: the shared HMAC key; when given, a datagram without a valid tag is rejected.
+    ``expect``: the only message type this receiver takes ("unexpected_type" otherwise).
+    """
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    if len(data) > max_bytes:
+        raise Rejected("too_large", f"{len(data)} bytes > max {max_bytes}")
+    if key is not None:
+        body, tag = data[:-TAG_BYTES], data[-TAG_BYTES:]
+        if len(data) <= TAG_BYTES or not hmac.compare_digest(tag, mac_tag(key, body)):
+            raise Rejected("missing_mac" if _parses_whole(data) else "bad_mac")
+    else:
+        body = data
+    try:
+        obj = _unpack(body)
+    except msgpack.ExtraData as exc:
+        if key is None and len(exc.extra) == TAG_BYTES and isinstance(exc.unpacked, dict):
+            raise Rejected("unexpected_mac", "the sender uses an HMAC key; configure it here")\
+                from None
+        raise Rejected("not_msgpack", "trailing bytes") from None
+    except (ValueError, TypeError, msgpack.UnpackException) as exc:
+        raise Rejected("not_msgpack", type(exc).__name__) from None
+    if type(obj) is not dict:
+        raise _schema("datagram is not a map")
+    v = obj.get("v")
+    if type(v) is not int:
+        raise _schema("version missing")
+    if v != VERSION:
+        raise Rejected("bad_version", f"got {v}, this code speaks {VERSION}")
+    t = obj.get("t")
+    if t == MessageType.REFERENCE.value:
+        mtype = MessageType.REFERENCE
+    elif t == MessageType.STATE.value:
+        mtype = MessageType.STATE
+    else:
+        raise Rejected("bad_type", repr(t)[:24])
+    if expect is not None and mtype is not expect:
+        raise Rejected("unexpected_type", f"got {mtype.value}, want {expect.value}")
+    if obj.keys() != _HEADER_KEYS:
+        raise _schema("envelope keys differ from the schema")
+    header = Header(
+        sender=_str(obj["id"], "sender"), session=_uint(obj["ss"], "session"),
+        seq=_uint(obj["n"], "seq"), stamp_ns=_uint(obj["ts"], "stamp"),
+        echo_stamp_ns=_uint(obj["ec"], "echo stamp"), echo_hold_ns=_uint(obj["eh"], "hold"),
+        echo_session=_uint(obj["es"], "echo session"),
+    )
+    p = obj["p"]
+    if type(p) is not dict:
+        raise _schema("payload is not a map")
+    payload = _reference(p) if mtype is MessageType.REFERENCE else _state(p)
+    reason = check_header(header) or check_payload(payload)
+    if reason is not None:
+        raise Rejected(reason)
+    return Message(header=header, payload=payload)

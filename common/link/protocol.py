@@ -1,0 +1,308 @@
+"""Teleoperation messages of SPEC 6: what the master and the slave say to each other.
+
+Two payloads travel on the link, each inside an envelope (:class:`Header`):
+
+* :class:`Reference`, master → slave at ``rate_hz`` (100 Hz): the virtual drone's
+  position ξ_v, velocity ξ̇_v, attitude q_v and yaw quaternion q_vψ (all in the virtual
+  frame V, y up), plus a pilot command (arm, take-off, land, hold, disarm) with a
+  counter, so a command repeated in several packets for robustness is acted on once.
+* :class:`StateReport`, slave → master at ``rate_hz``: the emulated drone's ξ_r, ξ̇_r,
+  q_r, Ω_r (real frame R, z up), its four rotor speeds, its mode and failsafe state,
+  its loop statistics and how old the reference it used was.
+
+The dataclasses here are the API; the short keys in :data:`REFERENCE_KEYS` and
+:data:`STATE_KEYS` are the wire format (``common.link.codec`` packs and checks them).
+The semantic checks (finite numbers, unit quaternions, physical bounds) live here as
+pure functions, so encoding and decoding apply exactly the same rules.
+
+Vectors are stored as tuples of floats, so messages are immutable, hashable and compare
+by value; pass any array-like (numpy arrays included) to the constructors and use
+``np.asarray(ref.xi_v)`` to compute with them.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Final
+
+#: Wire format version; a receiver rejects any other value ("bad_version").
+VERSION: Final = 1
+
+#: Largest datagram a receiver accepts, HMAC tag included ("too_large").
+MAX_DATAGRAM_BYTES: Final = 1024
+
+#: A quaternion on the wire must satisfy | ‖q‖ − 1 | ≤ this ("not_unit_quaternion").
+UNIT_QUATERNION_TOL: Final = 1e-3
+
+# Physical bounds ("out_of_bounds"): generous for a small indoor quadrotor, tight enough
+# that a corrupted or hostile value cannot ask for something absurd.
+MAX_POSITION_M: Final = 1000.0
+MAX_VELOCITY_M_S: Final = 100.0
+MAX_BODY_RATE_RAD_S: Final = 100.0
+MAX_ROTOR_SPEED_RAD_S: Final = 10_000.0
+MAX_LOOP_HZ: Final = 100_000.0
+MAX_MS: Final = 3_600_000.0  # one hour, for ages and period errors in milliseconds
+MAX_COUNTER: Final = 2**64 - 1
+MAX_COMMAND_COUNTER: Final = 2**32 - 1
+
+_TOKEN = re.compile(r"[A-Za-z0-9_.\-]{1,24}")
+_SENDER = re.compile(r"[A-Za-z0-9_.\-]{1,16}")
+MAX_PILOT_CHARS: Final = 32
+
+
+class Command(StrEnum):
+    """A pilot command carried by every :class:`Reference` (``NONE`` most of the time)."""
+
+    NONE = "none"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    LAND = "land"
+    HOLD = "hold"
+    DISARM = "disarm"
+
+
+class Mode(StrEnum):
+    """Flight mode of the slave, reported in every :class:`StateReport`."""
+
+    IDLE = "idle"
+    ARMED = "armed"
+    TAKEOFF = "takeoff"
+    FLYING = "flying"
+    HOLD = "hold"
+    LANDING = "landing"
+    LANDED = "landed"
+
+
+class MessageType(StrEnum):
+    """The ``t`` field of the envelope."""
+
+    REFERENCE = "ref"
+    STATE = "state"
+
+
+# ---------------------------------------------------------------------------------------
+# Payloads
+# ---------------------------------------------------------------------------------------
+def _vec(value: Iterable[float], n: int, name: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {n} numbers, got {value!r}") from None
+    if len(out) != n:
+        raise ValueError(f"{name} must be {n} numbers, got {len(out)}")
+    return out
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Master → slave: the virtual drone's state in frame V and the pilot's command.
+
+    ``command_counter`` increases by one each time the pilot issues a new command; the
+    master keeps repeating the latest (command, counter) pair in every packet and the
+    slave acts when the counter differs from the last one it executed (and reports that
+    counter back as :attr:`StateReport.command_ack`).
+    """
+
+    xi_v: tuple[float, ...]
+    xi_dot_v: tuple[float, ...]
+    q_v: tuple[float, ...]
+    q_vpsi: tuple[float, ...]
+    command: Command = Command.NONE
+    command_counter: int = 0
+    pilot: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "xi_v", _vec(self.xi_v, 3, "xi_v"))
+        object.__setattr__(self, "xi_dot_v", _vec(self.xi_dot_v, 3, "xi_dot_v"))
+        object.__setattr__(self, "q_v", _vec(self.q_v, 4, "q_v"))
+        object.__setattr__(self, "q_vpsi", _vec(self.q_vpsi, 4, "q_vpsi"))
+        object.__setattr__(self, "command", Command(self.command))
+        object.__setattr__(self, "command_counter", operator.index(self.command_counter))
+        object.__setattr__(self, "pilot", str(self.pilot))
+
+
+@dataclass(frozen=True)
+class StateReport:
+    """Slave → master: the emulated real drone's state in frame R and its health.
+
+    ``rotor_speeds_rad_s`` are the four commanded rotor speeds ω_i in rad/s (forces are
+    f_i = k_f ω_i², SPEC 3). ``ref_age_ms`` is how old (slave receive time minus master
+    send stamp, plus the time it waited in the slave) the reference used by the last
+    control step was, or ``None`` before the first reference.
+    """
+
+    xi_r: tuple[float, ...]
+    xi_dot_r: tuple[float, ...]
+    q_r: tuple[float, ...]
+    omega_r: tuple[float, ...]
+    rotor_speeds_rad_s: tuple[float, ...]
+    mode: Mode = Mode.IDLE
+    failsafe: str = "ok"
+    armed: bool = False
+    loop_hz: float = 0.0
+    period_error_p99_ms: float = 0.0
+    overruns: int = 0
+    ref_age_ms: float | None = None
+    refs_accepted: int = 0
+    refs_rejected: int = 0
+    command_ack: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "xi_r", _vec(self.xi_r, 3, "xi_r"))
+        object.__setattr__(self, "xi_dot_r", _vec(self.xi_dot_r, 3, "xi_dot_r"))
+        object.__setattr__(self, "q_r", _vec(self.q_r, 4, "q_r"))
+        object.__setattr__(self, "omega_r", _vec(self.omega_r, 3, "omega_r"))
+        object.__setattr__(
+            self, "rotor_speeds_rad_s", _vec(self.rotor_speeds_rad_s, 4, "rotor_speeds_rad_s")
+        )
+        object.__setattr__(self, "mode", Mode(self.mode))
+        object.__setattr__(self, "loop_hz", float(self.loop_hz))
+        object.__setattr__(self, "period_error_p99_ms", float(self.period_error_p99_ms))
+        if self.ref_age_ms is not None:
+            object.__setattr__(self, "ref_age_ms", float(self.ref_age_ms))
+        object.__setattr__(self, "armed", bool(self.armed))
+        object.__setattr__(self, "failsafe", str(self.failsafe))
+        for name in ("overruns", "refs_accepted", "refs_rejected", "command_ack"):
+            object.__setattr__(self, name, operator.index(getattr(self, name)))
+
+
+Payload = Reference | StateReport
+
+
+@dataclass(frozen=True)
+class Header:
+    """The envelope every datagram carries (SPEC 6).
+
+    * ``sender``: short id of the sending process ("master", "slave", "drone1"…).
+    * ``session``: random non-zero 64-bit id chosen when the sending process starts; a new
+      session from the same sender resets the receiver's sequence window (restart).
+    * ``seq``: per-session sequence number, 1, 2, 3… (uint64).
+    * ``stamp_ns``: sender's ``time.monotonic_ns()`` at send.
+    * ``echo_stamp_ns``: ``stamp_ns`` of the last message accepted from the peer (0 until
+      one arrives), and ``echo_hold_ns`` how long it was held before this send, so the
+      peer computes RTT = now − echo_stamp_ns − echo_hold_ns without the waiting time.
+    * ``echo_session``: the peer's ``session`` that the echo refers to (0 before contact);
+      it proves the message was made after hearing the receiver's current session.
+    """
+
+    sender: str
+    session: int
+    seq: int
+    stamp_ns: int
+    echo_stamp_ns: int = 0
+    echo_hold_ns: int = 0
+    echo_session: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("session", "seq", "stamp_ns", "echo_stamp_ns", "echo_hold_ns",
+                     "echo_session"):
+            object.__setattr__(self, name, operator.index(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class Message:
+    """One decoded datagram: envelope plus payload; ``type`` follows from the payload."""
+
+    header: Header
+    payload: Payload
+    version: int = field(default=VERSION)
+
+    @property
+    def type(self) -> MessageType:
+        return message_type(self.payload)
+
+
+def message_type(payload: Payload) -> MessageType:
+    """The wire type of a payload object."""
+    if isinstance(payload, Reference):
+        return MessageType.REFERENCE
+    if isinstance(payload, StateReport):
+        return MessageType.STATE
+    raise TypeError(f"not a link payload: {type(payload).__name__}; use Reference or StateReport")
+
+
+# ---------------------------------------------------------------------------------------
+# Semantic checks, shared by encode and decode. Each returns a reason code or None.
+# ---------------------------------------------------------------------------------------
+def _finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _norm(values: Sequence[float]) -> float:
+    return math.sqrt(sum(v * v for v in values))
+
+
+def _is_unit(q: Sequence[float]) -> bool:
+    return abs(_norm(q) - 1.0) <= UNIT_QUATERNION_TOL
+
+
+def _within(values: Sequence[float], bound: float) -> bool:
+    return all(abs(v) <= bound for v in values)
+
+
+def check_header(h: Header) -> str | None:
+    """Reason code if the envelope is malformed, else None."""
+    if not (isinstance(h.sender, str) and _SENDER.fullmatch(h.sender)):
+        return "schema"
+    for v in (h.session, h.seq, h.stamp_ns, h.echo_stamp_ns, h.echo_hold_ns, h.echo_session):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_COUNTER:
+            return "schema"
+    if h.session == 0:
+        return "schema"
+    return None
+
+
+def check_reference(r: Reference) -> str | None:
+    """Reason code if a reference is not finite, not unit or out of bounds, else None."""
+    floats = (*r.xi_v, *r.xi_dot_v, *r.q_v, *r.q_vpsi)
+    if not _finite(floats):
+        return "non_finite"
+    if not (_is_unit(r.q_v) and _is_unit(r.q_vpsi)):
+        return "not_unit_quaternion"
+    if not (_within(r.xi_v, MAX_POSITION_M) and _within(r.xi_dot_v, MAX_VELOCITY_M_S)):
+        return "out_of_bounds"
+    if not 0 <= r.command_counter <= MAX_COMMAND_COUNTER:
+        return "out_of_bounds"
+    if len(r.pilot) > MAX_PILOT_CHARS or not r.pilot.isprintable():
+        return "schema"
+    return None
+
+
+def check_state(s: StateReport) -> str | None:
+    """Reason code if a state report is not finite, not unit or out of bounds, else None."""
+    floats = (*s.xi_r, *s.xi_dot_r, *s.q_r, *s.omega_r, *s.rotor_speeds_rad_s,
+              s.loop_hz, s.period_error_p99_ms)
+    if s.ref_age_ms is not None:
+        floats = (*floats, s.ref_age_ms)
+    if not _finite(floats):
+        return "non_finite"
+    if not _is_unit(s.q_r):
+        return "not_unit_quaternion"
+    ok = (
+        _within(s.xi_r, MAX_POSITION_M)
+        and _within(s.xi_dot_r, MAX_VELOCITY_M_S)
+        and _within(s.omega_r, MAX_BODY_RATE_RAD_S)
+        and _within(s.rotor_speeds_rad_s, MAX_ROTOR_SPEED_RAD_S)
+        and 0.0 <= s.loop_hz <= MAX_LOOP_HZ
+        and 0.0 <= s.period_error_p99_ms <= MAX_MS
+        and (s.ref_age_ms is None or 0.0 <= s.ref_age_ms <= MAX_MS)
+        and all(0 <= c <= MAX_COUNTER
+                for c in (s.overruns, s.refs_accepted, s.refs_rejected, s.command_ack))
+    )
+    if not ok:
+        return "out_of_bounds"
+    if not _TOKEN.fullmatch(s.failsafe):
+        return "schema"
+    return None
+
+
+def check_payload(p: Payload) -> str | None:
+    """Reason code for the payload's semantic checks, else None."""
+    if isinstance(p, Reference):
+        return check_reference(p)
+    return check_state(p)

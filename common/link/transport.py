@@ -1,0 +1,174 @@
+"""Transports: move opaque datagrams between master and slave (SPEC 6).
+
+One small interface, :class:`Transport`, shaped for a fixed-rate control loop: ``send``
+never blocks, ``poll`` drains every datagram already waiting and returns at once, and
+``wait`` lets a loop with nothing else to do sleep until data arrives.
+
+* :class:`UdpTransport` (default): one UDP socket bound to 127.0.0.1:local_port that sends
+  to 127.0.0.1:peer_port. The master receives on ``master_port`` and sends to
+  ``slave_port``; the slave the other way round.
+* :class:`common.link.zenoh_transport.ZenohTransport`: Eclipse Zenoh pub/sub in peer mode
+  with explicit loopback endpoints and scouting off.
+
+Everything binds and connects to the loopback interface only; a non-loopback host is
+refused with a :class:`ValueError` (the link carries flight commands).
+"""
+
+from __future__ import annotations
+
+import errno
+import ipaddress
+import logging
+import select
+import socket
+from types import TracebackType
+from typing import Protocol, Self, runtime_checkable
+
+from common.link.protocol import MAX_DATAGRAM_BYTES
+
+log = logging.getLogger(__name__)
+
+#: Most datagrams one ``poll`` returns (bounds the work of one control step).
+MAX_POLL: int = 256
+
+
+def require_loopback(host: str) -> str:
+    """Return ``host`` if it is an IPv4 loopback literal (127.x.y.z), else raise ValueError."""
+    try:
+        addr = ipaddress.ip_address(host)
+    except ValueError:
+        raise ValueError(
+            f"link host {host!r} is not an IP address; use 127.0.0.1 (the link is loopback-only)"
+        ) from None
+    if addr.version != 4 or not addr.is_loopback:
+        raise ValueError(
+            f"link host {host} is not IPv4 loopback; the link binds and connects to "
+            "127.0.0.1 only (use the impairment relay or Zenoh routing for other setups)"
+        )
+    return host
+
+
+@runtime_checkable
+class Transport(Protocol):
+    """What :class:`common.link.endpoint.LinkEndpoint` needs from a transport."""
+
+    def send(self, data: bytes) -> None:
+        """Send one datagram; never blocks, never raises for a peer that is not up."""
+
+    def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
+        """Every datagram received so far (up to ``max_items``), without blocking."""
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` until a datagram is pending; True if one is."""
+
+    def counters(self) -> dict[str, int]:
+        """Transport-level counters (send failures, refused, queue drops…)."""
+
+    def close(self) -> None:
+        """Release sockets/sessions; idempotent."""
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+class UdpTransport:
+    """Non-blocking UDP on 127.0.0.1: bind ``local_port``, send to ``peer_port``.
+
+    Port 0 binds an ephemeral port (tests); read it back from :attr:`local_port`.
+    ``peer_port`` may be 0 until :meth:`set_peer_port` is called (datagrams sent before
+    are counted in ``no_peer`` and dropped).
+
+    "Connection refused" (an ICMP port-unreachable because the peer is not up yet) and a
+    full socket buffer are counted, not raised: the control loop goes on regardless.
+    """
+
+    def __init__(self, local_port: int, peer_port: int, host: str = "127.0.0.1", *,
+                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+        require_loopback(host)
+        for name, port in (("local_port", local_port), ("peer_port", peer_port)):
+            if not 0 <= port <= 65535:
+                raise ValueError(f"UDP {name} must be in 0..65535, got {port}")
+        self._host = host
+        self._peer = (host, peer_port)
+        self._bufsize = max_datagram_bytes + 1  # one more, so oversize shows as too_large
+        self._counts = {"send_failed": 0, "refused": 0, "no_peer": 0, "recv_errors": 0}
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, local_port))
+        except OSError as exc:
+            sock.close()
+            hint = (" (another master/slave running? change [link] ports)"
+                    if exc.errno == errno.EADDRINUSE else "")
+            raise OSError(exc.errno, f"cannot bind UDP {host}:{local_port}: "
+                                     f"{exc.strerror}{hint}") from None
+        sock.setblocking(False)
+        self._sock: socket.socket | None = sock
+        self.local_port: int = sock.getsockname()[1]
+
+    @property
+    def peer_port(self) -> int:
+        return self._peer[1]
+
+    def set_peer_port(self, port: int) -> None:
+        """Send to 127.0.0.1:``port`` from now on (e.g. to go through a relay)."""
+        if not 0 < port <= 65535:
+            raise ValueError(f"UDP peer port must be in 1..65535, got {port}")
+        self._peer = (self._host, port)
+
+    def send(self, data: bytes) -> None:
+        if self._sock is None:
+            raise RuntimeError("UdpTransport.send after close()")
+        if self._peer[1] == 0:
+            self._counts["no_peer"] += 1
+            return
+        try:
+            self._sock.sendto(data, self._peer)
+        except ConnectionRefusedError:
+            self._counts["refused"] += 1
+        except OSError as exc:  # ENOBUFS / EAGAIN on a full buffer, EMSGSIZE…
+            self._counts["send_failed"] += 1
+            log.debug("UDP send to %s:%d failed: %s", *self._peer, exc)
+
+    def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
+        if self._sock is None:
+            return []
+        out: list[bytes] = []
+        while len(out) < max_items:
+            try:
+                data, _addr = self._sock.recvfrom(self._bufsize)
+            except BlockingIOError:
+                break
+            except ConnectionRefusedError:  # ICMP error queued by an earlier send
+                self._counts["refused"] += 1
+                continue
+            except OSError as exc:
+                self._counts["recv_errors"] += 1
+                log.debug("UDP receive on port %d failed: %s", self.local_port, exc)
+                break
+            out.append(data)
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        if self._sock is None:
+            return False
+        ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout_s))
+        return bool(ready)
+
+    def counters(self) -> dict[str, int]:
+        return dict(self._counts)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"UdpTransport({self._host}:{self.local_port} -> {self._peer[0]}:{self._peer[1]})"
