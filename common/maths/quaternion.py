@@ -83,7 +83,7 @@ def canonical(q: ArrayLike) -> Array:
 def pure(v: ArrayLike) -> Array:
     """The pure quaternion (0, v⃗) of a 3-vector."""
     v = _as(v)
-    return np.concatenate((np.zeros(v.shape[:-1] + (1,)), v), axis=-1)
+    return np.concatenate((np.zeros((*v.shape[:-1], 1)), v), axis=-1)
 
 
 def _sinc_ratio(theta: Array) -> Array:
@@ -235,11 +235,11 @@ def shortest_arc(a: ArrayLike, b: ArrayLike) -> Array:
     q = np.concatenate((w[..., None], v), axis=-1)
     anti = w <= 1e-9 * na * nb
     if np.any(anti):
-        a_anti = np.broadcast_to(a, q.shape[:-1] + (3,))[anti]
+        a_anti = np.broadcast_to(a, (*q.shape[:-1], 3))[anti]
         k = np.argmin(np.abs(a_anti), axis=-1)
         e = np.eye(3)[k]
         axis = np.cross(a_anti, e)
-        q[anti] = np.concatenate((np.zeros(axis.shape[:-1] + (1,)), axis), axis=-1)
+        q[anti] = np.concatenate((np.zeros((*axis.shape[:-1], 1)), axis), axis=-1)
     return qnormalize(q)
 
 

@@ -70,7 +70,7 @@ class QuaternionModel:
         q = x[..., 6:10]
         w = x[..., 10:13]
         q0, qv = q[..., 0:1], q[..., 1:4]
-        dx = np.empty(np.broadcast_shapes(x.shape, T.shape + (13,)))
+        dx = np.empty(np.broadcast_shapes(x.shape, (*T.shape, 13)))
         dx[..., 0:3] = x[..., 3:6]
         # L_q(T b_up) / m: the body up axis rotated to the inertial frame (a column of R(q)).
         b = _rotated_axis(q, self._up_index)

@@ -57,6 +57,6 @@ def make_state(
         *(np.asarray(a, float) for a in (position, velocity)),
     )
     pos, vel = parts
-    q = np.broadcast_to(np.asarray(attitude, float), pos.shape[:-1] + (4,))
-    w = np.broadcast_to(np.asarray(body_rate, float), pos.shape[:-1] + (3,))
+    q = np.broadcast_to(np.asarray(attitude, float), (*pos.shape[:-1], 4))
+    w = np.broadcast_to(np.asarray(body_rate, float), (*pos.shape[:-1], 3))
     return np.concatenate((pos, vel, q, w), axis=-1)
