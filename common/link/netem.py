@@ -319,9 +319,10 @@ class _OutagePlayer(threading.Thread):
 
 
 # -- run --------------------------------------------------------------------------------------
-def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> None:
+def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> bool:
+    """Stop ``proc``'s process group; False when it had already ended by itself."""
     if proc.poll() is not None:
-        return
+        return False
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGTERM)
     try:
@@ -331,17 +332,22 @@ def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(grace_s)
+    return True
 
 
 def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *,
         netem: bool = True, timeout_s: float | None = None) -> int:
     """Set up, run the slave then the master command (shell strings) in their namespaces,
     and tear down when either ends, on Ctrl-C/SIGTERM or after ``timeout_s``. Returns the
-    master's exit code (the slave's if the master was fine and the slave failed)."""
+    master's exit code, else the slave's when it ended by itself with an error; a command
+    stopped by ``run`` counts as 0 (it did not fail), unless both were stopped by a
+    timeout or a signal (then 124, or 130)."""
     setup(topo, link, netem=netem)
     procs: list[tuple[str, subprocess.Popen]] = []
     player = _OutagePlayer(_outage_events(topo, link) if netem else [])
     stop = threading.Event()
+    timed_out = False
+    stopped: set[str] = set()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         env = dict(os.environ, QT_MASTER_ADDR=topo.master_addr, QT_SLAVE_ADDR=topo.slave_addr)
@@ -354,18 +360,23 @@ def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *
         while not stop.is_set() and all(p.poll() is None for _, p in procs):
             if deadline is not None and time.monotonic() >= deadline:
                 log.warning("run: timeout after %.1f s", timeout_s)
+                timed_out = True
                 break
             stop.wait(0.1)
     finally:
         player.stop.set()
         for name, p in reversed(procs):
-            _terminate(p, name)
-        for s, h in old.items():
-            signal.signal(s, h)
+            if _terminate(p, name):
+                stopped.add(name)
+        for sig, h in old.items():
+            signal.signal(sig, h)
         teardown(topo)
-    codes = {name: p.returncode for name, p in procs}
-    master_rc = codes.get("master", 1)
-    return master_rc if master_rc else codes.get("slave", 0) or 0
+    if len(procs) < 2:
+        return 1
+    if stopped >= {"master", "slave"}:
+        return 124 if timed_out else 130
+    codes = {name: (0 if name in stopped else p.returncode) for name, p in procs}
+    return codes["master"] or codes["slave"]
 
 
 def show(topo: Topology) -> str:
