@@ -1,0 +1,92 @@
+"""Valid messages and hypothesis strategies shared by the link tests."""
+
+from __future__ import annotations
+
+import math
+import time
+
+from hypothesis import strategies as st
+
+from common.link.protocol import (
+    MAX_BODY_RATE_RAD_S,
+    MAX_POSITION_M,
+    MAX_ROTOR_SPEED_RAD_S,
+    MAX_VELOCITY_M_S,
+    Command,
+    Header,
+    Message,
+    Mode,
+    Reference,
+    StateReport,
+)
+
+KEY = b"test-key-0123456789abcdef"  # test-only key, never used outside tests
+
+
+def header(seq: int = 1, session: int = 0xABCDEF, sender: str = "master") -> Header:
+    return Header(sender, session, seq, time.monotonic_ns(), 0, 0, 0)
+
+
+def reference(**kw: object) -> Reference:
+    base: dict[str, object] = dict(
+        xi_v=(0.5, 1.0, -0.5), xi_dot_v=(0.1, 0.0, -0.2), q_v=(1.0, 0.0, 0.0, 0.0),
+        q_vpsi=(math.cos(0.2), 0.0, math.sin(0.2), 0.0), command=Command.ARM,
+        command_counter=3, pilot="scripted",
+    )
+    base.update(kw)
+    return Reference(**base)  # type: ignore[arg-type]
+
+
+def state(**kw: object) -> StateReport:
+    base: dict[str, object] = dict(
+        xi_r=(1.0, -0.5, 1.2), xi_dot_r=(0.0, 0.1, 0.0), q_r=(0.5, 0.5, 0.5, 0.5),
+        omega_r=(0.01, -0.02, 0.0), rotor_speeds_rad_s=(290.0, 291.5, 289.0, 290.2),
+        mode=Mode.FLYING, failsafe="ok", armed=True, loop_hz=500.0,
+        period_error_p99_ms=0.08, overruns=2, ref_age_ms=1.25, refs_accepted=1234,
+        refs_rejected=5, command_ack=3,
+    )
+    base.update(kw)
+    return StateReport(**base)  # type: ignore[arg-type]
+
+
+def message(payload: Reference | StateReport | None = None, seq: int = 1) -> Message:
+    return Message(header(seq), reference() if payload is None else payload)
+
+
+# -- hypothesis strategies over *valid* messages ---------------------------------------
+def _vec(n: int, bound: float) -> st.SearchStrategy[tuple[float, ...]]:
+    return st.tuples(*[st.floats(-bound, bound, allow_nan=False)] * n)
+
+
+def _unit_quaternions() -> st.SearchStrategy[tuple[float, ...]]:
+    comp = st.floats(-1.0, 1.0, allow_nan=False)
+    return (st.tuples(comp, comp, comp, comp)
+            .filter(lambda q: math.sqrt(sum(c * c for c in q)) > 0.1)
+            .map(lambda q: tuple(c / math.sqrt(sum(x * x for x in q)) for c in q)))
+
+
+_u64 = st.integers(0, 2**64 - 1)
+_sender = st.text("abcdefghijklmnopqrstuvwxyzABCXYZ0123456789_.-", min_size=1, max_size=16)
+
+headers = st.builds(Header, sender=_sender, session=st.integers(1, 2**64 - 1), seq=_u64,
+                    stamp_ns=_u64, echo_stamp_ns=_u64, echo_hold_ns=_u64, echo_session=_u64)
+
+references = st.builds(
+    Reference, xi_v=_vec(3, MAX_POSITION_M), xi_dot_v=_vec(3, MAX_VELOCITY_M_S),
+    q_v=_unit_quaternions(), q_vpsi=_unit_quaternions(), command=st.sampled_from(Command),
+    command_counter=st.integers(0, 2**32 - 1),
+    pilot=st.text(st.characters(codec="utf-8", categories=["L", "N", "Zs"]), max_size=32)
+    .filter(str.isprintable),
+)
+
+states = st.builds(
+    StateReport, xi_r=_vec(3, MAX_POSITION_M), xi_dot_r=_vec(3, MAX_VELOCITY_M_S),
+    q_r=_unit_quaternions(), omega_r=_vec(3, MAX_BODY_RATE_RAD_S),
+    rotor_speeds_rad_s=_vec(4, MAX_ROTOR_SPEED_RAD_S), mode=st.sampled_from(Mode),
+    failsafe=st.sampled_from(["ok", "hold", "land", "link_lost", "geofence"]),
+    armed=st.booleans(), loop_hz=st.floats(0, 1e4), period_error_p99_ms=st.floats(0, 1e3),
+    overruns=_u64, ref_age_ms=st.none() | st.floats(0, 1e5), refs_accepted=_u64,
+    refs_rejected=_u64, command_ack=_u64,
+)
+
+messages = st.builds(Message, header=headers, payload=references | states)
