@@ -73,6 +73,8 @@ import random
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from decimal import Decimal, InvalidOperation
+from fractions import Fraction
 from statistics import NormalDist
 from typing import TYPE_CHECKING
 
@@ -187,6 +189,8 @@ class Impairment:
                 raise ImpairmentError(f"impairment outage needs AT >= 0 and DURATION > 0: {o}")
         if self.reorder and not (self.delay_s or self.jitter_s or self.rate_bps):
             raise ImpairmentError("impairment reorder needs a delay (as in netem)")
+        if self.reorder_gap != 1 and not self.reorder:
+            raise ImpairmentError("impairment gap specified without reorder probability")
 
     # -- parsing and rendering -----------------------------------------------------
     @classmethod
@@ -298,10 +302,19 @@ _TIME_RE = re.compile(rf"^({_NUM})(s|sec|secs|ms|msec|msecs|us|usec|usecs|ns)$",
 _PCT_RE = re.compile(rf"^({_NUM})%?$")
 _RATE_RE = re.compile(rf"^({_NUM})(bit|kbit|mbit|gbit|tbit|bps|kbps|mbps|gbps|tbps)$", re.I)
 _INT_RE = re.compile(r"^\d+$")
-_TIME_UNIT = {"s": 1.0, "sec": 1.0, "secs": 1.0, "ms": 1e-3, "msec": 1e-3, "msecs": 1e-3,
-              "us": 1e-6, "usec": 1e-6, "usecs": 1e-6, "ns": 1e-9}
-_RATE_UNIT = {"bit": 1.0, "kbit": 1e3, "mbit": 1e6, "gbit": 1e9, "tbit": 1e12,
-              "bps": 8.0, "kbps": 8e3, "mbps": 8e6, "gbps": 8e9, "tbps": 8e12}
+_TIME_DIV = {"s": 1, "sec": 1, "secs": 1, "ms": 10**3, "msec": 10**3, "msecs": 10**3,
+             "us": 10**6, "usec": 10**6, "usecs": 10**6, "ns": 10**9}
+_RATE_UNIT = {"bit": 1, "kbit": 10**3, "mbit": 10**6, "gbit": 10**9, "tbit": 10**12,
+              "bps": 8, "kbps": 8 * 10**3, "mbps": 8 * 10**6, "gbps": 8 * 10**9,
+              "tbps": 8 * 10**12}
+
+
+def _decimal_ratio(num: str, div: int | Fraction) -> float:
+    """``num / div`` rounded once (so "100us" is exactly the float 1e-4)."""
+    try:
+        return float(Fraction(Decimal(num)) / div)
+    except (InvalidOperation, ValueError):
+        return math.nan
 
 
 class _Parser:
@@ -322,9 +335,9 @@ class _Parser:
     def peek(self) -> str | None:
         return self.tok[self.i] if self.i < len(self.tok) else None
 
-    def take(self, what: str) -> str:
+    def take(self, what: str, example: str) -> str:
         if self.i >= len(self.tok):
-            raise self.fail(f"{self.kw} needs {what}")
+            raise self.fail(f"{what} is missing ({example})")
         self.i += 1
         return self.tok[self.i - 1]
 
@@ -333,29 +346,29 @@ class _Parser:
         return t is not None and t.lower() not in _KEYWORDS and bool(re.match(r"^[\d.+-]", t))
 
     def time(self, what: str) -> float:
-        t = self.take(f"a {what} time")
+        t = self.take(what, "a time like 100ms")
         m = _TIME_RE.match(t)
         if not m:
             if _PCT_RE.match(t) and not t.endswith("%"):
                 raise self.fail(f"{what} '{t}' needs a unit (s, ms or us)")
             raise self.fail(f"{what} '{t}' is not a time like 100ms, 2s or 500us")
-        v = float(m.group(1)) * _TIME_UNIT[m.group(2).lower()]
+        v = _decimal_ratio(m.group(1), _TIME_DIV[m.group(2).lower()])
         if not (math.isfinite(v) and v >= 0):
             raise self.fail(f"{what} must be >= 0, got {t}")
         return v
 
     def pct(self, what: str) -> float:
-        t = self.take(f"a {what} percentage")
+        t = self.take(what, "a percentage like 10%")
         m = _PCT_RE.match(t)
         if not m:
             raise self.fail(f"{what} '{t}' is not a percentage like 10%")
-        v = float(m.group(1))
+        v = _decimal_ratio(m.group(1), 1)
         if not 0.0 <= v <= 100.0:
             raise self.fail(f"{what} must be in [0, 100] %, got {t}")
-        return v / 100.0
+        return _decimal_ratio(m.group(1), 100)
 
     def integer(self, what: str, lo: int) -> int:
-        t = self.take(f"a {what} count")
+        t = self.take(what, "an integer")
         if not _INT_RE.match(t) or int(t) < lo:
             raise self.fail(f"{what} must be an integer >= {lo}, got '{t}'")
         return int(t)
@@ -367,7 +380,7 @@ class _Parser:
         outages: list[Outage] = []
         while self.i < len(self.tok):
             self.start = self.i
-            word = self.take("a keyword").lower()
+            word = self.take("keyword", "a keyword").lower()
             self.kw = word
             if word == "latency":
                 word = self.kw = "delay"
@@ -384,6 +397,9 @@ class _Parser:
                                       or kw.get("rate_bps")):
             raise ImpairmentError(f"impairment '{self.text.strip()}': reordering not "
                                   f"possible without specifying some delay")
+        if kw.get("reorder_gap", 1) != 1 and not kw.get("reorder"):
+            raise ImpairmentError(f"impairment '{self.text.strip()}': gap specified without "
+                                  f"reorder probability")
         if "distribution" in seen and not kw.get("jitter_s"):
             raise ImpairmentError(f"impairment '{self.text.strip()}': distribution needs a "
                                   f"delay with jitter")
@@ -401,7 +417,7 @@ class _Parser:
                 kw["delay_corr"] = self.pct("delay correlation")
 
     def _distribution(self, kw: dict, _o: list) -> None:
-        d = self.take("a name").lower()
+        d = self.take("distribution", "uniform, normal, pareto or paretonormal").lower()
         if d not in DISTRIBUTIONS:
             raise self.fail(f"distribution must be one of {', '.join(DISTRIBUTIONS)}, "
                             f"got '{d}'")
@@ -446,11 +462,11 @@ class _Parser:
         kw["reorder_gap"] = self.integer("gap", 1)
 
     def _rate(self, kw: dict, _o: list) -> None:
-        t = self.take("a rate")
+        t = self.take("rate", "a rate like 1mbit")
         m = _RATE_RE.match(t)
         if not m:
             raise self.fail(f"rate '{t}' is not a rate like 1mbit, 500kbit or 100kbps")
-        v = float(m.group(1)) * _RATE_UNIT[m.group(2).lower()]
+        v = _decimal_ratio(m.group(1), Fraction(1, _RATE_UNIT[m.group(2).lower()]))
         if not (math.isfinite(v) and v > 0):
             raise self.fail(f"rate must be > 0, got {t}")
         if self.next_is_number():
@@ -468,26 +484,36 @@ class _Parser:
         outages.append(Outage(at, dur))
 
 
+def _exact(x: float) -> Decimal:
+    """The shortest decimal that reads back as ``x`` (so rendering round-trips)."""
+    return Decimal(repr(float(x)))
+
+
+def _fmt_num(d: Decimal) -> str:
+    d = d.normalize()
+    return f"{d:f}"
+
+
 def _fmt_time(s: float) -> str:
-    ns = round(s * 1e9)
-    if ns % 1_000_000_000 == 0 and ns:
-        return f"{ns // 1_000_000_000}s"
-    if ns % 1_000_000 == 0:
-        return f"{ns // 1_000_000}ms"
-    if ns % 1000 == 0:
-        return f"{ns // 1000}us"
-    return f"{ns / 1000:.3f}us"
+    d = _exact(s)
+    for unit, scale in (("s", 1), ("ms", 1000), ("us", 1_000_000)):
+        v = d * scale
+        if v == v.to_integral_value() and (v or unit == "ms"):
+            return f"{int(v)}{unit}"
+    return f"{_fmt_num(d * 1_000_000)}us"
 
 
 def _fmt_pct(p: float) -> str:
-    return f"{p * 100:.10g}%"
+    return f"{_fmt_num(_exact(p) * 100)}%"
 
 
 def _fmt_rate(bps: float) -> str:
-    for unit, scale in (("gbit", 1e9), ("mbit", 1e6), ("kbit", 1e3)):
-        if bps >= scale and (bps / scale) == round(bps / scale, 6):
-            return f"{bps / scale:.10g}{unit}"
-    return f"{bps:.10g}bit"
+    d = _exact(bps)
+    for unit, scale in (("gbit", 10**9), ("mbit", 10**6), ("kbit", 10**3)):
+        v = d / scale
+        if d >= scale and v == v.to_integral_value():
+            return f"{int(v)}{unit}"
+    return f"{_fmt_num(d)}bit"
 
 
 # -- distributions ----------------------------------------------------------------------
@@ -619,7 +645,8 @@ class ImpairmentEngine:
     Pure (no clock, no socket): the caller gives arrival times in seconds from the link's
     origin, in non-decreasing order, and sends each :class:`Departure` at its ``time_s``.
     The same ``seed`` and arrivals give the same departures. Each mechanism draws from its
-    own random stream, so changing the loss does not change the delays drawn.
+    own random stream and the delay is drawn for every packet, lost or not, so changing
+    the loss or the reordering does not change the delays drawn.
     """
 
     def __init__(self, impairment: Impairment, seed: int = 0) -> None:
@@ -677,6 +704,7 @@ class ImpairmentEngine:
                  *, copy: bool) -> None:
         """netem_enqueue(): duplicate, loss, corrupt, limit, then delay or reorder."""
         imp = self.imp
+        jitter = self._jit() if imp.jitter_s else 0.0  # drawn for every packet, even lost
         count = 1
         if not copy and self._dup():
             count += 1
@@ -704,7 +732,7 @@ class ImpairmentEngine:
                 or not self._reo()):
             d = imp.delay_s
             if imp.jitter_s:
-                d = max(0.0, d + imp.jitter_s * self._jit())
+                d = max(0.0, d + imp.jitter_s * jitter)
             when = t + d
             if imp.rate_bps:
                 when = max(when, self._last_tx) + (len(data) + WIRE_OVERHEAD_BYTES) * 8.0 \
