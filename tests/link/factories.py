@@ -59,10 +59,18 @@ def _vec(n: int, bound: float) -> st.SearchStrategy[tuple[float, ...]]:
 
 
 def _unit_quaternions() -> st.SearchStrategy[tuple[float, ...]]:
+    """Uniform-ish unit quaternions: one component of magnitude >= 0.1 at a random place."""
     comp = st.floats(-1.0, 1.0, allow_nan=False)
-    return (st.tuples(comp, comp, comp, comp)
-            .filter(lambda q: math.sqrt(sum(c * c for c in q)) > 0.1)
-            .map(lambda q: tuple(c / math.sqrt(sum(x * x for x in q)) for c in q)))
+    big = st.floats(0.1, 1.0) | st.floats(-1.0, -0.1)
+
+    def unit(parts: tuple[float, float, float, float, int]) -> tuple[float, ...]:
+        b, x, y, z, i = parts
+        q = [x, y, z]
+        q.insert(i, b)
+        n = math.sqrt(sum(c * c for c in q))
+        return tuple(c / n for c in q)
+
+    return st.tuples(big, comp, comp, comp, st.integers(0, 3)).map(unit)
 
 
 _u64 = st.integers(0, 2**64 - 1)

@@ -1,0 +1,341 @@
+"""LinkEndpoint over real sockets on 127.0.0.1 (UDP and Zenoh) and over a fake transport.
+
+The real-socket tests are parametrized over both transports: messages flow both ways,
+RTT from the echoes is small, sequence statistics are exact, an HMAC key works end to
+end, and garbage thrown at the UDP port is counted and does not disturb the link.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from common.link.codec import Rejected
+from common.link.config import LinkConfig, make_transport
+from common.link.endpoint import LinkEndpoint, Received
+from common.link.protocol import Command, MessageType, Reference, StateReport
+from common.link.transport import UdpTransport, require_loopback
+from common.link.zenoh_transport import ZenohTransport
+from tests.link.factories import KEY, reference, state
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _transports(kind: str) -> tuple[Any, Any]:
+    if kind == "udp":
+        m = UdpTransport(0, 0)
+        s = UdpTransport(0, m.local_port)
+        m.set_peer_port(s.local_port)
+        return m, s
+    port = _free_tcp_port()
+    s = ZenohTransport("quadtele/test/state", "quadtele/test/ref", listen_port=port)
+    m = ZenohTransport("quadtele/test/ref", "quadtele/test/state", connect_port=port)
+    return m, s
+
+
+def _pair(kind: str, key_m: bytes | None = None,
+          key_s: bytes | None = None) -> tuple[LinkEndpoint, LinkEndpoint]:
+    tm, ts = _transports(kind)
+    master = LinkEndpoint(tm, sender_id="master", sends=MessageType.REFERENCE, key=key_m)
+    slave = LinkEndpoint(ts, sender_id="slave", sends=MessageType.STATE, key=key_s)
+    return master, slave
+
+
+@pytest.fixture(params=["udp", "zenoh"])
+def kind(request: pytest.FixtureRequest) -> str:
+    return request.param
+
+
+@pytest.fixture
+def pair(kind: str) -> Iterator[tuple[LinkEndpoint, LinkEndpoint]]:
+    master, slave = _pair(kind)
+    yield master, slave
+    master.close()
+    slave.close()
+
+
+def _connect(master: LinkEndpoint, slave: LinkEndpoint, timeout_s: float = 5.0) -> None:
+    """Exchange until each side has accepted one message (Zenoh needs ~0.1-0.3 s)."""
+    deadline = time.monotonic() + timeout_s
+    got_m = got_s = False
+    while not (got_m and got_s):
+        assert time.monotonic() < deadline, "link did not come up"
+        master.send(reference())
+        slave.send(state())
+        time.sleep(0.01)
+        got_s |= bool(slave.poll())
+        got_m |= bool(master.poll())
+
+
+def _exchange(master: LinkEndpoint, slave: LinkEndpoint, n: int,
+              period_s: float = 0.002) -> tuple[list[Received], list[Received]]:
+    """n rounds of: master sends, slave drains and answers, master drains."""
+    at_slave: list[Received] = []
+    at_master: list[Received] = []
+    for i in range(n):
+        master.send(reference(xi_v=(0.01 * i, 1.0, 0.0)))
+        slave.wait(0.05)
+        at_slave += slave.poll()
+        slave.send(state(refs_accepted=i))
+        master.wait(0.05)
+        at_master += master.poll()
+        time.sleep(period_s)
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline and (len(at_slave) < n or len(at_master) < n):
+        time.sleep(0.005)
+        at_slave += slave.poll()
+        at_master += master.poll()
+    return at_slave, at_master
+
+
+def test_messages_flow_both_ways_with_small_rtt(
+        kind: str, pair: tuple[LinkEndpoint, LinkEndpoint],
+        record_property: pytest.RecordProperty) -> None:
+    master, slave = pair
+    _connect(master, slave)
+    s0, m0 = slave.stats.accepted, master.stats.accepted
+    at_slave, at_master = _exchange(master, slave, 200)
+    assert len(at_slave) == 200 and len(at_master) == 200
+    assert [rx.payload.xi_v[0] for rx in at_slave] == pytest.approx(
+        [0.01 * i for i in range(200)])
+    assert all(isinstance(rx.payload, Reference) for rx in at_slave)
+    assert all(isinstance(rx.payload, StateReport) for rx in at_master)
+    seqs = [rx.header.seq for rx in at_slave]
+    assert seqs == list(range(seqs[0], seqs[0] + 200))
+    assert all(rx.confirmed for rx in at_master)  # echoes carry the master's session
+    for ep, before in ((slave, s0), (master, m0)):
+        snap = ep.snapshot()
+        assert ep.stats.accepted - before == 200
+        assert snap["rejected"] == 0 and snap["lost"] == 0 and snap["duplicates"] == 0
+        assert snap["rtt_samples"] >= 150
+        assert 0.0 < snap["rtt_ms_p50"] < 20.0, snap
+        assert snap["one_way_ms_p50"] >= 0.0
+    m = master.snapshot()
+    record_property(f"{kind}_rtt_ms", f"p50 {m['rtt_ms_p50']:.3f} p99 {m['rtt_ms_p99']:.3f}; "
+                                      f"one-way p50 {m['one_way_ms_p50']:.3f}; "
+                                      f"jitter {m['jitter_ms']:.3f}")
+    logging.getLogger(__name__).info("%s RTT %s", kind, m)
+
+
+def test_hmac_end_to_end_and_key_mismatch(kind: str) -> None:
+    master, slave = _pair(kind, KEY, KEY)
+    with master, slave:
+        _connect(master, slave)
+        at_slave, at_master = _exchange(master, slave, 20, period_s=0.0)
+        assert len(at_slave) == 20 and len(at_master) == 20
+        assert master.snapshot()["authenticated"] is True
+    master, slave = _pair(kind, KEY, b"a-different-key-of-32-bytes!!!!!")
+    with master, slave:
+        deadline = time.monotonic() + 3.0
+        while slave.stats.rejected["bad_mac"] < 5:
+            assert time.monotonic() < deadline
+            master.send(reference())
+            time.sleep(0.01)
+            assert slave.poll() == []
+        assert slave.stats.accepted == 0
+    master, slave = _pair(kind, None, KEY)  # an unauthenticated sender
+    with master, slave:
+        deadline = time.monotonic() + 3.0
+        while slave.stats.rejected["missing_mac"] < 5:
+            assert time.monotonic() < deadline
+            master.send(reference())
+            time.sleep(0.01)
+            assert slave.poll() == []
+
+
+def test_udp_garbage_is_counted_and_link_keeps_working(
+        caplog: pytest.LogCaptureFixture) -> None:
+    master, slave = _pair("udp")
+    with master, slave, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+        assert isinstance(master.transport, UdpTransport)
+        _connect(master, slave)
+        garbage = [b"", b"\x00" * 2000, b"hello", b"\x81\xa1v\x02", b"\xde\xad\xbe\xef" * 50]
+        with caplog.at_level(logging.WARNING, logger="common.link.endpoint"):
+            for _ in range(20):
+                for g in garbage:
+                    raw.sendto(g, ("127.0.0.1", master.transport.local_port))
+            time.sleep(0.05)
+            assert master.poll() == []
+        rej = master.stats.rejected
+        assert sum(rej.values()) == 100, rej
+        assert rej["too_large"] == 20 and rej["bad_version"] == 20
+        assert rej["not_msgpack"] == 60
+        # Rate-limited logging: one warning per reason, not one per datagram.
+        warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+        assert 1 <= len(warnings) <= 3
+        at_slave, at_master = _exchange(master, slave, 10, period_s=0.0)
+        assert len(at_slave) == 10 and len(at_master) == 10
+
+
+def test_zenoh_close_is_quick_and_idempotent() -> None:
+    master, slave = _pair("zenoh")
+    _connect(master, slave)
+    t0 = time.monotonic()
+    master.close()
+    slave.close()
+    master.close()
+    assert time.monotonic() - t0 < 1.0
+    with pytest.raises(RuntimeError, match="after close"):
+        master.transport.send(b"x")
+
+
+def test_endpoints_from_config_both_transports(kind: str) -> None:
+    cfg = LinkConfig(transport=kind, master_port=_free_tcp_port(),  # type: ignore[arg-type]
+                     slave_port=_free_tcp_port(), zenoh_port=_free_tcp_port(), vehicle="cfgtest")
+    with LinkEndpoint.from_config(cfg, "slave") as slave, \
+            LinkEndpoint.from_config(cfg, "master") as master:
+        _connect(master, slave)
+        at_slave, at_master = _exchange(master, slave, 5, period_s=0.0)
+        assert at_slave[0].header.sender == "master"
+        assert at_master[0].header.sender == "slave"
+    with pytest.raises(ValueError, match="role must be"):
+        make_transport(cfg, "pilot")  # type: ignore[arg-type]
+
+
+# -- fake transport: replay, echo/hold arithmetic, bookkeeping ------------------------
+class _Wire:
+    """A transport that records what is sent and delivers what the test puts in."""
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+        self.inbox: list[bytes] = []
+        self.closed = False
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def poll(self, max_items: int = 256) -> list[bytes]:
+        out, self.inbox = self.inbox[:max_items], self.inbox[max_items:]
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        return bool(self.inbox)
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+    def close(self) -> None:
+        self.closed = True
+
+    def __enter__(self) -> _Wire:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 1_000_000_000
+
+    def __call__(self) -> int:
+        return self.t
+
+
+def _fake_pair(key: bytes | None = KEY) -> tuple[LinkEndpoint, _Wire, LinkEndpoint, _Wire,
+                                                 _Clock]:
+    clock = _Clock()
+    wm, ws = _Wire(), _Wire()
+    m = LinkEndpoint(wm, sender_id="master", sends=MessageType.REFERENCE, key=key, clock=clock)
+    s = LinkEndpoint(ws, sender_id="slave", sends=MessageType.STATE, key=key, clock=clock)
+    return m, wm, s, ws, clock
+
+
+def test_replayed_duplicate_stale_and_old_session_datagrams() -> None:
+    m, wm, s, ws, _ = _fake_pair()
+    for i in range(5):
+        m.send(reference(command_counter=i))
+    d1, d2, d3, d4, d5 = wm.sent
+    ws.inbox += [d1, d2, d4, d4, d3, d2, d5, d1]
+    got = s.poll()
+    assert [rx.header.seq for rx in got] == [1, 2, 4, 5]
+    assert s.stats.rejected == {"duplicate": 3, "stale": 1}
+    assert s.stats.reordered == 1 and s.stats.lost == 0 and s.stats.duplicates == 3
+    # The master restarts (new session, seq from 1): accepted; the old life cannot replay.
+    m2 = LinkEndpoint(_Wire(), sender_id="master", sends=MessageType.REFERENCE, key=KEY)
+    m2.send(reference())
+    ws.inbox += [m2.transport.sent[0], d5]  # type: ignore[attr-defined]
+    got = s.poll()
+    assert [rx.header.session for rx in got] == [m2.session]
+    assert s.stats.rejected["old_session"] == 1
+    assert s.stats.sessions == 2
+
+
+def test_echo_hold_gives_exact_rtt_and_confirmation() -> None:
+    m, wm, s, ws, clock = _fake_pair()
+    m.send(reference())                 # t = 1.000 s
+    clock.t += 3_000_000                # 3 ms on the wire
+    ws.inbox.append(wm.sent.pop())
+    (rx,) = s.poll()
+    assert rx.age_ns == 3_000_000 and not rx.confirmed  # slave not heard by master yet
+    clock.t += 7_000_000                # the slave holds the stamp 7 ms
+    s.send(state())
+    clock.t += 2_000_000                # 2 ms back
+    wm.inbox.append(ws.sent.pop())
+    (back,) = m.poll()
+    assert back.confirmed and back.header.echo_hold_ns == 7_000_000
+    assert m.stats.rtt_ms(50) == pytest.approx(5.0)  # 3 + 2, not 12
+    m.send(reference())
+    ws.inbox.append(wm.sent.pop())
+    (rx2,) = s.poll()
+    assert rx2.confirmed  # now the master echoes the slave's session
+
+
+def test_wrong_direction_sender_filter_and_send_errors() -> None:
+    m, wm, _s, _ws, _ = _fake_pair(key=None)
+    with pytest.raises(TypeError, match="sends ref messages"):
+        m.send(state())
+    with pytest.raises(Rejected, match="non_finite"):
+        m.send(reference(xi_v=(float("nan"), 0.0, 0.0)))
+    assert m.stats.sent == 0 and wm.sent == []
+    m.send(reference())
+    wm.inbox.append(wm.sent[0])  # a reflected reference back at the master
+    assert m.poll() == [] and m.stats.rejected["unexpected_type"] == 1
+    only = LinkEndpoint(_Wire(), sender_id="slave", sends=MessageType.STATE,
+                        accept_from="pilot-a")
+    only.transport.inbox.append(wm.sent[0])  # type: ignore[attr-defined]
+    assert only.poll() == [] and only.stats.rejected["unknown_sender"] == 1
+    with pytest.raises(ValueError, match="sender_id"):
+        LinkEndpoint(_Wire(), sender_id="has space", sends=MessageType.STATE)
+
+
+def test_command_is_repeated_and_latest_kept() -> None:
+    m, wm, s, ws, _ = _fake_pair()
+    for _ in range(3):
+        m.send(reference(command=Command.TAKEOFF, command_counter=7))
+    ws.inbox += wm.sent
+    got = s.poll()
+    assert {(rx.payload.command, rx.payload.command_counter) for rx in got} == {
+        (Command.TAKEOFF, 7)}
+    assert s.latest() is got[-1]
+    assert s.since_last_valid_s() == 0.0
+
+
+def test_udp_refuses_non_loopback_and_survives_absent_peer() -> None:
+    for host in ("0.0.0.0", "192.168.1.10", "localhost", "::1"):
+        with pytest.raises(ValueError, match="loopback"):
+            UdpTransport(0, 47002, host)
+    assert require_loopback("127.0.0.1") == "127.0.0.1"
+    with UdpTransport(0, _free_tcp_port()) as t:  # nobody listens on the peer port
+        for _ in range(5):
+            t.send(b"x")
+            time.sleep(0.002)
+            assert t.poll() == []
+        assert t.counters()["send_failed"] == 0
+    with UdpTransport(0, 0) as t:
+        t.send(b"x")
+        assert t.counters()["no_peer"] == 1
+    with UdpTransport(0, 1) as a:
+        with pytest.raises(OSError, match="cannot bind UDP"):
+            UdpTransport(a.local_port, 1)
