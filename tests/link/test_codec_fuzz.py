@@ -13,8 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from common.link.codec import REASONS, Rejected, decode, encode
-from common.link.protocol import Message
-from tests.link.factories import KEY, messages
+from common.link.protocol import Command, Header, Message
+from tests.link.factories import KEY, message, reference, state
 
 FUZZ = settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 
@@ -36,10 +36,25 @@ def test_random_bytes(data: bytes, key: bytes | None) -> None:
     _check(data, key)
 
 
+# Seeds for mutation: fixed valid datagrams, cheap to draw (generating a fresh message per
+# example would spend most of the time budget in hypothesis, not in decode).
+_SEEDS = [
+    (encode(m, k), k)
+    for m in (message(reference()), message(state()), message(state(ref_age_ms=None)),
+              message(reference(pilot="", command=Command.NONE)),
+              # extreme integers and strings: other msgpack encodings to corrupt
+              Message(Header("x" * 16, 2**64 - 1, 2**64 - 1, 2**63, 1, 2**32, 7),
+                      state(overruns=2**64 - 1, refs_accepted=2**32, failsafe="link_lost")),
+              Message(Header("m", 1, 0, 0), reference(pilot="Ünïcødé pilot", xi_v=(-1e3, 0.0,
+                      1e-300), command_counter=2**32 - 1)))
+    for k in (None, KEY)
+]
+
+
 @st.composite
 def mutated(draw: st.DrawFn) -> tuple[bytes, bytes | None]:
-    key = draw(st.sampled_from([None, KEY]))
-    data = bytearray(encode(draw(messages), key))
+    seed, key = draw(st.sampled_from(_SEEDS))
+    data = bytearray(seed)
     for _ in range(draw(st.integers(1, 4))):
         op = draw(st.sampled_from(["flip", "set", "truncate", "extend", "insert", "delete"]))
         if not data:
@@ -60,7 +75,7 @@ def mutated(draw: st.DrawFn) -> tuple[bytes, bytes | None]:
     return bytes(data), key
 
 
-@settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
+@FUZZ
 @given(mutated())
 def test_mutated_valid_datagrams(case: tuple[bytes, bytes | None]) -> None:
     data, key = case
