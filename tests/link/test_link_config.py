@@ -1,0 +1,66 @@
+"""[link] config: defaults from configs/default.toml, validation, HMAC key sources."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from common.config import ConfigError, ConfigFile
+from common.link.config import LinkConfig, make_transport
+from common.link.transport import UdpTransport
+
+ROOT = Path(__file__).resolve().parents[2]
+KEY_TEXT = "0123456789abcdef0123456789abcdef"
+
+
+def _cfg(env: dict[str, str] | None = None, **link: object) -> LinkConfig:
+    return LinkConfig.from_section(ConfigFile.from_dict({"link": link}).section("link"),
+                                   environ=env or {})
+
+
+def test_default_toml_section() -> None:
+    cfg = LinkConfig.from_section(ConfigFile.load(ROOT / "configs/default.toml").section("link"),
+                                  environ={})
+    assert cfg == LinkConfig()  # the file and the dataclass defaults agree
+    assert cfg.key is None and not cfg.authenticated
+    assert cfg.ref_key == "quadtele/drone1/ref" and cfg.state_key == "quadtele/drone1/state"
+
+
+@pytest.mark.parametrize(("link", "match"), [
+    ({"transport": "tcp"}, "link.transport must be one of udp, zenoh"),
+    ({"host": "0.0.0.0"}, "link.host must be a loopback address"),
+    ({"host": "example.com"}, "link.host must be a loopback address"),
+    ({"master_port": 70000}, "link.master_port must be <= 65535"),
+    ({"master_port": 47002}, "link.slave_port must differ from master_port"),
+    ({"rate_hz": 0}, "link.rate_hz must be > 0"),
+    ({"max_datagram_bytes": 4096}, "link.max_datagram_bytes must be <= 1024"),
+    ({"zenoh_listener": "both"}, "link.zenoh_listener must be one of master, slave"),
+    ({"vehicle": "a/b"}, "link.vehicle must be 1-32 letters"),
+    ({"hmac_key_env": "K", "hmac_key_file": "f"}, "cannot be set together"),
+    ({"hmac_key_env": "NOT_SET_ANYWHERE"}, "NOT_SET_ANYWHERE, which is not set"),
+    ({"hmac_key_file": "/nonexistent/key"}, "cannot be read"),
+])
+def test_invalid_values_name_the_key(link: dict[str, object], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        _cfg(**link)
+
+
+def test_key_from_env_and_file(tmp_path: Path) -> None:
+    cfg = _cfg({"QT_KEY": KEY_TEXT}, hmac_key_env="QT_KEY")
+    assert cfg.key == KEY_TEXT.encode() and cfg.authenticated
+    assert KEY_TEXT not in repr(cfg)  # never printed
+    with pytest.raises(ConfigError, match="at least 16"):
+        _cfg({"QT_KEY": "short"}, hmac_key_env="QT_KEY")
+    f = tmp_path / "link.key"
+    f.write_text(KEY_TEXT + "\n")
+    f.chmod(0o600)
+    assert _cfg(hmac_key_file=str(f)).key == KEY_TEXT.encode()
+
+
+def test_make_transport_udp_roles() -> None:
+    cfg = LinkConfig(master_port=0, slave_port=47999)
+    with make_transport(cfg, "master") as t:
+        assert isinstance(t, UdpTransport) and t.peer_port == 47999
+    with make_transport(cfg, "master", peer_port=47555) as t:
+        assert isinstance(t, UdpTransport) and t.peer_port == 47555
