@@ -84,6 +84,7 @@ class ZenohTransport:
         self.pub_key = pub_key
         self.sub_key = sub_key
         self.endpoint = (listen or connect)[0]
+        self.port: int = listen_port if listen_port is not None else connect_port  # type: ignore[assignment]
         self.listening = listen_port is not None
         self._max = max_datagram_bytes
         self._queue: deque[bytes] = deque(maxlen=queue_len)

@@ -339,3 +339,24 @@ def test_udp_refuses_non_loopback_and_survives_absent_peer() -> None:
     with UdpTransport(0, 1) as a:
         with pytest.raises(OSError, match="cannot bind UDP"):
             UdpTransport(a.local_port, 1)
+
+
+def test_peer_restart_is_a_new_session_and_link_recovers(kind: str) -> None:
+    """The slave process restarts (same ports): the master accepts its new session."""
+    tm, ts = _transports(kind)
+    master = LinkEndpoint(tm, sender_id="master", sends=MessageType.REFERENCE)
+    slave = LinkEndpoint(ts, sender_id="slave", sends=MessageType.STATE)
+    with master:
+        with slave:
+            _connect(master, slave)
+            first = slave.session
+        if kind == "udp":
+            ts2: Any = UdpTransport(ts.local_port, tm.local_port)
+        else:  # the listener comes back on the same port; the connector re-dials
+            ts2 = ZenohTransport(ts.pub_key, ts.sub_key, listen_port=ts.port)
+        with LinkEndpoint(ts2, sender_id="slave", sends=MessageType.STATE) as slave2:
+            assert slave2.session != first
+            _connect(master, slave2)
+            assert master.filter.session_of("slave") == slave2.session
+            assert master.stats.sessions == 2
+            assert master.stats.rejected["stale"] == 0  # seq restarting at 1 is not stale
