@@ -102,7 +102,7 @@ class LinkConfig:
             master_port=master_port,
             slave_port=slave_port,
             rate_hz=sec.float("rate_hz", 100.0, gt=0, le=1000),
-            max_datagram_bytes=sec.int("max_datagram_bytes", MAX_DATAGRAM_BYTES, ge=256,
+            max_datagram_bytes=sec.int("max_datagram_bytes", MAX_DATAGRAM_BYTES, ge=512,
                                        le=MAX_DATAGRAM_BYTES),
             zenoh_port=sec.int("zenoh_port", 47010, ge=1, le=65535),
             zenoh_listener=sec.str("zenoh_listener", "slave", choices=list(ROLES)),  # type: ignore[arg-type]

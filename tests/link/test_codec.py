@@ -236,3 +236,19 @@ def test_check_key() -> None:
         check_key(b"short")
     with pytest.raises(TypeError, match="must be bytes"):
         check_key("a string key long enough")  # type: ignore[arg-type]
+
+
+def test_largest_messages_fit_the_smallest_allowed_datagram() -> None:
+    """Worst case (longest strings, widest integers, key on) stays under 512 bytes, the
+    lowest ``[link] max_datagram_bytes`` the config accepts."""
+    from common.link.protocol import Header
+
+    h = Header("x" * 16, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1)
+    big = 2**64 - 1
+    worst_state = state(failsafe="f" * 24, overruns=big, refs_accepted=big, refs_rejected=big,
+                        command_ack=big, xi_r=(-999.123456789, 999.1, 1e-310))
+    worst_ref = reference(pilot="\U0001f681" * 32, command_counter=2**32 - 1,
+                          command="takeoff")
+    for p in (worst_state, worst_ref):
+        data = encode(Message(h, p), KEY)
+        assert len(data) < 512, (type(p).__name__, len(data))
