@@ -82,6 +82,8 @@ def new_session_id() -> int:
 class LinkEndpoint:
     """Send one payload type, receive the other, over any :class:`Transport`.
 
+    Single-threaded by design: call ``send``/``poll`` from the control loop only.
+
     ``sends``: the type this side sends (the master sends references, the slave state
     reports); it accepts only the other type. ``accept_from``: if given, the only sender id
     accepted ("unknown_sender" otherwise). ``clock``: injectable for tests.
@@ -145,13 +147,13 @@ class LinkEndpoint:
                             f"not {type(payload).__name__}")
         now = self._clock()
         hold = now - self._peer_recv_ns if self._peer_stamp else 0
-        self._seq += 1
         msg = Message(
-            Header(self.sender_id, self.session, self._seq, now, self._peer_stamp,
+            Header(self.sender_id, self.session, self._seq + 1, now, self._peer_stamp,
                    max(0, hold), self._peer_session),
             payload,
         )
         data = encode(msg, self.key, max_bytes=self.max_datagram_bytes)
+        self._seq += 1  # only once encoded: a refused payload leaves no gap at the peer
         self.transport.send(data)
         self.stats.on_sent(len(data))
         return msg

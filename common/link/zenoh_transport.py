@@ -137,7 +137,8 @@ class ZenohTransport:
     def wait(self, timeout_s: float) -> bool:
         if self._queue:
             return True
-        return self._ready.wait(max(0.0, timeout_s)) or bool(self._queue)
+        self._ready.wait(max(0.0, timeout_s))
+        return bool(self._queue)
 
     def counters(self) -> dict[str, int]:
         return dict(self._counts)

@@ -169,6 +169,7 @@ def test_udp_garbage_is_counted_and_link_keeps_working(
             assert master.poll() == []
         rej = master.stats.rejected
         assert sum(rej.values()) == 100, rej
+        assert master.stats.received == master.stats.accepted + 100
         assert rej["too_large"] == 20 and rej["bad_version"] == 20
         assert rej["not_msgpack"] == 60
         # Rate-limited logging: one warning per reason, not one per datagram.
@@ -299,7 +300,7 @@ def test_wrong_direction_sender_filter_and_send_errors() -> None:
     with pytest.raises(Rejected, match="non_finite"):
         m.send(reference(xi_v=(float("nan"), 0.0, 0.0)))
     assert m.stats.sent == 0 and wm.sent == []
-    m.send(reference())
+    assert m.send(reference()).header.seq == 1  # refused payloads left no gap
     wm.inbox.append(wm.sent[0])  # a reflected reference back at the master
     assert m.poll() == [] and m.stats.rejected["unexpected_type"] == 1
     only = LinkEndpoint(_Wire(), sender_id="slave", sends=MessageType.STATE,
