@@ -1,0 +1,169 @@
+"""``python -m slave``: the remote site — emulated real drone, slave controller, failsafe.
+
+Usage::
+
+    python -m slave [--config FILE] [--transport udp|zenoh] [--realtime]
+                    [--summary FILE] [--duration S] [--set KEY=VALUE ...]
+
+Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
+the master's references on the ``[link]`` port and sends its state at
+``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
+JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
+stderr. Exit status: 0 after a clean stop, 2 for a configuration error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+import tomllib
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from common.config import ConfigError, ConfigFile
+from common.link import LinkConfig, LinkEndpoint
+from slave.loop import FixedRateLoop, request_realtime
+from slave.site import SlaveSite, load_parts, run
+
+log = logging.getLogger("slave")
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="python -m slave",
+        description="Slave site: emulated real drone tracking the master's virtual drone.",
+    )
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG),
+                    help="TOML config file (default: configs/default.toml)")
+    ap.add_argument("--transport", choices=["udp", "zenoh"],
+                    help="override [link] transport")
+    ap.add_argument("--realtime", action="store_true",
+                    help="ask for SCHED_FIFO (needs root or CAP_SYS_NICE); says if it worked")
+    ap.add_argument("--summary", metavar="FILE",
+                    help="write the final JSON summary here instead of stdout")
+    ap.add_argument("--duration", type=float, metavar="S",
+                    help="stop by itself after S seconds (default: run until signalled)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value, e.g. --set slave.rate_hz=250 "
+                         "--set link.slave_port=47102 (VALUE in TOML syntax; repeatable)")
+    ap.add_argument("--log-level", default="INFO",
+                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return ap.parse_args(argv)
+
+
+def apply_overrides(data: dict[str, Any], items: list[str]) -> dict[str, Any]:
+    """``section.key=value`` overrides (value parsed as TOML) applied to a config dict."""
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects KEY=VALUE (e.g. slave.rate_hz=250), got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # a bare word: take it as a string
+        *path, last = key.strip().split(".")
+        node = data
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: {part} is not a table")
+        node[last] = value
+    return data
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or a deadline); the loop checks it every tick."""
+
+    def __init__(self, deadline: float | None = None) -> None:
+        self.signal: str | None = None
+        self._deadline = deadline
+
+    def __call__(self) -> bool:
+        if self.signal is not None:
+            return True
+        return self._deadline is not None and time.monotonic() >= self._deadline
+
+    def handle(self, signum: int, _frame: FrameType | None) -> None:
+        self.signal = signal.Signals(signum).name
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=args.log_level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    stop = StopFlag(None if args.duration is None else time.monotonic() + args.duration)
+    signal.signal(signal.SIGINT, stop.handle)
+    signal.signal(signal.SIGTERM, stop.handle)
+    try:
+        base = ConfigFile.load(args.config)
+        overrides = list(args.set)
+        if args.transport:
+            overrides.append(f'link.transport="{args.transport}"')
+        cf = ConfigFile.from_dict(apply_overrides(dict(base.data), overrides), base.path)
+        params, gains, scfg = load_parts(cf)
+        lcfg = LinkConfig.from_section(cf.section("link", required=False))
+    except ConfigError as exc:
+        print(f"slave: {exc}", file=sys.stderr)
+        return 2
+
+    realtime: dict[str, Any] = {"requested": args.realtime, "granted": False}
+    if args.realtime:
+        ok, msg = request_realtime(scfg.realtime_priority)
+        realtime.update(granted=ok, message=msg)
+        (log.info if ok else log.warning)("slave: %s", msg)
+
+    try:
+        link = LinkEndpoint.from_config(lcfg, role="slave",
+                                        accept_from=scfg.accept_from or None)
+    except (OSError, ValueError) as exc:
+        print(f"slave: cannot open the link: {exc}", file=sys.stderr)
+        return 2
+
+    with link:
+        loop = FixedRateLoop(scfg.rate_hz, spin_s=scfg.spin_s,
+                             resync_after_periods=scfg.resync_after_periods)
+        site = SlaveSite(scfg, params, gains, link, loop_stats=loop.stats.recent,
+                         final_stats=loop.stats.snapshot)
+        _warm_up(site)
+        where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"
+                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        log.info("slave ready: %g Hz loop, state at %g Hz, %s, %s backend, HMAC %s",
+                 scfg.rate_hz, scfg.state_rate_hz, where, site.vehicle.backend,
+                 "on" if lcfg.authenticated else "off")
+        summary = run(site, loop, stop)
+    summary = {"event": "slave_summary", "stopped_by": stop.signal or "duration",
+               "transport": lcfg.transport, "realtime": realtime, **summary}
+    line = json.dumps(summary, separators=(",", ":"), allow_nan=False)
+    if args.summary:
+        Path(args.summary).write_text(line + "\n")
+        log.info("slave: summary written to %s", args.summary)
+    else:
+        print(line, flush=True)
+    log.info("slave stopped (%s): %.1f Hz, period error p50 %.3f ms p99 %.3f ms, %s overruns",
+             summary["stopped_by"], summary["loop_hz"] or 0.0,
+             summary["period_error_p50_ms"] or 0.0, summary["period_error_p99_ms"] or 0.0,
+             summary["overruns"])
+    return 0
+
+
+def _warm_up(site: SlaveSite) -> None:
+    """Compile/load the numba kernels before the loop starts, not in its first tick."""
+    from common.sim import kernels
+
+    t0 = time.perf_counter()
+    kernels.warm_up()
+    d = site.vehicle.drone
+    d.reset(d.state, motors="off")
+    d.step(2)
+    log.debug("slave: kernels ready in %.2f s", time.perf_counter() - t0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

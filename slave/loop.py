@@ -1,0 +1,202 @@
+"""Fixed-rate loop with absolute deadlines, and its statistics.
+
+Absolute-deadline scheduling: the k-th tick is due at t0 + k·T, whatever the previous
+tick cost, so errors do not accumulate (a relative ``sleep(T)`` would drift by the work
+time every period). Each wait sleeps with ``time.sleep`` until ``spin_s`` before the
+deadline and busy-waits the rest (the OS wakes a sleeper up to some 50–100 µs late;
+a short spin absorbs that at a known CPU cost; ``spin_s = 0`` sleeps only).
+
+* An *overrun* is a tick whose deadline had already passed when the previous work
+  ended (the loop runs late). The loop then runs the next tick at once, without
+  sleeping, to catch up.
+* A *resync*: when the loop is more than ``resync_after_periods`` behind (e.g. the
+  process was stopped), the schedule restarts from now instead of firing a burst of
+  catch-up ticks.
+* The *period error* of a tick is |actual interval since the previous tick − T|;
+  :class:`PeriodStats` keeps a rolling window for p50/p99 and totals for the mean rate.
+
+``--realtime`` asks the kernel for SCHED_FIFO (:func:`request_realtime`); the loop
+works the same without it, only with more jitter.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """A snapshot of the loop's timing (JSON-ready through :meth:`as_dict`)."""
+
+    ticks: int
+    elapsed_s: float
+    loop_hz: float            # ticks per second over the whole run
+    loop_hz_recent: float     # over the rolling window
+    period_error_p50_ms: float
+    period_error_p99_ms: float
+    period_error_max_ms: float
+    overruns: int
+    resyncs: int
+    busy_fraction: float      # work time / wall time over the rolling window
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "ticks": self.ticks,
+            "elapsed_s": round(self.elapsed_s, 6),
+            "loop_hz": round(self.loop_hz, 3),
+            "loop_hz_recent": round(self.loop_hz_recent, 3),
+            "period_error_p50_ms": round(self.period_error_p50_ms, 4),
+            "period_error_p99_ms": round(self.period_error_p99_ms, 4),
+            "period_error_max_ms": round(self.period_error_max_ms, 4),
+            "overruns": self.overruns,
+            "resyncs": self.resyncs,
+            "busy_fraction": round(self.busy_fraction, 4),
+        }
+
+
+class PeriodStats:
+    """Rolling tick intervals and work times, plus whole-run totals.
+
+    Percentiles cost ~0.1 ms; :meth:`recent` recomputes them at most every
+    ``refresh_ticks`` ticks (the 100 Hz state reports use it), :meth:`snapshot` always.
+    """
+
+    def __init__(self, period_s: float, window: int = 2500, refresh_ticks: int = 250) -> None:
+        self.period_s = period_s
+        self.refresh_ticks = refresh_ticks
+        self._cached: LoopStats | None = None
+        self._intervals: deque[float] = deque(maxlen=window)
+        self._busy: deque[float] = deque(maxlen=window)
+        self._first: float | None = None
+        self._last: float | None = None
+        self.ticks = 0
+        self.overruns = 0
+        self.resyncs = 0
+        self.max_error_s = 0.0
+
+    def on_tick(self, t: float) -> None:
+        if self._first is None:
+            self._first = t
+        elif self._last is not None:
+            dt = t - self._last
+            self._intervals.append(dt)
+            self.max_error_s = max(self.max_error_s, abs(dt - self.period_s))
+        self._last = t
+        self.ticks += 1
+
+    def on_work(self, busy_s: float) -> None:
+        self._busy.append(busy_s)
+
+    def recent(self) -> LoopStats:
+        """:meth:`snapshot`, recomputed only every ``refresh_ticks`` ticks."""
+        c = self._cached
+        if c is None or self.ticks - c.ticks >= self.refresh_ticks:
+            c = self._cached = self.snapshot()
+        return c
+
+    def snapshot(self) -> LoopStats:
+        """Timing statistics now: whole-run rate, window percentiles."""
+        elapsed = 0.0 if self._first is None or self._last is None else self._last - self._first
+        n = len(self._intervals)
+        if n:
+            iv = np.fromiter(self._intervals, float, n)
+            err = np.abs(iv - self.period_s)
+            p50, p99 = (float(v) * 1e3 for v in np.percentile(err, [50, 99]))
+            recent = n / float(iv.sum()) if iv.sum() > 0 else 0.0
+            busy = float(np.sum(np.fromiter(self._busy, float))) / float(iv.sum())
+        else:
+            p50 = p99 = recent = busy = 0.0
+        return LoopStats(
+            ticks=self.ticks,
+            elapsed_s=elapsed,
+            loop_hz=(self.ticks - 1) / elapsed if elapsed > 0 else 0.0,
+            loop_hz_recent=recent,
+            period_error_p50_ms=p50,
+            period_error_p99_ms=p99,
+            period_error_max_ms=self.max_error_s * 1e3,
+            overruns=self.overruns,
+            resyncs=self.resyncs,
+            busy_fraction=min(busy, 1.0),
+        )
+
+
+class FixedRateLoop:
+    """Ticks at ``rate_hz`` on absolute deadlines: ``for t in loop.ticks(): work(t)``.
+
+    ``clock`` and ``sleep`` are injectable (tests); ``clock`` returns seconds.
+    """
+
+    def __init__(self, rate_hz: float, *, spin_s: float = 2e-4,
+                 resync_after_periods: int = 50,
+                 clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep,
+                 window: int = 2500) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"loop rate must be > 0 Hz, got {rate_hz}")
+        if spin_s < 0:
+            raise ValueError(f"spin time must be >= 0 s, got {spin_s}")
+        self.period_s = 1.0 / rate_hz
+        self.spin_s = spin_s
+        self.resync_after_s = resync_after_periods * self.period_s
+        self.stats = PeriodStats(self.period_s, window)
+        self._clock = clock
+        self._sleep = sleep
+        self._deadline: float | None = None
+        self._tick_start: float | None = None
+
+    def wait(self) -> float:
+        """Block until the next deadline; returns the tick time (clock seconds)."""
+        now = self._clock()
+        if self._tick_start is not None:
+            self.stats.on_work(now - self._tick_start)
+        if self._deadline is None:
+            self._deadline = now
+        else:
+            self._deadline += self.period_s
+            late = now - self._deadline
+            if late > self.resync_after_s:
+                self.stats.resyncs += 1
+                log.warning("slave loop %.1f ms behind schedule; resynchronising", late * 1e3)
+                self._deadline = now
+            elif late > 0:
+                self.stats.overruns += 1
+            else:
+                remaining = -late
+                if remaining > self.spin_s:
+                    self._sleep(remaining - self.spin_s)
+                while self._clock() < self._deadline:
+                    pass
+        t = self._clock()
+        self.stats.on_tick(t)
+        self._tick_start = t
+        return t
+
+    @property
+    def deadline(self) -> float | None:
+        """Deadline of the current tick."""
+        return self._deadline
+
+
+def request_realtime(priority: int = 10) -> tuple[bool, str]:
+    """Ask for SCHED_FIFO at ``priority``; (got it, a sentence saying what happened)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return False, "SCHED_FIFO not available on this platform; running with normal priority"
+    try:
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        prio = max(lo, min(hi, priority))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except PermissionError:
+        return False, ("SCHED_FIFO refused (needs root or CAP_SYS_NICE, or an rtprio limit in "
+                       "/etc/security/limits.conf); running with normal priority")
+    except OSError as exc:
+        return False, f"SCHED_FIFO refused ({exc.strerror}); running with normal priority"
+    return True, f"running with SCHED_FIFO priority {prio}"

@@ -1,0 +1,324 @@
+"""The slave site: link + mode machine + reference shaping + emulated drone, per tick.
+
+One :class:`SlaveSite` object owns everything the remote site does in one control
+period (:meth:`SlaveSite.tick`), in this order::
+
+    link.poll()           every datagram validated by common.link; rejects counted
+      → mode machine      commands (once each), failsafe timings, take-off/landing ends
+      → reference         per mode (flying: the master's, mapped V → R; hold, landing,
+                          take-off: made here)
+      → vehicle           slave controller (3.13)–(3.16), motors, RK4, ground
+      → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
+
+:func:`run` drives it from a :class:`slave.loop.FixedRateLoop` until asked to stop and
+returns the summary. Time enters only as the tick time handed to :meth:`tick`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from common.config import ConfigFile, Section
+from common.control.quaternion_feedback import QuaternionGains
+from common.link import LinkStats, Mode, Received, Reference, Rejected, StateReport
+from common.link.protocol import MAX_MS
+from common.models.params import QuadParams
+from slave.loop import FixedRateLoop, LoopStats
+from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
+from slave.plant import Motors, Vehicle
+from slave.reference import ReferenceShaper, map_reference
+
+log = logging.getLogger(__name__)
+
+#: Transitions and failsafe events kept for the summary (the counts are exact).
+MAX_EVENTS_KEPT = 200
+
+
+@dataclass(frozen=True)
+class SlaveConfig:
+    """The ``[slave]`` config section."""
+
+    rate_hz: float = 500.0
+    state_rate_hz: float = 100.0
+    integrator_dt_s: float = 1e-3
+    spin_s: float = 2e-4
+    resync_after_periods: int = 50
+    idle_spin_fraction: float = 0.3
+    realtime_priority: int = 10
+    backend: str = "auto"
+    accept_from: str = ""
+    modes: ModeConfig = field(default_factory=ModeConfig)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def state_every(self) -> int:
+        """Control ticks per StateReport."""
+        return max(1, round(self.rate_hz / self.state_rate_hz))
+
+    @classmethod
+    def from_section(cls, sec: Section) -> SlaveConfig:
+        rate = sec.float("rate_hz", 500.0, gt=0, le=10_000)
+        dt = sec.float("integrator_dt_s", 1e-3, gt=0)
+        ratio = 1.0 / (rate * dt)
+        if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
+            raise sec.fail("integrator_dt_s", f"must divide the control period 1/{rate:g} s "
+                                              f"into whole substeps, got {dt:g} s")
+        state_rate = sec.float("state_rate_hz", 100.0, gt=0)
+        if state_rate > rate:
+            raise sec.fail("state_rate_hz", f"must be <= rate_hz ({rate:g}), got {state_rate:g}")
+        return cls(
+            rate_hz=rate,
+            state_rate_hz=state_rate,
+            integrator_dt_s=dt,
+            spin_s=sec.float("spin_s", 2e-4, ge=0, lt=1.0 / rate),
+            resync_after_periods=sec.int("resync_after_periods", 50, ge=1),
+            idle_spin_fraction=sec.float("idle_spin_fraction", 0.3, ge=0, lt=1),
+            realtime_priority=sec.int("realtime_priority", 10, ge=1, le=99),
+            backend=sec.str("backend", "auto", choices=["auto", "numba", "numpy"]),
+            accept_from=sec.str("accept_from", ""),
+            modes=ModeConfig.from_section(sec),
+        )
+
+
+class Link(Protocol):
+    """What the site needs from :class:`common.link.LinkEndpoint`."""
+
+    key: bytes | None
+    stats: LinkStats
+
+    def poll(self) -> list[Received]: ...
+
+    def send(self, payload: StateReport) -> object: ...
+
+    def snapshot(self) -> dict[str, Any]: ...
+
+
+def load_parts(cf: ConfigFile) -> tuple[QuadParams, QuaternionGains, SlaveConfig]:
+    """Vehicle, slave-controller gains and [slave] from one config file."""
+    return (
+        QuadParams.from_section(cf.section("vehicle")),
+        QuaternionGains.from_section(cf.section("controller.slave")),
+        SlaveConfig.from_section(cf.section("slave", required=False)),
+    )
+
+
+class SlaveSite:
+    """The remote site's state and its per-tick work; see the module docstring."""
+
+    def __init__(self, cfg: SlaveConfig, params: QuadParams, gains: QuaternionGains,
+                 link: Link, *, loop_stats: Callable[[], LoopStats] | None = None,
+                 final_stats: Callable[[], LoopStats] | None = None) -> None:
+        self.cfg = cfg
+        self.link = link
+        self.vehicle = Vehicle(
+            params, gains, dt_s=cfg.integrator_dt_s, control_rate_hz=cfg.rate_hz,
+            ground_z_m=cfg.modes.ground_z_m, idle_spin_fraction=cfg.idle_spin_fraction,
+            backend=cfg.backend, max_step_s=5 * cfg.period_s,
+        )
+        self.shaper = ReferenceShaper(cfg.modes)
+        self.mode = ModeState()
+        self._loop_stats = loop_stats
+        self._final_stats = final_stats or loop_stats
+        self._latest: Received | None = None
+        self._t_prev: float | None = None
+        self._ticks = 0
+        self._t0: float | None = None
+        self.transitions: list[dict[str, Any]] = []
+        self.failsafe_events: list[dict[str, Any]] = []
+        self.transition_count = 0
+        self.failsafe_count: Counter[str] = Counter()
+        self.state_send_errors: Counter[str] = Counter()
+        self.poll_errors = 0
+        self.last_ref_age_ms: float | None = None
+        self.last_report: StateReport | None = None
+
+    # -- one control period --------------------------------------------------------
+    def tick(self, t_s: float, now_ns: int) -> None:
+        """One control period at tick time ``t_s`` (s) / ``now_ns`` (monotonic ns)."""
+        if self._t0 is None:
+            self._t0 = t_s
+        dt = self.cfg.period_s if self._t_prev is None else t_s - self._t_prev
+        self._t_prev = t_s
+        x = self.vehicle.state
+        received = self._poll()
+        for rx in received or [None]:
+            self._advance_modes(t_s, now_ns, rx, x)
+        virtual = None
+        if self._latest is not None and isinstance(self._latest.payload, Reference):
+            virtual = map_reference(self._latest.payload)
+        ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
+        self.vehicle.set_motors(self._motors_for(self.mode))
+        if ref is not None:
+            self.vehicle.step(ref, dt)
+        self._ref_age(now_ns)
+        if self._ticks % self.cfg.state_every == 0:
+            self._send_state()
+        self._ticks += 1
+
+    def _poll(self) -> list[Received]:
+        try:
+            out = self.link.poll()
+        except Exception:  # the link never raises by contract; never stop flying anyway
+            self.poll_errors += 1
+            log.exception("slave: link poll raised; continuing")
+            return []
+        refs = [rx for rx in out if isinstance(rx.payload, Reference)]
+        if refs:
+            self._latest = refs[-1]
+        return refs
+
+    def _advance_modes(self, t_s: float, now_ns: int, rx: Received | None,
+                       x: np.ndarray) -> None:
+        latest = self._latest if rx is None else rx
+        if latest is None:
+            obs = Observation(t_s=t_s, position_r=_xyz(x),
+                              on_ground=self._on_ground(x))
+        else:
+            r = latest.payload
+            assert isinstance(r, Reference)
+            newest = self._latest if self._latest is not None else latest
+            obs = Observation(
+                t_s=t_s,
+                ref_age_s=max(0.0, (now_ns - newest.recv_ns) / 1e9),
+                session=latest.header.session,
+                command=r.command,
+                command_counter=r.command_counter,
+                command_trusted=latest.confirmed or self.link.key is None,
+                position_r=_xyz(x),
+                at_target=self.mode.mode is Mode.TAKEOFF and self.shaper.at_target(x[0:3]),
+                on_ground=self._on_ground(x),
+            )
+        before = self.mode
+        self.mode, moves = step(self.cfg.modes, self.mode, obs)
+        for tr in moves:
+            self._record(tr)
+        if self.mode.ignored != before.ignored:
+            log.info("slave: command %s (#%d) ignored in mode %s", obs.command.value,
+                     obs.command_counter, before.mode.value)
+
+    def _on_ground(self, x: np.ndarray) -> bool:
+        return bool(x[2] - self.cfg.modes.ground_z_m <= self.cfg.modes.touchdown_height_m)
+
+    @staticmethod
+    def _motors_for(ms: ModeState) -> Motors:
+        if ms.mode in AIRBORNE:
+            return Motors.FLY
+        return Motors.SPIN if ms.mode is Mode.ARMED else Motors.OFF
+
+    def _record(self, tr: Transition) -> None:
+        t_rel = tr.t_s - (self._t0 or 0.0)
+        item = {"t_s": round(t_rel, 4), "from": tr.source.value, "to": tr.target.value,
+                "cause": tr.cause}
+        if tr.source is not tr.target:
+            self.transition_count += 1
+            log.info("slave: %s -> %s (%s) at t=%.3f s", tr.source.value, tr.target.value,
+                     tr.cause, t_rel)
+            if len(self.transitions) < MAX_EVENTS_KEPT:
+                self.transitions.append(item)
+        if tr.cause.startswith(("link_lost", "master_restart")):
+            self.failsafe_count[tr.cause] += 1
+            log.warning("slave: failsafe %s at t=%.3f s (%s -> %s)", tr.cause, t_rel,
+                        tr.source.value, tr.target.value)
+            if len(self.failsafe_events) < MAX_EVENTS_KEPT:
+                self.failsafe_events.append(item)
+
+    def _ref_age(self, now_ns: int) -> None:
+        """Age (ms) of the newest master reference at this step: receive delay plus the
+        time it waited here (send stamps are CLOCK_MONOTONIC, exact on one host)."""
+        if self._latest is None:
+            self.last_ref_age_ms = None
+            return
+        age = (now_ns - self._latest.header.stamp_ns) / 1e6
+        self.last_ref_age_ms = min(max(age, 0.0), MAX_MS)
+
+    # -- reporting -----------------------------------------------------------------
+    def report(self) -> StateReport:
+        """The StateReport for the current state."""
+        x = self.vehicle.state
+        q = x[6:10] / np.linalg.norm(x[6:10])
+        ls = self._loop_stats() if self._loop_stats is not None else None
+        st = self.link.stats
+        return StateReport(
+            xi_r=x[0:3], xi_dot_r=x[3:6], q_r=q, omega_r=x[10:13],
+            rotor_speeds_rad_s=self.vehicle.motor_speeds,
+            mode=self.mode.mode, failsafe=self.mode.failsafe, armed=self.mode.armed,
+            loop_hz=ls.loop_hz_recent if ls else 0.0,
+            period_error_p99_ms=ls.period_error_p99_ms if ls else 0.0,
+            overruns=ls.overruns if ls else 0,
+            ref_age_ms=self.last_ref_age_ms,
+            refs_accepted=st.accepted,
+            refs_rejected=sum(st.rejected.values()),
+            command_ack=self.mode.last_counter,
+        )
+
+    def _send_state(self) -> None:
+        try:
+            rep = self.report()
+            self.link.send(rep)
+            self.last_report = rep
+        except Rejected as exc:  # a diverged simulation: report it, keep the loop alive
+            self.state_send_errors[exc.reason] += 1
+            if self.state_send_errors[exc.reason] == 1:
+                log.error("slave: state report not sendable (%s); is the simulation "
+                          "diverging? state %s", exc, self.vehicle.state.round(3).tolist())
+        except (ValueError, OSError) as exc:
+            self.state_send_errors[type(exc).__name__] += 1
+            log.debug("slave: state send failed: %s", exc)
+
+    def summary(self) -> dict[str, Any]:
+        """The end-of-run summary (JSON-ready)."""
+        snap = self.link.snapshot()
+        ls = self._final_stats() if self._final_stats is not None else None
+        x = self.vehicle.state
+        return {
+            "loop": ls.as_dict() if ls else None,
+            "loop_hz": round(ls.loop_hz, 3) if ls else None,
+            "period_error_p50_ms": round(ls.period_error_p50_ms, 4) if ls else None,
+            "period_error_p99_ms": round(ls.period_error_p99_ms, 4) if ls else None,
+            "overruns": ls.overruns if ls else None,
+            "refs_accepted": snap["accepted"],
+            "refs_rejected": snap["rejected"],
+            "rejected_by_reason": snap["rejected_by_reason"],
+            "link": {k: snap[k] for k in ("sent", "received", "lost", "sessions",
+                                          "rtt_ms_p50", "one_way_ms_p50", "authenticated")},
+            "failsafe_events": dict(self.failsafe_count),
+            "failsafe_log": self.failsafe_events,
+            "mode_transitions": self.transition_count,
+            "transitions": self.transitions,
+            "commands_ignored": self.mode.ignored,
+            "final_mode": self.mode.mode.value,
+            "final_failsafe": self.mode.failsafe,
+            "armed": self.mode.armed,
+            "final_position_r": [round(float(v), 4) for v in x[0:3]],
+            "ground_contacts": self.vehicle.ground_contacts,
+            "state_send_errors": dict(self.state_send_errors),
+            "backend": self.vehicle.backend,
+        }
+
+
+def _xyz(x: np.ndarray) -> tuple[float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def run(site: SlaveSite, loop: FixedRateLoop, should_stop: Callable[[], bool],
+        clock_ns: Callable[[], int] = time.monotonic_ns) -> dict[str, Any]:
+    """Tick ``site`` on ``loop`` until ``should_stop()``; returns the summary."""
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    while not should_stop():
+        t = loop.wait()
+        site.tick(t, clock_ns())
+    out = site.summary()
+    wall = time.perf_counter() - wall0
+    out["cpu_percent"] = round(100.0 * (time.process_time() - cpu0) / wall, 1) if wall else None
+    out["wall_s"] = round(wall, 3)
+    return out
