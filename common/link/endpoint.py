@@ -177,7 +177,9 @@ class LinkEndpoint:
             self._reject(exc.reason, exc.detail, now)
             return None
         except Exception as exc:  # a codec bug must not stop the control loop
-            log.exception("link: decode raised %s; counted as 'internal'", type(exc).__name__)
+            if not self.stats.rejected["internal"]:  # traceback once, then rate-limited
+                log.exception("link: decode raised %s; counted as 'internal'",
+                              type(exc).__name__)
             self._reject("internal", repr(exc), now)
             return None
         h = msg.header

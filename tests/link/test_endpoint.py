@@ -361,3 +361,17 @@ def test_peer_restart_is_a_new_session_and_link_recovers(kind: str) -> None:
             assert master.filter.session_of("slave") == slave2.session
             assert master.stats.sessions == 2
             assert master.stats.rejected["stale"] == 0  # seq restarting at 1 is not stale
+
+
+def test_a_codec_bug_is_counted_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
+    import common.link.endpoint as ep
+
+    def broken(*a: object, **k: object) -> None:
+        raise KeyError("bug")
+
+    m, wm, s, ws, _ = _fake_pair()
+    m.send(reference())
+    monkeypatch.setattr(ep, "decode", broken)
+    ws.inbox += wm.sent * 3
+    assert s.poll() == []
+    assert s.stats.rejected["internal"] == 3
