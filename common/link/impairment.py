@@ -195,7 +195,8 @@ class Impairment:
     # -- parsing and rendering -----------------------------------------------------
     @classmethod
     def parse(cls, text: str) -> Impairment:
-        """Parse a netem-like string (see the module docstring); ``""`` → no impairment."""
+        """Parse a netem-like string (see the module docstring); ``""`` or ``"none"`` → no
+        impairment."""
         return _Parser(text).parse()
 
     @property
@@ -375,6 +376,8 @@ class _Parser:
 
     # grammar
     def parse(self) -> Impairment:
+        if self.text.strip().lower() == "none":
+            return Impairment()
         kw: dict[str, object] = {}
         seen: set[str] = set()
         outages: list[Outage] = []

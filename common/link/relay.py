@@ -30,6 +30,12 @@ Library use (what the master does when given ``--impair``)::
     relay.stats().up.delay_mean_ms
     relay.stop()
 
+The same from a child process, which shares no interpreter lock with the caller
+(more precise when the caller's threads are busy)::
+
+    with RelayProcess.between(master_port, slave_port, impair="delay 100ms") as relay:
+        ... relay.ports ... relay.stats()   # stats every second; relay.stop() → final
+
 Command line::
 
     python -m common.link.relay --listen-master 47001 --listen-slave 47002 \\
@@ -49,6 +55,7 @@ import os
 import select
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -57,7 +64,7 @@ from dataclasses import asdict, dataclass
 
 from common.link.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
 
-__all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayStats", "main"]
+__all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayProcess", "RelayStats", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +108,7 @@ class DirectionStats:
     delay_max_ms: float = math.nan
     # lateness of the scheduler: time sendto() is called − scheduled time (ms)
     late_mean_ms: float = math.nan
+    late_p50_ms: float = math.nan
     late_p99_ms: float = math.nan
     late_max_ms: float = math.nan
 
@@ -124,6 +132,13 @@ class RelayStats:
 
     def to_dict(self) -> dict:
         return {"uptime_s": self.uptime_s, "up": asdict(self.up), "down": asdict(self.down)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RelayStats:
+        return cls(DirectionStats(**d["up"]), DirectionStats(**d["down"]), d["uptime_s"])
+
+    def summary(self) -> str:
+        return f"{self.up.summary()}\n{self.down.summary()}"
 
 
 class _Direction:
@@ -164,6 +179,7 @@ class _Direction:
             kw = dict(delay_mean_ms=mean / 1e6, delay_std_ms=math.sqrt(var) / 1e6,
                       delay_p50_ms=_quantile(d, 0.5) / 1e6, delay_p99_ms=_quantile(d, 0.99) / 1e6,
                       delay_max_ms=self.max_ns / 1e6, late_mean_ms=self.late_sum / self.n / 1e6,
+                      late_p50_ms=_quantile(la, 0.5) / 1e6,
                       late_p99_ms=_quantile(la, 0.99) / 1e6, late_max_ms=self.late_max / 1e6)
         return DirectionStats(
             self.name, received=self.received, sent=self.sent, lost=c.lost, outage=c.outage,
@@ -396,6 +412,96 @@ class Relay:
             raise
 
 
+class RelayProcess:
+    """The relay in a child process (``python -m common.link.relay --json``), so that it
+    shares no interpreter lock with the caller: the precise choice when the caller's own
+    threads are busy (the master's loop and UI). Same ports and statistics as
+    :class:`Relay`; statistics arrive every ``stats_every`` seconds and at :meth:`stop`.
+    """
+
+    def __init__(self, proc: subprocess.Popen, ready: dict) -> None:
+        self._proc = proc
+        self.ports = RelayPorts(ready["master_sends_to"], ready["slave_sends_to"])
+        self.pid = proc.pid
+        self._latest: RelayStats | None = None
+        self._final: RelayStats | None = None
+        self._reader = threading.Thread(target=self._read, name="relay-stats", daemon=True)
+        self._reader.start()
+
+    @classmethod
+    def between(cls, master_port: int, slave_port: int, *,
+                impair: LinkImpairment | str | None = None, impair_up: str | None = None,
+                impair_down: str | None = None, seed: int = 0, stats_every: float = 1.0,
+                python: str = sys.executable, timeout_s: float = 10.0) -> RelayProcess:
+        """Start the child relay for a master receiving on ``master_port`` and a slave on
+        ``slave_port`` and wait until it listens (bad strings raise ``ImpairmentError``
+        here, before any process starts)."""
+        if isinstance(impair, LinkImpairment):
+            link = impair
+        else:
+            link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
+        argv = [python, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
+                "0", "--to-master", str(master_port), "--to-slave", str(slave_port),
+                "--impair-up", link.up.to_string() or "none",
+                "--impair-down", link.down.to_string() or "none",
+                "--seed", str(seed), "--json", "--stats-every", str(stats_every)]
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        ready: dict = {}
+        box: list[str] = []
+        t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+        t.start()
+        t.join(timeout_s)
+        if box and box[0].strip():
+            with contextlib.suppress(json.JSONDecodeError):
+                ready = json.loads(box[0])
+        if ready.get("event") != "ready":
+            proc.kill()
+            _, err = proc.communicate(timeout=5)
+            raise RuntimeError(f"relay process did not start: {err.strip() or 'no output'}")
+        return cls(proc, ready)
+
+    def _read(self) -> None:
+        assert self._proc.stdout is not None
+        for line in self._proc.stdout:
+            with contextlib.suppress(json.JSONDecodeError, KeyError, TypeError):
+                msg = json.loads(line)
+                st = RelayStats.from_dict(msg)
+                if msg.get("event") == "final":
+                    self._final = st
+                self._latest = st
+
+    @property
+    def running(self) -> bool:
+        return self._proc.poll() is None
+
+    def stats(self) -> RelayStats | None:
+        """The latest statistics the child printed (None before the first)."""
+        return self._latest
+
+    def stop(self, timeout_s: float = 5.0) -> RelayStats | None:
+        """SIGTERM the child, wait, and return its final statistics."""
+        if self._proc.poll() is None:
+            self._proc.send_signal(signal.SIGTERM)
+            try:
+                self._proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                log.warning("relay process %d ignored SIGTERM; killing it", self.pid)
+                self._proc.kill()
+                self._proc.wait()
+        self._reader.join(timeout_s)
+        for f in (self._proc.stdout, self._proc.stderr):
+            if f is not None:
+                f.close()
+        return self._final or self._latest
+
+    def __enter__(self) -> RelayProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
 # -- command line -------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -484,8 +590,8 @@ def main(argv: list[str] | None = None) -> int:
                 next_stats += args.stats_every
             stop.wait(min(0.2, max(0.0, min(deadline, next_stats) - now)))
     finally:
+        relay.stop()  # joins the thread: the final counts are complete
         emit("final")
-        relay.stop()
     return 0
 
 

@@ -1,0 +1,399 @@
+"""The user-space impairment relay with real UDP sockets on 127.0.0.1."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.link.impairment import Impairment, ImpairmentEngine, simulate
+from common.link.relay import Relay, RelayProcess
+
+LOOP = "127.0.0.1"
+HDR = struct.Struct(">IQ")  # sequence number, send time (monotonic ns)
+
+
+def _sock() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+    s.bind((LOOP, 0))
+    return s
+
+
+class Endpoint:
+    """A process stand-in: one socket, a receiver thread recording (recv ns, data)."""
+
+    def __init__(self) -> None:
+        self.sock = _sock()
+        self.port = self.sock.getsockname()[1]
+        self.got: list[tuple[int, bytes, tuple]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._recv, daemon=True)
+        self._thread.start()
+
+    def _recv(self) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.sock], [], [], 0.05)
+            if r:
+                data, addr = self.sock.recvfrom(65535)
+                self.got.append((time.monotonic_ns(), data, addr))
+
+    def send(self, port: int, seq: int, size: int = 32) -> None:
+        payload = HDR.pack(seq, time.monotonic_ns())
+        self.sock.sendto(payload + bytes(max(0, size - HDR.size)), (LOOP, port))
+
+    def wait_for(self, n: int, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while len(self.got) < n and time.monotonic() < end:
+            time.sleep(0.01)
+
+    def settle(self, quiet: float = 0.15, timeout: float = 3.0) -> None:
+        """Wait until nothing arrived for ``quiet`` seconds."""
+        end = time.monotonic() + timeout
+        last = -1
+        while time.monotonic() < end:
+            n = len(self.got)
+            if n == last:
+                return
+            last = n
+            time.sleep(quiet)
+
+    def seqs(self) -> list[int]:
+        return [HDR.unpack_from(d)[0] for _, d, _ in self.got]
+
+    def one_way_ms(self) -> np.ndarray:
+        return np.array([(t - HDR.unpack_from(d)[1]) / 1e6 for t, d, _ in self.got])
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        self.sock.close()
+
+
+@contextlib.contextmanager
+def link(**kw):
+    """A master and a slave stand-in joined by a started relay; all closed afterwards."""
+    master, slave = Endpoint(), Endpoint()
+    relay = None
+    try:
+        relay = Relay.between(master.port, slave.port, **kw)
+        yield master, slave, relay
+    finally:
+        if relay is not None:
+            relay.stop()
+        master.close()
+        slave.close()
+
+
+def expected(spec: str, n: int, seed: int, direction: int = 0, size: int = 32):
+    """What the pure engine decides for n datagrams (the relay must do the same: its
+    decisions depend on the arrival order only, except outages and rate)."""
+    deps, counts = simulate(Impairment.parse(spec), [(0.0, bytes(size))] * n,
+                            seed=2 * seed + direction)
+    return deps, counts
+
+
+def drain(relay: Relay, receiver: Endpoint, n_in: int, timeout: float = 10.0,
+          direction: str = "up"):
+    """Wait until the relay received ``n_in`` datagrams, has nothing queued and the
+    receiver got all that it sent (robust to a busy machine, unlike a quiet period)."""
+    end = time.monotonic() + timeout
+    while True:
+        st = getattr(relay.stats(), direction)
+        if st.received >= n_in and st.queued == 0 and len(receiver.got) >= st.sent:
+            return st
+        if time.monotonic() > end:
+            raise AssertionError(f"relay did not drain: {st} got {len(receiver.got)}")
+        time.sleep(0.01)
+
+
+def retry(attempts: int = 3):
+    """Run a timing measurement again when the (shared, busy) machine spoiled it."""
+    def deco(fn):
+        def wrapper(*args, **kwargs):
+            for k in range(attempts):
+                try:
+                    return fn(*args, **kwargs)
+                except AssertionError:
+                    if k == attempts - 1:
+                        raise
+        wrapper.__name__ = fn.__name__
+        return wrapper
+    return deco
+
+
+def send_up(master: Endpoint, relay: Relay, n: int, interval: float, size: int = 32) -> None:
+    t0 = time.monotonic()
+    for k in range(n):
+        master.send(relay.ports.master_sends_to, k, size)
+        pause = t0 + (k + 1) * interval - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+
+
+def test_passthrough_both_directions_and_reply_to_source():
+    with link() as (master, slave, relay):
+        master.send(relay.ports.master_sends_to, 1)
+        slave.wait_for(1, 5.0)
+        assert slave.seqs() == [1]
+        # it came from the relay's slave-side port: replying to the source reaches the master
+        _, _, src = slave.got[0]
+        assert src == (LOOP, relay.ports.slave_sends_to)
+        slave.send(src[1], 2)
+        master.wait_for(1, 5.0)
+        assert master.seqs() == [2]
+        st = relay.stats()
+        assert (st.up.received, st.up.sent, st.down.received, st.down.sent) == (1, 1, 1, 1)
+
+
+@retry()
+def test_added_delay_is_close_to_requested():
+    with link(impair="delay 20ms") as (master, slave, relay):
+        send_up(master, relay, 100, 0.003)
+        st = drain(relay, slave, 100)
+        d = slave.one_way_ms()
+        assert len(d) == 100 and d.min() >= 20.0
+        # end to end adds two loopback hops and this process's threads (one GIL)
+        assert np.median(d) < 20.6, d
+        assert st.delay_p50_ms == pytest.approx(20.0, abs=0.3)
+        assert st.late_p50_ms < 0.2
+
+
+@retry()
+def test_jitter_std_close_to_requested():
+    with link(impair="delay 30ms 8ms distribution normal", seed=3) as (master, slave, relay):
+        send_up(master, relay, 300, 0.002)
+        st = drain(relay, slave, 300)
+        d = slave.one_way_ms()
+        assert np.median(d) == pytest.approx(30.0, abs=1.5)
+        q25, q75 = np.percentile(d, [25, 75])
+        assert (q75 - q25) / 1.349 == pytest.approx(8.0, rel=0.2)  # robust std
+        assert st.delay_p50_ms == pytest.approx(np.median(d), abs=0.5)
+
+
+def test_loss_is_exactly_the_engines():
+    n, seed = 2000, 1
+    with link(impair="loss 20%", seed=seed) as (master, slave, relay):
+        send_up(master, relay, n, 0.0002)
+        st = drain(relay, slave, n)
+        deps, c = expected("loss 20%", n, seed)
+        assert sorted(slave.seqs()) == [d.index for d in deps]
+        assert st.lost == c.lost and st.sent == n - c.lost
+        assert c.lost / n == pytest.approx(0.20, abs=0.03)
+
+
+def test_duplicates_are_exactly_the_engines():
+    n, seed = 1000, 2
+    with link(impair="duplicate 20%", seed=seed) as (master, slave, relay):
+        send_up(master, relay, n, 0.0003)
+        st = drain(relay, slave, n)
+        _, c = expected("duplicate 20%", n, seed)
+        seqs = slave.seqs()
+        assert set(seqs) == set(range(n))
+        assert len(seqs) - n == st.duplicated == c.duplicated
+        assert c.duplicated / n == pytest.approx(0.20, abs=0.04)
+
+
+@retry()
+def test_reorder_sends_some_early():
+    n, seed, spec = 300, 4, "delay 15ms reorder 25%"
+    with link(impair=spec, seed=seed) as (master, slave, relay):
+        send_up(master, relay, n, 0.001)
+        st = drain(relay, slave, n)
+        deps, c = expected(spec, n, seed)
+        seqs = slave.seqs()
+        assert sorted(seqs) == list(range(n))
+        assert seqs != sorted(seqs)
+        assert st.reordered == c.reordered
+        assert c.reordered / n == pytest.approx(0.25, abs=0.07)
+        early = {d.index for d in deps if d.reordered}
+        d = dict(zip(seqs, slave.one_way_ms(), strict=True))
+        assert np.median([d[k] for k in early]) < 5.0
+        assert min(d[k] for k in range(n) if k not in early) >= 15.0
+
+
+def test_corruption_flips_exactly_the_engines_bits():
+    n, seed, spec = 400, 5, "corrupt 30%"
+    with link(impair=spec, seed=seed) as (master, slave, relay):
+        payloads = [k.to_bytes(4, "big") * 8 for k in range(n)]
+        for p in payloads:
+            master.sock.sendto(p, (LOOP, relay.ports.master_sends_to))
+            time.sleep(0.0002)
+        st = drain(relay, slave, n)
+        eng = ImpairmentEngine(Impairment.parse(spec), 2 * seed)
+        want = [dep.data for p in payloads for dep in eng.submit(0.0, p)]
+        got = [data for _, data, _ in slave.got]
+        assert sorted(got) == sorted(want)
+        flips = [bin(int.from_bytes(a, "big") ^ int.from_bytes(b, "big")).count("1")
+                 for a, b in zip(payloads, want, strict=True)]
+        assert set(flips) <= {0, 1}
+        assert sum(flips) == st.corrupted == eng.counts.corrupted
+        assert st.corrupted / n == pytest.approx(0.30, abs=0.07)
+
+
+@retry()
+def test_outage_window_drops_everything_in_it():
+    with link(impair="outage 300ms 300ms") as (master, slave, relay):
+        sent: list[tuple[int, float]] = []
+        k = 0
+        while relay.elapsed_s() < 0.9:
+            sent.append((k, relay.elapsed_s()))
+            master.send(relay.ports.master_sends_to, k)
+            k += 1
+            time.sleep(0.005)
+        st = drain(relay, slave, len(sent))
+        got = set(slave.seqs())
+        for seq, t in sent:
+            if 0.31 <= t < 0.59:
+                assert seq not in got, (seq, t)
+            elif t < 0.29 or t >= 0.61:
+                assert seq in got, (seq, t)
+        inside = sum(1 for _, t in sent if 0.3 <= t < 0.6)
+        assert abs(st.outage - inside) <= 2 and st.outage > 0
+
+
+def test_directions_have_their_own_impairment():
+    with link(impair_up="delay 30ms", impair_down="") as (master, slave, relay):
+        master.send(relay.ports.master_sends_to, 1)
+        slave.send(relay.ports.slave_sends_to, 2)
+        master.wait_for(1, 5.0)
+        slave.wait_for(1, 5.0)
+        assert slave.one_way_ms()[0] >= 30.0
+        st = relay.stats()
+        assert st.up.delay_p50_ms >= 30.0 and st.down.delay_p50_ms < 5.0
+
+
+@retry()
+def test_rate_limit_spaces_packets():
+    with link(impair="rate 1mbit") as (master, slave, relay):
+        for k in range(20):
+            master.send(relay.ports.master_sends_to, k, size=1000)
+        drain(relay, slave, 20)
+        t = np.array([g[0] for g in slave.got]) / 1e6
+        tx_ms = (1000 + 42) * 8 / 1e6 * 1e3
+        assert np.median(np.diff(t)) == pytest.approx(tx_ms, rel=0.15)
+        assert t[-1] - t[0] == pytest.approx(19 * tx_ms, rel=0.1)
+
+
+def test_queue_is_bounded():
+    with link(impair="delay 300ms limit 10") as (master, slave, relay):
+        for k in range(50):
+            master.send(relay.ports.master_sends_to, k)
+        end = time.monotonic() + 5.0
+        while relay.stats().up.received < 50 and time.monotonic() < end:
+            time.sleep(0.005)
+        assert relay.stats().up.queued <= 10
+        st = drain(relay, slave, 50)
+        assert len(slave.got) == 10
+        assert st.overflow == 40 and st.queued == 0
+
+
+def test_byte_bound():
+    with link(impair="delay 300ms", max_queue_bytes=10_000) as (master, slave, relay):
+        for k in range(20):
+            master.send(relay.ports.master_sends_to, k, size=1000)
+        st = drain(relay, slave, 20)
+        assert len(slave.got) == 10
+        assert st.overflow == 10
+
+
+def test_stop_is_prompt_and_idempotent():
+    with link(impair="delay 5s") as (master, _, relay):
+        master.send(relay.ports.master_sends_to, 1)
+        assert relay.running
+        t = time.monotonic()
+        relay.stop()
+        relay.stop()
+        assert not relay.running
+        assert time.monotonic() - t < 1.0
+
+
+def test_bad_ports_and_strings_are_clear_errors():
+    with pytest.raises(ValueError, match="to_master and to_slave ports must be given"):
+        Relay(listen_master=0, listen_slave=0, to_master=0, to_slave=5)
+    with pytest.raises(ValueError, match=r"impairment 'loss 150%': loss must be in"):
+        Relay(listen_master=0, listen_slave=0, to_master=5, to_slave=6, impair="loss 150%")
+    busy = _sock()
+    try:
+        with pytest.raises(OSError, match="relay cannot bind"):
+            Relay(listen_master=busy.getsockname()[1], listen_slave=0, to_master=5, to_slave=6)
+    finally:
+        busy.close()
+
+
+def test_cli_subprocess_ready_forward_and_final_stats():
+    master, slave = Endpoint(), Endpoint()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
+         "0", "--to-master", str(master.port), "--to-slave", str(slave.port),
+         "--impair", "delay 10ms", "--seed", "3", "--json", "--duration", "20"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        ready = json.loads(proc.stdout.readline())
+        assert ready["event"] == "ready" and ready["up"] == "delay 10ms"
+        master.send(ready["master_sends_to"], 7)
+        slave.wait_for(1, 5.0)
+        assert slave.seqs() == [7]
+        assert slave.one_way_ms()[0] >= 10.0
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=5)
+        final = json.loads(out.strip().splitlines()[-1])
+        assert final["event"] == "final" and final["up"]["sent"] == 1
+        assert proc.returncode == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        master.close()
+        slave.close()
+
+
+def test_cli_rejects_bad_impairment():
+    res = subprocess.run(
+        [sys.executable, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
+         "0", "--to-master", "5", "--to-slave", "6", "--impair", "loss 150%"],
+        capture_output=True, text=True, timeout=20)
+    assert res.returncode == 2
+    assert res.stderr.strip() == ("relay: impairment 'loss 150%': loss must be in [0, 100] %, "
+                                  "got 150%")
+
+
+@retry()
+def test_relay_process_forwards_and_reports():
+    master, slave = Endpoint(), Endpoint()
+    try:
+        with RelayProcess.between(master.port, slave.port, impair_up="delay 20ms",
+                                  impair_down="loss 100%", seed=1, stats_every=0.2) as relay:
+            for k in range(20):
+                master.send(relay.ports.master_sends_to, k)
+                slave.send(relay.ports.slave_sends_to, k)
+                time.sleep(0.002)
+            slave.wait_for(20, 3.0)
+            d = slave.one_way_ms()
+            assert len(d) == 20 and np.median(d) == pytest.approx(20.0, abs=1.5)
+            final = relay.stop()
+        assert final is not None
+        assert final.up.sent == 20 and final.up.delay_p50_ms == pytest.approx(20.0, abs=0.5)
+        assert final.down.received == 20 and final.down.lost == 20
+        assert master.got == []
+        assert not relay.running
+    finally:
+        master.close()
+        slave.close()
+
+
+def test_relay_process_bad_string_raises_before_start():
+    with pytest.raises(ValueError, match="impairment 'loss 150%'"):
+        RelayProcess.between(5, 6, impair="loss 150%")
