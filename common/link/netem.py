@@ -48,7 +48,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.link.impairment import Impairment, ImpairmentError, LinkImpairment
+from common.link.impairment import ImpairmentError, LinkImpairment
 
 __all__ = [
     "NetemError",
@@ -279,24 +279,18 @@ def _outage_events(topo: Topology, link: LinkImpairment) -> list[tuple[float, li
                          (topo.ns_slave, topo.veth_slave, link.down)):
         if not imp.outages:
             continue
-        verb = "change" if not imp.is_identity else None
         merged: list[list[float]] = []
-        for o in imp.outages:  # sorted by start
+        for o in imp.outages:  # sorted by start; overlapping windows are merged
             if merged and o.at_s <= merged[-1][1]:
                 merged[-1][1] = max(merged[-1][1], o.end_s)
             else:
                 merged.append([o.at_s, o.end_s])
-        base = ["tc", "-n", ns, "qdisc"]
+        # setup() installed a netem qdisc on this end (an outage alone makes the
+        # impairment non-neutral), so both switches are a `change`.
+        change = ["tc", "-n", ns, "qdisc", "change", "dev", dev, "root", "netem"]
         for at, end in merged:
-            if verb:
-                events.append((at, [*base, "change", "dev", dev, "root", "netem",
-                                    *imp.netem_args(total_loss=True)]))
-                events.append((end, [*base, "change", "dev", dev, "root", "netem",
-                                     *imp.netem_args()]))
-            else:  # no netem qdisc outside outages: add one, then delete it
-                events.append((at, [*base, "add", "dev", dev, "root", "netem",
-                                    *Impairment().netem_args(total_loss=True)]))
-                events.append((end, [*base, "del", "dev", dev, "root"]))
+            events.append((at, [*change, *imp.netem_args(total_loss=True)]))
+            events.append((end, [*change, *imp.netem_args()]))
     return sorted(events, key=lambda e: e[0])
 
 
