@@ -1,0 +1,205 @@
+"""The human pilot: a pygame joystick mapped to the four sticks and the buttons.
+
+Mapping (``[joystick]``): four axis indices (roll, pitch, yaw rate, thrust), each with an
+invert flag, a dead-zone (re-scaled so the output is continuous: |a| ≤ d → 0, then
+linear to ±1), and button indices for arm, disarm, take-off, land and hold. After the
+invert flags, +1 means: roll right (accelerate toward +z_v), pitch forward (nose down,
+accelerate toward +x_v), yaw right, thrust up. Pitch forward is a negative θ about z_v
+(the body y axis tips toward +x_v), so the pilot's pitch is negated into the stick PID.
+
+:class:`JoystickPilot` is pure: it is given a :class:`JoystickReading` (axes, buttons)
+by a reader function; :class:`PygameJoystick` is the reader for a real device (and for
+SDL's virtual joystick in the tests). Buttons act on presses (edges), so holding a
+button sends its command once. Take-off and land are assisted (climb to ``altitude_m``,
+descend and touch down); any stick deflection > 0.3 gives the sticks back.
+
+``python -m master.joystick --list`` prints the connected devices and live axes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from common.config import Section
+from common.control.virtual_pid import Sticks as _Sticks
+from common.control.virtual_pid import VirtualPID
+from master.pilots import IDLE_STICKS, Pilot, PilotConfig, PilotContext, PilotOutput
+
+log = logging.getLogger(__name__)
+
+BUTTONS = ("arm", "disarm", "takeoff", "land", "hold")
+
+
+@dataclass(frozen=True)
+class JoystickConfig:
+    index: int = 0
+    axes: tuple[int, int, int, int] = (3, 4, 0, 1)  # roll, pitch, yaw, thrust
+    invert: tuple[bool, bool, bool, bool] = (False, True, False, True)
+    dead_zone: float = 0.08
+    buttons: dict[str, int] = field(default_factory=lambda: {
+        "arm": 7, "disarm": 6, "takeoff": 0, "land": 1, "hold": 2})
+
+    @classmethod
+    def from_section(cls, sec: Section) -> JoystickConfig:
+        d = cls()
+        names = ("roll", "pitch", "yaw", "thrust")
+        axes = tuple(sec.int(f"axis_{n}", d.axes[i], ge=0, le=63) for i, n in enumerate(names))
+        inv = tuple(sec.bool(f"invert_{n}", d.invert[i]) for i, n in enumerate(names))
+        buttons = {b: sec.int(f"button_{b}", d.buttons[b], ge=0, le=127) for b in BUTTONS}
+        return cls(index=sec.int("index", 0, ge=0), axes=axes, invert=inv,  # type: ignore[arg-type]
+                   dead_zone=sec.float("dead_zone", d.dead_zone, ge=0, lt=1), buttons=buttons)
+
+
+@dataclass(frozen=True)
+class JoystickReading:
+    axes: tuple[float, ...]
+    buttons: tuple[bool, ...]
+
+
+def dead_zone(a: float, d: float) -> float:
+    """0 inside [−d, d], then linear to ±1 at ±1 (continuous)."""
+    if abs(a) <= d:
+        return 0.0
+    s = 1.0 if a > 0 else -1.0
+    return s * min(1.0, (abs(a) - d) / (1.0 - d))
+
+
+def map_sticks(r: JoystickReading, cfg: JoystickConfig) -> _Sticks:
+    """Axes → sticks (see the module docstring for the signs)."""
+    vals = []
+    for ax, inv in zip(cfg.axes, cfg.invert, strict=True):
+        a = r.axes[ax] if ax < len(r.axes) else 0.0
+        a = dead_zone(float(a), cfg.dead_zone)
+        vals.append(-a if inv else a)
+    roll, fwd, yaw, thrust = vals
+    return _Sticks(roll=roll, pitch=-fwd, yaw=yaw, thrust=thrust).clipped()
+
+
+class JoystickPilot(Pilot):
+    """Sticks from a joystick; buttons arm/disarm/take off/land/hold."""
+
+    name = "joystick"
+
+    def __init__(self, cfg: PilotConfig, pid: VirtualPID, jcfg: JoystickConfig,
+                 reader: Callable[[], JoystickReading | None] | None = None) -> None:
+        super().__init__(cfg, pid)
+        self.jcfg = jcfg
+        self.reader = reader
+        self._prev: tuple[bool, ...] = ()
+        self._reading: JoystickReading | None = None
+
+    def manual(self, ctx: PilotContext) -> _Sticks | None:
+        if self._reading is None:
+            return None
+        return map_sticks(self._reading, self.jcfg)
+
+    def pressed(self) -> list[str]:
+        """Buttons pressed since the last reading (edges)."""
+        r = self._reading
+        if r is None:
+            return []
+        out = []
+        for name, idx in self.jcfg.buttons.items():
+            now = idx < len(r.buttons) and r.buttons[idx]
+            before = idx < len(self._prev) and self._prev[idx]
+            if now and not before:
+                out.append(name)
+        self._prev = r.buttons
+        return out
+
+    def update(self, ctx: PilotContext) -> PilotOutput:
+        self._reading = self.reader() if self.reader is not None else None
+        extra: list[str] = []
+        for b in self.pressed():
+            if b in ("arm", "disarm"):
+                extra.append(b)
+                if b == "arm" and self.phase == "idle":
+                    self.phase = "manual"
+            else:
+                self.command(b, ctx)
+        out = super().update(ctx)
+        if self.phase == "manual" and not ctx.armed and "arm" not in extra:
+            out = PilotOutput(IDLE_STICKS, out.requests, out.setpoint)
+        if extra:
+            out = PilotOutput(out.sticks, (*extra, *out.requests), out.setpoint)
+        return out
+
+
+def _sdl_env() -> None:
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
+
+
+class PygameJoystick:
+    """Reader of a pygame joystick (device ``index``); call :meth:`read` at the pilot rate."""
+
+    def __init__(self, index: int = 0) -> None:
+        _sdl_env()
+        import pygame
+
+        self._pg = pygame
+        pygame.joystick.init()
+        if pygame.joystick.get_count() <= index:
+            raise RuntimeError(f"no joystick {index} (found {pygame.joystick.get_count()})")
+        self.js = pygame.joystick.Joystick(index)
+        self.js.init()
+        self.name = self.js.get_name()
+
+    def read(self) -> JoystickReading:
+        self._pg.event.pump()
+        js = self.js
+        return JoystickReading(
+            tuple(js.get_axis(i) for i in range(js.get_numaxes())),
+            tuple(bool(js.get_button(i)) for i in range(js.get_numbuttons())),
+        )
+
+
+def joystick_count() -> int:
+    """Connected joysticks (0 if pygame cannot initialise its joystick subsystem)."""
+    _sdl_env()
+    try:
+        import pygame
+
+        pygame.joystick.init()
+        return pygame.joystick.get_count()
+    except Exception:  # no SDL joystick backend: count as none
+        log.debug("pygame joystick init failed", exc_info=True)
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m master.joystick",
+                                 description="list joysticks and show live axes/buttons")
+    ap.add_argument("--list", action="store_true", help="list devices and exit")
+    ap.add_argument("--index", type=int, default=0)
+    args = ap.parse_args(argv)
+    n = joystick_count()
+    import pygame
+
+    for i in range(n):
+        js = pygame.joystick.Joystick(i)
+        print(f"{i}: {js.get_name()} axes={js.get_numaxes()} buttons={js.get_numbuttons()}")
+    if args.list or n == 0:
+        return 0 if n else 1
+    dev = PygameJoystick(args.index)
+    try:
+        while True:
+            r = dev.read()
+            axes = " ".join(f"{a:+.2f}" for a in r.axes)
+            btn = "".join("1" if b else "0" for b in r.buttons)
+            sys.stdout.write(f"\raxes {axes}  buttons {btn} ")
+            sys.stdout.flush()
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,301 @@
+"""Pilots of the virtual drone: where the sticks come from.
+
+Every pilot is a plain object with :meth:`Pilot.update` (context → sticks + requests);
+no clock, no I/O, so a notebook can fly one against :class:`master.virtual_drone.
+VirtualDrone`. The scripted ones fly **by sticks** through
+:class:`common.control.stick_autopilot.StickAutopilot`, like a human would:
+
+* :class:`SquarePilot` — the thesis's monitoring task (3.4.1): take off, fly a square of
+  side ``square_side_m`` at ``altitude_m``, land (minimum-jerk legs, dwell at corners);
+* :class:`HoverPilot` — take off and hold the spot;
+* :class:`ClickPilot` — take off, then fly to each clicked target (``goto``);
+* :class:`JoystickPilot` (in :mod:`master.joystick`) — the human, with assisted
+  take-off and landing.
+
+All share the assisted phases of :class:`Pilot`: ``takeoff`` (climb to the altitude),
+``hold`` (position hold), ``goto``, ``path``, ``land`` (descend, touch down, then ask the
+master to send LAND and DISARM). A pilot *requests* link commands
+("arm", "takeoff", "land", "disarm") and the master carries them out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from common.config import Section
+from common.control.stick_autopilot import (
+    AutopilotGains,
+    MinimumJerkPath,
+    Setpoint,
+    StickAutopilot,
+)
+from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
+from common.maths.quaternion import Array
+
+IDLE_STICKS = Sticks(thrust=-1.0)
+
+
+@dataclass(frozen=True)
+class PilotConfig:
+    """``[pilot]``: the scripted task and the autopilot limits."""
+
+    square_side_m: float = 3.0
+    altitude_m: float = 1.5
+    speed_m_s: float = 1.2           # peak speed along the square's legs
+    climb_speed_m_s: float = 0.6     # peak speed of take-off and landing
+    max_path_accel_m_s2: float = 0.8
+    corner_dwell_s: float = 0.5
+    arm_timeout_s: float = 3.0       # wait this long for the slave to report armed
+    landing_descent_stick: float = -0.25
+    gains: AutopilotGains = field(default_factory=AutopilotGains)
+
+    @classmethod
+    def from_section(cls, sec: Section) -> PilotConfig:
+        d = cls()
+        return cls(
+            square_side_m=sec.float("square_side_m", d.square_side_m, gt=0),
+            altitude_m=sec.float("altitude_m", d.altitude_m, gt=0),
+            speed_m_s=sec.float("speed_m_s", d.speed_m_s, gt=0),
+            climb_speed_m_s=sec.float("climb_speed_m_s", d.climb_speed_m_s, gt=0),
+            max_path_accel_m_s2=sec.float("max_path_accel_m_s2", d.max_path_accel_m_s2, gt=0),
+            corner_dwell_s=sec.float("corner_dwell_s", d.corner_dwell_s, ge=0),
+            arm_timeout_s=sec.float("arm_timeout_s", d.arm_timeout_s, gt=0),
+            landing_descent_stick=sec.float("landing_descent_stick", d.landing_descent_stick,
+                                            ge=-1, lt=0),
+            gains=AutopilotGains.from_section(sec),
+        )
+
+
+@dataclass(frozen=True)
+class PilotContext:
+    """What a pilot may look at when it decides."""
+
+    t_s: float
+    state: Array            # the virtual drone's 13-vector (V)
+    armed: bool             # virtual motors armed
+    on_ground: bool
+    link_up: bool = True
+    slave_armed: bool = True
+
+
+@dataclass(frozen=True)
+class PilotOutput:
+    sticks: Sticks
+    requests: tuple[str, ...] = ()
+    setpoint: Setpoint | None = None
+
+
+class Pilot:
+    """Assisted phases shared by every pilot; subclasses set ``name`` and hooks."""
+
+    name = "pilot"
+    #: arm and take off on their own as soon as the link is up
+    autostart = False
+
+    def __init__(self, cfg: PilotConfig, pid: VirtualPID) -> None:
+        self.cfg = cfg
+        self.autopilot = StickAutopilot(cfg.gains, pid)
+        self.phase = "idle"
+        self._t0 = 0.0
+        self._path: MinimumJerkPath | None = None
+        self._hold: Setpoint | None = None
+        self._pending: list[str] = []
+        self._arm_t: float | None = None
+        self.done = False
+
+    # -- commands (from the page, buttons, the master) --------------------------------
+    def command(self, name: str, ctx: PilotContext, target: ArrayLike | None = None) -> None:
+        """takeoff, land, hold, resume, goto(target) — acted on at the next update."""
+        x = ctx.state
+        if name == "takeoff":
+            if not ctx.armed:
+                self._pending.append("arm")
+            self._pending.append("takeoff")
+            self._climb_to(ctx, self.cfg.altitude_m)
+        elif name == "land":
+            self.phase = "land"
+            self._go(ctx, np.array([x[0], 0.0, x[2]]), self.cfg.climb_speed_m_s)
+        elif name == "hold":
+            self.phase = "hold"
+            self._hold = Setpoint.at(x[0:3], yaw_angle(x[6:10]))
+        elif name == "resume":
+            self.phase = self.resume_phase(ctx)
+        elif name == "goto" and target is not None:
+            tgt = np.asarray(target, dtype=float)
+            if ctx.on_ground and not ctx.armed:
+                self._pending += ["arm", "takeoff"]
+            self.phase = "goto"
+            self._go(ctx, tgt, self.cfg.speed_m_s)
+
+    def resume_phase(self, ctx: PilotContext) -> str:
+        return "hold"
+
+    def _climb_to(self, ctx: PilotContext, altitude: float) -> None:
+        x = ctx.state
+        self.phase = "takeoff"
+        self._go(ctx, np.array([x[0], altitude, x[2]]), self.cfg.climb_speed_m_s)
+
+    def _go(self, ctx: PilotContext, target: Array, speed: float) -> None:
+        x = ctx.state
+        self._t0 = ctx.t_s
+        self._path = MinimumJerkPath.through([x[0:3], target], [speed],
+                                             self.cfg.max_path_accel_m_s2,
+                                             yaw_rad=yaw_angle(x[6:10]))
+
+    # -- the decision ---------------------------------------------------------------
+    def update(self, ctx: PilotContext) -> PilotOutput:
+        req, self._pending = tuple(self._pending), []
+        out = self._update(ctx)
+        if req:
+            out = PilotOutput(out.sticks, req + out.requests, out.setpoint)
+        return out
+
+    def manual(self, ctx: PilotContext) -> Sticks | None:
+        """Sticks of a human pilot, or None (scripted pilots)."""
+        return None
+
+    def _update(self, ctx: PilotContext) -> PilotOutput:
+        ph = self.phase
+        if ph == "idle":
+            return self._idle(ctx)
+        if ph == "manual":
+            s = self.manual(ctx)
+            return PilotOutput(s if s is not None else IDLE_STICKS)
+        if ph == "hold":
+            if self._hold is None:
+                self._hold = Setpoint.at(ctx.state[0:3], yaw_angle(ctx.state[6:10]))
+            return self._fly(ctx, self._hold)
+        assert self._path is not None
+        t = ctx.t_s - self._t0
+        sp = self._path.at(t)
+        finished = t >= self._path.end_s
+        if ph == "land":
+            if ctx.on_ground and finished:
+                self.phase = "landed"
+                self.done = True
+                return PilotOutput(IDLE_STICKS, ("land", "disarm"))
+            if finished:  # the set-point is on the floor: press down until contact
+                return PilotOutput(Sticks(thrust=self.cfg.landing_descent_stick), (), sp)
+            return self._fly(ctx, sp)
+        if finished and ph in ("takeoff", "goto", "path"):
+            end = self._path.segments[-1]
+            self._hold = Setpoint.at(end.b, end.yaw_rad)
+            self.phase = self.after_path(ctx)
+            if self.phase == "land":
+                self.command("land", ctx)
+            return self._fly(ctx, self._hold)
+        return self._fly(ctx, sp)
+
+    def after_path(self, ctx: PilotContext) -> str:
+        """Phase after a take-off / goto / path is flown (default: hold)."""
+        return "hold"
+
+    def _fly(self, ctx: PilotContext, sp: Setpoint) -> PilotOutput:
+        override = self.manual(ctx)
+        if override is not None and self.overrides(override):
+            self.phase = "manual"
+            return PilotOutput(override)
+        return PilotOutput(self.autopilot.sticks(ctx.state, sp), (), sp)
+
+    @staticmethod
+    def overrides(s: Sticks) -> bool:
+        """A human deflection that takes the sticks back from the assist."""
+        return max(abs(s.roll), abs(s.pitch), abs(s.yaw), abs(s.thrust)) > 0.3
+
+    def _idle(self, ctx: PilotContext) -> PilotOutput:
+        if ctx.on_ground or not ctx.armed:
+            if self.autostart and ctx.link_up and not self.done:
+                return self._autostart(ctx)
+            s = self.manual(ctx)
+            if s is not None and ctx.armed:
+                self.phase = "manual"
+                return PilotOutput(s)
+            return PilotOutput(IDLE_STICKS)
+        # airborne with nothing to do (e.g. just switched to this pilot): hold
+        self.phase = "hold"
+        self._hold = Setpoint.at(ctx.state[0:3], yaw_angle(ctx.state[6:10]))
+        return self._fly(ctx, self._hold)
+
+    def _autostart(self, ctx: PilotContext) -> PilotOutput:
+        """Arm, wait for the slave to report armed (bounded), then take off."""
+        if self._arm_t is None:
+            self._arm_t = ctx.t_s
+            return PilotOutput(IDLE_STICKS, () if ctx.armed else ("arm",))
+        if ctx.slave_armed or ctx.t_s - self._arm_t >= self.cfg.arm_timeout_s:
+            self.start_flight(ctx)
+            return PilotOutput(IDLE_STICKS, ("takeoff",))
+        return PilotOutput(IDLE_STICKS)
+
+    def start_flight(self, ctx: PilotContext) -> None:
+        self._climb_to(ctx, self.cfg.altitude_m)
+
+    def reference_path(self) -> Array | None:
+        """The polyline to draw (None if nothing planned)."""
+        return None if self._path is None else self._path.points()
+
+
+class HoverPilot(Pilot):
+    """Take off to ``altitude_m`` and hold."""
+
+    name = "hover"
+    autostart = True
+
+
+class ClickPilot(HoverPilot):
+    """Take off, then fly to every clicked target (``command("goto", target=...)``)."""
+
+    name = "click"
+
+
+class SquarePilot(Pilot):
+    """The monitoring task of thesis 3.4.1: take off, a square, land."""
+
+    name = "square"
+    autostart = True
+
+    def start_flight(self, ctx: PilotContext) -> None:
+        self.phase = "path"
+        self._t0 = ctx.t_s
+        self._path = square_path(ctx.state[0:3], self.cfg, yaw_rad=yaw_angle(ctx.state[6:10]))
+
+    def after_path(self, ctx: PilotContext) -> str:
+        return "land"
+
+    def resume_phase(self, ctx: PilotContext) -> str:
+        return "hold"
+
+
+def square_waypoints(start: ArrayLike, side_m: float, altitude_m: float) -> list[Array]:
+    """Start → up to the altitude → a square of side ``side_m`` (+x, +z, −x, −z) → down."""
+    p0 = np.asarray(start, dtype=float)
+    top = np.array([p0[0], altitude_m, p0[2]])
+    ex, ez = np.array([side_m, 0, 0]), np.array([0, 0, side_m])
+    ground = np.array([p0[0], 0.0, p0[2]])
+    return [p0, top, top + ex, top + ex + ez, top + ez, top, ground]
+
+
+def square_path(start: ArrayLike, cfg: PilotConfig, *, t0_s: float = 0.0,
+                yaw_rad: float = 0.0) -> MinimumJerkPath:
+    """The square task as one minimum-jerk path (take-off and landing included)."""
+    wps = square_waypoints(start, cfg.square_side_m, cfg.altitude_m)
+    speeds = [cfg.climb_speed_m_s] + [cfg.speed_m_s] * 4 + [cfg.climb_speed_m_s]
+    return MinimumJerkPath.through(wps, speeds, cfg.max_path_accel_m_s2, t0_s=t0_s,
+                                   dwell_s=cfg.corner_dwell_s, yaw_rad=yaw_rad)
+
+
+PILOTS: dict[str, type[Pilot]] = {"square": SquarePilot, "hover": HoverPilot,
+                                  "click": ClickPilot}
+
+
+def path_length(points: ArrayLike) -> float:
+    p = np.asarray(points, dtype=float)
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if len(p) > 1 else 0.0
+
+
+def mission_duration_s(cfg: PilotConfig) -> float:
+    """How long the square path takes (without arming)."""
+    return square_path((0.0, 0.0, 0.0), cfg).end_s + math.ceil(cfg.corner_dwell_s)
