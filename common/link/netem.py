@@ -20,15 +20,21 @@ Commands (root needed; iproute2 provides ``ip`` and ``tc``)::
     python -m common.link.netem setup --impair "delay 50ms 5ms loss 1%"
     python -m common.link.netem show
     python -m common.link.netem teardown              # idempotent
-    python -m common.link.netem run --impair "delay 50ms" \\
-        --master "python -m master --slave-host \\$QT_SLAVE_ADDR ..." \\
-        --slave "python -m slave --master-host \\$QT_MASTER_ADDR ..."
+    python -m common.link.netem run --impair "delay 50ms" --master "CMD" --slave "CMD"
     python -m common.link.netem commands --impair "..."   # print the tc commands only
 
 ``run`` gives both commands ``QT_MASTER_ADDR``, ``QT_SLAVE_ADDR`` and ``QT_NETNS`` in
 their environment, stops the other command when one exits (or on Ctrl-C) and always
-tears the namespaces down. ``--no-netem`` builds the namespaces and the veth without
-netem (a plain link; for kernels without ``sch_netem`` and for tests).
+tears the namespaces down. The link's UDP transport is loopback-only, so for the real
+master and slave use ``run --bridge MASTER_PORT SLAVE_PORT``: a small bridge in each
+namespace carries 127.0.0.1 traffic on those ports across the veth (through netem), and
+the processes keep their usual 127.0.0.1 configuration::
+
+    python -m common.link.netem run --impair "delay 100ms 10ms" --bridge 47000 47001 \\
+        --master "python -m master ..." --slave "python -m slave ..."
+
+``--no-netem`` builds the namespaces and the veth without netem (a plain link; for
+kernels without ``sch_netem`` and for tests).
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ __all__ = [
     "NetemError",
     "NetemStatus",
     "Topology",
+    "bridge",
     "check",
     "exec_in",
     "exists",
@@ -312,6 +319,60 @@ class _OutagePlayer(threading.Thread):
                 log.error("outage event failed: %s", exc)
 
 
+# -- loopback bridge ----------------------------------------------------------------------
+def bridge(side: str, topo: Topology, master_port: int, slave_port: int,
+           stop: threading.Event | None = None, ready: threading.Event | None = None) -> None:
+    """Carry the processes' loopback UDP across the veth, inside one namespace.
+
+    The link's UDP transport binds and sends to 127.0.0.1 only, and loopback is private
+    to each namespace; so ``run --bridge`` starts one bridge per namespace. On the
+    master's side it takes what the master sends to 127.0.0.1:slave_port and sends it
+    over the veth to slave_addr:slave_port, and hands what arrives on
+    master_addr:master_port to 127.0.0.1:master_port (from 127.0.0.1:slave_port, as if
+    the slave sent it); the slave's side is the mirror image. Netem on the veth sees
+    every datagram once per direction.
+    """
+    import select
+    import socket
+
+    if side == "master":
+        lo_port, my_addr, my_port, far_addr, far_port, local_peer = (
+            slave_port, topo.master_addr, master_port, topo.slave_addr, slave_port, master_port)
+    elif side == "slave":
+        lo_port, my_addr, my_port, far_addr, far_port, local_peer = (
+            master_port, topo.slave_addr, slave_port, topo.master_addr, master_port, slave_port)
+    else:
+        raise ValueError(f"bridge side must be 'master' or 'slave', got {side!r}")
+    lo = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    veth = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        lo.bind(("127.0.0.1", lo_port))
+        veth.bind((my_addr, my_port))
+        for sk in (lo, veth):
+            sk.setblocking(False)
+        if ready is not None:
+            ready.set()
+        print("ready", flush=True)
+        while stop is None or not stop.is_set():
+            r, _, _ = select.select([lo, veth], [], [], 0.2)
+            for sk in r:
+                for _ in range(64):
+                    try:
+                        data = sk.recv(65535)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        break
+                    with contextlib.suppress(OSError):
+                        if sk is lo:
+                            veth.sendto(data, (far_addr, far_port))
+                        else:
+                            lo.sendto(data, ("127.0.0.1", local_peer))
+    finally:
+        lo.close()
+        veth.close()
+
+
 # -- run --------------------------------------------------------------------------------------
 def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> bool:
     """Stop ``proc``'s process group; False when it had already ended by itself."""
@@ -330,21 +391,42 @@ def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> bool:
 
 
 def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *,
-        netem: bool = True, timeout_s: float | None = None) -> int:
+        netem: bool = True, timeout_s: float | None = None,
+        bridge_ports: tuple[int, int] | None = None) -> int:
     """Set up, run the slave then the master command (shell strings) in their namespaces,
-    and tear down when either ends, on Ctrl-C/SIGTERM or after ``timeout_s``. Returns the
-    master's exit code, else the slave's when it ended by itself with an error; a command
-    stopped by ``run`` counts as 0 (it did not fail), unless both were stopped by a
-    timeout or a signal (then 124, or 130)."""
+    and tear down when either ends, on Ctrl-C/SIGTERM or after ``timeout_s``.
+
+    ``bridge_ports=(master_port, slave_port)`` first starts a loopback bridge in each
+    namespace (:func:`bridge`), so processes that talk UDP on 127.0.0.1 with those ports
+    (the link's default transport) need no change. Returns the master's exit code, else
+    the slave's when it ended by itself with an error; a command stopped by ``run``
+    counts as 0 (it did not fail), unless both were stopped by a timeout or a signal
+    (then 124, or 130)."""
     setup(topo, link, netem=netem)
     procs: list[tuple[str, subprocess.Popen]] = []
+    helpers: list[tuple[str, subprocess.Popen]] = []
     player = _OutagePlayer(_outage_events(topo, link) if netem else [])
     stop = threading.Event()
     timed_out = False
     stopped: set[str] = set()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT,
+                                                                     signal.SIGTERM)}
     try:
         env = dict(os.environ, QT_MASTER_ADDR=topo.master_addr, QT_SLAVE_ADDR=topo.slave_addr)
+        if bridge_ports is not None:
+            for side, ns in (("master", topo.ns_master), ("slave", topo.ns_slave)):
+                h = exec_in(ns, [sys.executable, "-m", "common.link.netem", "bridge", "--side",
+                                 side, "--prefix", topo.prefix, "--master-port",
+                                 str(bridge_ports[0]), "--slave-port", str(bridge_ports[1])],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+                helpers.append((f"{side} bridge", h))
+                line = h.stdout.readline() if h.stdout else ""
+                if line.strip() != "ready":
+                    _, err = h.communicate(timeout=5)
+                    raise NetemError(f"{side} bridge did not start: {err.strip()}")
         for name, ns, cmd in (("slave", topo.ns_slave, slave_cmd),
                               ("master", topo.ns_master, master_cmd)):
             procs.append((name, exec_in(ns, ["sh", "-c", cmd], env=dict(env, QT_NETNS=ns),
@@ -362,6 +444,11 @@ def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *
         for name, p in reversed(procs):
             if _terminate(p, name):
                 stopped.add(name)
+        for name, p in helpers:
+            _terminate(p, name)
+            for f in (p.stdout, p.stderr):
+                if f is not None:
+                    f.close()
         for sig, h in old.items():
             signal.signal(sig, h)
         teardown(topo)
@@ -410,6 +497,14 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--master", required=True, help="shell command run in the master namespace")
     sp.add_argument("--slave", required=True, help="shell command run in the slave namespace")
     sp.add_argument("--timeout", type=float, default=None, help="stop after this many seconds")
+    sp.add_argument("--bridge", nargs=2, type=int, metavar=("MASTER_PORT", "SLAVE_PORT"),
+                    help="carry 127.0.0.1 UDP on these ports across the veth (for processes "
+                         "that use the loopback-only UDP transport unchanged)")
+    bp = sub.add_parser("bridge", help="(used by run --bridge) one namespace's loopback bridge")
+    common(bp, False)
+    bp.add_argument("--side", choices=("master", "slave"), required=True)
+    bp.add_argument("--master-port", type=int, required=True)
+    bp.add_argument("--slave-port", type=int, required=True)
     return p
 
 
@@ -446,8 +541,15 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             print(show(topo))
             return 0
+        if args.cmd == "bridge":
+            stop = threading.Event()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: stop.set())
+            bridge(args.side, topo, args.master_port, args.slave_port, stop)
+            return 0
         return run(topo, link, args.master, args.slave, netem=not args.no_netem,
-                   timeout_s=args.timeout)
+                   timeout_s=args.timeout,
+                   bridge_ports=tuple(args.bridge) if args.bridge else None)
     except (ImpairmentError, NetemError, ValueError) as exc:
         print(f"netem: {exc}", file=sys.stderr)
         return 2

@@ -231,3 +231,24 @@ def test_cli_bad_string_is_one_line():
     assert res.returncode == 2
     assert res.stderr.strip() == ("netem: impairment 'loss 150%': loss must be in [0, 100] %, "
                                   "got 150%")
+
+
+@needs_root_and_ip
+def test_run_with_loopback_bridge_carries_127_traffic_across_the_veth(topo):
+    # Both sides use 127.0.0.1 only, as the link's UDP transport does: the master
+    # receives on 48101 and sends to 48102, the slave the other way round.
+    slave = (f"{sys.executable} -c \"import socket; s=socket.socket(2,2); "
+             f"s.bind(('127.0.0.1',48102)); d,a=s.recvfrom(64); "
+             f"s.sendto(d+b'-ack',('127.0.0.1',48101)); import time; time.sleep(30)\"")
+    master = (f"{sys.executable} -c \"import socket,sys; s=socket.socket(2,2); "
+              f"s.bind(('127.0.0.1',48101)); s.settimeout(0.1)\n"
+              f"for _ in range(100):\n"
+              f"    s.sendto(b'ping',('127.0.0.1',48102))\n"
+              f"    try:\n"
+              f"        d,a=s.recvfrom(64); sys.exit(0 if d==b'ping-ack' else 3)\n"
+              f"    except TimeoutError: pass\n"
+              f"sys.exit(4)\"")
+    rc = netem.run(topo, LinkImpairment(), master, slave, netem=False, timeout_s=20,
+                   bridge_ports=(48101, 48102))
+    assert rc == 0
+    assert not netem.exists(topo)
