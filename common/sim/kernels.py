@@ -145,8 +145,6 @@ def pack_parameters(model: Any, law: Any = None, mixer: Any = None) -> Array:
     if law is not None:
         if law.up != model.up:
             raise ValueError(f"controller up axis {law.up!r} != model up axis {model.up!r}")
-        if abs(law.mass_kg - model.mass_kg) > 0 or abs(law.g - model.g) > 0:
-            _log.debug("controller mass/g differ from the model's (model mismatch on purpose?)")
         P[I_JSCALE] = 1.0 if law.torque_scaled_by_J else 0.0
         k = law.gains
         P[I_KPT:I_KPT + 9] = np.asarray(k.K_pt, float).ravel()
@@ -367,6 +365,13 @@ def map_virtual_reference(xi_v: Array, xi_dot_v: Array, q_v: Array, out: Array) 
     a0, a1, a2, a3 = qmul4(h, h, h, h, y0, y1, y2, y3)
     b0, b1, b2, b3 = qmul4(a0, a1, a2, a3, h, -h, -h, -h)
     out[6], out[7], out[8], out[9] = b0, b1, b2, b3
+
+
+@_jit()
+def map_virtual_reference_batch(xi_v: Array, xi_dot_v: Array, q_v: Array, out: Array) -> None:
+    """:func:`map_virtual_reference` for N references: (N, 3), (N, 3), (N, 4) → (N, 10)."""
+    for i in range(out.shape[0]):
+        map_virtual_reference(xi_v[i], xi_dot_v[i], q_v[i], out[i])
 
 
 @_jit()
