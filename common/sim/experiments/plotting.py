@@ -1,0 +1,86 @@
+"""Figures in the thesis's style: ref (yellow), free (blue), delay (green), pre (red)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from common.maths.quaternion import Array
+
+COLOURS = {"ref": "#e6b800", "free": "tab:blue", "delay": "tab:green", "pre": "tab:red"}
+STYLES = {"ref": "--", "free": "-", "delay": "-", "pre": "-"}
+DPI = 100
+
+
+def _clip(y: Array | None, lim: float) -> Array | None:
+    """Diverged runs are drawn clipped, so the other curves stay readable."""
+    if y is None:
+        return None
+    y = np.asarray(y, float)
+    return np.where(np.isfinite(y), np.clip(y, -lim, lim), np.nan)
+
+
+def time_figure(path: Path, title: str, t: Array, curves: dict[str, Array | None],
+                labels: list[str], ylabel: str = "", clip: float = 1e3,
+                ylim_from: tuple[str, ...] = ("ref", "free", "pre")) -> Path:
+    """One subplot per component; curves maps ref/free/delay/pre to (T, k) arrays."""
+    k = len(labels)
+    fig, axes = plt.subplots(k, 1, figsize=(7, 1.8 + 1.5 * k), sharex=True, squeeze=False)
+    for c, ax in enumerate(axes[:, 0]):
+        lo, hi = np.inf, -np.inf
+        for name, y in curves.items():
+            if y is None:
+                continue
+            yc = _clip(y[:, c], clip)
+            ax.plot(t, yc, STYLES[name], color=COLOURS[name], lw=1.2, label=name)
+            if name in ylim_from and np.any(np.isfinite(yc)):
+                lo, hi = min(lo, np.nanmin(yc)), max(hi, np.nanmax(yc))
+        if np.isfinite(lo) and curves.get("delay") is not None:
+            # Keep a diverging "delay" from flattening the others: 3 × their span.
+            span = max(hi - lo, 1e-3)
+            d = _clip(curves["delay"][:, c], clip)
+            dlo, dhi = np.nanmin(d), np.nanmax(d)
+            ax.set_ylim(max(dlo, lo - 1.5 * span) - 0.05 * span,
+                        min(dhi, hi + 1.5 * span) + 0.05 * span)
+        ax.set_ylabel(labels[c])
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_title(title, fontsize=10)
+    axes[0, 0].legend(loc="best", fontsize=8, ncol=4)
+    axes[-1, 0].set_xlabel("t [s]" + (f"   ({ylabel})" if ylabel else ""))
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def path_figure_3d(path: Path, title: str, curves: dict[str, Array | None],
+                   clip: float = 50.0) -> Path:
+    """3D position (Fig. 4.17, 4.29); curves (T, 3)."""
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    for name, p in curves.items():
+        if p is None:
+            continue
+        p = _clip(p, clip)
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], STYLES[name], color=COLOURS[name], lw=1.2,
+                label=name)
+    ref = curves.get("ref")
+    if ref is not None:
+        span = np.ptp(ref, axis=0).max()
+        centre = 0.5 * (ref.max(axis=0) + ref.min(axis=0))
+        for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
+            set_lim(c - 0.75 * span, c + 0.75 * span)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
