@@ -15,6 +15,7 @@ stderr. Exit status: 0 after a clean stop, 2 for a configuration error.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -162,6 +163,8 @@ def _warm_up(site: SlaveSite) -> None:
     d = site.vehicle.drone
     d.reset(d.state, motors="off")
     d.step(2)
+    gc.collect()
+    gc.freeze()  # start-up objects never scanned again: shorter GC pauses in the loop
     log.debug("slave: kernels ready in %.2f s", time.perf_counter() - t0)
 
 

@@ -99,7 +99,7 @@ class PeriodStats:
     def recent(self) -> LoopStats:
         """:meth:`snapshot`, recomputed only every ``refresh_ticks`` ticks."""
         c = self._cached
-        if c is None or self.ticks - c.ticks >= self.refresh_ticks:
+        if c is None or self.ticks - c.ticks >= min(self.refresh_ticks, max(c.ticks, 2)):
             c = self._cached = self.snapshot()
         return c
 

@@ -67,6 +67,16 @@ def ground_contact(x: ArrayLike, ground_z_m: float, thrust_N: float, weight_N: f
     return x, True
 
 
+def rest_on_ground(x: ArrayLike, ground_z_m: float) -> Array:
+    """The vehicle at rest on the floor below ``x``: same x, y and yaw, level, still."""
+    out = np.asarray(x, float).copy()
+    out[2] = ground_z_m
+    out[3:6] = 0.0
+    out[6:10] = yaw_of(out[6:10])
+    out[10:13] = 0.0
+    return out
+
+
 class Vehicle:
     """Emulated drone + motor state + ground: one control period at a time."""
 
@@ -109,7 +119,7 @@ class Vehicle:
         if motors is self.motors:
             return
         if self.motors is Motors.FLY:
-            self._rest, _ = ground_contact(self.drone.state, self.ground_z_m, 0.0, 1.0)
+            self._rest = rest_on_ground(self.drone.state, self.ground_z_m)
         elif motors is Motors.FLY:
             idle = np.full(4, self.idle_speed_rad_s)
             self._put(self._rest, idle, idle)  # take-off starts from the idle spin
@@ -121,7 +131,10 @@ class Vehicle:
             return
         self.drone.set_reference_r(ref.xi, ref.xi_dot, ref.q_psi)
         self.drone.advance(min(duration_s, self.max_step_s))
-        x, touched = ground_contact(self.drone.state, self.ground_z_m, self.thrust_N(),
+        x = self.drone.state
+        if x[2] > self.ground_z_m:
+            return
+        x, touched = ground_contact(x, self.ground_z_m, self.thrust_N(),
                                     self.params.hover_thrust_N)
         if touched:
             self.ground_contacts += 1

@@ -33,7 +33,7 @@ from common.models.params import QuadParams
 from slave.loop import FixedRateLoop, LoopStats
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
-from slave.reference import ReferenceShaper, map_reference
+from slave.reference import ReferenceShaper, RefR, map_reference
 
 log = logging.getLogger(__name__)
 
@@ -130,6 +130,7 @@ class SlaveSite:
         self._loop_stats = loop_stats
         self._final_stats = final_stats or loop_stats
         self._latest: Received | None = None
+        self._mapped: tuple[Received, RefR] | None = None
         self._t_prev: float | None = None
         self._ticks = 0
         self._t0: float | None = None
@@ -153,9 +154,7 @@ class SlaveSite:
         received = self._poll()
         for rx in received or [None]:
             self._advance_modes(t_s, now_ns, rx, x)
-        virtual = None
-        if self._latest is not None and isinstance(self._latest.payload, Reference):
-            virtual = map_reference(self._latest.payload)
+        virtual = self._virtual_r()
         ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None:
@@ -205,6 +204,16 @@ class SlaveSite:
         if self.mode.ignored != before.ignored:
             log.info("slave: command %s (#%d) ignored in mode %s", obs.command.value,
                      obs.command_counter, before.mode.value)
+
+    def _virtual_r(self) -> RefR | None:
+        """The newest master reference mapped to R, mapped once per message."""
+        rx = self._latest
+        if rx is None:
+            return None
+        if self._mapped is None or self._mapped[0] is not rx:
+            assert isinstance(rx.payload, Reference)
+            self._mapped = (rx, map_reference(rx.payload))
+        return self._mapped[1]
 
     def _on_ground(self, x: np.ndarray) -> bool:
         return bool(x[2] - self.cfg.modes.ground_z_m <= self.cfg.modes.touchdown_height_m)
