@@ -146,7 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.summary).write_text(line + "\n")
         log.info("slave: summary written to %s", args.summary)
     else:
-        print(line, flush=True)
+        try:
+            print(line, flush=True)
+        except BrokenPipeError:  # the parent (e.g. a master that spawned us) went away
+            log.warning("slave: stdout closed; summary: %s", line)
     log.info("slave stopped (%s): %.1f Hz, period error p50 %.3f ms p99 %.3f ms, %s overruns",
              summary["stopped_by"], summary["loop_hz"] or 0.0,
              summary["period_error_p50_ms"] or 0.0, summary["period_error_p99_ms"] or 0.0,

@@ -89,7 +89,7 @@ def test_udp_flight_garbage_failsafe_and_resume() -> None:
                     raw.sendto(d, ("127.0.0.1", sp.slave_port))
                 m.pump(0.02)
         st = m.pump(0.5)
-        assert st is not None and st.mode is Mode.FLYING and _err(st) < 0.05
+        assert st is not None and st.mode is Mode.FLYING and _err(st) < 0.03
         assert st.refs_rejected >= 20 * len(junk)
 
         # Stop sending: hold within 0.6 s, keep the position.
@@ -165,19 +165,30 @@ def test_wrong_hmac_key_is_rejected() -> None:
     assert [t["cause"] for t in summary["transitions"]] == ["arm"]
 
 
-def test_zenoh_basic_flight() -> None:
-    with SlaveProcess(transport="zenoh") as sp, MiniMaster(sp.link_config()) as m:
-        t0 = time.monotonic()
-        st = take_off(m, timeout_s=20.0)
-        print(f"\nzenoh: converged in {time.monotonic() - t0:.1f} s, xi_r={np.round(st.xi_r, 3)}"
-              f", ref_age={st.ref_age_ms:.2f} ms")
-        m.issue(Command.LAND)
-        st = m.pump(10.0, until=lambda s: s.mode is Mode.LANDED)
-        assert st is not None and st.armed  # a pilot landing stays armed
-        m.issue(Command.DISARM)
-        st = m.pump(2.0, until=lambda s: s.mode is Mode.IDLE)
-        assert st is not None and not st.armed
+def test_zenoh_flight_and_master_restart() -> None:
+    with SlaveProcess(transport="zenoh") as sp:
+        with MiniMaster(sp.link_config()) as m:
+            t0 = time.monotonic()
+            st = take_off(m, timeout_s=20.0)
+            print(f"\nzenoh: converged in {time.monotonic() - t0:.1f} s, "
+                  f"xi_r={np.round(st.xi_r, 3)}, ref_age={st.ref_age_ms:.2f} ms")
+        # The master restarts (new session): the slave holds until the new master arms.
+        with MiniMaster(sp.link_config()) as m:
+            m.xi_v = virtual_target(TARGET_R)
+            st = m.pump(5.0, until=lambda s: s.mode is Mode.HOLD)
+            assert st is not None and st.failsafe == "master_restart", m.last
+            m.issue(Command.ARM)
+            st = m.pump(5.0, until=lambda s: s.mode is Mode.FLYING)
+            assert st is not None and st.failsafe == "ok"
+            m.issue(Command.LAND)
+            st = m.pump(10.0, until=lambda s: s.mode is Mode.LANDED)
+            assert st is not None and st.armed  # a pilot landing stays armed
+            m.issue(Command.DISARM)
+            st = m.pump(2.0, until=lambda s: s.mode is Mode.IDLE)
+            assert st is not None and not st.armed
         summary = sp.stop()
     assert summary["transport"] == "zenoh"
+    assert summary["link"]["sessions"] == 2
     assert [t["cause"] for t in summary["transitions"]] == [
-        "arm", "takeoff", "at_target", "land", "touchdown", "disarm"]
+        "arm", "takeoff", "at_target", "master_restart", "resume", "at_target", "land",
+        "touchdown", "disarm"]
