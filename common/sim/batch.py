@@ -1,0 +1,244 @@
+"""Batched simulation of N emulated drones as one (N, 13) array (SPEC 3, sweeps).
+
+Each vehicle is the closed loop of :class:`common.sim.emulated_drone.EmulatedDrone`:
+quaternion model (2.60)–(2.62) with RK4 substeps of ``dt_s`` and renormalisation,
+rotors with the priority mixer (2.59) and first-order lag, and the slave controller
+(3.13)–(3.16) sampled at ``control_rate_hz`` on references from the virtual frame V
+mapped with q_r←v (3.10)–(3.12). All vehicles share one parameter set and gains.
+
+Two backends give the same trajectories to rounding:
+
+* ``"numba"``: the kernels of :mod:`common.sim.kernels`, one compiled loop over the
+  vehicles (serial, or spread over the cores with ``parallel=True``);
+* ``"numpy"``: the reference objects, vectorised over the leading axis.
+
+Notebook use::
+
+    res = simulate_batch(params, gains, x0, (xi_v, xi_dot_v, q_v), duration_s=10.0,
+                         record_every_s=0.01)
+    res.states.shape      # (K, N, 13), res.t_s (K,)
+
+``reference`` is either constant — a :class:`~common.control.slave.VirtualReference`
+or a tuple (ξ_v, ξ̇_v, q_v) broadcastable to (N, 3), (N, 3), (N, 4) — or a callable
+``reference(t_s) -> (ξ_v, ξ̇_v, q_v)`` evaluated at every control tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from common.control.quaternion_feedback import QuaternionGains
+from common.control.slave import SlaveController, VirtualReference
+from common.maths.quaternion import Array
+from common.models.params import QuadParams
+from common.models.quaternion_model import QuaternionModel
+from common.models.rotors import Mixer
+from common.models.state import STATE_DIM
+from common.sim import kernels as kern
+from common.sim.emulated_drone import control_divisor
+from common.sim.integrators import renormalise_quaternion, rk4_step
+
+_log = logging.getLogger(__name__)
+
+ReferenceTuple = tuple[ArrayLike, ArrayLike, ArrayLike]
+Reference = Union[VirtualReference, ReferenceTuple, Callable[[float], ReferenceTuple]]  # noqa: UP007
+
+PARALLEL_MIN_VEHICLES = 256
+"""Below this many vehicles ``parallel=None`` stays serial (thread start-up dominates)."""
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Recorded states ``states`` (K, N, 13) at times ``t_s`` (K,), R frame.
+
+    Without recording K = 2 (initial and final state). ``motor_speeds`` (N, 4) and
+    ``last_command`` (N, 4) = (T, τ) are those at the end of the run.
+    """
+
+    t_s: Array
+    states: Array
+    motor_speeds: Array
+    last_command: Array
+    backend: str
+    parallel: bool
+
+    @property
+    def final(self) -> Array:
+        """The states at the end of the run, (N, 13)."""
+        return self.states[-1]
+
+
+class BatchSimulator:
+    """N emulated drones stepped together; :func:`simulate_batch` is the one-call form.
+
+    State arrays (writable, shapes fixed): ``X`` (N, 13), ``speeds`` and
+    ``commands`` (N, 4), ``reference_r`` (N, 10) = mapped ξ_ref, ξ̇_ref, q_ψr,
+    ``motors_on`` (N,) bool.
+    """
+
+    def __init__(self, params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
+                 dt_s: float = 1e-3, control_rate_hz: float | None = 500.0,
+                 backend: str = "auto", parallel: bool | None = None,
+                 motors: str = "hover") -> None:
+        X = np.array(x0, dtype=np.float64, ndmin=2, order="C", copy=True)
+        if X.ndim != 2 or X.shape[1] != STATE_DIM:
+            raise ValueError(f"x0 must have shape (N, 13), got {np.shape(x0)}")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("x0 must be finite")
+        X[:, 6:10] /= np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
+        n = X.shape[0]
+        self.dt_s = float(dt_s)
+        self.substeps_per_control = control_divisor(self.dt_s, control_rate_hz)
+        self.backend = kern.resolve_backend(backend)
+        if parallel is None:
+            parallel = (self.backend == "numba" and n >= PARALLEL_MIN_VEHICLES
+                        and (os.cpu_count() or 1) > 1)
+        self.parallel = bool(parallel) and self.backend == "numba"
+        self.params = params
+        self.model = QuaternionModel.from_params(params, up="z")
+        self.controller = SlaveController.from_params(params, gains)
+        self.mixer = Mixer(params.rotors)
+        self._P = kern.pack_parameters(self.model, self.controller.law, self.mixer)
+        self._decay = kern.motor_decay(self.dt_s, params.rotors.motor_tau_s)
+        self.X = X
+        hover = np.sqrt(params.mass_kg * params.g / 4.0 / params.rotors.k_f)
+        if motors not in ("hover", "off"):
+            raise ValueError(f"motors must be 'hover' or 'off', got {motors!r}")
+        w0 = hover if motors == "hover" else 0.0
+        self.speeds = np.full((n, 4), w0)
+        self.commands = self.speeds.copy()
+        self.reference_r = np.zeros((n, kern.REF_SIZE))
+        self.reference_r[:, 6] = 1.0
+        self.reference_r[:, 0:3] = X[:, 0:3]
+        self.motors_on = np.ones(n, dtype=np.bool_)
+        self.last_command = np.zeros((n, 4))
+        self.phase = 0
+        self.steps = 0
+
+    @property
+    def n_vehicles(self) -> int:
+        return self.X.shape[0]
+
+    @property
+    def time_s(self) -> float:
+        return self.steps * self.dt_s
+
+    def set_reference(self, xi_v: ArrayLike, xi_dot_v: ArrayLike, q_v: ArrayLike) -> None:
+        """Virtual references (V frame) broadcast to N vehicles, mapped to R (3.11)–(3.12)."""
+        n = self.n_vehicles
+        xi_v = np.ascontiguousarray(np.broadcast_to(np.asarray(xi_v, float), (n, 3)))
+        xi_dot_v = np.ascontiguousarray(np.broadcast_to(np.asarray(xi_dot_v, float), (n, 3)))
+        q_v = np.ascontiguousarray(np.broadcast_to(np.asarray(q_v, float), (n, 4)))
+        if self.backend == "numba":
+            kern.map_virtual_reference_batch(xi_v, xi_dot_v, q_v, self.reference_r)
+        else:
+            xi, xi_dot, q_psi = self.controller.references_in_r(xi_v, xi_dot_v, q_v)
+            self.reference_r[:, 0:3] = xi
+            self.reference_r[:, 3:6] = xi_dot
+            self.reference_r[:, 6:10] = q_psi
+
+    def step(self, n_substeps: int) -> None:
+        """Advance every vehicle by ``n_substeps`` substeps (control ticks included)."""
+        n = int(n_substeps)
+        if n <= 0:
+            return
+        if self.backend == "numba":
+            run = kern.emulated_run_batch_parallel if self.parallel else kern.emulated_run_batch
+            run(self.X, self.speeds, self.commands, self.reference_r, self._P, self.dt_s, n,
+                self.substeps_per_control, self.phase, self.motors_on, self.last_command)
+            self.phase = (self.phase + n) % self.substeps_per_control
+        else:
+            self._step_numpy(n)
+        self.steps += n
+
+    def _step_numpy(self, n: int) -> None:
+        law, mixer, model = self.controller.law, self.mixer, self.model
+        R = self.reference_r
+        X = self.X
+        S, C = self.speeds, self.commands
+        off = ~self.motors_on
+        for _ in range(n):
+            if self.phase == 0:
+                T, tau = law(X, R[:, 0:3], R[:, 3:6], R[:, 6:10])
+                C[:] = mixer.speeds_of(mixer.forces_for(T, tau))
+                self.last_command[:, 0] = T
+                self.last_command[:, 1:4] = tau
+                if off.any():
+                    C[off] = 0.0
+                    self.last_command[off] = 0.0
+            self.phase = (self.phase + 1) % self.substeps_per_control
+            S[:] = C + (S - C) * self._decay
+            Tm, taum = mixer.wrench_of(mixer.forces_of(S))
+            X = renormalise_quaternion(rk4_step(model.derivative, X, self.dt_s, Tm, taum))
+        self.X[:] = X
+
+
+def _constant_reference(reference: Reference) -> ReferenceTuple | None:
+    if isinstance(reference, VirtualReference):
+        return reference.xi_v, reference.xi_dot_v, reference.q_v
+    if callable(reference):
+        return None
+    if isinstance(reference, tuple) and len(reference) == 3:
+        return reference
+    raise TypeError("reference must be a VirtualReference, a tuple (xi_v, xi_dot_v, q_v) "
+                    "or a callable t -> (xi_v, xi_dot_v, q_v)")
+
+
+def simulate_batch(params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
+                   reference: Reference, duration_s: float, dt_s: float = 1e-3,
+                   control_rate_hz: float | None = 500.0, record_every_s: float | None = None,
+                   backend: str = "auto", parallel: bool | None = None,
+                   motors: str = "hover") -> BatchResult:
+    """Fly N emulated drones from ``x0`` (N, 13) toward ``reference`` for ``duration_s``.
+
+    ``record_every_s`` (a whole number of substeps, and of control periods when the
+    reference is a callable) records the states; None keeps only initial and final.
+    Returns a :class:`BatchResult`.
+    """
+    sim = BatchSimulator(params, gains, x0, dt_s, control_rate_hz, backend, parallel, motors)
+    n_total = round(duration_s / sim.dt_s)
+    if n_total < 0 or abs(n_total * sim.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
+        raise ValueError(f"duration_s must be a whole number of dt_s ({duration_s}, {dt_s})")
+    const = _constant_reference(reference)
+    every = sim.substeps_per_control
+    if record_every_s is None:
+        rec = n_total if n_total > 0 else 1
+    else:
+        rec = control_divisor(sim.dt_s, 1.0 / record_every_s)
+    if const is None and rec % every != 0:
+        raise ValueError("with a callable reference, record_every_s must be a multiple of "
+                         "the control period")
+    chunk = every if const is None else rec
+    if const is not None:
+        sim.set_reference(*const)
+    n_rec = n_total // rec
+    states = np.empty((n_rec + 1, sim.n_vehicles, STATE_DIM))
+    t = np.empty(n_rec + 1)
+    states[0] = sim.X
+    t[0] = 0.0
+    k = 0
+    done = 0
+    while done < n_total:
+        n = min(chunk, n_total - done)
+        if const is None:
+            sim.set_reference(*reference(done * sim.dt_s))  # type: ignore[operator]
+        sim.step(n)
+        done += n
+        if done % rec == 0 and k < n_rec:
+            k += 1
+            states[k] = sim.X
+            t[k] = done * sim.dt_s
+    if done % rec != 0:  # a tail shorter than one recording interval
+        states = np.concatenate((states[: k + 1], sim.X[None]), axis=0)
+        t = np.concatenate((t[: k + 1], [done * sim.dt_s]))
+    else:
+        states, t = states[: k + 1], t[: k + 1]
+    return BatchResult(t, states, sim.speeds.copy(), sim.last_command.copy(), sim.backend,
+                       sim.parallel)
