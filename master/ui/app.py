@@ -53,12 +53,14 @@ from master.ui.config import UiConfig
 from master.ui.history import ErrorHistory, Trail
 from master.ui.scene import (
     DroneNodes,
+    add_ground_marks,
     add_phantom,
     add_reference,
     add_target,
     add_trails,
     add_virtual_drone,
     add_workspace,
+    place_ground_mark,
     polyline_segments,
     spin,
 )
@@ -250,6 +252,14 @@ class OperatorUI:
                                    brand_color=(28, 100, 220))
         scene = server.scene
         scene.set_up_direction("+y")
+        # Software WebGL (no GPU) renders several times faster without shadows and
+        # without the HDRI environment light; both are configurable.
+        scene.configure_default_lights(True, cast_shadow=cfg.shadows)
+        scene.configure_environment_map(None if cfg.environment == "none"
+                                        else cfg.environment)  # type: ignore[arg-type]
+        if cfg.environment == "none":  # without the HDRI, light the scene from the sky
+            scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255),
+                                       ground_color=(170, 165, 160), intensity=1.6)
         scene.world_axes.visible = False
         add_workspace(scene, ws)
         self._drone: DroneNodes = add_virtual_drone(scene, cfg.arm_scale_m)
@@ -257,6 +267,7 @@ class OperatorUI:
         self._trail_handles = add_trails(scene)
         self._reference = add_reference(scene)
         self._target = add_target(scene, float(ws.room.lo[1]))
+        self._ground = add_ground_marks(scene)
         self._ref_shown: Array | None = None
         self._target_shown: Array | None = None
         room = ws.room
@@ -331,8 +342,8 @@ class OperatorUI:
             self._goto_alt = gui.add_slider(
                 "Click-to-fly altitude (m)", min=lo_y, max=hi_y, step=0.05,
                 initial_value=float(np.clip(cfg.goto_altitude_m, lo_y, hi_y)))
-            gui.add_markdown("<small>Click-to-fly: choose *Click-to-fly* as pilot, then "
-                             "click a point on the floor.</small>")
+            gui.add_markdown("<small>Click-to-fly: click a point on the floor in the 3D "
+                             "view; the drone flies there at this altitude.</small>")
         with gui.add_folder("Recording"):
             self._record = gui.add_checkbox("Record", False)
             self._record.on_update(self._on_record)
@@ -470,6 +481,11 @@ class OperatorUI:
             else:
                 self._phantom.visible = False
             if new:
+                floor_y = float(self.workspace.room.lo[1])
+                place_ground_mark(server.scene, self._ground[0], "virtual",
+                                  snap.virtual_position, floor_y)
+                place_ground_mark(server.scene, self._ground[1], "phantom",
+                                  snap.phantom_position, floor_y)
                 self._update_trails(snap)
                 self._update_reference(snap)
                 self._update_target(snap)
@@ -589,7 +605,6 @@ class OperatorUI:
         mode = "—" if snap is None else snap.slave_mode
         fs = "none" if snap is None else snap.failsafe
         fs_colour = "#868e96" if fs in ("none", "ok", "") else "#e03131"
-        pilot = "—" if snap is None else PILOT_SOURCES.get(snap.pilot, snap.pilot)
         rec = "" if snap is None or snap.recording is None else (
             '<span style="color:#e03131;font-weight:600">● REC</span>')
         pill = ("display:inline-block;padding:2px 8px;border-radius:10px;color:white;"
@@ -601,8 +616,7 @@ class OperatorUI:
             f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
             f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span><br>'
             f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
-            f'<span style="color:#ff8000">■</span> phantom (real)&nbsp; '
-            f'pilot: <b>{pilot}</b> {rec}</div>')
+            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}</div>')
 
 
 # -- small pure helpers -------------------------------------------------------------------

@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from common.config import Section
 
+ENVIRONMENTS = ("none", "apartment", "city", "dawn", "forest", "lobby", "night", "park",
+                "studio", "sunset", "warehouse")
+
 
 @dataclass(frozen=True)
 class UiConfig:
@@ -32,9 +35,9 @@ class UiConfig:
     """Width and height of each top-view image, pixels."""
     follow_span_m: float = 3.0
     """Width of the ground covered by the vehicle-following top view (B)."""
-    chase_distance_m: float = 1.8
+    chase_distance_m: float = 2.0
     """Chase camera: distance behind the virtual drone."""
-    chase_height_m: float = 0.9
+    chase_height_m: float = 1.2
     """Chase camera: height above the virtual drone."""
     rotor_visual_gain: float = 0.04
     """Drawn rotor spin rate = gain × commanded speed (slowed so 30 Hz does not alias)."""
@@ -43,6 +46,10 @@ class UiConfig:
     arm_scale_m: float = 0.22
     """Drawn arm length (centre to rotor) of the virtual drone, m."""
     dark_mode: bool = False
+    shadows: bool = False
+    """Shadows from the default lights (a good height cue, but costly without a GPU)."""
+    environment: str = "none"
+    """HDRI environment light: "none" or one of viser's presets (e.g. "warehouse")."""
 
     @classmethod
     def from_section(cls, sec: Section) -> UiConfig:
@@ -65,4 +72,6 @@ class UiConfig:
             goto_altitude_m=sec.float("goto_altitude_m", d.goto_altitude_m, gt=0),
             arm_scale_m=sec.float("arm_scale_m", d.arm_scale_m, gt=0),
             dark_mode=sec.bool("dark_mode", d.dark_mode),
+            shadows=sec.bool("shadows", d.shadows),
+            environment=sec.str("environment", d.environment, choices=ENVIRONMENTS),
         )

@@ -47,7 +47,7 @@ class DemoFeeder:
         self.radius = 0.35 * float(min(room.size[0], room.size[2]))
         self.alt = float(room.lo[1]) + 1.2
         self.mode = "idle"
-        self.pilot = "hover"
+        self.pilot = "square"
         self.recording: str | None = None
         self.target: Array | None = None
         self.p = np.array([self.center[0] + self.radius, float(room.lo[1]), self.center[2]])

@@ -16,6 +16,7 @@ Scene tree (names are stable; tests and the master may look them up with
     /trails/virtual, /trails/phantom     bounded line segments
     /reference                the reference path, when the snapshot has one
     /target                   the click-to-fly target (ring + vertical line)
+    /ground/virtual, /ground/phantom     floor discs + plumb lines (height cue)
 
 Rotor placement in the virtual body frame (x forward, y up = thrust, z right), chosen
 to match the mixing (2.59) once the body is mapped into R with q_r←v (x_r = z_v,
@@ -106,6 +107,34 @@ def add_virtual_drone(scene: viser.SceneApi, arm_m: float) -> DroneNodes:
                            wxyz=_Y_AXIS_CYLINDER)
         rotors.append(fr)
     return DroneNodes(root, tuple(rotors), np.zeros(4))
+
+
+def add_ground_marks(scene: viser.SceneApi) -> tuple[viser.FrameHandle, viser.FrameHandle]:
+    """Flat discs on the floor under the virtual drone and the phantom, plus a plumb line:
+    a cheap height cue that does not need shadow maps."""
+    marks = []
+    for name, rgb, radius in (("virtual", VIRTUAL_RGB, 0.16), ("phantom", PHANTOM_RGB, 0.2)):
+        fr = scene.add_frame(f"/ground/{name}", show_axes=False, visible=False)
+        scene.add_cylinder(f"/ground/{name}/disc", radius=radius, height=0.004, color=rgb,
+                           opacity=0.2, cast_shadow=False, receive_shadow=False,
+                           wxyz=_Y_AXIS_CYLINDER)
+        scene.add_line_segments(f"/ground/{name}/plumb", np.zeros((1, 2, 3)), rgb,
+                                thickness=0.006)
+        marks.append(fr)
+    return marks[0], marks[1]
+
+
+def place_ground_mark(scene: viser.SceneApi, mark: viser.FrameHandle, name: str,
+                      position: Array | None, floor_y: float) -> None:
+    if position is None:
+        mark.visible = False
+        return
+    mark.position = (float(position[0]), floor_y + 0.003, float(position[2]))
+    plumb = scene.get_handle_by_name(f"/ground/{name}/plumb")
+    if plumb is not None:
+        plumb.points = np.array([[[0.0, 0.0, 0.0], [0.0, float(position[1]) - floor_y, 0.0]]],  # type: ignore[attr-defined]
+                                dtype=np.float32)
+    mark.visible = True
 
 
 def add_phantom(scene: viser.SceneApi) -> viser.FrameHandle:

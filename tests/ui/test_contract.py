@@ -60,7 +60,7 @@ def test_ui_config_defaults_and_validation() -> None:
     assert cfg.port == 9001 and cfg.render_hz == 60.0 and cfg.host == "127.0.0.1"
     assert UiConfig.from_section(ConfigFile.from_dict({}).section("ui", required=False)) \
         == UiConfig()
-    with pytest.raises(ConfigError, match="ui.render_hz"):
+    with pytest.raises(ConfigError, match=r"ui\.render_hz"):
         UiConfig.from_section(ConfigFile.from_dict({"ui": {"render_hz": 0}}).section("ui"))
 
 

@@ -104,8 +104,8 @@ def test_walls_obstacles_and_scale() -> None:
     w = TopViewWindow.fitting(ROOM, N)  # default margin: walls inside the image
     bg = render_background(w, WS)
     c0, r0 = w.to_pixel(ROOM.lo)
-    c1, r1 = w.to_pixel(ROOM.hi)
-    assert close(bg[int((r0 + r1) / 2), int(round(c0))], WALL_RGB, 20)  # west wall x = lo
+    _, r1 = w.to_pixel(ROOM.hi)
+    assert close(bg[int((r0 + r1) / 2), round(c0)], WALL_RGB, 20)  # west wall x = lo
     oc = w.to_pixel(OBSTACLE.center)
     assert close(bg[int(oc[1]), int(oc[0])], OBSTACLE_RGB, 40)
     assert nice_length(2.7) == 2.0 and nice_length(0.9) == 0.5 and nice_length(5.0) == 5.0

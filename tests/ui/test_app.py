@@ -1,0 +1,118 @@
+"""OperatorUI in process, without a browser: serving, scene tree, publish cost, clicks."""
+
+from __future__ import annotations
+
+import re
+import socket
+import time
+import urllib.request
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from common.control.workspace import Box, Workspace
+from master.ui import CommandQueue, OperatorUI, UiConfig, UiSnapshot
+from master.ui.app import floor_hit
+
+WS = Workspace(Box(np.array([-4.0, 0.0, -4.0]), np.array([4.0, 3.0, 4.0])),
+               (Box(np.array([1.0, 0.0, 1.0]), np.array([2.0, 1.5, 2.5])),))
+
+
+@pytest.fixture
+def ui() -> tuple[OperatorUI, CommandQueue]:
+    cmds = CommandQueue()
+    page = OperatorUI(UiConfig(port=0, render_hz=60.0, image_hz=20.0), WS, cmds)
+    page.start()
+    yield page, cmds
+    page.stop()
+
+
+def snap(t: float, phantom: bool = True) -> UiSnapshot:
+    return UiSnapshot(t_s=t, virtual_position=[1.0, 1.2, -0.5], rotor_speeds=[270.0] * 4,
+                      phantom_position=[0.8, 1.1, -0.4] if phantom else None,
+                      phantom_attitude=[1.0, 0.0, 0.0, 0.0] if phantom else None,
+                      link={"state": "up", "rtt_ms": 20.0, "loss": 0.0}, slave_mode="flying")
+
+
+def test_serves_the_page_on_the_reported_port(ui: tuple[OperatorUI, CommandQueue]) -> None:
+    page, _ = ui
+    m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)", page.url)
+    assert m and int(m.group(1)) > 0
+    with urllib.request.urlopen(page.url, timeout=5) as r:
+        assert r.status == 200 and b"<html" in r.read(2000).lower()
+
+
+def test_reports_the_real_port_when_the_requested_one_is_taken() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        taken = s.getsockname()[1]
+        page = OperatorUI(UiConfig(port=taken), WS, lambda c: None)
+        try:
+            url = page.start()
+            port = int(url.rsplit(":", 1)[1])
+            assert port != taken
+            with urllib.request.urlopen(url, timeout=5) as r:
+                assert r.status == 200
+        finally:
+            page.stop()
+
+
+def test_scene_tree_has_drone_phantom_and_workspace(ui: tuple[OperatorUI, CommandQueue]) -> None:
+    page, _ = ui
+    scene = page.server.scene
+    for name in ("/workspace/floor", "/workspace/walls", "/workspace/obstacle_0", "/virtual",
+                 "/virtual/rotor_1", "/virtual/rotor_4", "/virtual/nose", "/phantom",
+                 "/phantom/ellipsoid", "/trails/virtual", "/trails/phantom", "/target"):
+        assert scene.get_handle_by_name(name) is not None, name
+
+
+def test_render_thread_draws_the_latest_snapshot(ui: tuple[OperatorUI, CommandQueue]) -> None:
+    page, _ = ui
+    scene = page.server.scene
+    page.publish(snap(0.0, phantom=False))
+    deadline = time.monotonic() + 5.0
+    while page.stats().snapshots_seen < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not scene.get_handle_by_name("/phantom").visible  # no state report yet
+    page.publish(snap(0.1))
+    while page.stats().snapshots_seen < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    ph = scene.get_handle_by_name("/phantom")
+    assert ph.visible
+    np.testing.assert_allclose(ph.position, [0.8, 1.1, -0.4])
+    np.testing.assert_allclose(scene.get_handle_by_name("/virtual").position, [1.0, 1.2, -0.5])
+    r1 = scene.get_handle_by_name("/virtual/rotor_1").wxyz.copy()
+    time.sleep(0.1)
+    assert not np.allclose(scene.get_handle_by_name("/virtual/rotor_1").wxyz, r1)  # spinning
+
+
+def test_publish_is_cheap_for_the_caller(ui: tuple[OperatorUI, CommandQueue]) -> None:
+    page, _ = ui
+    s = snap(1.0)
+    n = 20000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        page.publish(s)
+    per_call_us = (time.perf_counter() - t0) / n * 1e6
+    assert per_call_us < 20.0, per_call_us  # typically well under 1 µs
+
+
+def test_click_on_the_floor_sends_goto(ui: tuple[OperatorUI, CommandQueue]) -> None:
+    page, cmds = ui
+    # a ray from above, pointing down and forward, hits y = 0 at (1, 0, 2)
+    origin, d = np.array([1.0, 4.0, 0.0]), np.array([0.0, -2.0, 1.0])
+    np.testing.assert_allclose(floor_hit(origin, d, 0.0), [1.0, 0.0, 2.0])
+    assert floor_hit(origin, -d, 0.0) is None  # pointing up
+    page._on_scene_click(SimpleNamespace(ray_origin=tuple(origin), ray_direction=tuple(d),
+                                         client_id=7))
+    got = list(cmds.drain())
+    assert len(got) == 1 and got[0].name == "goto" and got[0].client_id == 7
+    assert got[0].target_xz == pytest.approx((1.0, 2.0))
+    assert got[0].altitude_m == pytest.approx(1.0)
+    # outside the room: ignored
+    page._on_scene_click(SimpleNamespace(ray_origin=(9.0, 4.0, 0.0), ray_direction=(0, -1, 0),
+                                         client_id=7))
+    assert list(cmds.drain()) == []
