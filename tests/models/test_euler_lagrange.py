@@ -28,6 +28,7 @@ from common.models.euler_lagrange import (
     make_el_state,
     quaternion_of,
     rotation_matrix,
+    thrust_axis,
     to_quaternion_state,
 )
 from common.models.quaternion_model import QuaternionModel
@@ -42,6 +43,9 @@ eta_away_from_gimbal_lock = st.tuples(
 ).map(np.array)
 rates = st.tuples(*(st.floats(-5.0, 5.0),) * 3).map(np.array)
 orders = st.sampled_from(ORDERS)
+
+# How long one example takes on a loaded machine is not what these tests are about.
+no_deadline = settings(deadline=None)
 
 
 @st.composite
@@ -78,12 +82,15 @@ def test_W_zyx_is_thesis_2_8_and_R_xyz_is_thesis_2_12():
     np.testing.assert_allclose(rotation_matrix([psi, theta, phi], "xyz"), R_212, atol=1e-15)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, orders)
-def test_rotation_matrix_is_that_of_the_quaternion(eta, order):
-    np.testing.assert_allclose(rotation_matrix(eta, order), to_matrix(quaternion_of(eta, order)),
-                               atol=1e-14)
+def test_rotation_matrix_and_thrust_axis_are_those_of_the_quaternion(eta, order):
+    R = to_matrix(quaternion_of(eta, order))
+    np.testing.assert_allclose(rotation_matrix(eta, order), R, atol=1e-14)
+    np.testing.assert_allclose(thrust_axis(eta, order), R[:, 2], atol=1e-14)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, orders)
 def test_euler_angles_round_trip(eta, order):
     out = euler_of(quaternion_of(eta, order), order)
@@ -91,6 +98,7 @@ def test_euler_angles_round_trip(eta, order):
     np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, orders)
 def test_W_eta_maps_euler_rates_to_the_body_rate_of_the_quaternion(eta, eta_dot, order):
     """Ω = W_η η̇ (2.7) must equal 2 q* ⊗ q̇ for q(t) = q(η + t η̇) (2.54)."""
@@ -101,6 +109,7 @@ def test_W_eta_maps_euler_rates_to_the_body_rate_of_the_quaternion(eta, eta_dot,
     np.testing.assert_allclose(omega[1:], body_rate(eta, eta_dot, order), atol=1e-8)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, orders)
 def test_W_gradient_is_the_derivative_of_W(eta, direction, order):
     expected = complex_step(lambda e: W_eta(e, order), eta, direction)
@@ -126,6 +135,7 @@ def test_inertia_zyx_is_thesis_2_23_with_J22_corrected():
                                J_223, atol=1e-15)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, inertias(), orders)
 def test_inertia_is_symmetric_positive_definite_away_from_gimbal_lock(eta, J, order):
     JJ = inertia_eta(eta, J, order)
@@ -139,6 +149,7 @@ def test_inertia_is_singular_at_gimbal_lock(order):
     assert abs(np.linalg.det(JJ)) < 1e-12
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, inertias(), orders)
 def test_inertia_gradient_is_the_derivative_of_inertia(eta, direction, J, order):
     expected = complex_step(lambda e: inertia_eta(e, J, order), eta, direction)
@@ -149,6 +160,7 @@ def test_inertia_gradient_is_the_derivative_of_inertia(eta, direction, J, order)
 # -- Coriolis C(η, η̇) -----------------------------------------------------------------------
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, inertias(), orders)
 def test_J_dot_minus_2C_is_skew_symmetric(eta, eta_dot, J, order):
     J_dot = complex_step(lambda e: inertia_eta(e, J, order), eta, eta_dot)  # d𝕁/dt
@@ -157,6 +169,7 @@ def test_J_dot_minus_2C_is_skew_symmetric(eta, eta_dot, J, order):
     np.testing.assert_allclose(N + N.T, 0.0, atol=1e-12 * scale)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, inertias(), orders)
 def test_coriolis_is_euler_equations_pulled_back(eta, eta_dot, J, order):
     """C η̇ = W_ηᵀ (J Ẇ_η η̇ + Ω × J Ω), from τ_η = W_ηᵀ (J Ω̇ + Ω × J Ω), Ω = W_η η̇."""
@@ -183,8 +196,8 @@ def test_coriolis_vanishes_at_rest_and_is_linear_in_the_rates():
 # -- model -------------------------------------------------------------------------------
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, rates, orders)
-@settings(max_examples=50)
 def test_input_change_realises_the_commanded_euler_accelerations(eta, eta_dot, accel, order):
     """τ_η = 𝕁 ũ + C η̇ gives η̈ = ũ: the decoupled form the chapter-4 laws presuppose."""
     model = EulerLagrangeModel(1.0, np.diag([0.177, 0.177, 0.354]), 9.8, order)
@@ -196,6 +209,7 @@ def test_input_change_realises_the_commanded_euler_accelerations(eta, eta_dot, a
     np.testing.assert_allclose(model.derivative(x, 9.8, tau)[ETA_DOT], accel, atol=1e-8)
 
 
+@no_deadline
 @given(eta_away_from_gimbal_lock, rates, orders)
 def test_state_conversions_round_trip(eta, eta_dot, order):
     x = make_el_state([1.0, 2.0, 3.0], [0.1, 0.2, 0.3], eta, eta_dot)

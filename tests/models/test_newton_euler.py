@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.models.euler_lagrange import ETA, ETA_DOT, VEL, EulerLagrangeModel, make_el_state
@@ -13,7 +13,11 @@ M, G = 1.0, 9.8  # Table 4.1
 angle = st.floats(-1.2, 1.2)
 thrust = st.floats(0.0, 40.0)
 
+# How long one example takes on a loaded machine is not what these tests are about.
+no_deadline = settings(deadline=None)
 
+
+@no_deadline
 @given(angle, angle, angle, thrust)
 def test_translation_is_2_29_to_2_31_as_printed(psi, theta, phi, u):
     x = make_el_state(eta=[psi, theta, phi])
@@ -26,6 +30,7 @@ def test_translation_is_2_29_to_2_31_as_printed(psi, theta, phi, u):
     np.testing.assert_allclose(acc, expected, atol=1e-12)
 
 
+@no_deadline
 @given(angle, angle, angle, thrust)
 def test_translation_is_euler_lagrange_with_roll_and_pitch_reversed(psi, theta, phi, u):
     """(2.29)–(2.30) are R(η) e_z of (2.12) with θ → −θ, φ → −φ (module docstring)."""
@@ -35,6 +40,7 @@ def test_translation_is_euler_lagrange_with_roll_and_pitch_reversed(psi, theta, 
     np.testing.assert_allclose(ne[VEL], el[VEL], atol=1e-12)
 
 
+@no_deadline
 @given(st.tuples(angle, angle, angle).map(np.array), st.tuples(angle, angle, angle).map(np.array))
 def test_rotation_is_the_commanded_euler_acceleration(eta_dot, accel):
     x = make_el_state(eta=[0.1, 0.2, 0.3], eta_dot=eta_dot)
@@ -43,6 +49,7 @@ def test_rotation_is_the_commanded_euler_acceleration(eta_dot, accel):
     np.testing.assert_array_equal(dx[ETA_DOT], accel)
 
 
+@no_deadline
 @given(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2), st.floats(-20.0, 20.0))
 def test_altitude_law_4_59_cancels_the_tilt(theta, phi, r):
     model = NewtonEulerModel(M, G)
@@ -51,6 +58,7 @@ def test_altitude_law_4_59_cancels_the_tilt(theta, phi, r):
     np.testing.assert_allclose(model.derivative(x, u, np.zeros(3))[5], r / M, atol=1e-12)
 
 
+@no_deadline
 @given(st.floats(-1.2, 1.2), st.floats(-5.0, 5.0))
 def test_longitudinal_model_is_newton_euler_at_constant_altitude(theta, u_theta):
     """(4.53)–(4.54): (2.29) and (2.31) with φ = 0 and u cos θ = m g."""

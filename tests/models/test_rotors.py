@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from common.models.params import RotorParams
@@ -21,6 +21,9 @@ F_MAX = ROTORS.f_max_N
 
 force = st.floats(0.0, F_MAX)
 forces = st.tuples(force, force, force, force).map(np.array)
+
+# How long one example takes on a loaded machine is not what these tests are about.
+no_deadline = settings(deadline=None)
 
 
 def test_mixing_matrix_is_2_59():
@@ -42,6 +45,7 @@ def thrust_and_roll_pitch_feasible(T: float, tau: np.ndarray) -> bool:
     return bool(np.all(f >= 0.0) and np.all(f <= F_MAX))
 
 
+@no_deadline
 @given(forces)
 def test_inversion_is_exact_inside_the_envelope(f):
     """wrench_of(forces_for(T, τ)) = (T, τ) for the wrenches the motors can produce
@@ -56,6 +60,7 @@ def test_inversion_is_exact_inside_the_envelope(f):
     np.testing.assert_allclose(tau2, tau, atol=1e-10)
 
 
+@no_deadline
 @given(st.floats(-50.0, 50.0), st.tuples(*(st.floats(-5.0, 5.0),) * 3).map(np.array))
 def test_per_motor_limits_always_hold(T, tau):
     f = MIXER.forces_for(T, tau)
@@ -72,6 +77,7 @@ def test_inversion_is_exact_where_only_the_yaw_term_keeps_a_motor_positive():
     np.testing.assert_allclose(MIXER.forces_for(T, tau), f, atol=1e-9)
 
 
+@no_deadline
 @given(forces, st.floats(-1.0, 1.0))
 def test_roll_pitch_and_thrust_are_kept_when_yaw_saturates(f, yaw):
     """A yaw demand beyond the envelope is scaled down; T and τ_x, τ_y are not touched."""
@@ -102,6 +108,7 @@ def test_excess_roll_pitch_is_scaled_not_rotated():
     assert np.linalg.norm(tau_out[:2]) < np.linalg.norm(demand[:2])
 
 
+@no_deadline
 @given(st.lists(forces, min_size=3, max_size=3))
 def test_forces_for_is_vectorised(fs):
     f = np.array(fs)
