@@ -18,8 +18,12 @@ One thread runs the whole relay: ``select`` on the two sockets with a timeout co
 from a heap of scheduled departures, the thread's timer slack set to 1 µs where Linux
 allows it. ``select`` still wakes some tens of µs late, so the relay wakes early by the
 oversleep it measured (a running mean, at most 0.2 ms) and spins the last stretch: packets
-leave within a few tens of µs of their time and the spin costs at most that per
-departure, not a core.
+leave within a few tens of µs of their time, and spinning is capped at 3 % of a core (past
+that, in a second with very many departures, select's precision is what one gets).
+On a busy machine the scheduler, not the relay, sets the tail: the ``priority`` option
+(``high`` = nice -10, ``realtime`` = SCHED_FIFO, both need root) keeps the p99 lateness
+near 0.1 ms where a normal thread sees milliseconds; :class:`RelayProcess` runs the relay
+in its own process at ``realtime`` by default.
 Memory is bounded: the engine's ``limit`` (packets) and ``max_queue_bytes`` per
 direction; over either, a datagram is dropped and counted as overflow.
 
@@ -31,7 +35,7 @@ Library use (what the master does when given ``--impair``)::
     relay.stop()
 
 The same from a child process, which shares no interpreter lock with the caller
-(more precise when the caller's threads are busy)::
+(more precise when the caller's threads are busy; SCHED_FIFO by default)::
 
     with RelayProcess.between(master_port, slave_port, impair="delay 100ms") as relay:
         ... relay.ports ... relay.stats()   # stats every second; relay.stop() → final
@@ -62,6 +66,8 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from common.link.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
 
 __all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayProcess", "RelayStats", "main"]
@@ -75,6 +81,7 @@ _DRAIN = 64  # datagrams read per socket per wake-up (fairness between direction
 _PR_SET_TIMERSLACK = 29
 _INITIAL_MARGIN_NS = 50_000  # select() oversleeps ~50 µs here even with 1 µs slack
 _MAX_MARGIN_NS = 200_000  # never spin longer than this before a departure
+_SPIN_BUDGET_NS = 30_000_000  # at most 3 % of a core per second spent spinning
 
 
 @dataclass(frozen=True)
@@ -168,31 +175,56 @@ class _Direction:
         self.delays.append(delay_ns)
         self.lates.append(late_ns)
 
-    def snapshot(self) -> DirectionStats:
-        c = self.engine.counts
+    def snapshot(self, lock: threading.Lock) -> DirectionStats:
+        """Copy under ``lock`` (short: the relay thread waits on it), compute outside."""
+        with lock:
+            c = self.engine.counts
+            counts = dict(received=self.received, sent=self.sent, lost=c.lost,
+                          outage=c.outage, overflow=c.overflow + self.overflow,
+                          duplicated=c.duplicated, reordered=c.reordered,
+                          corrupted=c.corrupted, send_errors=self.send_errors,
+                          queued=self.queued)
+            n, sum_ns, sum2, max_ns = self.n, self.sum_ns, self.sum2, self.max_ns
+            late_sum, late_max = self.late_sum, self.late_max
+            d = np.fromiter(self.delays, dtype=np.int64, count=len(self.delays))
+            la = np.fromiter(self.lates, dtype=np.int64, count=len(self.lates))
         kw: dict = {}
-        if self.n:
-            mean = self.sum_ns / self.n
-            var = max(0.0, self.sum2 / self.n - mean * mean)
-            d = sorted(self.delays)
-            la = sorted(self.lates)
+        if n:
+            mean = sum_ns / n
+            var = max(0.0, sum2 / n - mean * mean)
+            p50, p99 = np.percentile(d, [50, 99]) / 1e6
+            l50, l99 = np.percentile(la, [50, 99]) / 1e6
             kw = dict(delay_mean_ms=mean / 1e6, delay_std_ms=math.sqrt(var) / 1e6,
-                      delay_p50_ms=_quantile(d, 0.5) / 1e6, delay_p99_ms=_quantile(d, 0.99) / 1e6,
-                      delay_max_ms=self.max_ns / 1e6, late_mean_ms=self.late_sum / self.n / 1e6,
-                      late_p50_ms=_quantile(la, 0.5) / 1e6,
-                      late_p99_ms=_quantile(la, 0.99) / 1e6, late_max_ms=self.late_max / 1e6)
-        return DirectionStats(
-            self.name, received=self.received, sent=self.sent, lost=c.lost, outage=c.outage,
-            overflow=c.overflow + self.overflow, duplicated=c.duplicated,
-            reordered=c.reordered, corrupted=c.corrupted, send_errors=self.send_errors,
-            queued=self.queued, **kw)
+                      delay_p50_ms=float(p50), delay_p99_ms=float(p99),
+                      delay_max_ms=max_ns / 1e6, late_mean_ms=late_sum / n / 1e6,
+                      late_p50_ms=float(l50), late_p99_ms=float(l99),
+                      late_max_ms=late_max / 1e6)
+        return DirectionStats(self.name, **counts, **kw)
 
 
-def _quantile(sorted_vals: list[int], q: float) -> float:
-    if not sorted_vals:
-        return math.nan
-    k = min(len(sorted_vals) - 1, max(0, math.ceil(q * len(sorted_vals)) - 1))
-    return float(sorted_vals[k])
+PRIORITIES = ("normal", "high", "realtime")
+
+
+def _raise_priority(priority: str) -> str:
+    """Raise the calling thread's scheduling priority; returns what was obtained.
+
+    ``high`` is nice -10 (CFS weight ≈ 10× a normal thread), ``realtime`` SCHED_FIFO 10;
+    both need root or CAP_SYS_NICE, and fall back to ``normal`` with a warning. On a
+    busy machine this is what keeps the p99 lateness near 0.1 ms instead of many ms.
+    """
+    if priority not in PRIORITIES:
+        raise ValueError(f"relay priority must be one of {', '.join(PRIORITIES)}, "
+                         f"got {priority!r}")
+    try:
+        if priority == "realtime":
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # this thread
+        elif priority == "high":
+            os.setpriority(os.PRIO_PROCESS, 0, -10)  # Linux: 0 = this thread
+    except (OSError, AttributeError) as exc:
+        log.warning("relay: cannot get %s priority (%s); running at normal priority",
+                    priority, exc)
+        return "normal"
+    return priority
 
 
 def _set_timer_slack(ns: int) -> bool:
@@ -216,7 +248,7 @@ class Relay:
     def __init__(self, *, listen_master: int, listen_slave: int, to_master: int,
                  to_slave: int, impair: LinkImpairment | str | None = None, seed: int = 0,
                  host: str = LOOPBACK, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
-                 samples: int = 100_000) -> None:
+                 samples: int = 10_000, priority: str = "normal") -> None:
         if isinstance(impair, str) or impair is None:
             impair = LinkImpairment.parse(impair or None)
         for name, port in (("listen_master", listen_master), ("listen_slave", listen_slave),
@@ -225,8 +257,12 @@ class Relay:
                 raise ValueError(f"relay {name} port must be in [0, 65535], got {port}")
         if to_master == 0 or to_slave == 0:
             raise ValueError("relay to_master and to_slave ports must be given (not 0)")
+        if priority not in PRIORITIES:
+            raise ValueError(f"relay priority must be one of {', '.join(PRIORITIES)}, "
+                             f"got {priority!r}")
         self.impairment = impair
         self.seed = seed
+        self.priority = priority
         self.host = host
         self.max_queue_bytes = max_queue_bytes
         self._sock_m = self._bind(host, listen_master)
@@ -324,8 +360,9 @@ class Relay:
         return (time.monotonic_ns() - self._origin_ns) / 1e9 if self._origin_ns else 0.0
 
     def stats(self) -> RelayStats:
-        with self._lock:
-            return RelayStats(self._up.snapshot(), self._down.snapshot(), self.elapsed_s())
+        """Counters since start; percentiles over the last ``samples`` datagrams."""
+        return RelayStats(self._up.snapshot(self._lock), self._down.snapshot(self._lock),
+                          self.elapsed_s())
 
     def __enter__(self) -> Relay:
         if self._thread is None:
@@ -338,6 +375,8 @@ class Relay:
     # -- the loop ---------------------------------------------------------------------
     def _run(self) -> None:
         _set_timer_slack(1000)
+        if self.priority != "normal":
+            _raise_priority(self.priority)
         heap: list[tuple[int, int, bytes, _Direction, int]] = []
         seq = 0
         origin = self._origin_ns
@@ -346,6 +385,7 @@ class Relay:
         rlist = [self._sock_m, self._sock_s, self._wake_r]
         lock = self._lock
         margin = _INITIAL_MARGIN_NS
+        spin_window, spin_used = time.monotonic_ns(), 0
         try:
             while not self._stop.is_set():
                 now = time.monotonic_ns()
@@ -377,9 +417,14 @@ class Relay:
                         over = time.monotonic_ns() - wake
                         margin = min(_MAX_MARGIN_NS, max(0, margin + (over - margin) // 8))
                     if not ready:
-                        due = heap[0][0]
-                        while time.monotonic_ns() < due:
-                            pass
+                        t = time.monotonic_ns()
+                        if t - spin_window >= 1_000_000_000:
+                            spin_window, spin_used = t, 0
+                        if spin_used < _SPIN_BUDGET_NS:  # else: select precision only
+                            due = heap[0][0]
+                            while time.monotonic_ns() < due:
+                                pass
+                            spin_used += time.monotonic_ns() - t
                 for sock in ready:
                     if sock is self._wake_r:
                         with contextlib.suppress(OSError):
@@ -412,6 +457,16 @@ class Relay:
             raise
 
 
+def _pump_stderr(proc: subprocess.Popen, keep: deque[str]) -> None:
+    """Log the child's stderr lines (so its pipe never fills), keeping the last few."""
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        line = line.rstrip()
+        if line:
+            keep.append(line)
+            log.info("relay[%d]: %s", proc.pid, line)
+
+
 class RelayProcess:
     """The relay in a child process (``python -m common.link.relay --json``), so that it
     shares no interpreter lock with the caller: the precise choice when the caller's own
@@ -432,7 +487,8 @@ class RelayProcess:
     def between(cls, master_port: int, slave_port: int, *,
                 impair: LinkImpairment | str | None = None, impair_up: str | None = None,
                 impair_down: str | None = None, seed: int = 0, stats_every: float = 1.0,
-                python: str = sys.executable, timeout_s: float = 10.0) -> RelayProcess:
+                priority: str = "realtime", python: str = sys.executable,
+                timeout_s: float = 10.0) -> RelayProcess:
         """Start the child relay for a master receiving on ``master_port`` and a slave on
         ``slave_port`` and wait until it listens (bad strings raise ``ImpairmentError``
         here, before any process starts)."""
@@ -444,11 +500,16 @@ class RelayProcess:
                 "0", "--to-master", str(master_port), "--to-slave", str(slave_port),
                 "--impair-up", link.up.to_string() or "none",
                 "--impair-down", link.down.to_string() or "none",
-                "--seed", str(seed), "--json", "--stats-every", str(stats_every)]
+                "--seed", str(seed), "--json", "--stats-every", str(stats_every),
+                "--priority", priority]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
         ready: dict = {}
         box: list[str] = []
+        err_lines: deque[str] = deque(maxlen=20)
+        pump = threading.Thread(target=_pump_stderr, args=(proc, err_lines), daemon=True,
+                                name="relay-stderr")
+        pump.start()
         t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
         t.start()
         t.join(timeout_s)
@@ -457,8 +518,10 @@ class RelayProcess:
                 ready = json.loads(box[0])
         if ready.get("event") != "ready":
             proc.kill()
-            _, err = proc.communicate(timeout=5)
-            raise RuntimeError(f"relay process did not start: {err.strip() or 'no output'}")
+            proc.wait(5)
+            pump.join(2)
+            raise RuntimeError("relay process did not start: "
+                               f"{' | '.join(err_lines) or 'no output'}")
         return cls(proc, ready)
 
     def _read(self) -> None:
@@ -490,9 +553,8 @@ class RelayProcess:
                 self._proc.kill()
                 self._proc.wait()
         self._reader.join(timeout_s)
-        for f in (self._proc.stdout, self._proc.stderr):
-            if f is not None:
-                f.close()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
         return self._final or self._latest
 
     def __enter__(self) -> RelayProcess:
@@ -528,6 +590,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--stats-every", type=float, default=0.0, metavar="S",
                    help="print statistics every S seconds")
     p.add_argument("--json", action="store_true", help="print ready line and stats as JSON")
+    p.add_argument("--priority", choices=PRIORITIES, default="normal",
+                   help="scheduling priority of the relay thread: high = nice -10, "
+                        "realtime = SCHED_FIFO (root); keeps timing tight on a busy machine")
     return p
 
 
@@ -552,7 +617,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link, seed = _link_from_args(args)
         relay = Relay(listen_master=args.listen_master, listen_slave=args.listen_slave,
-                      to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed)
+                      to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed,
+                      priority=args.priority)
     except (ImpairmentError, ValueError, OSError) as exc:
         print(f"relay: {exc}", file=sys.stderr)
         return 2
@@ -568,6 +634,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if args.priority != "normal":
+        # this thread too: preempted while holding the GIL, it would stall the relay
+        _raise_priority(args.priority)
     relay.start()
     if args.json:
         print(json.dumps({"event": "ready", "master_sends_to": relay.ports.master_sends_to,
@@ -588,7 +657,7 @@ def main(argv: list[str] | None = None) -> int:
             if now >= next_stats:
                 emit("stats")
                 next_stats += args.stats_every
-            stop.wait(min(0.2, max(0.0, min(deadline, next_stats) - now)))
+            stop.wait(min(5.0, max(0.0, min(deadline, next_stats) - now)))
     finally:
         relay.stop()  # joins the thread: the final counts are complete
         emit("final")
