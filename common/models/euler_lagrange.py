@@ -26,7 +26,9 @@ however, belong to the other order, R = R_z(ψ) R_y(θ) R_x(φ). Both are implem
              [1, 0,   sθ   ]]           det W_η = −cθ
 
   and 𝕁 depends on (ψ, θ), not on φ. The thrust direction R e_z = (sθ, −cθ sφ, cθ cφ)
-  does not depend on ψ.
+  does not depend on ψ; near hover ẍ ≈ +g tan θ and ÿ ≈ −g tan φ, the opposite signs
+  of the simplified (2.29)–(2.30) that the chapter-4 laws are written for (see
+  :mod:`common.models.newton_euler`: feed those laws (−θ, −φ) and negate u_θ, u_φ).
 * ``order="zyx"``: R = R_z(ψ) R_y(θ) R_x(φ), q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ), and W_η is
   exactly (2.8); 𝕁 = W_ηᵀ J W_η is (2.23) with its typo corrected: 𝕁₂₂ is
   J_yy cos²φ + J_zz sin²φ (printed J_yy cos²θ + J_zz sin²φ). The remark under (2.8)
