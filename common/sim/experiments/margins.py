@@ -14,10 +14,11 @@ between them (geometric spacing in the first round, linear after).
 
 Stability is measured: the square paths are run to t = 40 s and then held at their
 closing corner (0, 0, 11) m for 20 s (the double integrator: a unit step for 60 s).
-A row is unstable if it blows up, ends more than 1 m from the reference, or its
-tracking error over the last 10 s has not decayed by 10 % against the 10 s before
-(sustained or growing oscillation). The h values are delays on both channels
-(h1 = h2 = h).
+A row is unstable if it blows up, is more than 3 m from the reference during the last
+10 s, or the peak-to-peak of its position over the last 10 s has not decayed by 10 %
+against the 10 s before (sustained or growing oscillation; a constant offset, as a
+PD altitude loop with a wrong mass has, is not instability). The h values are delays
+on both channels (h1 = h2 = h).
 """
 
 from __future__ import annotations
@@ -64,8 +65,8 @@ CONFIGS = (
     Config("inertia +20%", True, inertia_scale=1.2),
 )
 
-# (t (T,), tracking error ‖ξ − ξ_ref‖ (T, N), blew_up (N,))
-Simulator = Callable[[Rows], tuple[Array, Array, Array]]
+# (t (T,), position (T, N, d), tracking error ‖ξ − ξ_ref‖ (T, N), blew_up (N,))
+Simulator = Callable[[Rows], tuple[Array, Array, Array, Array]]
 
 
 def rows_for(configs: tuple[Config, ...], delays: Array) -> Rows:
@@ -79,15 +80,21 @@ def rows_for(configs: tuple[Config, ...], delays: Array) -> Rows:
     return Rows.make(h, h, h_hat, h_hat, ms, js)
 
 
-def unstable(t: Array, err: Array, blew: Array) -> Array:
-    """Measured instability per row (see module docstring)."""
+def unstable(t: Array, pos: Array, err: Array, blew: Array) -> Array:
+    """Measured instability per row (see module docstring).
+
+    pos (T, N, d) during the final hold, err (T, N) the distance to the reference. The
+    oscillation is measured as the peak-to-peak of each component over the last 10 s
+    against the 10 s before, so a constant offset (a PD loop with a wrong mass
+    settles off the reference by Δm g / k_p) does not count as instability.
+    """
     last = t >= t[-1] - 10.0
     prev = (t >= t[-1] - 20.0) & ~last
     with np.errstate(all="ignore"):
-        e_last = np.max(err[last], axis=0)
-        e_prev = np.max(err[prev], axis=0)
-        bad = ~np.isfinite(e_last) | (err[-1] > 1.0) | (e_last > 1.0)
-        bad |= (e_last > 1e-3) & (e_last >= 0.9 * e_prev)
+        pp_last = np.max(np.ptp(pos[last], axis=0), axis=-1)
+        pp_prev = np.max(np.ptp(pos[prev], axis=0), axis=-1)
+        bad = ~np.isfinite(pp_last) | ~np.isfinite(err[-1]) | (np.max(err[last], axis=0) > 3.0)
+        bad |= (pp_last > 1e-3) & (pp_last >= 0.9 * pp_prev)
     return bad | blew
 
 
@@ -99,8 +106,8 @@ def bisect_margins(sim: Simulator, configs: tuple[Config, ...], h_min: float, h_
     grid = np.geomspace(h_min, h_max, candidates)[None, :].repeat(C, 0)
     for r in range(rounds):
         print(f"  margins {label}: round {r + 1}/{rounds}, {C * candidates} rows", flush=True)
-        t, err, blew = sim(rows_for(configs, grid))
-        bad = unstable(t, err, blew).reshape(C, candidates)
+        t, pos, err, blew = sim(rows_for(configs, grid))
+        bad = unstable(t, pos, err, blew).reshape(C, candidates)
         for c in range(C):
             idx = np.nonzero(bad[c])[0]
             if idx.size == 0:
@@ -128,29 +135,29 @@ def bisect_margins(sim: Simulator, configs: tuple[Config, ...], h_min: float, h_
 def _double_integrator(dt_s: float) -> Simulator:
     sc = replace(di.DoubleIntegrator(), dt_s=dt_s)
 
-    def sim(rows: Rows) -> tuple[Array, Array, Array]:
+    def sim(rows: Rows) -> tuple[Array, Array, Array, Array]:
         t, xs, _ = di.simulate(sc, rows, duration_s=60.0)
         err = np.abs(xs[:, :, 0] - sc.x_ref)
-        return t, err, ~np.all(np.isfinite(err), axis=0)
+        return t, xs[:, :, :1], err, ~np.all(np.isfinite(err), axis=0)
 
     return sim
 
 
 def _el_path(dt_s: float) -> Simulator:
-    def sim(rows: Rows) -> tuple[Array, Array, Array]:
+    def sim(rows: Rows) -> tuple[Array, Array, Array, Array]:
         run = elp.simulate(elp.EL_SQUARE_PATH, rows, duration_s=60.0, dt_s=dt_s,
                            record_every=10)
         err = np.linalg.norm(run.x[:, :, 0:3] - run.ref[:, None, :], axis=-1)
-        return run.t, err, run.blew_up
+        return run.t, run.x[:, :, 0:3], err, run.blew_up
 
     return sim
 
 
 def _quaternion_path(dt_s: float) -> Simulator:
-    def sim(rows: Rows) -> tuple[Array, Array, Array]:
+    def sim(rows: Rows) -> tuple[Array, Array, Array, Array]:
         run = qs.simulate(qs.SQUARE_PATH, rows, duration_s=60.0, dt_s=dt_s, record_every=10)
         err = np.linalg.norm(run.x[:, :, 0:3] - run.ref[:, None, :], axis=-1)
-        return run.t, err, run.blew_up
+        return run.t, run.x[:, :, 0:3], err, run.blew_up
 
     return sim
 
@@ -162,7 +169,7 @@ def run(out: Path, quick: bool = False) -> dict:
     specs = [
         ("double_integrator", _double_integrator(0.01), CONFIGS[:6], 0.2, 6.0),
         ("el_square_path", _el_path(dt), CONFIGS, 0.05, 2.0),
-        ("quaternion_square_path", _quaternion_path(dt), CONFIGS, 0.005, 1.0),
+        ("quaternion_square_path", _quaternion_path(dt), CONFIGS, 0.005, 1.5),
     ]
     for name, sim, configs, h_min, h_max in specs:
         results[name] = bisect_margins(sim, configs, h_min, h_max, rounds=rounds, label=name)

@@ -45,8 +45,8 @@ def time_figure(path: Path, title: str, t: Array, curves: dict[str, Array | None
             span = max(hi - lo, 1e-3)
             d = _clip(curves["delay"][:, c], clip)
             dlo, dhi = np.nanmin(d), np.nanmax(d)
-            ax.set_ylim(max(dlo, lo - 1.5 * span) - 0.05 * span,
-                        min(dhi, hi + 1.5 * span) + 0.05 * span)
+            ax.set_ylim(min(lo, max(dlo, lo - 1.5 * span)) - 0.05 * span,
+                        max(hi, min(dhi, hi + 1.5 * span)) + 0.05 * span)
         ax.set_ylabel(labels[c])
         ax.grid(alpha=0.3)
     axes[0, 0].set_title(title, fontsize=10)

@@ -10,9 +10,12 @@
   k_pa = 1, k_da = 2, torque delayed h2 = 0.5 s; history: the torque (4.95) on the
   stated past state q = 1, Ω = 0.
 * ``quaternion_square_path`` — (4.111)–(4.113), Fig. 4.29–4.35: square path (4.88),
-  h1 = h2 = 0.35 s, start at rest at the origin with q = 1 (the stated past state),
-  history: (4.89)/(4.95) on that past state with the reference at t = 0. m = 0.42 kg
-  (not printed for this example either).
+  h1 = h2 = 0.35 s, start at rest at the origin with q = 1. The thesis states the past
+  state as that same rest state, so the vehicle was hovering: history = hover input
+  (SPEC 5). (Evaluating (4.89) on the past state with ξ_ref(0) = (0, 0, 11) instead
+  would mean a 0.35 s climb command at t < 0, inconsistent with being at rest; it
+  adds a start-up transient of several metres to "delay" and "pre" alike.)
+  m = 0.42 kg (not printed for this example either).
 
 Controller: :class:`~common.control.quaternion_feedback.QuaternionController` with
 ``torque_scaled_by_J=False``, i.e. (2.87)–(2.88) / (4.95) without a J factor (SPEC 4),
@@ -92,8 +95,7 @@ ATTITUDE = QuaternionScenario("quaternion_attitude", "4.26-4.28", 0.0, 0.5, 1.0,
                               q_ref=tuple(Q_REF_ATTITUDE), q0=(0.5, -0.5, -0.5, 0.5),
                               history="past_state", duration_s=40.0)
 SQUARE_PATH = QuaternionScenario("quaternion_square_path", "4.29-4.35", 0.35, 0.35, 0.42,
-                                 J_TRACKING, GAINS_TRACKING, square_path,
-                                 history="past_state", duration_s=40.0)
+                                 J_TRACKING, GAINS_TRACKING, square_path, duration_s=40.0)
 
 
 @dataclass
