@@ -54,6 +54,7 @@ class SlaveConfig:
     realtime_priority: int = 10
     backend: str = "auto"
     accept_from: str = ""
+    max_datagrams_per_tick: int = 16
     modes: ModeConfig = field(default_factory=ModeConfig)
 
     @property
@@ -86,6 +87,7 @@ class SlaveConfig:
             realtime_priority=sec.int("realtime_priority", 10, ge=1, le=99),
             backend=sec.str("backend", "auto", choices=["auto", "numba", "numpy"]),
             accept_from=sec.str("accept_from", ""),
+            max_datagrams_per_tick=sec.int("max_datagrams_per_tick", 16, ge=1, le=4096),
             modes=ModeConfig.from_section(sec),
         )
 
@@ -96,7 +98,7 @@ class Link(Protocol):
     key: bytes | None
     stats: LinkStats
 
-    def poll(self) -> list[Received]: ...
+    def poll(self, max_items: int = ...) -> list[Received]: ...
 
     def send(self, payload: StateReport) -> object: ...
 
@@ -166,7 +168,7 @@ class SlaveSite:
 
     def _poll(self) -> list[Received]:
         try:
-            out = self.link.poll()
+            out = self.link.poll(self.cfg.max_datagrams_per_tick)
         except Exception:  # the link never raises by contract; never stop flying anyway
             self.poll_errors += 1
             log.exception("slave: link poll raised; continuing")

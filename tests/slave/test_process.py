@@ -88,6 +88,11 @@ def test_udp_flight_garbage_failsafe_and_resume() -> None:
                 for d in junk:
                     raw.sendto(d, ("127.0.0.1", sp.slave_port))
                 m.pump(0.02)
+            # A flood: the slave decodes at most max_datagrams_per_tick per period.
+            for i in range(5000):
+                raw.sendto(junk[i % len(junk)], ("127.0.0.1", sp.slave_port))
+                if i % 500 == 0:
+                    m.pump(0.0)
         st = m.pump(0.5)
         assert st is not None and st.mode is Mode.FLYING and _err(st) < 0.03
         assert st.refs_rejected >= 20 * len(junk)
