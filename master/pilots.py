@@ -46,7 +46,7 @@ class PilotConfig:
     square_side_m: float = 3.0
     altitude_m: float = 1.5
     speed_m_s: float = 1.2           # peak speed along the square's legs
-    climb_speed_m_s: float = 0.6     # peak speed of take-off and landing
+    climb_speed_m_s: float = 1.2     # peak speed of take-off and landing (accel-limited)
     max_path_accel_m_s2: float = 0.8
     corner_dwell_s: float = 0.5
     arm_timeout_s: float = 3.0       # wait this long for the slave to report armed
@@ -80,6 +80,7 @@ class PilotContext:
     on_ground: bool
     link_up: bool = True
     slave_armed: bool = True
+    slave_failsafe: str = "ok"
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,10 @@ class Pilot:
     name = "pilot"
     #: arm and take off on their own as soon as the link is up
     autostart = False
+    #: re-arm the slave by itself after a latched link failsafe (scripted pilots only:
+    #: a human pilot presses arm)
+    auto_rearm = False
+    rearm_interval_s = 1.0
 
     def __init__(self, cfg: PilotConfig, pid: VirtualPID) -> None:
         self.cfg = cfg
@@ -105,6 +110,8 @@ class Pilot:
         self._hold: Setpoint | None = None
         self._pending: list[str] = []
         self._arm_t: float | None = None
+        self._rearm_t = -math.inf
+        self.rearms = 0
         self.done = False
 
     # -- commands (from the page, buttons, the master) --------------------------------
@@ -148,6 +155,14 @@ class Pilot:
 
     # -- the decision ---------------------------------------------------------------
     def update(self, ctx: PilotContext) -> PilotOutput:
+        if (self.auto_rearm and ctx.link_up and ctx.armed and not ctx.on_ground
+                and ctx.slave_failsafe != "ok"
+                and ctx.t_s - self._rearm_t >= self.rearm_interval_s):
+            # SPEC 6: after a link failsafe the slave resumes on fresh references and a
+            # new arm command; a scripted pilot gives it (once per interval).
+            self._rearm_t = ctx.t_s
+            self.rearms += 1
+            self._pending.append("arm")
         req, self._pending = tuple(self._pending), []
         out = self._update(ctx)
         if req:
@@ -243,6 +258,7 @@ class HoverPilot(Pilot):
 
     name = "hover"
     autostart = True
+    auto_rearm = True
 
 
 class ClickPilot(HoverPilot):
@@ -256,6 +272,7 @@ class SquarePilot(Pilot):
 
     name = "square"
     autostart = True
+    auto_rearm = True
 
     def start_flight(self, ctx: PilotContext) -> None:
         self.phase = "path"

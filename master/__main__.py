@@ -1,0 +1,337 @@
+"""``python -m master``: the local site — virtual drone, pilot, link, page, recorder.
+
+Usage::
+
+    python -m master [--config FILE] [--pilot joystick|square|hover|auto]
+                     [--transport udp|zenoh] [--headless] [--duration S]
+                     [--summary FILE] [--spawn-slave] [--record FILE.mcap]
+                     [--impair "delay 100ms 20ms loss 10%"] [--set KEY=VALUE ...]
+
+``auto`` flies with the joystick if one is connected, else the scripted square.
+``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
+``--set`` overrides, and stops it at the end (SIGINT, SIGTERM, kill; bounded).
+``--duration`` counts from the first state report of the slave (its start-up is not
+flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
+Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
+summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
+died, 2 for a configuration error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+import tomllib
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from common.config import ConfigError, ConfigFile
+from common.link import LinkConfig, LinkEndpoint
+from master.session import MasterConfig, MasterSession
+
+log = logging.getLogger("master")
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m master",
+                                 description="Master site: the virtual drone and its pilot.")
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML config file")
+    ap.add_argument("--pilot", choices=["joystick", "square", "hover", "auto"],
+                    help="input source (default: [master] pilot, i.e. auto)")
+    ap.add_argument("--transport", choices=["udp", "zenoh"], help="override [link] transport")
+    ap.add_argument("--headless", action="store_true", help="no web page")
+    ap.add_argument("--duration", type=float, metavar="S",
+                    help="stop after S seconds of link time (default: until Ctrl-C)")
+    ap.add_argument("--summary", metavar="FILE", help="write the run summary JSON here")
+    ap.add_argument("--spawn-slave", action="store_true", help="start python -m slave too")
+    ap.add_argument("--record", metavar="FILE.mcap", help="flight recorder (MCAP, JSON)")
+    ap.add_argument("--impair", metavar="NETEM", help='relay impairment, e.g. "delay 50ms"')
+    ap.add_argument("--impair-up", metavar="NETEM", help="master→slave only (overrides)")
+    ap.add_argument("--impair-down", metavar="NETEM", help="slave→master only (overrides)")
+    ap.add_argument("--seed", type=int, default=None, help="impairment seed ([impair] seed)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value (TOML syntax), also passed to the slave")
+    ap.add_argument("--log-level", default="INFO",
+                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return ap.parse_args(argv)
+
+
+def apply_overrides(data: dict[str, Any], items: list[str]) -> dict[str, Any]:
+    """``section.key=value`` overrides (value parsed as TOML) applied to a config dict."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects KEY=VALUE (e.g. pilot.speed_m_s=2), got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        *path, last = key.strip().split(".")
+        node = data
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: {part} is not a table")
+        node[last] = value
+    return data
+
+
+class StopFlag:
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def handle(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signal is not None:  # second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+
+def choose_pilot(name: str) -> str:
+    if name != "auto":
+        return name
+    from master.joystick import joystick_count
+
+    return "joystick" if joystick_count() > 0 else "square"
+
+
+def setup_logging(level: str, log_path: Path) -> None:
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+    root = logging.getLogger()
+    root.setLevel(level)
+    sh = logging.StreamHandler(sys.stderr)
+    sh.setFormatter(fmt)
+    sh.setLevel(level)
+    fh = logging.FileHandler(log_path, mode="w")
+    fh.setFormatter(fmt)
+    fh.setLevel("DEBUG" if level == "DEBUG" else "INFO")
+    root.handlers[:] = [sh, fh]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        base = ConfigFile.load(args.config)
+        overrides = list(args.set)
+        if args.transport:
+            overrides.append(f'link.transport="{args.transport}"')
+        cf = ConfigFile.from_dict(apply_overrides(base.data, overrides), base.path)
+        mcfg = MasterConfig.from_section(cf.section("master", required=False))
+        lcfg = LinkConfig.from_section(cf.section("link", required=False))
+    except ConfigError as exc:
+        print(f"master: {exc}", file=sys.stderr)
+        return 2
+    log_dir = Path(mcfg.log_dir)
+    log_path = log_dir / "master.log"
+    setup_logging(args.log_level, log_path)
+    pilot_name = choose_pilot(args.pilot or mcfg.pilot)
+
+    stop = StopFlag()
+    signal.signal(signal.SIGINT, stop.handle)
+    signal.signal(signal.SIGTERM, stop.handle)
+
+    relay = None
+    slave = None
+    ui = None
+    recorder = None
+    link = None
+    session: MasterSession | None = None
+    exit_code = 0
+    t_link_up: float | None = None
+    try:
+        impair = args.impair or args.impair_up or args.impair_down
+        slave_overrides = list(overrides)
+        peer_port = None
+        if impair:
+            if lcfg.transport != "udp":
+                raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+            from common.link.relay import Relay
+
+            seed = args.seed if args.seed is not None else \
+                cf.section("impair", required=False).int("seed", 0)
+            relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
+                                  impair_up=args.impair_up, impair_down=args.impair_down,
+                                  seed=seed)
+            peer_port = relay.ports.master_sends_to
+            slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
+        try:
+            link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
+                                            accept_from="slave")
+        except (OSError, ValueError) as exc:
+            print(f"master: cannot open the link: {exc}", file=sys.stderr)
+            return 2
+        if args.record:
+            from master.recorder import FlightRecorder
+
+            rate = cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0)
+            recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
+                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
+        try:
+            session = MasterSession(cf, pilot=pilot_name, link=link, recorder=recorder)
+        except (ConfigError, RuntimeError, ValueError) as exc:
+            print(f"master: {exc}", file=sys.stderr)
+            return 2
+        session.transport_name = lcfg.transport
+        if pilot_name == "joystick":
+            _attach_joystick(session, cf)
+        if args.spawn_slave:
+            from master.spawn import SlaveProcess
+
+            slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
+                             else log_dir / "slave-summary.json")
+            slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
+                                 overrides=slave_overrides, log_file=log_dir / "slave.log")
+            slave.start()
+        if not args.headless:
+            ui = _start_ui(cf, session)
+        where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
+                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        print(f"master: pilot {pilot_name}, transport {where}, "
+              f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
+        if relay is not None:
+            print(f"master: impairment relay up: {relay.impairment.up} / "
+                  f"{relay.impairment.down} (master -> :{relay.ports.master_sends_to}, "
+                  f"slave -> :{relay.ports.slave_sends_to})", flush=True)
+        if slave is not None:
+            print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
+        if ui is not None:
+            print(f"UI: {ui.url}", flush=True)
+        print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
+                                          else ""), flush=True)
+
+        period = 1.0 / lcfg.rate_hz
+        t_start = time.monotonic()
+        next_t = t_start
+        ui_every = max(1, round(lcfg.rate_hz / mcfg.ui_rate_hz))
+        while stop.signal is None:
+            session.tick()
+            now = time.monotonic()
+            if t_link_up is None and session.phantom is not None:
+                t_link_up = now
+                log.info("link up after %.2f s (slave mode %s)", now - t_start,
+                         session.slave_mode)
+            if ui is not None:
+                _ui_step(ui, session, ui_every)
+            if args.duration is not None and t_link_up is not None \
+                    and now - t_link_up >= args.duration:
+                break
+            if t_link_up is None and now - t_start > mcfg.slave_startup_timeout_s \
+                    and (args.spawn_slave or args.duration is not None):
+                log.error("no state report from the slave within %.0f s",
+                          mcfg.slave_startup_timeout_s)
+                exit_code = 1
+                break
+            if slave is not None and not slave.alive():
+                log.error("the slave exited (code %s)", slave.proc.returncode if slave.proc
+                          else None)
+                exit_code = 1
+                break
+            next_t += period
+            if next_t - time.monotonic() < -10 * period:
+                next_t = time.monotonic()
+            _wait_until(session, next_t)
+        if stop.signal is not None:
+            log.info("stopping (%s)", stop.signal)
+    except KeyboardInterrupt:
+        log.info("stopping (second interrupt)")
+    except ConfigError as exc:
+        print(f"master: {exc}", file=sys.stderr)
+        exit_code = 2
+    finally:
+        t_end = time.monotonic()
+        if ui is not None:
+            ui.stop()
+        slave_summary_data = None
+        if slave is not None:
+            slave.stop(mcfg.slave_stop_timeout_s)
+            slave_summary_data = slave.summary()
+        relay_stats = None
+        if relay is not None:
+            relay.stop()
+            relay_stats = relay.stats().to_dict()
+        if session is not None:
+            if recorder is not None:
+                for t, e in session.events:
+                    recorder.event(t, e)
+                recorder.close()
+            dur = (t_end - t_link_up) if t_link_up is not None else session.now()
+            summary = session.summary(dur)
+            summary["stopped_by"] = stop.signal or ("duration" if exit_code == 0 else "error")
+            if slave_summary_data is not None:
+                summary["slave"] = slave_summary_data
+                summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
+                summary["slave_period_error_p99_ms_final"] = \
+                    slave_summary_data.get("period_error_p99_ms")
+            if relay_stats is not None:
+                summary["relay"] = relay_stats
+            if args.record:
+                summary["record"] = args.record
+            line = json.dumps(summary, indent=2, allow_nan=False, default=str)
+            if args.summary:
+                Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.summary).write_text(line + "\n")
+                print(f"master: summary {args.summary}", flush=True)
+            if session.phantom is None and exit_code == 0 and (args.spawn_slave
+                                                                or args.duration):
+                exit_code = 1
+            print("master: " + _one_line(summary), flush=True)
+        if link is not None:
+            link.close()
+    return exit_code
+
+
+def _wait_until(session: MasterSession, deadline: float) -> None:
+    """Sleep until ``deadline``, draining the link as soon as a datagram arrives (so the
+    receive stamps, the RTT and the phantom are not delayed by the tick period)."""
+    link = session.link
+    while (remaining := deadline - time.monotonic()) > 0:
+        if link is None:
+            time.sleep(remaining)
+            return
+        if link.wait(remaining):
+            session.poll_link()
+
+
+def _one_line(s: dict[str, Any]) -> str:
+    keys = ("duration_s", "refs_sent", "states_received", "datagrams_rejected",
+            "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
+            "link_rtt_ms_p50", "failsafe_events")
+    return " ".join(f"{k}={s.get(k)}" for k in keys)
+
+
+def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
+    from master.joystick import JoystickPilot, PygameJoystick
+
+    p = session.pilot
+    assert isinstance(p, JoystickPilot)
+    dev = PygameJoystick(p.jcfg.index)
+    p.reader = dev.read
+    print(f"master: joystick {dev.name!r}", flush=True)
+
+
+def _start_ui(cf: ConfigFile, session: MasterSession) -> Any:
+    from master.ui_bridge import UiBridge
+
+    bridge = UiBridge(cf, session)
+    bridge.start()
+    return bridge
+
+
+def _ui_step(ui: Any, session: MasterSession, every: int) -> None:
+    ui.drain()
+    if session.counters.ticks % every == 0:
+        ui.publish()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

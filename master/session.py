@@ -1,0 +1,465 @@
+"""The master's teleoperation loop: pilot → virtual drone → link → slave → phantom.
+
+One :class:`MasterSession` owns the virtual drone, the pilot, the link endpoint and
+(optionally) the operator page and the flight recorder. :meth:`MasterSession.tick` is
+one period of the reference rate (100 Hz):
+
+1. drain the link: every accepted :class:`~common.link.StateReport` is mapped back into
+   V with q_r←v* — ξ_r,v = q_r←v* ⊗ ξ_r ⊗ q_r←v, q_r,v = q_r←v* ⊗ q_r ⊗ q_r←v (inverse of
+   (3.11)–(3.12)) — and becomes the phantom;
+2. the operator's commands (page, joystick buttons, scripted pilot requests);
+3. the pilot decides the sticks; the virtual drone integrates them at ``sim_rate_hz``
+   until it has caught up with the wall clock;
+4. the position error e = ξ_v − ξ_r,v (V frame) is accumulated once the flight is on;
+5. a :class:`~common.link.Reference` (ξ_v, ξ̇_v, q_v, q_vψ, command, counter) is sent.
+
+Commands are queued and each one is repeated in ``command_repeats`` consecutive
+references (or until the slave acknowledges its counter) before the next one; the latest
+(command, counter) pair then keeps riding in every packet, so a lost datagram never
+loses a command and the slave acts on each counter once.
+
+The time source is injectable (``clock``) and nothing here sleeps: :func:`run_loop`
+does the pacing, so tests can drive a session tick by tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from common.config import ConfigFile, Section
+from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
+from common.maths.frames import attitude_r_to_v, vector_r_to_v
+from common.maths.quaternion import Array
+from master.build import build_drone, build_pilot
+from master.pilots import Pilot, PilotContext
+from master.virtual_drone import VirtualDrone
+
+log = logging.getLogger(__name__)
+
+LINK_COMMANDS = {"arm": Command.ARM, "takeoff": Command.TAKEOFF, "land": Command.LAND,
+                 "hold": Command.HOLD, "disarm": Command.DISARM}
+
+
+@dataclass(frozen=True)
+class MasterConfig:
+    """``[master]`` section."""
+
+    pilot: str = "auto"
+    command_repeats: int = 10
+    link_timeout_s: float = 0.5
+    error_after_takeoff_m: float = 0.2
+    ui_rate_hz: float = 30.0
+    slave_startup_timeout_s: float = 20.0
+    slave_stop_timeout_s: float = 5.0
+    log_dir: str = "build"
+
+    @classmethod
+    def from_section(cls, sec: Section) -> MasterConfig:
+        d = cls()
+        return cls(
+            pilot=sec.str("pilot", d.pilot, choices=["auto", "joystick", "square", "hover"]),
+            command_repeats=sec.int("command_repeats", d.command_repeats, ge=1, le=1000),
+            link_timeout_s=sec.float("link_timeout_s", d.link_timeout_s, gt=0),
+            error_after_takeoff_m=sec.float("error_after_takeoff_m", d.error_after_takeoff_m,
+                                            ge=0),
+            ui_rate_hz=sec.float("ui_rate_hz", d.ui_rate_hz, gt=0, le=240),
+            slave_startup_timeout_s=sec.float("slave_startup_timeout_s",
+                                              d.slave_startup_timeout_s, gt=0),
+            slave_stop_timeout_s=sec.float("slave_stop_timeout_s", d.slave_stop_timeout_s,
+                                           gt=0),
+            log_dir=sec.str("log_dir", d.log_dir),
+        )
+
+
+class CommandChannel:
+    """Pilot commands with a counter, each repeated ≥ ``repeats`` packets (SPEC 6)."""
+
+    def __init__(self, repeats: int) -> None:
+        self.repeats = repeats
+        self.command = Command.NONE
+        self.counter = 0
+        self._sent = 0
+        self._queue: deque[Command] = deque()
+        self.issued: list[tuple[int, str]] = []
+
+    def push(self, cmd: Command) -> None:
+        self._queue.append(cmd)
+
+    def next(self, acked: int | None) -> tuple[Command, int]:
+        """The (command, counter) of the next reference."""
+        done = self._sent >= self.repeats or (acked is not None and acked >= self.counter
+                                              and self.counter > 0 and self._sent > 0)
+        if self._queue and (self.counter == 0 or done):
+            self.command = self._queue.popleft()
+            self.counter += 1
+            self._sent = 0
+            self.issued.append((self.counter, self.command.value))
+        self._sent += 1
+        return self.command, self.counter
+
+    @property
+    def pending(self) -> int:
+        return len(self._queue)
+
+
+class ErrorStats:
+    """Running RMS and max of ‖e‖ (and per axis) of the position error."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sum_sq = 0.0
+        self.sum_sq_axis = np.zeros(3)
+        self.max = 0.0
+        self.max_axis = np.zeros(3)
+
+    def add(self, e: Array) -> None:
+        n2 = float(e @ e)
+        self.n += 1
+        self.sum_sq += n2
+        self.sum_sq_axis += e * e
+        self.max = max(self.max, math.sqrt(n2))
+        self.max_axis = np.maximum(self.max_axis, np.abs(e))
+
+    @property
+    def rms(self) -> float | None:
+        return math.sqrt(self.sum_sq / self.n) if self.n else None
+
+    def rms_axis(self) -> list[float] | None:
+        return np.sqrt(self.sum_sq_axis / self.n).tolist() if self.n else None
+
+
+@dataclass(frozen=True)
+class Phantom:
+    """The real drone's last report, in R and mapped into V."""
+
+    t_s: float
+    report: StateReport
+    xi_v: Array
+    xi_dot_v: Array
+    q_v: Array
+
+    @classmethod
+    def of(cls, t_s: float, rep: StateReport) -> Phantom:
+        return cls(t_s, rep, vector_r_to_v(rep.xi_r), vector_r_to_v(rep.xi_dot_r),
+                   attitude_r_to_v(rep.q_r))
+
+
+class Sink(Protocol):
+    def write(self, channel: str, t_s: float, message: dict[str, Any]) -> None: ...
+
+
+@dataclass
+class Counters:
+    refs_sent: int = 0
+    states_received: int = 0
+    ticks: int = 0
+    sim_steps: int = 0
+    late_ticks: int = 0
+    failsafe_events: int = 0
+    failsafe_kinds: dict[str, int] = field(default_factory=dict)
+    slave_modes: dict[str, int] = field(default_factory=dict)
+
+
+class MasterSession:
+    """Everything the master does, one :meth:`tick` at a time."""
+
+    def __init__(self, cf: ConfigFile, *, pilot: str | Pilot, link: LinkEndpoint | None,
+                 clock: Callable[[], float] = time.monotonic,
+                 recorder: Sink | None = None,
+                 on_snapshot: Callable[[MasterSession], None] | None = None) -> None:
+        self.cf = cf
+        self.cfg = MasterConfig.from_section(cf.section("master", required=False))
+        self.drone: VirtualDrone = build_drone(cf)
+        sec = cf.section("virtual", required=False)
+        self.sim_dt = 1.0 / sec.float("sim_rate_hz", 1000.0, gt=0, le=10000)
+        self.pilot = build_pilot(cf, pilot, self.drone.pid) if isinstance(pilot, str) else pilot
+        self.link = link
+        self.clock = clock
+        self.recorder = recorder
+        self.on_snapshot = on_snapshot
+        self.commands = CommandChannel(self.cfg.command_repeats)
+        self.errors = ErrorStats()
+        self.counters = Counters()
+        self.phantom: Phantom | None = None
+        self.error: Array | None = None
+        self.path_length_m = 0.0
+        self.flight_on = False
+        self.flight_over = False
+        self.t0 = clock()
+        self.t_sim = 0.0
+        self._last_pos = self.drone.position
+        self._last_failsafe = "ok"
+        self._slave_loop_hz: list[float] = []
+        self._slave_p99: list[float] = []
+        self.setpoint = None
+        self.events: list[tuple[float, str]] = []
+        self.stopped = False
+        self._late_logged = -math.inf
+        self.transport_name = "none" if link is None else type(link.transport).__name__
+
+    # -- time ---------------------------------------------------------------------
+    def now(self) -> float:
+        """Seconds since the session started."""
+        return self.clock() - self.t0
+
+    # -- link state ---------------------------------------------------------------
+    @property
+    def link_up(self) -> bool:
+        return (self.phantom is not None
+                and self.now() - self.phantom.t_s <= self.cfg.link_timeout_s)
+
+    @property
+    def link_state(self) -> str:
+        if self.phantom is None:
+            return "waiting"
+        return "up" if self.link_up else "down"
+
+    @property
+    def slave_armed(self) -> bool:
+        return self.phantom is not None and self.phantom.report.armed
+
+    @property
+    def slave_mode(self) -> str:
+        return self.phantom.report.mode.value if self.phantom is not None else "unknown"
+
+    # -- commands -----------------------------------------------------------------
+    def request(self, name: str) -> None:
+        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm."""
+        if name == "arm":
+            self.drone.armed = True
+        elif name == "disarm":
+            if not self.drone.on_ground:
+                log.warning("disarm refused: the virtual drone is in the air (land first)")
+                return
+            self.drone.armed = False
+        if name == "land" and self.flight_on and self.drone.on_ground:
+            self._end_flight()
+        if name in LINK_COMMANDS:
+            self.commands.push(LINK_COMMANDS[name])
+            self.events.append((self.now(), name))
+            log.info("command %s (counter %d)", name, self.commands.counter + self.commands.pending)
+
+    def _end_flight(self) -> None:
+        self.flight_on = False
+        self.flight_over = True
+        self.events.append((self.now(), "flight_over"))
+
+    def pilot_context(self) -> PilotContext:
+        d = self.drone
+        return PilotContext(self.t_sim, d.state, d.armed, d.on_ground, self.link_up,
+                            self.slave_armed,
+                            "ok" if self.phantom is None else self.phantom.report.failsafe)
+
+    def operator(self, name: str, *, target: Array | None = None, pilot: str | None = None
+                 ) -> None:
+        """An operator request from the page or the CLI."""
+        if name in ("arm", "disarm"):
+            self.request(name)
+        elif name in ("takeoff", "land", "hold", "resume"):
+            self.pilot.command(name, self.pilot_context())
+        elif name == "goto" and target is not None:
+            if self.pilot.name != "click":
+                self.switch_pilot("click")
+            self.pilot.command("goto", self.pilot_context(), target=target)
+        elif name == "pilot" and pilot:
+            self.switch_pilot(pilot)
+
+    def switch_pilot(self, name: str) -> None:
+        if name == self.pilot.name:
+            return
+        try:
+            new = build_pilot(self.cf, name, self.drone.pid)
+        except (ValueError, RuntimeError) as exc:
+            log.warning("cannot switch to pilot %s: %s", name, exc)
+            return
+        new.done = self.pilot.done and name in ("square",)
+        log.info("pilot %s -> %s", self.pilot.name, name)
+        self.pilot = new
+
+    # -- one period -----------------------------------------------------------------
+    def poll_link(self) -> None:
+        if self.link is None:
+            return
+        for rx in self.link.poll():
+            rep = rx.payload
+            if not isinstance(rep, StateReport):
+                continue
+            self.counters.states_received += 1
+            self.phantom = Phantom.of(self.now(), rep)
+            self.counters.slave_modes[rep.mode.value] = \
+                self.counters.slave_modes.get(rep.mode.value, 0) + 1
+            if rep.failsafe != self._last_failsafe:
+                if rep.failsafe != "ok":
+                    self.counters.failsafe_events += 1
+                    k = self.counters.failsafe_kinds
+                    k[rep.failsafe] = k.get(rep.failsafe, 0) + 1
+                    log.warning("slave failsafe: %s (mode %s)", rep.failsafe, rep.mode.value)
+                self._last_failsafe = rep.failsafe
+            if rep.loop_hz > 0:
+                self._slave_loop_hz.append(rep.loop_hz)
+                self._slave_p99.append(rep.period_error_p99_ms)
+            if self.recorder is not None:
+                self.recorder.write("/real/state", self.now(), real_message(self.phantom))
+
+    def tick(self) -> None:
+        """One period: link in, pilot, simulation up to now, error, reference out."""
+        self.counters.ticks += 1
+        self.poll_link()
+        out = self.pilot.update(self.pilot_context())
+        for r in out.requests:
+            self.request(r)
+        self.setpoint = out.setpoint
+        # integrate until the virtual time has caught up with the wall clock (≤ 50 ms)
+        target = self.now()
+        n = int((target - self.t_sim) / self.sim_dt + 1e-9)
+        if n > round(0.05 / self.sim_dt):
+            self.counters.late_ticks += 1
+            skipped = n - round(0.05 / self.sim_dt)
+            if target - self._late_logged > 5.0:
+                self._late_logged = target
+                log.warning("master loop %.0f ms late (CPU starved?); the virtual drone "
+                            "skips that time", skipped * self.sim_dt * 1e3)
+            self.t_sim += skipped * self.sim_dt
+            n -= skipped
+        for _ in range(n):
+            self.drone.step(out.sticks, self.sim_dt)
+        self.t_sim += n * self.sim_dt
+        self.counters.sim_steps += n
+        pos = self.drone.position
+        self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
+        self._last_pos = pos
+        self._update_error(pos)
+        self.send_reference()
+        if self.recorder is not None:
+            self.record()
+        if self.on_snapshot is not None:
+            self.on_snapshot(self)
+
+    def _update_error(self, pos: Array) -> None:
+        ph = self.phantom
+        self.error = None if ph is None else pos - ph.xi_v
+        if not self.flight_on:
+            started = pos[1] >= self.cfg.error_after_takeoff_m + self.drone.workspace.lo[1]
+            if started and ph is not None and ph.report.mode in (Mode.FLYING,):
+                self.flight_on = True
+                self.events.append((self.now(), "flight_on"))
+        if self.flight_on and not self.drone.armed:
+            self._end_flight()
+        if self.flight_on and self.error is not None and self.link_up:
+            self.errors.add(self.error)
+
+    def reference(self) -> Reference:
+        d = self.drone
+        acked = self.phantom.report.command_ack if self.phantom is not None else None
+        cmd, counter = self.commands.next(acked)
+        return Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
+                         pilot=self.pilot.name)
+
+    def send_reference(self) -> None:
+        ref = self.reference()
+        if self.link is not None:
+            try:
+                self.link.send(ref)
+            except Exception as exc:  # invalid payload: a diverged simulation, never fatal
+                log.error("reference not sent: %s", exc)
+                return
+        self.counters.refs_sent += 1
+
+    def record(self) -> None:
+        rec = self.recorder
+        assert rec is not None
+        t = self.now()
+        d = self.drone
+        rec.write("/virtual/state", t, {
+            "t_s": t, "position": list(d.x[0:3]), "velocity": list(d.x[3:6]),
+            "attitude": list(d.x[6:10]), "body_rate": list(d.x[10:13]),
+            "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
+            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d})
+        s = d.sticks
+        rec.write("/pilot/sticks", t, {"t_s": t, "roll": s.roll, "pitch": s.pitch,
+                                       "yaw": s.yaw, "thrust": s.thrust,
+                                       "pilot": self.pilot.name, "phase": self.pilot.phase})
+        if self.error is not None:
+            e = self.error
+            rec.write("/error/position", t, {"t_s": t, "x": e[0], "y": e[1], "z": e[2],
+                                             "norm": float(np.linalg.norm(e)),
+                                             "counted": self.flight_on})
+        if self.link is not None and self.counters.ticks % 10 == 0:
+            snap = self.link.snapshot()
+            rec.write("/link/stats", t, {"t_s": t, **{k: v for k, v in snap.items()
+                                                      if not isinstance(v, dict)},
+                                         "state": self.link_state})
+
+    # -- results --------------------------------------------------------------------
+    def summary(self, duration_s: float | None = None) -> dict[str, Any]:
+        dur = self.now() if duration_s is None else duration_s
+        snap = self.link.snapshot() if self.link is not None else {}
+        ph = self.phantom
+        slave_rej = ph.report.refs_rejected if ph is not None else 0
+        out: dict[str, Any] = {
+            "duration_s": round(dur, 3),
+            "transport": self.transport_name,
+            "pilot": self.pilot.name,
+            "refs_sent": self.counters.refs_sent,
+            "states_received": self.counters.states_received,
+            "datagrams_rejected": int(snap.get("rejected", 0)) + int(slave_rej),
+            "datagrams_rejected_master": int(snap.get("rejected", 0)),
+            "datagrams_rejected_slave": int(slave_rej),
+            "rejected_by_reason": snap.get("rejected_by_reason", {}),
+            "rms_position_error_m": _r(self.errors.rms),
+            "max_position_error_m": _r(self.errors.max if self.errors.n else None),
+            "rms_position_error_axis_m": self.errors.rms_axis(),
+            "error_samples": self.errors.n,
+            "virtual_path_length_m": round(self.path_length_m, 3),
+            "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
+                                if self._slave_loop_hz else None),
+            "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))
+                                            if self._slave_p99 else None),
+            "link_rtt_ms_p50": _r(snap.get("rtt_ms_p50")),
+            "link_rtt_ms_p99": _r(snap.get("rtt_ms_p99")),
+            "bytes_per_s_up": round(snap.get("bytes_sent", 0) / dur, 1) if dur > 0 else None,
+            "bytes_per_s_down": (round(snap.get("bytes_received", 0) / dur, 1)
+                                 if dur > 0 else None),
+            "failsafe_events": self.counters.failsafe_events,
+            "failsafe_kinds": self.counters.failsafe_kinds,
+            "link_lost_down": snap.get("lost"),
+            "link_loss_ratio_down": _r(snap.get("loss_ratio")),
+            "link_reordered_down": snap.get("reordered"),
+            "link_duplicates_down": snap.get("duplicates"),
+            "link_one_way_ms_p50": _r(snap.get("one_way_ms_p50")),
+            "link_one_way_ms_p99": _r(snap.get("one_way_ms_p99")),
+            "link_jitter_ms": _r(snap.get("jitter_ms")),
+            "refs_accepted_by_slave": ph.report.refs_accepted if ph is not None else 0,
+            "slave_overruns": ph.report.overruns if ph is not None else None,
+            "slave_final_mode": self.slave_mode,
+            "slave_modes_seen": self.counters.slave_modes,
+            "commands_issued": [c for _, c in self.commands.issued],
+            "mission_done": bool(self.pilot.done),
+            "pilot_rearms": self.pilot.rearms,
+            "sim_steps": self.counters.sim_steps,
+            "late_ticks": self.counters.late_ticks,
+            "authenticated": snap.get("authenticated"),
+        }
+        return out
+
+
+def real_message(ph: Phantom) -> dict[str, Any]:
+    r = ph.report
+    return {"t_s": ph.t_s, "position_v": ph.xi_v.tolist(), "velocity_v": ph.xi_dot_v.tolist(),
+            "attitude_v": ph.q_v.tolist(), "position_r": list(r.xi_r),
+            "velocity_r": list(r.xi_dot_r), "attitude_r": list(r.q_r),
+            "body_rate_r": list(r.omega_r), "rotor_speeds_rad_s": list(r.rotor_speeds_rad_s),
+            "mode": r.mode.value, "failsafe": r.failsafe, "armed": r.armed,
+            "loop_hz": r.loop_hz, "ref_age_ms": r.ref_age_ms}
+
+
+def _r(v: float | None, nd: int = 4) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)

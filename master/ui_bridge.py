@@ -1,0 +1,102 @@
+"""Between the master session and the operator page (``master.ui``, Viser).
+
+:class:`UiBridge` builds a :class:`master.ui.UiSnapshot` from the session (virtual drone,
+phantom mapped into V, error, link status, slave mode) and turns the page's
+:class:`master.ui.Command` objects into session actions (arm, disarm, take off, land,
+hold, resume, pilot switch, record on/off, click-to-fly goto).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from common.config import ConfigFile
+from common.control.workspace import Workspace
+from master.session import MasterSession
+
+log = logging.getLogger(__name__)
+
+
+class UiBridge:
+    def __init__(self, cf: ConfigFile, session: MasterSession) -> None:
+        from master.ui import CommandQueue, OperatorUI, UiConfig
+
+        self.session = session
+        self.cf = cf
+        self.queue = CommandQueue()
+        self.ui = OperatorUI(UiConfig.from_section(cf.section("ui", required=False)),
+                             Workspace.from_section(cf.section("workspace")), self.queue)
+        self.url = ""
+        self._owned_recorder = None
+
+    def start(self) -> str:
+        self.url = self.ui.start()
+        return self.url
+
+    def stop(self) -> None:
+        self.ui.stop()
+        if self._owned_recorder is not None:
+            self._owned_recorder.close()
+            self._owned_recorder = None
+            self.session.recorder = None
+
+    def drain(self) -> None:
+        s = self.session
+        for cmd in self.queue.drain():
+            if cmd.name == "record":
+                self._record(bool(cmd.on))
+            elif cmd.name == "goto":
+                s.operator("goto", target=cmd.target_v)
+            elif cmd.name == "pilot":
+                s.operator("pilot", pilot=cmd.pilot)
+            else:
+                s.operator(cmd.name)
+
+    def _record(self, on: bool) -> None:
+        s = self.session
+        if on and s.recorder is None:
+            from master.recorder import FlightRecorder
+
+            path = Path(s.cfg.log_dir) / time.strftime("flight-%Y%m%d-%H%M%S.mcap")
+            self._owned_recorder = FlightRecorder(path)
+            s.recorder = self._owned_recorder
+            log.info("recording to %s", path)
+        elif not on and self._owned_recorder is not None:
+            self._owned_recorder.close()
+            self._owned_recorder = None
+            s.recorder = None
+
+    def publish(self) -> None:
+        from master.ui import LinkStatus, UiSnapshot
+
+        s = self.session
+        d = s.drone
+        ph = s.phantom
+        snap = s.link.snapshot() if s.link is not None else {}
+        rec = s.recorder
+        target = None
+        if s.pilot.name == "click" and s.pilot.phase in ("goto", "hold") \
+                and s.setpoint is not None:
+            target = s.pilot._path.segments[-1].b if s.pilot._path is not None else None
+        path = s.pilot.reference_path() if s.pilot.name == "square" else None
+        self.ui.publish(UiSnapshot(
+            t_s=s.now(),
+            virtual_position=d.position,
+            virtual_attitude=d.attitude,
+            rotor_speeds=d.rotor_speeds(),
+            thrust_n=d.thrust_N,
+            phantom_position=None if ph is None else ph.xi_v,
+            phantom_attitude=None if ph is None else ph.q_v,
+            position_error=s.error,
+            link=LinkStatus(s.link_state, snap.get("rtt_ms_p50"), snap.get("loss_ratio"),
+                            snap.get("one_way_ms_p50"),
+                            None if ph is None else ph.report.ref_age_ms),
+            slave_mode=s.slave_mode,
+            failsafe="none" if ph is None else ph.report.failsafe,
+            pilot=s.pilot.name,
+            recording=None if rec is None else str(getattr(rec, "path", "")),
+            reference_path=path,
+            target=target,
+        ))
