@@ -127,10 +127,17 @@ def qlog(q: ArrayLike) -> Array:
     if np.any(n < _SMALL):
         raise ValueError("the logarithm of a zero quaternion is undefined")
     angle = np.arctan2(s, q[..., 0])
-    small = s < 1e-9
-    ratio = np.where(small, 1.0 / np.where(small, n, 1.0), angle / np.where(small, 1.0, s))
-    # Near q⃗ = 0 with q0 < 0 the direction is undefined (rotation by 2π): keep ratio finite.
-    return np.concatenate((np.log(n)[..., None], ratio[..., None] * v), axis=-1)
+    # atan2(s, q0)/s → 1/‖q‖ as s → 0 on the q0 > 0 side (series), but → π/s on the
+    # q0 < 0 side: there the half-turn is kept along q⃗'s direction. Exactly on the
+    # negative real axis (q⃗ = 0) the axis is undefined and e_x is chosen.
+    near_identity = (s < 1e-9) & (q[..., 0] > 0)
+    safe_s = np.where(s > 0, s, 1.0)
+    ratio = np.where(near_identity, 1.0 / n, angle / safe_s)
+    out = np.concatenate((np.log(n)[..., None], ratio[..., None] * v), axis=-1)
+    minus_real = (s == 0) & (q[..., 0] < 0)
+    if np.any(minus_real):
+        out[minus_real, 1] = np.pi
+    return out
 
 
 def qlog_vec(q: ArrayLike) -> Array:

@@ -91,8 +91,7 @@ def test_zero_quaternion_has_no_inverse_log_or_direction():
 
 @given(quaternions())
 def test_exp_undoes_log(q):
-    # Within 1e-6 of the negative real axis the axis of ln q is ill-conditioned (see the
-    # strict xfail below for the exactly-degenerate band).
+    # Within 1e-6 of the negative real axis the axis of ln q is ill-conditioned.
     assume(np.linalg.norm(q[1:]) > 1e-6 * qnorm(q) or q[0] > 0)
     np.testing.assert_allclose(qexp(qlog(q)), q, rtol=1e-10, atol=1e-10 * qnorm(q))
 
@@ -116,11 +115,14 @@ def test_log_near_identity_is_half_the_rotation_vector(axis, angle):
     assert abs(qlog(q)[0]) < 1e-15
 
 
-@pytest.mark.xfail(strict=True, reason="qlog returns q_vec (not ~pi*axis) when ‖q_vec‖ < 1e-9 "
-                   "and q0 < 0; exp(ln q) != q there. Controllers call canonical() first.")
 def test_log_near_minus_one_keeps_the_half_turn():
     q = qnormalize(np.array([-1.0, 1e-10, 0.0, 0.0]))
     np.testing.assert_allclose(qlog_vec(q), [np.pi, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(qexp(qlog(q)), q, atol=1e-12)
+
+
+def test_log_of_minus_one_is_a_half_turn():
+    np.testing.assert_allclose(qlog(np.array([-1.0, 0.0, 0.0, 0.0])), [0.0, np.pi, 0, 0])
 
 
 @given(unit_quaternions())
