@@ -109,6 +109,13 @@ class Vehicle:
             return np.full(4, self.idle_speed_rad_s)
         return np.zeros(4)
 
+    @property
+    def motor_commands(self) -> Array:
+        """Commanded rotor speeds after saturation (rad/s): 0 off, idle speed armed."""
+        if self.motors is Motors.FLY:
+            return self.drone.motor_commands
+        return self.motor_speeds
+
     def thrust_N(self) -> float:
         w = self.motor_speeds
         return float(self.params.rotors.k_f * np.sum(w * w))

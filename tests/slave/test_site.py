@@ -1,0 +1,139 @@
+"""SlaveSite in-process with a fake link and simulated time: a whole flight, exactly timed."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+import pytest
+
+from common.config import ConfigFile
+from common.link import Command, LinkStats, Mode, Received, Reference, StateReport
+from common.link.protocol import Header, Message
+from common.maths.quaternion import IDENTITY
+from slave.site import SlaveSite, load_parts
+from tests.slave.harness import ROOT, virtual_target
+
+TARGET_R = (0.5, -0.3, 1.2)
+PERIOD_NS = 2_000_000
+
+
+class FakeLink:
+    """Just enough of LinkEndpoint: queued references in, reports out."""
+
+    key: bytes | None = None
+
+    def __init__(self) -> None:
+        self.stats = LinkStats()
+        self.inbox: list[Received] = []
+        self.sent: list[StateReport] = []
+        self.seq = 0
+
+    def deliver(self, ref: Reference, now_ns: int, *, session: int = 7) -> None:
+        self.seq += 1
+        h = Header("master", session, self.seq, now_ns - 1_000_000)  # 1 ms on the wire
+        self.inbox.append(Received(Message(h, ref), now_ns, True))
+        self.stats.accepted += 1
+
+    def poll(self, max_items: int = 256) -> list[Received]:
+        out, self.inbox = self.inbox[:max_items], self.inbox[max_items:]
+        return out
+
+    def send(self, payload: StateReport) -> None:
+        self.sent.append(payload)
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"accepted": self.stats.accepted, "rejected": 0, "rejected_by_reason": {},
+                "sent": len(self.sent), "received": self.stats.accepted, "lost": 0,
+                "sessions": 1, "rtt_ms_p50": None, "one_way_ms_p50": 1.0,
+                "authenticated": False}
+
+
+class Sim:
+    def __init__(self) -> None:
+        params, gains, cfg = load_parts(ConfigFile.load(ROOT / "configs" / "default.toml"))
+        self.link = FakeLink()
+        self.site = SlaveSite(cfg, params, gains, self.link)
+        self.t_ns = 10**12
+        self.counter = 0
+        self.command = Command.NONE
+        self.xi_v = virtual_target(TARGET_R)
+        self.timeline: list[tuple[float, Mode, str]] = []
+        self.last_rx_s = 0.0
+
+    def run(self, seconds: float, *, send: bool = True) -> StateReport:
+        for k in range(round(seconds * 500)):
+            self.t_ns += PERIOD_NS
+            if send and k % 5 == 0:  # references at 100 Hz
+                self.last_rx_s = self.t_ns / 1e9
+                self.link.deliver(Reference(self.xi_v, (0, 0, 0), IDENTITY, IDENTITY,
+                                            self.command, self.counter), self.t_ns)
+            self.site.tick(self.t_ns / 1e9, self.t_ns)
+            ms = self.site.mode
+            if not self.timeline or self.timeline[-1][1:] != (ms.mode, ms.failsafe):
+                self.timeline.append((self.t_ns / 1e9, ms.mode, ms.failsafe))
+        return self.site.report()
+
+    def issue(self, cmd: Command) -> None:
+        self.counter += 1
+        self.command = cmd
+
+    def when(self, mode: Mode) -> float:
+        return next(t for t, m, _ in self.timeline if m is mode)
+
+
+def _err(st: StateReport) -> float:
+    return float(np.linalg.norm(np.asarray(st.xi_r) - TARGET_R))
+
+
+def test_flight_and_failsafe_in_simulated_time() -> None:
+    s = Sim()
+    assert s.run(0.1).mode is Mode.IDLE
+    s.issue(Command.ARM)
+    st = s.run(0.1)
+    assert st.mode is Mode.ARMED and st.armed and st.xi_r == (0.0, 0.0, 0.0)
+    assert np.all(np.asarray(st.rotor_speeds_rad_s) > 0)  # idle spin
+    s.issue(Command.TAKEOFF)
+    st = s.run(8.0)
+    assert st.mode is Mode.FLYING and _err(st) < 0.01, st
+    t_fly = s.when(Mode.FLYING) - s.when(Mode.TAKEOFF)
+    assert 2.0 < t_fly < 6.0  # 1.25 m at 0.5 m/s, then capture
+    assert st.ref_age_ms == pytest.approx(1.0, abs=10.0)
+    assert st.command_ack == 2 and st.refs_accepted > 0
+    assert len(s.link.sent) == pytest.approx(8.2 * 100, abs=3)  # 100 Hz reports
+
+    t_lost = s.last_rx_s
+    st = s.run(0.49, send=False)
+    assert st.mode is Mode.FLYING
+    st = s.run(0.02, send=False)
+    assert st.mode is Mode.HOLD and st.failsafe == "link_lost_hold"
+    assert s.when(Mode.HOLD) - t_lost == pytest.approx(0.5, abs=0.0021)
+    st = s.run(4.6, send=False)
+    assert st.mode is Mode.LANDING and st.failsafe == "link_lost_land"
+    assert s.when(Mode.LANDING) - t_lost == pytest.approx(5.0, abs=0.0021)
+    st = s.run(5.0, send=False)
+    assert st.mode is Mode.LANDED and not st.armed
+    assert st.xi_r[2] == 0.0 and np.allclose(st.xi_r[:2], TARGET_R[:2], atol=0.05)
+    assert st.rotor_speeds_rad_s == (0.0, 0.0, 0.0, 0.0)
+    t_touch = s.when(Mode.LANDED) - s.when(Mode.LANDING)
+    assert t_touch == pytest.approx(1.2 / 0.4, abs=0.5)  # the landing speed
+    summary = s.site.summary()
+    assert summary["failsafe_events"] == {"link_lost_hold": 1, "link_lost_land": 1}
+    assert Counter(t["to"] for t in summary["transitions"])["landed"] == 1
+
+
+def test_never_below_the_floor() -> None:
+    s = Sim()
+    s.xi_v = virtual_target((0.0, 0.0, -1.0))  # the pilot asks for the basement
+    s.issue(Command.ARM)
+    s.run(0.1)
+    s.issue(Command.TAKEOFF)
+    st = s.run(4.0)
+    assert st.mode is Mode.FLYING  # take-off went to take-off altitude first
+    lowest = 10.0
+    for _ in range(30):
+        st = s.run(0.1)
+        lowest = min(lowest, st.xi_r[2])
+    assert lowest == 0.0 and st.xi_r[2] == 0.0  # sitting on the floor, not through it
+    assert s.site.vehicle.ground_contacts > 0
