@@ -138,11 +138,17 @@ class RelayStats:
     uptime_s: float
 
     def to_dict(self) -> dict:
-        return {"uptime_s": self.uptime_s, "up": asdict(self.up), "down": asdict(self.down)}
+        """Plain JSON-able values (no NaN: a delay not measured yet is None)."""
+        def clean(ds: DirectionStats) -> dict:
+            return {k: (None if isinstance(v, float) and math.isnan(v) else v)
+                    for k, v in asdict(ds).items()}
+        return {"uptime_s": self.uptime_s, "up": clean(self.up), "down": clean(self.down)}
 
     @classmethod
     def from_dict(cls, d: dict) -> RelayStats:
-        return cls(DirectionStats(**d["up"]), DirectionStats(**d["down"]), d["uptime_s"])
+        def load(x: dict) -> DirectionStats:
+            return DirectionStats(**{k: (math.nan if v is None else v) for k, v in x.items()})
+        return cls(load(d["up"]), load(d["down"]), d["uptime_s"])
 
     def summary(self) -> str:
         return f"{self.up.summary()}\n{self.down.summary()}"
@@ -626,7 +632,7 @@ def main(argv: list[str] | None = None) -> int:
     def emit(kind: str) -> None:
         st = relay.stats()
         if args.json:
-            print(json.dumps({"event": kind, **st.to_dict()}), flush=True)
+            print(json.dumps({"event": kind, **st.to_dict()}, allow_nan=False), flush=True)
         else:
             print(f"[{st.uptime_s:8.2f} s] {st.up.summary()}", flush=True)
             print(f"[{st.uptime_s:8.2f} s] {st.down.summary()}", flush=True)

@@ -397,3 +397,14 @@ def test_relay_process_forwards_and_reports():
 def test_relay_process_bad_string_raises_before_start():
     with pytest.raises(ValueError, match="impairment 'loss 150%'"):
         RelayProcess.between(5, 6, impair="loss 150%")
+
+
+def test_stats_json_round_trip_without_nan():
+    from common.link.relay import DirectionStats, RelayStats
+
+    st = RelayStats(DirectionStats("up", received=3, delay_mean_ms=1.5), DirectionStats("down"),
+                    2.0)
+    text = json.dumps(st.to_dict(), allow_nan=False)
+    back = RelayStats.from_dict(json.loads(text))
+    assert back.up.received == 3 and back.up.delay_mean_ms == 1.5
+    assert np.isnan(back.down.delay_mean_ms)
