@@ -408,3 +408,15 @@ def test_stats_json_round_trip_without_nan():
     back = RelayStats.from_dict(json.loads(text))
     assert back.up.received == 3 and back.up.delay_mean_ms == 1.5
     assert np.isnan(back.down.delay_mean_ms)
+
+
+def test_cli_reads_impair_section_of_a_config(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[impair]\nboth = "delay 10ms"\ndown = "loss 5%"\nseed = 9\n')
+    res = subprocess.run(
+        [sys.executable, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
+         "0", "--to-master", "5", "--to-slave", "6", "--config", str(cfg), "--json",
+         "--duration", "0.2"], capture_output=True, text=True, timeout=20)
+    assert res.returncode == 0, res.stderr
+    ready = json.loads(res.stdout.splitlines()[0])
+    assert (ready["up"], ready["down"], ready["seed"]) == ("delay 10ms", "loss random 5%", 9)
