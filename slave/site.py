@@ -3,7 +3,8 @@
 One :class:`SlaveSite` object owns everything the remote site does in one control
 period (:meth:`SlaveSite.tick`), in this order::
 
-    link.poll()           every datagram validated by common.link; rejects counted
+    link.poll()           every datagram validated by common.link; rejects counted; with
+                          an HMAC key only messages confirmed for this session are used
       → mode machine      commands (once each), failsafe timings, take-off/landing ends
       → reference         per mode (flying: the master's, mapped V → R; hold, landing,
                           take-off: made here)
@@ -142,6 +143,7 @@ class SlaveSite:
         self.failsafe_count: Counter[str] = Counter()
         self.state_send_errors: Counter[str] = Counter()
         self.poll_errors = 0
+        self.unconfirmed = 0
         self.last_ref_age_ms: float | None = None
         self.last_report: StateReport | None = None
 
@@ -174,6 +176,12 @@ class SlaveSite:
             log.exception("slave: link poll raised; continuing")
             return []
         refs = [rx for rx in out if isinstance(rx.payload, Reference)]
+        if self.link.key is not None:
+            # Authenticated link: use only messages that echo this process's session, so
+            # genuine datagrams recorded before it started (replays) cannot steer it.
+            fresh = [rx for rx in refs if rx.confirmed]
+            self.unconfirmed += len(refs) - len(fresh)
+            refs = fresh
         if refs:
             self._latest = refs[-1]
         return refs
@@ -194,7 +202,7 @@ class SlaveSite:
                 session=latest.header.session,
                 command=r.command,
                 command_counter=r.command_counter,
-                command_trusted=latest.confirmed or self.link.key is None,
+                command_trusted=True,  # with a key, only confirmed messages get here
                 position_r=_xyz(x),
                 at_target=self.mode.mode is Mode.TAKEOFF and self.shaper.at_target(x[0:3]),
                 on_ground=self._on_ground(x),
@@ -307,6 +315,7 @@ class SlaveSite:
             "mode_transitions": self.transition_count,
             "transitions": self.transitions,
             "commands_ignored": self.mode.ignored,
+            "refs_unconfirmed": self.unconfirmed,
             "final_mode": self.mode.mode.value,
             "final_failsafe": self.mode.failsafe,
             "armed": self.mode.armed,
