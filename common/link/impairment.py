@@ -7,8 +7,9 @@ One parameter string drives both ways of degrading the master↔slave link:
 * the user-space UDP relay (:mod:`common.link.relay`), which pushes every datagram
   through :class:`ImpairmentEngine`, a pure model of what netem does to a packet.
 
-Grammar (netem's, plus ``outage``; times need a unit: ``s``, ``ms``, ``us``; percentages
-may omit the ``%``; every clause is optional and may appear once, ``outage`` repeats)::
+Grammar (netem's, plus ``outage``; times need a unit: ``s``, ``ms``, ``us``, ``ns``;
+percentages may omit the ``%``; every clause is optional and may appear once, ``outage``
+repeats; ``""`` or ``none`` is no impairment, ``latency`` is an alias of ``delay``)::
 
     delay TIME [JITTER [CORRELATION]] [distribution uniform|normal|pareto|paretonormal]
     loss [random] PERCENT [CORRELATION]
@@ -28,15 +29,17 @@ Semantics, following ``sch_netem.c`` unless said otherwise:
 * **delay**: each packet waits ``DELAY + JITTER·z``, clipped at 0, where ``z`` is drawn
   from the distribution. As in netem, ``uniform`` (the default) is ``z ∈ [-1, 1)``, so
   JITTER is the half-width (standard deviation JITTER/√3); ``normal``, ``pareto`` and
-  ``paretonormal`` are standardised (mean 0, standard deviation 1, tails cut at ±4 like
-  netem's tables), so JITTER is the standard deviation. Without ``rate`` a large jitter
+  ``paretonormal`` (Pareto of shape 3 as netem's table, and netem's ¼ normal + ¾ Pareto
+  mix) have their tails cut at ±4 like netem's tables and are then standardised (mean 0,
+  standard deviation 1), so JITTER is the standard deviation. Without ``rate`` a large jitter
   reorders packets (the queue is ordered by departure time), exactly as netem does.
 * **correlation** (of delay, loss, duplicate, reorder, corrupt) is the lag-one
   dependence of successive draws. Kernel netem mixes the previous random number into the
   next one, which is known to shrink the effective rate; this model keeps the
   *marginal* rate exactly PERCENT instead: the Bernoulli events are a two-state Markov
   chain (``P(event | previous event) = ρ + (1-ρ)p``), delays use a Gaussian copula
-  (AR(1) on a normal variate, mapped through the distribution). Use ``gemodel`` to get
+  (AR(1) on a normal variate, mapped through the distribution; lag-one correlation ρ
+  exactly for ``normal``, close to ρ for the others). Use ``gemodel`` to get
   the same burst statistics on both paths.
 * **loss gemodel** ``p r 1-h 1-k``: good→bad with probability p, bad→good with r, a
   packet is lost with probability 1-h in the bad state and 1-k in the good one;
