@@ -480,8 +480,11 @@ class RelayProcess:
     :class:`Relay`; statistics arrive every ``stats_every`` seconds and at :meth:`stop`.
     """
 
-    def __init__(self, proc: subprocess.Popen, ready: dict) -> None:
+    def __init__(self, proc: subprocess.Popen, ready: dict, impairment: LinkImpairment,
+                 seed: int) -> None:
         self._proc = proc
+        self.impairment = impairment
+        self.seed = seed
         self.ports = RelayPorts(ready["master_sends_to"], ready["slave_sends_to"])
         self.pid = proc.pid
         self._latest: RelayStats | None = None
@@ -528,7 +531,7 @@ class RelayProcess:
             pump.join(2)
             raise RuntimeError("relay process did not start: "
                                f"{' | '.join(err_lines) or 'no output'}")
-        return cls(proc, ready)
+        return cls(proc, ready, link, seed)
 
     def _read(self) -> None:
         assert self._proc.stdout is not None

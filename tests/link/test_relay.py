@@ -383,6 +383,7 @@ def test_relay_process_forwards_and_reports():
             slave.wait_for(20, 3.0)
             d = slave.one_way_ms()
             assert len(d) == 20 and np.median(d) == pytest.approx(20.0, abs=1.5)
+            assert str(relay.impairment.up) == "delay 20ms"
             final = relay.stop()
         assert final is not None
         assert final.up.sent == 20 and final.up.delay_p50_ms == pytest.approx(20.0, abs=0.5)
