@@ -147,16 +147,7 @@ class EmulatedDrone:
     def reset(self, state: ArrayLike | None = None, motors: str = "hover") -> None:
         """Put the vehicle in ``state`` (13,) (default: level at rest at the origin),
         rotors at ``motors`` = 'hover' or 'off', reference = hold here, motors on."""
-        x = make_state() if state is None else np.asarray(state, dtype=np.float64)
-        if x.shape != (STATE_DIM,):
-            raise ValueError(f"a vehicle state has shape (13,), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError("the state must be finite")
-        nq = float(np.linalg.norm(x[6:10]))
-        if nq < 1e-12:
-            raise ValueError("the attitude quaternion of the state is zero")
-        self._x[:] = x
-        self._x[6:10] /= nq
+        self._write_state(make_state() if state is None else state)
         if motors == "hover":
             self._motors.set_hover(self.params.mass_kg, self.params.g)
         elif motors == "off":
@@ -170,6 +161,30 @@ class EmulatedDrone:
         self._motors_on = True
         yaw = twist_about(self._x[6:10], UP_R)
         self.set_reference_r(self._x[0:3], np.zeros(3), yaw)
+
+    def set_state(self, state: ArrayLike, motor_speeds: ArrayLike | None = None,
+                  motor_commands: ArrayLike | None = None) -> None:
+        """Overwrite the rigid-body state (e.g. after a ground contact) and, if given,
+        the rotor speeds and commands; time, reference, control phase and the motor
+        switch are kept (unlike :meth:`reset`). q is renormalised."""
+        self._write_state(state)
+        m = self._motors
+        if motor_speeds is not None:
+            m.speeds_rad_s[:] = motor_speeds
+        if motor_commands is not None:
+            m.command_rad_s[:] = motor_commands
+
+    def _write_state(self, state: ArrayLike) -> None:
+        x = np.asarray(state, dtype=np.float64)
+        if x.shape != (STATE_DIM,):
+            raise ValueError(f"a vehicle state has shape (13,), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("the state must be finite")
+        nq = float(np.linalg.norm(x[6:10]))
+        if nq < 1e-12:
+            raise ValueError("the attitude quaternion of the state is zero")
+        self._x[:] = x
+        self._x[6:10] /= nq
 
     def set_reference(self, xi_v: ArrayLike, xi_dot_v: ArrayLike,
                       q_v: ArrayLike = IDENTITY) -> None:

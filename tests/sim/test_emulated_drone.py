@@ -162,3 +162,19 @@ def test_batch_simulator_rejects_bad_shapes(vehicle) -> None:
         BatchSimulator(params, gains, np.zeros((3, 12)))
     with pytest.raises(ValueError, match="whole number"):
         simulate_batch(params, gains, starts(1), REF, 0.0105)
+
+
+def test_set_state_keeps_time_reference_and_takes_the_rotors(vehicle) -> None:
+    params, gains = vehicle
+    d = EmulatedDrone(params, gains)
+    d.set_reference(*REF)
+    d.step(10)
+    ref_before, t_before = d.reference_r, d.time_s
+    x = make_state([0.0, 0.0, 2.0], attitude=[2.0, 0.0, 0.0, 0.0])  # q renormalised
+    d.set_state(x, motor_speeds=[100.0, 110.0, 120.0, 130.0], motor_commands=np.zeros(4))
+    np.testing.assert_array_equal(d.state[6:10], [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(d.motor_speeds, [100.0, 110.0, 120.0, 130.0])
+    np.testing.assert_array_equal(d.motor_commands, np.zeros(4))
+    assert d.time_s == t_before
+    for a, b in zip(d.reference_r, ref_before, strict=True):
+        np.testing.assert_array_equal(a, b)
