@@ -64,11 +64,17 @@ class LoopStats:
 
 
 class PeriodStats:
-    """Rolling tick intervals and work times, plus whole-run totals.
+    """Tick intervals and work times: a rolling window and a whole-run histogram.
 
-    Percentiles cost ~0.1 ms; :meth:`recent` recomputes them at most every
-    ``refresh_ticks`` ticks (the 100 Hz state reports use it), :meth:`snapshot` always.
+    * :meth:`recent` — percentiles over the last ``window`` ticks, recomputed at most
+      every ``refresh_ticks`` ticks (a percentile costs ~0.1 ms; the 100 Hz state
+      reports use this);
+    * :meth:`snapshot` — the whole run: percentiles from a histogram of the period error
+      with 1 µs bins (errors ≥ :data:`HIST_MAX_US` µs share the last bin; the maximum is
+      kept exactly), the mean rate, overruns and resyncs. The end-of-run summary uses it.
     """
+
+    HIST_MAX_US = 50_000
 
     def __init__(self, period_s: float, window: int = 2500, refresh_ticks: int = 250) -> None:
         self.period_s = period_s
@@ -76,6 +82,8 @@ class PeriodStats:
         self._cached: LoopStats | None = None
         self._intervals: deque[float] = deque(maxlen=window)
         self._busy: deque[float] = deque(maxlen=window)
+        self._busy_total = 0.0
+        self._hist = [0] * (self.HIST_MAX_US + 1)
         self._first: float | None = None
         self._last: float | None = None
         self.ticks = 0
@@ -89,30 +97,48 @@ class PeriodStats:
         elif self._last is not None:
             dt = t - self._last
             self._intervals.append(dt)
-            self.max_error_s = max(self.max_error_s, abs(dt - self.period_s))
+            err = abs(dt - self.period_s)
+            self._hist[min(int(err * 1e6), self.HIST_MAX_US)] += 1
+            if err > self.max_error_s:
+                self.max_error_s = err
         self._last = t
         self.ticks += 1
 
     def on_work(self, busy_s: float) -> None:
         self._busy.append(busy_s)
+        self._busy_total += busy_s
 
     def recent(self) -> LoopStats:
-        """:meth:`snapshot`, recomputed only every ``refresh_ticks`` ticks."""
+        """Window statistics, recomputed only every ``refresh_ticks`` ticks."""
         c = self._cached
         if c is None or self.ticks - c.ticks >= min(self.refresh_ticks, max(c.ticks, 2)):
-            c = self._cached = self.snapshot()
+            c = self._cached = self._stats(whole_run=False)
         return c
 
     def snapshot(self) -> LoopStats:
-        """Timing statistics now: whole-run rate, window percentiles."""
+        """Whole-run statistics now."""
+        return self._stats(whole_run=True)
+
+    def _percentiles_ms(self, whole_run: bool) -> tuple[float, float]:
+        if not whole_run:
+            iv = np.fromiter(self._intervals, float, len(self._intervals))
+            p50, p99 = np.percentile(np.abs(iv - self.period_s), [50, 99])
+            return float(p50) * 1e3, float(p99) * 1e3
+        cum = np.cumsum(self._hist)
+        n = int(cum[-1])
+        # Bin b holds errors in [b, b + 1) µs; report its centre (±0.5 µs).
+        p50, p99 = (int(np.searchsorted(cum, q * n)) + 0.5 for q in (0.50, 0.99))
+        return p50 / 1e3, p99 / 1e3
+
+    def _stats(self, whole_run: bool) -> LoopStats:
         elapsed = 0.0 if self._first is None or self._last is None else self._last - self._first
         n = len(self._intervals)
         if n:
-            iv = np.fromiter(self._intervals, float, n)
-            err = np.abs(iv - self.period_s)
-            p50, p99 = (float(v) * 1e3 for v in np.percentile(err, [50, 99]))
-            recent = n / float(iv.sum()) if iv.sum() > 0 else 0.0
-            busy = float(np.sum(np.fromiter(self._busy, float))) / float(iv.sum())
+            span = float(sum(self._intervals))
+            p50, p99 = self._percentiles_ms(whole_run)
+            recent = n / span if span > 0 else 0.0
+            busy = (self._busy_total / elapsed if whole_run and elapsed > 0
+                    else sum(self._busy) / span if span > 0 else 0.0)
         else:
             p50 = p99 = recent = busy = 0.0
         return LoopStats(

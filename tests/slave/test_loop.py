@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from slave.loop import FixedRateLoop, request_realtime
+from slave.loop import FixedRateLoop, PeriodStats, request_realtime
 from tests.slave.harness import ROOT, free_port
 
 
@@ -145,3 +145,19 @@ def test_request_realtime_reports() -> None:
     assert r.returncode == 0, r.stderr
     assert "SCHED_FIFO" in r.stdout
     assert callable(request_realtime)
+
+
+def test_whole_run_percentiles_from_histogram() -> None:
+    st = PeriodStats(0.002, window=10)
+    t = 0.0
+    st.on_tick(t)
+    errors_us = [10] * 97 + [300, 1000, 5000]  # 100 intervals
+    for e in errors_us:
+        t += 0.002 + e * 1e-6
+        st.on_tick(t)
+    s = st.snapshot()
+    assert s.period_error_p50_ms == pytest.approx(0.0105, abs=0.0011)
+    assert s.period_error_p99_ms == pytest.approx(1.0005, abs=0.0011)
+    assert s.period_error_max_ms == pytest.approx(5.0, abs=1e-6)
+    # the window (last 10 intervals) sees the tail only
+    assert st.recent().period_error_p99_ms > 3.0
