@@ -13,7 +13,8 @@ a short spin absorbs that at a known CPU cost; ``spin_s = 0`` sleeps only).
   process was stopped), the schedule restarts from now instead of firing a burst of
   catch-up ticks.
 * The *period error* of a tick is |actual interval since the previous tick − T|;
-  :class:`PeriodStats` keeps a rolling window for p50/p99 and totals for the mean rate.
+  :class:`PeriodStats` keeps a rolling window (p50/p99 in the state reports) and a
+  whole-run histogram (p50/p99 in the summary), plus totals for the mean rate.
 
 ``--realtime`` asks the kernel for SCHED_FIFO (:func:`request_realtime`); the loop
 works the same without it, only with more jitter.
