@@ -35,3 +35,44 @@ def step_rigid_body(model: object, x: Array, thrust_N: object, torque_Nm: object
     """RK4 step of a quaternion-state model followed by renormalisation of q."""
     x_next = rk4_step(model.derivative, x, dt_s, thrust_N, torque_Nm)  # type: ignore[attr-defined]
     return renormalise_quaternion(x_next)
+
+
+class QuaternionStepper:
+    """:func:`step_rigid_body` for one vehicle of a quaternion model, compiled.
+
+    The same RK4 + renormalisation of (2.60)–(2.62) as the reference above, through
+    :func:`common.sim.kernels.rk4_quat_step` when numba is available (≈ 1 µs per
+    step instead of several hundred µs for numpy on 13-vectors), else the reference
+    itself. ``model`` is a :class:`~common.models.quaternion_model.QuaternionModel`
+    (up 'y' or 'z'); backend 'auto' | 'numba' | 'numpy'.
+    """
+
+    def __init__(self, model: object, backend: str = "auto") -> None:
+        from common.sim import kernels  # lazy: importing this module must not import numba
+
+        self.model = model
+        self.backend = kernels.resolve_backend(backend)
+        self._kernels = kernels
+        self._P = kernels.pack_parameters(model)
+        self._work = np.empty((5, 13))
+
+    def step(self, x: Array, thrust_N: float, torque_Nm: Array, dt_s: float,
+             out: Array | None = None) -> Array:
+        """x(t + dt) for the wrench (T, τ) held over the step; into ``out`` if given
+        (may be ``x`` itself), else a new array."""
+        if self.backend == "numpy":
+            x_next = step_rigid_body(self.model, np.asarray(x, float), thrust_N, torque_Nm,
+                                     dt_s)
+            if out is None:
+                return x_next
+            out[:] = x_next
+            return out
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        if x.shape != (13,):
+            raise ValueError(f"QuaternionStepper steps one vehicle, shape (13,), got {x.shape}")
+        if out is None:
+            out = np.empty(13)
+        t0, t1, t2 = torque_Nm
+        self._kernels.rk4_quat_step(x, float(thrust_N), float(t0), float(t1), float(t2),
+                                    float(dt_s), self._P, self._work, out)
+        return out

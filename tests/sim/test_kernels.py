@@ -274,3 +274,22 @@ def test_pack_parameters_refuses_a_controller_with_other_inertia() -> None:
     other = QuaternionController(law.mass_kg, 2.0 * law.J, law.gains, law.g, "z")
     with pytest.raises(ValueError, match="share"):
         kern.pack_parameters(model, other, mixer)
+
+
+@pytest.mark.parametrize("up", ["z", "y"])
+def test_quaternion_stepper_equals_step_rigid_body(up: str) -> None:
+    from common.sim.integrators import QuaternionStepper, step_rigid_body
+
+    rng = np.random.default_rng(18)
+    model, _, _ = random_vehicle(rng, up)
+    steppers = [QuaternionStepper(model, "numpy")]
+    if kern.HAVE_NUMBA:
+        steppers.append(QuaternionStepper(model, "numba"))
+    for x in random_states(rng, 10):
+        T, tau = rng.uniform(0.0, 15.0), rng.normal(scale=0.05, size=3)
+        ref = step_rigid_body(model, x.copy(), T, tau, 1e-3)
+        for s in steppers:
+            close(s.step(x, T, tau, 1e-3), ref)
+            y = x.copy()
+            s.step(y, T, tau, 1e-3, out=y)
+            close(y, ref)
