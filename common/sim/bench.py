@@ -61,6 +61,9 @@ _log = logging.getLogger("common.sim.bench")
 
 DT_S = 1e-3
 N_BATCH = 1000
+TARGETS = {"sim_single_steps_per_s": 20_000, "sim_batched_drone_steps_per_s": 1_000_000,
+           "slave_tick_us": 30.0}
+"""Issue 2 targets, reported next to the measurements (never asserted)."""
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "default.toml"
 REFERENCE = (np.array([0.5, 1.5, -0.3]), np.zeros(3), from_axis_angle([0.0, 1.0, 0.0], 0.7))
 
@@ -109,7 +112,7 @@ def bench_single(params: QuadParams, gains: QuaternionGains, backend: str, n_ste
 
     t_many, _ = median_time(run, repeats)
 
-    n_calls = max(n_steps // 4, 50)
+    n_calls = max(n_steps // 4, 10)
 
     def one_per_call() -> None:
         for _ in range(n_calls):
@@ -318,12 +321,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     quick = args.quick
     reps = args.repeats
     n_single = 2000 if quick else 20000
-    n_single_np = 100 if quick else 400
+    n_single_np = 40 if quick else 400
     n_batch = 20 if quick else 200
-    n_batch_np = 3 if quick else 10
+    n_batch_np = 2 if quick else 10
     n_rotorpy = 100 if quick else 1000
     res: dict[str, Any] = {"machine": machine_info(), "dt_s": DT_S, "n_batch": N_BATCH,
-                           "repeats": reps, "quick": quick, "config": str(args.config)}
+                           "repeats": reps, "quick": quick, "config": str(args.config),
+                           "targets": TARGETS}
 
     _log.info("numpy single vehicle ...")
     np_single = bench_single(params, gains, "numpy", n_single_np, reps)
@@ -378,7 +382,7 @@ def table(res: dict[str, Any]) -> str:
         f"step = slave control + mixer + motor lag + RK4 (dt = {res['dt_s'] * 1e3:g} ms); "
         f"median of {res['repeats']}",
         "",
-        f"{'row':46s} {'numba':>14s} {'numpy':>14s}",
+        f"{'row':46s} {'numba':>14s} {'numpy':>14s} {'target':>12s}",
     ]
 
     def row(label: str, key: str, fmt: str) -> None:
@@ -386,7 +390,9 @@ def table(res: dict[str, Any]) -> str:
         b = res.get(key + "_numpy")
         fa = format(a, fmt) if a is not None and kern.HAVE_NUMBA else "-"
         fb = format(b, fmt) if b is not None else "-"
-        lines.append(f"{label:46s} {fa:>14s} {fb:>14s}")
+        t = TARGETS.get(key)
+        ft = format(t, fmt) if t is not None else ""
+        lines.append(f"{label:46s} {fa:>14s} {fb:>14s} {ft:>12s}")
 
     row("single vehicle, steps/s (one core)", "sim_single_steps_per_s", ",.0f")
     row("one step per Python call, µs", "single_call_us", ".2f")
