@@ -14,6 +14,8 @@ ENVIRONMENTS = ("none", "apartment", "city", "dawn", "forest", "lobby", "night",
 class UiConfig:
     """Typed ``[ui]`` section. Every key is optional; the defaults are these values."""
 
+    separate_process: bool = True
+    """Run the page in a child process (no GIL sharing with the simulation loop)."""
     host: str = "127.0.0.1"
     """Interface the web server binds (keep the loopback unless you mean otherwise)."""
     port: int = 8080
@@ -55,6 +57,7 @@ class UiConfig:
     def from_section(cls, sec: Section) -> UiConfig:
         d = cls()
         return cls(
+            separate_process=sec.bool("separate_process", d.separate_process),
             host=sec.str("host", d.host),
             port=sec.int("port", d.port, ge=0, lt=65536),
             title=sec.str("title", d.title),

@@ -47,7 +47,9 @@ label shown in the dropdown. A snapshot may report any other name; it is shown a
 
 
 def _vec(a: ArrayLike, n: int, what: str) -> Array:
-    v = np.array(a, dtype=np.float64).reshape(-1)
+    v = np.array(a, dtype=np.float64)
+    if v.shape != (n,):
+        v = v.reshape(-1)
     if v.shape != (n,):
         raise ValueError(f"{what} must have {n} components, got shape {v.shape}")
     v.setflags(write=False)
@@ -55,10 +57,10 @@ def _vec(a: ArrayLike, n: int, what: str) -> Array:
 
 
 def _quat(a: ArrayLike, what: str) -> Array:
-    q = np.array(a, dtype=np.float64).reshape(-1)
+    q = np.array(a, dtype=np.float64)
     if q.shape != (4,):
         raise ValueError(f"{what} must be a quaternion (w, x, y, z), got shape {q.shape}")
-    n = float(np.linalg.norm(q))
+    n = math.sqrt(float(q @ q))
     if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"{what} must be a non-zero finite quaternion, got {q.tolist()}")
     q = q / n

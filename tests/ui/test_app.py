@@ -1,4 +1,4 @@
-"""OperatorUI in process, without a browser: serving, scene tree, publish cost, clicks."""
+"""OperatorUI without a browser: serving, scene tree, publish cost, clicks, process mode."""
 
 from __future__ import annotations
 
@@ -13,19 +13,21 @@ import pytest
 
 from common.control.workspace import Box, Workspace
 from master.ui import CommandQueue, OperatorUI, UiConfig, UiSnapshot
-from master.ui.app import floor_hit
+from master.ui.page import OperatorPage, floor_hit
 
 WS = Workspace(Box(np.array([-4.0, 0.0, -4.0]), np.array([4.0, 3.0, 4.0])),
                (Box(np.array([1.0, 0.0, 1.0]), np.array([2.0, 1.5, 2.5])),))
 
 
 @pytest.fixture
-def ui() -> tuple[OperatorUI, CommandQueue]:
+def ui() -> tuple[OperatorPage, CommandQueue]:
+    """The page in this process, so the tests can look at its scene tree."""
     cmds = CommandQueue()
-    page = OperatorUI(UiConfig(port=0, render_hz=60.0, image_hz=20.0), WS, cmds)
-    page.start()
-    yield page, cmds
-    page.stop()
+    front = OperatorUI(UiConfig(port=0, render_hz=60.0, image_hz=20.0, separate_process=False),
+                       WS, cmds)
+    front.start()
+    yield front.page, cmds
+    front.stop()
 
 
 def snap(t: float, phantom: bool = True) -> UiSnapshot:
@@ -35,7 +37,7 @@ def snap(t: float, phantom: bool = True) -> UiSnapshot:
                       link={"state": "up", "rtt_ms": 20.0, "loss": 0.0}, slave_mode="flying")
 
 
-def test_serves_the_page_on_the_reported_port(ui: tuple[OperatorUI, CommandQueue]) -> None:
+def test_serves_the_page_on_the_reported_port(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, _ = ui
     m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)", page.url)
     assert m and int(m.group(1)) > 0
@@ -48,7 +50,7 @@ def test_reports_the_real_port_when_the_requested_one_is_taken() -> None:
         s.bind(("127.0.0.1", 0))
         s.listen()
         taken = s.getsockname()[1]
-        page = OperatorUI(UiConfig(port=taken), WS, lambda c: None)
+        page = OperatorUI(UiConfig(port=taken, separate_process=False), WS, lambda c: None)
         try:
             url = page.start()
             port = int(url.rsplit(":", 1)[1])
@@ -59,7 +61,7 @@ def test_reports_the_real_port_when_the_requested_one_is_taken() -> None:
             page.stop()
 
 
-def test_scene_tree_has_drone_phantom_and_workspace(ui: tuple[OperatorUI, CommandQueue]) -> None:
+def test_scene_tree_has_drone_phantom_and_workspace(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, _ = ui
     scene = page.server.scene
     for name in ("/workspace/floor", "/workspace/walls", "/workspace/obstacle_0", "/virtual",
@@ -68,7 +70,7 @@ def test_scene_tree_has_drone_phantom_and_workspace(ui: tuple[OperatorUI, Comman
         assert scene.get_handle_by_name(name) is not None, name
 
 
-def test_render_thread_draws_the_latest_snapshot(ui: tuple[OperatorUI, CommandQueue]) -> None:
+def test_render_thread_draws_the_latest_snapshot(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, _ = ui
     scene = page.server.scene
     page.publish(snap(0.0, phantom=False))
@@ -89,7 +91,7 @@ def test_render_thread_draws_the_latest_snapshot(ui: tuple[OperatorUI, CommandQu
     assert not np.allclose(scene.get_handle_by_name("/virtual/rotor_1").wxyz, r1)  # spinning
 
 
-def test_publish_is_cheap_for_the_caller(ui: tuple[OperatorUI, CommandQueue]) -> None:
+def test_publish_is_cheap_for_the_caller(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, _ = ui
     s = snap(1.0)
     n = 20000
@@ -100,7 +102,7 @@ def test_publish_is_cheap_for_the_caller(ui: tuple[OperatorUI, CommandQueue]) ->
     assert per_call_us < 20.0, per_call_us  # typically well under 1 µs
 
 
-def test_click_on_the_floor_sends_goto(ui: tuple[OperatorUI, CommandQueue]) -> None:
+def test_click_on_the_floor_sends_goto(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, cmds = ui
     # a ray from above, pointing down and forward, hits y = 0 at (1, 0, 2)
     origin, d = np.array([1.0, 4.0, 0.0]), np.array([0.0, -2.0, 1.0])
@@ -116,3 +118,30 @@ def test_click_on_the_floor_sends_goto(ui: tuple[OperatorUI, CommandQueue]) -> N
     page._on_scene_click(SimpleNamespace(ray_origin=(9.0, 4.0, 0.0), ray_direction=(0, -1, 0),
                                          client_id=7))
     assert list(cmds.drain()) == []
+
+
+def test_separate_process_mode_serves_and_draws() -> None:
+    """The default mode: the page in a child process fed through a pipe."""
+    got: list[object] = []
+    front = OperatorUI(UiConfig(port=0, render_hz=30.0), WS, got.append)
+    try:
+        url = front.start()
+        with urllib.request.urlopen(url, timeout=5) as r:
+            assert r.status == 200
+        one = snap(1.0)
+        n = 20000
+        t0 = time.perf_counter()
+        for _ in range(n):
+            front.publish(one)
+        assert (time.perf_counter() - t0) / n * 1e6 < 20.0
+        deadline = time.monotonic() + 10.0
+        while front.stats().snapshots_seen < 3 and time.monotonic() < deadline:
+            front.publish(snap(time.monotonic()))
+            time.sleep(0.05)
+        s = front.stats()
+        assert s.snapshots_seen >= 3 and s.frames > 0, s
+        with pytest.raises(RuntimeError):
+            _ = front.page  # not in this process
+    finally:
+        front.stop()
+    assert front.url == ""

@@ -109,11 +109,26 @@ def browser_page(page_url: str) -> Iterator[object]:
             browser.close()
 
 
+# Software WebGL keeps the page's main thread busy, so Playwright's actionability
+# checks (waiting for stable frames) are slow; the helpers below read the DOM in one
+# evaluate() each and click with force=True (real mouse events at the element).
+_JS_FIELDS = """() => Object.fromEntries([...document.querySelectorAll('td[data-field]')]
+    .map(td => [td.dataset.field, td.innerText.trim()]))"""
+_JS_BOX = """(text) => { const el = [...document.querySelectorAll('button, div, span, label')]
+    .find(e => e.innerText && e.innerText.trim() === text && e.children.length <= 3);
+    if (!el) return null; const r = el.getBoundingClientRect();
+    return {x: r.x, y: r.y, width: r.width, height: r.height}; }"""
+
+
+def _fields(page: object) -> dict[str, str]:
+    return page.evaluate(_JS_FIELDS)  # type: ignore[attr-defined]
+
+
 def _field(page: object, label: str) -> str:
-    return page.locator(f'td[data-field="{label}"]').inner_text().strip()  # type: ignore[attr-defined]
+    return _fields(page).get(label, "")
 
 
-def _wait_field(page: object, label: str, value: str, timeout_s: float = 10.0) -> None:
+def _wait_field(page: object, label: str, value: str, timeout_s: float = 15.0) -> None:
     deadline = time.monotonic() + timeout_s
     got = ""
     while time.monotonic() < deadline:
@@ -124,6 +139,12 @@ def _wait_field(page: object, label: str, value: str, timeout_s: float = 10.0) -
     raise AssertionError(f"status {label!r} is {got!r}, expected {value!r}")
 
 
+def _box(page: object, text: str) -> dict[str, float]:
+    box = page.evaluate(_JS_BOX, text)  # type: ignore[attr-defined]
+    assert box is not None, f"no element with text {text!r}"
+    return box
+
+
 def _screenshot(page: object, path: Path | None = None) -> np.ndarray:
     from PIL import Image
 
@@ -131,10 +152,9 @@ def _screenshot(page: object, path: Path | None = None) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
-def _canvas_region(page: object, img: np.ndarray) -> np.ndarray:
+def _canvas_region(img: np.ndarray, left: dict[str, float], right: dict[str, float]
+                   ) -> np.ndarray:
     """The part of the 3D canvas between the views panel and the control panel."""
-    left = page.get_by_text("(B) Top view following the drone").bounding_box()  # type: ignore[attr-defined]
-    right = page.get_by_role("button", name="Take off (T)").bounding_box()  # type: ignore[attr-defined]
     x0 = int(left["x"] + left["width"] + 60)
     x1 = int(right["x"] - 30)
     assert x1 - x0 > 200, (x0, x1)
@@ -148,53 +168,56 @@ def _phantom_pixels(region: np.ndarray) -> int:
 
 def test_operator_page(browser_page: object) -> None:
     page = browser_page
-    # -- the panels of Fig. 3.5, found by their labels --------------------------------
+    # -- the panels of Fig. 3.5 and the status fields, found by their labels -----------
+    page.get_by_text("(B) Top view following the drone").first.wait_for(state="visible")  # type: ignore[attr-defined]
+    _wait_field(page, "Link", "up")
+    texts = page.evaluate("() => document.body.innerText")  # type: ignore[attr-defined]
     for label in ("(B) Top view following the drone", "(C) Top view of the workspace",
-                  "(D) Position error"):
-        page.get_by_text(label).first.wait_for(state="visible")  # type: ignore[attr-defined]
+                  "(D) Position error", "‖e‖", "Take off (T)", "Land (L)", "Hold (H)", "Pilot",
+                  "Record", "Camera"):
+        assert label in texts, label
+    fields = _fields(page)
     for label in ("Link", "RTT", "Loss", "Delay / ref age", "Slave mode", "Failsafe", "Pilot",
                   "Recording"):
-        assert page.locator(f'td[data-field="{label}"]').count() == 1, label  # type: ignore[attr-defined]
-    _wait_field(page, "Link", "up")
+        assert label in fields, label
+    assert fields["RTT"].endswith("ms"), fields
     # the two top views are live images
-    imgs = page.locator("img")  # type: ignore[attr-defined]
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 15
+    widths: list[int] = []
     while time.monotonic() < deadline:
-        widths = [imgs.nth(i).evaluate("e => e.naturalWidth") for i in range(imgs.count())]
+        widths = page.evaluate("() => [...document.images].map(i => i.naturalWidth)")  # type: ignore[attr-defined]
         if sum(w >= 200 for w in widths) >= 2:
             break
         time.sleep(0.2)
     assert sum(w >= 200 for w in widths) >= 2, widths
     # close viser's "software WebGL" notice so it does not cover the canvas
-    close = page.locator(".mantine-Notification-closeButton")  # type: ignore[attr-defined]
-    for i in range(close.count()):
-        close.nth(i).click()
+    page.evaluate("() => document.querySelectorAll('.mantine-Notification-closeButton')"  # type: ignore[attr-defined]
+                  ".forEach(b => b.click())")
 
     # -- a button and a hotkey change the mode the slave reports ------------------------
-    before = _field(page, "Slave mode")
-    assert before != MODE_AFTER_TAKEOFF
-    page.get_by_role("button", name="Take off (T)").click()  # type: ignore[attr-defined]
+    assert _field(page, "Slave mode") != MODE_AFTER_TAKEOFF
+    page.get_by_role("button", name="Take off (T)").click(force=True)  # type: ignore[attr-defined]
     _wait_field(page, "Slave mode", MODE_AFTER_TAKEOFF)
     time.sleep(4.0)  # climb and fly a little: drone and phantom apart, trails drawn
 
     # -- the canvas is drawn --------------------------------------------------------------
+    left = _box(page, "(B) Top view following the drone")
+    right = _box(page, "Take off (T)")
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    img = _screenshot(page, SCREENSHOT)
-    region = _canvas_region(page, img)
+    region = _canvas_region(_screenshot(page, SCREENSHOT), left, right)
     assert float(region.astype(float).mean(axis=2).std()) > 8.0, "3D canvas looks blank"
 
     page.keyboard.press("h")  # type: ignore[attr-defined]  # the Hold hotkey
     _wait_field(page, "Slave mode", MODE_AFTER_HOLD)
 
     # -- the phantom is in the 3D view (trails hidden: the phantom is the only orange) --
-    page.get_by_role("checkbox", name="Trails", exact=True).uncheck()  # type: ignore[attr-defined]
-    time.sleep(0.8)
-    region = _canvas_region(page, _screenshot(page))
-    n_orange = _phantom_pixels(region)
+    trails = page.get_by_role("checkbox", name="Trails", exact=True)  # type: ignore[attr-defined]
+    trails.click(force=True)
+    time.sleep(1.0)
+    n_orange = _phantom_pixels(_canvas_region(_screenshot(page), left, right))
     assert n_orange > 150, f"phantom colour {PHANTOM_RGB} not found in the 3D view ({n_orange} px)"
-    page.get_by_role("checkbox", name="Trails", exact=True).check()  # type: ignore[attr-defined]
+    trails.click(force=True)
 
     # -- click-to-fly: a click on the floor in the 3D view sends goto -------------------
-    box = page.get_by_role("button", name="Take off (T)").bounding_box()  # type: ignore[attr-defined]
-    page.mouse.click(box["x"] - 200, 860)  # type: ignore[attr-defined]
+    page.mouse.click(right["x"] - 200, 860)  # type: ignore[attr-defined]
     _wait_field(page, "Pilot", "Click-to-fly")
