@@ -129,7 +129,8 @@ class Vehicle:
             self._rest = rest_on_ground(self.drone.state, self.ground_z_m)
         elif motors is Motors.FLY:
             idle = np.full(4, self.idle_speed_rad_s)
-            self._put(self._rest, idle, idle)  # take-off starts from the idle spin
+            self.drone.reset(self._rest, motors="off")
+            self.drone.set_state(self._rest, idle, idle)  # take-off starts from idle spin
         self.motors = motors
 
     def step(self, ref: RefR, duration_s: float) -> None:
@@ -145,15 +146,4 @@ class Vehicle:
                                     self.params.hover_thrust_N)
         if touched:
             self.ground_contacts += 1
-            self._put(x, self.drone.motor_speeds, self.drone.motor_commands)
-
-    def _put(self, x: Array, speeds: Array, commands: Array) -> None:
-        """Overwrite the rigid-body state and the rotor speeds and commands.
-
-        EmulatedDrone has no public "set the state, keep the rotors" (``reset`` sets them
-        to hover or off), so they are written into its MotorSet after the reset.
-        """
-        self.drone.reset(x, motors="off")
-        motors = self.drone._motors
-        motors.speeds_rad_s[:] = speeds
-        motors.command_rad_s[:] = commands
+            self.drone.set_state(x)  # rotors, reference and control phase kept
