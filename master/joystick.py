@@ -11,7 +11,8 @@ accelerate toward +x_v), yaw right, thrust up. Pitch forward is a negative θ ab
 by a reader function; :class:`PygameJoystick` is the reader for a real device (and for
 SDL's virtual joystick in the tests). Buttons act on presses (edges), so holding a
 button sends its command once. Take-off and land are assisted (climb to ``altitude_m``,
-descend and touch down); any stick deflection > 0.3 gives the sticks back.
+descend and touch down); any stick deflection beyond the dead-zone gives the sticks
+back to the pilot.
 
 ``python -m master.joystick --list`` prints the connected devices and live axes.
 """
@@ -144,6 +145,14 @@ class PygameJoystick:
         import pygame
 
         self._pg = pygame
+        if not pygame.display.get_init():
+            # event.pump() (which refreshes the joystick state) needs the video subsystem;
+            # no window is opened. Headless machines fall back to SDL's dummy driver.
+            try:
+                pygame.display.init()
+            except pygame.error:
+                os.environ["SDL_VIDEODRIVER"] = "dummy"
+                pygame.display.init()
         pygame.joystick.init()
         if pygame.joystick.get_count() <= index:
             raise RuntimeError(f"no joystick {index} (found {pygame.joystick.get_count()})")

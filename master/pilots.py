@@ -218,8 +218,8 @@ class Pilot:
 
     @staticmethod
     def overrides(s: Sticks) -> bool:
-        """A human deflection that takes the sticks back from the assist."""
-        return max(abs(s.roll), abs(s.pitch), abs(s.yaw), abs(s.thrust)) > 0.3
+        """A human deflection (beyond the dead-zone) that takes the sticks back."""
+        return max(abs(s.roll), abs(s.pitch), abs(s.yaw), abs(s.thrust)) > 0.05
 
     def _idle(self, ctx: PilotContext) -> PilotOutput:
         if ctx.on_ground or not ctx.armed:

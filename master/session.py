@@ -419,6 +419,7 @@ class MasterSession:
             "rms_position_error_axis_m": self.errors.rms_axis(),
             "error_samples": self.errors.n,
             "virtual_path_length_m": round(self.path_length_m, 3),
+            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
             "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
                                 if self._slave_loop_hz else None),
             "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))

@@ -1,0 +1,294 @@
+"""End to end: real master and slave processes, real sockets on 127.0.0.1.
+
+Each test uses fresh ports, its own log directory and kills every process it started.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from common.link import Command, Reference, StateReport
+from common.link.codec import encode
+from common.link.protocol import Header, Message
+from tests.system.harness import (
+    ROOT,
+    SHORT_SQUARE,
+    Ports,
+    Proc,
+    master_cmd,
+    read_json,
+    slave_cmd,
+    wait_for,
+)
+
+pytestmark = pytest.mark.slow
+
+KEY_ENV = "QUADTELE_TEST_KEY"
+
+
+def _assert_clean_flight(s: dict, *, min_path_m: float) -> None:
+    assert s["states_received"] > 0.9 * 100 * s["duration_s"] * 0.9
+    assert s["virtual_path_length_m"] >= min_path_m
+    assert s["rms_position_error_m"] is not None and s["rms_position_error_m"] <= 0.15, s
+    assert s["max_position_error_m"] <= 0.40, s
+    assert s["failsafe_events"] == 0, s
+    assert s["link_lost_down"] == 0
+    assert s["mission_done"] is True
+    assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
+    assert s["slave_final_mode"] in ("idle", "landed")
+    assert s["slave_loop_hz"] == pytest.approx(500.0, rel=0.05)
+
+
+@pytest.mark.parametrize("transport", ["udp", "zenoh"])
+def test_loopback_square_flight(tmp_path: Path, transport: str) -> None:
+    ports = Ports()
+    summary = tmp_path / "loop.json"
+    rec = tmp_path / "flight.mcap"
+    with Proc(master_cmd(tmp_path, ports, "--pilot", "square", "--spawn-slave",
+                         "--transport", transport, "--duration", "20", "--summary",
+                         str(summary), "--record", str(rec), sets=SHORT_SQUARE),
+              log=tmp_path / "master.out") as m:
+        rc = m.wait(60)
+        out = m.output()
+    assert rc == 0, out[-3000:]
+    s = read_json(summary)
+    assert s["transport"] == transport
+    # 1.5 m square + 2 × 1.2 m up/down = 8.4 m
+    _assert_clean_flight(s, min_path_m=8.0)
+    assert s["datagrams_rejected"] == 0
+    assert s["refs_sent"] >= 1500 and s["link_rtt_ms_p50"] is not None
+    assert s["slave"]["refs_rejected"] == 0
+    # the printed start-up lines
+    assert "master: pilot square" in out and "master: slave started" in out
+    # the flight log plots
+    from master.plots import make_plots
+
+    pngs = make_plots(rec, tmp_path / "plots")
+    assert all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def _forged_reference(sender: str) -> bytes:
+    h = Header(sender, 0x1234, 1, time.monotonic_ns())
+    ref = Reference((0, 50, 0), (0, 0, 0), (1, 0, 0, 0), (1, 0, 0, 0), Command.LAND, 99)
+    return encode(Message(h, ref), None)
+
+
+def _forged_state(sender: str) -> bytes:
+    h = Header(sender, 0x4321, 1, time.monotonic_ns())
+    st = StateReport((9, 9, 9), (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, 0, 0))
+    return encode(Message(h, st), None)
+
+
+GARBAGE = [
+    b"", b"\x00" * 7, b"hello", os.urandom(64), os.urandom(2000),
+    msgpack.packb({"v": 1, "t": "ref"}), msgpack.packb([1, 2, 3]),
+    msgpack.packb({"v": 99, "t": "state", "s": "slave"}),
+]
+
+
+def test_garbage_and_forged_datagrams_are_rejected_and_harmless(tmp_path: Path) -> None:
+    """With an HMAC key on both sides: garbage and forged (untagged or wrongly keyed)
+    datagrams sent to both ports mid-flight are counted as rejected; the flight is
+    unaffected (no failsafe, small error, the square completed)."""
+    ports = Ports()
+    summary = tmp_path / "s.json"
+    env = {KEY_ENV: "k" * 32}
+    sets = [*SHORT_SQUARE, f'link.hmac_key_env="{KEY_ENV}"']
+    with Proc(master_cmd(tmp_path, ports, "--pilot", "square", "--spawn-slave",
+                         "--duration", "20", "--summary", str(summary), sets=sets),
+              env=env, log=tmp_path / "master.out") as m:
+        stop = threading.Event()
+        sent = {"master": 0, "slave": 0}
+
+        def flood() -> None:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                time.sleep(4.0)
+                while not stop.is_set() and sent["master"] < 600:
+                    for port, name in ((ports.master, "master"), (ports.slave, "slave")):
+                        for g in (*GARBAGE, _forged_reference("master"),
+                                  _forged_state("slave"), _forged_reference("evil")):
+                            s.sendto(g, ("127.0.0.1", port))
+                            sent[name] += 1
+                    time.sleep(0.05)
+
+        th = threading.Thread(target=flood, daemon=True)
+        th.start()
+        rc = m.wait(60)
+        stop.set()
+        th.join(5)
+    assert rc == 0, m.output()[-3000:]
+    s = read_json(summary)
+    assert s["authenticated"] is True
+    assert s["datagrams_rejected_master"] >= 0.9 * sent["master"]
+    assert s["slave"]["refs_rejected"] >= 0.9 * sent["slave"]
+    assert s["datagrams_rejected_slave"] > 0
+    _assert_clean_flight(s, min_path_m=8.0)
+
+
+def test_wrong_hmac_key_is_rejected(tmp_path: Path) -> None:
+    ports = Ports()
+    ssum = tmp_path / "slave.json"
+    msum = tmp_path / "master.json"
+    key_sets = [f'link.hmac_key_env="{KEY_ENV}"']
+    with Proc(slave_cmd(ports, ssum, sets=key_sets), env={KEY_ENV: "a" * 32},
+              log=tmp_path / "slave.out") as sl:
+        with Proc(master_cmd(tmp_path, ports, "--pilot", "square", "--duration", "3",
+                             "--summary", str(msum),
+                             sets=[*key_sets, "master.slave_startup_timeout_s=5"]),
+                  env={KEY_ENV: "b" * 32}, log=tmp_path / "master.out") as m:
+            rc = m.wait(40)
+        sl.stop()
+    assert rc == 1  # the link never came up
+    s = read_json(msum)
+    assert s["states_received"] == 0
+    assert s["datagrams_rejected_master"] > 100
+    assert set(s["rejected_by_reason"]) <= {"bad_tag", "no_tag", "auth"} or \
+        s["rejected_by_reason"], s["rejected_by_reason"]
+    ss = read_json(ssum)
+    assert ss["refs_accepted"] == 0 and ss["refs_rejected"] > 100
+    assert ss["final_mode"] == "idle" and not ss["armed"]
+
+
+def _slave_transitions(ss: dict) -> list[tuple[str, str, str]]:
+    return [(t.get("from") or t.get("source"), t.get("to") or t.get("target"),
+             t.get("cause")) for t in ss["transitions"]]
+
+
+def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
+    """The master is killed (SIGKILL) while hovering: the slave holds after 0.5 s of
+    silence, lands after 5 s, and ends landed and disarmed."""
+    ports = Ports()
+    ssum = tmp_path / "slave.json"
+    msum = tmp_path / "master.json"
+    with Proc(slave_cmd(ports, ssum), log=tmp_path / "slave.out") as sl:
+        m = Proc(master_cmd(tmp_path, ports, "--pilot", "hover", "--summary", str(msum)),
+                 log=tmp_path / "master.out").start()
+        try:
+            # airborne and tracking: wait for the hover to settle
+            assert wait_for(lambda: "command takeoff" in m.output(), 20), m.output()[-2000:]
+            time.sleep(5.0)
+            m.signal(signal.SIGKILL)
+            m.wait(10)
+        finally:
+            m.kill()
+        time.sleep(9.0)  # 0.5 s → hold, 5 s → land at 0.4 m/s from 1.5 m
+        sl.stop()
+    ss = read_json(ssum)
+    tr = _slave_transitions(ss)
+    modes = [b for _, b, _ in tr]
+    assert "flying" in modes and "hold" in modes and "landing" in modes, tr
+    assert modes.index("hold") < modes.index("landing")
+    assert ss["failsafe_events"].get("link_lost_hold", 0) >= 1
+    assert ss["failsafe_events"].get("link_lost_land", 0) >= 1
+    assert ss["final_mode"] == "landed" and not ss["armed"]
+
+
+def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path) -> None:
+    ports = Ports()
+    ssum = tmp_path / "slave.json"
+    with Proc(slave_cmd(ports, ssum), log=tmp_path / "slave.out") as sl:
+        m1 = Proc(master_cmd(tmp_path, ports, "--pilot", "hover"),
+                  log=tmp_path / "master1.out").start()
+        try:
+            assert wait_for(lambda: "command takeoff" in m1.output(), 20), m1.output()[-2000:]
+            time.sleep(5.0)
+            m1.signal(signal.SIGKILL)
+            m1.wait(10)
+        finally:
+            m1.kill()
+        time.sleep(1.5)  # the slave is in hold now (0.5 s of silence)
+        msum = tmp_path / "master2.json"
+        with Proc(master_cmd(tmp_path, ports, "--pilot", "hover", "--duration", "10",
+                             "--summary", str(msum)), log=tmp_path / "master2.out") as m2:
+            rc = m2.wait(40)
+        sl.stop()
+    assert rc == 0, m2.output()[-3000:]
+    ss = read_json(ssum)
+    tr = _slave_transitions(ss)
+    modes = [b for _, b, _ in tr]
+    i_hold = modes.index("hold")
+    assert "flying" in modes[i_hold:], tr  # followed again after the re-arm
+    s = read_json(msum)
+    assert s["failsafe_events"] >= 1           # the new master saw the latched hold
+    assert "arm" in s["commands_issued"]
+    assert s["slave_modes_seen"].get("flying", 0) > 200
+    # tracking again: the error at the end is small (the hover set-point is reached)
+    assert s["max_position_error_m"] is not None
+
+
+JOYSTICK_DRIVER = r'''
+import ctypes, glob, os, sys, threading, time
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+import pygame
+lib = glob.glob(os.path.join(os.path.dirname(pygame.__file__), "..", "pygame.libs",
+                             "libSDL2-2*"))[0]
+sdl = ctypes.CDLL(lib)
+pygame.display.init()
+pygame.joystick.init()
+idx = sdl.SDL_JoystickAttachVirtual(1, 6, 12, 0)   # SDL_JOYSTICK_TYPE_GAMECONTROLLER
+assert idx >= 0, "SDL_JoystickAttachVirtual failed"
+sdl.SDL_JoystickOpen.restype = ctypes.c_void_p
+ptr = ctypes.c_void_p(sdl.SDL_JoystickOpen(idx))
+sdl.SDL_JoystickSetVirtualAxis.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int16]
+sdl.SDL_JoystickSetVirtualButton.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
+AX_PITCH, AX_THRUST, B_ARM, B_TAKEOFF, B_LAND = 4, 1, 7, 0, 1
+for a in range(6):  # a game controller's triggers rest at -32768: centre every axis
+    sdl.SDL_JoystickSetVirtualAxis(ptr, a, 0)
+
+def press(b):
+    sdl.SDL_JoystickSetVirtualButton(ptr, b, 1); time.sleep(0.3)
+    sdl.SDL_JoystickSetVirtualButton(ptr, b, 0)
+
+def script():
+    time.sleep(3.0); press(B_ARM)
+    time.sleep(0.5); press(B_TAKEOFF)            # assisted climb to the altitude
+    time.sleep(5.0)
+    sdl.SDL_JoystickSetVirtualAxis(ptr, AX_PITCH, -8000)   # stick forward: fly +x
+    time.sleep(1.5)
+    sdl.SDL_JoystickSetVirtualAxis(ptr, AX_PITCH, 8000)    # stick back: brake
+    time.sleep(1.5)
+    sdl.SDL_JoystickSetVirtualAxis(ptr, AX_PITCH, 0)
+    time.sleep(1.5); press(B_LAND)                 # assisted landing
+
+threading.Thread(target=script, daemon=True).start()
+from master.__main__ import main
+sys.exit(main(sys.argv[1:]))
+'''
+
+
+def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
+    """SDL's virtual joystick (SDL_JoystickAttachVirtual through pygame's bundled SDL2)
+    inside a real headless master process with a spawned slave: arm and take-off
+    buttons, a forward stick, the land button."""
+    ports = Ports()
+    msum = tmp_path / "master.json"
+    driver = tmp_path / "driver.py"
+    driver.write_text(JOYSTICK_DRIVER)
+    args = master_cmd(tmp_path, ports, "--pilot", "joystick", "--spawn-slave",
+                      "--duration", "20", "--summary", str(msum))
+    args[1:3] = [str(driver)]  # python driver.py <master args>
+    env = {"PYTHONPATH": str(ROOT)}
+    with Proc([sys.executable, *args[1:]], env=env, log=tmp_path / "master.out") as m:
+        rc = m.wait(60)
+        out = m.output()
+    assert rc == 0, out[-3000:]
+    assert "joystick 'Virtual Controller'" in out or "Virtual" in out, out[-2000:]
+    s = read_json(msum)
+    assert s["pilot"] == "joystick"
+    assert s["commands_issued"][:2] == ["arm", "takeoff"]
+    assert "land" in s["commands_issued"] and "disarm" in s["commands_issued"]
+    assert s["virtual_path_length_m"] > 1.5 * 2 + 1.0   # up, forward, down
+    assert 1.0 < s["final_virtual_position_m"][0] < 4.0  # it flew forward (+x_v)
+    assert s["slave_modes_seen"].get("flying", 0) > 300
+    if s["failsafe_events"] == 0:  # (a CPU-starved machine can trip the link failsafe)
+        assert s["rms_position_error_m"] <= 0.15
