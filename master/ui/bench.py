@@ -123,7 +123,7 @@ def run(seconds: float, loop_hz: float, separate: bool = True) -> dict[str, Any]
     ws = Workspace.from_section(cf.section("workspace"))
     cfg = UiConfig.from_section(cf.section("ui", required=False))
     cfg = UiConfig(**{**asdict(cfg), "port": 0, "separate_process": separate})
-    out: dict[str, Any] = {"load_avg_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
+    out: dict[str, Any] = {"load_avg_1min_start": os.getloadavg()[0], "cpus": os.cpu_count(),
                            "render_hz_config": cfg.render_hz, "image_hz_config": cfg.image_hz}
     log.info("phase baseline (%.0f s)", seconds)
     out["baseline"] = _loop(None, seconds, loop_hz)
@@ -154,6 +154,7 @@ def run(seconds: float, loop_hz: float, separate: bool = True) -> dict[str, Any]
             log.warning("no %s: browser phase skipped", CHROMIUM)
     finally:
         ui.stop()
+    out["load_avg_1min_end"] = os.getloadavg()[0]
     return out
 
 
@@ -161,10 +162,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m master.ui.bench")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--loop-hz", type=float, default=1000.0)
+    ap.add_argument("--mode", choices=("process", "thread"), default="process",
+                    help="page in its own process (default) or in threads of this one")
     ap.add_argument("--out", default="build/ui_bench.json")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    res = run(args.seconds, args.loop_hz)
+    res = run(args.seconds, args.loop_hz, separate=args.mode == "process")
+    res["mode"] = args.mode
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))

@@ -145,3 +145,20 @@ def test_separate_process_mode_serves_and_draws() -> None:
     finally:
         front.stop()
     assert front.url == ""
+
+
+def test_buttons_dropdown_and_record_emit_commands(ui: tuple[OperatorPage, CommandQueue]) -> None:
+    page, cmds = ui
+    client = SimpleNamespace(client=SimpleNamespace(client_id=3))
+    page._buttons["takeoff"]  # the button exists
+    page._button_cb("takeoff")(client)
+    page._hotkey_cb("hold")(client)
+    page._pilot.value = "Scripted square"  # server-side mirror of a snapshot: no command
+    assert [c.name for c in cmds.drain()] == ["takeoff", "hold"]
+    page._on_pilot(client)
+    page._record.value = True
+    page._on_record(client)
+    got = list(cmds.drain())
+    assert [(c.name, c.pilot, c.on) for c in got] == [("pilot", "square", None),
+                                                      ("record", None, True)]
+    assert all(c.client_id == 3 for c in got)
