@@ -66,6 +66,7 @@ REASONS: Final = (
     "stale",                # sequence number older than the newest accepted
     "duplicate",            # sequence number already accepted
     "old_session",          # a session of this sender that was already replaced
+    "unconfirmed_session",  # a new session that does not echo ours (replay/forgery/restart)
     "unknown_sender",       # sender id other than the one this endpoint accepts
     "internal",             # decode raised something else (a bug; never seen in tests)
 )

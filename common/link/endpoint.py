@@ -186,7 +186,8 @@ class LinkEndpoint:
         if self.accept_from is not None and h.sender != self.accept_from:
             self._reject("unknown_sender", h.sender, now)
             return None
-        res = self.filter.check(h.sender, h.session, h.seq)
+        res = self.filter.check(h.sender, h.session, h.seq,
+                                may_switch=h.echo_session == self.session)
         if not res.verdict.accepted:
             self._reject(res.verdict.value, f"{h.sender} seq {h.seq}", now,
                          reordered=res.reordered)

@@ -13,6 +13,15 @@ restarted: the window is reset to the new session and the old id is remembered a
 retired (the last :data:`RETIRED_SESSIONS` of them), so replayed datagrams of a retired
 session are dropped ("old_session") instead of flipping the window back.
 
+A known sender's session is only replaced by a datagram that *may switch*
+(``may_switch=True``): the endpoint passes that only for a message that echoes the
+receiver's own current session, i.e. from a peer that has heard this receiver. Anything
+else from an unknown session is dropped as "unconfirmed_session" and leaves the current
+session in place, so one forged or replayed datagram cannot cut off the real peer (a
+denial of service). A restarted peer is accepted one round trip later, once it has
+heard the receiver; first contact (no session known yet) needs no confirmation, which
+keeps two fresh endpoints from waiting on each other.
+
 Security note: this is only as strong as the authentication under it. Without an HMAC
 key anyone on the host can forge any session and sequence number, so the filter only
 protects against accidents (duplication, reordering, restarts). With a key an attacker
@@ -43,6 +52,7 @@ class Verdict(Enum):
     STALE = "stale"              # older than the newest, not seen before (reordered or late)
     DUPLICATE = "duplicate"      # already accepted
     OLD_SESSION = "old_session"  # a retired session of this sender
+    UNCONFIRMED = "unconfirmed_session"  # a new session that has not heard us yet
 
     @property
     def accepted(self) -> bool:
@@ -75,8 +85,12 @@ class SequenceFilter:
         self._tracks: dict[str, _Track] = {}
         self._max_senders = max_senders
 
-    def check(self, sender: str, session: int, seq: int) -> SeqResult:
-        """Classify ``seq`` and, if accepted, record it."""
+    def check(self, sender: str, session: int, seq: int, *, may_switch: bool = True) -> SeqResult:
+        """Classify ``seq`` and, if accepted, record it.
+
+        ``may_switch``: whether a new session of a known sender may replace the current
+        one (the endpoint sets it only for messages that echo its own session).
+        """
         tr = self._tracks.get(sender)
         if tr is None:
             if len(self._tracks) >= self._max_senders:  # bounded memory under forgery
@@ -86,6 +100,8 @@ class SequenceFilter:
         if session != tr.session:
             if session in tr.retired:
                 return SeqResult(Verdict.OLD_SESSION)
+            if not may_switch:
+                return SeqResult(Verdict.UNCONFIRMED)
             tr.retired.append(tr.session)
             tr.session, tr.highest, tr.bitmap = session, seq, 1
             return SeqResult(Verdict.NEW_SESSION)

@@ -263,14 +263,42 @@ def test_replayed_duplicate_stale_and_old_session_datagrams() -> None:
     assert [rx.header.seq for rx in got] == [1, 2, 4, 5]
     assert s.stats.rejected == {"duplicate": 3, "stale": 1}
     assert s.stats.reordered == 1 and s.stats.lost == 0 and s.stats.duplicates == 3
-    # The master restarts (new session, seq from 1): accepted; the old life cannot replay.
-    m2 = LinkEndpoint(_Wire(), sender_id="master", sends=MessageType.REFERENCE, key=KEY)
+    # The master restarts (new session, seq from 1). Until it has heard the slave, its
+    # datagrams do not echo the slave's session and cannot displace the current one.
+    w2 = _Wire()
+    m2 = LinkEndpoint(w2, sender_id="master", sends=MessageType.REFERENCE, key=KEY)
     m2.send(reference())
-    ws.inbox += [m2.transport.sent[0], d5]  # type: ignore[attr-defined]
+    ws.inbox.append(w2.sent[0])
+    assert s.poll() == []
+    assert s.stats.rejected["unconfirmed_session"] == 1
+    # Once it has heard the slave it is accepted; the old life cannot replay.
+    s.send(state())
+    w2.inbox.append(ws.sent[-1])
+    assert len(m2.poll()) == 1
+    m2.send(reference())
+    ws.inbox += [w2.sent[-1], d5]
     got = s.poll()
     assert [rx.header.session for rx in got] == [m2.session]
     assert s.stats.rejected["old_session"] == 1
     assert s.stats.sessions == 2
+
+
+def test_replay_from_a_never_seen_session_cannot_cut_off_the_current_master() -> None:
+    """A genuine datagram recorded from another master session (valid HMAC) and replayed
+    to the slave is dropped, and the real master keeps control."""
+    m, wm, s, ws, _ = _fake_pair()
+    m.send(reference())
+    ws.inbox.append(wm.sent[-1])
+    assert len(s.poll()) == 1
+    other = LinkEndpoint(_Wire(), sender_id="master", sends=MessageType.REFERENCE, key=KEY)
+    for _ in range(3):
+        other.send(reference())
+    ws.inbox += other.transport.sent  # type: ignore[attr-defined]
+    assert s.poll() == []
+    assert s.stats.rejected["unconfirmed_session"] == 3
+    m.send(reference())
+    ws.inbox.append(wm.sent[-1])
+    assert [rx.header.session for rx in s.poll()] == [m.session]
 
 
 def test_echo_hold_gives_exact_rtt_and_confirmation() -> None:

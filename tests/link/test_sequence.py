@@ -56,6 +56,15 @@ def test_restart_new_session_resets_and_old_session_cannot_come_back() -> None:
     assert f.session_of("m") == S2
 
 
+def test_unconfirmed_new_session_leaves_the_current_one_in_place() -> None:
+    f = SequenceFilter()
+    f.check("m", S1, 5)
+    assert f.check("m", S2, 1, may_switch=False).verdict is Verdict.UNCONFIRMED
+    assert f.session_of("m") == S1
+    assert f.check("m", S1, 6).verdict is Verdict.ACCEPT
+    assert f.check("m", S2, 2, may_switch=True).verdict is Verdict.NEW_SESSION
+
+
 def test_retired_sessions_are_bounded() -> None:
     f = SequenceFilter()
     for s in range(1, RETIRED_SESSIONS + 3):
