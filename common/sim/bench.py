@@ -258,12 +258,14 @@ _COMPILE_PROBE = (
     "t0 = time.perf_counter()\n"
     "import common.sim.kernels as k\n"
     "t1 = time.perf_counter()\n"
-    "k.warm_up(parallel=False)\n"
+    "k.warm_up()\n"
     "t2 = time.perf_counter()\n"
-    "k.warm_up(parallel=True)\n"
+    "k.warm_up(batch=True)\n"
     "t3 = time.perf_counter()\n"
-    "print(json.dumps({'import_s': t1 - t0, 'serial_kernels_s': t2 - t1,"
-    " 'parallel_kernel_s': t3 - t2, 'backend': k.BACKEND}))\n"
+    "k.warm_up(batch=True, parallel=True)\n"
+    "t4 = time.perf_counter()\n"
+    "print(json.dumps({'import_s': t1 - t0, 'single_vehicle_kernels_s': t2 - t1,"
+    " 'batch_kernels_s': t3 - t2, 'parallel_kernel_s': t4 - t3, 'backend': k.BACKEND}))\n"
 )
 
 
@@ -340,7 +342,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                                              n_batch_np, reps)
     if kern.HAVE_NUMBA:
         _log.info("numba single vehicle ...")
-        kern.warm_up(parallel=True)
+        kern.warm_up(batch=True, parallel=True)
         nb_single = bench_single(params, gains, "numba", n_single, reps)
         res["sim_single_steps_per_s"] = nb_single["steps_per_s"]
         res["single_call_us"] = nb_single["single_call_us"]
@@ -422,10 +424,11 @@ def table(res: dict[str, Any]) -> str:
         c, w = nc["cold"], nc["warm"]
         lines.append("")
         lines.append(
-            f"numba start-up, s: cold import {c['import_s']:.2f} + serial kernels "
-            f"{c['serial_kernels_s']:.2f} + prange kernel {c['parallel_kernel_s']:.2f}; "
-            f"warm (cache) {w['import_s']:.2f} + {w['serial_kernels_s']:.2f} + "
-            f"{w['parallel_kernel_s']:.2f}")
+            "numba start-up, s (import + single-vehicle kernels + batch + prange): "
+            f"cold {c['import_s']:.2f} + {c['single_vehicle_kernels_s']:.2f} + "
+            f"{c['batch_kernels_s']:.2f} + {c['parallel_kernel_s']:.2f}; warm (cache hit) "
+            f"{w['import_s']:.2f} + {w['single_vehicle_kernels_s']:.2f} + "
+            f"{w['batch_kernels_s']:.2f} + {w['parallel_kernel_s']:.2f}")
     return "\n".join(lines)
 
 

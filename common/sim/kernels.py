@@ -556,8 +556,14 @@ else:  # pragma: no cover
     emulated_run_batch_parallel = emulated_run_batch
 
 
-def warm_up(parallel: bool = False) -> None:
-    """Compile (or load from the cache) the kernels used by the simulators."""
+def warm_up(batch: bool = False, parallel: bool = False) -> None:
+    """Compile (or load from the on-disk cache) the kernels of the simulators.
+
+    Always the single-vehicle ones (:class:`~common.sim.emulated_drone.EmulatedDrone`,
+    :class:`~common.sim.integrators.QuaternionStepper`); with ``batch`` the serial batch
+    loop, with ``parallel`` the prange one. Call it at process start so the first
+    control tick does not pay the compilation.
+    """
     if not HAVE_NUMBA:
         return
     from common.maths.quaternion import IDENTITY
@@ -572,9 +578,13 @@ def warm_up(parallel: bool = False) -> None:
     map_virtual_reference(np.zeros(3), np.zeros(3), IDENTITY.copy(), ref)
     s, c, last, work = np.zeros(4), np.zeros(4), np.zeros(4), np.empty((5, 13))
     emulated_run(x, s, c, ref, P, 1e-3, 1, 1, 0, True, last, work)
+    rk4_quat_step(x, 1.0, 0.0, 0.0, 0.0, 1e-3, P, work, x)
     X = x[None].copy()
     args = (X, s[None].copy(), c[None].copy(), ref[None].copy(), P, 1e-3, 1, 1, 0,
             np.ones(1, np.bool_), last[None].copy())
-    emulated_run_batch(*args)
+    if batch:
+        map_virtual_reference_batch(np.zeros((1, 3)), np.zeros((1, 3)), IDENTITY[None].copy(),
+                                    args[3])
+        emulated_run_batch(*args)
     if parallel:
         emulated_run_batch_parallel(*args)
