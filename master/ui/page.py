@@ -12,9 +12,9 @@ and (C) the fixed top view of the workspace as images; (D) the position error
 e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot) and its
 norm; status (link, RTT, loss, delay, slave mode, failsafe, pilot, recording) and
 controls (arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
-altitude). Hotkeys: T take off, L land, H hold, R resume (W A S D Q E and the arrows
-stay with the viewer's camera). Click-to-fly: a plain click on the floor sends
-``Command("goto", target_xz=(x, z), altitude_m=<slider>)``.
+altitude). Hotkeys: T take off, L land, H hold, R resume, C cycle this tab's camera
+(W A S D Q E and the arrows stay with the viewer's camera). Click-to-fly: a plain click
+on the floor sends ``Command("goto", target_xz=(x, z), altitude_m=<slider>)``.
 """
 
 from __future__ import annotations
@@ -70,6 +70,8 @@ CAMERA_MODES: dict[str, str] = {
 
 HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
 """Command → key. Chosen away from the viewer's camera keys (W A S D Q E, arrows)."""
+CAMERA_HOTKEY = "C"
+"""Cycles this tab's camera mode (chase → free → top follow → top workspace)."""
 
 _LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131"}
 
@@ -325,6 +327,9 @@ class OperatorPage:
             cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,  # type: ignore[arg-type]
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
+        cam = gui.add_command("Cycle camera", hotkey=CAMERA_HOTKEY,
+                              description="Chase → free orbit → top (follow) → top (workspace)")
+        cam.on_trigger(self._cycle_camera)
 
     def _button_cb(self, name: str) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
@@ -384,6 +389,17 @@ class OperatorPage:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._views_lock:
             self._views.pop(client.client_id, None)
+
+    def _cycle_camera(self, event: Any) -> None:
+        if event.client is None:
+            return
+        with self._views_lock:
+            view = self._views.get(event.client.client_id)
+        if view is None:
+            return
+        keys = list(CAMERA_MODES)
+        self.set_camera_mode(view.client.client_id,
+                             keys[(keys.index(view.mode) + 1) % len(keys)])
 
     def set_camera_mode(self, client_id: int, mode: str) -> None:
         """Switch one tab's 3D camera (the dropdown does the same)."""

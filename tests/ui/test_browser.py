@@ -221,3 +221,14 @@ def test_operator_page(browser_page: object) -> None:
     # -- click-to-fly: a click on the floor in the 3D view sends goto -------------------
     page.mouse.click(right["x"] - 200, 860)  # type: ignore[attr-defined]
     _wait_field(page, "Pilot", "Click-to-fly")
+
+    # -- the C hotkey cycles this tab's camera: chase → free orbit ----------------------
+    js_camera = """() => { const l = [...document.querySelectorAll('label')]
+        .find(l => l.innerText.trim() === 'Camera');
+        return document.getElementById(l.htmlFor).value; }"""
+    assert page.evaluate(js_camera).startswith("Chase")  # type: ignore[attr-defined]
+    page.keyboard.press("c")  # type: ignore[attr-defined]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and page.evaluate(js_camera) != "Free orbit":  # type: ignore[attr-defined]
+        time.sleep(0.1)
+    assert page.evaluate(js_camera) == "Free orbit"  # type: ignore[attr-defined]
