@@ -121,6 +121,8 @@ class BatchSimulator:
         self.last_command = np.zeros((n, 4))
         self.phase = 0
         self.steps = 0
+        _log.debug("BatchSimulator: N=%d backend=%s parallel=%s control every %d substeps",
+                   n, self.backend, self.parallel, self.substeps_per_control)
 
     @property
     def n_vehicles(self) -> int:

@@ -107,6 +107,8 @@ class EmulatedDrone:
         self._steps = 0
         self._debt_s = 0.0
         self.reset(state)
+        _log.debug("EmulatedDrone: backend=%s dt=%g s, control every %d substeps",
+                   self.backend, self.dt_s, self.substeps_per_control)
 
     # -- state ---------------------------------------------------------------------
     @property

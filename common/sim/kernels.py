@@ -65,7 +65,9 @@ try:
     HAVE_NUMBA = True
     NUMBA_VERSION: str | None = _numba.__version__
     prange = _numba.prange
-except ImportError as _exc:  # pragma: no cover - exercised with QUADTELE_NO_NUMBA=1
+except Exception as _exc:  # pragma: no cover - exercised with QUADTELE_NO_NUMBA=1
+    # ImportError when absent or disabled; a broken install (numba built against another
+    # numpy) can raise other errors at import: fall back in every case.
     _numba = None
     HAVE_NUMBA = False
     NUMBA_VERSION = None
