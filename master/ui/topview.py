@@ -197,13 +197,21 @@ def draw_polyline(img: Image, pts: ArrayLike, color: RGB, width: float = 1.5,
     if len(p) < 2:
         return
     h, w = img.shape[:2]
-    seg = np.diff(p, axis=0)
-    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / 0.5).astype(int), 1)
+    a, b = p[:-1], p[1:]
+    pad = width + 1.0
+    visible = ~((np.maximum(a[:, 0], b[:, 0]) < -pad) | (np.minimum(a[:, 0], b[:, 0]) > w + pad)
+                | (np.maximum(a[:, 1], b[:, 1]) < -pad) | (np.minimum(a[:, 1], b[:, 1]) > h + pad))
+    if not np.any(visible):
+        return
+    a, b = a[visible], b[visible]
+    seg = b - a
+    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / 0.7).astype(int), 1)
     n = np.minimum(n, 4 * (h + w))
     idx = np.repeat(np.arange(len(seg)), n)
-    frac = np.concatenate([np.arange(k) / k for k in n])
-    s = p[idx] + seg[idx] * frac[:, None]
-    s = np.vstack((s, p[-1:]))
+    start = np.repeat(np.cumsum(n) - n, n)
+    frac = (np.arange(int(n.sum())) - start) / np.repeat(n, n)
+    s = a[idx] + seg[idx] * frac[:, None]
+    s = np.vstack((s, b[-1:]))
     rad = max(math.ceil(0.5 * width), 0)
     ci = np.floor(s[:, 0]).astype(int)
     ri = np.floor(s[:, 1]).astype(int)
