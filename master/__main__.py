@@ -128,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         cf = ConfigFile.from_dict(apply_overrides(base.data, overrides), base.path)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
+        _validate(cf)
     except ConfigError as exc:
         print(f"master: {exc}", file=sys.stderr)
         return 2
@@ -210,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
                                           else ""), flush=True)
 
         period = 1.0 / lcfg.rate_hz
+        # The page's render thread shares the GIL with this loop: hand the GIL over
+        # every 1 ms (default 5 ms) so the 100 Hz ticks are not delayed behind it.
+        sys.setswitchinterval(0.001)
+        session.restart_clock()
         t_start = time.monotonic()
         next_t = t_start
         ui_every = max(1, round(lcfg.rate_hz / mcfg.ui_rate_hz))
@@ -300,6 +305,17 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             return
         if link.wait(remaining):
             session.poll_link()
+
+
+def _validate(cf: ConfigFile) -> None:
+    """Build the pure objects once so a bad key fails before any socket is opened."""
+    from master.build import build_drone
+    from master.joystick import JoystickConfig
+    from master.pilots import PilotConfig
+
+    build_drone(cf)
+    PilotConfig.from_section(cf.section("pilot", required=False))
+    JoystickConfig.from_section(cf.section("joystick", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:

@@ -206,6 +206,11 @@ class MasterSession:
         self.transport_name = "none" if link is None else type(link.transport).__name__
 
     # -- time ---------------------------------------------------------------------
+    def restart_clock(self) -> None:
+        """Start the session time now (after slow start-up work such as the page)."""
+        self.t0 = self.clock()
+        self.t_sim = 0.0
+
     def now(self) -> float:
         """Seconds since the session started."""
         return self.clock() - self.t0
@@ -401,6 +406,7 @@ class MasterSession:
     # -- results --------------------------------------------------------------------
     def summary(self, duration_s: float | None = None) -> dict[str, Any]:
         dur = self.now() if duration_s is None else duration_s
+        t_all = self.now()  # byte rates over the whole session (refs flow before link-up)
         snap = self.link.snapshot() if self.link is not None else {}
         ph = self.phantom
         slave_rej = ph.report.refs_rejected if ph is not None else 0
@@ -426,9 +432,10 @@ class MasterSession:
                                             if self._slave_p99 else None),
             "link_rtt_ms_p50": _r(snap.get("rtt_ms_p50")),
             "link_rtt_ms_p99": _r(snap.get("rtt_ms_p99")),
-            "bytes_per_s_up": round(snap.get("bytes_sent", 0) / dur, 1) if dur > 0 else None,
-            "bytes_per_s_down": (round(snap.get("bytes_received", 0) / dur, 1)
-                                 if dur > 0 else None),
+            "bytes_per_s_up": round(snap.get("bytes_sent", 0) / t_all, 1) if t_all > 0 else None,
+            "bytes_per_s_down": (round(snap.get("bytes_received", 0) / t_all, 1)
+                                 if t_all > 0 else None),
+            "session_s": round(t_all, 3),
             "failsafe_events": self.counters.failsafe_events,
             "failsafe_kinds": self.counters.failsafe_kinds,
             "link_lost_down": snap.get("lost"),

@@ -1,0 +1,100 @@
+"""The master session tick by tick with a fake clock and an in-memory link."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.config import ConfigFile
+from common.link import Command, LinkEndpoint, MessageType, Mode, StateReport
+from common.maths.frames import attitude_v_to_r, vector_v_to_r
+from common.maths.quaternion import from_axis_angle
+from master.session import CommandChannel, MasterSession
+
+CF = ConfigFile.load("configs/default.toml")
+
+
+class Pipe:
+    """A pair of in-memory transports (what one sends, the other polls)."""
+
+    def __init__(self) -> None:
+        self.a: list[bytes] = []
+        self.b: list[bytes] = []
+
+    def end(self, inbox: list[bytes], outbox: list[bytes]):
+        class T:
+            def send(self, data: bytes) -> None:
+                outbox.append(data)
+
+            def poll(self, max_items: int = 256) -> list[bytes]:
+                out = inbox[:max_items]
+                del inbox[:max_items]
+                return out
+
+            def wait(self, timeout_s: float) -> bool:
+                return bool(inbox)
+
+            def counters(self) -> dict[str, int]:
+                return {}
+
+            def close(self) -> None:
+                pass
+
+        return T()
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_command_channel_holds_each_command_and_repeats_the_last() -> None:
+    ch = CommandChannel(repeats=3)
+    ch.push(Command.ARM)
+    ch.push(Command.TAKEOFF)
+    got = [ch.next(None) for _ in range(8)]
+    assert got[:3] == [(Command.ARM, 1)] * 3
+    assert got[3:] == [(Command.TAKEOFF, 2)] * 5
+    ch.push(Command.LAND)
+    assert ch.next(2) == (Command.LAND, 3)  # acked: no need to wait for the repeats
+
+
+def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
+    pipe = Pipe()
+    clock = Clock()
+    ns = lambda: int(clock.t * 1e9)  # noqa: E731
+    master_link = LinkEndpoint(pipe.end(pipe.a, pipe.b), sender_id="master",
+                               sends=MessageType.REFERENCE, clock=ns)
+    slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
+                              sends=MessageType.STATE, clock=ns)
+    s = MasterSession(CF, pilot="hover", link=master_link, clock=clock)
+    refs = []
+    xi_v_real = np.array([0.3, 1.2, -0.4])
+    q_v_real = from_axis_angle([0, 1, 0], 0.3)
+    for k in range(600):
+        clock.t = k * 0.01
+        s.tick()
+        for rx in slave_link.poll():
+            refs.append(rx.payload)
+        armed = any(r.command is Command.ARM for r in refs)
+        mode = Mode.FLYING if any(r.command is Command.TAKEOFF for r in refs) else \
+            (Mode.ARMED if armed else Mode.IDLE)
+        slave_link.send(StateReport(vector_v_to_r(xi_v_real), (0, 0, 0),
+                                    attitude_v_to_r(q_v_real), (0, 0, 0), (0, 0, 0, 0),
+                                    mode=mode, armed=armed, loop_hz=500.0,
+                                    command_ack=refs[-1].command_counter if refs else 0))
+    assert s.phantom is not None
+    assert s.phantom.xi_v == pytest.approx(xi_v_real, abs=1e-12)
+    assert s.phantom.q_v == pytest.approx(q_v_real, abs=1e-12)
+    assert s.error == pytest.approx(s.drone.position - xi_v_real, abs=1e-12)
+    assert [c for c in dict.fromkeys((r.command, r.command_counter) for r in refs)] == [
+        (Command.NONE, 0), (Command.ARM, 1), (Command.TAKEOFF, 2)]
+    assert s.drone.position[1] == pytest.approx(1.5, abs=0.05)   # the hover pilot flew
+    summ = s.summary()
+    assert summ["refs_sent"] == 600 and summ["states_received"] >= 590
+    assert summ["error_samples"] > 0 and summ["link_rtt_ms_p50"] is not None
+    # references carry the virtual state in V
+    assert refs[-1].xi_v == pytest.approx(tuple(s.drone.x[0:3]), abs=0.05)
