@@ -35,6 +35,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import queue
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -227,6 +228,9 @@ def _page_process(config: UiConfig, workspace: Workspace, conn: Connection,
                   log_level: int) -> None:
     """Child process: run the page, feed it snapshots from the pipe, send commands back.
     Exits when told to, or when the parent's end of the pipe closes."""
+    # Ctrl-C reaches the whole process group: let the master decide when to stop us
+    # (stop() or its end of the pipe closing).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=log_level, format="%(asctime)s %(name)s %(message)s")
     lock = threading.Lock()
 
