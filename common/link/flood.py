@@ -1,0 +1,271 @@
+"""Bounded datagram flooder: random bytes and mutated valid datagrams, to 127.0.0.1 only.
+
+A robustness tool for the link's receivers (the master's and the slave's UDP ports): it
+sends at most ``count`` datagrams, for at most ``seconds``, at most ``rate`` per second,
+then stops by itself. Nothing it sends should ever be accepted by a master or a slave:
+
+* **random**: 0 … 1100 random bytes (some above the 1024-byte limit);
+* **byte mutations** of valid encoded datagrams (Reference and StateReport): 1–4 bit
+  flips, 1–4 bytes replaced, truncation, extension, insertion, deletion, splicing;
+* **structural mutations**: the valid msgpack map re-packed with one field made wrong
+  (NaN/inf/huge floats, a non-unit quaternion, bad version or type, a key removed or
+  added, a value of the wrong type, a non-map payload);
+* optionally **forged** datagrams: valid messages tagged with a wrong HMAC key.
+
+Every valid base message comes from the sender id ``fuzz-0000`` (never ``master`` or
+``slave``, and no 1–4 byte change turns it into either), with a random session, so even
+a mutation that still decodes is refused by the receiver's ``accept_from`` check
+("unknown_sender"); on an HMAC link everything fails the tag check first.
+
+Library::
+
+    res = flood(port, count=100_000, seconds=20, rate=8000, seed=1)
+    res.sent, res.by_kind
+
+Command line (JSON result on stdout)::
+
+    python -m common.link.flood --port 47002 --count 100000 --seconds 20 [--rate 8000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import socket
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+import msgpack
+
+from common.link.codec import TAG_BYTES, encode, mac_tag
+from common.link.protocol import Command, Header, Message, Mode, Reference, StateReport
+from common.link.transport import require_loopback
+
+__all__ = ["FUZZ_SENDER", "KINDS", "FloodResult", "Mutator", "flood", "main"]
+
+FUZZ_SENDER = "fuzz-0000"
+KINDS = ("random", "bitflip", "bytes", "truncate", "extend", "insert", "delete", "splice",
+         "field", "forged")
+DEFAULT_KINDS = tuple(k for k in KINDS if k != "forged")
+MAX_COUNT = 10_000_000
+MAX_SECONDS = 600.0
+MAX_RATE = 200_000.0
+
+
+def _base_messages(rng: random.Random, n: int) -> list[Message]:
+    """``n`` valid messages (half references, half state reports) from FUZZ_SENDER."""
+    out: list[Message] = []
+    for i in range(n):
+        h = Header(FUZZ_SENDER, rng.getrandbits(63) | 1, rng.randrange(1, 2**40),
+                   time.monotonic_ns(), rng.getrandbits(40), rng.randrange(0, 10**7),
+                   rng.getrandbits(63))
+        a = rng.uniform(-math.pi, math.pi)
+        q = (math.cos(a / 2), 0.0, math.sin(a / 2), 0.0)
+        x = tuple(rng.uniform(-5, 5) for _ in range(3))
+        v = tuple(rng.uniform(-2, 2) for _ in range(3))
+        if i % 2 == 0:
+            p: Reference | StateReport = Reference(
+                x, v, q, q, rng.choice(list(Command)), rng.randrange(0, 2**32), "fuzz")
+        else:
+            p = StateReport(x, v, q, tuple(rng.uniform(-1, 1) for _ in range(3)),
+                            tuple(rng.uniform(0, 500) for _ in range(4)),
+                            rng.choice(list(Mode)), "ok", rng.random() < 0.5, 500.0, 0.1, 0,
+                            rng.choice([None, 1.5]), rng.randrange(10**6), 0, 0)
+        out.append(Message(h, p))
+    return out
+
+
+_BAD_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e6, 0.0)
+
+
+class Mutator:
+    """Deterministic (seeded) generator of hostile datagrams; :meth:`next` -> (kind, bytes)."""
+
+    def __init__(self, seed: int = 0, *, kinds: tuple[str, ...] = DEFAULT_KINDS,
+                 key: bytes | None = None, corpus_size: int = 64) -> None:
+        bad = [k for k in kinds if k not in KINDS]
+        if bad or not kinds:
+            raise ValueError(f"flood kinds must be among {', '.join(KINDS)}, got {kinds}")
+        self.rng = random.Random(seed)
+        self.kinds = kinds
+        self.key = key
+        self.wrong_key = bytes(self.rng.getrandbits(8) for _ in range(32))
+        msgs = _base_messages(self.rng, corpus_size)
+        # the bytes a real peer would send (tagged with the link's key when it has one)
+        self.valid = [encode(m, key) for m in msgs]
+        self.forged = [encode(m, self.wrong_key) for m in msgs]
+        self.maps = [msgpack.unpackb(d[:-TAG_BYTES] if key else d, raw=False)
+                     for d in self.valid]
+
+    def _rand_bytes(self, n: int) -> bytes:
+        return self.rng.randbytes(n)
+
+    def next(self) -> tuple[str, bytes]:
+        r = self.rng
+        kind = r.choice(self.kinds)
+        base = bytearray(r.choice(self.valid))
+        if kind == "random":
+            return kind, self._rand_bytes(r.choice((0, 1, 2, 8, 16, 17, 64, 220, 300, 1024,
+                                                    1025, 1100)) if r.random() < 0.3
+                                          else r.randrange(0, 1101))
+        if kind == "bitflip":
+            for _ in range(r.randint(1, 4)):
+                i = r.randrange(len(base))
+                base[i] ^= 1 << r.randrange(8)
+        elif kind == "bytes":
+            for _ in range(r.randint(1, 4)):
+                base[r.randrange(len(base))] = r.randrange(256)
+        elif kind == "truncate":
+            del base[r.randrange(len(base)):]
+        elif kind == "extend":
+            base += self._rand_bytes(r.randint(1, 64))
+        elif kind == "insert":
+            i = r.randrange(len(base) + 1)
+            base[i:i] = self._rand_bytes(r.randint(1, 4))
+        elif kind == "delete":
+            i = r.randrange(len(base))
+            del base[i:i + r.randint(1, 4)]
+        elif kind == "splice":
+            other = r.choice(self.valid)
+            i, j = r.randrange(len(base)), r.randrange(len(other))
+            base = base[:i] + other[j:]
+        elif kind == "field":
+            return kind, self._field_mutation()
+        elif kind == "forged":
+            return kind, r.choice(self.forged)
+        return kind, bytes(base)
+
+    def _field_mutation(self) -> bytes:
+        """A valid map with one field made wrong, re-packed (and tagged if keyed)."""
+        r = self.rng
+        m = json.loads(json.dumps(r.choice(self.maps)))  # deep copy of plain types
+        p = m["p"]
+        op = r.randrange(9)
+        if op == 0:  # a non-finite or huge float in a vector
+            k = r.choice([k for k, v in p.items() if isinstance(v, list)])
+            p[k][r.randrange(len(p[k]))] = r.choice(_BAD_FLOATS)
+        elif op == 1:  # a non-unit quaternion
+            p["q"] = [r.uniform(-2, 2) for _ in range(4)]
+        elif op == 2:
+            m["v"] = r.choice([0, 2, 255, -1, "1", 1.0])
+        elif op == 3:
+            m["t"] = r.choice(["", "cmd", "REF", 1, None])
+        elif op == 4:
+            del m[r.choice(list(m))]
+        elif op == 5:
+            m[r.choice(["x", "extra", "pp"])] = r.randrange(100)
+        elif op == 6:  # wrong value type somewhere in the payload
+            k = r.choice(list(p))
+            p[k] = r.choice(["s", None, True, [], {}, 2**70, -1, b"\x00"])
+        elif op == 7:
+            m["p"] = r.choice([[], "p", 0, None])
+        else:  # header integers out of range
+            m[r.choice(["ss", "n", "ts", "ec", "eh", "es"])] = r.choice([-1, 0, 2**64, 1.5])
+        try:
+            data = msgpack.packb(m, use_bin_type=True)
+        except (OverflowError, ValueError, TypeError):
+            data = msgpack.packb({"v": 1, "t": "ref", "p": None}, use_bin_type=True)
+        if self.key is not None:
+            data += mac_tag(self.key, data)
+        return data
+
+
+@dataclass
+class FloodResult:
+    port: int
+    sent: int = 0
+    send_errors: int = 0
+    elapsed_s: float = 0.0
+    stopped_by: str = "count"
+    by_kind: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def flood(port: int, *, count: int, seconds: float, rate: float = 10_000.0, seed: int = 0,
+          kinds: tuple[str, ...] = DEFAULT_KINDS, key: bytes | None = None,
+          host: str = "127.0.0.1") -> FloodResult:
+    """Send up to ``count`` hostile datagrams to ``host:port`` within ``seconds`` at most
+    ``rate`` per second; returns what was sent. Loopback only; bounded in count AND time.
+    """
+    require_loopback(host)
+    if not 0 < port <= 65535:
+        raise ValueError(f"flood port must be in 1..65535, got {port}")
+    if not 0 <= count <= MAX_COUNT:
+        raise ValueError(f"flood count must be in 0..{MAX_COUNT}, got {count}")
+    if not 0 < seconds <= MAX_SECONDS:
+        raise ValueError(f"flood seconds must be in (0, {MAX_SECONDS:g}], got {seconds}")
+    if not 0 < rate <= MAX_RATE:
+        raise ValueError(f"flood rate must be in (0, {MAX_RATE:g}] per second, got {rate}")
+    gen = Mutator(seed, kinds=kinds, key=key)
+    res = FloodResult(port)
+    kinds_sent: Counter[str] = Counter()
+    dest = (host, port)
+    t0 = time.monotonic()
+    deadline = t0 + seconds
+    batch = max(1, min(256, int(rate / 1000)))  # about one batch per millisecond
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        while res.sent + res.send_errors < count:
+            now = time.monotonic()
+            if now >= deadline:
+                res.stopped_by = "seconds"
+                break
+            allowed = min(count - res.sent - res.send_errors,
+                          int((now - t0) * rate) + 1 - res.sent - res.send_errors)
+            if allowed <= 0:
+                time.sleep(min(batch / rate, max(0.0, deadline - now)))
+                continue
+            for _ in range(min(batch, allowed)):
+                kind, data = gen.next()
+                try:
+                    s.sendto(data, dest)
+                    res.sent += 1
+                    kinds_sent[kind] += 1
+                except OSError:  # ECONNREFUSED from an earlier ICMP, ENOBUFS…
+                    res.send_errors += 1
+    res.elapsed_s = round(time.monotonic() - t0, 4)
+    res.by_kind = dict(sorted(kinds_sent.items()))
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m common.link.flood",
+        description="Send random and mutated datagrams to a 127.0.0.1 UDP port; bounded in "
+                    "count and time. Prints the result as JSON.")
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--count", type=int, required=True, help="at most this many datagrams")
+    ap.add_argument("--seconds", type=float, required=True, help="and at most this long")
+    ap.add_argument("--rate", type=float, default=10_000.0, help="datagrams per second (max)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kinds", default=",".join(DEFAULT_KINDS),
+                    help=f"comma-separated among {','.join(KINDS)}")
+    ap.add_argument("--key-env", metavar="VAR",
+                    help="tag structural mutations with the key in this environment variable")
+    args = ap.parse_args(argv)
+    key = None
+    if args.key_env:
+        import os
+
+        if args.key_env not in os.environ:
+            print(f"flood: environment variable {args.key_env} is not set", file=sys.stderr)
+            return 2
+        key = os.environ[args.key_env].encode()
+    try:
+        res = flood(args.port, count=args.count, seconds=args.seconds, rate=args.rate,
+                    seed=args.seed, kinds=tuple(k for k in args.kinds.split(",") if k),
+                    key=key)
+    except ValueError as exc:
+        print(f"flood: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(res.to_dict()), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

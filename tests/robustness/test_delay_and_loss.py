@@ -1,0 +1,87 @@
+"""Issue 5 (a), (b): the scripted square through the master's ``--impair`` relay.
+
+Real ``python -m master --spawn-slave --impair ...`` processes; the square is shortened
+by config (1 m side); each test prints its figures and writes its row of
+build/robustness.json.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from tests.robustness.harness import Flight, flight_row, fly_master, in_box, record_row
+
+pytestmark = pytest.mark.slow
+
+
+def _assert_completed_without_failsafe(f: Flight) -> None:
+    s, sl = f.summary, f.slave
+    assert s["mission_done"], "the square was not finished"
+    assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"], s["commands_issued"]
+    assert s["failsafe_events"] == 0, s["failsafe_kinds"]
+    assert sl["failsafe_events"] == {}, sl["failsafe_log"]
+    assert sl["final_mode"] in ("idle", "landed") and not sl["armed"], sl["transitions"]
+    modes = [t["to"] for t in sl["transitions"]]
+    assert modes[:4] == ["armed", "takeoff", "flying", "landing"], sl["transitions"]
+    assert "hold" not in modes, sl["transitions"]
+    real = f.record.get("/real/state", [])
+    assert real and all(in_box(m["position_v"]) for m in real), "slave left the workspace box"
+
+
+def test_clean_link_baseline_square_flight(procs, tmp_path):
+    """Not an issue-5 item: the reference row of the table (no relay, no impairment)."""
+    f = fly_master(procs, tmp_path, seed=10)
+    s, sl = f.summary, f.slave
+    print(f"\n(0) no impairment: RMS {s['rms_position_error_m']} m, max "
+          f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}, RTT p50 "
+          f"{s['link_rtt_ms_p50']} ms, slave rejected {sl['rejected_by_reason']}")
+    _assert_completed_without_failsafe(f)
+    assert sl["refs_rejected"] == 0 and s["datagrams_rejected_master"] == 0
+    assert s["rms_position_error_m"] < 0.3
+    record_row(flight_row("0_baseline", "none (no relay)", f))
+
+
+def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe(procs,
+                                                                                tmp_path):
+    impair = "delay 100ms 20ms reorder 10%"
+    f = fly_master(procs, tmp_path, impair=impair, seed=11)
+    s, sl, r = f.summary, f.slave, f.relay
+    print(f"\n(a) {impair} both ways: RMS {s['rms_position_error_m']} m, max "
+          f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}, RTT p50 "
+          f"{s['link_rtt_ms_p50']} ms; slave accepted {sl['refs_accepted']} rejected "
+          f"{sl['rejected_by_reason']} of {s['refs_sent']} sent; relay up "
+          f"{r['up']['received']} in / {r['up']['sent']} out, reordered {r['up']['reordered']}, "
+          f"delay mean {r['up']['delay_mean_ms']:.1f} ms p99 {r['up']['delay_p99_ms']:.1f} ms; "
+          f"one-way delay of the accepted states p50 {s['link_one_way_ms_p50']} ms")
+    _assert_completed_without_failsafe(f)
+    assert r["up"]["reordered"] > 0 and r["down"]["reordered"] > 0
+    # 10 % of the packets overtake the queue: what arrives after them is older, rejected
+    assert set(sl["rejected_by_reason"]) <= {"stale", "duplicate"}, sl["rejected_by_reason"]
+    # the accepted references are biased towards the early (reordered, undelayed) ones, so
+    # the RTT of what is used lies between one and two delays
+    assert 40 <= s["link_rtt_ms_p50"] <= 260, s["link_rtt_ms_p50"]
+    rms = s["rms_position_error_m"]
+    assert rms is not None and math.isfinite(rms) and rms < 0.5, rms
+    record_row(flight_row("a_delay_jitter_reorder", impair, f))
+
+
+def test_twenty_percent_random_loss_flight_completes_without_failsafe(procs, tmp_path):
+    impair = "loss 20%"
+    f = fly_master(procs, tmp_path, impair=impair, seed=12)
+    s, sl, r = f.summary, f.slave, f.relay
+    print(f"\n(b) {impair} both ways: RMS {s['rms_position_error_m']} m, max "
+          f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}; relay up "
+          f"lost {r['up']['lost']} of {r['up']['received']}, down lost {r['down']['lost']} of "
+          f"{r['down']['received']}; slave accepted {sl['refs_accepted']} of "
+          f"{s['refs_sent']} sent")
+    _assert_completed_without_failsafe(f)
+    for d in (r["up"], r["down"]):
+        assert 0.15 <= d["lost"] / d["received"] <= 0.25, d
+    # every reference that survived the relay was accepted (loss leaves only gaps)
+    assert sl["refs_rejected"] == 0, sl["rejected_by_reason"]
+    assert sl["refs_accepted"] > 0.6 * (s["duration_s"] - 2.0) * 100, sl["refs_accepted"]
+    rms = s["rms_position_error_m"]
+    assert rms is not None and math.isfinite(rms) and rms < 0.3, rms
+    record_row(flight_row("b_random_loss", impair, f))

@@ -1,0 +1,204 @@
+"""Issue 5 (e), (f), (g): corrupted, forged, replayed and flooded datagrams.
+
+(e)+(f) share one HMAC-keyed flight through our own chain (slave ← relay ← capture tee
+← master): the relay corrupts 5 % of the datagrams each way, and mid-flight the test
+sends forged datagrams (wrong key, no tag) to both ends and replays genuine master
+datagrams the tee captured. The relay is stopped before the two ends, so every datagram
+it delivered has been counted when they write their summaries, and the reject counts
+can be checked exactly.
+
+(g) floods both ports of a hovering master/slave pair (the master's ``--spawn-slave``,
+no key: the flood reaches the parser) with 100,000 random and mutated datagrams each
+(:mod:`common.link.flood`, bounded in count and time), reading VmRSS of both processes
+from /proc before and after, and the kernel's receive-buffer drops of both sockets.
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+import time
+
+import msgpack
+import pytest
+
+from common.link import Command, Header, Message, Mode, Reference, StateReport, encode
+from common.link.codec import TAG_BYTES
+from common.maths.quaternion import IDENTITY
+from tests.robustness.harness import (
+    PY,
+    flight_row,
+    fly_chain,
+    fly_master,
+    record_row,
+    rss_kb,
+    udp_drops,
+    wait_file,
+)
+
+pytestmark = pytest.mark.slow
+
+N_FORGED = 150      # per kind (wrong key, no tag) and per end
+N_REPLAY_OLD = 150  # the first datagrams of the flight (far outside the replay window)
+N_REPLAY_NEW = 40   # captured 0.2-0.6 s before the replay (inside the 64-wide window)
+FLOOD_COUNT = 100_000
+FLOOD_RATE = 8_000.0  # per port and second -> 12.5 s
+FLOOD_MAX_S = 40.0
+RSS_LIMIT_KB = 20 * 1024
+
+
+def _send_all(port: int, datagrams: list[bytes], gap_s: float = 0.0005) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for d in datagrams:
+            s.sendto(d, ("127.0.0.1", port))
+            time.sleep(gap_s)
+
+
+def _attack(ctx: dict, out: dict) -> None:
+    """Mid-flight: forged datagrams to both ends, replays of genuine ones to the slave."""
+    ctx["slave"].wait_for(r"takeoff -> flying", 30)
+    time.sleep(1.0)
+    tee = ctx["tee"]
+    with tee.lock:
+        last = tee.recent[-1]
+    genuine = msgpack.unpackb(last[:-TAG_BYTES], raw=False)
+    session, seq = genuine["ss"], genuine["n"]
+    wrong_key = secrets.token_bytes(32)
+    now = time.monotonic_ns()
+    # forged references in the master's own session, ahead of its sequence, commanding
+    # a landing: accepted, they would land the drone and make the master's packets stale
+    forged_refs = [Message(Header("master", session, seq + 1000 + i, now, 0, 0, 0),
+                           Reference((3.0, 2.0, 3.0), (0, 0, 0), IDENTITY, IDENTITY,
+                                     Command.LAND, 10_000 + i, "intruder"))
+                   for i in range(2 * N_FORGED)]
+    forged_states = [Message(Header("slave", 0x5EED + i, 1 + i, now, 0, 0, 0),
+                             StateReport((0, 0, 0), (0, 0, 0), IDENTITY, (0, 0, 0),
+                                         (0, 0, 0, 0), Mode.IDLE, "ok", False))
+                     for i in range(2 * N_FORGED)]
+    to_slave = [encode(m, wrong_key) for m in forged_refs[:N_FORGED]] + \
+        [encode(m, None) for m in forged_refs[N_FORGED:]]
+    to_master = [encode(m, wrong_key) for m in forged_states[:N_FORGED]] + \
+        [encode(m, None) for m in forged_states[N_FORGED:]]
+    _send_all(ctx["slave_port"], to_slave)
+    _send_all(ctx["master_port"], to_master)
+    with tee.lock:
+        old = list(tee.first[:N_REPLAY_OLD])
+        recent = list(tee.recent)
+    # the newest 20 (0.2 s) are left out: one of them may not have reached the slave yet
+    new = recent[-(N_REPLAY_NEW + 20):-20]
+    _send_all(ctx["slave_port"], new + old, gap_s=0.0002)
+    out.update(forged_to_slave=len(to_slave), forged_to_master=len(to_master),
+               replayed_old=len(old), replayed_recent=len(new), attack_seq=seq)
+
+
+def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(procs,
+                                                                               tmp_path):
+    impair = "corrupt 5%"
+    key = secrets.token_hex(32).encode()
+    attack: dict = {}
+    f = fly_chain(procs, tmp_path, impair_up=impair, impair_down=impair, seed=31, key=key,
+                  tee=True, during=lambda ctx: _attack(ctx, attack))
+    s, sl, r = f.summary, f.slave, f.relay
+    up, down = r["up"], r["down"]
+    rs, rm = sl["rejected_by_reason"], s["rejected_by_reason"]
+    n_replay = attack["replayed_old"] + attack["replayed_recent"]
+    print(f"\n(e)+(f) HMAC on, {impair} each way: relay corrupted up {up['corrupted']} of "
+          f"{up['sent']}, down {down['corrupted']} of {down['sent']}; forged "
+          f"{attack['forged_to_slave']} to the slave and {attack['forged_to_master']} to the "
+          f"master, replayed {attack['replayed_old']} old + {attack['replayed_recent']} recent "
+          f"genuine references; slave rejected {rs}, master rejected {rm}; RMS "
+          f"{s['rms_position_error_m']} m max {s['max_position_error_m']} m; failsafes "
+          f"{sl['failsafe_events']}")
+    assert s["authenticated"] and sl["link"]["authenticated"]
+    assert len(attack) == 5 and attack["replayed_old"] == N_REPLAY_OLD
+    assert attack["replayed_recent"] == N_REPLAY_NEW
+    # (e) every corrupted datagram the relay delivered was rejected, as bad_mac
+    #     (at most ``queued`` corrupted ones were still in the relay when it stopped)
+    assert up["corrupted"] > 0 and down["corrupted"] > 0
+    bad_s = rs.get("bad_mac", 0) - attack["forged_to_slave"] // 2
+    bad_m = rm.get("bad_mac", 0) - attack["forged_to_master"] // 2
+    assert up["corrupted"] - up["queued"] <= bad_s <= up["corrupted"], (rs, up)
+    assert down["corrupted"] - down["queued"] <= bad_m <= down["corrupted"], (rm, down)
+    # ...and everything else the relay delivered was accepted (nothing lost, nothing extra)
+    assert sl["refs_accepted"] == up["sent"] - bad_s, (sl["refs_accepted"], up)
+    assert s["states_received"] == down["sent"] - bad_m, (s["states_received"], down)
+    # (f) forged: wrong key -> bad_mac (counted above), no tag -> missing_mac
+    assert rs.get("missing_mac") == attack["forged_to_slave"] // 2, rs
+    assert rm.get("missing_mac") == attack["forged_to_master"] // 2, rm
+    # (f) replayed genuine datagrams: too old for the window (stale) or seen (duplicate)
+    assert rs.get("stale", 0) + rs.get("duplicate", 0) == n_replay, rs
+    assert rs.get("duplicate", 0) > 0 and rs.get("stale", 0) >= N_REPLAY_OLD, rs
+    assert sum(rs.values()) == sl["refs_rejected"] == \
+        bad_s + attack["forged_to_slave"] + n_replay
+    assert set(rm) == {"bad_mac", "missing_mac"}, rm
+    # the flight was not affected: the normal sequence of modes only (no forged LAND)
+    causes = [t["cause"] for t in sl["transitions"]]
+    assert causes == ["arm", "takeoff", "at_target", "land", "touchdown", "disarm"], causes
+    assert sl["failsafe_events"] == {} and s["failsafe_events"] == 0
+    assert s["mission_done"] and not sl["armed"]
+    assert s["rms_position_error_m"] < 0.15, s["rms_position_error_m"]
+    record_row(flight_row(
+        "e_f_corrupt_forged_replayed", f"HMAC on; both: {impair}; + forged/replayed", f,
+        corrupted_up=up["corrupted"], corrupted_down=down["corrupted"],
+        forged_to_slave=attack["forged_to_slave"], forged_to_master=attack["forged_to_master"],
+        replayed_to_slave=n_replay))
+
+
+def test_hundred_thousand_hostile_datagrams_per_port_no_crash_no_growth_all_rejected(
+        procs, tmp_path):
+    res: dict = {}
+
+    def flood_both(master) -> None:
+        m_port, s_port = master.extra_ports
+        wait_file(tmp_path / "slave.log", r"takeoff -> flying", 30)
+        time.sleep(1.0)
+        pids = {"master": master.pid, "slave": master.slave_pid}
+        rss0 = {k: rss_kb(p) for k, p in pids.items()}
+        drops0 = {"master": udp_drops(m_port), "slave": udp_drops(s_port)}
+        t0 = time.monotonic()
+        floods = {name: procs.start(f"flood-{name}", [
+            PY, "-m", "common.link.flood", "--port", str(port), "--count", str(FLOOD_COUNT),
+            "--seconds", str(FLOOD_MAX_S), "--rate", str(FLOOD_RATE), "--seed", str(seed)])
+            for name, port, seed in (("master", m_port, 41), ("slave", s_port, 42))}
+        for name, p in floods.items():
+            assert p.wait(FLOOD_MAX_S + 20) == 0, p.tail()
+            _, m = p.wait_for(r"^(\{.*\})$", 5)
+            res[name] = json.loads(m.group(1))
+        res["flood_wall_s"] = time.monotonic() - t0
+        time.sleep(1.0)  # drained
+        assert master.alive(), f"master died under the flood:\n{master.tail()}"
+        res["rss0"], res["rss1"] = rss0, {k: rss_kb(p) for k, p in pids.items()}
+        res["drops"] = {"master": udp_drops(m_port) - drops0["master"],
+                        "slave": udp_drops(s_port) - drops0["slave"]}
+
+    f = fly_master(procs, tmp_path, pilot="hover", record=False, stop_when=flood_both)
+    s, sl = f.summary, f.slave
+    growth = {k: res["rss1"][k] - res["rss0"][k] for k in ("master", "slave")}
+    rej = {"master": s["datagrams_rejected_master"], "slave": sl["refs_rejected"]}
+    reasons = {"master": s["rejected_by_reason"], "slave": sl["rejected_by_reason"]}
+    print(f"\n(g) flood: sent {res['master']['sent']} to the master and {res['slave']['sent']} "
+          f"to the slave in {res['flood_wall_s']:.1f} s; rejected master {rej['master']} "
+          f"slave {rej['slave']}; kernel drops {res['drops']}; RSS kB before {res['rss0']} "
+          f"after {res['rss1']} (growth {growth}); reasons master {reasons['master']} "
+          f"slave {reasons['slave']}; slave mode at the end {sl['final_mode']}, failsafes "
+          f"{sl['failsafe_events']}")
+    for end in ("master", "slave"):
+        sent, drops = res[end]["sent"], res["drops"][end]
+        assert sent == FLOOD_COUNT and res[end]["send_errors"] == 0, res[end]
+        # every datagram that reached the socket was counted as rejected; the kernel's
+        # receive-buffer drops (if the process was descheduled) are the only difference
+        assert sent - drops <= rej[end] <= sent, (end, rej[end], sent, drops)
+        assert drops <= sent // 10, (end, drops)  # >= 90 % reached the decoder
+        assert "internal" not in reasons[end], reasons[end]  # no decoder exception
+        assert growth[end] < RSS_LIMIT_KB, (end, growth[end])
+    # no crash, and the hover went on: no failsafe, still flying when the master stopped
+    assert sl["failsafe_events"] == {}, sl["failsafe_log"]
+    assert sl["final_mode"] == "flying" and s["slave_final_mode"] == "flying"
+    record_row(flight_row(
+        "g_flood_100k_per_port", "none (hover); 100,000 random/mutated datagrams per port",
+        f, flood_sent={k: res[k]["sent"] for k in ("master", "slave")},
+        flood_rejected=rej, kernel_drops=res["drops"], rss_kb_before=res["rss0"],
+        rss_kb_after=res["rss1"], rss_growth_kb=growth,
+        flood_wall_s=round(res["flood_wall_s"], 1)))
