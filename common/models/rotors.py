@@ -48,7 +48,8 @@ class Mixer:
     def forces_for(self, thrust_N: ArrayLike, torque_Nm: ArrayLike) -> Array:
         """Motor forces for a desired wrench, each within [0, f_max] (per-motor saturation).
 
-        When f = M⁻¹ (T, τ) would leave the box, the wrench is given up in order of
+        When f = M⁻¹ (T, τ) lies in [0, f_max]⁴ it is returned as is (the exact
+        inversion). When it would leave the box, the wrench is given up in order of
         importance for staying upright, as flight stacks do: the roll/pitch torque is
         kept (scaled down only if its spread alone exceeds f_max), the collective thrust
         is shifted into the range the roll/pitch torque leaves, then the yaw torque is
@@ -60,16 +61,21 @@ class Mixer:
         T = np.asarray(thrust_N, dtype=np.float64)
         tau = np.asarray(torque_Nm, dtype=np.float64)
         Mi = self.M_inv
+        f_T = T[..., None] * Mi[:, 0]
         f_rp = tau[..., 0:1] * Mi[:, 1] + tau[..., 1:2] * Mi[:, 2]
+        f_y = tau[..., 2:3] * Mi[:, 3]
+        exact = f_T + f_rp + f_y
+        tol = _INSIDE_TOL * f_max  # round-off of M⁻¹ M f at the faces of the box
+        inside = np.all((exact >= -tol) & (exact <= f_max + tol), axis=-1, keepdims=True)
+        # Outside the box: roll/pitch first, then collective thrust, then yaw.
         spread = f_rp.max(axis=-1) - f_rp.min(axis=-1)
         s_rp = np.where(spread > f_max, f_max / np.where(spread > 0, spread, 1.0), 1.0)
         f_rp = s_rp[..., None] * f_rp
         per_motor = np.clip(0.25 * T, -f_rp.min(axis=-1), f_max - f_rp.max(axis=-1))
         f = per_motor[..., None] + f_rp
-        f_y = tau[..., 2:3] * Mi[:, 3]
         s_y = _largest_fraction(f, f_y, f_max)
         f = f + s_y[..., None] * f_y
-        return np.clip(f, 0.0, f_max)
+        return np.clip(np.where(inside, exact, f), 0.0, f_max)
 
     def wrench_of(self, forces_N: ArrayLike) -> tuple[Array, Array]:
         """(T, τ) produced by motor forces (2.59)."""
@@ -86,9 +92,12 @@ class Mixer:
         return self.rotors.k_f * w * w
 
 
+_INSIDE_TOL = 1e-12
+
+
 def _largest_fraction(a: Array, b: Array, f_max: float) -> Array:
     """Largest s ∈ [0, 1] with 0 ≤ a + s b ≤ f_max for every motor (last axis)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         up = np.where(b > 0, (f_max - a) / b, np.inf)
         down = np.where(b < 0, -a / b, np.inf)
     s = np.minimum(up, down).min(axis=-1)

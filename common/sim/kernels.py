@@ -432,12 +432,25 @@ def mixer_speeds(T: float, tau0: float, tau1: float, tau2: float, P: Array,
                  out: Array) -> None:
     """Rotor speed commands ω_i = sqrt(f_i/k_f) for the wrench (T, τ), into out (4,).
 
-    Same allocation as :meth:`~common.models.rotors.Mixer.forces_for`: keep roll/pitch
+    Same allocation as :meth:`~common.models.rotors.Mixer.forces_for`: the exact
+    inversion M⁻¹ (T, τ) when it lies in [0, f_max]⁴; otherwise keep roll/pitch
     (scaled down only if its spread exceeds f_max), fit the collective thrust into
     what is left, then the largest fraction of the yaw torque, finally clip [0, f_max].
     """
     f_max = P[I_FMAX]
     mi = I_MINV
+    kf = P[I_KF]
+    inside = True
+    for i in range(4):
+        fi = T * P[mi + 4 * i] + tau0 * P[mi + 4 * i + 1] + tau1 * P[mi + 4 * i + 2] \
+            + tau2 * P[mi + 4 * i + 3]
+        out[i] = fi
+        if fi < -1e-12 * f_max or fi > f_max * (1.0 + 1e-12):
+            inside = False
+    if inside:  # the exact inversion (same tolerance as Mixer.forces_for)
+        for i in range(4):
+            out[i] = math.sqrt(min(max(out[i], 0.0), f_max) / kf)
+        return
     # roll/pitch part, columns 1 and 2 of M⁻¹
     r0 = tau0 * P[mi + 1] + tau1 * P[mi + 2]
     r1 = tau0 * P[mi + 5] + tau1 * P[mi + 6]
@@ -462,7 +475,6 @@ def mixer_speeds(T: float, tau0: float, tau1: float, tau2: float, P: Array,
         elif b < 0.0:
             s = min(s, -a / b)
     s = min(max(s, 0.0), 1.0)
-    kf = P[I_KF]
     out[0] = math.sqrt(max(min(max(f0 + s * y0, 0.0), f_max), 0.0) / kf)
     out[1] = math.sqrt(max(min(max(f1 + s * y1, 0.0), f_max), 0.0) / kf)
     out[2] = math.sqrt(max(min(max(f2 + s * y2, 0.0), f_max), 0.0) / kf)

@@ -48,11 +48,8 @@ def thrust_and_roll_pitch_feasible(T: float, tau: np.ndarray) -> bool:
 @no_deadline
 @given(forces)
 def test_inversion_is_exact_inside_the_envelope(f):
-    """wrench_of(forces_for(T, τ)) = (T, τ) for the wrenches the motors can produce
-    (restricted to those whose thrust and roll/pitch part is feasible by itself; see the
-    strict xfail below for the rest)."""
+    """wrench_of(forces_for(T, τ)) = (T, τ) for every wrench the motors can produce."""
     T, tau = MIXER.wrench_of(f)
-    assume(thrust_and_roll_pitch_feasible(T, tau))
     f_back = MIXER.forces_for(T, tau)
     np.testing.assert_allclose(f_back, f, atol=1e-9)
     T2, tau2 = MIXER.wrench_of(f_back)
@@ -68,9 +65,6 @@ def test_per_motor_limits_always_hold(T, tau):
     assert np.all(f <= F_MAX)
 
 
-@pytest.mark.xfail(strict=True, reason="rotors.Mixer.forces_for shifts the collective thrust "
-                   "before adding yaw, so a feasible wrench that needs the yaw term to keep a "
-                   "motor >= 0 gets extra thrust: f=(0,0,0,1) gives T=2 N instead of 1 N")
 def test_inversion_is_exact_where_only_the_yaw_term_keeps_a_motor_positive():
     f = np.array([0.0, 0.0, 0.0, 1.0])
     T, tau = MIXER.wrench_of(f)
