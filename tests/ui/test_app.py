@@ -162,3 +162,16 @@ def test_buttons_dropdown_and_record_emit_commands(ui: tuple[OperatorPage, Comma
     assert [(c.name, c.pilot, c.on) for c in got] == [("pilot", "square", None),
                                                       ("record", None, True)]
     assert all(c.client_id == 3 for c in got)
+
+
+def test_fixed_top_camera_sees_the_whole_room() -> None:
+    from master.ui.page import fixed_top_camera
+
+    fov_y, aspect = np.radians(60.0), 1.6
+    pos, look = fixed_top_camera(WS, fov_y, aspect)
+    np.testing.assert_allclose(look, [0.0, 0.0, 0.0])
+    h = pos[1] - look[1]
+    assert h * np.tan(fov_y / 2) >= 4.0  # half the z extent fits vertically
+    fov_x = 2 * np.arctan(np.tan(fov_y / 2) * aspect)
+    assert h * np.tan(fov_x / 2) >= 4.0  # and the x extent horizontally
+    assert 0 < pos[2] - look[2] < 0.05 * h  # tiny +z offset: screen up is −z (x right, z down)
