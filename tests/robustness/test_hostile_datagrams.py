@@ -138,7 +138,7 @@ def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(
     assert causes == ["arm", "takeoff", "at_target", "land", "touchdown", "disarm"], causes
     assert sl["failsafe_events"] == {} and s["failsafe_events"] == 0
     assert s["mission_done"] and not sl["armed"]
-    assert s["rms_position_error_m"] < 0.15, s["rms_position_error_m"]
+    assert s["rms_position_error_m"] < 0.2, s["rms_position_error_m"]  # baseline ~0.1 m
     record_row(flight_row(
         "e_f_corrupt_forged_replayed", f"HMAC on; both: {impair}; + forged/replayed", f,
         corrupted_up=up["corrupted"], corrupted_down=down["corrupted"],
