@@ -49,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"      {r.scenario}: rms delay {r.rms_delay_m:.4g}, rms pre "
                       f"{r.rms_pre_m:.4g}, delay diverged {r.delay_diverged}, "
                       f"analytic margin {r.analytic_margin_s:.3f} s", flush=True)
+            order = list(EXPERIMENTS)
+            rows.sort(key=lambda r: next((i for i, k in enumerate(order)
+                                          if r["scenario"].startswith(k)), len(order)))
             metrics_path.write_text(json.dumps(rows, indent=2))
         print(f"      done in {time.perf_counter() - t0:.1f} s", flush=True)
     print(f"all done in {time.perf_counter() - total:.1f} s -> {args.out}", flush=True)

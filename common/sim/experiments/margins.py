@@ -13,12 +13,16 @@ last stable and the first unstable candidate of each configuration and refines
 between them (geometric spacing in the first round, linear after).
 
 Stability is measured: the square paths are run to t = 40 s and then held at their
-closing corner (0, 0, 11) m for 20 s (the double integrator: a unit step for 60 s).
-A row is unstable if it blows up, is more than 3 m from the reference during the last
+closing corner (0, 0, 11) m for 50 s (the double integrator: a unit step for 60 s), so
+that the windows compared below start 30 s after the last corner and its transient
+does not hide a slowly growing mode near the margin.
+A row is unstable if it blows up, is more than 50 m from the reference during the last
 10 s, or the peak-to-peak of its position over the last 10 s has not decayed by 10 %
 against the 10 s before (sustained or growing oscillation; a constant offset, as a
-PD altitude loop with a wrong mass has, is not instability). The h values are delays
-on both channels (h1 = h2 = h).
+PD altitude loop with a wrong mass has, is not instability: with the predictor that
+offset is larger, because (4.84)–(4.85) integrate the hover-compensation error r1 ≠ 0
+as if it were acceleration — about 3 m at h = 0.76 s for a ±20 % mass error).
+The h values are delays on both channels (h1 = h2 = h).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from common.sim.experiments.plotting import DPI
 from common.sim.experiments.rows import Rows
 
 log = logging.getLogger(__name__)
+HOLD_END_S = 90.0
 
 
 @dataclass(frozen=True)
@@ -93,7 +98,7 @@ def unstable(t: Array, pos: Array, err: Array, blew: Array) -> Array:
     with np.errstate(all="ignore"):
         pp_last = np.max(np.ptp(pos[last], axis=0), axis=-1)
         pp_prev = np.max(np.ptp(pos[prev], axis=0), axis=-1)
-        bad = ~np.isfinite(pp_last) | ~np.isfinite(err[-1]) | (np.max(err[last], axis=0) > 3.0)
+        bad = ~np.isfinite(pp_last) | ~np.isfinite(err[-1]) | (np.max(err[last], axis=0) > 50.0)
         bad |= (pp_last > 1e-3) & (pp_last >= 0.9 * pp_prev)
     return bad | blew
 
@@ -145,7 +150,7 @@ def _double_integrator(dt_s: float) -> Simulator:
 
 def _el_path(dt_s: float) -> Simulator:
     def sim(rows: Rows) -> tuple[Array, Array, Array, Array]:
-        run = elp.simulate(elp.EL_SQUARE_PATH, rows, duration_s=60.0, dt_s=dt_s,
+        run = elp.simulate(elp.EL_SQUARE_PATH, rows, duration_s=HOLD_END_S, dt_s=dt_s,
                            record_every=10)
         err = np.linalg.norm(run.x[:, :, 0:3] - run.ref[:, None, :], axis=-1)
         return run.t, run.x[:, :, 0:3], err, run.blew_up
@@ -155,7 +160,7 @@ def _el_path(dt_s: float) -> Simulator:
 
 def _quaternion_path(dt_s: float) -> Simulator:
     def sim(rows: Rows) -> tuple[Array, Array, Array, Array]:
-        run = qs.simulate(qs.SQUARE_PATH, rows, duration_s=60.0, dt_s=dt_s, record_every=10)
+        run = qs.simulate(qs.SQUARE_PATH, rows, duration_s=HOLD_END_S, dt_s=dt_s, record_every=10)
         err = np.linalg.norm(run.x[:, :, 0:3] - run.ref[:, None, :], axis=-1)
         return run.t, run.x[:, :, 0:3], err, run.blew_up
 

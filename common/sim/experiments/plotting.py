@@ -71,10 +71,12 @@ def path_figure_3d(path: Path, title: str, curves: dict[str, Array | None],
                 label=name)
     ref = curves.get("ref")
     if ref is not None:
-        span = np.ptp(ref, axis=0).max()
-        centre = 0.5 * (ref.max(axis=0) + ref.min(axis=0))
+        pts = np.concatenate([p for k, p in curves.items() if k in ("ref", "free")
+                              and p is not None])
+        span = np.ptp(pts, axis=0).max()
+        centre = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
         for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
-            set_lim(c - 0.75 * span, c + 0.75 * span)
+            set_lim(c - 0.6 * span, c + 0.6 * span)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")

@@ -104,6 +104,7 @@ class Run:
     x: Array            # (T, N, 13)
     ref: Array          # (T, 3)
     blew_up: Array      # (N,)
+    q_d: Array          # (T, N, 4) attitude target issued with the torque at each step
 
 
 def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None,
@@ -147,6 +148,7 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
     n_rec = steps // record_every + 1
     xs = np.empty((n_rec, N, 13))
     refs = np.zeros((n_rec, 3))
+    qds = np.empty((n_rec, N, 4))
     blew = np.zeros(N, bool)
     with np.errstate(all="ignore"):
         for k in range(steps + 1):
@@ -168,13 +170,15 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
                 thrust = np.linalg.norm(line_F.push(F_u), axis=-1)       # (3.16), delayed h1
                 q_d = ctrl.desired_attitude(line_F.read(lag_qd))
             tau = line_tau.push(ctrl.torque(q_c, w_c, q_d))              # (2.87), delayed h2
+            if k % record_every == 0:
+                qds[k // record_every] = q_d
             x_new = rk4_step(model.derivative, x, dt, thrust * mass_fix, tau * inertia_fix)
             renormalise_quaternion(x_new)
             bad = (~np.all(np.isfinite(x_new), axis=1) | (np.abs(x_new[:, :3]) > 1e4).any(1)
                    | (np.abs(x_new[:, 10:13]) > 1e3).any(1))
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
-    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew)
+    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, qds)
 
 
 def analytic_margins(sc: QuaternionScenario) -> dict[str, float]:
@@ -275,6 +279,13 @@ def run_scenario(sc: QuaternionScenario, out: Path, quick: bool = False,
                     run.t, vel, v3)
         time_figure(out / "fig4_32_quaternion_attitude.png", "Fig. 4.32 — attitude quaternion",
                     run.t, quat, qlab)
+        qd = canonical(run.q_d)
+        time_figure(out / "fig4_33_quaternion_desired_delay.png",
+                    "Fig. 4.33 — desired q_d (dashed: of the delayed loop) and measured q",
+                    run.t, {"ref": qd[:, 1], "free": quat["free"], "delay": quat["delay"]}, qlab)
+        time_figure(out / "fig4_34_quaternion_desired_pre.png",
+                    "Fig. 4.34 — desired q_d (dashed) and measured q, predictor-based control",
+                    run.t, {"ref": qd[:, 2], "pre": quat["pre"]}, qlab)
         time_figure(out / "fig4_35_quaternion_rate.png", "Fig. 4.35 — angular speed", run.t,
                     rate, wlab)
     step = sc.name.startswith("quaternion_translation")
