@@ -252,6 +252,12 @@ class Pilot:
         """The polyline to draw (None if nothing planned)."""
         return None if self._path is None else self._path.points()
 
+    def target(self) -> Array | None:
+        """Where the current take-off / goto / path ends (None when flying manually)."""
+        if self._path is None or self.phase in ("idle", "manual", "landed"):
+            return None
+        return self._path.segments[-1].b
+
 
 class HoverPilot(Pilot):
     """Take off to ``altitude_m`` and hold."""
@@ -284,6 +290,13 @@ class SquarePilot(Pilot):
 
     def resume_phase(self, ctx: PilotContext) -> str:
         return "hold"
+
+    def _idle(self, ctx: PilotContext) -> PilotOutput:
+        if ctx.armed and not ctx.on_ground and not self.done:
+            # selected in the air (pilot switch): fly the square from here
+            self.start_flight(ctx)
+            return self._fly(ctx, self._path.at(0.0))  # type: ignore[union-attr]
+        return super()._idle(ctx)
 
 
 def square_waypoints(start: ArrayLike, side_m: float, altitude_m: float) -> list[Array]:

@@ -285,6 +285,15 @@ class MasterSession:
         except (ValueError, RuntimeError) as exc:
             log.warning("cannot switch to pilot %s: %s", name, exc)
             return
+        if name == "joystick":
+            from master.joystick import JoystickPilot, PygameJoystick
+
+            assert isinstance(new, JoystickPilot)
+            try:
+                new.reader = PygameJoystick(new.jcfg.index).read
+            except Exception as exc:  # no device, no SDL joystick backend
+                log.warning("cannot switch to the joystick: %s", exc)
+                return
         new.done = self.pilot.done and name in ("square",)
         log.info("pilot %s -> %s", self.pilot.name, name)
         self.pilot = new

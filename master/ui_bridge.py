@@ -30,6 +30,7 @@ class UiBridge:
                              Workspace.from_section(cf.section("workspace")), self.queue)
         self.url = ""
         self._owned_recorder = None
+        self.last = None
 
     def start(self) -> str:
         self.url = self.ui.start()
@@ -76,12 +77,9 @@ class UiBridge:
         ph = s.phantom
         snap = s.link.snapshot() if s.link is not None else {}
         rec = s.recorder
-        target = None
-        if s.pilot.name == "click" and s.pilot.phase in ("goto", "hold") \
-                and s.setpoint is not None:
-            target = s.pilot._path.segments[-1].b if s.pilot._path is not None else None
+        target = s.pilot.target() if s.pilot.name == "click" else None
         path = s.pilot.reference_path() if s.pilot.name == "square" else None
-        self.ui.publish(UiSnapshot(
+        self.last = UiSnapshot(
             t_s=s.now(),
             virtual_position=d.position,
             virtual_attitude=d.attitude,
@@ -99,4 +97,5 @@ class UiBridge:
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,
-        ))
+        )
+        self.ui.publish(self.last)

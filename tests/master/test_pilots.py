@@ -129,3 +129,21 @@ def test_joystick_mapping_dead_zone_and_buttons() -> None:
         ctx = PilotContext(k * 0.01, drone.state, drone.armed, drone.on_ground)
         drone.advance(pilot.update(ctx).sticks, 0.01, 1e-3)
     assert drone.velocity[0] > 0.5 and drone.position[1] > 0.2
+
+
+def test_square_selected_in_the_air_flies_from_there() -> None:
+    drone = build_drone(CF)
+    hover = build_pilot(CF, "hover", drone.pid)
+    log = fly(CF, hover, 6.0, drone=drone)
+    assert drone.position[1] == pytest.approx(1.5, abs=0.05)
+    sq = build_pilot(CF, "square", drone.pid)
+    t0 = log.t_s[-1]
+    reqs = []
+    for k in range(3200):
+        c = PilotContext(t0 + k * 0.01, drone.state, drone.armed, drone.on_ground)
+        out = sq.update(c)
+        reqs += out.requests
+        if "disarm" in out.requests:
+            drone.armed = False
+        drone.advance(out.sticks, 0.01, 1e-3)
+    assert sq.done and reqs == ["land", "disarm"] and drone.on_ground
