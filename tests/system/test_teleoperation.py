@@ -296,3 +296,28 @@ def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
     assert s["slave_modes_seen"].get("flying", 0) > 300
     if s["failsafe_events"] == 0:  # (a CPU-starved machine can trip the link failsafe)
         assert s["rms_position_error_m"] <= 0.15
+
+
+def test_ctrl_c_stops_both_processes_and_flushes_the_log(tmp_path: Path) -> None:
+    ports = Ports()
+    msum = tmp_path / "m.json"
+    rec = tmp_path / "f.mcap"
+    m = Proc(master_cmd(tmp_path, ports, "--pilot", "hover", "--spawn-slave", "--record",
+                        str(rec), "--summary", str(msum)), log=tmp_path / "master.out")
+    with m:
+        assert wait_for(lambda: "command takeoff" in m.output(), 30), m.output()[-2000:]
+        time.sleep(2.0)
+        m.signal(signal.SIGINT)       # the master's group only: it must stop the slave
+        rc = m.wait(30)
+    out = m.output()
+    assert rc == 0, out[-3000:]
+    pid = int(out.split("slave started, pid ")[1].split(",")[0])
+    assert not Path(f"/proc/{pid}").exists() or \
+        "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+    s = read_json(msum)
+    assert s["stopped_by"] == "SIGINT"
+    assert s["slave"]["stopped_by"] == "SIGINT"     # stopped cleanly, summary written
+    from master.recorder import read_log
+
+    log = read_log(rec)
+    assert len(log["/virtual/state"]) > 100 and len(log["/real/state"]) > 100
