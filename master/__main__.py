@@ -184,7 +184,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         session.transport_name = lcfg.transport
         if pilot_name == "joystick":
-            _attach_joystick(session, cf)
+            try:
+                _attach_joystick(session, cf)
+            except Exception as exc:  # no device / no SDL joystick support
+                print(f"master: no joystick: {exc} (use --pilot square)", file=sys.stderr)
+                return 2
         if args.spawn_slave:
             from master.spawn import SlaveProcess
 

@@ -95,6 +95,9 @@ class JoystickPilot(Pilot):
         self._prev: tuple[bool, ...] = ()
         self._reading: JoystickReading | None = None
 
+    def resume_phase(self, ctx: PilotContext) -> str:
+        return "manual"
+
     def manual(self, ctx: PilotContext) -> _Sticks | None:
         if self._reading is None:
             return None
