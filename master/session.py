@@ -35,6 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from common.config import ConfigFile, Section
+from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
@@ -203,6 +204,11 @@ class MasterSession:
         self.events: list[tuple[float, str]] = []
         self.stopped = False
         self._late_logged = -math.inf
+        self.control_dt = 1.0 / cf.section("link", required=False).float("rate_hz", 100.0,
+                                                                         gt=0)
+        self.max_catch_up_s = 0.5
+        self._next_pilot_t = 0.0
+        self._sticks: Sticks | None = None
         self.transport_name = "none" if link is None else type(link.transport).__name__
 
     # -- time ---------------------------------------------------------------------
@@ -210,6 +216,7 @@ class MasterSession:
         """Start the session time now (after slow start-up work such as the page)."""
         self.t0 = self.clock()
         self.t_sim = 0.0
+        self._next_pilot_t = 0.0
 
     def now(self) -> float:
         """Seconds since the session started."""
@@ -324,28 +331,36 @@ class MasterSession:
                 self.recorder.write("/real/state", self.now(), real_message(self.phantom))
 
     def tick(self) -> None:
-        """One period: link in, pilot, simulation up to now, error, reference out."""
+        """One period: link in, pilot and simulation up to now, error, reference out.
+
+        The simulation catches up with the wall clock in ``sim_dt`` steps and the pilot
+        decides every ``control_dt`` of *simulated* time, so a late tick (a CPU stall)
+        replays the lost time faithfully instead of holding one stick input over it;
+        beyond ``max_catch_up_s`` the time is skipped (and counted in ``late_ticks``).
+        """
         self.counters.ticks += 1
         self.poll_link()
-        out = self.pilot.update(self.pilot_context())
-        for r in out.requests:
-            self.request(r)
-        self.setpoint = out.setpoint
-        # integrate until the virtual time has caught up with the wall clock (≤ 50 ms)
         target = self.now()
         n = int((target - self.t_sim) / self.sim_dt + 1e-9)
-        if n > round(0.05 / self.sim_dt):
+        cap = round(self.max_catch_up_s / self.sim_dt)
+        if n > cap:
             self.counters.late_ticks += 1
-            skipped = n - round(0.05 / self.sim_dt)
+            skipped = n - cap
             if target - self._late_logged > 5.0:
                 self._late_logged = target
                 log.warning("master loop %.0f ms late (CPU starved?); the virtual drone "
                             "skips that time", skipped * self.sim_dt * 1e3)
             self.t_sim += skipped * self.sim_dt
+            self._next_pilot_t = self.t_sim
             n -= skipped
+        if self._sticks is None:
+            self._decide()
         for _ in range(n):
-            self.drone.step(out.sticks, self.sim_dt)
-        self.t_sim += n * self.sim_dt
+            if self.t_sim >= self._next_pilot_t - 1e-9:
+                self._decide()
+            assert self._sticks is not None
+            self.drone.step(self._sticks, self.sim_dt)
+            self.t_sim += self.sim_dt
         self.counters.sim_steps += n
         pos = self.drone.position
         self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
@@ -356,6 +371,16 @@ class MasterSession:
             self.record()
         if self.on_snapshot is not None:
             self.on_snapshot(self)
+
+    def _decide(self) -> None:
+        """The pilot's decision at the current simulated time."""
+        out = self.pilot.update(self.pilot_context())
+        for r in out.requests:
+            self.request(r)
+        self.setpoint = out.setpoint
+        self._sticks = out.sticks
+        self._next_pilot_t = max(self._next_pilot_t + self.control_dt,
+                                 self.t_sim + 0.5 * self.control_dt)
 
     def _update_error(self, pos: Array) -> None:
         ph = self.phantom
