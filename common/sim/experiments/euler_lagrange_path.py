@@ -124,6 +124,7 @@ class Run:
     x: Array            # (T, N, 12)
     ref: Array          # (T, 3)
     blew_up: Array      # (N,)
+    blew_at_s: Array    # (N,) time of the blow-up (inf if none); frozen after it
 
 
 def simulate(sc: NestedSaturationScenario, rows: Rows, duration_s: float | None = None,
@@ -147,6 +148,7 @@ def simulate(sc: NestedSaturationScenario, rows: Rows, duration_s: float | None 
     xs = np.empty((n_rec, N, 12))
     refs = np.empty((n_rec, 3))
     blew = np.zeros(N, bool)
+    blew_at_s = np.full(N, np.inf)
     with np.errstate(all="ignore"):
         for k in range(steps + 1):
             t = k * dt
@@ -161,9 +163,10 @@ def simulate(sc: NestedSaturationScenario, rows: Rows, duration_s: float | None 
             u_eta = line_eta.push(u[:, 1:])
             x_new = rk4_step(derivative, x, dt, r1, u_eta, p, ms, js)
             bad = ~np.all(np.isfinite(x_new), axis=1) | (np.abs(x_new[:, :3]) > 1e4).any(1)
+            blew_at_s = np.where(bad & ~blew, t + dt, blew_at_s)
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
-    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew)
+    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, blew_at_s)
 
 
 def analytic_margins(sc: NestedSaturationScenario) -> dict[str, float]:
@@ -182,7 +185,10 @@ def analytic_margins(sc: NestedSaturationScenario) -> dict[str, float]:
 def _curves(run: Run, cols: list[int], with_ref: bool) -> dict[str, Array | None]:
     d = {"ref": run.ref[:, cols] if with_ref else None}
     for i, name in enumerate(("free", "delay", "pre")):
-        d[name] = run.x[:, i][:, cols]
+        y = run.x[:, i][:, cols]
+        if np.isfinite(run.blew_at_s[i]):   # drawn until the blow-up only
+            y = np.where((run.t > run.blew_at_s[i])[:, None], np.nan, y)
+        d[name] = y
     return d
 
 

@@ -63,20 +63,26 @@ def path_figure_3d(path: Path, title: str, curves: dict[str, Array | None],
     """3D position (Fig. 4.17, 4.29); curves (T, 3)."""
     fig = plt.figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
-    for name, p in curves.items():
-        if p is None:
-            continue
-        p = _clip(p, clip)
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], STYLES[name], color=COLOURS[name], lw=1.2,
-                label=name)
+    lo = hi = None
     ref = curves.get("ref")
     if ref is not None:
         pts = np.concatenate([p for k, p in curves.items() if k in ("ref", "free")
                               and p is not None])
         span = np.ptp(pts, axis=0).max()
         centre = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
-        for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
-            set_lim(c - 0.6 * span, c + 0.6 * span)
+        lo, hi = centre - 0.6 * span, centre + 0.6 * span
+    for name, p in curves.items():
+        if p is None:
+            continue
+        p = _clip(p, clip)
+        if lo is not None:   # 3D axes do not clip: hide what leaves the box
+            p = np.where(np.all((p >= lo) & (p <= hi), axis=-1)[:, None], p, np.nan)
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], STYLES[name], color=COLOURS[name], lw=1.2,
+                label=name)
+    if lo is not None:
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")

@@ -105,6 +105,7 @@ class Run:
     ref: Array          # (T, 3)
     blew_up: Array      # (N,)
     q_d: Array          # (T, N, 4) attitude target issued with the torque at each step
+    blew_at_s: Array    # (N,) time of the blow-up (inf if none); frozen after it
 
 
 def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None,
@@ -150,6 +151,7 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
     refs = np.zeros((n_rec, 3))
     qds = np.empty((n_rec, N, 4))
     blew = np.zeros(N, bool)
+    blew_at_s = np.full(N, np.inf)
     with np.errstate(all="ignore"):
         for k in range(steps + 1):
             t = k * dt
@@ -176,9 +178,10 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
             renormalise_quaternion(x_new)
             bad = (~np.all(np.isfinite(x_new), axis=1) | (np.abs(x_new[:, :3]) > 1e4).any(1)
                    | (np.abs(x_new[:, 10:13]) > 1e3).any(1))
+            blew_at_s = np.where(bad & ~blew, t + dt, blew_at_s)
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
-    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, qds)
+    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, qds, blew_at_s)
 
 
 def analytic_margins(sc: QuaternionScenario) -> dict[str, float]:
@@ -219,6 +222,15 @@ def _three(run: Run, f: Callable[[Array], Array]) -> dict[str, Array]:
     return {name: f(run.x[:, i]) for i, name in enumerate(("free", "delay", "pre"))}
 
 
+def _drawn(run: Run, curves: dict[str, Array]) -> dict[str, Array]:
+    """For the figures: a run that blew up is drawn until its blow-up only."""
+    out = dict(curves)
+    for i, name in enumerate(("free", "delay", "pre")):
+        if name in out and np.isfinite(run.blew_at_s[i]):
+            out[name] = np.where((run.t > run.blew_at_s[i])[:, None], np.nan, out[name])
+    return out
+
+
 def _euler_deg(x: Array) -> Array:
     psi, theta, phi = to_euler(x[:, 6:10])
     return np.rad2deg(np.stack((psi, theta, phi), axis=1))
@@ -241,13 +253,13 @@ def run_scenario(sc: QuaternionScenario, out: Path, quick: bool = False,
         if figures:
             time_figure(out / "fig4_26_attitude_quaternion.png",
                         f"Fig. 4.26 — attitude quaternion, h2 = {h} s", run.t,
-                        {"ref": qref, **quat}, qlab)
+                        _drawn(run, {"ref": qref, **quat}), qlab)
             eref = np.broadcast_to(np.array([10.0, 20.0, 5.0]), (run.t.size, 3))
             time_figure(out / "fig4_27_attitude_euler.png", "Fig. 4.27 — Euler angles", run.t,
-                        {"ref": eref, **_three(run, _euler_deg)},
+                        _drawn(run, {"ref": eref, **_three(run, _euler_deg)}),
                         ["ψ [deg]", "θ [deg]", "φ [deg]"])
             time_figure(out / "fig4_28_attitude_rate.png", "Fig. 4.28 — angular velocity",
-                        run.t, rate, wlab)
+                        run.t, _drawn(run, rate), wlab)
         return [metrics_row(sc.name, sc.thesis_figures, h, "quaternion [-]", run.t,
                             quat["free"], quat["delay"], quat["pre"], n, 1.0,
                             (bool(run.blew_up[1]), bool(run.blew_up[2])), analytic_margins(sc),
@@ -258,36 +270,37 @@ def run_scenario(sc: QuaternionScenario, out: Path, quick: bool = False,
     if figures and sc.name == "quaternion_translation":
         time_figure(out / "fig4_22_translation_position.png",
                     f"Fig. 4.22 — position, h1 = {h} s, m = {sc.mass_kg} kg", run.t,
-                    {"ref": ref, **pos}, xyz)
+                    _drawn(run, {"ref": ref, **pos}), xyz)
         time_figure(out / "fig4_23_translation_velocity.png", "Fig. 4.23 — linear velocity",
-                    run.t, vel, v3)
+                    run.t, _drawn(run, vel), v3)
         time_figure(out / "fig4_24_translation_attitude.png", "Fig. 4.24 — attitude quaternion",
-                    run.t, quat, qlab)
+                    run.t, _drawn(run, quat), qlab)
         time_figure(out / "fig4_25_translation_rate.png", "Fig. 4.25 — angular velocity",
-                    run.t, rate, wlab)
+                    run.t, _drawn(run, rate), wlab)
     elif figures and sc.name == "quaternion_translation_m1":
         time_figure(out / "fig4_22_translation_position_m1.png",
                     f"Fig. 4.22 with m = 1 kg — position, h1 = {h} s", run.t,
-                    {"ref": ref, **pos}, xyz)
+                    _drawn(run, {"ref": ref, **pos}), xyz)
     elif figures:
         path_figure_3d(out / "fig4_29_quaternion_square_path_3d.png",
                        "Fig. 4.29 — quaternion model, square path, h = 0.35 s",
-                       {"ref": ref, **pos})
+                       _drawn(run, {"ref": ref, **pos}))
         time_figure(out / "fig4_30_quaternion_position.png", "Fig. 4.30 — position", run.t,
-                    {"ref": ref, **pos}, xyz)
+                    _drawn(run, {"ref": ref, **pos}), xyz)
         time_figure(out / "fig4_31_quaternion_velocity.png", "Fig. 4.31 — linear velocity",
-                    run.t, vel, v3)
+                    run.t, _drawn(run, vel), v3)
         time_figure(out / "fig4_32_quaternion_attitude.png", "Fig. 4.32 — attitude quaternion",
-                    run.t, quat, qlab)
+                    run.t, _drawn(run, quat), qlab)
         qd = canonical(run.q_d)
         time_figure(out / "fig4_33_quaternion_desired_delay.png",
                     "Fig. 4.33 — desired q_d (dashed: of the delayed loop) and measured q",
-                    run.t, {"ref": qd[:, 1], "free": quat["free"], "delay": quat["delay"]}, qlab)
+                    run.t, _drawn(run, {"ref": _drawn(run, {"delay": qd[:, 1]})["delay"],
+                                        "free": quat["free"], "delay": quat["delay"]}), qlab)
         time_figure(out / "fig4_34_quaternion_desired_pre.png",
                     "Fig. 4.34 — desired q_d (dashed) and measured q, predictor-based control",
                     run.t, {"ref": qd[:, 2], "pre": quat["pre"]}, qlab)
         time_figure(out / "fig4_35_quaternion_rate.png", "Fig. 4.35 — angular speed", run.t,
-                    rate, wlab)
+                    _drawn(run, rate), wlab)
     step = sc.name.startswith("quaternion_translation")
     target = np.asarray(sc.reference(0.0)[0]) if step else None
     return [metrics_row(sc.name, sc.thesis_figures, h, "position [m]", run.t, pos["free"],
