@@ -72,7 +72,7 @@ def run(out: Path, quick: bool = False) -> list[MetricsRow]:
                 "Fig. 4.8 — double integrator without delay", t,
                 {"ref": ref, "free": free[:, :1]}, ["x1 [m]"])
     time_figure(out / "fig4_09_double_integrator_x1.png",
-                f"Fig. 4.9 — x1, h = {sc.delay_s} s (dotted: x1,pre, the prediction)", t,
+                f"Fig. 4.9 — x1 with constant reference, h = {sc.delay_s} s", t,
                 {"ref": ref, "free": free[:, :1], "delay": delay[:, :1], "pre": pre[:, :1]},
                 ["x1 [m]"])
     time_figure(out / "fig4_10_double_integrator_x2.png",
