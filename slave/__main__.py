@@ -132,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                              resync_after_periods=scfg.resync_after_periods)
         site = SlaveSite(scfg, params, gains, link, loop_stats=loop.stats.recent,
                          final_stats=loop.stats.snapshot)
+        loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"
                  if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")

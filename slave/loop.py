@@ -159,7 +159,10 @@ class PeriodStats:
 class FixedRateLoop:
     """Ticks at ``rate_hz`` on absolute deadlines: ``for t in loop.ticks(): work(t)``.
 
-    ``clock`` and ``sleep`` are injectable (tests); ``clock`` returns seconds.
+    ``clock`` and ``sleep`` are injectable (tests); ``clock`` returns seconds. ``sleep``
+    is a public attribute: the slave replaces it by :meth:`slave.site.SlaveSite.idle`,
+    which waits on the link and takes datagrams as they arrive (it must return by the
+    time it is given, like ``time.sleep``).
     """
 
     def __init__(self, rate_hz: float, *, spin_s: float = 2e-4,
@@ -176,7 +179,7 @@ class FixedRateLoop:
         self.resync_after_s = resync_after_periods * self.period_s
         self.stats = PeriodStats(self.period_s, window)
         self._clock = clock
-        self._sleep = sleep
+        self.sleep = sleep
         self._deadline: float | None = None
         self._tick_start: float | None = None
 
@@ -199,7 +202,7 @@ class FixedRateLoop:
             else:
                 remaining = -late
                 if remaining > self.spin_s:
-                    self._sleep(remaining - self.spin_s)
+                    self.sleep(remaining - self.spin_s)
                 while self._clock() < self._deadline:
                     pass
         t = self._clock()

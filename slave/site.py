@@ -101,6 +101,8 @@ class Link(Protocol):
 
     def poll(self, max_items: int = ...) -> list[Received]: ...
 
+    def wait(self, timeout_s: float) -> bool: ...
+
     def send(self, payload: StateReport) -> object: ...
 
     def snapshot(self) -> dict[str, Any]: ...
@@ -133,6 +135,7 @@ class SlaveSite:
         self._loop_stats = loop_stats
         self._final_stats = final_stats or loop_stats
         self._latest: Received | None = None
+        self._arrived: list[Received] = []  # taken by idle() between ticks
         self._mapped: tuple[Received, RefR] | None = None
         self._t_prev: float | None = None
         self._ticks = 0
@@ -168,13 +171,39 @@ class SlaveSite:
             self._send_state()
         self._ticks += 1
 
+    def idle(self, timeout_s: float, clock: Callable[[], float] = time.perf_counter) -> None:
+        """Wait up to ``timeout_s`` for the next tick, taking datagrams as they arrive.
+
+        The link stamps a datagram when it is polled, and that stamp is what the slave
+        echoes back (with its hold time) and what its reference age starts from. Polling
+        on arrival instead of at the next 2 ms tick keeps the loop's period out of the
+        master's RTT and out of the reference age. Returns by the time it was given
+        (one short poll past it at most); under a flood it decodes only in idle time.
+        """
+        end = clock() + timeout_s
+        cap = 4 * self.cfg.max_datagrams_per_tick
+        while True:
+            left = end - clock()
+            if left <= 0.0 or not self.link.wait(left):
+                return
+            try:
+                self._arrived.extend(self.link.poll(2))
+            except Exception:  # the link never raises by contract; never stop flying anyway
+                self.poll_errors += 1
+                log.exception("slave: link poll raised; continuing")
+                return
+            if len(self._arrived) > cap:  # only the newest references matter
+                del self._arrived[:-cap]
+
     def _poll(self) -> list[Received]:
         try:
-            out = self.link.poll(self.cfg.max_datagrams_per_tick)
+            out = self._arrived + self.link.poll(self.cfg.max_datagrams_per_tick)
         except Exception:  # the link never raises by contract; never stop flying anyway
             self.poll_errors += 1
             log.exception("slave: link poll raised; continuing")
             return []
+        finally:
+            self._arrived = []
         refs = [rx for rx in out if isinstance(rx.payload, Reference)]
         if self.link.key is not None:
             # Authenticated link: use only messages that echo this process's session, so

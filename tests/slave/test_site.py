@@ -137,3 +137,45 @@ def test_never_below_the_floor() -> None:
         lowest = min(lowest, st.xi_r[2])
     assert lowest == 0.0 and st.xi_r[2] == 0.0  # sitting on the floor, not through it
     assert s.site.vehicle.ground_contacts > 0
+
+
+class ArrivalLink(FakeLink):
+    """A link whose datagrams arrive at given clock times while the slave idles."""
+
+    def __init__(self, clock: list[float], arrivals: list[float]) -> None:
+        super().__init__()
+        self.clock = clock
+        self.arrivals = sorted(arrivals)
+        self.polled_at: list[float] = []
+
+    def wait(self, timeout_s: float) -> bool:
+        due = [t for t in self.arrivals if t <= self.clock[0] + timeout_s]
+        if not due:
+            self.clock[0] += timeout_s
+            return False
+        self.clock[0] = max(self.clock[0], due[0])
+        return True
+
+    def poll(self, max_items: int = 256) -> list[Received]:
+        while self.arrivals and self.arrivals[0] <= self.clock[0] and max_items > 0:
+            self.arrivals.pop(0)
+            self.polled_at.append(self.clock[0])
+            self.deliver(Reference(virtual_target(TARGET_R), (0, 0, 0), IDENTITY, IDENTITY),
+                         round(self.clock[0] * 1e9))
+            max_items -= 1
+        return super().poll(max_items=256)
+
+
+def test_idle_takes_datagrams_on_arrival_and_returns_by_its_deadline() -> None:
+    """Between ticks the slave polls each datagram as it arrives (so the echoed stamp and
+    the reference age exclude the loop period) and still returns when the time is up."""
+    params, gains, cfg = load_parts(ConfigFile.load(ROOT / "configs" / "default.toml"))
+    clock = [100.0]
+    link = ArrivalLink(clock, arrivals=[100.0003, 100.0011])
+    site = SlaveSite(cfg, params, gains, link)
+    site.idle(0.0018, clock=lambda: clock[0])
+    assert link.polled_at == [pytest.approx(100.0003), pytest.approx(100.0011)]
+    assert clock[0] == pytest.approx(100.0018)
+    got = site._poll()
+    assert [rx.recv_ns for rx in got] == [round(100.0003e9), round(100.0011e9)]
+    assert site._poll() == []  # taken once
