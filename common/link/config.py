@@ -29,13 +29,19 @@ from typing import Literal
 from common.config import ConfigError, Section
 from common.link.codec import MIN_KEY_BYTES
 from common.link.protocol import MAX_DATAGRAM_BYTES
-from common.link.transport import Transport, UdpTransport, require_loopback
+from common.link.transport import (
+    DEFAULT_RCVBUF_BYTES,
+    Transport,
+    UdpTransport,
+    require_loopback,
+)
 
 log = logging.getLogger(__name__)
 
 Role = Literal["master", "slave"]
 ROLES: tuple[Role, ...] = ("master", "slave")
 _KEY_PART = re.compile(r"[A-Za-z0-9_\-]{1,32}")
+_MAX_RCVBUF_BYTES = 256 << 20  # a typo guard; the kernel caps far lower anyway
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,7 @@ class LinkConfig:
     slave_port: int = 47002       # UDP port the slave receives on
     rate_hz: float = 100.0        # send rate of each side
     max_datagram_bytes: int = MAX_DATAGRAM_BYTES
+    rcvbuf_bytes: int = DEFAULT_RCVBUF_BYTES  # UDP SO_RCVBUF asked for (0: kernel default)
     zenoh_port: int = 47010       # TCP port of the Zenoh link
     zenoh_listener: Role = "slave"  # which side listens; the other connects
     zenoh_prefix: str = "quadtele"
@@ -104,6 +111,8 @@ class LinkConfig:
             rate_hz=sec.float("rate_hz", 100.0, gt=0, le=1000),
             max_datagram_bytes=sec.int("max_datagram_bytes", MAX_DATAGRAM_BYTES, ge=512,
                                        le=MAX_DATAGRAM_BYTES),
+            rcvbuf_bytes=sec.int("rcvbuf_bytes", DEFAULT_RCVBUF_BYTES, ge=0,
+                                 le=_MAX_RCVBUF_BYTES),
             zenoh_port=sec.int("zenoh_port", 47010, ge=1, le=65535),
             zenoh_listener=sec.str("zenoh_listener", "slave", choices=list(ROLES)),  # type: ignore[arg-type]
             zenoh_prefix=prefix,
@@ -158,7 +167,8 @@ def make_transport(cfg: LinkConfig, role: Role, *, peer_port: int | None = None)
         local, peer = ((cfg.master_port, cfg.slave_port) if role == "master"
                        else (cfg.slave_port, cfg.master_port))
         return UdpTransport(local, peer if peer_port is None else peer_port, cfg.host,
-                            max_datagram_bytes=cfg.max_datagram_bytes)
+                            max_datagram_bytes=cfg.max_datagram_bytes,
+                            rcvbuf_bytes=cfg.rcvbuf_bytes)
     if cfg.transport == "zenoh":
         if peer_port is not None:
             raise ValueError("peer_port applies to the UDP transport only")

@@ -12,6 +12,15 @@ never blocks, ``poll`` drains every datagram already waiting and returns at once
 
 Everything binds and connects to the loopback interface only; a non-loopback host is
 refused with a :class:`ValueError` (the link carries flight commands).
+
+The UDP socket asks for a receive buffer of :data:`DEFAULT_RCVBUF_BYTES` (1 MiB) instead
+of the kernel default (``net.core.rmem_default``, 212,992 bytes on most Linux systems,
+i.e. only about 170 small datagrams, since each costs its payload plus ~1 kB of kernel
+bookkeeping): a receiver descheduled for a few tens of milliseconds during a flood would
+otherwise see the kernel drop datagrams before the application could count them. Linux
+grants twice the request (the bookkeeping share), capped by ``net.core.rmem_max``; what
+was granted is read back (:attr:`UdpTransport.rcvbuf_bytes`) and logged at debug level,
+and a capped request is never an error.
 """
 
 from __future__ import annotations
@@ -31,6 +40,10 @@ log = logging.getLogger(__name__)
 #: Most datagrams one ``poll`` returns (bounds the work of one control step).
 MAX_POLL: int = 256
 
+#: SO_RCVBUF asked for by :class:`UdpTransport` (``[link] rcvbuf_bytes``); 0 keeps the
+#: kernel default.
+DEFAULT_RCVBUF_BYTES: int = 1 << 20
+
 
 def require_loopback(host: str) -> str:
     """Return ``host`` if it is an IPv4 loopback literal (127.x.y.z), else raise ValueError."""
@@ -46,6 +59,27 @@ def require_loopback(host: str) -> str:
             "127.0.0.1 only (use the impairment relay or Zenoh routing for other setups)"
         )
     return host
+
+
+def _set_rcvbuf(sock: socket.socket, want: int, port: int) -> int:
+    """Ask for a ``want``-byte receive buffer on ``sock``; return what the kernel granted.
+
+    Never raises: a refused or capped request leaves the buffer the kernel chose.
+    """
+    before = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    if want == 0:
+        return before
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, want)
+    except OSError as exc:
+        log.debug("UDP port %d: SO_RCVBUF %d refused (%s); keeping %d bytes",
+                  port, want, exc, before)
+        return before
+    got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    capped = " (capped by net.core.rmem_max)" if got < want else ""
+    log.debug("UDP port %d: receive buffer %d bytes granted for %d asked%s (was %d)",
+              port, got, want, capped, before)
+    return got
 
 
 @runtime_checkable
@@ -81,14 +115,20 @@ class UdpTransport:
 
     "Connection refused" (an ICMP port-unreachable because the peer is not up yet) and a
     full socket buffer are counted, not raised: the control loop goes on regardless.
+
+    ``rcvbuf_bytes``: the SO_RCVBUF to ask for (0: keep the kernel default); the size the
+    kernel granted is in :attr:`rcvbuf_bytes`.
     """
 
     def __init__(self, local_port: int, peer_port: int, host: str = "127.0.0.1", *,
-                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES,
+                 rcvbuf_bytes: int = DEFAULT_RCVBUF_BYTES) -> None:
         require_loopback(host)
         for name, port in (("local_port", local_port), ("peer_port", peer_port)):
             if not 0 <= port <= 65535:
                 raise ValueError(f"UDP {name} must be in 0..65535, got {port}")
+        if rcvbuf_bytes < 0:
+            raise ValueError(f"UDP rcvbuf_bytes must be >= 0, got {rcvbuf_bytes}")
         self._host = host
         self._peer = (host, peer_port)
         self._bufsize = max_datagram_bytes + 1  # one more, so oversize shows as too_large
@@ -105,6 +145,8 @@ class UdpTransport:
         sock.setblocking(False)
         self._sock: socket.socket | None = sock
         self.local_port: int = sock.getsockname()[1]
+        #: Receive buffer the kernel granted (bytes, as SO_RCVBUF reads back).
+        self.rcvbuf_bytes: int = _set_rcvbuf(sock, rcvbuf_bytes, self.local_port)
 
     @property
     def peer_port(self) -> int:

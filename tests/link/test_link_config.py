@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import logging
+import socket
 from pathlib import Path
 
 import pytest
 
 from common.config import ConfigError, ConfigFile
 from common.link.config import LinkConfig, make_transport
-from common.link.transport import UdpTransport
+from common.link.transport import DEFAULT_RCVBUF_BYTES, UdpTransport
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY_TEXT = "0123456789abcdef0123456789abcdef"
@@ -64,3 +66,40 @@ def test_make_transport_udp_roles() -> None:
         assert isinstance(t, UdpTransport) and t.peer_port == 47999
     with make_transport(cfg, "master", peer_port=47555) as t:
         assert isinstance(t, UdpTransport) and t.peer_port == 47555
+
+
+def _kernel_default_rcvbuf() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        return s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+
+
+def test_udp_receive_buffer_is_enlarged_and_read_back(caplog: pytest.LogCaptureFixture) -> None:
+    default = _kernel_default_rcvbuf()
+    with caplog.at_level(logging.DEBUG, logger="common.link.transport"), \
+            make_transport(LinkConfig(master_port=0), "master") as t:
+        assert isinstance(t, UdpTransport)
+        assert LinkConfig().rcvbuf_bytes == DEFAULT_RCVBUF_BYTES == 1 << 20
+        assert t.rcvbuf_bytes >= default  # never below the default, whatever the cap
+        assert t.rcvbuf_bytes == t._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        print(f"\nSO_RCVBUF: kernel default {default} B, granted {t.rcvbuf_bytes} B "
+              f"for {DEFAULT_RCVBUF_BYTES} asked")
+    assert any(f"receive buffer {t.rcvbuf_bytes} bytes granted" in r.getMessage()
+               for r in caplog.records if r.levelno == logging.DEBUG)
+    with UdpTransport(0, 0, rcvbuf_bytes=0) as t:  # 0: keep the kernel default
+        assert t.rcvbuf_bytes == default
+    with UdpTransport(0, 0, rcvbuf_bytes=1 << 30) as t:  # far above any cap: no error
+        assert t.rcvbuf_bytes >= default
+    with pytest.raises(ValueError, match="rcvbuf_bytes must be >= 0"):
+        UdpTransport(0, 0, rcvbuf_bytes=-1)
+
+
+def test_rcvbuf_bytes_from_the_section() -> None:
+    assert _cfg(rcvbuf_bytes=0).rcvbuf_bytes == 0
+    cfg = _cfg(rcvbuf_bytes=262_144, master_port=47_101, slave_port=47_102)
+    assert cfg.rcvbuf_bytes == 262_144
+    with make_transport(LinkConfig(master_port=0, rcvbuf_bytes=0), "master") as t:
+        assert isinstance(t, UdpTransport) and t.rcvbuf_bytes == _kernel_default_rcvbuf()
+    with pytest.raises(ConfigError, match=r"link\.rcvbuf_bytes must be >= 0"):
+        _cfg(rcvbuf_bytes=-1)
+    with pytest.raises(ConfigError, match=r"link\.rcvbuf_bytes must be an integer"):
+        _cfg(rcvbuf_bytes="1M")
