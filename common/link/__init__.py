@@ -1,5 +1,5 @@
-"""Teleoperation link (SPEC 6): messages, strict codec with optional HMAC, replay window,
-statistics, UDP and Zenoh transports, and the endpoint that ties them together.
+"""Teleoperation link (SPEC 6): messages, strict codec with a CRC-32 or an HMAC, replay
+window, statistics, UDP and Zenoh transports, and the endpoint that ties them together.
 
 The master and slave processes need only what is exported here:
 
@@ -10,8 +10,9 @@ The master and slave processes need only what is exported here:
 * payloads :class:`Reference` (master → slave) and :class:`StateReport` (slave → master),
   enums :class:`Command` and :class:`Mode`.
 
-Wire format (version 1), one msgpack map per datagram, then a 16-byte truncated
-HMAC-SHA256 tag when a key is configured:
+Wire format (version 1): one msgpack map per datagram (``body``), then a 16-byte
+truncated HMAC-SHA256 tag of it when a key is configured, else its 4-byte CRC-32
+(big-endian) — ``body || tag`` or ``body || crc``; the map's keys:
 
 ====  =====================================  ====  ==================================
 key   envelope                               key   Reference payload ``p``

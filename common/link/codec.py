@@ -1,19 +1,32 @@
-"""Wire format of the link: msgpack maps, strict validation, optional HMAC (SPEC 6).
+"""Wire format of the link: msgpack maps, strict validation, CRC-32 or HMAC (SPEC 6).
 
-A datagram is ``body`` or, when a shared key is configured, ``body || tag`` where
+A datagram is ``body || trailer`` where
 
 * ``body`` is one msgpack map ``{v, t, id, ss, n, ts, ec, eh, es, p}`` (version, type,
   sender id, session id, sequence number, send stamp, echo stamp, echo hold time, echo
   session, payload map with the short keys below);
-* ``tag`` is HMAC-SHA256(key, body) truncated to its first 16 bytes (128 bits, the
-  truncation RFC 2104 §5 allows; forging one still takes ~2^128 tries per datagram).
+* ``trailer`` is, when a shared key is configured, the ``tag`` HMAC-SHA256(key, body)
+  truncated to its first 16 bytes (128 bits, the truncation RFC 2104 §5 allows; forging
+  one still takes ~2^128 tries per datagram), and otherwise the 4-byte ``crc``
+  CRC-32(body) (``zlib.crc32``, big-endian).
 
-:func:`decode` trusts nothing: it checks the size before reading anything, the tag
-before parsing (constant-time compare), parses with msgpack limits so a hostile datagram
-cannot make it allocate much, then checks the exact schema (every key present, no extra
-key, exact types and lengths), finite numbers, unit quaternions and physical bounds.
-Every failure is a :class:`Rejected` with a short stable reason code (:data:`REASONS`);
-no other exception escapes (a fuzz test holds it to that).
+The CRC is an integrity check, not authentication: anyone can compute it. It catches
+what the UDP checksum lets through or never sees (a user-space relay that flips a bit,
+a buggy middlebox): CRC-32 detects every error burst up to 32 bits long, so every
+single-bit flip, and any other corruption with probability 1 − 2^-32. Without it, more
+than half of the single-bit flips of a Reference still decode as a valid message (a
+float mantissa, a stamp or a sequence number changed), i.e. a corrupted position
+reference would steer the drone.
+
+:func:`decode` trusts nothing: it checks the size before reading anything, the trailer
+before parsing (the tag by a constant-time compare), parses with msgpack limits so a
+hostile datagram cannot make it allocate much, then checks the exact schema (every key
+present, no extra key, exact types and lengths), finite numbers, unit quaternions and
+physical bounds. Every failure is a :class:`Rejected` with a short stable reason code
+(:data:`REASONS`); no other exception escapes (a fuzz test holds it to that). A trailer
+of the other configuration is told apart from a corrupted one, so a configuration
+mismatch reads as such in the logs: "unexpected_mac" (the sender has a key, this side
+has none), "missing_mac" (this side has a key, the sender has none).
 
 :func:`encode` applies the same semantic checks, so a process never puts on the wire
 something its peer would reject (a NaN from a diverged simulation raises here, at the
@@ -24,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import zlib
 from typing import Any, Final
 
 import msgpack
@@ -46,12 +60,16 @@ from common.link.protocol import (
 #: Length of the truncated HMAC-SHA256 tag appended to the body when a key is set.
 TAG_BYTES: Final = 16
 
+#: Length of the CRC-32 trailer appended to the body when no key is set.
+CRC_BYTES: Final = 4
+
 #: Shortest shared key accepted (bytes).
 MIN_KEY_BYTES: Final = 16
 
 #: Every reason code :class:`Rejected` can carry (stable: stats and logs use them).
 REASONS: Final = (
     "too_large",            # datagram longer than max_bytes
+    "bad_checksum",         # no key configured and the CRC-32 trailer is wrong or missing
     "not_msgpack",          # not one well-formed msgpack object within the limits
     "schema",               # wrong/missing/extra keys, wrong types or lengths
     "non_finite",           # NaN or infinity
@@ -60,7 +78,7 @@ REASONS: Final = (
     "bad_version",          # unknown protocol version
     "bad_type",             # unknown message type
     "unexpected_type",      # known type, but not the one this receiver takes
-    "missing_mac",          # a key is configured and the datagram carries no tag
+    "missing_mac",          # a key is configured; the datagram is body || CRC (no tag)
     "bad_mac",              # tag present but wrong (forged, corrupted or other key)
     "unexpected_mac",       # no key configured here but the datagram carries a tag
     "stale",                # sequence number older than the newest accepted
@@ -131,6 +149,20 @@ def mac_tag(key: bytes, body: bytes) -> bytes:
     return hmac.digest(key, body, hashlib.sha256)[:TAG_BYTES]
 
 
+def crc_trailer(body: bytes) -> bytes:
+    """The CRC-32 trailer of ``body``: ``zlib.crc32(body)`` as 4 big-endian bytes."""
+    return zlib.crc32(body).to_bytes(CRC_BYTES, "big")
+
+
+def seal(body: bytes, key: bytes | None = None) -> bytes:
+    """``body`` with its trailer: the HMAC tag if ``key``, else the CRC-32.
+
+    :func:`encode` uses it; tests and the flooder use it to craft datagrams that pass the
+    integrity check and reach the schema and semantic checks.
+    """
+    return body + (mac_tag(key, body) if key is not None else crc_trailer(body))
+
+
 # ---------------------------------------------------------------------------------------
 # encode
 # ---------------------------------------------------------------------------------------
@@ -168,9 +200,7 @@ def encode(msg: Message, key: bytes | None = None, *,
         "ts": h.stamp_ns, "ec": h.echo_stamp_ns, "eh": h.echo_hold_ns, "es": h.echo_session,
         "p": payload,
     }
-    data = msgpack.packb(wire, use_bin_type=True)
-    if key is not None:
-        data += mac_tag(key, data)
+    data = seal(msgpack.packb(wire, use_bin_type=True), key)
     if len(data) > max_bytes:
         raise Rejected("too_large", f"{len(data)} bytes > max {max_bytes}")
     return data
@@ -185,10 +215,49 @@ def _unpack(body: bytes) -> Any:
 
 
 def _parses_whole(data: bytes) -> bool:
+    """``data`` is exactly one msgpack map."""
     try:
         return isinstance(_unpack(data), dict)
     except (ValueError, TypeError, msgpack.UnpackException):
         return False
+
+
+def _is_envelope(data: bytes) -> bool:
+    """``data`` is exactly one msgpack map with the envelope's and a payload's key sets."""
+    try:
+        obj = _unpack(data)
+    except (ValueError, TypeError, msgpack.UnpackException):
+        return False
+    return (type(obj) is dict and obj.keys() == _HEADER_KEYS and type(obj["p"]) is dict
+            and obj["p"].keys() in (_REF_SET, _STATE_SET))
+
+
+def _crc_ok(data: bytes) -> bool:
+    """``data`` is ``body || crc`` with the right CRC-32 of ``body``."""
+    return len(data) >= CRC_BYTES and data[-CRC_BYTES:] == crc_trailer(data[:-CRC_BYTES])
+
+
+def _keyless_datagram(data: bytes) -> bool:
+    """``data`` looks like what a sender without a key sends: a map, then its CRC."""
+    return _crc_ok(data) and _parses_whole(data[:-CRC_BYTES])
+
+
+def _keyed_datagram(data: bytes) -> bool:
+    """``data`` looks like what a sender with a key sends: an envelope, then 16 bytes.
+
+    The whole key schema is asked for, not just a map: nothing vouches for the 16 bytes,
+    and a corrupted keyless datagram can split into a map and 16 bytes by chance (a
+    payload map length one too small leaves ``"pl": "scripted"`` and the CRC behind).
+    """
+    return len(data) > TAG_BYTES and _is_envelope(data[:-TAG_BYTES])
+
+
+def _checksum_detail(data: bytes) -> str:
+    if len(data) < CRC_BYTES:
+        return f"{len(data)} bytes, shorter than the CRC-32 trailer"
+    if _parses_whole(data):
+        return "a bare msgpack map without the CRC-32 trailer (a sender running old code?)"
+    return "CRC-32 mismatch (corrupted in transit?)"
 
 
 def _schema(detail: str) -> Rejected:
@@ -261,7 +330,10 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
            expect: MessageType | None = None) -> Message:
     """Validate one datagram and return its :class:`Message`, or raise :class:`Rejected`.
 
-    ``key``: the shared HMAC key; when given, a datagram without a valid tag is rejected.
+    ``key``: the shared HMAC key; when given, a datagram without a valid tag is rejected
+    ("missing_mac" if it is a keyless sender's ``body || crc``, else "bad_mac"); without
+    it, a datagram without a valid CRC-32 trailer is ("unexpected_mac" if it is a keyed
+    sender's ``body || tag``, else "bad_checksum").
     ``expect``: the only message type this receiver takes ("unexpected_type" otherwise).
     """
     if not isinstance(data, bytes):
@@ -271,15 +343,18 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
     if key is not None:
         body, tag = data[:-TAG_BYTES], data[-TAG_BYTES:]
         if len(data) <= TAG_BYTES or not hmac.compare_digest(tag, mac_tag(key, body)):
-            raise Rejected("missing_mac" if _parses_whole(data) else "bad_mac")
+            if _keyless_datagram(data):
+                raise Rejected("missing_mac", "the sender has no HMAC key; give it the same key")
+            raise Rejected("bad_mac")
     else:
-        body = data
+        body = data[:-CRC_BYTES]
+        if not _crc_ok(data):
+            if _keyed_datagram(data):
+                raise Rejected("unexpected_mac", "the sender uses an HMAC key; configure it here")
+            raise Rejected("bad_checksum", _checksum_detail(data))
     try:
         obj = _unpack(body)
-    except msgpack.ExtraData as exc:
-        if key is None and len(exc.extra) == TAG_BYTES and isinstance(exc.unpacked, dict):
-            raise Rejected("unexpected_mac", "the sender uses an HMAC key; configure it here")\
-                from None
+    except msgpack.ExtraData:
         raise Rejected("not_msgpack", "trailing bytes") from None
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
         raise Rejected("not_msgpack", type(exc).__name__) from None

@@ -9,8 +9,17 @@ then stops by itself. Nothing it sends should ever be accepted by a master or a 
   flips, 1–4 bytes replaced, truncation, extension, insertion, deletion, splicing;
 * **structural mutations**: the valid msgpack map re-packed with one field made wrong
   (NaN/inf/huge floats, a non-unit quaternion, bad version or type, a key removed or
-  added, a value of the wrong type, a non-map payload);
+  added, a value of the wrong type, a non-map payload), always with a valid trailer
+  (the CRC-32, or the tag when the flooder is given the link's key);
 * optionally **forged** datagrams: valid messages tagged with a wrong HMAC key.
+
+Without a key, a receiver checks the CRC-32 trailer before parsing, so a corrupted
+datagram is simply "bad_checksum". To keep the parser and the schema checks behind it
+under fire, half of the random and byte-mutated datagrams (:data:`RESEAL_FRACTION`) get
+a valid CRC-32 of their mutated body (the mutation is applied to the body, then the
+trailer re-computed): those reach "not_msgpack", "schema", "non_finite", … like the
+structural mutations do. With a key, the byte mutations keep the genuine tag and all
+fail the tag check ("bad_mac").
 
 Every valid base message comes from the sender id ``fuzz-0000`` (never ``master`` or
 ``slave``, and no 1–4 byte change turns it into either), with a random session, so even
@@ -41,11 +50,11 @@ from dataclasses import asdict, dataclass, field
 
 import msgpack
 
-from common.link.codec import TAG_BYTES, encode, mac_tag
+from common.link.codec import CRC_BYTES, TAG_BYTES, encode, seal
 from common.link.protocol import Command, Header, Message, Mode, Reference, StateReport
 from common.link.transport import require_loopback
 
-__all__ = ["FUZZ_SENDER", "KINDS", "FloodResult", "Mutator", "flood", "main"]
+__all__ = ["FUZZ_SENDER", "KINDS", "RESEAL_FRACTION", "FloodResult", "Mutator", "flood", "main"]
 
 FUZZ_SENDER = "fuzz-0000"
 KINDS = ("random", "bitflip", "bytes", "truncate", "extend", "insert", "delete", "splice",
@@ -54,6 +63,8 @@ DEFAULT_KINDS = tuple(k for k in KINDS if k != "forged")
 MAX_COUNT = 10_000_000
 MAX_SECONDS = 600.0
 MAX_RATE = 200_000.0
+#: Without a key: the share of random and byte-mutated datagrams sent with a valid CRC-32.
+RESEAL_FRACTION = 0.5
 
 
 def _base_messages(rng: random.Random, n: int) -> list[Message]:
@@ -98,20 +109,25 @@ class Mutator:
         # the bytes a real peer would send (tagged with the link's key when it has one)
         self.valid = [encode(m, key) for m in msgs]
         self.forged = [encode(m, self.wrong_key) for m in msgs]
-        self.maps = [msgpack.unpackb(d[:-TAG_BYTES] if key else d, raw=False)
-                     for d in self.valid]
+        self.bodies = [d[:-(TAG_BYTES if key else CRC_BYTES)] for d in self.valid]
+        self.maps = [msgpack.unpackb(b, raw=False) for b in self.bodies]
 
     def _rand_bytes(self, n: int) -> bytes:
         return self.rng.randbytes(n)
 
     def next(self) -> tuple[str, bytes]:
+        """One hostile datagram and its kind (one of :data:`KINDS`)."""
         r = self.rng
         kind = r.choice(self.kinds)
-        base = bytearray(r.choice(self.valid))
+        # keyless: mutate the body and re-append a valid CRC-32 (see the module docstring)
+        reseal = self.key is None and r.random() < RESEAL_FRACTION
+        corpus = self.bodies if reseal else self.valid
+        base = bytearray(r.choice(corpus))
         if kind == "random":
-            return kind, self._rand_bytes(r.choice((0, 1, 2, 8, 16, 17, 64, 220, 300, 1024,
-                                                    1025, 1100)) if r.random() < 0.3
-                                          else r.randrange(0, 1101))
+            data = self._rand_bytes(r.choice((0, 1, 2, 8, 16, 17, 64, 220, 300, 1024, 1025,
+                                              1100)) if r.random() < 0.3
+                                    else r.randrange(0, 1101))
+            return kind, seal(data) if reseal else data
         if kind == "bitflip":
             for _ in range(r.randint(1, 4)):
                 i = r.randrange(len(base))
@@ -130,17 +146,17 @@ class Mutator:
             i = r.randrange(len(base))
             del base[i:i + r.randint(1, 4)]
         elif kind == "splice":
-            other = r.choice(self.valid)
+            other = r.choice(corpus)
             i, j = r.randrange(len(base)), r.randrange(len(other))
             base = base[:i] + other[j:]
         elif kind == "field":
             return kind, self._field_mutation()
         elif kind == "forged":
             return kind, r.choice(self.forged)
-        return kind, bytes(base)
+        return kind, seal(bytes(base)) if reseal else bytes(base)
 
     def _field_mutation(self) -> bytes:
-        """A valid map with one field made wrong, re-packed (and tagged if keyed)."""
+        """A valid map with one field made wrong, re-packed with a valid trailer."""
         r = self.rng
         m = json.loads(json.dumps(r.choice(self.maps)))  # deep copy of plain types
         p = m["p"]
@@ -169,9 +185,7 @@ class Mutator:
             data = msgpack.packb(m, use_bin_type=True)
         except (OverflowError, ValueError, TypeError):
             data = msgpack.packb({"v": 1, "t": "ref", "p": None}, use_bin_type=True)
-        if self.key is not None:
-            data += mac_tag(self.key, data)
-        return data
+        return seal(data, self.key)
 
 
 @dataclass

@@ -1,15 +1,32 @@
-"""encode/decode: round trips, and every reject reason from a crafted datagram."""
+"""encode/decode: round trips, and every reject reason from a crafted datagram.
+
+Crafted datagrams get a valid trailer (:func:`common.link.codec.seal`: the CRC-32, or the
+tag with a key) wherever the test is about what lies behind the integrity check.
+"""
 
 from __future__ import annotations
 
 import math
 import timeit
+import zlib
+from collections.abc import Iterator
 
 import msgpack
 import pytest
 from hypothesis import given, settings
 
-from common.link.codec import REASONS, TAG_BYTES, Rejected, check_key, decode, encode, mac_tag
+from common.link.codec import (
+    CRC_BYTES,
+    REASONS,
+    TAG_BYTES,
+    Rejected,
+    check_key,
+    crc_trailer,
+    decode,
+    encode,
+    mac_tag,
+    seal,
+)
 from common.link.protocol import MAX_DATAGRAM_BYTES, Message, MessageType
 from tests.link.factories import KEY, header, message, messages, reference, state
 
@@ -17,7 +34,9 @@ from tests.link.factories import KEY, header, message, messages, reference, stat
 @settings(max_examples=300, deadline=None)
 @given(messages)
 def test_round_trip_without_key(msg: Message) -> None:
-    assert decode(encode(msg)) == msg
+    data = encode(msg)
+    assert decode(data) == msg
+    assert data[-CRC_BYTES:] == zlib.crc32(data[:-CRC_BYTES]).to_bytes(4, "big")
 
 
 @settings(max_examples=300, deadline=None)
@@ -33,7 +52,8 @@ def test_round_trip_examples_and_sizes() -> None:
         m = message(p)
         plain, tagged = encode(m), encode(m, KEY)
         assert decode(plain) == m and decode(tagged, KEY) == m
-        assert len(tagged) == len(plain) + TAG_BYTES
+        assert len(tagged) == len(plain) - CRC_BYTES + TAG_BYTES
+        assert tagged[:-TAG_BYTES] == plain[:-CRC_BYTES]  # same body, other trailer
         assert len(tagged) < 400  # well under one Ethernet MTU and MAX_DATAGRAM_BYTES
 
 
@@ -54,12 +74,12 @@ def test_datagram_sizes_and_speed_report(record_property: pytest.RecordProperty)
 
 # -- crafted datagrams: one per reason ---------------------------------------------------
 def _wire(msg: Message | None = None) -> dict:
-    return msgpack.unpackb(encode(msg or message()), raw=False)
+    return msgpack.unpackb(encode(msg or message())[:-CRC_BYTES], raw=False)
 
 
 def _pack(obj: object, key: bytes | None = None) -> bytes:
-    body = msgpack.packb(obj, use_bin_type=True)
-    return body + mac_tag(key, body) if key else body
+    """``obj`` packed, with a valid trailer: it reaches the checks behind the trailer's."""
+    return seal(msgpack.packb(obj, use_bin_type=True), key)
 
 
 def _reason(data: bytes, key: bytes | None = None, **kw: object) -> str:
@@ -76,21 +96,54 @@ def test_too_large() -> None:
     assert _reason(_pack(w), max_bytes=100) == "too_large"
 
 
-@pytest.mark.parametrize("data", [b"", b"\xc1", b"\x92\x01", b"hello world", b"\xff" * 40,
-                                  msgpack.packb({1: 2}), msgpack.packb({"a": b"bin"}),
-                                  msgpack.packb({"p": "é"})[:-1], b"\x91" * 600])
-def test_garbage_is_not_msgpack(data: bytes) -> None:
-    assert _reason(data) in ("not_msgpack", "schema")
+_GARBAGE = [b"", b"\xc1", b"\x92\x01", b"hello world", b"\xff" * 40,
+            msgpack.packb({1: 2}), msgpack.packb({"a": b"bin"}),
+            msgpack.packb({"p": "é"})[:-1], b"\x91" * 600]
+
+
+@pytest.mark.parametrize("data", _GARBAGE)
+def test_garbage_with_a_valid_crc_is_not_msgpack(data: bytes) -> None:
+    assert _reason(seal(data)) in ("not_msgpack", "schema")
+
+
+@pytest.mark.parametrize("data", [*_GARBAGE, b"\x00", b"\x00\x00\x00", msgpack.packb([1, 2]),
+                                  msgpack.packb({"v": 1})])
+def test_garbage_without_a_valid_crc_is_bad_checksum(data: bytes) -> None:
+    assert _reason(data) == "bad_checksum"
+    wrong_crc = bytes(a ^ 0x5A for a in crc_trailer(data))
+    assert _reason(data + wrong_crc) == "bad_checksum"
+    assert _reason(data, KEY) == "bad_mac"
 
 
 def test_garbage_variants_exact() -> None:
-    assert _reason(b"") == "not_msgpack"
-    assert _reason(b"\xc1") == "not_msgpack"  # never-used type byte
-    assert _reason(msgpack.packb({1: 2})) == "not_msgpack"  # non-string map key
-    assert _reason(msgpack.packb([1, 2, 3])) == "schema"  # well-formed, not a map
-    assert _reason(_pack(_wire()) + b"x") == "not_msgpack"  # trailing byte
-    assert _reason(msgpack.packb("a" * 200)) == "not_msgpack"  # string over the limit
-    assert _reason(msgpack.packb(list(range(20)))) == "not_msgpack"  # array over the limit
+    assert _reason(seal(b"")) == "not_msgpack"  # 4 bytes: the CRC of an empty body
+    assert _reason(seal(b"\xc1")) == "not_msgpack"  # never-used type byte
+    assert _reason(_pack({1: 2})) == "not_msgpack"  # non-string map key
+    assert _reason(_pack([1, 2, 3])) == "schema"  # well-formed, not a map
+    assert _reason(_pack(_wire()) + b"x") == "bad_checksum"  # a byte after the CRC
+    body = msgpack.packb(_wire())
+    assert _reason(seal(body + b"x")) == "not_msgpack"  # a byte after the map, under the CRC
+    assert _reason(_pack("a" * 200)) == "not_msgpack"  # string over the limit
+    assert _reason(_pack(list(range(20)))) == "not_msgpack"  # array over the limit
+
+
+def test_bad_checksum_examples() -> None:
+    good = encode(message())
+    body, crc = good[:-CRC_BYTES], good[-CRC_BYTES:]
+    assert crc == crc_trailer(body)
+    assert _reason(b"") == "bad_checksum"  # shorter than the trailer
+    assert _reason(body) == "bad_checksum"  # no trailer at all (a pre-CRC sender)
+    assert _reason(body + bytes(a ^ 0xFF for a in crc)) == "bad_checksum"
+    assert _reason(good[:-1]) == "bad_checksum"  # truncated
+    assert _reason(good + b"\x00") == "bad_checksum"  # extended
+    assert _reason(good[1:]) == "bad_checksum"
+    # two corruptions, the second restoring neither the body nor the CRC
+    w = _wire()
+    w["p"]["x"] = [0.5, 1.0, 25.0]  # a steering change...
+    assert _reason(msgpack.packb(w) + crc) == "bad_checksum"  # ...under the genuine CRC
+    with pytest.raises(Rejected) as info:
+        decode(body)
+    assert "without the CRC-32 trailer" in info.value.detail
 
 
 @pytest.mark.parametrize(("path", "value"), [
@@ -196,6 +249,54 @@ def test_unexpected_type() -> None:
     assert _reason(data, expect=MessageType.STATE) == "unexpected_type"
 
 
+def _bit_flips(data: bytes) -> Iterator[tuple[int, bytes]]:
+    """(bit index, ``data`` with that bit flipped), for every bit."""
+    for i in range(len(data) * 8):
+        b = bytearray(data)
+        b[i // 8] ^= 1 << (i % 8)
+        yield i, bytes(b)
+
+
+@pytest.mark.parametrize("payload", [reference(), state()], ids=["reference", "state"])
+def test_every_single_bit_flip_is_rejected(payload: object) -> None:
+    """Exhaustive over every bit of one datagram, body and trailer: without a key the
+    flip is always "bad_checksum" (CRC-32 detects every burst of <= 32 bits), with a key
+    always "bad_mac"; never accepted, never another reason."""
+    m = message(payload)  # type: ignore[arg-type]
+    for key, want in ((None, "bad_checksum"), (KEY, "bad_mac")):
+        data = encode(m, key)
+        assert decode(data, key) == m
+        reasons = {(i, _reason(flipped, key)) for i, flipped in _bit_flips(data)}
+        assert len(reasons) == 8 * len(data)
+        assert {r for _, r in reasons} == {want}, sorted(r for r in reasons if r[1] != want)
+
+
+def test_cross_configuration_diagnostics() -> None:
+    """A key on one side only reads as such, not as corruption; corruption stays that."""
+    for p in (reference(), state()):
+        m = message(p)
+        plain, tagged = encode(m), encode(m, KEY)
+        # keyed sender -> keyless receiver: the tag is recognised
+        assert _reason(tagged) == "unexpected_mac"
+        assert _reason(tagged[:-1] + bytes([tagged[-1] ^ 1])) == "unexpected_mac"  # any tag
+        # keyless sender -> keyed receiver: the CRC trailer is recognised
+        assert _reason(plain, KEY) == "missing_mac"
+        # ...but a keyless datagram corrupted on the way is just a bad tag there
+        flipped = bytearray(plain)
+        flipped[20] ^= 0x04
+        assert _reason(bytes(flipped), KEY) == "bad_mac"
+        assert _reason(plain[:-CRC_BYTES], KEY) == "bad_mac"  # bare body: no CRC, no tag
+        # keyless on both sides, corrupted: bad_checksum
+        assert _reason(bytes(flipped)) == "bad_checksum"
+        with pytest.raises(Rejected) as info:
+            decode(bytes(flipped))
+        assert "CRC-32 mismatch" in info.value.detail
+        # a keyed datagram corrupted in its body no longer looks keyed: bad_checksum
+        flipped = bytearray(tagged)
+        flipped[5] ^= 0x80
+        assert _reason(bytes(flipped)) == "bad_checksum"
+
+
 def test_mac_missing_wrong_unexpected() -> None:
     m = message()
     plain, tagged = encode(m), encode(m, KEY)
@@ -212,6 +313,9 @@ def test_mac_missing_wrong_unexpected() -> None:
     w["p"]["c"] = "disarm"
     body = msgpack.packb(w)
     assert _reason(body + b"\x00" * TAG_BYTES, KEY) == "bad_mac"
+    assert _reason(seal(body), KEY) == "missing_mac"  # the same forgery, as keyless sends it
+    assert _reason(seal(body, KEY)) == "unexpected_mac"
+    assert decode(seal(body, KEY), KEY).payload.command.value == "disarm"
 
 
 def test_encode_refuses_invalid_messages() -> None:
@@ -239,8 +343,9 @@ def test_check_key() -> None:
 
 
 def test_largest_messages_fit_the_smallest_allowed_datagram() -> None:
-    """Worst case (longest strings, widest integers, key on) stays under 512 bytes, the
-    lowest ``[link] max_datagram_bytes`` the config accepts."""
+    """Worst case (longest strings, widest integers, key on: a 16-byte tag, longer than
+    the 4-byte CRC) stays under 512 bytes, the lowest ``[link] max_datagram_bytes`` the
+    config accepts."""
     from common.link.protocol import Header
 
     h = Header("x" * 16, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1)
@@ -252,3 +357,4 @@ def test_largest_messages_fit_the_smallest_allowed_datagram() -> None:
     for p in (worst_state, worst_ref):
         data = encode(Message(h, p), KEY)
         assert len(data) < 512, (type(p).__name__, len(data))
+        assert len(encode(Message(h, p))) == len(data) - TAG_BYTES + CRC_BYTES

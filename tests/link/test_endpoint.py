@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from common.link.codec import Rejected
+from common.link.codec import Rejected, seal
 from common.link.config import LinkConfig, make_transport
 from common.link.endpoint import LinkEndpoint, Received
 from common.link.protocol import Command, MessageType, Reference, StateReport
@@ -152,6 +152,16 @@ def test_hmac_end_to_end_and_key_mismatch(kind: str) -> None:
             master.send(reference())
             time.sleep(0.01)
             assert slave.poll() == []
+        assert set(slave.stats.rejected) == {"missing_mac"}, slave.stats.rejected
+    master, slave = _pair(kind, KEY, None)  # an authenticated sender, a keyless receiver
+    with master, slave:
+        deadline = time.monotonic() + 3.0
+        while slave.stats.rejected["unexpected_mac"] < 5:
+            assert time.monotonic() < deadline
+            master.send(reference())
+            time.sleep(0.01)
+            assert slave.poll() == []
+        assert set(slave.stats.rejected) == {"unexpected_mac"}, slave.stats.rejected
 
 
 def test_udp_garbage_is_counted_and_link_keeps_working(
@@ -160,7 +170,9 @@ def test_udp_garbage_is_counted_and_link_keeps_working(
     with master, slave, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
         assert isinstance(master.transport, UdpTransport)
         _connect(master, slave)
-        garbage = [b"", b"\x00" * 2000, b"hello", b"\x81\xa1v\x02", b"\xde\xad\xbe\xef" * 50]
+        # raw (no CRC-32 trailer) or sealed with a valid one, to reach the parser
+        garbage = [b"hello", b"\x00" * 2000, seal(b"hello"), seal(b"\x81\xa1v\x02"),
+                   seal(b"\xde\xad\xbe\xef" * 50)]
         with caplog.at_level(logging.WARNING, logger="common.link.endpoint"):
             for _ in range(20):
                 for g in garbage:
@@ -171,10 +183,10 @@ def test_udp_garbage_is_counted_and_link_keeps_working(
         assert sum(rej.values()) == 100, rej
         assert master.stats.received == master.stats.accepted + 100
         assert rej["too_large"] == 20 and rej["bad_version"] == 20
-        assert rej["not_msgpack"] == 60
+        assert rej["not_msgpack"] == 40 and rej["bad_checksum"] == 20
         # Rate-limited logging: one warning per reason, not one per datagram.
         warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
-        assert 1 <= len(warnings) <= 3
+        assert 1 <= len(warnings) <= 4
         at_slave, at_master = _exchange(master, slave, 10, period_s=0.0)
         assert len(at_slave) == 10 and len(at_master) == 10
 

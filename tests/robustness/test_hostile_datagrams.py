@@ -2,15 +2,20 @@
 
 (e)+(f) share one HMAC-keyed flight through our own chain (slave ← relay ← capture tee
 ← master): the relay corrupts 5 % of the datagrams each way, and mid-flight the test
-sends forged datagrams (wrong key, no tag) to both ends and replays genuine master
-datagrams the tee captured. The relay is stopped before the two ends, so every datagram
-it delivered has been counted when they write their summaries, and the reject counts
-can be checked exactly.
+sends forged datagrams (wrong key, no tag: a keyless ``body || crc``) to both ends and
+replays genuine master datagrams the tee captured. The relay is stopped before the two
+ends, so every datagram it delivered has been counted when they write their summaries,
+and the reject counts can be checked exactly.
+
+(e') is the same corruption without a key: the CRC-32 trailer catches every flipped bit
+("bad_checksum"), with the same exact accounting.
 
 (g) floods both ports of a hovering master/slave pair (the master's ``--spawn-slave``,
-no key: the flood reaches the parser) with 100,000 random and mutated datagrams each
-(:mod:`common.link.flood`, bounded in count and time), reading VmRSS of both processes
-from /proc before and after, and the kernel's receive-buffer drops of both sockets.
+no key) with 100,000 random and mutated datagrams each (:mod:`common.link.flood`,
+bounded in count and time): about half fail the CRC-32 check, the other half carry a
+valid CRC of their mutated body and reach the parser and the schema checks. It reads
+VmRSS of both processes from /proc before and after, and the kernel's receive-buffer
+drops of both sockets.
 """
 
 from __future__ import annotations
@@ -146,6 +151,37 @@ def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(
         replayed_to_slave=n_replay))
 
 
+def test_corrupted_datagrams_without_a_key_all_rejected_by_the_crc(procs, tmp_path):
+    """Without a key a flipped bit used to decode as a valid (wrong) reference more often
+    than not; the CRC-32 trailer now rejects each one, and nothing else is lost."""
+    impair = "corrupt 5%"
+    f = fly_chain(procs, tmp_path, impair_up=impair, impair_down=impair, seed=33)
+    s, sl, r = f.summary, f.slave, f.relay
+    up, down = r["up"], r["down"]
+    rs, rm = sl["rejected_by_reason"], s["rejected_by_reason"]
+    print(f"\n(e') no key, {impair} each way: relay corrupted up {up['corrupted']} of "
+          f"{up['sent']}, down {down['corrupted']} of {down['sent']}; slave rejected {rs}, "
+          f"master rejected {rm}; RMS {s['rms_position_error_m']} m max "
+          f"{s['max_position_error_m']} m; failsafes {sl['failsafe_events']}")
+    assert not s["authenticated"] and not sl["link"]["authenticated"]
+    assert up["corrupted"] > 0 and down["corrupted"] > 0
+    # every corrupted datagram delivered was rejected, as bad_checksum and nothing else
+    # (at most ``queued`` corrupted ones were still in the relay when it stopped)
+    bad_s, bad_m = rs.get("bad_checksum", 0), rm.get("bad_checksum", 0)
+    assert set(rs) <= {"bad_checksum"} and set(rm) <= {"bad_checksum"}, (rs, rm)
+    assert up["corrupted"] - up["queued"] <= bad_s <= up["corrupted"], (rs, up)
+    assert down["corrupted"] - down["queued"] <= bad_m <= down["corrupted"], (rm, down)
+    # ...and everything else the relay delivered was accepted (nothing lost, nothing extra)
+    assert sl["refs_accepted"] == up["sent"] - bad_s, (sl["refs_accepted"], up)
+    assert s["states_received"] == down["sent"] - bad_m, (s["states_received"], down)
+    assert sl["refs_rejected"] == bad_s
+    causes = [t["cause"] for t in sl["transitions"]]
+    assert causes == ["arm", "takeoff", "at_target", "land", "touchdown", "disarm"], causes
+    assert sl["failsafe_events"] == {} and s["failsafe_events"] == 0
+    assert s["mission_done"] and not sl["armed"]
+    assert s["rms_position_error_m"] < 0.2, s["rms_position_error_m"]  # baseline ~0.1 m
+
+
 def test_hundred_thousand_hostile_datagrams_per_port_no_crash_no_growth_all_rejected(
         procs, tmp_path):
     res: dict = {}
@@ -192,6 +228,9 @@ def test_hundred_thousand_hostile_datagrams_per_port_no_crash_no_growth_all_reje
         assert sent - drops <= rej[end] <= sent, (end, rej[end], sent, drops)
         assert drops <= sent // 10, (end, drops)  # >= 90 % reached the decoder
         assert "internal" not in reasons[end], reasons[end]  # no decoder exception
+        # no key: the CRC-32 stops most, and the resealed share reaches the checks behind
+        assert {"bad_checksum", "not_msgpack", "schema", "non_finite", "bad_version"} <= \
+            set(reasons[end]), reasons[end]
         assert growth[end] < RSS_LIMIT_KB, (end, growth[end])
     # no crash, and the hover went on: no failsafe, still flying when the master stopped
     assert sl["failsafe_events"] == {}, sl["failsafe_log"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from common.link import Command, Mode, StateReport
-from common.link.codec import encode
+from common.link.codec import CRC_BYTES, encode, seal
 from common.link.protocol import Header, Message, Reference
 from common.maths.quaternion import IDENTITY
 from tests.slave.harness import MiniMaster, SlaveProcess, virtual_target
@@ -47,27 +47,37 @@ def take_off(m: MiniMaster, timeout_s: float = 15.0) -> StateReport:
 
 
 def _garbage(m: MiniMaster) -> list[bytes]:
-    """Datagrams the slave must reject, one or more per reason."""
+    """Datagrams the slave must reject, one or more per reason.
+
+    The link has no key here, so every datagram ends in a CRC-32 of its body: the
+    crafted ones are sealed with a valid CRC to reach the check they are made for.
+    """
     good = encode(Message(Header("master", 77, 1, time.monotonic_ns()),
                           Reference(m.xi_v, (0, 0, 0), IDENTITY, IDENTITY)))
-    wire = msgpack.unpackb(good, raw=False)
+    body = good[:-CRC_BYTES]
+    wire = msgpack.unpackb(body, raw=False)
 
     def variant(**p: object) -> bytes:
         w = {**wire, "p": {**wire["p"], **p}}
-        return msgpack.packb(w, use_bin_type=True)
+        return seal(msgpack.packb(w, use_bin_type=True))
 
     state = encode(Message(Header("master", 77, 2, time.monotonic_ns()),
                            StateReport((0, 0, 0), (0, 0, 0), IDENTITY, (0, 0, 0), (0, 0, 0, 0))))
+    steered = bytearray(good)
+    # "x": [float64 ...]: the lowest exponent bit of x[0], i.e. x[0] doubled or halved
+    steered[body.index(b"\xa1x\x93\xcb") + 5] ^= 0x10
     return [
-        b"\x00\xff garbage \x13\x37",                       # not_msgpack
+        seal(b"\x00\xff garbage \x13\x37"),                 # not_msgpack
         b"x" * 2000,                                        # too_large
-        msgpack.packb({"hello": "world"}),                  # schema
+        seal(msgpack.packb({"hello": "world"})),            # schema
         variant(q=[0.9, 0.1, 0.0, 0.0]),                    # not_unit_quaternion
         variant(x=[1e6, 0.0, 0.0]),                         # out_of_bounds
         variant(x=[math.nan, 0.0, 0.0]),                    # non_finite
-        msgpack.packb({**wire, "v": 99}),                   # bad_version
+        seal(msgpack.packb({**wire, "v": 99})),             # bad_version
         state,                                              # unexpected_type
-        good + b"0123456789abcdef",                         # unexpected_mac
+        body + b"0123456789abcdef",                         # unexpected_mac
+        bytes(steered),                                     # bad_checksum
+        body,                                               # bad_checksum (no CRC)
     ]
 
 
@@ -139,6 +149,7 @@ def test_udp_flight_garbage_failsafe_and_resume() -> None:
     for r in ("not_msgpack", "too_large", "schema", "not_unit_quaternion", "out_of_bounds",
               "non_finite", "bad_version", "unexpected_type", "unexpected_mac"):
         assert reasons.get(r, 0) >= 20, (r, reasons)
+    assert reasons.get("bad_checksum", 0) >= 40, reasons  # two kinds of it in the junk
     assert summary["failsafe_events"] == {"link_lost_hold": 2, "link_lost_land": 1}
     assert summary["final_mode"] == "landed" and summary["armed"] is False
     assert summary["stopped_by"] == "SIGTERM"

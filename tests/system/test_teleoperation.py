@@ -17,7 +17,7 @@ import msgpack
 import pytest
 
 from common.link import Command, Reference, StateReport
-from common.link.codec import encode
+from common.link.codec import encode, seal
 from common.link.protocol import Header, Message
 from tests.system.harness import (
     ROOT,
@@ -88,10 +88,12 @@ def _forged_state(sender: str) -> bytes:
     return encode(Message(h, st), None)
 
 
+# at a keyed receiver: raw bytes are bad_mac (too_large over 1024 B); msgpack sealed with
+# a CRC-32 trailer as a keyless sender would send it is missing_mac (a map) or bad_mac
 GARBAGE = [
     b"", b"\x00" * 7, b"hello", os.urandom(64), os.urandom(2000),
-    msgpack.packb({"v": 1, "t": "ref"}), msgpack.packb([1, 2, 3]),
-    msgpack.packb({"v": 99, "t": "state", "s": "slave"}),
+    seal(msgpack.packb({"v": 1, "t": "ref"})), seal(msgpack.packb([1, 2, 3])),
+    seal(msgpack.packb({"v": 99, "t": "state", "s": "slave"})),
 ]
 
 
@@ -133,6 +135,8 @@ def test_garbage_and_forged_datagrams_are_rejected_and_harmless(tmp_path: Path) 
     # the kernel drops what overflows its socket buffer: most, not all, are counted
     assert s["slave"]["refs_rejected"] >= 0.5 * sent["slave"]
     assert s["datagrams_rejected_slave"] > 0
+    assert {"bad_mac", "missing_mac", "too_large"} <= set(s["rejected_by_reason"]), \
+        s["rejected_by_reason"]
     # a flood of 2 kB datagrams can overflow the master's socket buffer during a CPU
     # stall and push out a few state reports: allow 1 %
     _assert_clean_flight(s, min_path_m=8.0, max_lost=s["states_received"] // 100)
@@ -155,8 +159,7 @@ def test_wrong_hmac_key_is_rejected(tmp_path: Path) -> None:
     s = read_json(msum)
     assert s["states_received"] == 0
     assert s["datagrams_rejected_master"] > 100
-    assert set(s["rejected_by_reason"]) <= {"bad_tag", "no_tag", "auth"} or \
-        s["rejected_by_reason"], s["rejected_by_reason"]
+    assert set(s["rejected_by_reason"]) == {"bad_mac"}, s["rejected_by_reason"]
     ss = read_json(ssum)
     assert ss["refs_accepted"] == 0 and ss["refs_rejected"] > 100
     assert ss["final_mode"] == "idle" and not ss["armed"]
