@@ -32,7 +32,7 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
-from master.session import MasterConfig, MasterSession
+from master.session import LoopTiming, MasterConfig, MasterSession
 
 log = logging.getLogger("master")
 
@@ -149,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     session: MasterSession | None = None
     exit_code = 0
     t_link_up: float | None = None
+    timing: LoopTiming | None = None
+    ui_stats: dict[str, Any] | None = None
     try:
         impair = args.impair or args.impair_up or args.impair_down
         slave_overrides = list(overrides)
@@ -222,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
         t_start = time.monotonic()
         next_t = t_start
         ui_every = max(1, round(lcfg.rate_hz / mcfg.ui_rate_hz))
+        timing = LoopTiming(period)
         while stop.signal is None:
+            timing.started(time.monotonic(), next_t)
             session.tick()
             now = time.monotonic()
             if t_link_up is None and session.phantom is not None:
@@ -259,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         t_end = time.monotonic()
         if ui is not None:
+            ui_stats = ui.stats()
             ui.stop()
         slave_summary_data = None
         if slave is not None:
@@ -276,6 +281,10 @@ def main(argv: list[str] | None = None) -> int:
             dur = (t_end - t_link_up) if t_link_up is not None else session.now()
             summary = session.summary(dur)
             summary["stopped_by"] = stop.signal or ("duration" if exit_code == 0 else "error")
+            if timing is not None:
+                summary.update(timing.summary())
+            if ui_stats is not None:
+                summary["ui"] = ui_stats
             if slave_summary_data is not None:
                 summary["slave"] = slave_summary_data
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")

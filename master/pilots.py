@@ -50,6 +50,8 @@ class PilotConfig:
     max_path_accel_m_s2: float = 0.8
     corner_dwell_s: float = 0.5
     arm_timeout_s: float = 3.0       # wait this long for the slave to report armed
+    wait_for_takeoff: bool = False   # scripted pilots arm, then wait for the operator's
+    #                                  Take off (page button / T) instead of flying at once
     landing_descent_stick: float = -0.25
     gains: AutopilotGains = field(default_factory=AutopilotGains)
 
@@ -64,6 +66,7 @@ class PilotConfig:
             max_path_accel_m_s2=sec.float("max_path_accel_m_s2", d.max_path_accel_m_s2, gt=0),
             corner_dwell_s=sec.float("corner_dwell_s", d.corner_dwell_s, ge=0),
             arm_timeout_s=sec.float("arm_timeout_s", d.arm_timeout_s, gt=0),
+            wait_for_takeoff=sec.bool("wait_for_takeoff", d.wait_for_takeoff),
             landing_descent_stick=sec.float("landing_descent_stick", d.landing_descent_stick,
                                             ge=-1, lt=0),
             gains=AutopilotGains.from_section(sec),
@@ -113,16 +116,22 @@ class Pilot:
         self._rearm_t = -math.inf
         self.rearms = 0
         self.done = False
+        #: armed on the ground, waiting for the operator's take-off (``wait_for_takeoff``)
+        self.waiting = False
 
     # -- commands (from the page, buttons, the master) --------------------------------
     def command(self, name: str, ctx: PilotContext, target: ArrayLike | None = None) -> None:
         """takeoff, land, hold, resume, goto(target) — acted on at the next update."""
         x = ctx.state
+        self.waiting = False
         if name == "takeoff":
             if not ctx.armed:
                 self._pending.append("arm")
             self._pending.append("takeoff")
-            self._climb_to(ctx, self.cfg.altitude_m)
+            if ctx.on_ground:
+                self.start_flight(ctx)   # the pilot's own flight (the square, a climb)
+            else:
+                self._climb_to(ctx, self.cfg.altitude_m)
         elif name == "land":
             self.phase = "land"
             self._go(ctx, np.array([x[0], 0.0, x[2]]), self.cfg.climb_speed_m_s)
@@ -133,8 +142,8 @@ class Pilot:
             self.phase = self.resume_phase(ctx)
         elif name == "goto" and target is not None:
             tgt = np.asarray(target, dtype=float)
-            if ctx.on_ground and not ctx.armed:
-                self._pending += ["arm", "takeoff"]
+            if ctx.on_ground:  # armed and waiting on the ground too: the slave takes off
+                self._pending += ["takeoff"] if ctx.armed else ["arm", "takeoff"]
             self.phase = "goto"
             self._go(ctx, tgt, self.cfg.speed_m_s)
 
@@ -236,10 +245,14 @@ class Pilot:
         return self._fly(ctx, self._hold)
 
     def _autostart(self, ctx: PilotContext) -> PilotOutput:
-        """Arm, wait for the slave to report armed (bounded), then take off."""
+        """Arm, wait for the slave to report armed (bounded), then take off — or, with
+        ``wait_for_takeoff``, stay armed on the ground until :meth:`command` ("takeoff")."""
         if self._arm_t is None:
             self._arm_t = ctx.t_s
             return PilotOutput(IDLE_STICKS, () if ctx.armed else ("arm",))
+        if self.cfg.wait_for_takeoff:
+            self.waiting = True
+            return PilotOutput(IDLE_STICKS)
         if ctx.slave_armed or ctx.t_s - self._arm_t >= self.cfg.arm_timeout_s:
             self.start_flight(ctx)
             return PilotOutput(IDLE_STICKS, ("takeoff",))
@@ -280,10 +293,32 @@ class SquarePilot(Pilot):
     autostart = True
     auto_rearm = True
 
+    def __init__(self, cfg: PilotConfig, pid: VirtualPID) -> None:
+        super().__init__(cfg, pid)
+        self._mission: MinimumJerkPath | None = None
+        self._start: Array | None = None
+
+    def update(self, ctx: PilotContext) -> PilotOutput:
+        if self._mission is None:
+            self._start = ctx.state[0:3].copy()
+        return super().update(ctx)
+
     def start_flight(self, ctx: PilotContext) -> None:
         self.phase = "path"
         self._t0 = ctx.t_s
         self._path = square_path(ctx.state[0:3], self.cfg, yaw_rad=yaw_angle(ctx.state[6:10]))
+        self._mission = self._path
+
+    def reference_path(self) -> Array | None:
+        """The square being flown — kept while the current segment is something else
+        (a hold, the landing, a climb after a resume) — or, before the flight, the square
+        that a take-off from here would fly."""
+        if self._mission is not None:
+            return self._mission.points()
+        if self._start is None:
+            return None
+        return np.array(square_waypoints(self._start, self.cfg.square_side_m,
+                                         self.cfg.altitude_m))
 
     def after_path(self, ctx: PilotContext) -> str:
         return "land"

@@ -169,6 +169,47 @@ class Counters:
     slave_modes: dict[str, int] = field(default_factory=dict)
 
 
+class LoopTiming:
+    """How punctual the master's loop is: the period between tick starts and the
+    overruns (a tick that starts more than one period after its scheduled time).
+
+    ``started(now, scheduled)`` once per tick; bounded memory (the last ``window``
+    periods for the percentiles, the counts over the whole run)."""
+
+    def __init__(self, period_s: float, window: int = 60_000) -> None:
+        self.period_s = period_s
+        self.ticks = 0
+        self.overruns = 0
+        self.max_late_s = 0.0
+        self._periods: deque[float] = deque(maxlen=window)
+        self._last: float | None = None
+        self._first: float | None = None
+
+    def started(self, now: float, scheduled: float) -> None:
+        self.ticks += 1
+        if self._last is not None:
+            self._periods.append(now - self._last)
+        else:
+            self._first = now
+        self._last = now
+        late = now - scheduled
+        if late > self.period_s:
+            self.overruns += 1
+        self.max_late_s = max(self.max_late_s, late)
+
+    def summary(self) -> dict[str, Any]:
+        p = np.array(self._periods) * 1e3 if self._periods else np.zeros(1)
+        span = (self._last or 0.0) - (self._first or 0.0)
+        return {
+            "loop_hz": _r((self.ticks - 1) / span if span > 0 else None, 2),
+            "loop_period_ms_p50": _r(float(np.percentile(p, 50)), 3),
+            "loop_period_ms_p99": _r(float(np.percentile(p, 99)), 3),
+            "loop_period_ms_max": _r(float(p.max()), 3),
+            "loop_overruns": self.overruns,
+            "loop_max_late_ms": _r(1e3 * self.max_late_s, 3),
+        }
+
+
 class MasterSession:
     """Everything the master does, one :meth:`tick` at a time."""
 
@@ -487,6 +528,7 @@ class MasterSession:
             "mission_done": bool(self.pilot.done),
             "pilot_rearms": self.pilot.rearms,
             "sim_steps": self.counters.sim_steps,
+            "sim_steps_per_s": round(self.counters.sim_steps / t_all, 1) if t_all > 0 else None,
             "late_ticks": self.counters.late_ticks,
             "authenticated": snap.get("authenticated"),
         }

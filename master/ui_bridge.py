@@ -99,3 +99,9 @@ class UiBridge:
             target=target,
         )
         self.ui.publish(self.last)
+
+    def stats(self) -> dict[str, float | int]:
+        """The page's render numbers (tick rate, work per tick, clients, …)."""
+        from dataclasses import asdict
+
+        return asdict(self.ui.stats())

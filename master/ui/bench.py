@@ -1,6 +1,10 @@
 """Measure what the operator page costs the master, and how fast it updates.
 
     python -m master.ui.bench [--seconds 10] [--loop-hz 1000] [--out build/ui_bench.json]
+    python -m master.ui.bench --real [--seconds 20] [--out build/ui_bench_real.json]
+
+``--real`` measures the real master and slave instead (:mod:`master.ui.bench_real`).
+Without it:
 
 Three phases of the same 1 kHz stand-in simulation loop (a thread doing ~30 µs of
 numpy work per step and publishing a fresh :class:`UiSnapshot` every step):
@@ -22,6 +26,7 @@ import json
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from dataclasses import asdict
@@ -159,13 +164,18 @@ def run(seconds: float, loop_hz: float, separate: bool = True) -> dict[str, Any]
 
 
 def main(argv: list[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if "--real" in args_in:
+        from master.ui import bench_real
+
+        return bench_real.main([a for a in args_in if a != "--real"])
     ap = argparse.ArgumentParser(prog="python -m master.ui.bench")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--loop-hz", type=float, default=1000.0)
     ap.add_argument("--mode", choices=("process", "thread"), default="process",
                     help="page in its own process (default) or in threads of this one")
     ap.add_argument("--out", default="build/ui_bench.json")
-    args = ap.parse_args(argv)
+    args = ap.parse_args(args_in)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     res = run(args.seconds, args.loop_hz, separate=args.mode == "process")
     res["mode"] = args.mode

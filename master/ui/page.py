@@ -613,7 +613,7 @@ def status_html(snap: UiSnapshot | None) -> str:
     if snap is None:
         rows = [("Link", "waiting"), ("RTT", "—"), ("Loss", "—"), ("Delay / ref age", "—"),
                 ("Slave mode", "unknown"), ("Failsafe", "none"), ("Pilot", "—"),
-                ("Recording", "off")]
+                ("Recording", "off"), ("Position ξ_v", "—")]
     else:
         link = snap.link
         colour = _LINK_COLOURS.get(link.state, "#868e96")
@@ -628,6 +628,7 @@ def status_html(snap: UiSnapshot | None) -> str:
             ("Pilot", html.escape(PILOT_SOURCES.get(snap.pilot, snap.pilot))),
             ("Recording", "off" if snap.recording is None
              else f'<span style="color:#e03131">● {html.escape(snap.recording)}</span>'),
+            ("Position ξ_v", " ".join(f"{v:+.2f}" for v in snap.virtual_position) + " m"),
         ]
     body = "".join(
         f'<tr><th style="text-align:left;font-weight:500;color:#868e96;padding:1px 8px 1px 0;'

@@ -1,30 +1,45 @@
-"""The operator page in headless Chromium: panels, status, a button, a hotkey, a click.
+"""The operator page of the real master in headless Chromium, end to end.
 
-The page comes from one fixture, ``page_url``, which runs :data:`PAGE_COMMAND` and
-reads the first ``http://127.0.0.1:PORT`` it prints. Today that is the demo feeder;
-the master process (``python -m master --spawn-slave --pilot square``) prints the same
-kind of line, so switching is a one-line change of :data:`PAGE_COMMAND` (and of
-:data:`MODE_AFTER_TAKEOFF` if the slave names its modes differently).
+One master (``python -m master --spawn-slave --pilot square`` with
+``pilot.wait_for_takeoff=true``) and its slave serve the page for the whole module; the
+tests run in file order, as one operator session:
+
+1. the page shows the panels of Fig. 3.5 and the status; the scripted pilot has armed
+   and waits on the ground (the slave reports ``armed``), the square is already drawn;
+2. *Take off (T)* is clicked: the page shows the slave's mode go to takeoff/flying;
+   mid-square the 3D canvas is drawn (not blank), the phantom (orange ellipsoid) and the
+   square (green) are in it, the error plot has data; screenshot ``build/ui_screenshot.png``;
+3. the H hotkey stops the virtual drone (position hold), its phantom is drawn next to
+   it; the C hotkey cycles this tab's camera;
+4. a click on the floor (top view of the workspace) switches the pilot to click-to-fly
+   and the virtual drone flies to the clicked point;
+5. Ctrl-C (SIGINT) stops the master, which stops its slave: no process is left.
 
 Chromium is the Debian package (``make chromium``), never ``playwright install``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import queue
 import re
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from master.ui.topview import PHANTOM_RGB, REFERENCE_RGB
 
 REPO = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
@@ -33,14 +48,120 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
                  "--disable-component-update", "--disable-sync"]
 SCREENSHOT = REPO / "build" / "ui_screenshot.png"
 
-PAGE_COMMAND = [sys.executable, "-m", "master.ui.demo", "--port", "0"]
-"""How the page under test is started (swap for the real master later)."""
-MODE_AFTER_TAKEOFF = "flying"
-MODE_AFTER_HOLD = "hold"
-URL_RE = re.compile(r"http://127\.0\.0\.1:\d+")
-PHANTOM_RGB = (255, 128, 0)
+#: A 2 m square at 1.2 m with brisk legs (≈ 3.3 s per side). The climb is no faster
+#: than the slave's own take-off reference (``[slave] takeoff_speed_m_s`` = 0.5 m/s), so
+#: the slave catches the virtual drone and reports ``flying`` before the first side
+#: (≈ 4.5 s); a faster climb would leave it chasing in ``takeoff`` mode along the legs.
+SQUARE = ["pilot.square_side_m=2.0", "pilot.altitude_m=1.2", "pilot.speed_m_s=1.5",
+          "pilot.climb_speed_m_s=0.5", "pilot.max_path_accel_m_s2=1.2",
+          "pilot.corner_dwell_s=0.3"]
+MODES_BEFORE_TAKEOFF = ("idle", "armed")
+MODES_AFTER_TAKEOFF = ("takeoff", "flying")
+URL_RE = re.compile(r"^UI: (http://127\.0\.0\.1:\d+)")
+SLAVE_RE = re.compile(r"slave started, pid (\d+)")
+GOTO_RE = re.compile(r"Command\(name='goto', .*?target_xz=\(([-\d.e]+), ([-\d.e]+)\), "
+                     r"altitude_m=([-\d.e]+)")
 
 pytestmark = pytest.mark.browser
+
+
+def _free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a zombie is not alive
+        return Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@dataclass
+class Master:
+    """The master process (own process group), its output lines and its slave's pid."""
+
+    proc: subprocess.Popen[str]
+    url: str = ""
+    slave_pid: int | None = None
+    lines: list[str] = field(default_factory=list)
+    _q: queue.Queue[str] = field(default_factory=queue.Queue)
+
+    def pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._q.put(line)
+
+    def read(self) -> None:
+        while True:
+            try:
+                self.lines.append(self._q.get_nowait())
+            except queue.Empty:
+                return
+
+    def wait_line(self, pattern: re.Pattern[str], timeout_s: float,
+                  start: int = 0) -> re.Match[str]:
+        deadline = time.monotonic() + timeout_s
+        i = start
+        while True:
+            self.read()
+            for k in range(i, len(self.lines)):
+                if m := pattern.search(self.lines[k]):
+                    return m
+            i = len(self.lines)
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                self.read()
+                raise AssertionError(f"no {pattern.pattern!r} from the master:\n"
+                                     + "".join(self.lines[-40:]))
+            time.sleep(0.05)
+
+    def kill(self) -> None:
+        """Last resort: SIGKILL the master's group and the slave (own session)."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        if self.slave_pid is not None and _alive(self.slave_pid):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.slave_pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
+    """``python -m master --spawn-slave --pilot square`` waiting for the take-off."""
+    tmp = tmp_path_factory.mktemp("ui-master")
+    sets = [f"link.master_port={_free_port()}", f"link.slave_port={_free_port()}",
+            f"link.zenoh_port={_free_port(socket.SOCK_STREAM)}", "ui.port=0",
+            f'master.log_dir="{tmp}"', "pilot.wait_for_takeoff=true", *SQUARE]
+    cmd = [sys.executable, "-m", "master", "--spawn-slave", "--pilot", "square",
+           "--summary", str(tmp / "summary.json"), *[a for s in sets for a in ("--set", s)]]
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
+           "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    m = Master(proc)
+    threading.Thread(target=m.pump, daemon=True).start()
+    try:
+        m.slave_pid = int(m.wait_line(SLAVE_RE, 60.0).group(1))
+        m.url = m.wait_line(URL_RE, 60.0).group(1)
+        yield m
+    finally:
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                pass
+        m.kill()
 
 
 def _ensure_chromium() -> None:
@@ -51,62 +172,22 @@ def _ensure_chromium() -> None:
 
 
 @pytest.fixture(scope="module")
-def page_url() -> Iterator[str]:
-    """Start the page process and yield the URL it prints."""
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
-           "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(PAGE_COMMAND, cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    lines: queue.Queue[str] = queue.Queue()
-
-    def pump() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.put(line)
-
-    threading.Thread(target=pump, daemon=True).start()
-    url = None
-    seen: list[str] = []
-    deadline = time.monotonic() + 40.0
-    while url is None and time.monotonic() < deadline and proc.poll() is None:
-        try:
-            line = lines.get(timeout=0.2)
-        except queue.Empty:
-            continue
-        seen.append(line)
-        m = URL_RE.search(line)
-        if m:
-            url = m.group(0)
-    if url is None:
-        proc.kill()
-        pytest.fail("page process printed no URL:\n" + "".join(seen[-30:]))
-    try:
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-
-
-@pytest.fixture(scope="module")
-def browser_page(page_url: str) -> Iterator[object]:
+def page(master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
     _ensure_chromium()
     from playwright.sync_api import sync_playwright
 
+    profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        context = browser.new_context(viewport={"width": 1400, "height": 900})
-        page = context.new_page()
-        page.set_default_timeout(15000)
-        page.goto(page_url)
+        context = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
+            viewport={"width": 1400, "height": 900})
+        pg = context.pages[0] if context.pages else context.new_page()
+        pg.set_default_timeout(20000)
+        pg.goto(master.url)
         try:
-            yield page
+            yield pg
         finally:
             context.close()
-            browser.close()
 
 
 # Software WebGL keeps the page's main thread busy, so Playwright's actionability
@@ -118,25 +199,40 @@ _JS_BOX = """(text) => { const el = [...document.querySelectorAll('button, div, 
     .find(e => e.innerText && e.innerText.trim() === text && e.children.length <= 3);
     if (!el) return null; const r = el.getBoundingClientRect();
     return {x: r.x, y: r.y, width: r.width, height: r.height}; }"""
+_JS_INPUT = """(label) => { const l = [...document.querySelectorAll('label, p, div')]
+    .find(l => l.innerText && l.innerText.trim() === label && l.children.length <= 1);
+    if (!l) return null;
+    const byId = l.htmlFor && document.getElementById(l.htmlFor);
+    if (byId) return byId.value;
+    for (let p = l.parentElement, k = 0; p && k < 4; p = p.parentElement, k++) {
+        const i = p.querySelector('input, select, textarea'); if (i) return i.value; }
+    return null; }"""
 
 
 def _fields(page: object) -> dict[str, str]:
     return page.evaluate(_JS_FIELDS)  # type: ignore[attr-defined]
 
 
-def _field(page: object, label: str) -> str:
-    return _fields(page).get(label, "")
-
-
-def _wait_field(page: object, label: str, value: str, timeout_s: float = 15.0) -> None:
+def _wait(page: object, what: str, ok: Callable[[dict[str, str]], bool],
+          timeout_s: float = 20.0) -> dict[str, str]:
     deadline = time.monotonic() + timeout_s
-    got = ""
+    f: dict[str, str] = {}
     while time.monotonic() < deadline:
-        got = _field(page, label)
-        if got == value:
-            return
+        f = _fields(page)
+        if ok(f):
+            return f
         time.sleep(0.1)
-    raise AssertionError(f"status {label!r} is {got!r}, expected {value!r}")
+    raise AssertionError(f"page status never showed {what}: {f}")
+
+
+def _position(fields: dict[str, str]) -> np.ndarray:
+    """The virtual drone's position from the status row ``+x +y +z m``."""
+    return np.array([float(v) for v in fields["Position ξ_v"].split()[:3]])
+
+
+def _blur(page: object) -> None:
+    """Take the focus off a widget: viser ignores hotkeys typed into a control."""
+    page.evaluate("() => document.activeElement && document.activeElement.blur()")  # type: ignore[attr-defined]
 
 
 def _box(page: object, text: str) -> dict[str, float]:
@@ -152,83 +248,152 @@ def _screenshot(page: object, path: Path | None = None) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
-def _canvas_region(img: np.ndarray, left: dict[str, float], right: dict[str, float]
-                   ) -> np.ndarray:
+def _canvas(page: object, img: np.ndarray) -> np.ndarray:
     """The part of the 3D canvas between the views panel and the control panel."""
+    left = _box(page, "(B) Top view following the drone")
+    right = _box(page, "Take off (T)")
     x0 = int(left["x"] + left["width"] + 60)
     x1 = int(right["x"] - 30)
     assert x1 - x0 > 200, (x0, x1)
     return img[160:, x0:x1]
 
 
+def _near(region: np.ndarray, rgb: tuple[int, int, int], tol: int) -> int:
+    d = np.abs(region.astype(int) - np.array(rgb)).max(axis=2)
+    return int(np.sum(d <= tol))
+
+
 def _phantom_pixels(region: np.ndarray) -> int:
+    """Orange of the translucent phantom over the grey floor / white walls."""
     r, g, b = (region[..., k].astype(int) for k in range(3))
-    return int(np.sum((r > 170) & (g > 70) & (g < 200) & (b < 140) & (r - b > 90) & (r - g > 40)))
+    return int(np.sum((r > 170) & (g > 70) & (g < 200) & (b < 140) & (r - b > 90)
+                      & (r - g > 40)))
 
 
-def test_operator_page(browser_page: object) -> None:
-    page = browser_page
-    # -- the panels of Fig. 3.5 and the status fields, found by their labels -----------
+def _top_view_images(page: object) -> list[np.ndarray]:
+    from PIL import Image
+
+    imgs = page.locator("img")  # type: ignore[attr-defined]
+    out = []
+    for k in range(imgs.count()):
+        el = imgs.nth(k)
+        if (el.evaluate("i => i.naturalWidth") or 0) >= 200:
+            out.append(np.asarray(Image.open(io.BytesIO(el.screenshot())).convert("RGB")))
+    return out
+
+
+def test_page_shows_the_panels_and_the_pilot_waiting_armed_on_the_ground(page: object
+                                                                         ) -> None:
     page.get_by_text("(B) Top view following the drone").first.wait_for(state="visible")  # type: ignore[attr-defined]
-    _wait_field(page, "Link", "up")
+    fields = _wait(page, "link up and the slave armed",
+                   lambda f: f.get("Link") == "up" and f.get("Slave mode") == "armed")
     texts = page.evaluate("() => document.body.innerText")  # type: ignore[attr-defined]
     for label in ("(B) Top view following the drone", "(C) Top view of the workspace",
                   "(D) Position error", "‖e‖", "Take off (T)", "Land (L)", "Hold (H)", "Pilot",
                   "Record", "Camera"):
         assert label in texts, label
-    fields = _fields(page)
     for label in ("Link", "RTT", "Loss", "Delay / ref age", "Slave mode", "Failsafe", "Pilot",
-                  "Recording"):
+                  "Recording", "Position ξ_v"):
         assert label in fields, label
-    assert fields["RTT"].endswith("ms"), fields
-    # the two top views are live images
+    assert fields["RTT"].endswith("ms") and fields["Pilot"] == "Scripted square", fields
+    # waiting for the operator: still on the ground a moment later
+    time.sleep(1.0)
+    fields = _fields(page)
+    assert fields["Slave mode"] in MODES_BEFORE_TAKEOFF, fields
+    assert abs(_position(fields)[1]) < 0.01, fields
+    # the two top views are live images, and the square to fly is drawn in them
     deadline = time.monotonic() + 15
-    widths: list[int] = []
+    views: list[np.ndarray] = []
     while time.monotonic() < deadline:
-        widths = page.evaluate("() => [...document.images].map(i => i.naturalWidth)")  # type: ignore[attr-defined]
-        if sum(w >= 200 for w in widths) >= 2:
+        views = _top_view_images(page)
+        if len(views) >= 2 and _near(views[1], REFERENCE_RGB, 40) > 100:
             break
-        time.sleep(0.2)
-    assert sum(w >= 200 for w in widths) >= 2, widths
+        time.sleep(0.3)
+    assert len(views) >= 2, "the two top views (B, C) are not images on the page"
+    assert _near(views[1], REFERENCE_RGB, 40) > 100, "no square reference path in view C"
     # close viser's "software WebGL" notice so it does not cover the canvas
     page.evaluate("() => document.querySelectorAll('.mantine-Notification-closeButton')"  # type: ignore[attr-defined]
                   ".forEach(b => b.click())")
 
-    # -- a button and a hotkey change the mode the slave reports ------------------------
-    assert _field(page, "Slave mode") != MODE_AFTER_TAKEOFF
+
+def test_take_off_button_flies_the_square_with_phantom_and_reference_drawn(page: object
+                                                                           ) -> None:
     page.get_by_role("button", name="Take off (T)").click(force=True)  # type: ignore[attr-defined]
-    _wait_field(page, "Slave mode", MODE_AFTER_TAKEOFF)
-    time.sleep(4.0)  # climb and fly a little: drone and phantom apart, trails drawn
+    _wait(page, "the slave taking off", lambda f: f.get("Slave mode") in MODES_AFTER_TAKEOFF,
+          10.0)
+    _wait(page, "the slave flying", lambda f: f.get("Slave mode") == "flying", 15.0)
+    # along the first side of the square, into the second (x up to 2 m, then z)
+    f = _wait(page, "the virtual drone on the square's second side",
+              lambda f: _position(f)[0] > 1.8 and _position(f)[2] > 0.3, 20.0)
+    assert _position(f)[1] == pytest.approx(1.2, abs=0.15), f
 
-    # -- the canvas is drawn --------------------------------------------------------------
-    left = _box(page, "(B) Top view following the drone")
-    right = _box(page, "Take off (T)")
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    region = _canvas_region(_screenshot(page, SCREENSHOT), left, right)
+    img = _screenshot(page, SCREENSHOT)
+    region = _canvas(page, img)
     assert float(region.astype(float).mean(axis=2).std()) > 8.0, "3D canvas looks blank"
+    assert _near(region, REFERENCE_RGB, 40) > 200, "the square reference path is not drawn"
+    e_norm = page.evaluate(_JS_INPUT, "‖e‖")  # type: ignore[attr-defined]  # "0.009 m"
+    assert e_norm and e_norm.endswith(" m") and float(e_norm.split()[0]) < 0.5, e_norm
 
-    page.keyboard.press("h")  # type: ignore[attr-defined]  # the Hold hotkey
-    _wait_field(page, "Slave mode", MODE_AFTER_HOLD)
 
-    # -- the phantom is in the 3D view (trails hidden: the phantom is the only orange) --
+
+def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(page: object) -> None:
+    _blur(page)
+    page.keyboard.press("h")  # type: ignore[attr-defined]
+    t_hold = time.monotonic()
+    # the phantom is in the 3D view (trails hidden: then the phantom is the only orange)
     trails = page.get_by_role("checkbox", name="Trails", exact=True)  # type: ignore[attr-defined]
     trails.click(force=True)
-    time.sleep(1.0)
-    n_orange = _phantom_pixels(_canvas_region(_screenshot(page), left, right))
-    assert n_orange > 150, f"phantom colour {PHANTOM_RGB} not found in the 3D view ({n_orange} px)"
+    time.sleep(0.8)
+    n_orange = _phantom_pixels(_canvas(page, _screenshot(page)))
     trails.click(force=True)
+    _blur(page)
+    assert n_orange > 150, f"phantom colour {PHANTOM_RGB} not in the 3D view ({n_orange} px)"
+    # the virtual drone holds where it was (mid-square it flew at up to 1.5 m/s; the
+    # position loop settles in ~3 s) and the slave keeps tracking it: the page's Hold is
+    # the pilot's position hold
+    time.sleep(max(0.0, t_hold + 3.0 - time.monotonic()))
+    a = _position(_fields(page))
+    time.sleep(1.0)
+    f = _fields(page)
+    assert np.linalg.norm(_position(f) - a) < 0.03, (a, f)
+    assert f["Slave mode"] == "flying", f
 
-    # -- click-to-fly: a click on the floor in the 3D view sends goto -------------------
-    page.mouse.click(right["x"] - 200, 860)  # type: ignore[attr-defined]
-    _wait_field(page, "Pilot", "Click-to-fly")
 
-    # -- the C hotkey cycles this tab's camera: chase → free orbit ----------------------
-    js_camera = """() => { const l = [...document.querySelectorAll('label')]
-        .find(l => l.innerText.trim() === 'Camera');
-        return document.getElementById(l.htmlFor).value; }"""
-    assert page.evaluate(js_camera).startswith("Chase")  # type: ignore[attr-defined]
-    page.keyboard.press("c")  # type: ignore[attr-defined]
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and page.evaluate(js_camera) != "Free orbit":  # type: ignore[attr-defined]
+def test_c_hotkey_cycles_the_camera_of_the_tab(page: object) -> None:
+    assert page.evaluate(_JS_INPUT, "Camera").startswith("Chase")  # type: ignore[attr-defined]
+    for label in ("Free orbit", "Top view (follow)", "Top view (workspace)"):
+        page.keyboard.press("c")  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and page.evaluate(_JS_INPUT, "Camera") != label:  # type: ignore[attr-defined]
+            time.sleep(0.1)
+        assert page.evaluate(_JS_INPUT, "Camera") == label  # type: ignore[attr-defined]
+
+
+def test_click_on_the_floor_flies_the_virtual_drone_there(page: object, master: Master
+                                                          ) -> None:
+    time.sleep(1.0)  # the workspace camera has moved
+    start = _position(_fields(page))
+    left = _box(page, "(B) Top view following the drone")
+    right = _box(page, "Take off (T)")
+    # left of the canvas centre and below it: −x, +z of the room (the square is at +x)
+    cx = 0.5 * (left["x"] + left["width"] + right["x"])
+    mark = len(master.lines)
+    page.mouse.click(cx - 120, 450 + 100)  # type: ignore[attr-defined]
+    _wait(page, "the click-to-fly pilot", lambda f: f.get("Pilot") == "Click-to-fly", 10.0)
+    m = master.wait_line(GOTO_RE, 10.0, start=mark)
+    target = np.array([float(m.group(1)), float(m.group(3)), float(m.group(2))])
+    assert np.linalg.norm(target - start) > 1.0, (target, start)
+    f = _wait(page, f"the virtual drone at the clicked point {target.round(2)}",
+              lambda f: np.linalg.norm(_position(f) - target) < 0.15, 20.0)
+    assert f["Slave mode"] in ("flying", "hold"), f
+
+
+def test_ctrl_c_stops_the_master_and_its_slave(master: Master) -> None:
+    assert master.slave_pid is not None and _alive(master.slave_pid)
+    os.killpg(master.proc.pid, signal.SIGINT)
+    assert master.proc.wait(timeout=20) == 0, "".join(master.lines[-30:])
+    deadline = time.monotonic() + 5
+    while _alive(master.slave_pid) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert page.evaluate(js_camera) == "Free orbit"  # type: ignore[attr-defined]
+    assert not _alive(master.slave_pid), "python -m slave outlived the master"
