@@ -5,7 +5,8 @@ Usage::
     python -m master [--config FILE] [--pilot joystick|square|hover|auto]
                      [--transport udp|zenoh] [--headless] [--duration S]
                      [--summary FILE] [--spawn-slave] [--record FILE.mcap]
-                     [--impair "delay 100ms 20ms loss 10%"] [--set KEY=VALUE ...]
+                     [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
+                     [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -58,6 +60,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=None, help="impairment seed ([impair] seed)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value (TOML syntax), also passed to the slave")
+    ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
+                    help="run the loop thread with SCHED_FIFO (default priority 10; the "
+                         "page, the slave and later children do not inherit it)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap.parse_args(argv)
@@ -220,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         # The page's render thread shares the GIL with this loop: hand the GIL over
         # every 1 ms (default 5 ms) so the 100 Hz ticks are not delayed behind it.
         sys.setswitchinterval(0.001)
+        if args.realtime is not None:
+            log.info("realtime: %s", _request_realtime(args.realtime))
         session.restart_clock()
         t_start = time.monotonic()
         next_t = t_start
@@ -318,6 +325,20 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             return
         if link.wait(remaining):
             session.poll_link()
+
+
+def _request_realtime(priority: int) -> str:
+    """SCHED_FIFO for the calling (loop) thread, not inherited across fork; a sentence
+    saying what happened (no privilege → normal priority, the run goes on)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO not available on this platform; normal priority"
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    prio = min(max(priority, lo), hi)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(prio))
+    except (PermissionError, OSError) as exc:
+        return f"SCHED_FIFO refused ({exc}); normal priority"
+    return f"SCHED_FIFO priority {prio} for the loop thread"
 
 
 def _validate(cf: ConfigFile) -> None:

@@ -19,9 +19,9 @@ Where the page runs (``[ui] separate_process``):
 * ``true`` (default): the Viser server and the render thread live in a child process
   (``multiprocessing`` *spawn*), so their Python work never competes with the
   simulation loop for the GIL. In the master process, :meth:`OperatorUI.publish`
-  stores a reference; one light forwarding thread sends the newest snapshot to the
-  child at ``render_hz`` (a pickle of < 1 kB) and hands the commands coming back to
-  ``on_command``. Command latency ≤ one render period.
+  stores a reference; one light forwarding thread sends each new snapshot to the
+  child (checked at 3 × ``render_hz``; a pickle of < 1 kB) and hands the commands
+  coming back to ``on_command``. Command latency ≤ one render period.
 * ``false``: the page runs in threads of the master process (:class:`OperatorPage`);
   ``publish`` is the same attribute store, but the render thread and viser's event
   loop share the GIL with the caller. Tests use this mode to inspect the scene tree.
@@ -180,10 +180,13 @@ class OperatorUI:
 
     # -- process mode ------------------------------------------------------------------
     def _forward(self) -> None:
-        """Send the newest snapshot at render_hz; deliver commands and stats."""
+        """Send each new snapshot within a third of a render period (so the page's
+        render tick, not this relay, is the only sampler: two unsynchronised samplers
+        at render_hz in series would drop ~10 % of the snapshots); deliver commands and
+        stats."""
         conn = self._conn
         assert conn is not None
-        period = 1.0 / self.config.render_hz
+        period = 1.0 / (3.0 * self.config.render_hz)
         sent: UiSnapshot | None = None
         next_send = time.perf_counter()
         while not self._stop.is_set():

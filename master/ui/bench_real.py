@@ -5,7 +5,8 @@ the scene moves), each ``--duration`` seconds of link time:
 
 1. ``headless``   — ``--headless``: no page at all;
 2. ``ui-idle``    — the page served, no browser;
-3. ``ui-browser`` — one headless Chromium tab connected (chase camera).
+3. ``ui-browser`` — one headless Chromium tab connected (chase camera);
+4. (``--phases ...,ui-browser-realtime``) the same with the master's ``--realtime``.
 
 For each run, from the master's summary: its 100 Hz loop (achieved rate, tick period
 p50/p99/max, *overruns* = ticks that started more than one period late, ticks that
@@ -166,20 +167,24 @@ def _rate(times: list[float], t0: float, t1: float) -> dict[str, float | None]:
             "gap_ms_max": round(float(gaps.max()), 1)}
 
 
-def run_master(phase: str, seconds: float, workdir: Path) -> dict[str, Any]:
-    """One master run; ``phase`` is headless, ui-idle, ui-browser or
-    ui-browser-root-priority (Chromium left at the raised priority it takes as root)."""
+def run_master(phase: str, seconds: float, workdir: Path,
+               extra_sets: tuple[str, ...] = ()) -> dict[str, Any]:
+    """One master run; ``phase`` is headless, ui-idle, ui-browser,
+    ui-browser-root-priority (Chromium left at the raised priority it takes as root) or
+    ui-browser-realtime (the master's loop thread with ``--realtime``, SCHED_FIFO)."""
     out_dir = workdir / phase
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = out_dir / "summary.json"
     sets = [f"link.master_port={_free_port()}", f"link.slave_port={_free_port()}",
             f"link.zenoh_port={_free_port(socket.SOCK_STREAM)}", "ui.port=0",
-            f'master.log_dir="{out_dir}"']
+            f'master.log_dir="{out_dir}"', *extra_sets]
     cmd = [sys.executable, "-m", "master", "--spawn-slave", "--pilot", "square",
            "--duration", str(seconds), "--summary", str(summary),
            *[a for s in sets for a in ("--set", s)]]
     if phase == "headless":
         cmd.append("--headless")
+    if phase.endswith("-realtime"):
+        cmd.append("--realtime")
     browser = phase.startswith("ui-browser")
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
            "PYTHONUNBUFFERED": "1"}
@@ -245,12 +250,13 @@ def run_master(phase: str, seconds: float, workdir: Path) -> dict[str, Any]:
     return res
 
 
-def run(seconds: float, phases: list[str]) -> dict[str, Any]:
+def run(seconds: float, phases: list[str], extra_sets: tuple[str, ...] = ()
+        ) -> dict[str, Any]:
     out: dict[str, Any] = {"cpus": os.cpu_count(), "load_avg_1min_start": os.getloadavg()[0],
-                           "seconds": seconds}
+                           "seconds": seconds, "sets": list(extra_sets)}
     with tempfile.TemporaryDirectory(prefix="ui-bench-") as tmp:
         for phase in phases:
-            out[phase] = run_master(phase, seconds, Path(tmp))
+            out[phase] = run_master(phase, seconds, Path(tmp), extra_sets)
     out["load_avg_1min_end"] = os.getloadavg()[0]
     return out
 
@@ -260,9 +266,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--phases", default="headless,ui-idle,ui-browser")
     ap.add_argument("--out", default="build/ui_bench_real.json")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="passed to the master (e.g. ui.render_hz=40)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    res = run(args.seconds, [p.strip() for p in args.phases.split(",") if p.strip()])
+    res = run(args.seconds, [p.strip() for p in args.phases.split(",") if p.strip()],
+              tuple(args.set))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
     sys.stdout.write(json.dumps(res, indent=2) + "\n")
