@@ -303,6 +303,11 @@ class SquarePilot(Pilot):
             self._start = ctx.state[0:3].copy()
         return super().update(ctx)
 
+    def command(self, name: str, ctx: PilotContext, target: ArrayLike | None = None) -> None:
+        if name == "takeoff" and self.phase == "path" and not ctx.on_ground:
+            return  # already flying the square: a take-off must not cut it short
+        super().command(name, ctx, target)
+
     def start_flight(self, ctx: PilotContext) -> None:
         self.phase = "path"
         self._t0 = ctx.t_s

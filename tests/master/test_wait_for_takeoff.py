@@ -50,7 +50,11 @@ def test_square_pilot_arms_and_waits_on_the_ground_until_takeoff() -> None:
 
     pilot.command("takeoff", PilotContext(t, drone.state, drone.armed, drone.on_ground))
     assert not pilot.waiting
-    reqs, pos, _ = _fly(pilot, drone, t, 45.0)
+    reqs, pos, t = _fly(pilot, drone, t, 8.0)
+    # a second Take off on the way (the button pressed again) does not cut the square
+    pilot.command("takeoff", PilotContext(t, drone.state, drone.armed, drone.on_ground))
+    more, pos2, _ = _fly(pilot, drone, t, 37.0)
+    reqs, pos = reqs + more, np.vstack([pos, pos2])
     assert reqs == ["takeoff", "land", "disarm"]
     for c in square_waypoints((0, 0, 0), 3.0, 1.5)[1:5]:
         assert np.min(np.linalg.norm(pos - c, axis=1)) < 0.10, c
