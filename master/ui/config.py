@@ -21,7 +21,7 @@ class UiConfig:
     port: int = 8080
     """Requested port; viser moves to the next free one if it is taken."""
     title: str = "Quadrotor teleoperation"
-    render_hz: float = 30.0
+    render_hz: float = 36.0
     """Rate of the render thread: drone, phantom, rotors, cameras."""
     image_hz: float = 10.0
     """Rate of the two top-view images (B, C) and the error plot (D)."""
