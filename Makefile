@@ -25,8 +25,9 @@ lint: $(STAMP)
 	$(VPY) -m ruff check .
 
 # Slave and master together; joystick if one is connected, otherwise the scripted pilot.
+# --realtime: SCHED_FIFO for the master loop when permitted (else normal priority, said so).
 run: $(STAMP)
-	$(VPY) -m master --config $(CONFIG) --spawn-slave --pilot auto --record build/run.mcap $(ARGS)
+	$(VPY) -m master --config $(CONFIG) --spawn-slave --pilot auto --realtime --record build/run.mcap $(ARGS)
 
 # Long measurements, not part of `make test`.
 bench: $(STAMP)

@@ -6,9 +6,11 @@ come. The other airborne modes make their own references in R:
 
 * takeoff: a point that moves from where the vehicle was at entry toward the take-off
   target — the mapped virtual position, raised to at least ``takeoff_altitude_m`` above
-  the ground — at ``takeoff_speed_m_s`` (a rate limiter), so a far or jumping target
-  never asks for a step. The vehicle is *at target* once the point has reached the
-  target and the vehicle is within ``capture_radius_m`` of it.
+  the ground — with the target's own velocity plus a closing speed of at most
+  ``takeoff_speed_m_s`` (a rate limiter on the gap), so a far or jumping target never
+  asks for a step and a moving one (the virtual drone climbing away faster than the
+  closing speed) is still caught. The vehicle is *at target* once the point has reached
+  the target and the vehicle is within ``capture_radius_m`` of it.
 * hold: the position captured at entry, zero velocity, the yaw held at entry.
 * landing: the position captured at entry, descending at ``landing_speed_m_s`` to a
   little below the ground (so the vehicle really touches down), yaw held.
@@ -87,6 +89,17 @@ def takeoff_target(cfg: ModeConfig, virtual: RefR | None, anchor: ArrayLike) -> 
     return out
 
 
+def takeoff_target_velocity(cfg: ModeConfig, virtual: RefR | None) -> Array:
+    """Velocity of :func:`takeoff_target`: the virtual velocity, without its vertical
+    part while the altitude floor holds the target up."""
+    if virtual is None:
+        return np.zeros(3)
+    vel = np.array(virtual.xi_dot, dtype=float)
+    if virtual.xi[2] < cfg.ground_z_m + cfg.takeoff_altitude_m:
+        vel[2] = 0.0
+    return vel
+
+
 class ReferenceShaper:
     """Per-mode references; the only memory is the take-off point and held yaw."""
 
@@ -114,7 +127,8 @@ class ReferenceShaper:
             if just_entered or self._point is None:
                 self._point = anchor.copy()
             target = takeoff_target(cfg, virtual, anchor)
-            new = rate_limit(self._point, target, cfg.takeoff_speed_m_s * dt_s)
+            carried = self._point + takeoff_target_velocity(cfg, virtual) * dt_s
+            new = rate_limit(carried, target, cfg.takeoff_speed_m_s * dt_s)
             vel = (new - self._point) / dt_s if dt_s > 0 else zero
             self._point = new
             self.target = target

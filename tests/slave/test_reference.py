@@ -19,6 +19,7 @@ from slave.reference import (
     map_reference,
     rate_limit,
     takeoff_target,
+    takeoff_target_velocity,
     to_virtual,
 )
 
@@ -70,6 +71,29 @@ def test_takeoff_reference_is_rate_limited_and_reaches_target() -> None:
     np.testing.assert_allclose(r.xi_dot, 0, atol=1e-9)
     assert not sh.at_target((0, 0, 1.0))       # the vehicle is still far
     assert sh.at_target((0.05, 0.0, 1.45))      # within the capture radius
+
+
+def test_takeoff_catches_a_virtual_drone_that_climbs_and_moves_faster_than_the_closing_speed(
+) -> None:
+    """The virtual drone climbs at 1 m/s to 1.5 m and then flies off at 1.2 m/s, both
+    faster than the 0.5 m/s take-off speed: the shaped point still reaches it (the
+    point carries the target's velocity and closes the gap at the take-off speed)."""
+    sh = ReferenceShaper(CFG)
+    ms = ModeState(mode=Mode.TAKEOFF, entered_s=0.0, anchor_r=(0.0, 0.0, 0.0))
+    dt, t = 0.002, 0.0
+    caught_at = None
+    for k in range(round(8.0 / dt)):
+        t = k * dt
+        z, vz = (t, 1.0) if t < 1.5 else (1.5, 0.0)
+        x, vx = (0.0, 0.0) if t < 1.5 else (1.2 * (t - 1.5), 1.2)
+        virtual = RefR(np.array([x, 0.0, z]), np.array([vx, 0.0, vz]), IDENTITY)
+        r = sh.update(ms, virtual, (0, 0, 0), t, dt)
+        assert r is not None
+        gap_speed = float(np.linalg.norm(r.xi_dot - takeoff_target_velocity(CFG, virtual)))
+        assert gap_speed <= CFG.takeoff_speed_m_s + 1e-6  # no step: closing speed bounded
+        if caught_at is None and sh.at_target(r.xi):
+            caught_at = t
+    assert caught_at is not None and caught_at < 6.0, caught_at
 
 
 def test_hold_and_landing_references() -> None:
