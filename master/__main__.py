@@ -27,7 +27,6 @@ import os
 import signal
 import sys
 import time
-import tomllib
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -66,29 +65,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap.parse_args(argv)
-
-
-def apply_overrides(data: dict[str, Any], items: list[str]) -> dict[str, Any]:
-    """``section.key=value`` overrides (value parsed as TOML) applied to a config dict."""
-    import copy
-
-    data = copy.deepcopy(data)
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set expects KEY=VALUE (e.g. pilot.speed_m_s=2), got {item!r}")
-        try:
-            value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw
-        *path, last = key.strip().split(".")
-        node = data
-        for part in path:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {key}: {part} is not a table")
-        node[last] = value
-    return data
 
 
 class StopFlag:
@@ -130,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
-        cf = ConfigFile.from_dict(apply_overrides(base.data, overrides), base.path)
+        cf = base.with_overrides(overrides)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
         _validate(cf)

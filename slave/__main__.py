@@ -21,7 +21,6 @@ import logging
 import signal
 import sys
 import time
-import tomllib
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -59,26 +58,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def apply_overrides(data: dict[str, Any], items: list[str]) -> dict[str, Any]:
-    """``section.key=value`` overrides (value parsed as TOML) applied to a config dict."""
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set expects KEY=VALUE (e.g. slave.rate_hz=250), got {item!r}")
-        try:
-            value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw  # a bare word: take it as a string
-        *path, last = key.strip().split(".")
-        node = data
-        for part in path:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {key}: {part} is not a table")
-        node[last] = value
-    return data
-
-
 class StopFlag:
     """Set by SIGINT/SIGTERM (or a deadline); the loop checks it every tick."""
 
@@ -107,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
-        cf = ConfigFile.from_dict(apply_overrides(dict(base.data), overrides), base.path)
+        cf = base.with_overrides(overrides)
         params, gains, scfg = load_parts(cf)
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
     except ConfigError as exc:

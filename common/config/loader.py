@@ -16,6 +16,7 @@ Usage::
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from collections.abc import Sequence
@@ -67,6 +68,10 @@ class ConfigFile:
         if not isinstance(node, dict):
             raise ConfigError(f"config key {dotted} must be a table ({self.path})")
         return Section(self.path, dotted, node)
+
+    def with_overrides(self, items: Sequence[str]) -> ConfigFile:
+        """A copy with command-line ``--set section.key=value`` overrides applied."""
+        return ConfigFile(self.path, apply_overrides(self.data, items))
 
     def has(self, dotted: str) -> bool:
         node: Any = self.data
@@ -255,3 +260,25 @@ def _check_bounds(
         raise sec.fail(key, f"must be < {lt:g}, got {val:g}")
     if le is not None and not val <= le:
         raise sec.fail(key, f"must be <= {le:g}, got {val:g}")
+
+
+def apply_overrides(data: dict[str, Any], items: Sequence[str]) -> dict[str, Any]:
+    """``section.key=value`` overrides (value in TOML syntax; a bare word is taken as a
+    string) applied to a deep copy of a config dict: the ``--set`` of both processes."""
+    data = copy.deepcopy(data)
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects KEY=VALUE (e.g. slave.rate_hz=250), got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # a bare word: take it as a string
+        *path, last = key.strip().split(".")
+        node = data
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: {part} is not a table")
+        node[last] = value
+    return data

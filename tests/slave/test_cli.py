@@ -8,8 +8,7 @@ import sys
 
 import pytest
 
-from common.config import ConfigError
-from slave.__main__ import apply_overrides
+from common.config import ConfigError, apply_overrides
 from tests.slave.harness import ROOT, free_port
 
 
