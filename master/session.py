@@ -13,10 +13,10 @@ one period of the reference rate (100 Hz):
 4. the position error e = ξ_v − ξ_r,v (V frame) is accumulated once the flight is on;
 5. a :class:`~common.link.Reference` (ξ_v, ξ̇_v, q_v, q_vψ, command, counter) is sent.
 
-Commands are queued and each one is repeated in ``command_repeats`` consecutive
-references (or until the slave acknowledges its counter) before the next one; the latest
-(command, counter) pair then keeps riding in every packet, so a lost datagram never
-loses a command and the slave acts on each counter once.
+Commands are queued; the next one goes out only when the slave has acknowledged the
+current counter (before its first state report: after ``command_repeats`` references).
+The latest (command, counter) pair keeps riding in every packet, so a lost or reordered
+datagram never loses a command and the slave acts on each counter once.
 
 The time source is injectable (``clock``) and nothing here sleeps: :func:`run_loop`
 does the pacing, so tests can drive a session tick by tick.
@@ -81,7 +81,16 @@ class MasterConfig:
 
 
 class CommandChannel:
-    """Pilot commands with a counter, each repeated ≥ ``repeats`` packets (SPEC 6)."""
+    """Pilot commands with a counter; the latest rides in every reference (SPEC 6).
+
+    A queued command goes out only once the slave has acknowledged the current one
+    (its ``command_ack`` ≥ the counter; the slave acknowledges every command it sees,
+    also those it ignores). The slave uses only the newest reference, so on a
+    reordering link one early packet with the next command could otherwise overtake
+    every packet of the current one, and the slave would skip it (seen: LAND lost
+    behind DISARM under ``delay 100ms 20ms reorder 10%``). Until the first state report
+    (no ack known yet) a queued command waits ``repeats`` packets instead.
+    """
 
     def __init__(self, repeats: int) -> None:
         self.repeats = repeats
@@ -96,8 +105,10 @@ class CommandChannel:
 
     def next(self, acked: int | None) -> tuple[Command, int]:
         """The (command, counter) of the next reference."""
-        done = self._sent >= self.repeats or (acked is not None and acked >= self.counter
-                                              and self.counter > 0 and self._sent > 0)
+        if acked is None:  # no state report yet: fall back to a fixed repeat count
+            done = self._sent >= self.repeats
+        else:
+            done = self._sent > 0 and acked >= self.counter
         if self._queue and (self.counter == 0 or done):
             self.command = self._queue.popleft()
             self.counter += 1

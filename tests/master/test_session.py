@@ -52,6 +52,7 @@ class Clock:
 
 
 def test_command_channel_holds_each_command_and_repeats_the_last() -> None:
+    """Before any state report (no ack known) each command is held ``repeats`` packets."""
     ch = CommandChannel(repeats=3)
     ch.push(Command.ARM)
     ch.push(Command.TAKEOFF)
@@ -60,6 +61,22 @@ def test_command_channel_holds_each_command_and_repeats_the_last() -> None:
     assert got[3:] == [(Command.TAKEOFF, 2)] * 5
     ch.push(Command.LAND)
     assert ch.next(2) == (Command.LAND, 3)  # acked: no need to wait for the repeats
+
+
+def test_a_queued_command_waits_for_the_ack_of_the_current_one() -> None:
+    """LAND then DISARM at touchdown: DISARM must not go out before the slave has seen
+    LAND, however many packets it takes (on a reordering link an early DISARM packet
+    would overtake every LAND packet and the slave, newest-only, would never see LAND)."""
+    ch = CommandChannel(repeats=3)
+    ch.push(Command.ARM)
+    assert ch.next(0) == (Command.ARM, 1)
+    ch.push(Command.LAND)
+    ch.push(Command.DISARM)
+    assert [ch.next(0) for _ in range(50)] == [(Command.ARM, 1)] * 50  # ARM not acked yet
+    assert ch.next(1) == (Command.LAND, 2)
+    assert [ch.next(1) for _ in range(50)] == [(Command.LAND, 2)] * 50  # LAND not acked
+    assert ch.next(2) == (Command.DISARM, 3)
+    assert ch.next(3) == (Command.DISARM, 3)  # the last one keeps riding
 
 
 def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
