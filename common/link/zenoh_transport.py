@@ -8,7 +8,7 @@ The session is a *peer* that talks only to the endpoints it is given:
 * multicast scouting off (it would join 224.0.0.224 on every interface) and gossip
   scouting off (it would forward peers' locators), scouting delay 0;
 * ``listen/endpoints`` is exactly ``tcp/127.0.0.1:PORT`` on the listening side and empty
-  on the connecting side (the default would listen on ``tcp/[::]:0``, every interface);
+  on the connecting side (Zenoh's default listener would be on every interface);
 * ``connect/endpoints`` is ``tcp/127.0.0.1:PORT`` on the connecting side, retried every
   0.1–1 s, so the two processes can start in any order;
 * the admin space stays disabled and received messages are capped at 64 KiB.
