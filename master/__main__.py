@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import signal
 import sys
 import time
@@ -33,6 +32,7 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
 
 log = logging.getLogger("master")
@@ -202,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         # every 1 ms (default 5 ms) so the 100 Hz ticks are not delayed behind it.
         sys.setswitchinterval(0.001)
         if args.realtime is not None:
-            log.info("realtime: %s", _request_realtime(args.realtime))
+            _, msg = request_realtime(args.realtime, reset_on_fork=True)
+            log.info("realtime (loop thread; children do not inherit it): %s", msg)
         session.restart_clock()
         t_start = time.monotonic()
         next_t = t_start
@@ -301,20 +302,6 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             return
         if link.wait(remaining):
             session.poll_link()
-
-
-def _request_realtime(priority: int) -> str:
-    """SCHED_FIFO for the calling (loop) thread, not inherited across fork; a sentence
-    saying what happened (no privilege → normal priority, the run goes on)."""
-    if not hasattr(os, "sched_setscheduler"):
-        return "SCHED_FIFO not available on this platform; normal priority"
-    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
-    prio = min(max(priority, lo), hi)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(prio))
-    except (PermissionError, OSError) as exc:
-        return f"SCHED_FIFO refused ({exc}); normal priority"
-    return f"SCHED_FIFO priority {prio} for the loop thread"
 
 
 def _validate(cf: ConfigFile) -> None:

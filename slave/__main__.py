@@ -27,7 +27,8 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
-from slave.loop import FixedRateLoop, request_realtime
+from common.realtime import request_realtime
+from slave.loop import FixedRateLoop
 from slave.site import SlaveSite, load_parts, run
 
 log = logging.getLogger("slave")

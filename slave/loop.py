@@ -16,14 +16,13 @@ a short spin absorbs that at a known CPU cost; ``spin_s = 0`` sleeps only).
   :class:`PeriodStats` keeps a rolling window (p50/p99 in the state reports) and a
   whole-run histogram (p50/p99 in the summary), plus totals for the mean rate.
 
-``--realtime`` asks the kernel for SCHED_FIFO (:func:`request_realtime`); the loop
+``--realtime`` asks the kernel for SCHED_FIFO (:func:`common.realtime.request_realtime`); the loop
 works the same without it, only with more jitter.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import time
 from collections import deque
 from collections.abc import Callable
@@ -214,19 +213,3 @@ class FixedRateLoop:
     def deadline(self) -> float | None:
         """Deadline of the current tick."""
         return self._deadline
-
-
-def request_realtime(priority: int = 10) -> tuple[bool, str]:
-    """Ask for SCHED_FIFO at ``priority``; (got it, a sentence saying what happened)."""
-    if not hasattr(os, "sched_setscheduler"):
-        return False, "SCHED_FIFO not available on this platform; running with normal priority"
-    try:
-        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
-        prio = max(lo, min(hi, priority))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-    except PermissionError:
-        return False, ("SCHED_FIFO refused (needs root or CAP_SYS_NICE, or an rtprio limit in "
-                       "/etc/security/limits.conf); running with normal priority")
-    except OSError as exc:
-        return False, f"SCHED_FIFO refused ({exc.strerror}); running with normal priority"
-    return True, f"running with SCHED_FIFO priority {prio}"

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from slave.loop import FixedRateLoop, PeriodStats, request_realtime
+from common.realtime import request_realtime
+from slave.loop import FixedRateLoop, PeriodStats
 from tests.slave.harness import ROOT, free_port
 
 
@@ -138,7 +139,7 @@ def test_slave_process_rate_and_clean_stop(tmp_path: Path, realtime: bool) -> No
 
 def test_request_realtime_reports() -> None:
     """Ask for SCHED_FIFO in a child (never in the test process) and get a sentence."""
-    code = ("from slave.loop import request_realtime; ok, msg = request_realtime(5); "
+    code = ("from common.realtime import request_realtime; ok, msg = request_realtime(5); "
             "print(ok, msg)")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        timeout=30)
