@@ -55,6 +55,12 @@ class QuaternionStepper:
         self._kernels = kernels
         self._P = kernels.pack_parameters(model)
         self._work = np.empty((5, 13))
+        if self.backend != "numpy":
+            # Load (or compile) the kernel now: a first call inside a running loop would
+            # stall it for the load time (≈ 0.4 s cached, seconds cold).
+            x0 = np.zeros(13)
+            x0[6] = 1.0
+            self.step(x0, 0.0, (0.0, 0.0, 0.0), 1e-3, out=x0)
 
     def step(self, x: Array, thrust_N: float, torque_Nm: Array, dt_s: float,
              out: Array | None = None) -> Array:
