@@ -10,10 +10,11 @@ velocity. The floor of the box is the ground: a drone resting on it with less th
 than its weight stays level and still (ground contact), and a disarmed drone has no
 thrust and no torque.
 
-For one vehicle at 1 kHz the numpy model costs ≈ 0.4–0.9 ms per RK4 step on this
-machine; this module integrates the same equations on plain Python floats (≈ 60 µs per
-step with the PID), and :func:`tests` check it against
-:class:`common.models.quaternion_model.QuaternionModel` to round-off.
+The RK4 step is :class:`common.sim.integrators.QuaternionStepper` on
+:class:`common.models.quaternion_model.QuaternionModel` with up = 'y' (the compiled
+kernel when numba is there, the numpy reference otherwise), and the box is
+:meth:`common.control.workspace.Workspace.clamp`: one implementation of each equation
+for both drones.
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ from common.control.workspace import Workspace
 from common.maths.frames import vector_v_to_r
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.quaternion_model import QuaternionModel
 from common.models.rotors import Mixer
+from common.sim.integrators import QuaternionStepper
 
 
 @dataclass(frozen=True)
@@ -41,59 +44,16 @@ class DroneConfig:
     initial_yaw_rad: float = 0.0
 
 
-def _derivative(x: list[float], T_m: float, tx: float, ty: float, tz: float,
-                J: tuple[float, float, float], g: float) -> list[float]:
-    """ẋ of (2.60)–(2.62) for y up and diagonal J; T_m = thrust / mass."""
-    _, _, _, vx, vy, vz, w, qx, qy, qz, ox, oy, oz = x
-    Jx, Jy, Jz = J
-    # column 1 of R(q): the body y axis in V
-    bx = 2.0 * (qx * qy - w * qz)
-    by = 1.0 - 2.0 * (qx * qx + qz * qz)
-    bz = 2.0 * (qy * qz + w * qx)
-    return [
-        vx, vy, vz,
-        T_m * bx, T_m * by - g, T_m * bz,
-        -0.5 * (qx * ox + qy * oy + qz * oz),
-        0.5 * (w * ox + qy * oz - qz * oy),
-        0.5 * (w * oy + qz * ox - qx * oz),
-        0.5 * (w * oz + qx * oy - qy * ox),
-        (tx - (oy * Jz * oz - oz * Jy * oy)) / Jx,
-        (ty - (oz * Jx * ox - ox * Jz * oz)) / Jy,
-        (tz - (ox * Jy * oy - oy * Jx * ox)) / Jz,
-    ]
-
-
-def rk4_floats(x: list[float], T_m: float, tau: tuple[float, float, float],
-               J: tuple[float, float, float], g: float, dt: float) -> list[float]:
-    """One RK4 step of :func:`_derivative` with the wrench held, q renormalised."""
-    tx, ty, tz = tau
-    k1 = _derivative(x, T_m, tx, ty, tz, J, g)
-    h = 0.5 * dt
-    k2 = _derivative([a + h * b for a, b in zip(x, k1, strict=True)], T_m, tx, ty, tz, J, g)
-    k3 = _derivative([a + h * b for a, b in zip(x, k2, strict=True)], T_m, tx, ty, tz, J, g)
-    k4 = _derivative([a + dt * b for a, b in zip(x, k3, strict=True)], T_m, tx, ty, tz, J, g)
-    s = dt / 6.0
-    out = [a + s * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-           for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
-    n = math.sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
-    out[6] /= n
-    out[7] /= n
-    out[8] /= n
-    out[9] /= n
-    return out
-
-
 class VirtualDrone:
     """The virtual vehicle of the master: ``step(sticks, dt)`` at the simulation rate."""
 
     def __init__(self, params: QuadParams, pid: VirtualPID, workspace: Workspace,
                  initial_position: ArrayLike = (0.0, 0.0, 0.0), initial_yaw_rad: float = 0.0
                  ) -> None:
-        J = params.inertia_in("y")
-        if not np.allclose(J, np.diag(np.diag(J))):
-            raise ValueError("the virtual drone's fast integrator needs a diagonal inertia")
         self.params = params
-        self.J: tuple[float, float, float] = (float(J[0, 0]), float(J[1, 1]), float(J[2, 2]))
+        self.model = QuaternionModel.from_params(params, up="y")
+        self._stepper = QuaternionStepper(self.model)
+        self._xa = np.empty(13)
         self.pid = pid
         self.workspace = workspace
         self.mixer = Mixer(params.rotors)
@@ -181,16 +141,11 @@ class VirtualDrone:
             self.t_s += dt_s
             return
         self.thrust_N, self.torque_Nm = T, (tx, ty, tz)
-        x = rk4_floats(x, T / m, (tx, ty, tz), self.J, g, dt_s)
-        # Workspace box (3.9): clamp the position, zero the outward velocity.
-        for i in range(3):
-            if x[i] < self._lo[i]:
-                x[i] = self._lo[i]
-                x[3 + i] = max(0.0, x[3 + i])
-            elif x[i] > self._hi[i]:
-                x[i] = self._hi[i]
-                x[3 + i] = min(0.0, x[3 + i])
-        self.x = x
+        xa = self._xa
+        xa[:] = x
+        self._stepper.step(xa, T, (tx, ty, tz), dt_s, out=xa)
+        xa[0:3], xa[3:6] = self.workspace.clamp(xa[0:3], xa[3:6])  # box (3.9)
+        self.x = xa.tolist()
         self.t_s += dt_s
 
     def advance(self, sticks: Sticks, duration_s: float, dt_s: float) -> int:

@@ -50,13 +50,23 @@ class Workspace:
 
     def clamp(self, position: Array, velocity: Array) -> tuple[Array, Array]:
         """Keep the virtual drone in the box (3.9): clamp the position and zero the
-        outward velocity component on each face that is touched."""
-        p = np.clip(position, self.room.lo, self.room.hi)
-        v = np.array(velocity, dtype=np.float64, copy=True)
-        below = (position <= self.room.lo) & (v < 0)
-        above = (position >= self.room.hi) & (v > 0)
-        v[below | above] = 0.0
-        return p, v
+        outward velocity component on each face that is touched.
+
+        Per axis on Python floats: it runs every simulation step of the virtual drone,
+        where numpy's per-call overhead on 3-vectors (≈ 10 µs here) would cost more
+        than the RK4 step itself.
+        """
+        p = [float(a) for a in position]
+        v = [float(a) for a in velocity]
+        for i, (lo, hi) in enumerate(zip(self.room.lo.tolist(), self.room.hi.tolist(),
+                                         strict=True)):
+            if p[i] <= lo:
+                p[i] = lo
+                v[i] = max(v[i], 0.0)
+            elif p[i] >= hi:
+                p[i] = hi
+                v[i] = min(v[i], 0.0)
+        return np.array(p), np.array(v)
 
     @classmethod
     def from_section(cls, sec: Section) -> Workspace:

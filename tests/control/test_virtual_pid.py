@@ -23,7 +23,7 @@ from common.maths.quaternion import from_axis_angle, qmul
 from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
 from common.sim.integrators import step_rigid_body
-from master.virtual_drone import VirtualDrone, rk4_floats
+from master.virtual_drone import VirtualDrone
 
 CFG = ConfigFile.load("configs/default.toml")
 PARAMS = QuadParams.from_section(CFG.section("vehicle"))
@@ -172,15 +172,19 @@ def test_desired_tilt_is_3_4() -> None:
     assert np.allclose(qd, [*printed[:2], -printed[2], printed[3]])
 
 
-def test_float_integrator_matches_numpy_model() -> None:
+def test_virtual_drone_step_matches_the_numpy_model() -> None:
+    """One VirtualDrone.step (PID wrench, RK4, box) equals the reference quaternion
+    model (2.60)–(2.62) in V stepped with the same wrench, from random states in the air."""
     m = QuaternionModel.from_params(PARAMS, up="y")
     rng = np.random.default_rng(3)
+    d = make_drone()
     for _ in range(20):
         x = rng.normal(size=13)
+        x[1] += 100.0  # well inside BIG, away from the floor: no contact, no clamp
         x[6:10] /= np.linalg.norm(x[6:10])
-        T = float(rng.uniform(0, 8))
-        tau = rng.normal(scale=0.05, size=3)
-        a = step_rigid_body(m, x.copy(), T, tau, 1e-3)
-        b = rk4_floats(list(x), T / PARAMS.mass_kg, tuple(tau), tuple(np.diag(m.J)),
-                       PARAMS.g, 1e-3)
-        assert np.allclose(a, b, atol=1e-12, rtol=1e-12)
+        d.x = x.tolist()
+        sticks = Sticks(thrust=float(rng.uniform(-1, 1)), roll=float(rng.uniform(-1, 1)),
+                        pitch=float(rng.uniform(-1, 1)), yaw=float(rng.uniform(-1, 1)))
+        d.step(sticks, 1e-3)
+        a = step_rigid_body(m, x.copy(), d.thrust_N, np.array(d.torque_Nm), 1e-3)
+        assert np.allclose(a, d.state, atol=1e-12, rtol=1e-12)
