@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from master.ui.bench_real import renice_browser
 from master.ui.topview import PHANTOM_RGB, REFERENCE_RGB
 
 REPO = Path(__file__).resolve().parents[2]
@@ -177,16 +178,29 @@ def page(master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[o
     from playwright.sync_api import sync_playwright
 
     profile = tmp_path_factory.mktemp("chromium-profile")
+    # Run as root, Chromium lifts its GPU/compositor threads to nice -8, above the
+    # master's and the slave's loops (a normal user's browser cannot): on two cores its
+    # start-up then starves both for ~0.5 s and the slave's link failsafe trips. Keep
+    # it at a normal user's priority, as the page bench does.
+    stop_renice = threading.Event()
+
+    def renice_loop() -> None:
+        while not stop_renice.wait(0.2):
+            renice_browser(str(profile))
+
     with sync_playwright() as pw:
+        threading.Thread(target=renice_loop, daemon=True).start()
         context = pw.chromium.launch_persistent_context(
             str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
             viewport={"width": 1400, "height": 900})
+        renice_browser(str(profile))
         pg = context.pages[0] if context.pages else context.new_page()
         pg.set_default_timeout(20000)
         pg.goto(master.url)
         try:
             yield pg
         finally:
+            stop_renice.set()
             context.close()
 
 
