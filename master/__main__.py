@@ -274,6 +274,11 @@ def main(argv: list[str] | None = None) -> int:
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
                 summary["slave_period_error_p99_ms_final"] = \
                     slave_summary_data.get("period_error_p99_ms")
+            if link is not None:
+                from master.delay_report import delay_summary
+
+                summary["link_delay"] = link.delay_snapshot()
+                summary.update(delay_summary(summary["link_delay"], slave_summary_data))
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:

@@ -27,12 +27,16 @@ class SlaveProcess:
 
     def __init__(self, config: str, transport: str, *, summary: str | Path | None = None,
                  overrides: list[str] | None = None, log_file: str | Path | None = None,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None,
+                 truth: str | Path | None = None) -> None:
         self.summary_path = Path(summary) if summary else None
+        self.truth_path = Path(truth) if truth else None
         self.cmd = [sys.executable, "-m", "slave", "--config", str(config),
                     "--transport", transport]
         if self.summary_path is not None:
             self.cmd += ["--summary", str(self.summary_path)]
+        if self.truth_path is not None:
+            self.cmd += ["--truth", str(self.truth_path)]
         for o in overrides or []:
             self.cmd += ["--set", o]
         self.cmd += extra_args or []
@@ -44,10 +48,11 @@ class SlaveProcess:
         if self.log_path is not None:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             self._log_fh = self.log_path.open("ab")
-        if self.summary_path is not None:
-            self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-            with contextlib.suppress(FileNotFoundError):
-                self.summary_path.unlink()
+        for p in (self.summary_path, self.truth_path):
+            if p is not None:
+                p.parent.mkdir(parents=True, exist_ok=True)
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
         env = dict(os.environ)
         self.proc = subprocess.Popen(
             self.cmd, stdin=subprocess.DEVNULL,

@@ -3,13 +3,15 @@
 Usage::
 
     python -m slave [--config FILE] [--transport udp|zenoh] [--realtime]
-                    [--summary FILE] [--duration S] [--set KEY=VALUE ...]
+                    [--summary FILE] [--truth FILE.npz] [--duration S] [--set KEY=VALUE ...]
 
 Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
 the master's references on the ``[link]`` port and sends its state at
 ``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
 JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
-stderr. Exit status: 0 after a clean stop, 2 for a configuration error.
+stderr. ``--truth FILE.npz`` records the state of every report sent, stamped in the
+link clock (:mod:`slave.truth`), to judge the master's phantoms against. Exit status: 0
+after a clean stop, 2 for a configuration error.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from common.link import LinkConfig, LinkEndpoint
 from common.realtime import request_realtime
 from slave.loop import FixedRateLoop
 from slave.site import SlaveSite, load_parts, run
+from slave.truth import TruthLink, TruthLog
 
 log = logging.getLogger("slave")
 
@@ -49,6 +52,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="ask for SCHED_FIFO (needs root or CAP_SYS_NICE); says if it worked")
     ap.add_argument("--summary", metavar="FILE",
                     help="write the final JSON summary here instead of stdout")
+    ap.add_argument("--truth", metavar="FILE.npz",
+                    help="record (link-clock stamp, position) of every state report sent")
     ap.add_argument("--duration", type=float, metavar="S",
                     help="stop by itself after S seconds (default: run until signalled)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -100,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         realtime.update(granted=ok, message=msg)
         (log.info if ok else log.warning)("slave: %s", msg)
 
+    from common.sim import kernels
+
+    kernels.warm_up()  # before the socket opens: no backlog of references at the start
     try:
         link = LinkEndpoint.from_config(lcfg, role="slave",
                                         accept_from=scfg.accept_from or None)
@@ -110,8 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     with link:
         loop = FixedRateLoop(scfg.rate_hz, spin_s=scfg.spin_s,
                              resync_after_periods=scfg.resync_after_periods)
-        site = SlaveSite(scfg, params, gains, link, loop_stats=loop.stats.recent,
-                         final_stats=loop.stats.snapshot)
+        truth = TruthLog() if args.truth else None
+        site = SlaveSite(scfg, params, gains,
+                         link if truth is None else TruthLink(link, truth),  # type: ignore[arg-type]
+                         loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"
@@ -119,7 +129,12 @@ def main(argv: list[str] | None = None) -> int:
         log.info("slave ready: %g Hz loop, state at %g Hz, %s, %s backend, HMAC %s",
                  scfg.rate_hz, scfg.state_rate_hz, where, site.vehicle.backend,
                  "on" if lcfg.authenticated else "off")
-        summary = run(site, loop, stop)
+        summary = run(site, loop, stop, clock_ns=link.now_ns)  # the clock of the stamps
+        if truth is not None:
+            clk = summary.get("delay") or {}
+            truth.save(args.truth, {"clock": clk.get("clock"),
+                                    "test_clock": clk.get("test_clock")})
+            summary["truth"] = {"file": args.truth, "samples": len(truth)}
     summary = {"event": "slave_summary", "stopped_by": stop.signal or "duration",
                "transport": lcfg.transport, "realtime": realtime, **summary}
     line = json.dumps(summary, separators=(",", ":"), allow_nan=False)

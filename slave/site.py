@@ -286,7 +286,7 @@ class SlaveSite:
         if self._latest is None:
             self.last_ref_age_ms = None
             return
-        age = (now_ns - self._latest.header.stamp_ns) / 1e6
+        age = (now_ns - self._latest.sent_ns) / 1e6  # send time in this clock (SPEC 8.2)
         self.last_ref_age_ms = min(max(age, 0.0), MAX_MS)
 
     # -- reporting -----------------------------------------------------------------
@@ -339,6 +339,7 @@ class SlaveSite:
             "rejected_by_reason": snap["rejected_by_reason"],
             "link": {k: snap[k] for k in ("sent", "received", "lost", "sessions",
                                           "rtt_ms_p50", "one_way_ms_p50", "authenticated")},
+            "delay": snap.get("delay"),
             "failsafe_events": dict(self.failsafe_count),
             "failsafe_log": self.failsafe_events,
             "mode_transitions": self.transition_count,

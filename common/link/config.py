@@ -27,7 +27,9 @@ from pathlib import Path
 from typing import Literal
 
 from common.config import ConfigError, Section
+from common.link.clock import CLOCK_MODES, ClockMode
 from common.link.codec import MIN_KEY_BYTES
+from common.link.playout import PlayoutConfig
 from common.link.protocol import MAX_DATAGRAM_BYTES
 from common.link.transport import (
     DEFAULT_RCVBUF_BYTES,
@@ -65,6 +67,14 @@ class LinkConfig:
     hmac_key_env: str = ""
     hmac_key_file: str = ""
     key: bytes | None = field(default=None, repr=False)  # resolved secret, never printed
+    clock: ClockMode = "estimate"  # "estimate" | "shared" | "synced" (common.link.clock)
+    clock_window_s: float = 30.0   # line fit of the clock offset over this window
+    clock_bin_s: float = 1.0       # one minimum-RTT sample per bin
+    playout: PlayoutConfig = field(default_factory=PlayoutConfig)
+    # test only: an artificial clock (offset + skew) on the side(s) named by the role
+    test_clock_offset_s: float = 0.0
+    test_clock_skew_ppm: float = 0.0
+    test_clock_role: Literal["both", "master", "slave"] = "both"
 
     @property
     def authenticated(self) -> bool:
@@ -103,6 +113,11 @@ class LinkConfig:
             raise sec.fail("hmac_key_file", "cannot be set together with hmac_key_env; "
                                             "choose one source for the key")
         key = _load_key(sec, key_env, key_file, os.environ if environ is None else environ)
+        bin_s = sec.float("clock_bin_s", 1.0, gt=0, le=60)
+        window = sec.float("clock_window_s", 30.0, gt=0, le=3600)
+        if window < 2 * bin_s:
+            raise sec.fail("clock_window_s", f"must be at least twice clock_bin_s "
+                                             f"({bin_s:g} s), got {window:g} s")
         return cls(
             transport=transport,  # type: ignore[arg-type]
             host=host,
@@ -123,6 +138,14 @@ class LinkConfig:
             hmac_key_env=key_env,
             hmac_key_file=key_file,
             key=key,
+            clock=sec.str("clock", "estimate", choices=list(CLOCK_MODES)),  # type: ignore[arg-type]
+            clock_window_s=window,
+            clock_bin_s=bin_s,
+            playout=PlayoutConfig.from_section(sec),
+            test_clock_offset_s=sec.float("test_clock_offset_s", 0.0, ge=-1e6, le=1e6),
+            test_clock_skew_ppm=sec.float("test_clock_skew_ppm", 0.0, ge=-1e4, le=1e4),
+            test_clock_role=sec.str("test_clock_role", "both",  # type: ignore[arg-type]
+                                    choices=["both", "master", "slave"]),
         )
 
 

@@ -14,6 +14,16 @@ accepted peer stamp and how long it was held). ``poll`` drains the transport and
 the accepted messages in arrival order; every other datagram is counted by reason in
 :attr:`LinkEndpoint.stats`, with at most one warning per reason per
 ``reject_log_interval_s`` (giving the count since the previous warning).
+
+Delay knowledge (SPEC 8.2): every accepted datagram that echoes this endpoint's stamp
+is one NTP exchange for :attr:`LinkEndpoint.timesync` (:mod:`common.link.clock`), so each
+received datagram carries its send time in the local clock and its one-way delay
+(:attr:`Received.sent_local_ns`, :attr:`Received.one_way_ns`), and the one-way delays of
+both directions are kept (:attr:`delay_in`, :attr:`delay_out`). With the playout buffer
+on (:mod:`common.link.playout`), ``poll`` returns messages at their send time + H, in
+sequence order, and a reordered datagram is used if it is still in time;
+:attr:`Received.recv_ns` is then the release time (:attr:`Received.arrival_ns` the
+arrival).
 """
 
 from __future__ import annotations
@@ -22,12 +32,21 @@ import logging
 import secrets
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import Any, Self
 
+from common.link.clock import (
+    ArtificialClock,
+    ClockEstimator,
+    ClockMode,
+    DelayWindow,
+    TimesyncSample,
+    link_clock,
+)
 from common.link.codec import Rejected, check_key, decode, encode
 from common.link.config import ROLES, LinkConfig, Role, make_transport
+from common.link.playout import PlayoutBuffer, PlayoutConfig
 from common.link.protocol import (
     MAX_DATAGRAM_BYTES,
     Header,
@@ -59,6 +78,13 @@ class Received:
     message: Message
     recv_ns: int
     confirmed: bool
+    arrival_ns: int | None = None
+    """When the datagram arrived (``recv_ns`` is when it was handed out: later when the
+    playout buffer held it)."""
+    sent_local_ns: int | None = None
+    """The peer's send stamp in this endpoint's clock (None while the offset is unknown)."""
+    one_way_ns: int | None = None
+    """Arrival minus :attr:`sent_local_ns`: this datagram's one-way delay (local clock)."""
 
     @property
     def header(self) -> Header:
@@ -72,6 +98,12 @@ class Received:
     def age_ns(self) -> int:
         """Receive time minus the peer's send stamp: the one-way delay on one host."""
         return self.recv_ns - self.message.header.stamp_ns
+
+    @property
+    def sent_ns(self) -> int:
+        """The send time in the local clock when known, else the raw peer stamp."""
+        return self.message.header.stamp_ns if self.sent_local_ns is None \
+            else self.sent_local_ns
 
 
 def new_session_id() -> int:
@@ -94,7 +126,9 @@ class LinkEndpoint:
                  accept_from: str | None = None, rtt_window: int = 256,
                  reject_log_interval_s: float = 5.0,
                  clock: Callable[[], int] = time.monotonic_ns,
-                 session: int | None = None) -> None:
+                 session: int | None = None, clock_mode: ClockMode = "estimate",
+                 clock_window_s: float = 30.0, clock_bin_s: float = 1.0,
+                 playout: PlayoutConfig | None = None) -> None:
         self.transport = transport
         self.sender_id = sender_id
         self.sends = MessageType(sends)
@@ -107,6 +141,11 @@ class LinkEndpoint:
         self.stats = LinkStats(window=rtt_window)
         self.filter = SequenceFilter()
         self._clock = clock
+        self.timesync = ClockEstimator(clock_mode, window_s=clock_window_s, bin_s=clock_bin_s)
+        self.delay_in = DelayWindow()   # peer → this endpoint, per received datagram
+        self.delay_out = DelayWindow()  # this endpoint → peer, from the echoes
+        self.playout: PlayoutBuffer[Received] = PlayoutBuffer(
+            playout or PlayoutConfig(mode="off"), stamp=_released_at)
         self._seq = 0
         self._peer_stamp = 0
         self._peer_recv_ns = 0
@@ -127,13 +166,22 @@ class LinkEndpoint:
         if role not in ROLES:
             raise ValueError(f"role must be 'master' or 'slave', got {role!r}")
         transport = make_transport(cfg, role, peer_port=peer_port)
+        test = cfg.test_clock_role in ("both", role)
         return cls(
             transport, sender_id=sender_id or role,
             sends=MessageType.REFERENCE if role == "master" else MessageType.STATE,
             key=cfg.key, max_datagram_bytes=cfg.max_datagram_bytes,
             accept_from=accept_from, rtt_window=cfg.rtt_window,
             reject_log_interval_s=cfg.reject_log_interval_s,
+            clock=link_clock(cfg.clock, test_offset_s=cfg.test_clock_offset_s if test else 0.0,
+                             test_skew_ppm=cfg.test_clock_skew_ppm if test else 0.0),
+            clock_mode=cfg.clock, clock_window_s=cfg.clock_window_s,
+            clock_bin_s=cfg.clock_bin_s, playout=cfg.playout,
         )
+
+    def now_ns(self) -> int:
+        """This endpoint's clock (the one its stamps and receive times are in)."""
+        return self._clock()
 
     # -- sending -------------------------------------------------------------------------
     def send(self, payload: Payload) -> Message:
@@ -161,11 +209,11 @@ class LinkEndpoint:
     # -- receiving -----------------------------------------------------------------------
     def poll(self, max_items: int = MAX_POLL) -> list[Received]:
         """Drain the transport; the accepted messages in arrival order (maybe none)."""
-        out: list[Received] = []
         for data in self.transport.poll(max_items):
-            rx = self._receive(data, self._clock())
-            if rx is not None:
-                out.append(rx)
+            self._receive(data, self._clock())
+        out = self.playout.release(self._clock())
+        if out:
+            self._latest = out[-1]
         return out
 
     def _receive(self, data: bytes, now: int) -> Received | None:
@@ -188,7 +236,11 @@ class LinkEndpoint:
             return None
         res = self.filter.check(h.sender, h.session, h.seq,
                                 may_switch=h.echo_session == self.session)
-        if not res.verdict.accepted:
+        # A reordered datagram is stale for a receiver that uses each datagram on arrival;
+        # the playout buffer can still use it if nothing newer has been released.
+        in_time = (res.verdict is Verdict.STALE and res.reordered
+                   and self.playout.admit(h.seq))
+        if not res.verdict.accepted and not in_time:
             self._reject(res.verdict.value, f"{h.sender} seq {h.seq}", now,
                          reordered=res.reordered)
             return None
@@ -196,17 +248,38 @@ class LinkEndpoint:
         if new_session:
             log.info("link: %s session %016x from %s", "new" if self._peer_session else "first",
                      h.session, h.sender)
-        self.stats.on_accepted(h.stamp_ns, now, gap=res.gap, new_session=new_session)
+            self.timesync.reset()
+            self.playout.reset_session()
         confirmed = h.echo_session == self.session
-        if confirmed and h.echo_stamp_ns and h.echo_stamp_ns != self._last_echo:
-            self._last_echo = h.echo_stamp_ns
-            rtt = now - h.echo_stamp_ns - h.echo_hold_ns
-            if 0 <= rtt < _MAX_RTT_NS:
-                self.stats.on_rtt(rtt)
-        self._peer_stamp, self._peer_recv_ns, self._peer_session = h.stamp_ns, now, h.session
-        rx = Received(msg, now, confirmed)
-        self._latest = rx
+        if in_time:
+            self.stats.on_reordered_used(now)
+        else:
+            self.stats.on_accepted(h.stamp_ns, now, gap=res.gap, new_session=new_session)
+            if confirmed and h.echo_stamp_ns and h.echo_stamp_ns != self._last_echo:
+                self._last_echo = h.echo_stamp_ns
+                rtt = now - h.echo_stamp_ns - h.echo_hold_ns
+                if 0 <= rtt < _MAX_RTT_NS:
+                    self.stats.on_rtt(rtt)
+                    self._timesync(h, now)
+            self._peer_stamp, self._peer_recv_ns, self._peer_session = h.stamp_ns, now, h.session
+        sent = self.timesync.to_local(h.stamp_ns)
+        one_way = None if sent is None else now - sent
+        if one_way is not None and self.timesync.settled:
+            self.delay_in.add(now, one_way)
+            self.playout.observe(now, one_way)
+        rx = Received(msg, now, confirmed, arrival_ns=now, sent_local_ns=sent,
+                      one_way_ns=one_way)
+        self.playout.offer(rx, h.seq, sent, now)
         return rx
+
+    def _timesync(self, h: Header, now: int) -> None:
+        """One NTP exchange: t1 our echoed stamp, t2 = t3 − hold, t3 the peer's stamp,
+        t4 now; then the one-way delay of our echoed datagram (SPEC 8.2)."""
+        s = TimesyncSample(h.echo_stamp_ns, h.stamp_ns - h.echo_hold_ns, h.stamp_ns, now)
+        if self.timesync.add(s):
+            theta = self.timesync.offset_ns(now)
+            if theta is not None and self.timesync.settled:
+                self.delay_out.add(now, round(s.t2_ns - theta - s.t1_ns))
 
     def _reject(self, reason: str, detail: str, now: int, *, reordered: bool = False) -> None:
         self.stats.on_rejected(reason, reordered=reordered)
@@ -228,7 +301,15 @@ class LinkEndpoint:
         return self.stats.since_last_valid_s(self._clock())
 
     def wait(self, timeout_s: float) -> bool:
-        """Block up to ``timeout_s`` for a pending datagram (for loops with nothing to do)."""
+        """Block up to ``timeout_s`` for a pending datagram or for the next playout time
+        (for loops with nothing to do); True if :meth:`poll` has something to do."""
+        due = self.playout.next_due_ns()
+        if due is not None:
+            left = (due - self._clock()) / 1e9
+            if left <= 0.0:
+                return True
+            if left < timeout_s:
+                return self.transport.wait(left) or True
         return self.transport.wait(timeout_s)
 
     def snapshot(self) -> dict[str, Any]:
@@ -238,7 +319,40 @@ class LinkEndpoint:
         snap["sender_id"] = self.sender_id
         snap["session"] = f"{self.session:016x}"
         snap["authenticated"] = self.key is not None
+        snap["delay"] = self.delay_snapshot()
         return snap
+
+    def delay_snapshot(self) -> dict[str, Any]:
+        """Clock offset, one-way delays both ways and the playout buffer (JSON-ready).
+
+        ``in`` is peer → this endpoint (the master's down-link), ``out`` this endpoint →
+        peer; ``offset_ms`` is the peer's clock minus this one's, as in use (0 in the
+        ``shared`` and ``synced`` modes), ``measured_offset_ms`` what the stamps say.
+        """
+        now = self._clock()
+        est, meas = self.timesync.estimate(), self.timesync.measured()
+        theta = self.timesync.offset_ns(now)
+
+        def window(w: DelayWindow) -> dict[str, Any]:
+            return {"recent_ms": w.recent_ms(now), "last_ms": w.last_ms(),
+                    "p50_ms": w.percentile_ms(50), "p99_ms": w.percentile_ms(99),
+                    "samples": w.count}
+
+        clk = self._clock
+        return {
+            "clock": self.timesync.mode,
+            "offset_ms": None if theta is None else theta / 1e6,
+            "skew_ppm": None if est is None else est.skew_ppm,
+            "measured_offset_ms": None if meas is None else meas.offset_at(now) / 1e6,
+            "rtt_min_ms": None if meas is None else meas.rtt_min_ns / 1e6,
+            "clock_samples": self.timesync.samples,
+            "clock_resets": self.timesync.resets,
+            "now_ns": now,
+            "test_clock": clk.describe() if isinstance(clk, ArtificialClock) else None,
+            "in": window(self.delay_in),
+            "out": window(self.delay_out),
+            "playout": self.playout.snapshot(),
+        }
 
     def close(self) -> None:
         self.transport.close()
@@ -249,3 +363,8 @@ class LinkEndpoint:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+def _released_at(rx: Received, t_ns: int) -> Received:
+    """A held message as handed out at ``t_ns`` (its release time)."""
+    return replace(rx, recv_ns=t_ns)

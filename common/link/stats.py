@@ -81,6 +81,12 @@ class LinkStats:
         self._last_transit = transit
         self._one_way.append(transit)
 
+    def on_reordered_used(self, recv_ns: int) -> None:
+        """A reordered datagram the playout buffer still uses: accepted, and reordered."""
+        self.accepted += 1
+        self.reordered += 1
+        self.last_valid_ns = recv_ns
+
     def on_rtt(self, rtt_ns: int) -> None:
         self._rtt.append(rtt_ns)
 

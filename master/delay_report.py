@@ -1,0 +1,64 @@
+"""The delay figures of a flight (SPEC 8.2), for the master's summary.
+
+:func:`delay_summary` turns the master's link snapshot (``delay`` part, see
+:meth:`common.link.LinkEndpoint.delay_snapshot`) and the slave's summary into the keys
+
+* ``one_way_ms_up_p50`` / ``one_way_ms_down_p50``: median one-way delay master → slave
+  (as the slave measured every reference, with its clock estimate; the master's own
+  figure from the echoes is ``one_way_ms_up_echo_p50``: the echoed references are the
+  newest at each report, biased toward the early ones under jitter) and slave → master
+  (every state report, master's clock), over the whole flight;
+* ``clock_offset_ms``: the slave's clock minus the master's at the end, as estimated (0
+  with ``[link] clock = "shared"`` or ``"synced"``), with ``clock_skew_ppm``;
+* ``playout_ms``: H_up + H_down, the playout delay of the whole loop (SPEC 8.2's h), when
+  both buffers are on at the end (else null); ``playout_ms_up`` (the slave's buffer),
+  ``playout_ms_down`` (the master's), each null while that buffer is off;
+* ``late_fraction``: datagrams that arrived after their playout time, over all datagrams
+  received by both buffers; ``late_fraction_up`` / ``_down`` per direction;
+* ``predicted_phantom_rms_m`` / ``delayed_phantom_rms_m`` and the prediction horizon:
+  from :mod:`master.prediction` (:func:`phantom_errors`), against the slave's own record of
+  its state.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def _r(v: float | None, nd: int = 3) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+
+def delay_summary(master_delay: dict[str, Any] | None,
+                  slave: dict[str, Any] | None) -> dict[str, Any]:
+    """The delay keys of the summary (see the module docstring); missing parts are null."""
+    m = master_delay or {}
+    s = (slave or {}).get("delay") or {}
+    pm, ps = m.get("playout") or {}, s.get("playout") or {}
+    h_down, h_up = pm.get("H_ms"), ps.get("H_ms")
+    offered = (pm.get("offered") or 0) + (ps.get("offered") or 0)
+    late = (pm.get("late") or 0) + (ps.get("late") or 0)
+    # The slave measures every reference it receives; the master sees only the echoed
+    # ones, the newest at each report, which favours the references that came early.
+    up = (s.get("in") or {}).get("p50_ms")
+    if up is None:
+        up = (m.get("out") or {}).get("p50_ms")
+    return {
+        "one_way_ms_up_p50": _r(up),
+        "one_way_ms_down_p50": _r((m.get("in") or {}).get("p50_ms")),
+        "one_way_ms_up_p99": _r((m.get("out") or {}).get("p99_ms")),
+        "one_way_ms_down_p99": _r((m.get("in") or {}).get("p99_ms")),
+        "one_way_ms_up_echo_p50": _r((m.get("out") or {}).get("p50_ms")),
+        "clock": m.get("clock"),
+        "clock_offset_ms": _r(m.get("offset_ms"), 4),
+        "clock_skew_ppm": _r(m.get("skew_ppm"), 2),
+        "clock_offset_ms_at_slave": _r(s.get("offset_ms"), 4),
+        "playout_ms": _r(h_up + h_down) if h_up is not None and h_down is not None else None,
+        "playout_ms_up": _r(h_up),
+        "playout_ms_down": _r(h_down),
+        "playout_active": {"up": ps.get("active"), "down": pm.get("active")},
+        "late_fraction": _r(late / offered, 5) if offered else 0.0,
+        "late_fraction_up": _r(ps.get("late_fraction"), 5),
+        "late_fraction_down": _r(pm.get("late_fraction"), 5),
+    }
