@@ -274,9 +274,9 @@ class ClockEstimator:
     # -- reading -------------------------------------------------------------------------
     @property
     def settled(self) -> bool:
-        """θ rests on at least two whole bins (always in ``shared`` / ``synced``): the
-        one-way delays are trustworthy from here on."""
-        return self.mode != "estimate" or len(self._bins) >= 2
+        """θ rests on a whole bin and at least 50 samples (always in ``shared`` /
+        ``synced``): the one-way delays are trustworthy from here on."""
+        return self.mode != "estimate" or (len(self._bins) >= 1 and self.samples >= 50)
 
     @property
     def known(self) -> bool:

@@ -236,37 +236,42 @@ class LinkEndpoint:
             return None
         res = self.filter.check(h.sender, h.session, h.seq,
                                 may_switch=h.echo_session == self.session)
-        # A reordered datagram is stale for a receiver that uses each datagram on arrival;
-        # the playout buffer can still use it if nothing newer has been released.
-        in_time = (res.verdict is Verdict.STALE and res.reordered
-                   and self.playout.admit(h.seq))
-        if not res.verdict.accepted and not in_time:
-            self._reject(res.verdict.value, f"{h.sender} seq {h.seq}", now,
-                         reordered=res.reordered)
-            return None
-        new_session = res.verdict is Verdict.NEW_SESSION
+        v = res.verdict
+        new_session = v is Verdict.NEW_SESSION
+        confirmed = h.echo_session == self.session
         if new_session:
             log.info("link: %s session %016x from %s", "new" if self._peer_session else "first",
                      h.session, h.sender)
             self.timesync.reset()
             self.playout.reset_session()
-        confirmed = h.echo_session == self.session
+        genuine = v.accepted or v is Verdict.STALE  # current session, not a duplicate
+        if genuine and confirmed and h.echo_stamp_ns:
+            rtt = now - h.echo_stamp_ns - h.echo_hold_ns
+            if 0 <= rtt < _MAX_RTT_NS:
+                self._timesync(h, now)  # every datagram is one exchange
+                if v.accepted and h.echo_stamp_ns != self._last_echo:
+                    self._last_echo = h.echo_stamp_ns
+                    self.stats.on_rtt(rtt)  # one RTT sample per distinct echo, as before
+        # the one-way delay of every genuine datagram of the current session, the late
+        # ones included (leaving them out would hide the tail the playout must cover)
+        sent = one_way = None
+        if genuine:
+            sent = self.timesync.to_local(h.stamp_ns)
+            one_way = None if sent is None else now - sent
+            if one_way is not None and self.timesync.settled:
+                self.delay_in.add(now, one_way)
+                self.playout.observe(now, one_way)
+        # A reordered datagram is stale for a receiver that uses each datagram on arrival;
+        # the playout buffer can still use it if nothing newer has been released.
+        in_time = v is Verdict.STALE and res.reordered and self.playout.admit(h.seq)
+        if not v.accepted and not in_time:
+            self._reject(v.value, f"{h.sender} seq {h.seq}", now, reordered=res.reordered)
+            return None
         if in_time:
             self.stats.on_reordered_used(now)
         else:
             self.stats.on_accepted(h.stamp_ns, now, gap=res.gap, new_session=new_session)
-            if confirmed and h.echo_stamp_ns and h.echo_stamp_ns != self._last_echo:
-                self._last_echo = h.echo_stamp_ns
-                rtt = now - h.echo_stamp_ns - h.echo_hold_ns
-                if 0 <= rtt < _MAX_RTT_NS:
-                    self.stats.on_rtt(rtt)
-                    self._timesync(h, now)
             self._peer_stamp, self._peer_recv_ns, self._peer_session = h.stamp_ns, now, h.session
-        sent = self.timesync.to_local(h.stamp_ns)
-        one_way = None if sent is None else now - sent
-        if one_way is not None and self.timesync.settled:
-            self.delay_in.add(now, one_way)
-            self.playout.observe(now, one_way)
         rx = Received(msg, now, confirmed, arrival_ns=now, sent_local_ns=sent,
                       one_way_ns=one_way)
         self.playout.offer(rx, h.seq, sent, now)

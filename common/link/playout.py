@@ -16,7 +16,11 @@ long as it arrives before its playout time.
   the target, with time constant ``playout_shrink_tau_s`` on the excess — the way VoIP
   jitter buffers (WebRTC NetEq) and game-netcode interpolation buffers grow quickly
   and shrink slowly. While H grows at rate r the released stream plays 1/(1 + r) slow
-  (5 % at the default 50 ms/s), so growth is quick but not instant.
+  (10 % at the default 100 ms/s), so growth is quick but not instant. Buffering starts
+  near the delay the stream already has and grows from there, so switching the buffer on
+  never leaves a long gap in the released stream (a gap the slave's link-loss failsafe would
+  take for silence): it starts at the current delay plus at most ``playout_max_jump_ms``
+  (200 ms, a pause of the released stream well below the slave's 0.5 s link-loss hold).
 * **Late datagrams**: one that arrives after its playout time is used only if it is
   newer than everything already released (so the plant never steps back in time); it
   is counted as *late* either way, and as *stale* when it is dropped.
@@ -62,9 +66,10 @@ class PlayoutConfig:
     percentile: float = 99.0
     margin_ms: float = 5.0
     window_s: float = 5.0
-    slew_up_ms_per_s: float = 50.0
+    slew_up_ms_per_s: float = 100.0
     slew_down_ms_per_s: float = 10.0
     shrink_tau_s: float = 10.0
+    max_jump_ms: float = 200.0
     auto_jitter_ms: float = 5.0
     auto_off_s: float = 10.0
     max_ms: float = 2000.0
@@ -84,6 +89,7 @@ class PlayoutConfig:
             slew_down_ms_per_s=sec.float("playout_slew_down_ms_per_s", d.slew_down_ms_per_s,
                                          gt=0),
             shrink_tau_s=sec.float("playout_shrink_tau_s", d.shrink_tau_s, gt=0),
+            max_jump_ms=sec.float("playout_max_jump_ms", d.max_jump_ms, ge=0, le=450),
             auto_jitter_ms=sec.float("playout_auto_jitter_ms", d.auto_jitter_ms, gt=0),
             auto_off_s=sec.float("playout_auto_off_s", d.auto_off_s, ge=0),
             max_ms=sec.float("playout_max_ms", d.max_ms, gt=0, le=60_000),
@@ -142,6 +148,7 @@ class PlayoutBuffer(Generic[T]):
         self._ready: list[T] = []
         self._n = 0
         self._last_seq = 0           # newest released sequence number
+        self._last_sent: int | None = None  # and its send time
         self._last_eval = -1 << 62
         self._last_slew: int | None = None
         self._quiet_since: int | None = None
@@ -175,7 +182,7 @@ class PlayoutBuffer(Generic[T]):
             on = self.spread_ns > c.auto_jitter_ms * _MS
             quiet = self.spread_ns < 0.5 * c.auto_jitter_ms * _MS
             if on and not self.active:
-                self._activate()
+                self._activate(now_ns)
             if self.active:
                 if not quiet:
                     self._quiet_since = None
@@ -184,15 +191,25 @@ class PlayoutBuffer(Generic[T]):
                 elif now_ns - self._quiet_since >= c.auto_off_s * 1e9:
                     self._deactivate(now_ns)
 
-    def _activate(self) -> None:
+    def _activate(self, now_ns: int) -> None:
         self.active = True
         self._c["activations"] += 1
         self._quiet_since = None
-        if self.cfg.fixed_ms <= 0:
-            self.H_ns = self.target_ns  # start at the target, slew from there on
+        if self.cfg.fixed_ms <= 0 and self.target_ns is not None:
+            self.H_ns = self._start_value(now_ns, self.target_ns)
         log.info("playout buffer on: jitter (p99 - p50 of the one-way delay) %.1f ms > "
                  "%.1f ms; H = %.1f ms", (self.spread_ns or 0) / _MS, self.cfg.auto_jitter_ms,
                  (self.H_ns or 0) / _MS)
+
+    def _start_value(self, now_ns: int, target: float) -> float:
+        """Where H starts when buffering begins: the delay the last released item has
+        now plus at most ``max_jump_ms`` (so the released stream pauses no longer than
+        that, well below the slave's 0.5 s link-loss hold), at most the target; then it
+        slews."""
+        if self._last_sent is None:
+            return target
+        return max(0.0, min(target, float(now_ns - self._last_sent)
+                            + self.cfg.max_jump_ms * _MS))
 
     def _deactivate(self, now_ns: int) -> None:
         log.info("playout buffer off: jitter %.1f ms below %.1f ms for %.0f s",
@@ -209,7 +226,10 @@ class PlayoutBuffer(Generic[T]):
             self._last_slew = now_ns
             return
         if self.H_ns is None:
-            self.H_ns = self.target_ns
+            self.H_ns = self._start_value(now_ns, self.target_ns)
+            log.info("playout buffer: H = %.1f ms (first estimate)%s", self.H_ns / _MS,
+                     "" if self.active else "; off until the jitter exceeds "
+                     f"{self.cfg.auto_jitter_ms:g} ms")
         elif self._last_slew is not None:
             dt = max(0.0, (now_ns - self._last_slew) / 1e9)
             # shrink at the slow rate, or faster when far above the target (a start-up
@@ -240,7 +260,7 @@ class PlayoutBuffer(Generic[T]):
         """Take an admitted item; True if it is late (its playout time has passed)."""
         self._c["offered"] += 1
         if not self.buffering or sent_ns is None:
-            self._release_now(item, seq)
+            self._release_now(item, seq, sent_ns)
             return False
         assert self.H_ns is not None
         late = sent_ns + self.H_ns <= now_ns
@@ -257,21 +277,24 @@ class PlayoutBuffer(Generic[T]):
         heapq.heappush(self._heap, (seq, sent_ns, self._n, item))
         return late
 
-    def _release_now(self, item: T, seq: int) -> None:
+    def _release_now(self, item: T, seq: int, sent_ns: int | None = None) -> None:
         self._ready.append(item)
         self._c["released"] += 1
         self._last_seq = max(self._last_seq, seq)
+        if sent_ns is not None:
+            self._last_sent = sent_ns
 
     def release(self, now_ns: int) -> list[T]:
         """Everything due at ``now_ns``, in sequence order."""
         H = self.H_ns if self.H_ns is not None else 0.0
         heap = self._heap
         while heap and heap[0][1] + H <= now_ns:
-            seq, _, _, item = heapq.heappop(heap)
+            seq, sent, _, item = heapq.heappop(heap)
             if seq <= self._last_seq:  # cannot happen with one session; never go back
                 self._c["stale"] += 1
                 continue
-            self._release_now(item if self._stamp is None else self._stamp(item, now_ns), seq)
+            self._release_now(item if self._stamp is None else self._stamp(item, now_ns), seq,
+                              sent)
         out, self._ready = self._ready, []
         return out
 
@@ -286,6 +309,7 @@ class PlayoutBuffer(Generic[T]):
         self._c["flushed"] += len(self._heap)
         self._heap.clear()
         self._last_seq = 0
+        self._last_sent = None
 
     @property
     def held(self) -> int:
