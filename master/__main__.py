@@ -6,6 +6,8 @@ Usage::
                      [--transport udp|zenoh] [--headless] [--duration S]
                      [--summary FILE] [--spawn-slave] [--record FILE.mcap]
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
+                     [--impair-schedule "0s: delay 50ms; 20s: delay 250ms"]
+                     [--relay-log FILE.csv]
                      [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
@@ -56,6 +58,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--impair", metavar="NETEM", help='relay impairment, e.g. "delay 50ms"')
     ap.add_argument("--impair-up", metavar="NETEM", help="master→slave only (overrides)")
     ap.add_argument("--impair-down", metavar="NETEM", help="slave→master only (overrides)")
+    ap.add_argument("--impair-schedule", metavar="SCHEDULE",
+                    help='time-varying relay impairment, e.g. "0s: delay 50ms; 20s: delay '
+                         '250ms 30ms; 40s: delay 100ms" (both ways, times from the start)')
+    ap.add_argument("--relay-log", metavar="FILE.csv",
+                    help="with a relay: write the delay it applied to each datagram")
     ap.add_argument("--seed", type=int, default=None, help="impairment seed ([impair] seed)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value (TOML syntax), also passed to the slave")
@@ -136,16 +143,23 @@ def main(argv: list[str] | None = None) -> int:
         impair = args.impair or args.impair_up or args.impair_down
         slave_overrides = list(overrides)
         peer_port = None
-        if impair:
+        if impair and args.impair_schedule:
+            raise ConfigError("give --impair* or --impair-schedule, not both")
+        if impair or args.impair_schedule:
             if lcfg.transport != "udp":
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+            from common.link.impairment import ImpairmentError
             from common.link.relay import Relay
 
             seed = args.seed if args.seed is not None else \
                 cf.section("impair", required=False).int("seed", 0)
-            relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
-                                  impair_up=args.impair_up, impair_down=args.impair_down,
-                                  seed=seed)
+            try:
+                relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
+                                      impair_up=args.impair_up, impair_down=args.impair_down,
+                                      seed=seed, schedule=args.impair_schedule,
+                                      record_applied=bool(args.relay_log))
+            except ImpairmentError as exc:
+                raise ConfigError(str(exc)) from None
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
@@ -187,9 +201,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"master: pilot {pilot_name}, transport {where}, "
               f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
         if relay is not None:
-            print(f"master: impairment relay up: {relay.impairment.up} / "
-                  f"{relay.impairment.down} (master -> :{relay.ports.master_sends_to}, "
-                  f"slave -> :{relay.ports.slave_sends_to})", flush=True)
+            what = (f"{relay.impairment.up} / {relay.impairment.down}"
+                    if relay.schedule is None else f"schedule {relay.schedule}")
+            print(f"master: impairment relay up: {what} (master -> "
+                  f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})",
+                  flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
         if ui is not None:
@@ -257,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         if relay is not None:
             relay.stop()
             relay_stats = relay.stats().to_dict()
+            if args.relay_log:
+                relay.write_applied_log(args.relay_log)
         if session is not None:
             if recorder is not None:
                 for t, e in session.events:

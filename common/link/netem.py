@@ -12,7 +12,12 @@ Netem shapes what an interface *sends*, so the ``up`` impairment (master→slave
 the master's end and ``down`` on the slave's. The addresses (10.203.0.0/30) exist only
 inside the two namespaces this tool creates; they never reach a real network.
 ``outage AT DURATION`` (not netem) is played by ``run``: at AT it changes the qdisc to the
-same parameters with ``loss 100%`` and restores it DURATION later.
+same parameters with ``loss 100%`` and restores it DURATION later. A time-varying
+impairment, ``run --impair-schedule "0s: delay 50ms; 20s: delay 250ms 30ms"``
+(:mod:`common.link.schedule`), is played the same way: the first entry is installed
+(a netem qdisc on both ends, even for a clean entry), and at each later entry's time
+``tc qdisc change ... netem ARGS`` replaces the parameters; packets already queued keep
+their time to send.
 
 Commands (root needed; iproute2 provides ``ip`` and ``tc``)::
 
@@ -55,6 +60,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common.link.impairment import ImpairmentError, LinkImpairment
+from common.link.schedule import LinkSchedule
 
 __all__ = [
     "NetemError",
@@ -205,15 +211,38 @@ def check() -> NetemStatus:
 
 
 # -- setup and teardown --------------------------------------------------------------------
-def netem_commands(topo: Topology, link: LinkImpairment, verb: str = "add") -> list[list[str]]:
-    """The ``tc`` commands that put each direction's netem on its veth end."""
+def netem_commands(topo: Topology, link: LinkImpairment, verb: str = "add", *,
+                   always: bool = False) -> list[list[str]]:
+    """The ``tc`` commands that put each direction's netem on its veth end (``always``:
+    also for a clean direction, so that a schedule can ``change`` it later)."""
     cmds = []
     for ns, dev, imp in ((topo.ns_master, topo.veth_master, link.up),
                          (topo.ns_slave, topo.veth_slave, link.down)):
-        if not imp.is_identity:
+        if always or not imp.is_identity:
             cmds.append(["tc", "-n", ns, "qdisc", verb, "dev", dev, "root", "netem",
                          *imp.to_netem_args()])
     return cmds
+
+
+def schedule_start(schedule: LinkSchedule) -> LinkImpairment:
+    """The impairment a schedule starts with (clean before its first entry)."""
+    return LinkImpairment(schedule.up.at(0.0), schedule.down.at(0.0))
+
+
+def schedule_events(topo: Topology, schedule: LinkSchedule) -> list[tuple[float, list[str]]]:
+    """(time from start, ``tc qdisc change``) pairs that play a schedule; the entries in
+    force at time 0 are installed by :func:`setup` instead."""
+    if schedule.up.has_outages or schedule.down.has_outages:
+        raise NetemError("outage inside an impairment schedule is played by the user-space "
+                         "relay only; give netem the outage in --impair instead")
+    events: list[tuple[float, list[str]]] = []
+    for ns, dev, sch in ((topo.ns_master, topo.veth_master, schedule.up),
+                         (topo.ns_slave, topo.veth_slave, schedule.down)):
+        for e in sch.entries:
+            if e.at_s > 0.0:
+                events.append((e.at_s, ["tc", "-n", ns, "qdisc", "change", "dev", dev, "root",
+                                        "netem", *e.impairment.netem_args()]))
+    return sorted(events, key=lambda ev: ev[0])
 
 
 def _namespaces() -> set[str]:
@@ -226,16 +255,18 @@ def exists(topo: Topology) -> bool:
     return bool({topo.ns_master, topo.ns_slave} & _namespaces())
 
 
-def setup(topo: Topology, link: LinkImpairment | None = None, *, netem: bool = True) -> None:
+def setup(topo: Topology, link: LinkImpairment | None = None, *, netem: bool = True,
+          always: bool = False) -> None:
     """Create both namespaces, the veth pair and the addresses; apply netem (``netem=True``
-    and a non-neutral ``link``). On any failure, everything made so far is removed."""
+    and a non-neutral ``link``, or ``always``: a qdisc on both ends even when clean, for a
+    schedule). On any failure, everything made so far is removed."""
     _preflight()
     link = link or LinkImpairment()
     if exists(topo):
         raise NetemError(f"namespace {topo.ns_master} or {topo.ns_slave} already exists "
                          f"(another run?): `python -m common.link.netem teardown "
                          f"--prefix {topo.prefix}` first")
-    if netem and not link.is_identity:
+    if netem and (always or not link.is_identity):
         status = check()
         if not status.available:
             raise NetemError(status.reason)
@@ -250,7 +281,7 @@ def setup(topo: Topology, link: LinkImpairment | None = None, *, netem: bool = T
             _sh(["ip", "-n", ns, "link", "set", "lo", "up"])
             _sh(["ip", "-n", ns, "link", "set", dev, "up"])
         if netem:
-            for cmd in netem_commands(topo, link):
+            for cmd in netem_commands(topo, link, always=always):
                 _sh(cmd)
     except BaseException:
         teardown(topo)
@@ -314,9 +345,9 @@ class _OutagePlayer(threading.Thread):
                 return
             try:
                 _sh(cmd)
-                log.info("outage event at %.3f s: %s", at, shlex.join(cmd))
+                log.info("netem event at %.3f s: %s", at, shlex.join(cmd))
             except NetemError as exc:
-                log.error("outage event failed: %s", exc)
+                log.error("netem event failed: %s", exc)
 
 
 # -- loopback bridge ----------------------------------------------------------------------
@@ -392,7 +423,8 @@ def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> bool:
 
 def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *,
         netem: bool = True, timeout_s: float | None = None,
-        bridge_ports: tuple[int, int] | None = None) -> int:
+        bridge_ports: tuple[int, int] | None = None,
+        schedule: LinkSchedule | None = None) -> int:
     """Set up, run the slave then the master command (shell strings) in their namespaces,
     and tear down when either ends, on Ctrl-C/SIGTERM or after ``timeout_s``.
 
@@ -401,11 +433,21 @@ def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *
     (the link's default transport) need no change. Returns the master's exit code, else
     the slave's when it ended by itself with an error; a command stopped by ``run``
     counts as 0 (it did not fail), unless both were stopped by a timeout or a signal
-    (then 124, or 130)."""
-    setup(topo, link, netem=netem)
+    (then 124, or 130). With a ``schedule`` (instead of ``link``), its entries are played
+    as ``tc qdisc change`` at their times."""
+    events: list[tuple[float, list[str]]] = []
+    if schedule is not None:
+        if not link.is_identity:
+            raise NetemError("give netem run an impairment or a schedule, not both")
+        events = schedule_events(topo, schedule)
+        link = schedule_start(schedule)
+        setup(topo, link, netem=netem, always=True)
+    else:
+        setup(topo, link, netem=netem)
+        events = _outage_events(topo, link)
     procs: list[tuple[str, subprocess.Popen]] = []
     helpers: list[tuple[str, subprocess.Popen]] = []
-    player = _OutagePlayer(_outage_events(topo, link) if netem else [])
+    player = _OutagePlayer(events if netem else [])
     stop = threading.Event()
     timed_out = False
     stopped: set[str] = set()
@@ -485,6 +527,9 @@ def _parser() -> argparse.ArgumentParser:
             sp.add_argument("--impair", default="", help="netem-like string, both directions")
             sp.add_argument("--impair-up", default="", help="master→slave only")
             sp.add_argument("--impair-down", default="", help="slave→master only")
+            sp.add_argument("--impair-schedule", default="",
+                            help='time-varying, both directions: "0s: delay 50ms; 20s: '
+                                 'delay 250ms 30ms" (run and commands only)')
             sp.add_argument("--no-netem", action="store_true",
                             help="namespaces and veth only, no qdisc")
 
@@ -521,7 +566,19 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(args, "impair"):
             link = LinkImpairment.parse(args.impair or None, up=args.impair_up or None,
                                         down=args.impair_down or None)
+        schedule = None
+        if getattr(args, "impair_schedule", ""):
+            if args.cmd not in ("run", "commands"):
+                raise NetemError("--impair-schedule is for run and commands")
+            schedule = LinkSchedule.parse(args.impair_schedule)
         if args.cmd == "commands":
+            if schedule is not None:
+                start = schedule_start(schedule)
+                for cmd in netem_commands(topo, start, always=True):
+                    print(shlex.join(cmd))
+                for at, cmd in schedule_events(topo, schedule):
+                    print(f"# at {at:g} s: {shlex.join(cmd)}")
+                return 0
             for cmd in netem_commands(topo, link) + [c for _, c in _outage_events(topo, link)]:
                 print(shlex.join(cmd))
             return 0
@@ -549,7 +606,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         return run(topo, link, args.master, args.slave, netem=not args.no_netem,
                    timeout_s=args.timeout,
-                   bridge_ports=tuple(args.bridge) if args.bridge else None)
+                   bridge_ports=tuple(args.bridge) if args.bridge else None,
+                   schedule=schedule)
     except (ImpairmentError, NetemError, ValueError) as exc:
         print(f"netem: {exc}", file=sys.stderr)
         return 2

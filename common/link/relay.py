@@ -44,6 +44,15 @@ Command line::
 
     python -m common.link.relay --listen-master 47001 --listen-slave 47002 \\
         --to-master 47000 --to-slave 47003 --impair "delay 50ms 5ms loss 1%" --seed 1
+
+A delay that changes during the flight: ``--impair-schedule "0s: delay 50ms; 20s: delay
+250ms 30ms; 40s: delay 100ms"`` (:mod:`common.link.schedule`; times from the relay's
+start). What the relay applied to each datagram — arrival and departure (monotonic ns,
+the clock of every process on the host), the delay added and the schedule entry — is
+kept when asked (``record_applied=True``, always with a schedule) and written as CSV by
+``--applied-log FILE`` (:meth:`Relay.write_applied_log`), so a test can compare the
+link's delay estimates with the truth; :meth:`RelayStats.to_dict` then also gives each
+schedule entry's delay statistics.
 """
 
 from __future__ import annotations
@@ -69,6 +78,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from common.link.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
+from common.link.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
 
 __all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayProcess", "RelayStats", "main"]
 
@@ -136,19 +146,23 @@ class RelayStats:
     up: DirectionStats
     down: DirectionStats
     uptime_s: float
+    schedule: dict | None = None  # per direction, per entry: what was applied
 
     def to_dict(self) -> dict:
         """Plain JSON-able values (no NaN: a delay not measured yet is None)."""
         def clean(ds: DirectionStats) -> dict:
             return {k: (None if isinstance(v, float) and math.isnan(v) else v)
                     for k, v in asdict(ds).items()}
-        return {"uptime_s": self.uptime_s, "up": clean(self.up), "down": clean(self.down)}
+        out = {"uptime_s": self.uptime_s, "up": clean(self.up), "down": clean(self.down)}
+        if self.schedule is not None:
+            out["schedule"] = self.schedule
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> RelayStats:
         def load(x: dict) -> DirectionStats:
             return DirectionStats(**{k: (math.nan if v is None else v) for k, v in x.items()})
-        return cls(load(d["up"]), load(d["down"]), d["uptime_s"])
+        return cls(load(d["up"]), load(d["down"]), d["uptime_s"], d.get("schedule"))
 
     def summary(self) -> str:
         return f"{self.up.summary()}\n{self.down.summary()}"
@@ -157,9 +171,13 @@ class RelayStats:
 class _Direction:
     """Mutable per-direction state, owned by the relay thread (lock for snapshots)."""
 
-    def __init__(self, name: str, engine: ImpairmentEngine, out_sock: socket.socket,
-                 dest: tuple[str, int], samples: int) -> None:
+    def __init__(self, name: str, engine: ImpairmentEngine | ScheduledEngine,
+                 out_sock: socket.socket, dest: tuple[str, int], samples: int,
+                 record_applied: bool = False, max_applied: int = 1_000_000) -> None:
         self.name, self.engine, self.out_sock, self.dest = name, engine, out_sock, dest
+        # (arrival ns, departure ns, schedule entry) of every datagram sent, if asked
+        self.applied: deque[tuple[int, int, int]] | None = (
+            deque(maxlen=max_applied) if record_applied else None)
         self.received = self.sent = self.send_errors = self.overflow = 0
         self.queued = self.queued_bytes = 0
         self.n = 0
@@ -170,7 +188,9 @@ class _Direction:
         self.delays: deque[int] = deque(maxlen=samples)
         self.lates: deque[int] = deque(maxlen=samples)
 
-    def record(self, delay_ns: int, late_ns: int) -> None:
+    def record(self, delay_ns: int, late_ns: int, arrival_ns: int = 0, entry: int = 0) -> None:
+        if self.applied is not None:
+            self.applied.append((arrival_ns, arrival_ns + delay_ns, entry))
         self.sent += 1
         self.n += 1
         self.sum_ns += delay_ns
@@ -254,9 +274,16 @@ class Relay:
     def __init__(self, *, listen_master: int, listen_slave: int, to_master: int,
                  to_slave: int, impair: LinkImpairment | str | None = None, seed: int = 0,
                  host: str = LOOPBACK, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
-                 samples: int = 10_000, priority: str = "normal") -> None:
+                 samples: int = 10_000, priority: str = "normal",
+                 schedule: LinkSchedule | str | None = None,
+                 record_applied: bool = False) -> None:
         if isinstance(impair, str) or impair is None:
             impair = LinkImpairment.parse(impair or None)
+        if isinstance(schedule, str):
+            schedule = LinkSchedule.parse(schedule)
+        if schedule is not None and not impair.is_identity:
+            raise ValueError("give the relay an impairment or a schedule, not both")
+        self.schedule = schedule
         for name, port in (("listen_master", listen_master), ("listen_slave", listen_slave),
                            ("to_master", to_master), ("to_slave", to_slave)):
             if not 0 <= port <= 65535:
@@ -282,10 +309,16 @@ class Relay:
             s.setblocking(False)
         self.ports = RelayPorts(self._sock_m.getsockname()[1], self._sock_s.getsockname()[1])
         # seeds: up = 2·seed, down = 2·seed + 1 (independent streams per direction)
-        self._up = _Direction("up", ImpairmentEngine(impair.up, 2 * seed), self._sock_s,
-                              (host, to_slave), samples)
-        self._down = _Direction("down", ImpairmentEngine(impair.down, 2 * seed + 1),
-                                self._sock_m, (host, to_master), samples)
+        rec = record_applied or schedule is not None
+
+        def engine(k: int) -> ImpairmentEngine | ScheduledEngine:
+            if schedule is not None:
+                return ScheduledEngine(schedule.up if k == 0 else schedule.down, 2 * seed + k)
+            return ImpairmentEngine(impair.up if k == 0 else impair.down, 2 * seed + k)
+
+        self._up = _Direction("up", engine(0), self._sock_s, (host, to_slave), samples, rec)
+        self._down = _Direction("down", engine(1), self._sock_m, (host, to_master), samples,
+                                rec)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -310,7 +343,7 @@ class Relay:
     def between(cls, master_port: int, slave_port: int, *,
                 impair: LinkImpairment | str | None = None, impair_up: str | None = None,
                 impair_down: str | None = None, seed: int = 0, start: bool = True,
-                **kwargs) -> Relay:
+                schedule: LinkSchedule | str | None = None, **kwargs) -> Relay:
         """A relay for a master receiving on ``master_port`` and a slave receiving on
         ``slave_port``, on two free ports (:attr:`ports`); started unless ``start=False``.
 
@@ -324,7 +357,7 @@ class Relay:
         else:
             link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
         relay = cls(listen_master=0, listen_slave=0, to_master=master_port,
-                    to_slave=slave_port, impair=link, seed=seed, **kwargs)
+                    to_slave=slave_port, impair=link, seed=seed, schedule=schedule, **kwargs)
         if start:
             relay.start()
         return relay
@@ -338,10 +371,16 @@ class Relay:
         self._origin_ns = time.monotonic_ns()
         self._thread = threading.Thread(target=self._run, name="impair-relay", daemon=True)
         self._thread.start()
-        log.info("relay started: master sends to %s:%d, slave sends to %s:%d; up: %s; "
-                 "down: %s", self.host, self.ports.master_sends_to, self.host,
-                 self.ports.slave_sends_to, self.impairment.up, self.impairment.down)
+        log.info("relay started: master sends to %s:%d, slave sends to %s:%d; %s",
+                 self.host, self.ports.master_sends_to, self.host, self.ports.slave_sends_to,
+                 self.describe())
         return self
+
+    def describe(self) -> str:
+        """What the relay does, one line."""
+        if self.schedule is not None:
+            return f"schedule {self.schedule}"
+        return f"up: {self.impairment.up}; down: {self.impairment.down}"
 
     def stop(self, timeout: float = 2.0) -> None:
         """Stop the thread and close the sockets; queued datagrams are discarded."""
@@ -361,14 +400,46 @@ class Relay:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def origin_ns(self) -> int:
+        """Monotonic ns of :meth:`start`: time 0 of outages and of the schedule."""
+        return self._origin_ns
+
     def elapsed_s(self) -> float:
         """Seconds since :meth:`start` (the time base of outages)."""
         return (time.monotonic_ns() - self._origin_ns) / 1e9 if self._origin_ns else 0.0
 
     def stats(self) -> RelayStats:
-        """Counters since start; percentiles over the last ``samples`` datagrams."""
+        """Counters since start; percentiles over the last ``samples`` datagrams; with a
+        schedule, what each entry applied."""
+        sched = None
+        if self.schedule is not None:
+            sched = {"origin_ns": self._origin_ns, **{
+                d.name: _entry_stats(sch, self._applied(d))
+                for d, sch in ((self._up, self.schedule.up), (self._down, self.schedule.down))}}
         return RelayStats(self._up.snapshot(self._lock), self._down.snapshot(self._lock),
-                          self.elapsed_s())
+                          self.elapsed_s(), sched)
+
+    def _applied(self, d: _Direction) -> list[tuple[int, int, int]]:
+        with self._lock:
+            return list(d.applied) if d.applied is not None else []
+
+    def applied(self) -> dict[str, list[tuple[int, int, int]]]:
+        """Per direction: (arrival ns, departure ns, schedule entry) of each datagram sent
+        (monotonic ns; empty unless recorded)."""
+        return {"up": self._applied(self._up), "down": self._applied(self._down)}
+
+    def write_applied_log(self, path: str | os.PathLike[str]) -> int:
+        """Write :meth:`applied` as CSV ``direction,arrival_ns,departure_ns,delay_ms,entry``;
+        returns the number of rows."""
+        rows = 0
+        with open(path, "w") as fh:
+            fh.write("direction,arrival_ns,departure_ns,delay_ms,entry\n")
+            for name, recs in self.applied().items():
+                for a, dep, e in recs:
+                    fh.write(f"{name},{a},{dep},{(dep - a) / 1e6:.4f},{e}\n")
+                    rows += 1
+        return rows
 
     def __enter__(self) -> Relay:
         if self._thread is None:
@@ -383,7 +454,7 @@ class Relay:
         _set_timer_slack(1000)
         if self.priority != "normal":
             _raise_priority(self.priority)
-        heap: list[tuple[int, int, bytes, _Direction, int]] = []
+        heap: list[tuple[int, int, bytes, _Direction, int, int]] = []
         seq = 0
         origin = self._origin_ns
         readers = {self._sock_m.fileno(): (self._sock_m, self._up),
@@ -396,7 +467,7 @@ class Relay:
             while not self._stop.is_set():
                 now = time.monotonic_ns()
                 while heap and heap[0][0] <= now:
-                    due, _, data, d, arrival = heapq.heappop(heap)
+                    due, _, data, d, arrival, entry = heapq.heappop(heap)
                     try:
                         late = time.monotonic_ns() - due
                         d.out_sock.sendto(data, d.dest)
@@ -404,7 +475,7 @@ class Relay:
                         with lock:
                             d.queued -= 1
                             d.queued_bytes -= len(data)
-                            d.record(sent_ns - arrival, late)
+                            d.record(sent_ns - arrival, late, arrival, entry)
                     except OSError as exc:
                         with lock:
                             d.queued -= 1
@@ -452,15 +523,31 @@ class Relay:
                                 d.overflow += 1
                                 continue
                             deps = d.engine.submit((t_ns - origin) / 1e9, data)
+                            entry = getattr(d.engine, "index", 0)
                             for dep in deps:
                                 due = origin + round(dep.time_s * 1e9)
-                                heapq.heappush(heap, (due, seq, dep.data, d, t_ns))
+                                heapq.heappush(heap, (due, seq, dep.data, d, t_ns, entry))
                                 seq += 1
                                 d.queued += 1
                                 d.queued_bytes += len(dep.data)
         except Exception:  # pragma: no cover - logged, the thread must not die silently
             log.exception("relay thread failed")
             raise
+
+
+def _entry_stats(schedule: ImpairmentSchedule, recs: list[tuple[int, int, int]]
+                 ) -> list[dict]:
+    """Per schedule entry: its time and string, the datagrams sent and the delay added."""
+    out = []
+    for k, e in enumerate(schedule.entries):
+        d = np.array([dep - a for a, dep, i in recs if i == k], dtype=float) / 1e6
+        first = next((a for a, _, i in recs if i == k), None)
+        out.append({"at_s": e.at_s, "impairment": str(e.impairment), "sent": int(d.size),
+                    "first_arrival_ns": first,
+                    "delay_mean_ms": float(d.mean()) if d.size else None,
+                    "delay_p50_ms": float(np.percentile(d, 50)) if d.size else None,
+                    "delay_p99_ms": float(np.percentile(d, 99)) if d.size else None})
+    return out
 
 
 def _pump_stderr(proc: subprocess.Popen, keep: deque[str]) -> None:
@@ -497,7 +584,8 @@ class RelayProcess:
                 impair: LinkImpairment | str | None = None, impair_up: str | None = None,
                 impair_down: str | None = None, seed: int = 0, stats_every: float = 1.0,
                 priority: str = "realtime", python: str = sys.executable,
-                timeout_s: float = 10.0) -> RelayProcess:
+                timeout_s: float = 10.0, schedule: LinkSchedule | str | None = None,
+                applied_log: str | None = None) -> RelayProcess:
         """Start the child relay for a master receiving on ``master_port`` and a slave on
         ``slave_port`` and wait until it listens (bad strings raise ``ImpairmentError``
         here, before any process starts)."""
@@ -505,12 +593,20 @@ class RelayProcess:
             link = impair
         else:
             link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
+        if isinstance(schedule, str):
+            schedule = LinkSchedule.parse(schedule)
         argv = [python, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
                 "0", "--to-master", str(master_port), "--to-slave", str(slave_port),
-                "--impair-up", link.up.to_string() or "none",
-                "--impair-down", link.down.to_string() or "none",
                 "--seed", str(seed), "--json", "--stats-every", str(stats_every),
                 "--priority", priority]
+        if schedule is not None:
+            argv += ["--impair-schedule-up", str(schedule.up),
+                     "--impair-schedule-down", str(schedule.down)]
+        else:
+            argv += ["--impair-up", link.up.to_string() or "none",
+                     "--impair-down", link.down.to_string() or "none"]
+        if applied_log:
+            argv += ["--applied-log", applied_log]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
         ready: dict = {}
@@ -591,6 +687,16 @@ def _parser() -> argparse.ArgumentParser:
                    help='netem-like string for both directions, e.g. "delay 100ms 10ms loss 1%%"')
     p.add_argument("--impair-up", default="", metavar="SPEC", help="master→slave only")
     p.add_argument("--impair-down", default="", metavar="SPEC", help="slave→master only")
+    p.add_argument("--impair-schedule", default="", metavar="SCHEDULE",
+                   help='time-varying impairment, both directions, e.g. "0s: delay 50ms; '
+                        '20s: delay 250ms 30ms; 40s: delay 100ms" (times from the start)')
+    p.add_argument("--impair-schedule-up", default="", metavar="SCHEDULE",
+                   help="master→slave schedule (overrides --impair-schedule)")
+    p.add_argument("--impair-schedule-down", default="", metavar="SCHEDULE",
+                   help="slave→master schedule (overrides --impair-schedule)")
+    p.add_argument("--applied-log", metavar="FILE.csv",
+                   help="at exit, write what was applied to each datagram (arrival and "
+                        "departure in monotonic ns, delay, schedule entry)")
     p.add_argument("--config", metavar="TOML",
                    help="read [impair] both/up/down/seed from this file when no --impair* given")
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
@@ -625,9 +731,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         link, seed = _link_from_args(args)
+        schedule = None
+        if args.impair_schedule or args.impair_schedule_up or args.impair_schedule_down:
+            schedule = LinkSchedule.parse(args.impair_schedule or None,
+                                          up=args.impair_schedule_up or None,
+                                          down=args.impair_schedule_down or None)
         relay = Relay(listen_master=args.listen_master, listen_slave=args.listen_slave,
                       to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed,
-                      priority=args.priority)
+                      priority=args.priority, schedule=schedule,
+                      record_applied=bool(args.applied_log))
     except (ImpairmentError, ValueError, OSError) as exc:
         print(f"relay: {exc}", file=sys.stderr)
         return 2
@@ -650,12 +762,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps({"event": "ready", "master_sends_to": relay.ports.master_sends_to,
                           "slave_sends_to": relay.ports.slave_sends_to, "pid": os.getpid(),
-                          "up": str(link.up), "down": str(link.down), "seed": seed}),
+                          "up": str(link.up), "down": str(link.down), "seed": seed,
+                          "schedule": None if schedule is None else str(schedule),
+                          "origin_ns": relay.origin_ns}),
               flush=True)
     else:
         print(f"relay ready: master sends to {LOOPBACK}:{relay.ports.master_sends_to}, "
               f"slave sends to {LOOPBACK}:{relay.ports.slave_sends_to}; "
-              f"up: {link.up}; down: {link.down}; seed {seed}", flush=True)
+              f"{relay.describe()}; seed {seed}", flush=True)
     deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
     next_stats = time.monotonic() + args.stats_every if args.stats_every > 0 else math.inf
     try:
@@ -670,6 +784,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         relay.stop()  # joins the thread: the final counts are complete
         emit("final")
+        if args.applied_log:
+            n = relay.write_applied_log(args.applied_log)
+            log.info("relay: %d applied delays written to %s", n, args.applied_log)
     return 0
 
 
