@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
 
     relay = None
     slave = None
+    display = None
+    truth_path: Path | None = None
     ui = None
     recorder = None
     link = None
@@ -175,7 +177,12 @@ def main(argv: list[str] | None = None) -> int:
             recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
                 "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
         try:
-            session = MasterSession(cf, pilot=pilot_name, link=link, recorder=recorder)
+            from master.prediction import PredictiveDisplay, RecordingLink
+
+            display = PredictiveDisplay.from_config(cf)
+            session = MasterSession(
+                cf, pilot=pilot_name, recorder=recorder,
+                link=link if display is None else RecordingLink(link, display.history))  # type: ignore[arg-type]
         except (ConfigError, RuntimeError, ValueError) as exc:
             print(f"master: {exc}", file=sys.stderr)
             return 2
@@ -191,11 +198,13 @@ def main(argv: list[str] | None = None) -> int:
 
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
+            truth_path = slave_summary.with_suffix(".truth.npz")
             slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                 overrides=slave_overrides, log_file=log_dir / "slave.log")
+                                 overrides=slave_overrides, log_file=log_dir / "slave.log",
+                                 truth=truth_path)
             slave.start()
         if not args.headless:
-            ui = _start_ui(cf, session)
+            ui = _start_ui(cf, session, display)
         where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
                  if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
         print(f"master: pilot {pilot_name}, transport {where}, "
@@ -228,6 +237,10 @@ def main(argv: list[str] | None = None) -> int:
         while stop.signal is None:
             timing.started(time.monotonic(), next_t)
             session.tick()
+            if display is not None:
+                display.update(session, link)
+            if recorder is not None and session.counters.ticks % 10 == 0:
+                _record_delay(recorder, session, link, display)
             now = time.monotonic()
             if t_link_up is None and session.phantom is not None:
                 t_link_up = now
@@ -295,8 +308,13 @@ def main(argv: list[str] | None = None) -> int:
             if link is not None:
                 from master.delay_report import delay_summary
 
-                summary["link_delay"] = link.delay_snapshot()
+                summary["link_delay"] = link.delay_snapshot(fresh=True)
                 summary.update(delay_summary(summary["link_delay"], slave_summary_data))
+                if display is not None:
+                    from master.prediction import predictive_summary
+
+                    summary.update(predictive_summary(display, truth_path,
+                                                      link.timesync.estimate()))
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:
@@ -355,10 +373,25 @@ def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
     print(f"master: joystick {dev.name!r}", flush=True)
 
 
-def _start_ui(cf: ConfigFile, session: MasterSession) -> Any:
+def _record_delay(recorder: Any, session: MasterSession, link: LinkEndpoint,
+                  display: Any) -> None:
+    """``/link/delay`` at 10 Hz: what the master knows of the clock and the delays."""
+    b = link.delay_brief()
+    ph = session.phantom
+    t = session.now()
+    recorder.write("/link/delay", t, {
+        "t_s": t, "offset_ms": b["offset_ms"], "skew_ppm": b["skew_ppm"],
+        "one_way_down_ms": b["one_way_in_ms"], "one_way_up_ms": b["one_way_out_ms"],
+        "playout_down_ms": b["playout_ms"], "late_fraction_down": b["late_fraction"],
+        "up_delay_ms": None if ph is None else ph.report.ref_age_ms,
+        "horizon_ms": None if display is None or display.latest is None
+        else display.latest.horizon_s * 1e3, "link_ns": b["now_ns"]})
+
+
+def _start_ui(cf: ConfigFile, session: MasterSession, display: Any = None) -> Any:
     from master.ui_bridge import UiBridge
 
-    bridge = UiBridge(cf, session)
+    bridge = UiBridge(cf, session, display)
     bridge.start()
     return bridge
 

@@ -10,6 +10,10 @@ Studio shows the fields and plots them:
 * ``/pilot/sticks`` — roll, pitch, yaw, thrust sticks, pilot name and phase;
 * ``/error/position`` — e = ξ_v − ξ_r,v (x, y, z, norm) and whether it is counted;
 * ``/link/stats`` — the master endpoint's link statistics (RTT, loss, jitter…);
+* ``/real/predicted`` — the predictive display's forecast of the real drone now
+  (:mod:`master.prediction`), with its horizon and the up-link delay it used;
+* ``/link/delay`` — clock offset, one-way delays (recent medians) both ways, the
+  master's playout delay and late fraction, 10 Hz (:mod:`common.link.clock`);
 * ``/events`` — commands and other discrete events.
 
 Log time = master monotonic time (ns since the session start + the file's start stamp).
@@ -61,6 +65,19 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         "rtt_ms_p50": {"type": ["number", "null"]}, "rtt_ms_p99": {"type": ["number", "null"]},
         "lost": {"type": "integer"}, "rejected": {"type": "integer"},
         "jitter_ms": _NUM, "state": {"type": "string"}})),
+    "/real/predicted": ("quadtele.PredictedState", _schema(
+        "predicted real drone now (predictive display, SPEC 8.2), V and R", {
+            "position_v": _VEC3, "velocity_v": _VEC3, "attitude_v": _QUAT,
+            "position_r": _VEC3, "horizon_ms": _NUM, "up_delay_ms": _NUM,
+            "mode": {"type": "string"}, "link_ns": {"type": "integer"}})),
+    "/link/delay": ("quadtele.LinkDelay", _schema("clock offset, one-way delays, playout", {
+        "offset_ms": {"type": ["number", "null"]}, "skew_ppm": {"type": ["number", "null"]},
+        "one_way_down_ms": {"type": ["number", "null"]},
+        "one_way_up_ms": {"type": ["number", "null"]},
+        "playout_down_ms": {"type": ["number", "null"]},
+        "up_delay_ms": {"type": ["number", "null"]},
+        "late_fraction_down": _NUM, "horizon_ms": {"type": ["number", "null"]},
+        "link_ns": {"type": "integer"}})),
     "/events": ("quadtele.Event", _schema("discrete event", {
         "event": {"type": "string"}, "detail": {"type": "string"}})),
 }

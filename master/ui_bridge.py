@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
@@ -20,10 +21,11 @@ log = logging.getLogger(__name__)
 
 
 class UiBridge:
-    def __init__(self, cf: ConfigFile, session: MasterSession) -> None:
+    def __init__(self, cf: ConfigFile, session: MasterSession, display: Any = None) -> None:
         from master.ui import CommandQueue, OperatorUI, UiConfig
 
         self.session = session
+        self.display = display  # master.prediction.PredictiveDisplay, or None
         self.cf = cf
         self.queue = CommandQueue()
         self.ui = OperatorUI(UiConfig.from_section(cf.section("ui", required=False)),

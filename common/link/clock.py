@@ -348,11 +348,15 @@ class DelayWindow:
     is over everything kept (up to ``max_samples``, e.g. 10 min at 100 Hz).
     """
 
-    def __init__(self, recent_s: float = 0.5, max_samples: int = 60_000) -> None:
+    def __init__(self, recent_s: float = 0.5, max_samples: int = 60_000,
+                 refresh_s: float = 1.0) -> None:
         self.recent_ns = round(recent_s * _NS)
+        self.refresh_ns = round(refresh_s * _NS)
         self._t: deque[int] = deque(maxlen=max_samples)
         self._d: deque[int] = deque(maxlen=max_samples)
         self.count = 0
+        self._sorted: list[int] | None = None
+        self._sorted_at = -(1 << 62)
 
     def add(self, t_ns: int, d_ns: int) -> None:
         self._t.append(t_ns)
@@ -377,9 +381,14 @@ class DelayWindow:
             vals.append(d)
         return _median(vals) / 1e6 if vals else None
 
-    def percentile_ms(self, p: float) -> float | None:
+    def percentile_ms(self, p: float, *, fresh: bool = False) -> float | None:
+        """Percentile over everything kept; the sorted copy is refreshed at most once per
+        ``refresh_s`` of samples (cheap enough for a page at 50 Hz) unless ``fresh``."""
         if not self._d:
             return None
-        s = sorted(self._d)
+        if fresh or self._sorted is None or self._t[-1] - self._sorted_at >= self.refresh_ns:
+            self._sorted = sorted(self._d)
+            self._sorted_at = self._t[-1]
+        s = self._sorted
         k = min(len(s) - 1, max(0, math.ceil(p / 100.0 * len(s)) - 1))
         return s[k] / 1e6

@@ -327,7 +327,25 @@ class LinkEndpoint:
         snap["delay"] = self.delay_snapshot()
         return snap
 
-    def delay_snapshot(self) -> dict[str, Any]:
+    def delay_brief(self) -> dict[str, Any]:
+        """The few delay figures a page or a 10 Hz log channel needs (cheap)."""
+        now = self._clock()
+        theta = self.timesync.offset_ns(now)
+        est = self.timesync.estimate()
+        pb = self.playout
+        return {
+            "offset_ms": None if theta is None else theta / 1e6,
+            "skew_ppm": None if est is None else est.skew_ppm,
+            "one_way_in_ms": self.delay_in.recent_ms(now),
+            "one_way_out_ms": self.delay_out.recent_ms(now),
+            "playout_active": pb.active,
+            "playout_ms": pb.H_ns / 1e6 if pb.active and pb.H_ns is not None else None,
+            "late_fraction": pb.counts.late_fraction,
+            "jitter_spread_ms": None if pb.spread_ns is None else pb.spread_ns / 1e6,
+            "now_ns": now,
+        }
+
+    def delay_snapshot(self, *, fresh: bool = False) -> dict[str, Any]:
         """Clock offset, one-way delays both ways and the playout buffer (JSON-ready).
 
         ``in`` is peer → this endpoint (the master's down-link), ``out`` this endpoint →
@@ -340,8 +358,8 @@ class LinkEndpoint:
 
         def window(w: DelayWindow) -> dict[str, Any]:
             return {"recent_ms": w.recent_ms(now), "last_ms": w.last_ms(),
-                    "p50_ms": w.percentile_ms(50), "p99_ms": w.percentile_ms(99),
-                    "samples": w.count}
+                    "p50_ms": w.percentile_ms(50, fresh=fresh),
+                    "p99_ms": w.percentile_ms(99, fresh=fresh), "samples": w.count}
 
         clk = self._clock
         return {

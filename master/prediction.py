@@ -1,0 +1,337 @@
+"""Predictive display: where the real drone is *now*, not one down-link delay ago (SPEC 8.2).
+
+Sheridan's predictor display for the live link. The phantom (the latest state report
+mapped into V) shows the real drone as it was when the slave sent it, one down-link
+delay ago. :class:`PhantomPredictor` rolls that state forward to the present through
+the slave's nominal closed loop — the same model, motors, controller (3.13)–(3.16) and
+numba kernels as the slave (:class:`common.sim.emulated_drone.EmulatedDrone`, built from
+the same ``[vehicle]``, ``[controller.slave]`` and ``[slave]`` rate and substep) —
+driven by the references the slave was using over that interval:
+
+* the report was sent at t_r (its send stamp mapped into the master's clock with the
+  clock offset, :mod:`common.link.clock`) and says the slave's newest reference was
+  ``ref_age_ms`` old then: the effective up-link delay A (H_up when the slave's playout
+  buffer is on);
+* at every instant τ in [t_r, now] the slave tracks the reference the master sent at
+  τ − A, which the master has in its :class:`ReferenceHistory` — the references "in
+  flight" at the time of the report included;
+* the horizon is now − t_r: the down-link delay plus the master's own playout wait.
+
+Timing errors cancel where they can: with an offset error e (an asymmetric path), t_r
+and A are off by −e and +e, so the references line up exactly; only the horizon is off
+by e. In the slave's own modes (take-off, hold, landing) the references are made on
+board: hold keeps the reported position; take-off and landing are extrapolated at the
+reported velocity. On the ground nothing moves.
+
+:class:`PredictiveDisplay` runs the predictor once per master tick, records
+``/real/predicted`` and keeps the timelines of the predicted and of the delayed
+phantom; :func:`phantom_errors` compares them, after the flight, with the slave's own
+record of its state (:mod:`slave.truth`), aligned in time with the clock offset.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.config import ConfigFile
+from common.control.quaternion_feedback import QuaternionGains
+from common.link import Message, Mode, Reference, StateReport
+from common.maths.frames import Q_V_FROM_R
+from common.maths.quaternion import Array, qmul, to_matrix
+from common.models.params import QuadParams
+from common.sim.emulated_drone import EmulatedDrone
+
+log = logging.getLogger(__name__)
+
+#: ξ_v = R ξ_r, the inverse of (3.11), as a matrix (a numpy quaternion sandwich costs
+#: ~20 µs per vector; this runs 100 times a second).
+R_V_FROM_R: Array = to_matrix(Q_V_FROM_R)
+_Q_R_FROM_V = np.array([0.5, 0.5, 0.5, 0.5])
+AIRBORNE_SELF = (Mode.TAKEOFF, Mode.LANDING)
+
+
+def attitude_r_to_v_fast(q_r: Array) -> Array:
+    """q_v = q_r←v* ⊗ q_r ⊗ q_r←v (inverse of (3.12))."""
+    return qmul(qmul(Q_V_FROM_R, q_r), _Q_R_FROM_V)
+
+
+@dataclass(frozen=True)
+class PredictedPhantom:
+    """The forecast of the real drone at master link time ``t_ns`` (R and V frames)."""
+
+    t_ns: int
+    report_sent_ns: int
+    horizon_s: float
+    up_delay_s: float
+    xi_r: Array
+    xi_dot_r: Array
+    q_r: Array
+    mode: str
+
+    @property
+    def xi_v(self) -> Array:
+        return R_V_FROM_R @ self.xi_r
+
+    @property
+    def xi_dot_v(self) -> Array:
+        return R_V_FROM_R @ self.xi_dot_r
+
+    @property
+    def q_v(self) -> Array:
+        return attitude_r_to_v_fast(self.q_r)
+
+
+class ReferenceHistory:
+    """The references the master sent, by send stamp (master link clock), last ``keep_s``."""
+
+    def __init__(self, keep_s: float = 10.0) -> None:
+        self.keep_ns = round(keep_s * 1e9)
+        self._t: deque[int] = deque()
+        self._ref: deque[tuple[Array, Array, Array]] = deque()
+
+    def add(self, stamp_ns: int, ref: Reference) -> None:
+        self._t.append(stamp_ns)
+        self._ref.append((np.asarray(ref.xi_v, float), np.asarray(ref.xi_dot_v, float),
+                          np.asarray(ref.q_vpsi, float)))
+        while self._t and self._t[0] < stamp_ns - self.keep_ns:
+            self._t.popleft()
+            self._ref.popleft()
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def window(self, t0_ns: int, t1_ns: int) -> tuple[list[int], list[tuple[Array, Array,
+                                                                            Array]]]:
+        """The reference in force at ``t0_ns`` (newest sent at or before it) and every one
+        sent in (t0, t1]: (stamps, references)."""
+        ts = list(self._t)
+        i0 = max(0, bisect.bisect_right(ts, t0_ns) - 1)
+        i1 = bisect.bisect_right(ts, t1_ns)
+        refs = list(self._ref)
+        return ts[i0:i1], refs[i0:i1]
+
+
+class RecordingLink:
+    """The master's link endpoint, keeping every reference it sends in a history."""
+
+    def __init__(self, link: Any, history: ReferenceHistory) -> None:
+        self._link = link
+        self.history = history
+
+    def send(self, payload: Reference) -> Message:
+        msg = self._link.send(payload)
+        self.history.add(msg.header.stamp_ns, payload)
+        return msg
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._link, name)
+
+
+class PhantomPredictor:
+    """Roll a state report forward to now through the slave's nominal closed loop."""
+
+    def __init__(self, params: QuadParams, gains: QuaternionGains, *, dt_s: float = 1e-3,
+                 control_rate_hz: float = 500.0, backend: str = "auto",
+                 max_horizon_s: float = 2.0) -> None:
+        self.drone = EmulatedDrone(params, gains, dt_s=dt_s, control_rate_hz=control_rate_hz,
+                                   backend=backend)
+        self.dt_ns = round(dt_s * 1e9)
+        self.max_horizon_ns = round(max_horizon_s * 1e9)
+        self.calls = 0
+
+    @classmethod
+    def from_config(cls, cf: ConfigFile) -> PhantomPredictor:
+        """The slave's vehicle, gains, control rate and substep, from the shared config."""
+        sl = cf.section("slave", required=False)
+        return cls(QuadParams.from_section(cf.section("vehicle")),
+                   QuaternionGains.from_section(cf.section("controller.slave")),
+                   dt_s=sl.float("integrator_dt_s", 1e-3, gt=0),
+                   control_rate_hz=sl.float("rate_hz", 500.0, gt=0),
+                   backend=sl.str("backend", "auto", choices=["auto", "numba", "numpy"]))
+
+    def predict(self, report: StateReport, sent_ns: int, now_ns: int,
+                history: ReferenceHistory) -> PredictedPhantom:
+        """The state at ``now_ns`` of a vehicle that sent ``report`` at ``sent_ns`` (both
+        master link clock) and tracked the references of ``history`` delayed by the
+        report's reference age."""
+        self.calls += 1
+        horizon = max(0, min(now_ns - sent_ns, self.max_horizon_ns))
+        up = (report.ref_age_ms or 0.0) * 1e6
+        x0 = np.array([*report.xi_r, *report.xi_dot_r, *report.q_r, *report.omega_r])
+        mode = report.mode
+        if mode in (Mode.IDLE, Mode.ARMED, Mode.LANDED) or horizon == 0:
+            x = x0
+        elif mode in AIRBORNE_SELF:  # on-board references: extrapolate at the reported speed
+            x = x0.copy()
+            x[0:3] += x0[3:6] * (horizon / 1e9)
+        else:
+            x = self._roll(x0, report, sent_ns, horizon, up, history)
+        return PredictedPhantom(sent_ns + horizon, sent_ns, horizon / 1e9, up / 1e9, x[0:3],
+                                x[3:6], x[6:10] / np.linalg.norm(x[6:10]), mode.value)
+
+    def _roll(self, x0: Array, report: StateReport, sent_ns: int, horizon_ns: int,
+              up_ns: float, history: ReferenceHistory) -> Array:
+        d = self.drone
+        w = np.asarray(report.rotor_speeds_rad_s, float)
+        d.set_state(x0, motor_speeds=w, motor_commands=w)
+        if report.mode is Mode.HOLD or not len(history):
+            d.set_reference_r(x0[0:3], np.zeros(3), _yaw_r(x0[6:10]))
+            d.step(max(0, round(horizon_ns / self.dt_ns)))
+            return d.state
+        # slave time τ uses the reference sent at τ − A
+        shift = round(up_ns)
+        stamps, refs = history.window(sent_ns - shift, sent_ns + horizon_ns - shift)
+        t = sent_ns
+        end = sent_ns + horizon_ns
+        done = 0  # substeps taken
+        for k, (xi, xi_dot, q_psi) in enumerate(refs):
+            nxt = stamps[k + 1] + shift if k + 1 < len(stamps) else end
+            d.set_reference(xi, xi_dot, q_psi)
+            n = round((min(nxt, end) - sent_ns) / self.dt_ns) - done
+            if n > 0:
+                d.step(n)
+                done += n
+            t = nxt
+            if t >= end:
+                break
+        rest = round(horizon_ns / self.dt_ns) - done
+        if rest > 0:
+            d.step(rest)
+        return d.state
+
+
+def _yaw_r(q: Array) -> Array:
+    """The yaw (twist about z_r) of an attitude in R."""
+    w, z = float(q[0]), float(q[3])
+    n = math.hypot(w, z)
+    if n < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    s = 1.0 if w >= 0 else -1.0
+    return np.array([s * w / n, 0.0, 0.0, s * z / n])
+
+
+class PredictiveDisplay:
+    """One prediction per master tick; ``/real/predicted``; timelines for the summary."""
+
+    def __init__(self, predictor: PhantomPredictor, history: ReferenceHistory,
+                 max_samples: int = 360_000) -> None:
+        self.predictor = predictor
+        self.history = history
+        self.latest: PredictedPhantom | None = None
+        self.enabled = True
+        self.horizons_ms: deque[float] = deque(maxlen=max_samples)
+        # (master link ns, predicted ξ_v, delayed ξ_v): while the flight is counted
+        self.t_ns: deque[int] = deque(maxlen=max_samples)
+        self.pred_v: deque[Array] = deque(maxlen=max_samples)
+        self.delayed_v: deque[Array] = deque(maxlen=max_samples)
+
+    @classmethod
+    def from_config(cls, cf: ConfigFile) -> PredictiveDisplay | None:
+        """None when ``[master] predictive_display = false``."""
+        if not cf.section("master", required=False).bool("predictive_display", True):
+            return None
+        return cls(PhantomPredictor.from_config(cf), ReferenceHistory())
+
+    def update(self, session: Any, link: Any) -> PredictedPhantom | None:
+        """Forecast from the latest report (``link.latest()``) to ``link.now_ns()``."""
+        rx = link.latest()
+        if rx is None or not isinstance(rx.payload, StateReport):
+            return None
+        now = link.now_ns()
+        try:
+            p = self.predictor.predict(rx.payload, rx.sent_ns, now, self.history)
+        except (ValueError, FloatingPointError) as exc:  # a diverged forecast: show none
+            log.debug("prediction failed: %s", exc)
+            return None
+        self.latest = p
+        self.horizons_ms.append(p.horizon_s * 1e3)
+        if getattr(session, "flight_on", False) and session.phantom is not None:
+            self.t_ns.append(now)
+            self.pred_v.append(p.xi_v)
+            self.delayed_v.append(np.asarray(session.phantom.xi_v, float))
+        rec = getattr(session, "recorder", None)
+        if rec is not None:
+            t = session.now()
+            rec.write("/real/predicted", t, {
+                "t_s": t, "position_v": p.xi_v.tolist(), "velocity_v": p.xi_dot_v.tolist(),
+                "attitude_v": p.q_v.tolist(), "position_r": p.xi_r.tolist(),
+                "horizon_ms": p.horizon_s * 1e3, "up_delay_ms": p.up_delay_s * 1e3,
+                "mode": p.mode, "link_ns": now})
+        return p
+
+    def horizon_ms_p50(self) -> float | None:
+        return float(np.median(np.fromiter(self.horizons_ms, float))) if self.horizons_ms \
+            else None
+
+    def timelines(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.fromiter(self.t_ns, np.int64, len(self.t_ns)),
+                np.array(self.pred_v, float).reshape(-1, 3),
+                np.array(self.delayed_v, float).reshape(-1, 3))
+
+
+def truth_in_master_clock(truth_t_ns: np.ndarray, offset: Any) -> np.ndarray:
+    """Slave stamps → master link clock with the master's final clock estimate
+    (θ = slave − master, ``offset.offset_at``), None/0 for a shared clock."""
+    if offset is None:
+        return truth_t_ns.astype(np.int64)
+    t = truth_t_ns.astype(float)
+    guess = t - offset.offset_ns
+    return np.round(t - (offset.offset_ns + offset.skew * (guess - offset.at_ns))).astype(
+        np.int64)
+
+
+def phantom_errors(t_ns: np.ndarray, pred_v: np.ndarray, delayed_v: np.ndarray,
+                   truth_t_ns: np.ndarray, truth_xi_r: np.ndarray) -> dict[str, Any]:
+    """RMS and max of ‖phantom − truth‖ for the predicted and the delayed phantom.
+
+    ``truth_t_ns`` must already be in the master's clock; the truth (R frame, 100 Hz) is
+    interpolated linearly to each sample time and mapped into V. Samples outside the
+    truth's span are left out.
+    """
+    if len(t_ns) == 0 or len(truth_t_ns) < 2:
+        return {"predicted_phantom_rms_m": None, "delayed_phantom_rms_m": None,
+                "phantom_error_samples": 0}
+    order = np.argsort(truth_t_ns)
+    tt, xr = truth_t_ns[order].astype(float), truth_xi_r[order]
+    ok = (t_ns >= tt[0]) & (t_ns <= tt[-1])
+    tq = t_ns[ok].astype(float)
+    truth_v = (R_V_FROM_R @ np.stack([np.interp(tq, tt, xr[:, k]) for k in range(3)])).T
+    e_pred = np.linalg.norm(pred_v[ok] - truth_v, axis=1)
+    e_del = np.linalg.norm(delayed_v[ok] - truth_v, axis=1)
+
+    def rms(e: np.ndarray) -> float | None:
+        return round(float(np.sqrt(np.mean(e * e))), 4) if e.size else None
+
+    return {"predicted_phantom_rms_m": rms(e_pred), "delayed_phantom_rms_m": rms(e_del),
+            "predicted_phantom_max_m": round(float(e_pred.max()), 4) if e_pred.size else None,
+            "delayed_phantom_max_m": round(float(e_del.max()), 4) if e_del.size else None,
+            "phantom_error_samples": int(ok.sum())}
+
+
+def predictive_summary(display: PredictiveDisplay, truth_path: Path | None,
+                       clock: Any) -> dict[str, Any]:
+    """The summary keys of the predictive display (see :mod:`master.delay_report`)."""
+    out: dict[str, Any] = {"prediction_horizon_ms_p50": None if display.horizon_ms_p50()
+                           is None else round(display.horizon_ms_p50() or 0.0, 2)}
+    t, pv, dv = display.timelines()
+    truth = None
+    if truth_path is not None and truth_path.exists():
+        try:
+            with np.load(truth_path) as z:
+                truth = (z["t_ns"], z["xi_r"])
+        except (OSError, ValueError, KeyError) as exc:
+            log.warning("cannot read the slave's truth record %s: %s", truth_path, exc)
+    if truth is None:
+        out.update(predicted_phantom_rms_m=None, delayed_phantom_rms_m=None,
+                   phantom_error_samples=0)
+        return out
+    out.update(phantom_errors(t, pv, dv, truth_in_master_clock(truth[0], clock), truth[1]))
+    return out
