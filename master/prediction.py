@@ -147,6 +147,18 @@ class PhantomPredictor:
         self.max_horizon_ns = round(max_horizon_s * 1e9)
         self.calls = 0
 
+    def warm_up(self) -> None:
+        """Load the numba kernels now (0.4 s from the cache, seconds to compile), not in
+        the master's loop at the first flying report, where it would stall the references."""
+        h = ReferenceHistory()
+        h.add(0, Reference((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                           (1.0, 0.0, 0.0, 0.0)))
+        for mode in (Mode.FLYING, Mode.HOLD):
+            rep = StateReport((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                              (0.0, 0.0, 0.0), (0.0,) * 4, mode=mode, ref_age_ms=1.0)
+            self.predict(rep, 0, 10_000_000, h)
+        self.calls = 0
+
     @classmethod
     def from_config(cls, cf: ConfigFile) -> PhantomPredictor:
         """The slave's vehicle, gains, control rate and substep, from the shared config."""
@@ -238,7 +250,9 @@ class PredictiveDisplay:
         """None when ``[master] predictive_display = false``."""
         if not cf.section("master", required=False).bool("predictive_display", True):
             return None
-        return cls(PhantomPredictor.from_config(cf), ReferenceHistory())
+        predictor = PhantomPredictor.from_config(cf)
+        predictor.warm_up()
+        return cls(predictor, ReferenceHistory())
 
     def update(self, session: Any, link: Any) -> PredictedPhantom | None:
         """Forecast from the latest report (``link.latest()``) to ``link.now_ns()``."""

@@ -78,6 +78,9 @@ class UiBridge:
         d = s.drone
         ph = s.phantom
         snap = s.link.snapshot() if s.link is not None else {}
+        brief = getattr(s.link, "delay_brief", None)
+        delay = brief() if brief is not None else {}
+        pred = None if self.display is None or ph is None else self.display.latest
         rec = s.recorder
         target = s.pilot.target() if s.pilot.name == "click" else None
         path = s.pilot.reference_path() if s.pilot.name == "square" else None
@@ -92,13 +95,19 @@ class UiBridge:
             position_error=s.error,
             link=LinkStatus(s.link_state, snap.get("rtt_ms_p50"), snap.get("loss_ratio"),
                             snap.get("one_way_ms_p50"),
-                            None if ph is None else ph.report.ref_age_ms),
+                            None if ph is None else ph.report.ref_age_ms,
+                            delay.get("one_way_out_ms"), delay.get("one_way_in_ms"),
+                            delay.get("offset_ms"), delay.get("playout_ms"),
+                            delay.get("late_fraction"),
+                            None if pred is None else 1e3 * pred.horizon_s),
             slave_mode=s.slave_mode,
             failsafe="none" if ph is None else ph.report.failsafe,
             pilot=s.pilot.name,
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,
+            predicted_position=None if pred is None else pred.xi_v,
+            predicted_attitude=None if pred is None else pred.q_v,
         )
         self.ui.publish(self.last)
 

@@ -38,7 +38,8 @@ PX4's RTT gate). Time is cut into bins of ``bin_s`` (1 s, ~100 samples at 100 Hz
 bin keeps its minimum-δ sample. Over the last ``window_s`` (30 s) of bins a straight
 line θ(t) = θ_ref + s·(t − t_ref) is fitted by least squares — s is the skew of the two
 oscillators (crystals: tens of ppm), tracked slowly because it is fitted over the whole
-window — then bins whose residual exceeds ``max(4·1.4826·MAD, outlier_floor)`` are
+window, each bin weighted by 1/(its δ − the smallest δ + 0.25 ms)² since half the
+queueing bounds its offset error — then bins whose residual exceeds ``max(4·1.4826·MAD, outlier_floor)`` are
 dropped and the line refitted; bins whose best δ exceeds twice the smallest by more
 than ``queue_floor_ms`` (a receiver draining a backlog at start-up) are left out. If the
 newest ``jump_bins`` bins all sit more than
@@ -321,19 +322,25 @@ def _median(xs: list[float]) -> float:
 
 def _line_fit(pts: list[tuple[int, float, int]], t_ref: int,
               max_skew: float) -> tuple[float, float]:
-    """Least-squares θ = a + s·(t − t_ref) through the points; s clipped to ±max_skew.
+    """Weighted least squares θ = a + s·(t − t_ref) through the points; s clipped to
+    ±max_skew.
 
-    One point, or points too close in time for a slope: the mean offset, s = 0.
+    A point's offset error is at most half the queueing in its round trip, δ − δ_min
+    (NTP's dispersion), so each point weighs 1/(δ − δ_min + 0.25 ms)². One point, or
+    points too close in time for a slope: the weighted mean offset, s = 0.
     """
-    n = len(pts)
+    d0 = min(p[2] for p in pts)
+    ws = [1.0 / ((p[2] - d0) / 1e6 + 0.25) ** 2 for p in pts]
+    sw = math.fsum(ws)
     xs = [(p[0] - t_ref) / 1e9 for p in pts]  # seconds, for conditioning
     ys = [p[1] for p in pts]
-    mx = math.fsum(xs) / n
-    my = math.fsum(ys) / n
-    sxx = math.fsum((x - mx) ** 2 for x in xs)
-    if n < 3 or sxx < 1.0:  # under ~2 s of spread: no slope
+    mx = math.fsum(w * x for w, x in zip(ws, xs, strict=True)) / sw
+    my = math.fsum(w * y for w, y in zip(ws, ys, strict=True)) / sw
+    sxx = math.fsum(w * (x - mx) ** 2 for w, x in zip(ws, xs, strict=True))
+    span = max(xs) - min(xs)
+    if len(pts) < 3 or span < 2.0 or sxx <= 0.0:  # under 2 s of spread: no slope
         return my, 0.0
-    sxy = math.fsum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True))
+    sxy = math.fsum(w * (x - mx) * (y - my) for w, x, y in zip(ws, xs, ys, strict=True))
     slope_ns_per_s = sxy / sxx
     skew = max(-max_skew, min(max_skew, slope_ns_per_s / 1e9))
     return my - skew * 1e9 * mx, skew

@@ -142,8 +142,9 @@ class LinkEndpoint:
         self.filter = SequenceFilter()
         self._clock = clock
         self.timesync = ClockEstimator(clock_mode, window_s=clock_window_s, bin_s=clock_bin_s)
-        self.delay_in = DelayWindow()   # peer → this endpoint, per received datagram
-        self.delay_out = DelayWindow()  # this endpoint → peer, from the echoes
+        # recent = median of the last 0.25 s: follows a step of the delay within 0.5 s
+        self.delay_in = DelayWindow(0.25)   # peer → this endpoint, per received datagram
+        self.delay_out = DelayWindow(0.25)  # this endpoint → peer, from the echoes
         self.playout: PlayoutBuffer[Received] = PlayoutBuffer(
             playout or PlayoutConfig(mode="off"), stamp=_released_at)
         self._seq = 0
@@ -258,24 +259,36 @@ class LinkEndpoint:
         if genuine:
             sent = self.timesync.to_local(h.stamp_ns)
             one_way = None if sent is None else now - sent
-            if one_way is not None and self.timesync.settled:
-                self.delay_in.add(now, one_way)
+            if one_way is not None:
+                # the buffer starts on the first offset estimate (its times and H move
+                # together, so a rough offset only shifts them); the statistics wait
+                # until the estimate has settled
                 self.playout.observe(now, one_way)
+                if self.timesync.settled:
+                    self.delay_in.add(now, one_way)
         # A reordered datagram is stale for a receiver that uses each datagram on arrival;
         # the playout buffer can still use it if nothing newer has been released.
         in_time = v is Verdict.STALE and res.reordered and self.playout.admit(h.seq)
         if not v.accepted and not in_time:
+            if genuine:
+                self._echo(h, now)
             self._reject(v.value, f"{h.sender} seq {h.seq}", now, reordered=res.reordered)
             return None
         if in_time:
             self.stats.on_reordered_used(now)
         else:
             self.stats.on_accepted(h.stamp_ns, now, gap=res.gap, new_session=new_session)
-            self._peer_stamp, self._peer_recv_ns, self._peer_session = h.stamp_ns, now, h.session
+        self._echo(h, now)
         rx = Received(msg, now, confirmed, arrival_ns=now, sent_local_ns=sent,
                       one_way_ns=one_way)
         self.playout.offer(rx, h.seq, sent, now)
         return rx
+
+    def _echo(self, h: Header, now: int) -> None:
+        """Echo the most recently *arrived* genuine datagram (not the newest by sequence
+        number): under jitter the newest is mostly one that came early, so its echoes
+        would make the peer's RTT and one-way delays look shorter than they are."""
+        self._peer_stamp, self._peer_recv_ns, self._peer_session = h.stamp_ns, now, h.session
 
     def _timesync(self, h: Header, now: int) -> None:
         """One NTP exchange: t1 our echoed stamp, t2 = t3 − hold, t3 the peer's stamp,

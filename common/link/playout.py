@@ -11,7 +11,9 @@ long as it arrives before its playout time.
 
 * **H fixed** (``[link] playout_ms`` > 0) or **adaptive** (``playout_ms = 0``): the
   ``playout_percentile`` (99th) of the one-way delays measured over the last
-  ``playout_window_s`` (5 s), plus ``playout_margin_ms``, reached by slewing — up at
+  ``playout_window_s`` (5 s), plus a margin of ``playout_margin_ms`` (5 ms) and
+  ``playout_margin_spread`` (0.1) × (p99 − p50), so a heavy tail gets more room, reached
+  by slewing — up at
   ``playout_slew_up_ms_per_s``, down at ``playout_slew_down_ms_per_s`` or, far above
   the target, with time constant ``playout_shrink_tau_s`` on the excess — the way VoIP
   jitter buffers (WebRTC NetEq) and game-netcode interpolation buffers grow quickly
@@ -26,10 +28,14 @@ long as it arrives before its playout time.
   is counted as *late* either way, and as *stale* when it is dropped.
 * **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (default):
   off on a clean link — no delay is added to what arrives in order — and on as soon as
-  the measured jitter, the spread p99 − p50 of the one-way delay over the window,
+  the measured jitter, the spread p90 − p50 of the one-way delay over the window,
   exceeds ``playout_auto_jitter_ms`` (5 ms); off again when the spread has stayed below
   half of that for ``playout_auto_off_s`` (10 s). A loopback link spreads by tens of µs
-  (a few ms on a loaded machine); ``delay 40ms 10ms`` spreads by ~20 ms.
+  (a few ms on a loaded machine); ``delay 40ms 10ms`` spreads by 8 ms, ``delay 100ms
+  20ms`` by 16 ms. The 90th percentile, not the 99th: a receiver that is itself
+  descheduled for a moment (a CPU stall) finds a burst of datagrams waiting, whose
+  "delays" fill the top few percent of the window; a buffer cannot help with that, so
+  it should not switch the buffer on.
 
 The buffer is pure (times are passed in, ns); :class:`common.link.endpoint.LinkEndpoint`
 feeds it. Without a known clock offset (before the first echo in ``estimate`` mode) a
@@ -65,6 +71,7 @@ class PlayoutConfig:
     fixed_ms: float = 0.0             # playout_ms: > 0 fixed H, 0 adaptive
     percentile: float = 99.0
     margin_ms: float = 5.0
+    margin_spread: float = 0.1        # + this × (p99 − p50): more margin for a wider tail
     window_s: float = 5.0
     slew_up_ms_per_s: float = 100.0
     slew_down_ms_per_s: float = 10.0
@@ -73,7 +80,7 @@ class PlayoutConfig:
     auto_jitter_ms: float = 5.0
     auto_off_s: float = 10.0
     max_ms: float = 2000.0
-    min_samples: int = 50
+    min_samples: int = 20
     max_items: int = 4096
 
     @classmethod
@@ -84,6 +91,7 @@ class PlayoutConfig:
             fixed_ms=sec.float("playout_ms", d.fixed_ms, ge=0, le=10_000),
             percentile=sec.float("playout_percentile", d.percentile, gt=0, le=100),
             margin_ms=sec.float("playout_margin_ms", d.margin_ms, ge=0, le=10_000),
+            margin_spread=sec.float("playout_margin_spread", d.margin_spread, ge=0, le=10),
             window_s=sec.float("playout_window_s", d.window_s, gt=0, le=600),
             slew_up_ms_per_s=sec.float("playout_slew_up_ms_per_s", d.slew_up_ms_per_s, gt=0),
             slew_down_ms_per_s=sec.float("playout_slew_down_ms_per_s", d.slew_down_ms_per_s,
@@ -173,11 +181,13 @@ class PlayoutBuffer(Generic[T]):
             return
         d = sorted(s[1] for s in self._samples)
         p50 = d[len(d) // 2]
-        p99 = d[min(len(d) - 1, math.ceil(0.99 * len(d)) - 1)]
-        self.spread_ns = float(p99 - p50)
+        p90 = d[min(len(d) - 1, math.ceil(0.90 * len(d)) - 1)]
+        self.spread_ns = float(p90 - p50)
         if c.fixed_ms <= 0:
             k = min(len(d) - 1, max(0, math.ceil(c.percentile / 100.0 * len(d)) - 1))
-            self.target_ns = min(float(d[k]) + c.margin_ms * _MS, c.max_ms * _MS)
+            p99 = d[min(len(d) - 1, math.ceil(0.99 * len(d)) - 1)]
+            margin = c.margin_ms * _MS + c.margin_spread * (p99 - p50)
+            self.target_ns = min(float(d[k]) + margin, c.max_ms * _MS)
         if c.mode == "auto":
             on = self.spread_ns > c.auto_jitter_ms * _MS
             quiet = self.spread_ns < 0.5 * c.auto_jitter_ms * _MS
@@ -197,7 +207,7 @@ class PlayoutBuffer(Generic[T]):
         self._quiet_since = None
         if self.cfg.fixed_ms <= 0 and self.target_ns is not None:
             self.H_ns = self._start_value(now_ns, self.target_ns)
-        log.info("playout buffer on: jitter (p99 - p50 of the one-way delay) %.1f ms > "
+        log.info("playout buffer on: jitter (p90 - p50 of the one-way delay) %.1f ms > "
                  "%.1f ms; H = %.1f ms", (self.spread_ns or 0) / _MS, self.cfg.auto_jitter_ms,
                  (self.H_ns or 0) / _MS)
 

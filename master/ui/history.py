@@ -61,17 +61,19 @@ class Trail:
 
 
 class ErrorHistory:
-    """Samples (t, e_x, e_y, e_z) over the last ``window_s`` seconds.
+    """Samples (t, e_x, e_y, e_z) — or ``width`` values per sample — over the last
+    ``window_s`` seconds.
 
     Sized for ``window_s × max_rate_hz`` samples; older samples are dropped as newer
     ones arrive, and :meth:`window` returns only the samples inside the window.
     """
 
-    def __init__(self, window_s: float, max_rate_hz: float) -> None:
+    def __init__(self, window_s: float, max_rate_hz: float, width: int = 3) -> None:
         self.window_s = float(window_s)
+        self.width = width
         cap = max(int(window_s * max_rate_hz * 1.25) + 8, 16)
         self._t = np.full(cap, -np.inf)
-        self._e = np.zeros((cap, 3))
+        self._e = np.zeros((cap, width))
         self._head = 0
         self._n = 0
         self._last_t = -np.inf
@@ -93,7 +95,7 @@ class ErrorHistory:
     def window(self) -> tuple[Array, Array]:
         """(t, e) oldest first, only samples with t ≥ t_last − window_s."""
         if self._n == 0:
-            return np.zeros(0), np.zeros((0, 3))
+            return np.zeros(0), np.zeros((0, self.width))
         idx = (self._head - self._n + np.arange(self._n)) % len(self._t)
         t, e = self._t[idx], self._e[idx]
         keep = t >= self._last_t - self.window_s

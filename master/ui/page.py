@@ -9,8 +9,11 @@ The page: (A) the 3D canvas — per browser tab a *Camera* dropdown picks chase 
 the virtual drone), free orbit (the camera is left to the mouse), top view following
 the drone, or fixed top view of the workspace; (B) the top view following the drone
 and (C) the fixed top view of the workspace as images; (D) the position error
-e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot) and its
-norm; status (link, RTT, loss, delay, slave mode, failsafe, pilot, recording) and
+e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot), its norm and
+the norm of the error against the predicted phantom (the real drone now, drawn as a
+violet wireframe, toggled in *View*); status (link, RTT, loss, delay, one-way delay up
+and down, clock offset, playout H and late fraction, prediction horizon, slave mode,
+failsafe, pilot, recording) and
 controls (arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
 altitude). Hotkeys: T take off, L land, H hold, R resume, C cycle this tab's camera
 (W A S D Q E and the arrows stay with the viewer's camera). Click-to-fly: a plain click
@@ -40,6 +43,7 @@ from master.ui.scene import (
     DroneNodes,
     add_ground_marks,
     add_phantom,
+    add_predicted,
     add_reference,
     add_target,
     add_trails,
@@ -126,7 +130,7 @@ class OperatorPage:
         # render-thread state
         self._trail_v = Trail(config.trail_points, config.trail_step_m)
         self._trail_p = Trail(config.trail_points, config.trail_step_m)
-        self._errors = ErrorHistory(config.error_window_s, config.render_hz)
+        self._errors = ErrorHistory(config.error_window_s, config.render_hz, width=5)
         self._ticks: deque[float] = deque(maxlen=300)
         self._tick_starts: deque[float] = deque(maxlen=300)
         self._image_costs: deque[float] = deque(maxlen=100)
@@ -234,6 +238,7 @@ class OperatorPage:
         add_workspace(scene, ws)
         self._drone: DroneNodes = add_virtual_drone(scene, cfg.arm_scale_m)
         self._phantom = add_phantom(scene)
+        self._predicted = add_predicted(scene)
         self._trail_handles = add_trails(scene)
         self._reference = add_reference(scene)
         self._target = add_target(scene, float(ws.room.lo[1]))
@@ -271,12 +276,15 @@ class OperatorPage:
                 "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame, m)")
             zeros = np.zeros(2)
             self._plot = server.gui.add_uplot(
-                (np.array([-cfg.error_window_s, 0.0]), zeros, zeros, zeros),
+                (np.array([-cfg.error_window_s, 0.0]), zeros, zeros, zeros, zeros, zeros),
                 (
                     {"label": "t (s)"},
                     {"label": "e_x", "stroke": "#d9480f", "width": 2},
                     {"label": "e_y", "stroke": "#2f9e44", "width": 2},
                     {"label": "e_z", "stroke": "#1c64dc", "width": 2},
+                    {"label": "‖e‖ phantom", "stroke": "#495057", "width": 1.5},
+                    {"label": "‖e‖ predicted phantom", "stroke": "#783ceb", "width": 1.5,
+                     "dash": (6.0, 4.0)},
                 ),
                 scales={"x": {"time": False, "range": (-cfg.error_window_s, 0.0)},
                         "y": {"auto": True}},
@@ -284,6 +292,11 @@ class OperatorPage:
                 height=190,
             )
             self._err_norm = server.gui.add_text("‖e‖", "—", disabled=True)
+            self._err_pred = server.gui.add_text("‖e‖ predicted", "—", disabled=True)
+            server.gui.add_markdown(
+                "<small>‖e‖ against the phantom (the real drone one down-link delay ago); "
+                "‖e‖ predicted against the predicted phantom (the real drone now, violet "
+                "outline).</small>")
         panel.dock_left()
         panel.set_width(max(n + 40, 300))
 
@@ -321,6 +334,10 @@ class OperatorPage:
         self._view_folder = gui.add_folder("View")
         with self._view_folder:
             self._show_trails = gui.add_checkbox("Trails", True)
+            self._show_predicted = gui.add_checkbox(
+                "Predicted phantom", True,
+                hint="The real drone now, forecast from its last report over the "
+                     "down-link delay (violet outline)")
             clear = gui.add_button("Clear trails", icon=viser.Icon.ERASER)
             clear.on_click(lambda _e: setattr(self, "_clear_trails", True))
         for name, key in HOTKEYS.items():
@@ -464,6 +481,13 @@ class OperatorPage:
                 self._phantom.visible = True
             else:
                 self._phantom.visible = False
+            if snap.predicted_position is not None and bool(self._show_predicted.value):
+                self._predicted.position = snap.predicted_position
+                self._predicted.wxyz = (snap.predicted_attitude
+                                        if snap.predicted_attitude is not None else IDENTITY)
+                self._predicted.visible = True
+            else:
+                self._predicted.visible = False
             if new:
                 floor_y = float(self.workspace.room.lo[1])
                 place_ground_mark(server.scene, self._ground[0], "virtual",
@@ -482,7 +506,13 @@ class OperatorPage:
         self._trail_v.add(snap.virtual_position)
         if snap.phantom_position is not None:
             self._trail_p.add(snap.phantom_position)
-        self._errors.add(snap.t_s, snap.position_error)
+        e = snap.position_error
+        if e is None:
+            self._errors.add(snap.t_s, None)
+        else:
+            n = float(np.linalg.norm(e))
+            p = snap.predicted_error_norm
+            self._errors.add(snap.t_s, (*e, n, n if p is None else p))
         show = bool(self._show_trails.value)
         for i, (handle, trail) in enumerate(
                 zip(self._trail_handles, (self._trail_v, self._trail_p), strict=True)):
@@ -559,7 +589,8 @@ class OperatorPage:
             snap.phantom_attitude,
             self._trail_v.points() if show and len(self._trail_v) > 1 else None,
             self._trail_p.points() if show and len(self._trail_p) > 1 else None,
-            snap.reference_path, target)
+            snap.reference_path, target,
+            snap.predicted_position if bool(self._show_predicted.value) else None)
         follow = TopViewWindow.following(snap.virtual_position, cfg.follow_span_m, cfg.image_px)
         self._img_follow.image = render_top_view(follow, ws, tv)
         self._img_fixed.image = render_top_view(self._fixed_window, ws, tv, self._fixed_bg)
@@ -568,7 +599,7 @@ class OperatorPage:
         t, e = t[ok], e[ok]
         if len(t) >= 2:
             rel = t - self._errors.last_t
-            self._plot.data = (rel, e[:, 0].copy(), e[:, 1].copy(), e[:, 2].copy())
+            self._plot.data = (rel, *(e[:, k].copy() for k in range(5)))
 
     def _draw_status(self, snap: UiSnapshot) -> None:
         banner = self._banner_html(snap)
@@ -579,6 +610,8 @@ class OperatorPage:
             self._status.content = table
         n = snap.error_norm
         set_if_changed(self._err_norm, "—" if n is None else f"{n:.3f} m")
+        n = snap.predicted_error_norm
+        set_if_changed(self._err_pred, "—" if n is None else f"{n:.3f} m")
         set_if_changed(self._pilot, PILOT_SOURCES.get(snap.pilot, self._pilot.value))
         set_if_changed(self._record, snap.recording is not None)
         set_if_changed(self._rec_path, snap.recording or "—")
@@ -600,18 +633,21 @@ class OperatorPage:
             f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
             f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span><br>'
             f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
-            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}</div>')
+            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; '
+            f'<span style="color:#783ceb">□</span> predicted (now)&nbsp; {rec}</div>')
 
 
 # -- small pure helpers -------------------------------------------------------------------
-def _ms(v: float | None) -> str:
-    return "—" if v is None else f"{v:.1f} ms"
+def _ms(v: float | None, nd: int = 1) -> str:
+    return "—" if v is None else f"{v:.{nd}f} ms"
 
 
 def status_html(snap: UiSnapshot | None) -> str:
     """The status table: one labelled row per field (labels are stable for tests)."""
     if snap is None:
         rows = [("Link", "waiting"), ("RTT", "—"), ("Loss", "—"), ("Delay / ref age", "—"),
+                ("One-way up / down", "—"), ("Clock offset", "—"), ("Playout H / late", "—"),
+                ("Prediction horizon", "—"),
                 ("Slave mode", "unknown"), ("Failsafe", "none"), ("Pilot", "—"),
                 ("Recording", "off"), ("Position ξ_v", "—")]
     else:
@@ -623,6 +659,11 @@ def status_html(snap: UiSnapshot | None) -> str:
             ("RTT", _ms(link.rtt_ms)),
             ("Loss", loss),
             ("Delay / ref age", f"{_ms(link.delay_ms)} / {_ms(link.ref_age_ms)}"),
+            ("One-way up / down", f"{_ms(link.one_way_up_ms)} / {_ms(link.one_way_down_ms)}"),
+            ("Clock offset", _ms(link.clock_offset_ms, 2)),
+            ("Playout H / late", ("off" if link.playout_ms is None else _ms(link.playout_ms))
+             + ("" if link.late_fraction is None else f" / {100 * link.late_fraction:.1f} %")),
+            ("Prediction horizon", _ms(link.horizon_ms)),
             ("Slave mode", f"<b>{html.escape(snap.slave_mode)}</b>"),
             ("Failsafe", html.escape(snap.failsafe)),
             ("Pilot", html.escape(PILOT_SOURCES.get(snap.pilot, snap.pilot))),

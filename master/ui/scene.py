@@ -13,6 +13,9 @@ Scene tree (names are stable; tests and the master may look them up with
     /phantom                  the real drone mapped into V (pose = ξ_r,v, q_r,v)
     /phantom/ellipsoid        translucent orange ellipsoid
     /phantom/nose             heading tick (body +x)
+    /predicted                the predicted phantom: the real drone now (SPEC 8.2)
+    /predicted/ellipsoid      violet wireframe ellipsoid, 1.2 × the phantom
+    /predicted/nose           heading tick
     /trails/virtual, /trails/phantom     bounded line segments
     /reference                the reference path, when the snapshot has one
     /target                   the click-to-fly target (ring + vertical line)
@@ -37,6 +40,7 @@ from common.maths.quaternion import Array, from_axis_angle
 from master.ui.topview import (
     OBSTACLE_RGB,
     PHANTOM_RGB,
+    PREDICTED_RGB,
     REFERENCE_RGB,
     TARGET_RGB,
     VIRTUAL_RGB,
@@ -50,6 +54,9 @@ _Y_AXIS_CYLINDER = from_axis_angle([1.0, 0.0, 0.0], math.pi / 2)
 PHANTOM_OPACITY = 0.55
 PHANTOM_RADII = (0.24, 0.09, 0.24)
 """Semi-axes (x, y, z) of the phantom ellipsoid in its body frame, m."""
+PREDICTED_RADII = tuple(1.2 * r for r in PHANTOM_RADII)
+"""The predicted phantom's wireframe is a little larger, so that where the two coincide
+(a short delay) it shows as a cage around the phantom."""
 
 
 def box_edges(box: Box) -> Array:
@@ -143,6 +150,18 @@ def add_phantom(scene: viser.SceneApi) -> viser.FrameHandle:
                         scale=PHANTOM_RADII, opacity=PHANTOM_OPACITY, cast_shadow=False)
     scene.add_box("/phantom/nose", color=(200, 90, 0), dimensions=(0.12, 0.02, 0.02),
                   position=(PHANTOM_RADII[0] + 0.04, 0.0, 0.0))
+    return root
+
+
+def add_predicted(scene: viser.SceneApi) -> viser.FrameHandle:
+    """The second phantom: where the real drone is forecast to be now, as a wireframe
+    (an outline: a forecast, not a measurement)."""
+    root = scene.add_frame("/predicted", show_axes=False, visible=False)
+    scene.add_icosphere("/predicted/ellipsoid", radius=1.0, color=PREDICTED_RGB,
+                        subdivisions=2, scale=PREDICTED_RADII, wireframe=True,
+                        cast_shadow=False, receive_shadow=False)
+    scene.add_box("/predicted/nose", color=PREDICTED_RGB, dimensions=(0.12, 0.02, 0.02),
+                  position=(PREDICTED_RADII[0] + 0.04, 0.0, 0.0), wireframe=True)
     return root
 
 

@@ -6,7 +6,8 @@ the web page (thesis Fig. 3.5):
 * :class:`UiSnapshot` — one picture of the teleoperation system at time ``t_s``: the
   virtual drone (V frame), the phantom (the real drone's reported state already mapped
   back into V with q_r←v*, (3.11)–(3.12)), the position error e = ξ_v − ξ_r,v, the
-  link and slave status. The master *pushes* snapshots with
+  link and slave status, and the predicted phantom (the real drone now, SPEC 8.2).
+  The master *pushes* snapshots with
   :meth:`master.ui.OperatorUI.publish`; the page keeps only the newest one.
 * :class:`Command` — an operator request coming from the page (a button, a hotkey,
   the pilot dropdown, the record switch, a click on the floor). The master *receives*
@@ -80,6 +81,18 @@ class LinkStatus:
     """One-way delay estimate (e.g. RTT/2 or a clock-synchronised measure)."""
     ref_age_ms: float | None = None
     """Age of the reference the slave is tracking, as the slave reports it."""
+    one_way_up_ms: float | None = None
+    """One-way delay master → slave (recent median, master's clock; SPEC 8.2)."""
+    one_way_down_ms: float | None = None
+    """One-way delay slave → master (recent median)."""
+    clock_offset_ms: float | None = None
+    """The slave's clock minus the master's, as estimated (0 for a shared clock)."""
+    playout_ms: float | None = None
+    """The master's playout delay H (down-link), None while its buffer is off."""
+    late_fraction: float | None = None
+    """Fraction of state reports that arrived after their playout time."""
+    horizon_ms: float | None = None
+    """How far ahead the predicted phantom looks (down-link delay + wait)."""
 
     def __post_init__(self) -> None:
         if self.state not in LINK_STATES:
@@ -95,7 +108,9 @@ class LinkStatus:
             return None if v is None else float(v)  # type: ignore[arg-type]
 
         return cls(str(d.get("state", "waiting")), num("rtt_ms"), num("loss"),  # type: ignore[arg-type]
-                   num("delay_ms"), num("ref_age_ms"))
+                   num("delay_ms"), num("ref_age_ms"), num("one_way_up_ms"),
+                   num("one_way_down_ms"), num("clock_offset_ms"), num("playout_ms"),
+                   num("late_fraction"), num("horizon_ms"))
 
 
 @dataclass(frozen=True)
@@ -133,6 +148,10 @@ class UiSnapshot:
     """Optional (N, 3) polyline in V drawn in the scene and top views (e.g. the square)."""
     target: Array | None = None
     """Optional click-to-fly target (x, y, z) in V that the autopilot is flying to."""
+    predicted_position: Array | None = None
+    """The predicted phantom: the real drone *now*, forecast from the latest report
+    (master.prediction, SPEC 8.2), V frame; None when there is no forecast."""
+    predicted_attitude: Array | None = None
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -161,11 +180,23 @@ class UiSnapshot:
             put(self, "reference_path", p)
         if self.target is not None:
             put(self, "target", _vec(self.target, 3, "target"))
+        if self.predicted_position is not None:
+            put(self, "predicted_position",
+                _vec(self.predicted_position, 3, "predicted_position"))
+        if self.predicted_attitude is not None:
+            put(self, "predicted_attitude", _quat(self.predicted_attitude, "predicted_attitude"))
 
     @property
     def error_norm(self) -> float | None:
         """‖e‖, m, or None while there is no phantom."""
         return None if self.position_error is None else float(np.linalg.norm(self.position_error))
+
+    @property
+    def predicted_error_norm(self) -> float | None:
+        """‖ξ_v − ξ_pred‖: the error against the predicted phantom, m (None without one)."""
+        if self.predicted_position is None:
+            return None
+        return float(np.linalg.norm(self.virtual_position - self.predicted_position))
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ RGB = tuple[int, int, int]
 
 VIRTUAL_RGB: RGB = (28, 100, 220)
 PHANTOM_RGB: RGB = (255, 128, 0)
+PREDICTED_RGB: RGB = (120, 60, 235)
+"""The predicted phantom (the real drone now, SPEC 8.2): violet, drawn as an outline."""
 TARGET_RGB: RGB = (200, 0, 160)
 REFERENCE_RGB: RGB = (90, 170, 90)
 WALL_RGB: RGB = (50, 55, 65)
@@ -391,6 +393,7 @@ class TopViewScene:
     phantom_trail: Array | None = None
     reference_path: Array | None = None
     target: Array | None = None
+    predicted_position: Array | None = None
 
 
 def render_top_view(window: TopViewWindow, workspace: Workspace, scene: TopViewScene,
@@ -412,6 +415,9 @@ def render_top_view(window: TopViewWindow, workspace: Workspace, scene: TopViewS
     if scene.phantom_position is not None:
         draw_vehicle(img, window, scene.phantom_position, scene.phantom_attitude, PHANTOM_RGB,
                      vehicle_radius_m * 1.25, alpha=0.6)
+    if scene.predicted_position is not None:  # an outline: the forecast, not a report
+        r_px = max(4.0, vehicle_radius_m * 1.25 * window.px_per_m)
+        draw_ring(img, window.to_pixel(scene.predicted_position), r_px, PREDICTED_RGB, 2.0)
     draw_vehicle(img, window, scene.virtual_position, scene.virtual_attitude, VIRTUAL_RGB,
                  vehicle_radius_m)
     draw_overlay_key(img, window)

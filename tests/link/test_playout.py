@@ -67,7 +67,7 @@ def test_without_the_buffer_the_same_link_reorders():
 def test_adaptive_h_is_a_high_percentile_plus_margin():
     buf: PlayoutBuffer[int] = PlayoutBuffer(PlayoutConfig(mode="on", margin_ms=5.0))
     out = _jittery(buf, n=1000, delay_ms=50, jitter_ms=10)
-    assert buf.H_ns == pytest.approx(65 * MS, abs=1.5 * MS)  # p99 of U(40, 60) + 5
+    assert buf.H_ns == pytest.approx(66 * MS, abs=1.5 * MS)  # p99 of U(40, 60) + 5 + 0.1·10
     assert buf.counts.late_fraction < 0.03
     assert [s for s, _ in out] == sorted(s for s, _ in out)
 

@@ -268,12 +268,13 @@ def fly_master(procs: Procs, tmp: Path, *, impair: str | None = None,
                module: str = "master", record: bool = True, env: dict[str, str] | None = None,
                min_elapsed_s: float = 0.0, timeout_s: float = 60.0,
                during: Callable[[Proc], None] | None = None,
-               stop_when: Callable[[Proc], None] | None = None) -> Flight:
+               stop_when: Callable[[Proc], None] | None = None,
+               args: Sequence[str] = ()) -> Flight:
     """One flight with the master's own ``--spawn-slave`` and ``--impair``.
 
     By default the master is stopped 1 s after the end of the square; ``stop_when``
     replaces that wait (e.g. a hover stopped after a flood). ``during`` runs once the
-    link is up.
+    link is up. ``args``: more master options (e.g. ``--impair-schedule``).
     """
     m_port, s_port = free_udp_ports(2)
     summary_path = tmp / "master.json"
@@ -285,6 +286,7 @@ def fly_master(procs: Procs, tmp: Path, *, impair: str | None = None,
             argv += [opt, val]
     if record:
         argv += ["--record", str(tmp / "flight.mcap")]
+    argv += list(args)
     argv += _sets([f"link.master_port={m_port}", f"link.slave_port={s_port}",
                    f'master.log_dir="{tmp}"', *sets])
     t0 = time.monotonic()

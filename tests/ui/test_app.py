@@ -91,6 +91,33 @@ def test_render_thread_draws_the_latest_snapshot(ui: tuple[OperatorPage, Command
     assert not np.allclose(scene.get_handle_by_name("/virtual/rotor_1").wxyz, r1)  # spinning
 
 
+def test_predicted_phantom_is_drawn_as_a_second_phantom_and_can_be_hidden(
+        ui: tuple[OperatorPage, CommandQueue]) -> None:
+    page, _ = ui
+    scene = page.server.scene
+    pred = scene.get_handle_by_name("/predicted")
+    assert pred is not None and scene.get_handle_by_name("/predicted/ellipsoid") is not None
+    page.publish(snap(0.0))  # a report, no forecast yet
+    deadline = time.monotonic() + 5.0
+    while page.stats().snapshots_seen < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    assert not pred.visible
+    forecast = UiSnapshot(t_s=0.1, virtual_position=[1.0, 1.2, -0.5],
+                          phantom_position=[0.8, 1.1, -0.4], predicted_position=[0.95, 1.2, -0.5],
+                          predicted_attitude=[1.0, 0.0, 0.0, 0.0])
+    assert forecast.predicted_error_norm == pytest.approx(0.05)
+    page.publish(forecast)
+    while page.stats().snapshots_seen < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    assert pred.visible
+    np.testing.assert_allclose(pred.position, [0.95, 1.2, -0.5])
+    page._show_predicted.value = False  # the View toggle
+    time.sleep(0.1)
+    assert not pred.visible and scene.get_handle_by_name("/phantom").visible
+
+
 def test_publish_is_cheap_for_the_caller(ui: tuple[OperatorPage, CommandQueue]) -> None:
     page, _ = ui
     s = snap(1.0)

@@ -10,7 +10,9 @@ tests run in file order, as one operator session:
    mid-square the 3D canvas is drawn (not blank), the phantom (orange ellipsoid) and the
    square (green) are in it, the error plot has data; screenshot ``build/ui_screenshot.png``;
 3. the H hotkey stops the virtual drone (position hold), its phantom is drawn next to
-   it; the C hotkey cycles this tab's camera;
+   it, and the predicted phantom (violet wireframe; the real drone now) with it, hidden
+   by its *Predicted phantom* toggle; the status shows the one-way delays, the clock
+   offset and the prediction horizon; the C hotkey cycles this tab's camera;
 4. a click on the floor (top view of the workspace) switches the pilot to click-to-fly
    and the virtual drone flies to the clicked point;
 5. Ctrl-C (SIGINT) stops the master, which stops its slave: no process is left.
@@ -40,7 +42,7 @@ import numpy as np
 import pytest
 
 from master.ui.bench_real import renice_browser
-from master.ui.topview import PHANTOM_RGB, REFERENCE_RGB
+from master.ui.topview import PHANTOM_RGB, PREDICTED_RGB, REFERENCE_RGB
 
 REPO = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
@@ -284,6 +286,13 @@ def _phantom_pixels(region: np.ndarray) -> int:
                       & (r - g > 40)))
 
 
+def _predicted_pixels(region: np.ndarray) -> int:
+    """Violet of the predicted phantom's wireframe (blue-red, unlike the blue virtual
+    drone, the orange phantom or the magenta click target)."""
+    r, g, b = (region[..., k].astype(int) for k in range(3))
+    return int(np.sum((b > 150) & (b - g > 80) & (r - g > 20) & (b - r > 40)))
+
+
 def _top_view_images(page: object) -> list[np.ndarray]:
     from PIL import Image
 
@@ -359,10 +368,22 @@ def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(page: object) -
     trails = page.get_by_role("checkbox", name="Trails", exact=True)  # type: ignore[attr-defined]
     trails.click(force=True)
     time.sleep(0.8)
-    n_orange = _phantom_pixels(_canvas(page, _screenshot(page)))
+    region = _canvas(page, _screenshot(page))
+    n_orange, n_violet = _phantom_pixels(region), _predicted_pixels(region)
+    # the second phantom (predicted: the real drone now) is drawn, and its toggle hides it
+    toggle = page.get_by_role("checkbox", name="Predicted phantom", exact=True)  # type: ignore[attr-defined]
+    toggle.click(force=True)
+    time.sleep(0.8)
+    n_violet_off = _predicted_pixels(_canvas(page, _screenshot(page)))
+    toggle.click(force=True)
     trails.click(force=True)
     _blur(page)
     assert n_orange > 150, f"phantom colour {PHANTOM_RGB} not in the 3D view ({n_orange} px)"
+    assert n_violet > 40, f"predicted phantom {PREDICTED_RGB} not in the 3D view ({n_violet} px)"
+    assert n_violet_off < n_violet / 4, (n_violet, n_violet_off)
+    f = _fields(page)
+    assert f["Prediction horizon"].endswith("ms"), f
+    assert f["One-way up / down"].count("ms") == 2 and f["Clock offset"].endswith("ms"), f
     # the virtual drone holds where it was (mid-square it flew at up to 1.5 m/s; the
     # position loop settles in ~3 s) and the slave keeps tracking it: the page's Hold is
     # the pilot's position hold

@@ -1,0 +1,192 @@
+"""Issue 10: delay awareness on the live link, shown with real processes (SPEC 8.2).
+
+Real ``python -m master --spawn-slave`` flights through the master's relay:
+
+* a wrong clock on the slave (1000 s ahead, 100 ppm fast) is estimated within 1 ms and
+  the one-way delays within 2 ms of what the relay applied (``delay 40ms 10ms``);
+* a delay schedule 50 → 250 → 100 ms is followed within 1 s and the playout delay H adapts;
+* heavy jitter with reordering loses ≥ 10× fewer references as stale with the playout
+  buffer on, and the square completes without a failsafe;
+* the predicted phantom is ≥ 3× closer to the real drone than the delayed one at 150 ms
+  each way.
+
+Run them under the flight lock: ``flock /tmp/quadtele-flight.lock python -m pytest
+tests/robustness/test_delay_awareness.py -s`` prints the figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.robustness.harness import Flight, Proc, Procs, fly_master
+
+pytestmark = pytest.mark.slow
+
+
+def _hover(seconds: float):
+    def stop(_m: Proc) -> None:
+        time.sleep(seconds)
+    return stop
+
+
+def _applied(path: Path) -> dict[str, np.ndarray]:
+    """The relay's log: per direction, rows (arrival ns, delay ms, entry)."""
+    rows: dict[str, list[tuple[int, float, int]]] = {"up": [], "down": []}
+    with path.open() as fh:
+        for r in csv.DictReader(fh):
+            rows[r["direction"]].append((int(r["arrival_ns"]), float(r["delay_ms"]),
+                                         int(r["entry"])))
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _completed_without_failsafe(f: Flight) -> None:
+    """The square flown and landed, no failsafe on either side. (With a second of loop
+    delay the disarm may still be queued behind the landing's acknowledgement when the
+    harness stops the master, one second after the pilot asked for it.)"""
+    s, sl = f.summary, f.slave
+    assert s["mission_done"], "the square was not finished"
+    assert s["commands_issued"][:3] == ["arm", "takeoff", "land"], s["commands_issued"]
+    assert s["failsafe_events"] == 0, s["failsafe_kinds"]
+    assert sl["failsafe_events"] == {}, sl["failsafe_log"]
+    modes = [t["to"] for t in sl["transitions"]]
+    assert modes[:5] == ["armed", "takeoff", "flying", "landing", "landed"], sl["transitions"]
+    assert "hold" not in modes, sl["transitions"]
+
+
+def test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_measured(
+        procs: Procs, tmp_path: Path) -> None:
+    f = fly_master(procs, tmp_path, impair="delay 40ms 10ms", seed=21, pilot="hover",
+                   stop_when=_hover(20.0), args=["--relay-log", str(tmp_path / "relay.csv")],
+                   sets=("link.test_clock_offset_s=1000", "link.test_clock_skew_ppm=100",
+                         'link.test_clock_role="slave"'))
+    s, sl = f.summary, f.slave
+    tc = sl["delay"]["test_clock"]
+    assert tc["offset_s"] == 1000.0 and tc["skew_ppm"] == pytest.approx(100.0)
+    assert s["link_delay"]["test_clock"] is None  # the master's clock is the host's
+    now = s["link_delay"]["now_ns"]
+    true_ms = tc["offset_s"] * 1e3 + tc["skew_ppm"] * 1e-6 * (now - tc["start_ns"]) / 1e6
+    err = s["clock_offset_ms"] - true_ms
+    applied = _applied(tmp_path / "relay.csv")
+    up50, down50 = (float(np.median(applied[d][:, 1])) for d in ("up", "down"))
+    print(f"\nclock: slave − master estimated {s['clock_offset_ms']:.4f} ms, true "
+          f"{true_ms:.4f} ms (error {err:+.3f} ms), skew {s['clock_skew_ppm']} ppm (true 100); "
+          f"one-way up {s['one_way_ms_up_p50']} ms / down {s['one_way_ms_down_p50']} ms, "
+          f"relay applied p50 up {up50:.3f} / down {down50:.3f} ms; playout "
+          f"{s['playout_ms_up']} / {s['playout_ms_down']} ms, late {s['late_fraction']}")
+    assert abs(err) <= 1.0, err
+    assert abs(s["one_way_ms_up_p50"] - up50) <= 2.0, (s["one_way_ms_up_p50"], up50)
+    assert abs(s["one_way_ms_down_p50"] - down50) <= 2.0, (s["one_way_ms_down_p50"], down50)
+    # the slave's own view of the offset is the mirror image
+    assert abs(s["clock_offset_ms_at_slave"] + true_ms) <= 1.0
+    assert 30.0 <= s["clock_skew_ppm"] <= 170.0  # found (±20 ppm is one σ over 20 s)
+
+
+SCHEDULE = "0s: delay 50ms; 10s: delay 250ms 30ms; 20s: delay 100ms"
+
+
+def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
+        procs: Procs, tmp_path: Path) -> None:
+    f = fly_master(procs, tmp_path, seed=22, pilot="hover", stop_when=_hover(28.0),
+                   args=["--impair-schedule", SCHEDULE,
+                         "--relay-log", str(tmp_path / "relay.csv")])
+    sched = f.summary["relay"]["schedule"]
+    est = f.record["/link/delay"]
+    t = np.array([m["link_ns"] for m in est])
+    series = {"down": np.array([np.nan if m["one_way_down_ms"] is None
+                                else m["one_way_down_ms"] for m in est]),
+              "up": np.array([np.nan if m["one_way_up_ms"] is None else m["one_way_up_ms"]
+                              for m in est])}
+    H = np.array([np.nan if m["playout_down_ms"] is None else m["playout_down_ms"]
+                  for m in est])
+    lines = []
+    for d in ("up", "down"):
+        entries = sched[d]
+        for k in (1, 2):
+            t_step = entries[k]["first_arrival_ns"]
+            new, old = entries[k]["delay_p50_ms"], entries[k - 1]["delay_p50_ms"]
+            end = entries[k + 1]["first_arrival_ns"] if k + 1 < len(entries) else t[-1]
+            before = series[d][(t > t_step - 1.5e9) & (t < t_step)]
+            after = (t >= t_step + 1.0e9) & (t < end)
+            follow = series[d][after]
+            # the estimate is a 0.25 s median: with 30 ms of jitter it wanders by ~±20 ms.
+            # When did it first come within 30 ms of the new delay (a step of 150-200 ms)
+            # and stay there?
+            near = np.abs(series[d] - new) <= 30.0
+            idx = np.flatnonzero((t >= t_step) & (t < end))
+            settled = next((i for i in idx if near[i:idx[-1] + 1].all()), None)
+            lag_s = None if settled is None else (t[settled] - t_step) / 1e9
+            lines.append(f"{d} {old:.0f} → {new:.0f} ms: within 30 ms after {lag_s} s; "
+                         f"median estimate from 1 s on {np.nanmedian(follow):.1f} ms, max "
+                         f"deviation {np.nanmax(np.abs(follow - new)):.1f} ms")
+            assert np.nanmax(np.abs(before - old)) <= 30.0, (d, k, before, old)
+            assert follow.size >= 20 and np.nanmax(np.abs(follow - new)) <= 30.0, \
+                (d, k, follow, new)
+            assert abs(np.nanmedian(follow) - new) <= 5.0, (d, k, np.nanmedian(follow), new)
+            assert lag_s is not None and lag_s <= 1.0, lines[-1]
+    down = sched["down"]
+    t1, t2 = down[1]["first_arrival_ns"], down[2]["first_arrival_ns"]
+    h_250 = H[(t > t2 - 1.0e9) & (t < t2)]
+    h_end = H[t > t[-1] - 1.0e9]
+    h_50 = H[(t > t1 - 2.0e9) & (t < t1)]
+    before_txt = "off" if np.isnan(h_50).all() else f"{np.nanmax(h_50):.1f} ms"
+    print("\n" + "\n".join(lines) + f"\nplayout H (master, down): {before_txt} before the "
+          f"first step, {np.nanmean(h_250):.1f} ms at the end of 250 ± 30 ms (applied p99 "
+          f"{down[1]['delay_p99_ms']:.1f}), {np.nanmean(h_end):.1f} ms at the end "
+          f"(shrinking toward {down[2]['delay_p99_ms']:.1f} + margin)")
+    assert np.isnan(h_50).all(), "the buffer was on before the delay became jittery"
+    assert down[1]["delay_p99_ms"] - 5 <= np.nanmean(h_250) <= down[1]["delay_p99_ms"] + 40
+    assert np.nanmean(h_end) < np.nanmean(h_250) - 30.0  # adapting down to 100 ms
+
+
+JITTER = "delay 250ms 50ms distribution pareto reorder 10%"
+
+
+def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
+        procs: Procs, tmp_path: Path) -> None:
+    flights = {}
+    for mode in ("on", "off"):
+        d = tmp_path / mode
+        d.mkdir()
+        flights[mode] = fly_master(procs, d, impair=JITTER, seed=23, record=False,
+                                   sets=(*_short_square(), f'link.playout="{mode}"'))
+    on, off = flights["on"], flights["off"]
+    stale_on = on.slave["rejected_by_reason"].get("stale", 0)
+    stale_off = off.slave["rejected_by_reason"].get("stale", 0)
+    s = on.summary
+    print(f"\n{JITTER} both ways: references rejected as stale by the slave {stale_off} "
+          f"(buffer off) vs {stale_on} (on), x{stale_off / max(stale_on, 1):.1f}; states "
+          f"stale at the master {off.summary['rejected_by_reason'].get('stale', 0)} vs "
+          f"{s['rejected_by_reason'].get('stale', 0)}; H up {s['playout_ms_up']} / down "
+          f"{s['playout_ms_down']} ms, late fraction {s['late_fraction']}; RMS error "
+          f"{s['rms_position_error_m']} m (off: {off.summary['rms_position_error_m']} m)")
+    _completed_without_failsafe(on)
+    assert stale_off >= 10 * max(stale_on, 1), (stale_off, stale_on)
+    assert s["playout_active"] == {"up": True, "down": True}
+
+
+def test_predicted_phantom_is_three_times_closer_to_the_real_drone_than_the_delayed_one(
+        procs: Procs, tmp_path: Path) -> None:
+    f = fly_master(procs, tmp_path, impair="delay 150ms", seed=24,
+                   sets=_short_square())
+    s = f.summary
+    pred, delayed = s["predicted_phantom_rms_m"], s["delayed_phantom_rms_m"]
+    print(f"\n150 ms each way, square: predicted phantom RMS {pred} m (max "
+          f"{s['predicted_phantom_max_m']}), delayed phantom RMS {delayed} m (max "
+          f"{s['delayed_phantom_max_m']}), ratio {pred / delayed:.3f}; horizon p50 "
+          f"{s['prediction_horizon_ms_p50']} ms over {s['phantom_error_samples']} samples")
+    _completed_without_failsafe(f)
+    assert s["phantom_error_samples"] > 500
+    assert pred <= 0.3 * delayed, (pred, delayed)
+    predicted = f.record["/real/predicted"]
+    assert len(predicted) > 500 and {"position_v", "horizon_ms"} <= set(predicted[0])
+
+
+def _short_square() -> tuple[str, ...]:
+    from tests.robustness.harness import SHORT_SQUARE
+
+    return SHORT_SQUARE
