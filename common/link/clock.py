@@ -39,8 +39,9 @@ bin keeps its minimum-δ sample. Over the last ``window_s`` (30 s) of bins a str
 line θ(t) = θ_ref + s·(t − t_ref) is fitted by least squares — s is the skew of the two
 oscillators (crystals: tens of ppm), tracked slowly because it is fitted over the whole
 window, each bin weighted by 1/(its δ − the smallest δ + 0.25 ms)² since half the
-queueing bounds its offset error — then bins whose residual exceeds ``max(4·1.4826·MAD, outlier_floor)`` are
-dropped and the line refitted; bins whose best δ exceeds twice the smallest by more
+queueing bounds its offset error — then bins whose residual exceeds
+``max(4·1.4826·MAD, outlier_floor)`` are dropped and the line refitted; bins whose
+best δ exceeds twice the smallest by more
 than ``queue_floor_ms`` (a receiver draining a backlog at start-up) are left out. If the
 newest ``jump_bins`` bins all sit more than
 ``jump_ms`` off the line on the same side, the offset has jumped (a peer clock stepped or
