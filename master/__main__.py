@@ -315,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
 
                     summary.update(predictive_summary(display, truth_path,
                                                       link.timesync.estimate()))
+                    if args.summary:  # for python -m master.delay_plot
+                        display.save(Path(args.summary).with_suffix(".phantoms.npz"))
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:

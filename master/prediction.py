@@ -285,6 +285,15 @@ class PredictiveDisplay:
         return float(np.median(np.fromiter(self.horizons_ms, float))) if self.horizons_ms \
             else None
 
+    def save(self, path: str | Path) -> Path:
+        """Write the timelines (``t_ns``, ``pred_v``, ``delayed_v``) for plots."""
+        t, pv, dv = self.timelines()
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with p.open("wb") as fh:
+            np.savez_compressed(fh, t_ns=t, pred_v=pv, delayed_v=dv)
+        return p
+
     def timelines(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return (np.fromiter(self.t_ns, np.int64, len(self.t_ns)),
                 np.array(self.pred_v, float).reshape(-1, 3),

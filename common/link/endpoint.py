@@ -245,7 +245,10 @@ class LinkEndpoint:
                      h.session, h.sender)
             self.timesync.reset()
             self.playout.reset_session()
-        genuine = v.accepted or v is Verdict.STALE  # current session, not a duplicate
+        # genuine: new, or overtaken in the network (reordered: inside the replay window
+        # and never seen). Not a duplicate, and not an old datagram replayed from beyond
+        # the window, whose age would pollute the delays, the echo and the clock.
+        genuine = v.accepted or (v is Verdict.STALE and res.reordered)
         if genuine and confirmed and h.echo_stamp_ns:
             rtt = now - h.echo_stamp_ns - h.echo_hold_ns
             if 0 <= rtt < _MAX_RTT_NS:

@@ -415,3 +415,97 @@ def test_a_codec_bug_is_counted_not_raised(monkeypatch: pytest.MonkeyPatch) -> N
     ws.inbox += wm.sent * 3
     assert s.poll() == []
     assert s.stats.rejected["internal"] == 3
+
+
+def _wire_rounds(m: LinkEndpoint, wm: _Wire, s: LinkEndpoint, ws: _Wire, clock: _Clock, *,
+              up_ms: float, down_ms: float, n: int) -> None:
+    """n rounds at 100 Hz: master sends, arrives after up_ms; slave answers 1 ms later,
+    arrives after down_ms (one clock for both: a shared host)."""
+    for _ in range(n):
+        m.send(reference())
+        clock.t += round(up_ms * 1e6)
+        ws.inbox.append(wm.sent.pop())
+        s.poll()
+        clock.t += 1_000_000
+        s.send(state())
+        clock.t += round(down_ms * 1e6)
+        wm.inbox.append(ws.sent.pop())
+        m.poll()
+        clock.t += max(0, 10_000_000 - round((up_ms + down_ms + 1) * 1e6))
+
+
+def test_one_way_delays_both_ways_from_the_echoes() -> None:
+    m, wm, s, ws, clock = _fake_pair()
+    _wire_rounds(m, wm, s, ws, clock, up_ms=3.0, down_ms=3.0, n=300)
+    d = m.delay_snapshot(fresh=True)
+    assert d["offset_ms"] == pytest.approx(0.0, abs=1e-6)  # one clock
+    assert d["in"]["p50_ms"] == pytest.approx(3.0, abs=1e-3)   # slave → master
+    assert d["out"]["p50_ms"] == pytest.approx(3.0, abs=1e-3)  # master → slave, by echo
+    assert s.delay_snapshot(fresh=True)["in"]["p50_ms"] == pytest.approx(3.0, abs=1e-3)
+
+
+def test_asymmetric_delay_is_split_evenly_unless_the_clock_is_shared() -> None:
+    m, wm, s, ws, clock = _fake_pair()
+    _wire_rounds(m, wm, s, ws, clock, up_ms=2.0, down_ms=6.0, n=300)
+    d = m.delay_snapshot(fresh=True)
+    assert d["out"]["p50_ms"] == pytest.approx(4.0, abs=1e-3)  # RTT/2: asymmetry unseen
+    assert d["in"]["p50_ms"] == pytest.approx(4.0, abs=1e-3)
+    assert d["measured_offset_ms"] == pytest.approx(-2.0, abs=1e-3)
+    m2 = LinkEndpoint(wm, sender_id="master", sends=MessageType.REFERENCE, key=KEY,
+                      clock=clock, clock_mode="shared")
+    s2 = LinkEndpoint(ws, sender_id="slave", sends=MessageType.STATE, key=KEY, clock=clock,
+                      clock_mode="shared")
+    _wire_rounds(m2, wm, s2, ws, clock, up_ms=2.0, down_ms=6.0, n=100)
+    assert m2.delay_snapshot(fresh=True)["in"]["p50_ms"] == pytest.approx(6.0, abs=1e-3)
+    assert m2.delay_snapshot(fresh=True)["out"]["p50_ms"] == pytest.approx(2.0, abs=1e-3)
+
+
+def test_with_the_playout_buffer_a_reordered_reference_is_used_in_order() -> None:
+    from common.link.playout import PlayoutConfig
+
+    clock = _Clock()
+    wm, ws = _Wire(), _Wire()
+    m = LinkEndpoint(wm, sender_id="master", sends=MessageType.REFERENCE, key=KEY,
+                     clock=clock, clock_mode="shared")
+    s = LinkEndpoint(ws, sender_id="slave", sends=MessageType.STATE, key=KEY, clock=clock,
+                     clock_mode="shared",
+                     playout=PlayoutConfig(mode="on", fixed_ms=50.0))
+    for _ in range(3):
+        m.send(reference())
+        clock.t += 10_000_000
+    d1, d2, d3 = wm.sent
+    ws.inbox += [d1, d3, d2]  # d2 overtaken by d3
+    assert s.poll() == []      # all held: sent 30, 20, 10 ms ago, H = 50 ms
+    assert s.wait(1.0)         # wakes for the first playout time
+    clock.t += 30_000_000      # 60 ms after the first was sent: 1 and 2 are due
+    assert [rx.header.seq for rx in s.poll()] == [1, 2]
+    clock.t += 10_000_000
+    got = s.poll()
+    assert [rx.header.seq for rx in got] == [3]
+    assert got[0].recv_ns == clock.t and got[0].arrival_ns == clock.t - 40_000_000
+    assert s.stats.rejected == {} and s.stats.reordered == 1
+    m.send(reference())
+    ws.inbox.append(wm.sent[-1])
+    clock.t += 60_000_000
+    ws.inbox.append(d2)  # replayed: older than what was used, dropped as stale
+    assert [rx.header.seq for rx in s.poll()] == [4]
+    assert s.stats.rejected == {"duplicate": 1}
+
+
+def test_a_replayed_old_datagram_moves_neither_the_delays_nor_the_echo() -> None:
+    m, wm, s, ws, clock = _fake_pair()
+    _wire_rounds(m, wm, s, ws, clock, up_ms=3.0, down_ms=3.0, n=100)
+    old = wm.sent[0] if wm.sent else None
+    m.send(reference())
+    first = wm.sent.pop()
+    _wire_rounds(m, wm, s, ws, clock, up_ms=3.0, down_ms=3.0, n=100)  # 100 newer ones
+    before = s.delay_snapshot(fresh=True)["in"]
+    ws.inbox.append(first)  # a genuine datagram, 1 s old, beyond the replay window
+    assert s.poll() == []
+    assert s.stats.rejected["stale"] == 1
+    after = s.delay_snapshot(fresh=True)["in"]
+    assert after["samples"] == before["samples"] and old is None
+    s.send(state())
+    from common.link.codec import decode
+    echoed = decode(ws.sent[-1], KEY).header.echo_stamp_ns
+    assert echoed != decode(first, KEY).header.stamp_ns

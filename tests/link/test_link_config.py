@@ -42,6 +42,11 @@ def test_default_toml_section() -> None:
     ({"hmac_key_env": "K", "hmac_key_file": "f"}, "cannot be set together"),
     ({"hmac_key_env": "NOT_SET_ANYWHERE"}, "NOT_SET_ANYWHERE, which is not set"),
     ({"hmac_key_file": "/nonexistent/key"}, "cannot be read"),
+    ({"clock": "gps"}, "link.clock must be one of estimate, shared, synced"),
+    ({"playout": "sometimes"}, "link.playout must be one of auto, on, off"),
+    ({"playout_ms": -1}, "link.playout_ms must be >= 0"),
+    ({"clock_window_s": 1.0}, "link.clock_window_s must be at least twice clock_bin_s"),
+    ({"test_clock_role": "relay"}, "link.test_clock_role must be one of both, master, slave"),
 ])
 def test_invalid_values_name_the_key(link: dict[str, object], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
