@@ -28,14 +28,14 @@ long as it arrives before its playout time.
   is counted as *late* either way, and as *stale* when it is dropped.
 * **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (default):
   off on a clean link — no delay is added to what arrives in order — and on as soon as
-  the measured jitter, the spread p90 − p50 of the one-way delay over the window,
-  exceeds ``playout_auto_jitter_ms`` (5 ms); off again when the spread has stayed below
-  half of that for ``playout_auto_off_s`` (10 s). A loopback link spreads by tens of µs
-  (a few ms on a loaded machine); ``delay 40ms 10ms`` spreads by 8 ms, ``delay 100ms
-  20ms`` by 16 ms. The 90th percentile, not the 99th: a receiver that is itself
-  descheduled for a moment (a CPU stall) finds a burst of datagrams waiting, whose
-  "delays" fill the top few percent of the window; a buffer cannot help with that, so
-  it should not switch the buffer on.
+  the measured jitter exceeds ``playout_auto_jitter_ms`` (5 ms); off again when it has
+  stayed below half of that for ``playout_auto_off_s`` (10 s). The jitter is the spread
+  p90 − p50 of the one-way delay within each second of the window, the median over the
+  seconds (:func:`jitter_spread_ns`): a loopback link spreads by tens of µs, ``delay 40ms
+  10ms`` by 8 ms, ``delay 100ms 20ms`` by 16 ms. The 90th percentile and the median over
+  seconds, because a receiver that is itself descheduled for a moment (a CPU stall, a
+  browser starting on the same cores) finds a burst of datagrams waiting whose "delays"
+  fill the top of one second; a buffer cannot help with that, so it must not switch on.
 
 The buffer is pure (times are passed in, ns); :class:`common.link.endpoint.LinkEndpoint`
 feeds it. Without a known clock offset (before the first echo in ``estimate`` mode) a
@@ -75,7 +75,7 @@ class PlayoutConfig:
     window_s: float = 5.0
     slew_up_ms_per_s: float = 100.0
     slew_down_ms_per_s: float = 10.0
-    shrink_tau_s: float = 10.0
+    shrink_tau_s: float = 5.0
     max_jump_ms: float = 200.0
     auto_jitter_ms: float = 5.0
     auto_off_s: float = 10.0
@@ -109,6 +109,31 @@ def playout_target_ns(one_way_ns: list[int], percentile: float, margin_ns: float
     s = sorted(one_way_ns)
     k = min(len(s) - 1, max(0, math.ceil(percentile / 100.0 * len(s)) - 1))
     return float(s[k]) + margin_ns
+
+
+def _p90_minus_p50(xs: list[int]) -> float:
+    s = sorted(xs)
+    return float(s[min(len(s) - 1, math.ceil(0.90 * len(s)) - 1)] - s[len(s) // 2])
+
+
+def jitter_spread_ns(samples: deque[tuple[int, int]] | list[tuple[int, int]], now_ns: int,
+                     sub_s: float = 1.0, min_per_sub: int = 10) -> float:
+    """The jitter the auto switch looks at: p90 − p50 of the one-way delays within each
+    ``sub_s`` of the window, the median over those sub-windows.
+
+    Network jitter shows in every second; a receiver that is itself descheduled for a
+    moment finds a burst of datagrams waiting, whose "delays" fill one second of the
+    window (a buffer cannot help with that, so it must not switch the buffer on).
+    """
+    sub = round(sub_s * 1e9)
+    bins: dict[int, list[int]] = {}
+    for t, d in samples:
+        bins.setdefault((now_ns - t) // sub, []).append(d)
+    spreads = sorted(_p90_minus_p50(v) for v in bins.values() if len(v) >= min_per_sub)
+    if not spreads:
+        return _p90_minus_p50([d for _, d in samples])
+    n = len(spreads)
+    return spreads[n // 2] if n % 2 else 0.5 * (spreads[n // 2 - 1] + spreads[n // 2])
 
 
 def slew(current: float, target: float, dt_s: float, up_per_s: float,
@@ -181,8 +206,7 @@ class PlayoutBuffer(Generic[T]):
             return
         d = sorted(s[1] for s in self._samples)
         p50 = d[len(d) // 2]
-        p90 = d[min(len(d) - 1, math.ceil(0.90 * len(d)) - 1)]
-        self.spread_ns = float(p90 - p50)
+        self.spread_ns = jitter_spread_ns(self._samples, now_ns)
         if c.fixed_ms <= 0:
             k = min(len(d) - 1, max(0, math.ceil(c.percentile / 100.0 * len(d)) - 1))
             p99 = d[min(len(d) - 1, math.ceil(0.99 * len(d)) - 1)]

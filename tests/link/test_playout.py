@@ -113,3 +113,19 @@ def test_releasing_when_the_buffer_goes_off_keeps_order():
     assert buf.release(100 * MS) == [] and buf.next_due_ns() == 510 * MS
     buf._deactivate(100 * MS)
     assert buf.release(100 * MS) == [1, 2, 3]
+
+
+def test_a_receiver_stall_does_not_switch_the_auto_buffer_on():
+    buf: PlayoutBuffer[int] = PlayoutBuffer(PlayoutConfig(mode="auto"))
+    seen = []
+    for k in range(500):  # 5 s at 100 Hz, 40 ms; a 0.7 s stall at 2 s: a burst drains
+        t = k * 10 * MS
+        d = 40 * MS
+        if 200 <= k < 270:
+            d += (270 - k) * 10 * MS  # waited in the socket until the receiver woke
+        buf.observe(t + d, d)
+        seen.append((t + d, d))
+    assert not buf.active, buf.spread_ns
+    # over the whole window the burst is 14 % of the samples: p90 − p50 alone would switch
+    from common.link.playout import _p90_minus_p50
+    assert _p90_minus_p50([d for _, d in seen]) > 5 * MS
