@@ -65,13 +65,17 @@ def plot(data: dict, out: Path, window_s: tuple[float, float] | None = None) -> 
         ax.grid(alpha=0.3)
         if window_s is not None:
             ax.set_xlim(*window_s)
-    axes[1].set_xlabel("t (s, master clock, from the take-off)")
+    axes[1].set_xlabel("t (s, master clock, from the start of the counted flight)")
     axes[0].legend(loc="upper left", fontsize=9)
-    up, down = s.get("one_way_ms_up_p50"), s.get("one_way_ms_down_p50")
+    def num(key: str, fmt: str) -> str:
+        v = s.get(key)
+        return "—" if v is None else format(v, fmt)
+
     axes[0].set_title(
-        f"Real drone position: one-way delay up {up} ms, down {down} ms; RMS vs true: "
-        f"delayed {s.get('delayed_phantom_rms_m')} m, predicted "
-        f"{s.get('predicted_phantom_rms_m')} m", fontsize=10)
+        f"Real drone position; one-way delay up {num('one_way_ms_up_p50', '.1f')} ms, down "
+        f"{num('one_way_ms_down_p50', '.1f')} ms. RMS vs true: delayed phantom "
+        f"{num('delayed_phantom_rms_m', '.3f')} m, predicted "
+        f"{num('predicted_phantom_rms_m', '.4f')} m", fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
