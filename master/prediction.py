@@ -247,10 +247,16 @@ class PredictiveDisplay:
 
     @classmethod
     def from_config(cls, cf: ConfigFile) -> PredictiveDisplay | None:
-        """None when ``[master] predictive_display = false``."""
+        """None when ``[master] predictive_display = false`` or without numba."""
         if not cf.section("master", required=False).bool("predictive_display", True):
             return None
         predictor = PhantomPredictor.from_config(cf)
+        if predictor.drone.backend != "numba":
+            # numpy: ~0.5 ms per 1 ms substep, 75 ms for a 150 ms horizon: the master's
+            # 100 Hz loop cannot afford it
+            log.warning("predictive display off: it needs the numba kernels (backend %s)",
+                        predictor.drone.backend)
+            return None
         predictor.warm_up()
         return cls(predictor, ReferenceHistory())
 

@@ -151,3 +151,16 @@ def test_delay_window_recent_median_and_percentiles():
         w.add(i * 10 * MS, (50 if i < 50 else 250) * MS)
     assert w.recent_ms() == 250.0
     assert w.percentile_ms(50) == 50.0 and w.percentile_ms(99) == 250.0
+
+
+def test_synced_mode_stamps_with_the_realtime_clock():
+    import time
+
+    from common.link.clock import base_clock
+
+    assert base_clock("synced") is time.time_ns
+    assert base_clock("estimate") is time.monotonic_ns is base_clock("shared")
+    clk = link_clock("synced", test_offset_s=2.0)
+    assert abs(clk() - time.time_ns() - 2 * S) < 0.1 * S
+    with pytest.raises(ValueError, match="clock mode"):
+        base_clock("gps")  # type: ignore[arg-type]
