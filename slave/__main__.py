@@ -147,6 +147,7 @@ def _warm_up(site: SlaveSite) -> None:
     d = site.vehicle.drone
     d.reset(d.state, motors="off")
     d.step(2)
+    d.reset_monitor()  # the summary's limit counters start with the flight
     gc.collect()
     gc.freeze()  # start-up objects never scanned again: shorter GC pauses in the loop
     log.debug("slave: kernels ready in %.2f s", time.perf_counter() - t0)

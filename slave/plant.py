@@ -23,6 +23,7 @@ from enum import Enum
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
@@ -40,10 +41,11 @@ class Motors(Enum):
 
 
 def make_drone(params: QuadParams, gains: QuaternionGains, dt_s: float, control_rate_hz: float,
-               backend: str = "auto") -> EmulatedDrone:
-    """The emulated drone; ``backend`` 'auto' (numba when available), 'numba' or 'numpy'."""
+               backend: str = "auto", envelope: Envelope | None = None) -> EmulatedDrone:
+    """The emulated drone; ``backend`` 'auto' (numba when available), 'numba' or 'numpy';
+    ``envelope`` the bounded slave law (None: the thesis's)."""
     return EmulatedDrone(params, gains, dt_s=dt_s, control_rate_hz=control_rate_hz,
-                         state=make_state(), backend=backend)
+                         state=make_state(), backend=backend, envelope=envelope)
 
 
 def ground_contact(x: ArrayLike, ground_z_m: float, thrust_N: float, weight_N: float
@@ -83,11 +85,11 @@ class Vehicle:
     def __init__(self, params: QuadParams, gains: QuaternionGains, *, dt_s: float = 1e-3,
                  control_rate_hz: float = 500.0, ground_z_m: float = 0.0,
                  idle_spin_fraction: float = 0.3, backend: str = "auto",
-                 max_step_s: float = 0.02) -> None:
+                 max_step_s: float = 0.02, envelope: Envelope | None = None) -> None:
         self.params = params
         self.ground_z_m = ground_z_m
         self.max_step_s = max_step_s
-        self.drone = make_drone(params, gains, dt_s, control_rate_hz, backend)
+        self.drone = make_drone(params, gains, dt_s, control_rate_hz, backend, envelope)
         self.backend = self.drone.backend
         hover_speed = float(np.sqrt(params.hover_thrust_N / 4.0 / params.rotors.k_f))
         self.idle_speed_rad_s = idle_spin_fraction * hover_speed

@@ -17,6 +17,7 @@ come. The other airborne modes make their own references in R:
 
 :class:`RefR` is one such reference in R; :func:`to_virtual` turns it back into V so the
 same controller entry point (which takes virtual references) serves every mode.
+:func:`guarded` passes one through the slave's own box (:mod:`common.control.box_guard`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.control.box_guard import BoxGuard, guard_reference
 from common.link import Mode, Reference
 from common.maths.frames import Q_R_FROM_V, UP_R, attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import IDENTITY, Array, canonical, to_matrix, twist_about
@@ -59,6 +61,14 @@ def map_reference(ref: Reference) -> RefR:
         q_r = -q_r
     return RefR(R_R_FROM_V @ np.asarray(ref.xi_v, float),
                 R_R_FROM_V @ np.asarray(ref.xi_dot_v, float), q_r)
+
+
+def guarded(guard: BoxGuard, r: RefR) -> tuple[RefR, int]:
+    """``r`` kept in the slave's box with braking and speed limits, and the
+    ``GUARD_*`` flags of what was changed; ``r`` itself when nothing was."""
+    xi, xi_dot, flags = guard_reference(guard, r.xi, r.xi_dot)
+    f = int(flags)
+    return (r if f == 0 else RefR(xi, xi_dot, r.q_psi)), f
 
 
 def to_virtual(r: RefR) -> tuple[Array, Array, Array]:

@@ -8,7 +8,11 @@ period (:meth:`SlaveSite.tick`), in this order::
       → mode machine      commands (once each), failsafe timings, take-off/landing ends
       → reference         per mode (flying: the master's, mapped V → R; hold, landing,
                           take-off: made here)
-      → vehicle           slave controller (3.13)–(3.16), motors, RK4, ground
+      → own box           in every airborne mode but landing, the reference is kept in
+                          the [workspace] box minus the envelope's margins, braking for
+                          the walls, within the speed limits (common.control.box_guard)
+      → vehicle           slave controller (3.13)–(3.16), bounded by the [envelope]
+                          (common.control.bounded_force), motors, RK4, ground
       → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
 
 :func:`run` drives it from a :class:`slave.loop.FixedRateLoop` until asked to stop and
@@ -18,33 +22,47 @@ returns the summary. Time enters only as the tick time handed to :meth:`tick`.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
 from common.config import ConfigFile, Section
+from common.control.box_guard import GUARD_BOX, GUARD_SPEED, BoxGuard, box_v_to_r
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
+from common.control.workspace import Workspace
 from common.link import LinkStats, Mode, Received, Reference, Rejected, StateReport
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
+from common.sim import kernels as kern
 from slave.loop import FixedRateLoop, LoopStats
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
-from slave.reference import ReferenceShaper, RefR, map_reference
+from slave.reference import ReferenceShaper, RefR, guarded, map_reference
 
 log = logging.getLogger(__name__)
 
 #: Transitions and failsafe events kept for the summary (the counts are exact).
 MAX_EVENTS_KEPT = 200
 
+#: Modes whose reference goes through the slave's own box (landing must reach the floor).
+GUARDED: frozenset[Mode] = frozenset({Mode.TAKEOFF, Mode.FLYING, Mode.HOLD})
+
 
 @dataclass(frozen=True)
 class SlaveConfig:
-    """The ``[slave]`` config section."""
+    """The ``[slave]`` config section, plus the real vehicle's envelope and the box.
+
+    ``envelope`` (``[envelope]`` with ``[vehicle]``): the bounded slave law and the
+    limits of the slave's own box; None flies the thesis's unbounded law without a box.
+    ``workspace`` (``[workspace]``, V frame): the box the slave keeps its references in
+    (None: no box). :func:`load_parts` fills both from the config file.
+    """
 
     rate_hz: float = 500.0
     state_rate_hz: float = 100.0
@@ -57,6 +75,8 @@ class SlaveConfig:
     accept_from: str = ""
     max_datagrams_per_tick: int = 16
     modes: ModeConfig = field(default_factory=ModeConfig)
+    envelope: Envelope | None = None
+    workspace: Workspace | None = None
 
     @property
     def period_s(self) -> float:
@@ -109,11 +129,18 @@ class Link(Protocol):
 
 
 def load_parts(cf: ConfigFile) -> tuple[QuadParams, QuaternionGains, SlaveConfig]:
-    """Vehicle, slave-controller gains and [slave] from one config file."""
+    """Vehicle, slave-controller gains and [slave] from one config file; the slave config
+    carries the envelope (``[envelope]``, every key optional: defaults when absent) and
+    the ``[workspace]`` box (none when the section is absent)."""
+    params = QuadParams.from_section(cf.section("vehicle"))
+    cfg = SlaveConfig.from_section(cf.section("slave", required=False))
+    envelope = Envelope.from_section(params, cf.section("envelope", required=False))
+    workspace = (Workspace.from_section(cf.section("workspace"))
+                 if cf.has("workspace") else None)
     return (
-        QuadParams.from_section(cf.section("vehicle")),
+        params,
         QuaternionGains.from_section(cf.section("controller.slave")),
-        SlaveConfig.from_section(cf.section("slave", required=False)),
+        replace(cfg, envelope=envelope, workspace=workspace),
     )
 
 
@@ -128,15 +155,28 @@ class SlaveSite:
         self.vehicle = Vehicle(
             params, gains, dt_s=cfg.integrator_dt_s, control_rate_hz=cfg.rate_hz,
             ground_z_m=cfg.modes.ground_z_m, idle_spin_fraction=cfg.idle_spin_fraction,
-            backend=cfg.backend, max_step_s=5 * cfg.period_s,
+            backend=cfg.backend, max_step_s=5 * cfg.period_s, envelope=cfg.envelope,
         )
+        ground = cfg.modes.ground_z_m
+        ws, env = cfg.workspace, cfg.envelope
+        #: The real [workspace] box in R (what max_outside_box_m is measured against).
+        self.box_r: tuple[list[float], list[float]] | None = None
+        #: The slave's own box: flying (floor margin) and take-off/hold (floor = ground).
+        self.guard: BoxGuard | None = None
+        self.guard_low: BoxGuard | None = None
+        if ws is not None:
+            lo, hi = box_v_to_r(ws.lo, ws.hi)
+            self.box_r = (lo.tolist(), hi.tolist())
+            if env is not None:
+                self.guard = BoxGuard.from_workspace(ws.lo, ws.hi, env, ground)
+                self.guard_low = self.guard.with_floor(ground)
         self.shaper = ReferenceShaper(cfg.modes)
         self.mode = ModeState()
         self._loop_stats = loop_stats
         self._final_stats = final_stats or loop_stats
         self._latest: Received | None = None
         self._arrived: list[Received] = []  # taken by idle() between ticks
-        self._mapped: tuple[Received, RefR] | None = None
+        self._mapped: tuple[Received, RefR, int] | None = None
         self._t_prev: float | None = None
         self._ticks = 0
         self._t0: float | None = None
@@ -149,6 +189,12 @@ class SlaveSite:
         self.unconfirmed = 0
         self.last_ref_age_ms: float | None = None
         self.last_report: StateReport | None = None
+        # the envelope statistics of the summary
+        self.time_box_s = 0.0
+        self.time_speed_s = 0.0
+        self.min_flying_altitude_m: float | None = None
+        self.max_outside_box_m = 0.0
+        self.ground_contacts_flying = 0
 
     # -- one control period --------------------------------------------------------
     def tick(self, t_s: float, now_ns: int) -> None:
@@ -161,11 +207,29 @@ class SlaveSite:
         received = self._poll()
         for rx in received or [None]:
             self._advance_modes(t_s, now_ns, rx, x)
-        virtual = self._virtual_r()
+        virtual, vflags = self._virtual_r()
         ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
+        mode = self.mode.mode
+        gflags = 0
+        if ref is not None and self.guard_low is not None and mode in GUARDED:
+            if ref is virtual:  # flying: the master's reference, guarded once per message
+                gflags = vflags
+            else:  # take-off and hold references made here
+                ref, gflags = guarded(self.guard_low, ref)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None:
+            contacts = self.vehicle.ground_contacts
+            speed_ticks = self.vehicle.drone.monitor_value(kern.M_SPEED)
             self.vehicle.step(ref, dt)
+            step_s = min(dt, self.vehicle.max_step_s)
+            if gflags & GUARD_BOX:
+                self.time_box_s += step_s
+            if (gflags & GUARD_SPEED
+                    or self.vehicle.drone.monitor_value(kern.M_SPEED) > speed_ticks):
+                self.time_speed_s += step_s
+            if mode is Mode.FLYING:
+                self.ground_contacts_flying += self.vehicle.ground_contacts - contacts
+        self._track(mode)
         self._ref_age(now_ns)
         if self._ticks % self.cfg.state_every == 0:
             self._send_state()
@@ -244,15 +308,38 @@ class SlaveSite:
             log.info("slave: command %s (#%d) ignored in mode %s", obs.command.value,
                      obs.command_counter, before.mode.value)
 
-    def _virtual_r(self) -> RefR | None:
-        """The newest master reference mapped to R, mapped once per message."""
+    def _virtual_r(self) -> tuple[RefR | None, int]:
+        """The newest master reference mapped to R and kept in the slave's box (flying
+        floor), with the ``GUARD_*`` flags of what the box changed; once per message."""
         rx = self._latest
         if rx is None:
-            return None
+            return None, 0
         if self._mapped is None or self._mapped[0] is not rx:
             assert isinstance(rx.payload, Reference)
-            self._mapped = (rx, map_reference(rx.payload))
-        return self._mapped[1]
+            ref, flags = map_reference(rx.payload), 0
+            if self.guard is not None:
+                ref, flags = guarded(self.guard, ref)
+            self._mapped = (rx, ref, flags)
+        return self._mapped[1], self._mapped[2]
+
+    def _track(self, mode: Mode) -> None:
+        """Envelope statistics of the real drone after this tick (Python floats: cheap)."""
+        x = self.vehicle.drone.state if self.vehicle.motors is Motors.FLY else None
+        if x is None:
+            return
+        p = x[0:3].tolist()
+        if self.box_r is not None:
+            lo, hi = self.box_r
+            d2 = 0.0
+            for a, lo_a, hi_a in zip(p, lo, hi, strict=True):
+                ex = lo_a - a if a < lo_a else (a - hi_a if a > hi_a else 0.0)
+                d2 += ex * ex
+            if d2 > 0.0:
+                self.max_outside_box_m = max(self.max_outside_box_m, d2 ** 0.5)
+        if mode is Mode.FLYING:
+            h = p[2] - self.cfg.modes.ground_z_m
+            if self.min_flying_altitude_m is None or h < self.min_flying_altitude_m:
+                self.min_flying_altitude_m = h
 
     def _on_ground(self, x: np.ndarray) -> bool:
         return bool(x[2] - self.cfg.modes.ground_z_m <= self.cfg.modes.touchdown_height_m)
@@ -352,6 +439,42 @@ class SlaveSite:
             "ground_contacts": self.vehicle.ground_contacts,
             "state_send_errors": dict(self.state_send_errors),
             "backend": self.vehicle.backend,
+            **self.envelope_summary(),
+        }
+
+    def envelope_summary(self) -> dict[str, Any]:
+        """How hard the real drone met its envelope (SPEC 8.1), JSON-ready.
+
+        ``time_at_limits_s``: seconds of flight with each limit active —
+        ``tilt``, ``thrust``, ``rate`` (the bounded law, counted per control tick:
+        ticks × control period); ``box`` (the slave's box clamped the reference position
+        or braked its velocity for a wall) and ``speed`` (the box's reference speed
+        limit or the law's velocity-setpoint limit), per site tick.
+        ``max_tilt_deg`` over every substep flown, ``min_flying_altitude_m`` the lowest
+        height above the ground while in mode flying (None: never flew),
+        ``max_outside_box_m`` the real drone's largest distance outside the
+        [workspace] box (R frame), ``ground_contacts_flying`` floor contacts in flying.
+        """
+        d = self.vehicle.drone
+        ticks = d.limit_ticks
+        period = d.control_period_s
+        env = self.cfg.envelope
+        alt = self.min_flying_altitude_m
+        return {
+            "bounded_law": env is not None,
+            "own_box": self.guard is not None,
+            "tilt_max_deg": round(math.degrees(env.tilt_max_rad), 3) if env else None,
+            "time_at_limits_s": {
+                "tilt": round(ticks["tilt"] * period, 4),
+                "thrust": round(ticks["thrust"] * period, 4),
+                "rate": round(ticks["rate"] * period, 4),
+                "box": round(self.time_box_s, 4),
+                "speed": round(self.time_speed_s, 4),
+            },
+            "max_tilt_deg": round(math.degrees(d.max_tilt_rad), 3),
+            "min_flying_altitude_m": None if alt is None else round(alt, 4),
+            "max_outside_box_m": round(self.max_outside_box_m, 4),
+            "ground_contacts_flying": self.ground_contacts_flying,
         }
 
 

@@ -13,16 +13,35 @@ Rotational law (3.15), with the **body-frame** error q_e = q_d* ⊗ q as in (3.1
 
 q_e is put in the q0 ≥ 0 hemisphere first, so the error rotation is the short way.
 Thrust (3.16): T = ‖F_u‖ along body up. Vectorised over leading axes (N vehicles).
+
+Bounded law (SPEC 8.1, a deviation from the thesis). Given an
+:class:`~common.control.envelope.Envelope`, the controller limits its velocity
+setpoint, F_u (vertical priority, thrust and tilt) and the attitude rate it asks for,
+as documented in :mod:`common.control.bounded_force`; :meth:`QuaternionController.control`
+also reports which limits bit (``FLAG_*`` bits). Without one (the default) it is the
+thesis's law above, unchanged: the chapter-4 experiments use it that way. With one,
+whatever does not exceed a limit is still computed exactly as above (same floats).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from common.config import Section
+from common.control.bounded_force import (
+    FLAG_RATE,
+    FLAG_SPEED,
+    attitude_rate_gain,
+    bounded_force,
+    limit_attitude_error,
+    limit_velocity_setpoint,
+    velocity_gain,
+)
+from common.control.envelope import Envelope
 from common.maths.quaternion import IDENTITY, Array, canonical, qconj, qlog_vec, qmul, shortest_arc
 
 _AXES = {"y": 1, "z": 2}
@@ -57,7 +76,11 @@ class QuaternionGains:
 
 @dataclass(frozen=True)
 class QuaternionController:
-    """(2.85)–(2.88) / (3.13)–(3.16) for a vehicle of mass m, inertia J, up axis 'z'|'y'."""
+    """(2.85)–(2.88) / (3.13)–(3.16) for a vehicle of mass m, inertia J, up axis 'z'|'y'.
+
+    ``envelope`` None: the thesis's law. An :class:`Envelope`: the bounded law of
+    :mod:`common.control.bounded_force` (identical wherever no limit is exceeded).
+    """
 
     mass_kg: float
     J: Array
@@ -65,6 +88,17 @@ class QuaternionController:
     g: float = 9.81
     up: str = "z"
     torque_scaled_by_J: bool = True
+    envelope: Envelope | None = None
+
+    @cached_property
+    def G_vel(self) -> Array:
+        """K_dt⁻¹ K_pt: the velocity-setpoint form of (3.13)."""
+        return velocity_gain(self.gains.K_pt, self.gains.K_dt)
+
+    @cached_property
+    def G_att(self) -> Array:
+        """2 K_da⁻¹ K_pa: the rate-setpoint form of (3.15)."""
+        return attitude_rate_gain(self.gains.K_pa, self.gains.K_da)
 
     @property
     def e_up(self) -> Array:
@@ -80,6 +114,30 @@ class QuaternionController:
         de = np.asarray(xi_dot, float) - np.asarray(xi_dot_ref, float)
         return -(e @ k.K_pt.T) - (de @ k.K_dt.T) + (self.mass_kg * self.g) * self.e_up
 
+    def force_bounded(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
+                      xi_dot_ref: ArrayLike) -> tuple[Array, Array]:
+        """(F_u, flags): (3.13), then with an envelope the velocity-setpoint limit and
+        :func:`~common.control.bounded_force.bounded_force` (thrust, tilt).
+
+        Without an envelope F_u is :meth:`force` and the flags are 0. With one, the
+        velocity setpoint v_sp = ξ̇_ref − K_dt⁻¹K_pt(ξ − ξ_ref) is limited to the
+        envelope speeds and F_u = K_dt(v_sp − ξ̇) + m g e_up where it was; elsewhere
+        F_u is :meth:`force`'s own floats.
+        """
+        F = self.force(xi, xi_dot, xi_ref, xi_dot_ref)
+        env = self.envelope
+        if env is None:
+            return F, np.zeros(F.shape[:-1], dtype=np.int64)
+        e = np.asarray(xi, float) - np.asarray(xi_ref, float)
+        v_sp = np.asarray(xi_dot_ref, float) - e @ self.G_vel.T
+        v_lim, over = limit_velocity_setpoint(v_sp, env, self.up)
+        if np.any(over):
+            F_v = (v_lim - np.asarray(xi_dot, float)) @ self.gains.K_dt.T \
+                + (self.mass_kg * self.g) * self.e_up
+            F = np.where(over[..., None], F_v, F)
+        F_b, flags = bounded_force(F, env, self.up, velocity=xi_dot)
+        return F_b, flags | np.where(over, FLAG_SPEED, 0)
+
     def desired_attitude(self, F_u: ArrayLike, q_psi: ArrayLike = IDENTITY) -> Array:
         """q_d = q_t ⊗ q_ψ with q_t the shortest arc from e_up to F_u (3.14)."""
         F_u = np.asarray(F_u, float)
@@ -89,20 +147,41 @@ class QuaternionController:
     def torque(self, q: ArrayLike, omega: ArrayLike, q_d: ArrayLike,
                omega_ref: ArrayLike = (0.0, 0.0, 0.0)) -> Array:
         """Body torque (3.15) with the body-frame error q_e = q_d* ⊗ q (short way)."""
+        return self.torque_and_flags(q, omega, q_d, omega_ref)[0]
+
+    def torque_and_flags(self, q: ArrayLike, omega: ArrayLike, q_d: ArrayLike,
+                         omega_ref: ArrayLike = (0.0, 0.0, 0.0)) -> tuple[Array, Array]:
+        """(τ, flags): (3.15); with an envelope ln q_e is first scaled so that the rate
+        asked for, ‖2 K_da⁻¹ K_pa ln q_e‖, stays within ``attitude_rate_max_rad_s``
+        (:data:`~common.control.bounded_force.FLAG_RATE` where it was)."""
         k = self.gains
         omega = np.asarray(omega, float)
         q_e = canonical(qmul(qconj(q_d), q))
-        alpha = -2.0 * (qlog_vec(q_e) @ k.K_pa.T) - ((omega - np.asarray(omega_ref)) @ k.K_da.T)
+        ln_q_e = qlog_vec(q_e)
+        if self.envelope is not None:
+            ln_q_e, over = limit_attitude_error(ln_q_e, self.G_att,
+                                                self.envelope.attitude_rate_max_rad_s)
+            flags = np.where(over, FLAG_RATE, 0).astype(np.int64)
+        else:
+            flags = np.zeros(ln_q_e.shape[:-1], dtype=np.int64)
+        alpha = -2.0 * (ln_q_e @ k.K_pa.T) - ((omega - np.asarray(omega_ref)) @ k.K_da.T)
         Jw = omega @ self.J.T
         if self.torque_scaled_by_J:
             alpha = alpha @ self.J.T
-        return alpha + np.cross(omega, Jw)
+        return alpha + np.cross(omega, Jw), flags
+
+    def control(self, x: ArrayLike, xi_ref: ArrayLike, xi_dot_ref: ArrayLike,
+                q_psi: ArrayLike = IDENTITY) -> tuple[Array, Array, Array]:
+        """(T, τ, flags) for state x (13,) or (N, 13): thrust ‖F_u‖ (3.16), torque (3.15)
+        and the ``FLAG_*`` bits of the envelope limits that bit (0 without envelope)."""
+        x = np.asarray(x, float)
+        F_u, f_force = self.force_bounded(x[..., 0:3], x[..., 3:6], xi_ref, xi_dot_ref)
+        q_d = self.desired_attitude(F_u, q_psi)
+        tau, f_rate = self.torque_and_flags(x[..., 6:10], x[..., 10:13], q_d)
+        return np.linalg.norm(F_u, axis=-1), tau, f_force | f_rate
 
     def __call__(self, x: ArrayLike, xi_ref: ArrayLike, xi_dot_ref: ArrayLike,
                  q_psi: ArrayLike = IDENTITY) -> tuple[Array, Array]:
         """(T, τ) for state x (13,) or (N, 13): thrust ‖F_u‖ (3.16) and torque (3.15)."""
-        x = np.asarray(x, float)
-        F_u = self.force(x[..., 0:3], x[..., 3:6], xi_ref, xi_dot_ref)
-        q_d = self.desired_attitude(F_u, q_psi)
-        tau = self.torque(x[..., 6:10], x[..., 10:13], q_d)
-        return np.linalg.norm(F_u, axis=-1), tau
+        T, tau, _ = self.control(x, xi_ref, xi_dot_ref, q_psi)
+        return T, tau

@@ -9,6 +9,9 @@ with q_r←v (3.10)–(3.12):
 and (3.15) reads ln(q_r←v ⊗ q_vψ* ⊗ q_r←v* ⊗ q_t* ⊗ q_r) = ln((q_t ⊗ q_ψr)* ⊗ q_r),
 i.e. the body-frame error against q_d = q_t ⊗ q_ψr. The yaw quaternion q_vψ is the
 twist of q_v about y_v (swing–twist split q_v = q_vψ ⊗ q_vφθ, matching (3.1)–(3.4)).
+
+With an :class:`~common.control.envelope.Envelope` the law is the bounded one of
+:mod:`common.control.bounded_force` (SPEC 8.1); without (the default) the thesis's.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.config import Section
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
 from common.maths.frames import UP_V, attitude_v_to_r, vector_v_to_r
 from common.maths.quaternion import Array, twist_about
@@ -46,12 +50,20 @@ class SlaveController:
     law: QuaternionController
 
     @classmethod
-    def from_params(cls, p: QuadParams, gains: QuaternionGains) -> SlaveController:
-        return cls(QuaternionController(p.mass_kg, p.inertia_in("z"), gains, p.g, up="z"))
+    def from_params(cls, p: QuadParams, gains: QuaternionGains,
+                    envelope: Envelope | None = None) -> SlaveController:
+        """The law for vehicle ``p``; ``envelope`` None = the thesis's unbounded law."""
+        return cls(QuaternionController(p.mass_kg, p.inertia_in("z"), gains, p.g, up="z",
+                                        envelope=envelope))
 
     @classmethod
-    def from_section(cls, p: QuadParams, sec: Section) -> SlaveController:
-        return cls.from_params(p, QuaternionGains.from_section(sec))
+    def from_section(cls, p: QuadParams, sec: Section,
+                     envelope: Envelope | None = None) -> SlaveController:
+        return cls.from_params(p, QuaternionGains.from_section(sec), envelope)
+
+    @property
+    def envelope(self) -> Envelope | None:
+        return self.law.envelope
 
     def references_in_r(self, xi_v: ArrayLike, xi_dot_v: ArrayLike,
                         q_v: ArrayLike) -> tuple[Array, Array, Array]:
@@ -67,3 +79,10 @@ class SlaveController:
         """Thrust ‖F_u‖ (3.16) and torque τ_u (3.15) for the real state x_r."""
         xi_ref, xi_dot_ref, q_psi_r = self.references_in_r(xi_v, xi_dot_v, q_v)
         return self.law(np.asarray(x_r, float), xi_ref, xi_dot_ref, q_psi_r)
+
+    def control(self, x_r: ArrayLike, xi_v: ArrayLike, xi_dot_v: ArrayLike,
+                q_v: ArrayLike) -> tuple[Array, Array, Array]:
+        """(T, τ_u, flags): as :meth:`__call__` plus the envelope limits that bit
+        (``FLAG_*`` bits of :mod:`common.control.bounded_force`)."""
+        xi_ref, xi_dot_ref, q_psi_r = self.references_in_r(xi_v, xi_dot_v, q_v)
+        return self.law.control(np.asarray(x_r, float), xi_ref, xi_dot_ref, q_psi_r)

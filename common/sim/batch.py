@@ -18,6 +18,17 @@ Notebook use::
                          record_every_s=0.01)
     res.states.shape      # (K, N, 13), res.t_s (K,)
 
+Envelope: ``envelope=`` an :class:`~common.control.envelope.Envelope` flies the
+bounded slave law (SPEC 8.1) instead of the thesis's; either way each vehicle's
+limit monitor (``monitor`` (N, M_SIZE), layout ``M_*`` of :mod:`common.sim.kernels`)
+counts its control ticks at each limit and the extremes of tilt and height::
+
+    sim = BatchSimulator(params, gains, x0, envelope=env)
+    xi, xi_dot, _ = guard_reference(guard, xi_r, xi_dot_r)    # (N, 3) each, R frame
+    sim.set_reference_r(xi, xi_dot, q_psi_r)
+    sim.step(2)
+    sim.monitor[:, kern.M_TILT] * sim.control_period_s       # seconds at the tilt limit
+
 ``reference`` is either constant — a :class:`~common.control.slave.VirtualReference`
 or a tuple (ξ_v, ξ̇_v, q_v) broadcastable to (N, 3), (N, 3), (N, 4) — or a callable
 ``reference(t_s) -> (ξ_v, ξ̇_v, q_v)`` evaluated at every control tick.
@@ -34,6 +45,8 @@ from typing import Union
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.control.bounded_force import FLAG_RATE, FLAG_SPEED, FLAG_THRUST, FLAG_TILT
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.control.slave import SlaveController, VirtualReference
 from common.maths.quaternion import Array
@@ -59,7 +72,9 @@ class BatchResult:
     """Recorded states ``states`` (K, N, 13) at times ``t_s`` (K,), R frame.
 
     Without recording K = 2 (initial and final state). ``motor_speeds`` (N, 4) and
-    ``last_command`` (N, 4) = (T, τ) are those at the end of the run.
+    ``last_command`` (N, 4) = (T, τ) are those at the end of the run; ``monitor``
+    (N, M_SIZE) the limit monitors over the run (layout ``M_*`` of
+    :mod:`common.sim.kernels`).
     """
 
     t_s: Array
@@ -68,6 +83,7 @@ class BatchResult:
     last_command: Array
     backend: str
     parallel: bool
+    monitor: Array | None = None
 
     @property
     def final(self) -> Array:
@@ -80,13 +96,14 @@ class BatchSimulator:
 
     State arrays (writable, shapes fixed): ``X`` (N, 13), ``speeds`` and
     ``commands`` (N, 4), ``reference_r`` (N, 10) = mapped ξ_ref, ξ̇_ref, q_ψr,
-    ``motors_on`` (N,) bool.
+    ``motors_on`` (N,) bool, ``monitor`` (N, M_SIZE) limit monitors (cleared by
+    :meth:`reset_monitor` only). ``envelope`` None flies the thesis's law.
     """
 
     def __init__(self, params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
                  dt_s: float = 1e-3, control_rate_hz: float | None = 500.0,
                  backend: str = "auto", parallel: bool | None = None,
-                 motors: str = "hover") -> None:
+                 motors: str = "hover", envelope: Envelope | None = None) -> None:
         X = np.array(x0, dtype=np.float64, ndmin=2, order="C", copy=True)
         if X.ndim != 2 or X.shape[1] != STATE_DIM:
             raise ValueError(f"x0 must have shape (N, 13), got {np.shape(x0)}")
@@ -103,7 +120,7 @@ class BatchSimulator:
         self.parallel = bool(parallel) and self.backend == "numba"
         self.params = params
         self.model = QuaternionModel.from_params(params, up="z")
-        self.controller = SlaveController.from_params(params, gains)
+        self.controller = SlaveController.from_params(params, gains, envelope)
         self.mixer = Mixer(params.rotors)
         self._P = kern.pack_parameters(self.model, self.controller.law, self.mixer)
         self._decay = kern.motor_decay(self.dt_s, params.rotors.motor_tau_s)
@@ -119,6 +136,7 @@ class BatchSimulator:
         self.reference_r[:, 0:3] = X[:, 0:3]
         self.motors_on = np.ones(n, dtype=np.bool_)
         self.last_command = np.zeros((n, 4))
+        self.monitor = kern.new_monitor(n)
         self.phase = 0
         self.steps = 0
         _log.debug("BatchSimulator: N=%d backend=%s parallel=%s control every %d substeps",
@@ -131,6 +149,28 @@ class BatchSimulator:
     @property
     def time_s(self) -> float:
         return self.steps * self.dt_s
+
+    @property
+    def control_period_s(self) -> float:
+        """Time between two control ticks (a monitor count × this = seconds)."""
+        return self.dt_s * self.substeps_per_control
+
+    @property
+    def envelope(self) -> Envelope | None:
+        return self.controller.envelope
+
+    def reset_monitor(self) -> None:
+        """Clear every vehicle's limit counters and extremes."""
+        kern.reset_monitor(self.monitor)
+
+    def set_reference_r(self, xi_r: ArrayLike, xi_dot_r: ArrayLike,
+                        q_psi_r: ArrayLike = (1.0, 0.0, 0.0, 0.0)) -> None:
+        """References already in R (e.g. guarded by :mod:`common.control.box_guard`),
+        broadcast to N vehicles: ξ (N, 3), ξ̇ (N, 3), yaw quaternion about z_r (N, 4)."""
+        n = self.n_vehicles
+        self.reference_r[:, 0:3] = np.broadcast_to(np.asarray(xi_r, float), (n, 3))
+        self.reference_r[:, 3:6] = np.broadcast_to(np.asarray(xi_dot_r, float), (n, 3))
+        self.reference_r[:, 6:10] = np.broadcast_to(np.asarray(q_psi_r, float), (n, 4))
 
     def set_reference(self, xi_v: ArrayLike, xi_dot_v: ArrayLike, q_v: ArrayLike) -> None:
         """Virtual references (V frame) broadcast to N vehicles, mapped to R (3.11)–(3.12)."""
@@ -154,7 +194,8 @@ class BatchSimulator:
         if self.backend == "numba":
             run = kern.emulated_run_batch_parallel if self.parallel else kern.emulated_run_batch
             run(self.X, self.speeds, self.commands, self.reference_r, self._P, self.dt_s, n,
-                self.substeps_per_control, self.phase, self.motors_on, self.last_command)
+                self.substeps_per_control, self.phase, self.motors_on, self.last_command,
+                self.monitor)
             self.phase = (self.phase + n) % self.substeps_per_control
         else:
             self._step_numpy(n)
@@ -166,12 +207,20 @@ class BatchSimulator:
         X = self.X
         S, C = self.speeds, self.commands
         off = ~self.motors_on
+        on = self.motors_on
+        mon = self.monitor
         for _ in range(n):
             if self.phase == 0:
-                T, tau = law(X, R[:, 0:3], R[:, 3:6], R[:, 6:10])
+                T, tau, flags = law.control(X, R[:, 0:3], R[:, 3:6], R[:, 6:10])
                 C[:] = mixer.speeds_of(mixer.forces_for(T, tau))
                 self.last_command[:, 0] = T
                 self.last_command[:, 1:4] = tau
+                flags = np.where(on, flags, 0)
+                mon[:, kern.M_TICKS] += on
+                for bit, idx in ((FLAG_TILT, kern.M_TILT), (FLAG_THRUST, kern.M_THRUST),
+                                 (FLAG_RATE, kern.M_RATE), (FLAG_SPEED, kern.M_SPEED)):
+                    mon[:, idx] += (flags & bit) != 0
+                mon[:, kern.M_FLAGS] = flags
                 if off.any():
                     C[off] = 0.0
                     self.last_command[off] = 0.0
@@ -179,6 +228,9 @@ class BatchSimulator:
             S[:] = C + (S - C) * self._decay
             Tm, taum = mixer.wrench_of(mixer.forces_of(S))
             X = renormalise_quaternion(rk4_step(model.derivative, X, self.dt_s, Tm, taum))
+            cos_tilt = 1.0 - 2.0 * (X[:, 7] ** 2 + X[:, 8] ** 2)
+            np.minimum(mon[:, kern.M_MIN_COS_TILT], cos_tilt, out=mon[:, kern.M_MIN_COS_TILT])
+            np.minimum(mon[:, kern.M_MIN_UP_M], X[:, 2], out=mon[:, kern.M_MIN_UP_M])
         self.X[:] = X
 
 
@@ -197,14 +249,15 @@ def simulate_batch(params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
                    reference: Reference, duration_s: float, dt_s: float = 1e-3,
                    control_rate_hz: float | None = 500.0, record_every_s: float | None = None,
                    backend: str = "auto", parallel: bool | None = None,
-                   motors: str = "hover") -> BatchResult:
+                   motors: str = "hover", envelope: Envelope | None = None) -> BatchResult:
     """Fly N emulated drones from ``x0`` (N, 13) toward ``reference`` for ``duration_s``.
 
     ``record_every_s`` (a whole number of substeps, and of control periods when the
     reference is a callable) records the states; None keeps only initial and final.
-    Returns a :class:`BatchResult`.
+    ``envelope`` flies the bounded law (None: the thesis's). Returns a :class:`BatchResult`.
     """
-    sim = BatchSimulator(params, gains, x0, dt_s, control_rate_hz, backend, parallel, motors)
+    sim = BatchSimulator(params, gains, x0, dt_s, control_rate_hz, backend, parallel, motors,
+                         envelope)
     n_total = round(duration_s / sim.dt_s)
     if n_total < 0 or abs(n_total * sim.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
         raise ValueError(f"duration_s must be a whole number of dt_s ({duration_s}, {dt_s})")
@@ -243,4 +296,4 @@ def simulate_batch(params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
     else:
         states, t = states[: k + 1], t[: k + 1]
     return BatchResult(t, states, sim.speeds.copy(), sim.last_command.copy(), sim.backend,
-                       sim.parallel)
+                       sim.parallel, sim.monitor.copy())

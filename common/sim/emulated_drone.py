@@ -19,6 +19,13 @@ RK4 substeps cost a few µs), or the numpy reference objects when numba is not
 available / ``QUADTELE_NO_NUMBA=1`` / ``backend="numpy"``. Both give the same
 trajectory to rounding.
 
+Envelope. Given an :class:`~common.control.envelope.Envelope` the slave law is the
+bounded one of :mod:`common.control.bounded_force` (SPEC 8.1); without (the default)
+the thesis's. Either way :attr:`EmulatedDrone.monitor` counts the control ticks at
+each limit and the extremes reached (layout ``M_*`` of :mod:`common.sim.kernels`;
+:attr:`EmulatedDrone.limit_ticks` names them); :meth:`EmulatedDrone.reset` keeps it,
+:meth:`EmulatedDrone.reset_monitor` clears it.
+
 Typical slave loop::
 
     drone = EmulatedDrone(params, gains, dt_s=1e-3, control_rate_hz=500.0)
@@ -36,6 +43,14 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.control.bounded_force import (
+    FLAG_RATE,
+    FLAG_SPEED,
+    FLAG_THRUST,
+    FLAG_TILT,
+    LIMIT_NAMES,
+)
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.control.slave import SlaveController
 from common.maths.frames import UP_R
@@ -83,25 +98,28 @@ class EmulatedDrone:
         Initial 13-vector in R (default: at rest at the origin, level).
     backend
         'auto' (numba when available), 'numba' or 'numpy'.
+    envelope
+        The real vehicle's envelope: the bounded slave law (None: the thesis's law).
 
     The initial reference holds the initial position and yaw; rotors start at hover.
     """
 
     def __init__(self, params: QuadParams, gains: QuaternionGains, dt_s: float = 1e-3,
                  control_rate_hz: float | None = 500.0, state: ArrayLike | None = None,
-                 backend: str = "auto") -> None:
+                 backend: str = "auto", envelope: Envelope | None = None) -> None:
         self.params = params
         self.dt_s = float(dt_s)
         self.substeps_per_control = control_divisor(self.dt_s, control_rate_hz)
         self.backend = kern.resolve_backend(backend)
         self.model = QuaternionModel.from_params(params, up="z")
-        self.controller = SlaveController.from_params(params, gains)
+        self.controller = SlaveController.from_params(params, gains, envelope)
         self._motors = MotorSet(params.rotors)
         self._P = kern.pack_parameters(self.model, self.controller.law, self._motors.mixer)
         self._x = np.zeros(STATE_DIM)
         self._ref = np.zeros(kern.REF_SIZE)
         self._last = np.zeros(4)
         self._work = np.empty((5, STATE_DIM))
+        self._mon = kern.new_monitor()
         self._phase = 0
         self._motors_on = True
         self._steps = 0
@@ -130,6 +148,51 @@ class EmulatedDrone:
     def last_command(self) -> tuple[float, Array]:
         """(T, τ) the controller asked for at the last control tick (before the mixer)."""
         return float(self._last[0]), self._last[1:4].copy()
+
+    @property
+    def envelope(self) -> Envelope | None:
+        return self.controller.envelope
+
+    @property
+    def control_period_s(self) -> float:
+        """Time between two control ticks."""
+        return self.dt_s * self.substeps_per_control
+
+    @property
+    def monitor(self) -> Array:
+        """Copy of the limit monitor (layout ``M_*`` of :mod:`common.sim.kernels`)."""
+        return self._mon.copy()
+
+    def monitor_value(self, index: int) -> float:
+        """One entry of :attr:`monitor` (``kern.M_*``), without copying the vector."""
+        return float(self._mon[index])
+
+    @property
+    def limit_ticks(self) -> dict[str, int]:
+        """Control ticks (motors on) at each limit since :meth:`reset_monitor`, by name
+        ('tilt', 'thrust', 'rate', 'speed'), plus 'ticks' (all of them)."""
+        m = self._mon
+        out = {"ticks": int(m[kern.M_TICKS])}
+        index = {"tilt": kern.M_TILT, "thrust": kern.M_THRUST, "rate": kern.M_RATE,
+                 "speed": kern.M_SPEED}
+        for name in LIMIT_NAMES.values():
+            out[name] = int(m[index[name]])
+        return out
+
+    @property
+    def last_flags(self) -> int:
+        """``FLAG_*`` bits of the limits that bit at the last control tick."""
+        return int(self._mon[kern.M_FLAGS])
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """Largest tilt (body up axis from world up) over the substeps since
+        :meth:`reset_monitor` (0 before any substep)."""
+        return math.acos(min(max(float(self._mon[kern.M_MIN_COS_TILT]), -1.0), 1.0))
+
+    def reset_monitor(self) -> None:
+        """Clear the limit counters and extremes of :attr:`monitor`."""
+        kern.reset_monitor(self._mon)
 
     @property
     def time_s(self) -> float:
@@ -239,7 +302,7 @@ class EmulatedDrone:
             self._phase = kern.emulated_run(
                 self._x, m.speeds_rad_s, m.command_rad_s, self._ref, self._P, self.dt_s, n,
                 self.substeps_per_control, self._phase, self._motors_on, self._last,
-                self._work,
+                self._work, self._mon,
             )
         else:
             self._step_numpy(n)
@@ -265,17 +328,40 @@ class EmulatedDrone:
         law = self.controller.law
         xi_ref, xi_dot_ref, q_psi = self._ref[0:3], self._ref[3:6], self._ref[6:10]
         x = self._x
+        mon = self._mon
         for _ in range(n):
             if self._phase == 0:
                 if self._motors_on:
-                    T, tau = law(x, xi_ref, xi_dot_ref, q_psi)
+                    T, tau, flags = law.control(x, xi_ref, xi_dot_ref, q_psi)
                     m.command_rad_s[:] = m.mixer.speeds_of(m.mixer.forces_for(T, tau))
                     self._last[0] = T
                     self._last[1:4] = tau
+                    monitor_control(mon, int(flags))
                 else:
                     m.command_rad_s[:] = 0.0
                     self._last[:] = 0.0
+                    mon[kern.M_FLAGS] = 0.0
             self._phase = (self._phase + 1) % self.substeps_per_control
             T, tau = m.advance(self.dt_s)
             x = renormalise_quaternion(rk4_step(self.model.derivative, x, self.dt_s, T, tau))
+            monitor_state(mon, x, 2)
         self._x[:] = x
+
+
+def monitor_control(mon: Array, flags: int) -> None:
+    """numpy twin of :func:`common.sim.kernels.monitor_control` (one vehicle)."""
+    mon[kern.M_TICKS] += 1.0
+    for bit, idx in ((FLAG_TILT, kern.M_TILT), (FLAG_THRUST, kern.M_THRUST),
+                     (FLAG_RATE, kern.M_RATE), (FLAG_SPEED, kern.M_SPEED)):
+        if flags & bit:
+            mon[idx] += 1.0
+    mon[kern.M_FLAGS] = flags
+
+
+def monitor_state(mon: Array, x: Array, up: int) -> None:
+    """numpy twin of :func:`common.sim.kernels.monitor_state` (one vehicle)."""
+    q1 = x[7]
+    q_side = x[8] if up == 2 else x[9]
+    c = 1.0 - 2.0 * (q1 * q1 + q_side * q_side)
+    mon[kern.M_MIN_COS_TILT] = min(mon[kern.M_MIN_COS_TILT], c)
+    mon[kern.M_MIN_UP_M] = min(mon[kern.M_MIN_UP_M], x[up])

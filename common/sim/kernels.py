@@ -16,8 +16,16 @@ that numba compiles to machine code:
   q_r←v (3.10)–(3.12), the yaw reference as the twist of q_v about y_v, the
   shortest arc (3.14) incl. the antiparallel case, the q0 ≥ 0 hemisphere before ln
   and the J-scaled torque of (3.15);
+* the bounded law of :mod:`common.control.bounded_force` when the controller has an
+  envelope (velocity-setpoint, thrust with vertical priority, tilt and attitude-rate
+  limits; ``P[I_ENV] = 0`` without one, and the kernel is then the thesis's law);
 * the priority allocation of :meth:`common.models.rotors.Mixer.forces_for` and the
   exact first-order motor lag of :class:`common.models.rotors.MotorSet`.
+
+Limit monitor. :func:`quat_control` returns the ``FLAG_*`` bits of the limits that bit;
+the closed-loop kernels count them per vehicle in a float64 *monitor* vector (layout
+``M_*`` below, :func:`new_monitor`): control ticks, ticks at each limit, the last
+tick's flags, and the extremes of the tilt and of the height reached over the substeps.
 
 Every kernel mirrors the numpy reference operation by operation, so the two agree
 to rounding (tests/sim/test_kernels.py checks ~1e-12). The kernels never allocate
@@ -45,6 +53,16 @@ from typing import Any
 
 import numpy as np
 
+from common.control.bounded_force import (
+    BRAKING_FADE_SPEED_M_S,
+    FLAG_RATE,
+    FLAG_SPEED,
+    FLAG_THRUST,
+    FLAG_TILT,
+    HUGE_N,
+    thrust_floor_N,
+    vertical_force_max_N,
+)
 from common.maths.quaternion import Array
 
 _log = logging.getLogger(__name__)
@@ -123,7 +141,30 @@ I_KPA = 44  # K_pa
 I_KDA = 53  # K_da
 I_M = 62  # mixing matrix M of (2.59), 4x4 row-major
 I_MINV = 78  # M⁻¹
-P_SIZE = 94
+# Envelope of the bounded law (common/control/bounded_force.py); I_ENV = 0: thesis law.
+I_ENV = 94  # 1.0 when the envelope limits are applied
+I_FMIN = 95  # F_min, least vertical force (0 without envelope)
+I_TUSE = 96  # T_usable, largest ‖F_u‖ (+inf without envelope)
+I_FZMAX = 97  # F_z,max = T_usable cos θ_max, largest vertical force (+inf)
+I_TANTILT = 98  # tan θ_max (+inf)
+I_WMAX = 99  # attitude rate limit ω_max (+inf)
+I_VXY = 100  # horizontal speed limit of the velocity setpoint (+inf)
+I_VUP = 101  # climb speed limit (+inf)
+I_VDOWN = 102  # descent speed limit (+inf)
+I_GVEL = 103  # K_dt⁻¹ K_pt, 3x3 row-major
+I_GATT = 112  # 2 K_da⁻¹ K_pa, 3x3 row-major
+P_SIZE = 121
+
+# Monitor layout (float64 vector per vehicle), filled by the closed-loop kernels.
+M_TICKS = 0  # control ticks with the motors on
+M_TILT = 1  # ... of which the tilt limit bit
+M_THRUST = 2  # ... the thrust limit
+M_RATE = 3  # ... the attitude-rate limit
+M_SPEED = 4  # ... the velocity-setpoint limit
+M_FLAGS = 5  # FLAG_* bits of the last control tick
+M_MIN_COS_TILT = 6  # least cos(tilt) = body up · world up over the substeps (1 at reset)
+M_MIN_UP_M = 7  # least position along the up axis over the substeps (+inf at reset)
+M_SIZE = 8
 
 REF_SIZE = 10
 """A mapped reference: ξ_ref (0:3), ξ̇_ref (3:6), q_ψr (6:10), all in the model frame."""
@@ -135,9 +176,12 @@ def pack_parameters(model: Any, law: Any = None, mixer: Any = None) -> Array:
     ``model`` is a :class:`~common.models.quaternion_model.QuaternionModel`, ``law`` a
     :class:`~common.control.quaternion_feedback.QuaternionController` (optional) and
     ``mixer`` a :class:`~common.models.rotors.Mixer` (optional); absent parts are zero.
-    Reading the very arrays the numpy path uses (J⁻¹, M⁻¹) keeps the two paths equal.
+    The law's envelope, if any, fills the ``I_ENV``… entries (else limits at +inf and
+    ``P[I_ENV] = 0``: the thesis's law). Reading the very arrays the numpy path uses
+    (J⁻¹, M⁻¹, K_dt⁻¹K_pt, 2K_da⁻¹K_pa) keeps the two paths equal.
     """
     P = np.zeros(P_SIZE)
+    P[I_TUSE:I_VDOWN + 1] = math.inf
     P[I_MASS] = model.mass_kg
     P[I_G] = model.g
     P[I_UP] = {"y": 1.0, "z": 2.0}[model.up]
@@ -161,6 +205,19 @@ def pack_parameters(model: Any, law: Any = None, mixer: Any = None) -> Array:
             and np.array_equal(np.asarray(law.J, float), np.asarray(model.J, float))
         ):
             raise ValueError("the kernels need the controller and the model to share m, g, J")
+        env = getattr(law, "envelope", None)
+        if env is not None:
+            P[I_ENV] = 1.0
+            P[I_FMIN] = thrust_floor_N(env)
+            P[I_TUSE] = env.thrust_usable_N
+            P[I_FZMAX] = vertical_force_max_N(env)
+            P[I_TANTILT] = math.tan(env.tilt_max_rad)
+            P[I_WMAX] = env.attitude_rate_max_rad_s
+            P[I_VXY] = env.speed_max_xy_m_s
+            P[I_VUP] = env.speed_max_up_m_s
+            P[I_VDOWN] = env.speed_max_down_m_s
+            P[I_GVEL:I_GVEL + 9] = np.asarray(law.G_vel, float).ravel()
+            P[I_GATT:I_GATT + 9] = np.asarray(law.G_att, float).ravel()
     if mixer is not None:
         r = mixer.rotors
         P[I_FMAX] = r.f_max_N
@@ -377,13 +434,121 @@ def map_virtual_reference_batch(xi_v: Array, xi_dot_v: Array, q_v: Array, out: A
 
 
 @_jit()
-def quat_control(x: Array, ref: Array, P: Array, out: Array) -> None:
+def _split_up(up: int, a0: float, a1: float, a2: float) -> tuple[float, float, float]:
+    """(h_a, h_b, v): the two horizontal components (increasing index) and the up one."""
+    if up == 2:
+        return a0, a1, a2
+    return a0, a2, a1
+
+
+@_jit()
+def _join_up(up: int, ha: float, hb: float, v: float) -> tuple[float, float, float]:
+    """Inverse of :func:`_split_up`."""
+    if up == 2:
+        return ha, hb, v
+    return ha, v, hb
+
+
+@_jit()
+def constrain_with_priority2(ba: float, bb: float, ra: float, rb: float, m: float
+                             ) -> tuple[float, float]:
+    """b + s r̂ of norm m, b first: :func:`common.control.bounded_force.constrain_with_priority`."""
+    nb = math.hypot(ba, bb)
+    if nb >= m:
+        sb = m / nb if nb > 0.0 else 0.0
+        return ba * sb, bb * sb
+    nr = math.hypot(ra, rb)
+    ua = ra / nr if nr > 0.0 else 0.0
+    ub = rb / nr if nr > 0.0 else 0.0
+    mm = ua * ba + ub * bb
+    cc = nb * nb - m * m
+    s = -mm + math.sqrt(max(mm * mm - cc, 0.0))
+    return ba + s * ua, bb + s * ub
+
+
+@_jit()
+def bounded_force3(x: Array, ref: Array, e0: float, e1: float, e2: float,
+                   F0: float, F1: float, F2: float, P: Array
+                   ) -> tuple[float, float, float, int]:
+    """The envelope limits on F_u (3.13), as :meth:`QuaternionController.force_bounded`.
+
+    1. velocity setpoint v_sp = ξ̇_ref − K_dt⁻¹K_pt e limited to the envelope speeds; if
+       it was, F_u = K_dt(v_sp − ξ̇) + m g e_up;
+    2. F_z clamped to [F_min, F_z,max], then |F_h| ≤ min(sqrt(T² − F_z²), F_z tan θ_max)
+       (:func:`common.control.bounded_force.bounded_force`).
+    Returns (F0, F1, F2, flags); unchanged floats where no limit bit.
+    """
+    up = int(P[I_UP])
+    mg = P[I_MASS] * P[I_G]
+    flags = 0
+    # 1. velocity setpoint
+    g0, g1, g2 = matvec3(P, I_GVEL, e0, e1, e2)
+    sa, sb, sz = _split_up(up, ref[3] - g0, ref[4] - g1, ref[5] - g2)
+    vxy = P[I_VXY]
+    ca = min(max(sa, -HUGE_N), HUGE_N)
+    cb = min(max(sb, -HUGE_N), HUGE_N)
+    n = math.hypot(ca, cb)
+    limited = False
+    if n > vxy:
+        sc = vxy / n
+        sa, sb = ca * sc, cb * sc
+        limited = True
+    szb = min(max(sz, -P[I_VDOWN]), P[I_VUP])
+    if szb != sz:
+        limited = True
+    if limited:
+        s0, s1, s2 = _join_up(up, sa, sb, szb)
+        k0, k1, k2 = matvec3(P, I_KDT, s0 - x[3], s1 - x[4], s2 - x[5])
+        F0 = k0 + (mg if up == 0 else 0.0)
+        F1 = k1 + (mg if up == 1 else 0.0)
+        F2 = k2 + (mg if up == 2 else 0.0)
+        flags |= FLAG_SPEED
+    # 2. thrust with vertical priority, tilt
+    if F0 != F0 or F1 != F1 or F2 != F2:  # NaN: hover, as the reference
+        h0, h1, h2 = _join_up(up, 0.0, 0.0, mg)
+        return h0, h1, h2, flags | FLAG_TILT | FLAG_THRUST
+    fa, fb, fz = _split_up(up, F0, F1, F2)
+    T_use = P[I_TUSE]
+    fzb = min(max(fz, P[I_FMIN]), P[I_FZMAX])
+    if fzb != fz:
+        flags |= FLAG_THRUST
+    ca = min(max(fa, -HUGE_N), HUGE_N)
+    cb = min(max(fb, -HUGE_N), HUGE_N)
+    n = math.hypot(ca, cb)
+    h_thrust = math.sqrt(max(T_use * T_use - fzb * fzb, 0.0))
+    h_tilt = fzb * P[I_TANTILT]
+    h_max = min(h_thrust, h_tilt)
+    if n > h_max:
+        sc = h_max / n
+        fa, fb = ca * sc, cb * sc
+        # braking first (bounded_force.braking_part / constrain_with_priority)
+        va, vb, _vz = _split_up(up, x[3], x[4], x[5])
+        va = min(max(va, -HUGE_N), HUGE_N)
+        vb = min(max(vb, -HUGE_N), HUGE_N)
+        sp = math.hypot(va, vb)
+        inv = 1.0 / sp if sp > 0.0 else 0.0
+        ua, ub = va * inv, vb * inv
+        c = max(-(ca * ua + cb * ub), 0.0) * min(sp / BRAKING_FADE_SPEED_M_S, 1.0)
+        ba, bb = -c * ua, -c * ub
+        if ba != 0.0 or bb != 0.0:
+            fa, fb = constrain_with_priority2(ba, bb, ca - ba, cb - bb, h_max)
+        flags |= FLAG_TILT if h_tilt <= h_thrust else FLAG_THRUST
+    o0, o1, o2 = _join_up(up, fa, fb, fzb)
+    return o0, o1, o2, flags
+
+
+@_jit()
+def quat_control(x: Array, ref: Array, P: Array, out: Array) -> int:
     """(T, τ) of (3.13)–(3.16) for state x (13,) and a mapped reference (10,) → out (4,).
 
     F_u = −K_pt(ξ − ξ_ref) − K_dt(ξ̇ − ξ̇_ref) + m g e_up                    (3.13)
     q_d = q_t ⊗ q_ψ, q_t = shortest arc e_up → F_u                          (3.14)
     τ = J(−2K_pa ln(q_e) − K_da Ω) + Ω × JΩ, q_e = canonical(q_d* ⊗ q)      (3.15)
     T = ‖F_u‖                                                               (3.16)
+
+    With ``P[I_ENV]`` set, F_u goes through :func:`bounded_force3` and ln q_e is scaled
+    so that ‖2K_da⁻¹K_pa ln q_e‖ ≤ ω_max. Returns the ``FLAG_*`` bits that bit (0 for
+    the thesis's law).
     """
     up = int(P[I_UP])
     mg = P[I_MASS] * P[I_G]
@@ -394,6 +559,10 @@ def quat_control(x: Array, ref: Array, P: Array, out: Array) -> None:
     F0 = -p0 - v0 + (mg if up == 0 else 0.0)
     F1 = -p1 - v1 + (mg if up == 1 else 0.0)
     F2 = -p2 - v2 + (mg if up == 2 else 0.0)
+    env = P[I_ENV] != 0.0
+    flags = 0
+    if env:
+        F0, F1, F2, flags = bounded_force3(x, ref, e0, e1, e2, F0, F1, F2, P)
     u0 = 1.0 if up == 0 else 0.0
     u1 = 1.0 if up == 1 else 0.0
     u2 = 1.0 if up == 2 else 0.0
@@ -403,6 +572,13 @@ def quat_control(x: Array, ref: Array, P: Array, out: Array) -> None:
     if qe0 < 0.0:
         qe0, qe1, qe2, qe3 = -qe0, -qe1, -qe2, -qe3
     l0, l1, l2 = qlog_vec3(qe0, qe1, qe2, qe3)
+    if env:
+        r0, r1, r2 = matvec3(P, I_GATT, l0, l1, l2)
+        n = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        if n > P[I_WMAX]:
+            sc = P[I_WMAX] / n
+            l0, l1, l2 = l0 * sc, l1 * sc, l2 * sc
+            flags |= FLAG_RATE
     w0, w1, w2 = x[10], x[11], x[12]
     a0, a1, a2 = matvec3(P, I_KPA, l0, l1, l2)
     b0, b1, b2 = matvec3(P, I_KDA, w0, w1, w2)
@@ -415,6 +591,7 @@ def quat_control(x: Array, ref: Array, P: Array, out: Array) -> None:
     out[1] = al0 + c0
     out[2] = al1 + c1
     out[3] = al2 + c2
+    return flags
 
 
 @_jit()
@@ -510,47 +687,97 @@ def motor_decay(dt_s: float, motor_tau_s: float) -> float:
 # --------------------------------------------------------------------------------------
 # Closed loop: emulated drone (controller + mixer + motors + model)
 # --------------------------------------------------------------------------------------
+def new_monitor(n: int | None = None) -> Array:
+    """A reset limit monitor: (M_SIZE,) or (n, M_SIZE) (layout ``M_*``)."""
+    mon = np.zeros(M_SIZE if n is None else (n, M_SIZE))
+    reset_monitor(mon)
+    return mon
+
+
+def reset_monitor(mon: Array) -> None:
+    """Zero the counters of ``mon`` (..., M_SIZE) in place; extremes back to their start."""
+    mon[...] = 0.0
+    mon[..., M_MIN_COS_TILT] = 1.0
+    mon[..., M_MIN_UP_M] = math.inf
+
+
+@_jit()
+def monitor_control(mon: Array, flags: int) -> None:
+    """Count one control tick with the motors on and the limits that bit."""
+    mon[M_TICKS] += 1.0
+    if flags & FLAG_TILT:
+        mon[M_TILT] += 1.0
+    if flags & FLAG_THRUST:
+        mon[M_THRUST] += 1.0
+    if flags & FLAG_RATE:
+        mon[M_RATE] += 1.0
+    if flags & FLAG_SPEED:
+        mon[M_SPEED] += 1.0
+    mon[M_FLAGS] = flags
+
+
+@_jit()
+def monitor_state(mon: Array, x: Array, up: int) -> None:
+    """Track the least cos(tilt) (body up axis · world up) and the least height."""
+    q1, q2, q3 = x[7], x[8], x[9]
+    if up == 2:
+        c = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
+    else:
+        c = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
+    if c < mon[M_MIN_COS_TILT]:
+        mon[M_MIN_COS_TILT] = c
+    if x[up] < mon[M_MIN_UP_M]:
+        mon[M_MIN_UP_M] = x[up]
+
+
 @_jit()
 def emulated_run(x: Array, speeds: Array, cmd: Array, ref: Array, P: Array, dt: float,
                  n_substeps: int, ctrl_every: int, phase: int, motors_on: bool,
-                 last: Array, work: Array) -> int:
+                 last: Array, work: Array, mon: Array) -> int:
     """Advance one emulated drone by ``n_substeps`` RK4 steps of ``dt``, in place.
 
     At every substep whose phase is 0 (once every ``ctrl_every`` substeps) the
     controller (3.13)–(3.16) runs on the current state, its wrench goes through the
-    mixer and becomes the rotor speed command (kept in ``last`` as (T, τ)). Each
-    substep then moves the rotor speeds through the lag and integrates the model with
-    the rotor wrench held. With ``motors_on`` False the commands are zero (the rotors
-    spin down through the lag). Returns the phase after the last substep.
+    mixer and becomes the rotor speed command (kept in ``last`` as (T, τ)); the limits
+    that bit are counted in ``mon`` (:func:`monitor_control`). Each substep then moves
+    the rotor speeds through the lag and integrates the model with the rotor wrench
+    held, and ``mon`` tracks the tilt and height reached. With ``motors_on`` False the
+    commands are zero (the rotors spin down through the lag). Returns the phase after
+    the last substep.
     """
     decay = math.exp(-dt / P[I_TAU_M]) if P[I_TAU_M] > 0.0 else 0.0
+    up = int(P[I_UP])
     for _ in range(n_substeps):
         if phase == 0:
             if motors_on:
-                quat_control(x, ref, P, last)
+                fl = quat_control(x, ref, P, last)
                 mixer_speeds(last[0], last[1], last[2], last[3], P, cmd)
+                monitor_control(mon, fl)
             else:
                 for i in range(4):
                     last[i] = 0.0
                     cmd[i] = 0.0
+                mon[M_FLAGS] = 0.0
         phase += 1
         if phase >= ctrl_every:
             phase = 0
         T, t0, t1, t2 = motor_advance(speeds, cmd, decay, P)
         rk4_quat_step(x, T, t0, t1, t2, dt, P, work, x)
+        monitor_state(mon, x, up)
     return phase
 
 
 @_jit()
 def emulated_run_batch(X: Array, S: Array, C: Array, R: Array, P: Array, dt: float,
                        n_substeps: int, ctrl_every: int, phase: int, on: Array,
-                       last: Array) -> None:
+                       last: Array, mon: Array) -> None:
     """:func:`emulated_run` for N vehicles, serially: X (N, 13), S/C (N, 4) rotor speeds
-    and commands, R (N, 10) mapped references, on (N,) motors on, last (N, 4)."""
+    and commands, R (N, 10) mapped references, on (N,) motors on, last (N, 4), mon
+    (N, M_SIZE) limit monitors (:func:`new_monitor`)."""
     work = np.empty((5, 13))
     for i in range(X.shape[0]):
         emulated_run(X[i], S[i], C[i], R[i], P, dt, n_substeps, ctrl_every, phase, on[i],
-                     last[i], work)
+                     last[i], work, mon[i])
 
 
 if HAVE_NUMBA:
@@ -558,13 +785,13 @@ if HAVE_NUMBA:
     @_numba.njit(cache=True, error_model="numpy", parallel=True)
     def emulated_run_batch_parallel(X: Array, S: Array, C: Array, R: Array, P: Array,
                                     dt: float, n_substeps: int, ctrl_every: int,
-                                    phase: int, on: Array, last: Array) -> None:
+                                    phase: int, on: Array, last: Array, mon: Array) -> None:
         """:func:`emulated_run_batch` with the vehicles spread over threads (prange)."""
         n = X.shape[0]
         for i in _numba.prange(n):
             work = np.empty((5, 13))
             emulated_run(X[i], S[i], C[i], R[i], P, dt, n_substeps, ctrl_every, phase,
-                         on[i], last[i], work)
+                         on[i], last[i], work, mon[i])
 
 else:  # pragma: no cover
     emulated_run_batch_parallel = emulated_run_batch
@@ -591,11 +818,12 @@ def warm_up(batch: bool = False, parallel: bool = False) -> None:
     ref = np.zeros(REF_SIZE)
     map_virtual_reference(np.zeros(3), np.zeros(3), IDENTITY.copy(), ref)
     s, c, last, work = np.zeros(4), np.zeros(4), np.zeros(4), np.empty((5, 13))
-    emulated_run(x, s, c, ref, P, 1e-3, 1, 1, 0, True, last, work)
+    mon = new_monitor()
+    emulated_run(x, s, c, ref, P, 1e-3, 1, 1, 0, True, last, work, mon)
     rk4_quat_step(x, 1.0, 0.0, 0.0, 0.0, 1e-3, P, work, x)
     X = x[None].copy()
     args = (X, s[None].copy(), c[None].copy(), ref[None].copy(), P, 1e-3, 1, 1, 0,
-            np.ones(1, np.bool_), last[None].copy())
+            np.ones(1, np.bool_), last[None].copy(), mon[None].copy())
     if batch:
         map_virtual_reference_batch(np.zeros((1, 3)), np.zeros((1, 3)), IDENTITY[None].copy(),
                                     args[3])

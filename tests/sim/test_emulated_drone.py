@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from common.config import ConfigFile
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import from_axis_angle, qmul
 from common.models.params import QuadParams
@@ -178,3 +179,95 @@ def test_set_state_keeps_time_reference_and_takes_the_rotors(vehicle) -> None:
     assert d.time_s == t_before
     for a, b in zip(d.reference_r, ref_before, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.fixture(scope="module")
+def envelope(vehicle) -> Envelope:
+    cf = ConfigFile.load(ROOT / "configs" / "default.toml")
+    return Envelope.from_section(vehicle[0], cf.section("envelope"))
+
+
+FAR = (np.array([-20.0, 30.0, 25.0]), np.array([5.0, 0.0, -8.0]), REF[2])  # V frame
+
+
+@needs_numba
+def test_bounded_emulated_drone_numba_equals_numpy_with_its_monitor(vehicle, envelope) -> None:
+    params, gains = vehicle
+    for x0 in starts(2):
+        drones = [EmulatedDrone(params, gains, state=x0, backend=b, envelope=envelope)
+                  for b in ("numba", "numpy")]
+        for d in drones:
+            d.set_reference(*FAR)
+            d.step(300)
+            d.set_motors_off()
+            d.step(20)
+        a, b = drones
+        np.testing.assert_allclose(a.state, b.state, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(a.monitor, b.monitor, rtol=1e-12)
+        assert a.limit_ticks == b.limit_ticks
+        assert a.limit_ticks["ticks"] == 150 and a.limit_ticks["speed"] == 150
+        assert a.limit_ticks["tilt"] > 0 and a.last_flags == 0  # motors off at the end
+        assert a.max_tilt_rad == pytest.approx(b.max_tilt_rad, abs=1e-9)
+
+
+def test_without_envelope_the_drone_flies_the_thesis_law_and_counts_no_limit(vehicle) -> None:
+    params, gains = vehicle
+    d = EmulatedDrone(params, gains, state=starts(1)[0])
+    assert d.envelope is None
+    d.set_reference(*FAR)
+    d.step(200)
+    assert d.limit_ticks == {"ticks": 100, "tilt": 0, "thrust": 0, "rate": 0, "speed": 0}
+    d.reset_monitor()
+    assert d.limit_ticks["ticks"] == 0 and d.max_tilt_rad == 0.0
+
+
+def test_chasing_a_far_reference_the_bounded_drone_keeps_its_tilt_and_speed(
+        vehicle, envelope) -> None:
+    params, gains = vehicle
+    tilt, speed = {}, {}
+    for env in (None, envelope):
+        d = EmulatedDrone(params, gains, state=make_state([0.0, 0.0, 1.5]), envelope=env)
+        d.set_reference(*FAR)
+        d.advance(1.5)
+        tilt[env is None] = d.max_tilt_rad
+        speed[env is None] = float(np.linalg.norm(d.state[3:6]))
+    assert tilt[True] > envelope.tilt_max_rad + np.deg2rad(2.0)  # the thesis law
+    assert tilt[False] <= envelope.tilt_max_rad + np.deg2rad(0.5)
+    assert speed[True] > 6.0 and speed[False] < envelope.speed_max_xy_m_s + 1.0
+
+
+def test_bounded_batch_backends_and_parallel_agree_with_the_monitor(vehicle, envelope) -> None:
+    params, gains = vehicle
+    X0 = starts(4)
+    backends = ["numpy", "numba"] if kern.HAVE_NUMBA else ["numpy"]
+    res = {b: simulate_batch(params, gains, X0, FAR, 0.2, backend=b, envelope=envelope)
+           for b in backends}
+    for r in res.values():
+        assert r.monitor.shape == (4, kern.M_SIZE)
+        np.testing.assert_array_equal(r.monitor[:, kern.M_TICKS], 100)
+        assert np.all(r.monitor[:, kern.M_SPEED] == 100)
+    if kern.HAVE_NUMBA:
+        np.testing.assert_allclose(res["numba"].final, res["numpy"].final, rtol=1e-10,
+                                   atol=1e-10)
+        np.testing.assert_allclose(res["numba"].monitor, res["numpy"].monitor, rtol=1e-12)
+        par = simulate_batch(params, gains, X0, FAR, 0.2, parallel=True, envelope=envelope)
+        np.testing.assert_array_equal(par.final, res["numba"].final)
+        np.testing.assert_array_equal(par.monitor, res["numba"].monitor)
+    drone = EmulatedDrone(params, gains, state=X0[1], backend=backends[-1], envelope=envelope)
+    drone.set_reference(*FAR)
+    drone.step(200)
+    np.testing.assert_allclose(drone.monitor, res[backends[-1]].monitor[1], rtol=1e-12)
+
+
+def test_batch_takes_references_in_r_and_clears_its_monitor(vehicle, envelope) -> None:
+    params, gains = vehicle
+    sim = BatchSimulator(params, gains, starts(3), envelope=envelope)
+    xi_r = np.array([[1.0, 2.0, 1.5], [0.0, 0.0, 1.0], [-1.0, 0.5, 2.0]])
+    sim.set_reference_r(xi_r, np.zeros(3))
+    np.testing.assert_array_equal(sim.reference_r[:, 0:3], xi_r)
+    np.testing.assert_array_equal(sim.reference_r[:, 6:10], np.tile([1.0, 0, 0, 0], (3, 1)))
+    sim.step(10)
+    assert sim.control_period_s == pytest.approx(2e-3) and sim.envelope is envelope
+    assert np.all(sim.monitor[:, kern.M_TICKS] == 5)
+    sim.reset_monitor()
+    np.testing.assert_array_equal(sim.monitor, kern.new_monitor(3))

@@ -7,12 +7,18 @@ kernels run as plain Python and the same comparisons hold.
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from common.control.bounded_force import FLAG_RATE, FLAG_SPEED, FLAG_THRUST, FLAG_TILT
+from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
 from common.control.slave import SlaveController
 from common.maths.quaternion import (
+    IDENTITY,
     from_axis_angle,
     qlog_vec,
     qmul,
@@ -293,3 +299,90 @@ def test_quaternion_stepper_equals_step_rigid_body(up: str) -> None:
             y = x.copy()
             s.step(y, T, tau, 1e-3, out=y)
             close(y, ref)
+
+
+def random_envelope(rng: np.random.Generator, law: QuaternionController,
+                    mixer: Mixer) -> Envelope:
+    """A random but valid envelope for the random vehicle (T_usable > m g)."""
+    return Envelope(law.mass_kg, law.g, 4.0 * mixer.rotors.f_max_N,
+                    tilt_max_rad=rng.uniform(0.3, 1.0),
+                    thrust_fraction=rng.uniform(0.93, 1.0),
+                    attitude_rate_max_rad_s=rng.uniform(1.0, 6.0),
+                    speed_max_xy_m_s=rng.uniform(1.0, 4.0),
+                    speed_max_up_m_s=rng.uniform(0.5, 2.0),
+                    speed_max_down_m_s=rng.uniform(0.5, 2.0),
+                    accel_max_xy_m_s2=0.1)
+
+
+@pytest.mark.parametrize("up", ["z", "y"])
+def test_bounded_control_matches_the_numpy_law_and_its_flags(up: str) -> None:
+    """The kernel's envelope branch (velocity setpoint, vertical priority, tilt, braking
+    first, attitude rate) equals QuaternionController.control, flags included."""
+    rng = np.random.default_rng(19)
+    seen = 0
+    for _ in range(4):
+        model, law, mixer = random_vehicle(rng, up)
+        blaw = replace(law, envelope=random_envelope(rng, law, mixer))
+        P = kern.pack_parameters(model, blaw, mixer)
+        assert P[kern.I_ENV] == 1.0
+        n = 300
+        X = random_states(rng, n)
+        X[: n // 3, 0:6] *= 0.02  # near the reference: mostly unsaturated
+        X[: n // 3, 6:10] = from_axis_angle(rng.normal(size=(n // 3, 3)),
+                                            rng.uniform(0, 0.05, n // 3))
+        X[: n // 3, 10:13] *= 0.01
+        R = np.zeros((n, kern.REF_SIZE))
+        R[:, 0:6] = rng.normal(size=(n, 6)) * 10.0 ** rng.uniform(-2, 1.5, (n, 1))
+        R[: n // 3, 0:6] = 0.0
+        e_up = np.eye(3)[{"y": 1, "z": 2}[up]]
+        R[:, 6:10] = from_axis_angle(e_up, rng.uniform(-3, 3, n))
+        R[: n // 3, 6:10] = IDENTITY
+        T, tau, flags = blaw.control(X, R[:, 0:3], R[:, 3:6], R[:, 6:10])
+        one = np.empty(4)
+        for i in range(n):
+            fl = kern.quat_control(X[i], R[i], P, one)
+            assert fl == flags[i], i
+            close(one[0], T[i])
+            close(one[1:4], tau[i])
+        for bit in (FLAG_TILT, FLAG_THRUST, FLAG_RATE, FLAG_SPEED):
+            assert np.any(flags & bit)  # every limit was exercised
+        seen += int(np.sum(flags == 0))
+    assert seen > 100  # and so was the unsaturated law
+
+
+def test_without_envelope_the_kernel_reports_no_limit_and_packs_inf() -> None:
+    rng = np.random.default_rng(20)
+    model, law, mixer = random_vehicle(rng)
+    P = kern.pack_parameters(model, law, mixer)
+    assert P[kern.I_ENV] == 0.0 and np.all(np.isinf(P[kern.I_TUSE:kern.I_VDOWN + 1]))
+    one = np.empty(4)
+    for x in random_states(rng, 50) * 10.0:
+        x[6:10] /= np.linalg.norm(x[6:10])
+        assert kern.quat_control(x, np.r_[np.zeros(6), IDENTITY], P, one) == 0
+
+
+def test_the_monitor_counts_limits_and_tracks_tilt_and_height() -> None:
+    rng = np.random.default_rng(21)
+    model, law, mixer = random_vehicle(rng)
+    blaw = replace(law, envelope=random_envelope(rng, law, mixer))
+    P = kern.pack_parameters(model, blaw, mixer)
+    x = np.zeros(13)
+    x[2], x[6] = 5.0, 1.0
+    ref = np.zeros(kern.REF_SIZE)
+    ref[0], ref[6] = 50.0, 1.0  # far away: speed and tilt limits
+    hover = math.sqrt(law.mass_kg * law.g / 4 / mixer.rotors.k_f)
+    s, c, last = np.full(4, hover), np.full(4, hover), np.zeros(4)
+    mon = kern.new_monitor()
+    assert mon[kern.M_MIN_COS_TILT] == 1.0 and mon[kern.M_MIN_UP_M] == math.inf
+    phase = kern.emulated_run(x, s, c, ref, P, 1e-3, 1000, 2, 0, True, last,
+                              np.empty((5, 13)), mon)
+    assert phase == 0 and mon[kern.M_TICKS] == 500
+    assert mon[kern.M_SPEED] == 500 and 0 < mon[kern.M_TILT] <= 500
+    assert int(mon[kern.M_FLAGS]) & FLAG_SPEED
+    assert math.acos(mon[kern.M_MIN_COS_TILT]) <= blaw.envelope.tilt_max_rad + 0.2
+    assert mon[kern.M_MIN_COS_TILT] < math.cos(0.5 * blaw.envelope.tilt_max_rad)
+    assert mon[kern.M_MIN_UP_M] <= 5.0
+    kern.emulated_run(x, s, c, ref, P, 1e-3, 10, 2, 0, False, last, np.empty((5, 13)), mon)
+    assert mon[kern.M_TICKS] == 500 and mon[kern.M_FLAGS] == 0  # motors off: not counted
+    kern.reset_monitor(mon)
+    np.testing.assert_array_equal(mon, kern.new_monitor())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -51,8 +52,10 @@ class FakeLink:
 
 
 class Sim:
-    def __init__(self) -> None:
+    def __init__(self, *, bounded: bool = True) -> None:
         params, gains, cfg = load_parts(ConfigFile.load(ROOT / "configs" / "default.toml"))
+        if not bounded:  # the thesis's law, no own box
+            cfg = replace(cfg, envelope=None)
         self.link = FakeLink()
         self.site = SlaveSite(cfg, params, gains, self.link)
         self.t_ns = 10**12
@@ -123,7 +126,7 @@ def test_flight_and_failsafe_in_simulated_time() -> None:
     assert Counter(t["to"] for t in summary["transitions"])["landed"] == 1
 
 
-def test_never_below_the_floor() -> None:
+def test_the_own_box_keeps_a_basement_reference_above_the_floor_margin() -> None:
     s = Sim()
     s.xi_v = virtual_target((0.0, 0.0, -1.0))  # the pilot asks for the basement
     s.issue(Command.ARM)
@@ -135,8 +138,33 @@ def test_never_below_the_floor() -> None:
     for _ in range(30):
         st = s.run(0.1)
         lowest = min(lowest, st.xi_r[2])
+    floor = s.site.cfg.envelope.floor_margin_m
+    assert lowest > floor - 0.02 and st.xi_r[2] == pytest.approx(floor, abs=0.01)
+    summary = s.site.summary()
+    assert summary["ground_contacts_flying"] == 0  # (the take-off starts on the floor)
+    assert summary["time_at_limits_s"]["box"] > 2.9  # clamped all the time it flew
+    assert summary["min_flying_altitude_m"] == pytest.approx(lowest, abs=0.01)
+
+
+def test_never_below_the_floor_without_the_envelope() -> None:
+    s = Sim(bounded=False)
+    s.xi_v = virtual_target((0.0, 0.0, -1.0))
+    s.issue(Command.ARM)
+    s.run(0.1)
+    s.issue(Command.TAKEOFF)
+    st = s.run(4.0)
+    assert st.mode is Mode.FLYING
+    lowest = 10.0
+    for _ in range(30):
+        st = s.run(0.1)
+        lowest = min(lowest, st.xi_r[2])
     assert lowest == 0.0 and st.xi_r[2] == 0.0  # sitting on the floor, not through it
     assert s.site.vehicle.ground_contacts > 0
+    summary = s.site.summary()
+    assert summary["bounded_law"] is False and summary["own_box"] is False
+    assert summary["ground_contacts_flying"] > 0
+    assert summary["time_at_limits_s"] == {"tilt": 0.0, "thrust": 0.0, "rate": 0.0,
+                                           "box": 0.0, "speed": 0.0}
 
 
 class ArrivalLink(FakeLink):
