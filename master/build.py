@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 
-from common.config import ConfigFile
+from common.config import ConfigError, ConfigFile
+from common.control.envelope import Envelope
+from common.control.envelope_governor import GovernorConfig
 from common.control.virtual_pid import VirtualPID, VirtualPIDGains
 from common.control.workspace import Workspace
 from common.models.params import QuadParams
@@ -20,7 +22,17 @@ def build_pid(cf: ConfigFile) -> VirtualPID:
     return VirtualPID(gains, p.mass_kg, p.g, thrust_max_N=4 * p.rotors.f_max_N)
 
 
+def build_envelope(cf: ConfigFile) -> tuple[Envelope, GovernorConfig]:
+    """``[envelope]`` (every key optional): the real vehicle's envelope and the virtual
+    drone's governor tuning."""
+    p = QuadParams.from_section(cf.section("vehicle"))
+    sec = cf.section("envelope", required=False)
+    return Envelope.from_section(p, sec), GovernorConfig.from_section(sec)
+
+
 def build_drone(cf: ConfigFile) -> VirtualDrone:
+    """The virtual drone of ``[vehicle]``, ``[virtual]``, ``[workspace]`` flying inside
+    the ``[envelope]`` (the envelope governor between the sticks and the PID)."""
     p = QuadParams.from_section(cf.section("vehicle"))
     sec = cf.section("virtual", required=False)
     ws = Workspace.from_section(cf.section("workspace"))
@@ -29,7 +41,13 @@ def build_drone(cf: ConfigFile) -> VirtualDrone:
         raise sec.fail("initial_position_m", f"must be inside the workspace box, got "
                                              f"{start.tolist()}")
     yaw = math.radians(sec.float("initial_yaw_deg", 0.0))
-    return VirtualDrone(p, build_pid(cf), ws, np.array(start), yaw)
+    envelope, gcfg = build_envelope(cf)
+    try:
+        return VirtualDrone(p, build_pid(cf), ws, np.array(start), yaw, envelope=envelope,
+                            governor_config=gcfg)
+    except ValueError as exc:  # the pieces do not fit (margin too large, ...)
+        raise ConfigError(f"config sections [envelope]/[virtual]/[workspace]: {exc} "
+                          f"({cf.path})") from None
 
 
 def build_pilot(cf: ConfigFile, name: str, pid: VirtualPID) -> Pilot:

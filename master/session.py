@@ -473,7 +473,8 @@ class MasterSession:
             "t_s": t, "position": list(d.x[0:3]), "velocity": list(d.x[3:6]),
             "attitude": list(d.x[6:10]), "body_rate": list(d.x[10:13]),
             "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
-            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d})
+            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d,
+            "limits": d.limits})
         s = d.sticks
         rec.write("/pilot/sticks", t, {"t_s": t, "roll": s.roll, "pitch": s.pitch,
                                        "yaw": s.yaw, "thrust": s.thrust,
@@ -512,6 +513,10 @@ class MasterSession:
             "error_samples": self.errors.n,
             "virtual_path_length_m": round(self.path_length_m, 3),
             "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
+            "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
+                                         self.drone.time_at_limits_s.items()},
+            "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),
+            "virtual_box_clamps": self.drone.box_clamps,
             "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
                                 if self._slave_loop_hz else None),
             "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))

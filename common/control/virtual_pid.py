@@ -271,10 +271,12 @@ class VirtualPID:
 
     def wrench(self, phi_d: float, theta_d: float, w_d: float, thrust_stick: float,
                q: tuple[float, ...], omega: tuple[float, ...], dt_s: float,
-               integrate: bool = True,
+               integrate: bool = True, thrust_N: float | None = None,
                ) -> tuple[float, float, float, float, tuple[float, float, float, float]]:
         """Fast path of :meth:`__call__` on plain floats (the 1 kHz loop): returns
-        (T, τx, τy, τz, q_e) for already bounded desired angles."""
+        (T, τx, τy, τz, q_e) for already bounded desired angles. ``thrust_N``, when
+        given, replaces the thrust of the stick (the envelope governor's thrust,
+        :mod:`common.control.envelope_governor`)."""
         gn = self.gains
         qd = desired_tilt(phi_d, theta_d)
         qm = tilt_of(q)
@@ -312,7 +314,7 @@ class VirtualPID:
         tau_phi = pd_phi + gn.k_i[0] * ii[0]        # (3.7)
         tau_theta = pd_theta + gn.k_i[1] * ii[1]    # (3.6)
         tau_psi = pd_psi + gn.k_wi * ii[2]          # (3.8)
-        return (self.thrust_for(thrust_stick, q),
+        return (self.thrust_for(thrust_stick, q) if thrust_N is None else thrust_N,
                 max(-tl[0], min(tl[0], tau_phi)),
                 max(-tl[1], min(tl[1], tau_psi)),
                 max(-tl[2], min(tl[2], tau_theta)),

@@ -6,11 +6,17 @@ All coordinates are in the virtual frame V (y up), metres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from common.config import Section
 from common.maths.quaternion import Array
+
+#: Faces of the box (3.9) as bits of :meth:`Workspace.clamp_state`.
+FACE_X_LO, FACE_X_HI, FACE_FLOOR, FACE_CEILING, FACE_Z_LO, FACE_Z_HI = (1 << i for i in range(6))
+#: Every face but the floor: the walls and the ceiling.
+FACES_WALLS = FACE_X_LO | FACE_X_HI | FACE_CEILING | FACE_Z_LO | FACE_Z_HI
 
 
 @dataclass(frozen=True)
@@ -48,25 +54,41 @@ class Workspace:
     def hi(self) -> Array:
         return self.room.hi
 
+    @cached_property
+    def _bounds(self) -> tuple[tuple[float, float], ...]:
+        return tuple(zip(self.room.lo.tolist(), self.room.hi.tolist(), strict=True))
+
     def clamp(self, position: Array, velocity: Array) -> tuple[Array, Array]:
         """Keep the virtual drone in the box (3.9): clamp the position and zero the
-        outward velocity component on each face that is touched.
+        outward velocity component on each face that is touched (:meth:`clamp_state`
+        on copies)."""
+        x = [float(a) for a in position] + [float(a) for a in velocity]
+        self.clamp_state(x)
+        return np.array(x[0:3]), np.array(x[3:6])
 
-        Per axis on Python floats: it runs every simulation step of the virtual drone,
-        where numpy's per-call overhead on 3-vectors (≈ 10 µs here) would cost more
-        than the RK4 step itself.
+    def clamp_state(self, x: list[float]) -> int:
+        """The box (3.9) in place on a state list (position x[0:3], velocity x[3:6]):
+        on each face reached, clamp the position and zero the outward velocity.
+
+        Returns the faces where the state was changed, as bits
+        :data:`FACE_X_LO` … :data:`FACE_Z_HI` (0 when nothing was done). Per axis on
+        Python floats: it runs every simulation step of the virtual drone, where numpy's
+        per-call overhead on 3-vectors (≈ 10 µs here) would cost more than the RK4 step.
         """
-        p = [float(a) for a in position]
-        v = [float(a) for a in velocity]
-        for i, (lo, hi) in enumerate(zip(self.room.lo.tolist(), self.room.hi.tolist(),
-                                         strict=True)):
-            if p[i] <= lo:
-                p[i] = lo
-                v[i] = max(v[i], 0.0)
-            elif p[i] >= hi:
-                p[i] = hi
-                v[i] = min(v[i], 0.0)
-        return np.array(p), np.array(v)
+        faces = 0
+        for i, (lo, hi) in enumerate(self._bounds):
+            p = x[i]
+            if p <= lo:
+                if p < lo or x[3 + i] < 0.0:
+                    faces |= 1 << (2 * i)
+                    x[i] = lo
+                    x[3 + i] = max(x[3 + i], 0.0)
+            elif p >= hi:
+                if p > hi or x[3 + i] > 0.0:
+                    faces |= 2 << (2 * i)
+                    x[i] = hi
+                    x[3 + i] = min(x[3 + i], 0.0)
+        return faces
 
     @classmethod
     def from_section(cls, sec: Section) -> Workspace:

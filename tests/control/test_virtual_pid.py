@@ -188,3 +188,15 @@ def test_virtual_drone_step_matches_the_numpy_model() -> None:
         d.step(sticks, 1e-3)
         a = step_rigid_body(m, x.copy(), d.thrust_N, np.array(d.torque_Nm), 1e-3)
         assert np.allclose(a, d.state, atol=1e-12, rtol=1e-12)
+
+
+def test_a_given_thrust_replaces_the_sticks_and_leaves_the_torques_alone() -> None:
+    """wrench(thrust_N=…) is how the envelope governor hands its thrust to the PID."""
+    gains = VirtualPIDGains.from_section(CFG.section("virtual"))
+    a = VirtualPID(gains, PARAMS.mass_kg, PARAMS.g, thrust_max_N=4 * PARAMS.rotors.f_max_N)
+    b = VirtualPID(gains, PARAMS.mass_kg, PARAMS.g, thrust_max_N=4 * PARAMS.rotors.f_max_N)
+    q = tuple(from_axis_angle([1, 0, 0], 0.2))
+    wa = a.wrench(0.3, -0.2, 0.5, 0.7, q, (0.1, -0.2, 0.3), 1e-3)
+    wb = b.wrench(0.3, -0.2, 0.5, 0.7, q, (0.1, -0.2, 0.3), 1e-3, thrust_N=1.234)
+    assert wa[0] == a.thrust_for(0.7, q) and wb[0] == 1.234
+    assert wa[1:4] == wb[1:4]

@@ -26,3 +26,26 @@ def test_on_a_face_the_inward_velocity_is_kept() -> None:
     assert v.tolist() == [-1.0, 0.5, 0.2]
     _, v = W.clamp(np.array([4.0, 3.0, 0.0]), np.array([1.0, 0.5, 0.2]))
     assert v.tolist() == [0.0, 0.0, 0.2]
+
+
+def test_clamp_state_works_in_place_and_names_the_faces_it_acted_on() -> None:
+    from common.control.workspace import (
+        FACE_CEILING,
+        FACE_FLOOR,
+        FACE_X_HI,
+        FACE_Z_LO,
+        FACES_WALLS,
+    )
+
+    x = [5.0, -0.1, -4.5, 1.0, -2.0, -0.5, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3]
+    faces = W.clamp_state(x)
+    assert x[0:6] == [4.0, 0.0, -4.0, 0.0, 0.0, 0.0] and x[6:] == [1.0, 0, 0, 0, 0.1, 0.2, 0.3]
+    assert faces == FACE_X_HI | FACE_FLOOR | FACE_Z_LO
+    assert faces & FACES_WALLS and not FACE_FLOOR & FACES_WALLS
+    # resting on the floor, or leaving a face: nothing done, nothing reported
+    x = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * 7
+    assert W.clamp_state(x) == 0
+    x = [4.0, 3.0, 0.0, -1.0, -0.5, 0.0] + [0.0] * 7
+    assert W.clamp_state(x) == 0 and x[3:5] == [-1.0, -0.5]
+    x = [0.0, 3.2, 0.0, 0.0, 0.7, 0.0] + [0.0] * 7
+    assert W.clamp_state(x) == FACE_CEILING and x[1] == 3.0 and x[4] == 0.0
