@@ -8,7 +8,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run bench figures lint chromium netem-check clean
+.PHONY: setup test run bench figures envelope lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,10 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	$(VPY) -m common.sim.experiments --out figures
+
+# Offline flight-envelope sweep (issue 9): 1000 seeded beginner pilots x delays 0 / 250 ms.
+envelope: $(STAMP)
+	$(VPY) -m common.sim.envelope --pilots 1000 --out build/envelope.json --fig figures/envelope.png
 
 # Debian chromium for the headless browser tests (never `playwright install`).
 chromium:

@@ -9,11 +9,13 @@ from __future__ import annotations
 import atexit
 import contextlib
 import json
+import math
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -161,3 +163,269 @@ def wait_for(pred: Any, timeout_s: float, step_s: float = 0.05) -> bool:
             return True
         time.sleep(step_s)
     return bool(pred())
+
+
+# -- aggressive-pilot flights (tests/system/test_envelope_flights.py) ----------------------
+
+def joystick_axis_values(sticks: Sequence[float], axes: Sequence[int],
+                         invert: Sequence[bool], dead_zone: float) -> dict[int, int]:
+    """SDL axis values (int16) that :func:`master.joystick.map_sticks` turns back into
+    ``sticks`` = (roll, pitch, yaw, thrust): the inverse of its invert flags, of the
+    pitch sign (pilot forward = −θ) and of the dead-zone rescaling."""
+    roll, pitch, yaw, thrust = (float(v) for v in sticks)
+    vals = (roll, -pitch, yaw, thrust)  # map_sticks: pitch = −forward
+    out: dict[int, int] = {}
+    for ax, inv, v in zip(axes, invert, vals, strict=True):
+        v = -v if inv else v
+        a = 0.0 if v == 0.0 else (1.0 if v > 0 else -1.0) * (dead_zone + abs(v) * (1 - dead_zone))
+        out[int(ax)] = max(-32768, min(32767, round(a * 32767)))
+    return out
+
+
+#: ``python driver.py <master args>``: SDL's virtual joystick flown by the seeded beginner
+#: (common/sim/beginner.py) inside a real master process. Environment:
+#: QT_MASTER_LOG, QT_SLAVE_LOG (the log files it watches), QT_BEGINNER_SEED,
+#: QT_BEGINNER_FLY_S, QT_DRIVER_OUT (a JSON timeline it writes), QT_SLAVE_EXTRA_SETS
+#: (";"-separated --set overrides given to the spawned slave only).
+#: Timeline: link up → arm → take-off → the slave reports flying → 1 s → the beginner
+#: for QT_BEGINNER_FLY_S on all four sticks → sticks centred 2 s → Land → the slave
+#: reports landed → 1.5 s → SIGINT to its own process (the master stops the slave).
+BEGINNER_DRIVER = r'''
+import ctypes, glob, json, os, signal, sys, threading, time
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+import pygame
+from common.config import ConfigFile
+from common.sim.beginner import BeginnerPilot
+from master.joystick import JoystickConfig
+from tests.system.harness import joystick_axis_values
+
+extra = [s for s in os.environ.get("QT_SLAVE_EXTRA_SETS", "").split(";") if s]
+if extra:  # the slave alone gets these overrides (e.g. its own Zenoh port behind a proxy)
+    import master.spawn as _spawn
+    _init = _spawn.SlaveProcess.__init__
+    def _patched(self, *a, overrides=None, **k):
+        _init(self, *a, overrides=[*(overrides or []), *extra], **k)
+    _spawn.SlaveProcess.__init__ = _patched
+
+cfg_path = sys.argv[sys.argv.index("--config") + 1]
+jcfg = JoystickConfig.from_section(ConfigFile.load(cfg_path).section("joystick",
+                                                                     required=False))
+pilot = BeginnerPilot(int(os.environ["QT_BEGINNER_SEED"]),
+                      float(os.environ.get("QT_BEGINNER_FLY_S", "60")))
+lib = glob.glob(os.path.join(os.path.dirname(pygame.__file__), "..", "pygame.libs",
+                             "libSDL2-2*"))[0]
+sdl = ctypes.CDLL(lib)
+pygame.display.init()
+pygame.joystick.init()
+idx = sdl.SDL_JoystickAttachVirtual(1, 6, 12, 0)   # SDL_JOYSTICK_TYPE_GAMECONTROLLER
+assert idx >= 0, "SDL_JoystickAttachVirtual failed"
+sdl.SDL_JoystickOpen.restype = ctypes.c_void_p
+ptr = ctypes.c_void_p(sdl.SDL_JoystickOpen(idx))
+sdl.SDL_JoystickSetVirtualAxis.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int16]
+sdl.SDL_JoystickSetVirtualButton.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
+for a in range(6):  # a game controller's triggers rest at -32768: centre every axis
+    sdl.SDL_JoystickSetVirtualAxis(ptr, a, 0)
+B = jcfg.buttons
+timeline = {}
+
+def mark(name):
+    timeline[name] = time.monotonic()
+    with open(os.environ["QT_DRIVER_OUT"], "w") as fh:
+        json.dump(timeline, fh)
+
+def press(b):
+    sdl.SDL_JoystickSetVirtualButton(ptr, b, 1); time.sleep(0.3)
+    sdl.SDL_JoystickSetVirtualButton(ptr, b, 0)
+
+def wait_log(path, text, timeout_s):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        try:
+            with open(path, errors="replace") as fh:
+                if text in fh.read():
+                    return True
+        except FileNotFoundError:
+            pass
+        time.sleep(0.05)
+    return False
+
+def set_sticks(values, last):
+    ax = joystick_axis_values(values, jcfg.axes, jcfg.invert, jcfg.dead_zone)
+    for a, v in ax.items():
+        if last.get(a) != v:
+            sdl.SDL_JoystickSetVirtualAxis(ptr, a, v)
+    return ax
+
+def script():
+    try:
+        if not wait_log(os.environ["QT_MASTER_LOG"], "link up after", 60):
+            mark("no_link"); return
+        mark("link_up"); time.sleep(1.0)
+        press(B["arm"]); mark("arm"); time.sleep(0.5)
+        press(B["takeoff"]); mark("takeoff")
+        if not wait_log(os.environ["QT_SLAVE_LOG"], "-> flying", 30):
+            mark("no_flying"); return
+        time.sleep(1.0)
+        t0 = time.monotonic(); mark("beginner_start")
+        last = {}
+        while (t := time.monotonic() - t0) < pilot.duration_s:
+            last = set_sticks(pilot.values_at(t), last)
+            time.sleep(0.002)
+        set_sticks((0.0, 0.0, 0.0, 0.0), last); mark("beginner_end")
+        time.sleep(2.0)
+        press(B["land"]); mark("land")
+        if wait_log(os.environ["QT_SLAVE_LOG"], "-> landed", 40):
+            mark("landed"); time.sleep(1.5)
+    finally:
+        mark("stop")
+        os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=script, daemon=True).start()
+from master.__main__ import main
+sys.exit(main(sys.argv[1:]))
+'''
+
+
+class TcpDelayProxy:
+    """Delay on a TCP stream (Zenoh's link), the way the UDP relay delays datagrams.
+
+    The user-space relay (:mod:`common.link.relay`) is UDP only and this machine's
+    kernel has no ``sch_netem``, so Zenoh's TCP link gets this proxy in the test process:
+    it accepts on 127.0.0.1:``listen_port``, connects to 127.0.0.1:``target_port`` and
+    forwards every chunk read in either direction after the delay that
+    :class:`common.link.impairment.ImpairmentEngine` draws for it (``delay D J`` only).
+    A byte stream cannot reorder: a chunk leaves at max(its drawn time, the previous
+    chunk's departure), so jitter shows as extra delay (head-of-line blocking), as TCP
+    over a jittery netem link does. ``stats()``: chunks and applied delays per direction.
+    """
+
+    def __init__(self, listen_port: int, target_port: int, impair: str, seed: int = 0
+                 ) -> None:
+        from common.link.impairment import Impairment
+
+        self.imp = Impairment.parse(impair)
+        others = (self.imp.loss, self.imp.duplicate, self.imp.reorder, self.imp.corrupt,
+                  self.imp.rate_bps, self.imp.gemodel, self.imp.outages)
+        if any(others):
+            raise ValueError(f"TcpDelayProxy applies delay and jitter only, got {impair!r}")
+        self.listen_port, self.target_port, self.seed = listen_port, target_port, seed
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._delays: dict[str, list[float]] = {"up": [], "down": []}
+        self._socks: list[socket.socket] = []
+        self._threads: list[threading.Thread] = []
+        self._t0 = time.monotonic()
+        self._conn = 0
+
+    def __enter__(self) -> TcpDelayProxy:
+        ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        ls.bind(("127.0.0.1", self.listen_port))
+        ls.listen(4)
+        ls.settimeout(0.2)
+        self._socks.append(ls)
+        self._spawn(self._accept, ls)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        for s in self._socks:
+            with contextlib.suppress(OSError):
+                s.close()
+        for th in self._threads:
+            th.join(2.0)
+
+    def _spawn(self, fn: Any, *args: Any) -> None:
+        th = threading.Thread(target=fn, args=args, daemon=True)
+        th.start()
+        self._threads.append(th)
+
+    def _accept(self, ls: socket.socket) -> None:
+        from common.link.impairment import ImpairmentEngine
+
+        while not self._stop.is_set():
+            try:
+                a, _ = ls.accept()
+            except (TimeoutError, OSError):
+                continue
+            try:
+                b = socket.create_connection(("127.0.0.1", self.target_port), timeout=1.0)
+            except OSError:  # the listener is not up yet: Zenoh retries the connect
+                a.close()
+                continue
+            for s in (a, b):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                s.settimeout(None)
+            self._socks += [a, b]
+            self._conn += 1
+            for name, src, dst in (("up", a, b), ("down", b, a)):
+                eng = ImpairmentEngine(self.imp, seed=self.seed * 1000 + self._conn * 2
+                                       + (name == "down"))
+                self._spawn(self._pump, name, src, dst, eng)
+
+    def _pump(self, name: str, src: socket.socket, dst: socket.socket, eng: Any) -> None:
+        import collections
+
+        queue: collections.deque[tuple[float, bytes]] = collections.deque()
+        cv = threading.Condition()
+        closed = threading.Event()
+
+        def sender() -> None:
+            while True:
+                with cv:
+                    while not queue and not closed.is_set() and not self._stop.is_set():
+                        cv.wait(0.1)
+                    if not queue:
+                        if closed.is_set() or self._stop.is_set():
+                            break
+                        continue
+                    when, data = queue[0]
+                left = when - time.monotonic()
+                if left > 0:
+                    time.sleep(left)
+                with cv:
+                    queue.popleft()
+                try:
+                    dst.sendall(data)
+                except OSError:
+                    break
+            with contextlib.suppress(OSError):
+                dst.shutdown(socket.SHUT_WR)
+
+        self._spawn(sender)
+        last = -math.inf
+        while not self._stop.is_set():
+            try:
+                data = src.recv(65536)
+            except OSError:
+                break
+            if not data:
+                break
+            now = time.monotonic()
+            deps = eng.submit(now - self._t0, data)
+            when = max(self._t0 + deps[0].time_s, last) if deps else max(now, last)
+            last = when
+            with self._lock:
+                self._delays[name].append(when - now)
+            with cv:
+                queue.append((when, data))
+                cv.notify()
+        closed.set()
+        with cv:
+            cv.notify()
+
+    def stats(self) -> dict[str, dict[str, float | int | None]]:
+        """Per direction: chunks forwarded, mean / p50 / max applied delay (ms)."""
+        out: dict[str, dict[str, float | int | None]] = {}
+        with self._lock:
+            for name, d in self._delays.items():
+                s = sorted(d)
+                out[name] = {
+                    "chunks": len(s),
+                    "delay_ms_mean": round(1e3 * sum(s) / len(s), 2) if s else None,
+                    "delay_ms_p50": round(1e3 * s[len(s) // 2], 2) if s else None,
+                    "delay_ms_max": round(1e3 * s[-1], 2) if s else None,
+                }
+        out["connections"] = {"count": self._conn}
+        return out
