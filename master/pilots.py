@@ -214,6 +214,16 @@ class Pilot:
             return self._fly(ctx, self._hold)
         return self._fly(ctx, sp)
 
+    @property
+    def landing(self) -> bool:
+        """True while this pilot takes the drone down to the floor: its assisted landing,
+        or a path whose last waypoint is on the floor (the square's final leg). The
+        master hands the landing to the slave near the floor (SPEC 8.1)."""
+        if self.phase == "land":
+            return True
+        p = self._path
+        return self.phase == "path" and p is not None and float(p.segments[-1].b[1]) <= 1e-6
+
     def after_path(self, ctx: PilotContext) -> str:
         """Phase after a take-off / goto / path is flown (default: hold)."""
         return "hold"

@@ -262,6 +262,10 @@ class MasterSession:
         self._next_pilot_t = 0.0
         self._sticks: Sticks | None = None
         self.transport_name = "none" if link is None else type(link.transport).__name__
+        env = self.drone.envelope
+        self.handoff_height_m = env.floor_margin_m if env is not None else 0.0
+        self.landing_handed_off = False
+        self.disarm_pending = False
 
     # -- time ---------------------------------------------------------------------
     def restart_clock(self) -> None:
@@ -296,7 +300,16 @@ class MasterSession:
 
     # -- commands -----------------------------------------------------------------
     def request(self, name: str) -> None:
-        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm."""
+        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm.
+
+        Two rules keep the real drone safe at the end of a flight (SPEC 8.1):
+        a landing already handed to the slave (:meth:`_hand_off_landing`) is not sent
+        twice, and a disarm waits until the slave reports it is down (the slave ignores
+        a disarm while it is still landing, so sending it early would leave it armed).
+        """
+        if name in ("arm", "takeoff", "hold"):
+            self.landing_handed_off = False
+            self.disarm_pending = False
         if name == "arm":
             self.drone.armed = True
         elif name == "disarm":
@@ -304,6 +317,16 @@ class MasterSession:
                 log.warning("disarm refused: the virtual drone is in the air (land first)")
                 return
             self.drone.armed = False
+            if self.link is not None and self.slave_mode in ("landing", "takeoff",
+                                                             "flying", "hold"):
+                self.disarm_pending = True
+                log.info("disarm waits for the slave to touch down (mode %s)",
+                         self.slave_mode)
+                return
+        if name == "land" and self.landing_handed_off:
+            if self.flight_on and self.drone.on_ground:
+                self._end_flight()
+            return
         if name == "land" and self.flight_on and self.drone.on_ground:
             self._end_flight()
         if name in LINK_COMMANDS:
@@ -418,6 +441,8 @@ class MasterSession:
         self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
         self._last_pos = pos
         self._update_error(pos)
+        self._hand_off_landing(pos)
+        self._send_pending_disarm()
         self.send_reference()
         if self.recorder is not None:
             self.record()
@@ -433,6 +458,34 @@ class MasterSession:
         self._sticks = out.sticks
         self._next_pilot_t = max(self._next_pilot_t + self.control_dt,
                                  self.t_sim + 0.5 * self.control_dt)
+
+    def _hand_off_landing(self, pos: Array) -> None:
+        """Hand the landing to the slave at the envelope's floor margin (SPEC 8.1).
+
+        While flying, the slave keeps its references ``floor_margin_m`` above the floor
+        (it never touches the floor unless told to land). So when the pilot's landing
+        (:attr:`master.pilots.Pilot.landing`) takes the virtual drone down through that
+        height, the master sends LAND: the
+        real drone touches down by itself from there, as the virtual one does, and the
+        flight — and its error statistics — end at the hand-off.
+        """
+        if (self.link is None or self.landing_handed_off or not self.flight_on
+                or not self.pilot.landing or self.handoff_height_m <= 0.0):
+            return
+        descending = self.drone.x[4] < -0.05
+        if descending and pos[1] - self.drone.workspace.lo[1] <= self.handoff_height_m:
+            self.request("land")
+            self.landing_handed_off = True
+            self.events.append((self.now(), "landing_handed_off"))
+            self._end_flight()
+
+    def _send_pending_disarm(self) -> None:
+        """Send a disarm held back by :meth:`request` once the slave is down."""
+        if self.disarm_pending and self.slave_mode in ("landed", "armed", "idle"):
+            self.disarm_pending = False
+            self.commands.push(LINK_COMMANDS["disarm"])
+            self.events.append((self.now(), "disarm"))
+            log.info("command disarm (the slave is down)")
 
     def _update_error(self, pos: Array) -> None:
         ph = self.phantom

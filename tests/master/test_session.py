@@ -115,3 +115,88 @@ def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
     assert summ["error_samples"] > 0 and summ["link_rtt_ms_p50"] is not None
     # references carry the virtual state in V
     assert refs[-1].xi_v == pytest.approx(tuple(s.drone.x[0:3]), abs=0.05)
+
+
+class FakeSlave:
+    """The slave's mode machine in miniature: arm, take off, land (1 s to touch down),
+    disarm only once down; while flying it holds the floor margin (SPEC 8.1)."""
+
+    def __init__(self, floor_margin_m: float) -> None:
+        self.mode, self.armed, self.ack = Mode.IDLE, False, 0
+        self.floor = floor_margin_m
+        self.y = 0.0
+        self.landing_left_s = 0.0
+        self.seen: list[tuple[Command, float]] = []
+        self.ignored: list[Command] = []
+
+    def on_reference(self, r, t_s: float) -> None:
+        if r.command_counter == self.ack:
+            return
+        self.ack = r.command_counter
+        self.seen.append((r.command, t_s))
+        c = r.command
+        if c is Command.ARM and self.mode in (Mode.IDLE, Mode.LANDED):
+            self.mode, self.armed = Mode.ARMED, True
+        elif c is Command.TAKEOFF and self.mode in (Mode.ARMED, Mode.LANDED):
+            self.mode = Mode.FLYING
+        elif c is Command.LAND and self.mode is Mode.FLYING:
+            self.mode, self.landing_left_s = Mode.LANDING, 1.0
+        elif c is Command.DISARM and self.mode in (Mode.ARMED, Mode.LANDED):
+            self.mode, self.armed = Mode.IDLE, False
+        else:
+            self.ignored.append(c)
+
+    def step(self, virtual_y: float, dt_s: float) -> None:
+        if self.mode is Mode.FLYING:
+            self.y = max(virtual_y, self.floor)
+        elif self.mode is Mode.LANDING:
+            self.landing_left_s -= dt_s
+            self.y = max(0.0, self.y - 0.4 * dt_s)
+            if self.landing_left_s <= 0.0:
+                self.mode, self.y = Mode.LANDED, 0.0
+
+
+def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits() -> None:
+    """The square's last leg: LAND goes out once, as the virtual drone descends through
+    the envelope's floor margin (the slave never follows it lower while flying); the
+    flight's error window closes there; the disarm is held until the slave is down."""
+    pipe = Pipe()
+    clock = Clock()
+    ns = lambda: int(clock.t * 1e9)  # noqa: E731
+    master_link = LinkEndpoint(pipe.end(pipe.a, pipe.b), sender_id="master",
+                               sends=MessageType.REFERENCE, clock=ns)
+    slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
+                              sends=MessageType.STATE, clock=ns)
+    s = MasterSession(CF, pilot="square", link=master_link, clock=clock)
+    margin = s.handoff_height_m
+    assert margin > 0.0
+    slave = FakeSlave(margin)
+    virtual_y_at_land = None
+    for k in range(6000):
+        clock.t = k * 0.01
+        s.tick()
+        for rx in slave_link.poll():
+            before = len(slave.seen)
+            slave.on_reference(rx.payload, clock.t)
+            if len(slave.seen) > before and slave.seen[-1][0] is Command.LAND:
+                virtual_y_at_land = s.drone.position[1]
+        slave.step(s.drone.position[1], 0.01)
+        p = s.drone.position
+        slave_link.send(StateReport(vector_v_to_r([p[0], slave.y, p[2]]), (0, 0, 0),
+                                    (1, 0, 0, 0), (0, 0, 0), (0, 0, 0, 0),
+                                    mode=slave.mode, armed=slave.armed, loop_hz=500.0,
+                                    command_ack=slave.ack))
+        if s.pilot.done and slave.mode is Mode.IDLE:
+            break
+    cmds = [c for c, _ in slave.seen]
+    assert cmds == [Command.ARM, Command.TAKEOFF, Command.LAND, Command.DISARM], cmds
+    assert slave.ignored == []                      # nothing sent that the slave refuses
+    assert virtual_y_at_land is not None
+    assert 0.0 < virtual_y_at_land <= margin + 0.02  # handed off at the margin, in the air
+    t_land = dict((c, t) for c, t in slave.seen)
+    assert t_land[Command.DISARM] - t_land[Command.LAND] >= 1.0  # after the touchdown
+    summ = s.summary()
+    # the descent below the margin never counts as an error: only the climb from the
+    # error window's start (error_after_takeoff_m) up through the margin does
+    assert summ["max_position_error_m"] <= margin - s.cfg.error_after_takeoff_m + 0.01
+    assert slave.mode is Mode.IDLE
