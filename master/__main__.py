@@ -6,7 +6,9 @@ Usage::
                      [--transport udp|zenoh] [--headless] [--duration S]
                      [--summary FILE] [--spawn-slave] [--record FILE.mcap]
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
-                     [--set KEY=VALUE ...]
+                     [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
+                     [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
+                     [--ui-host ADDR] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
@@ -15,7 +17,8 @@ Usage::
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
-died, 2 for a configuration error.
+died, 2 for a configuration error (including an address beyond loopback without an
+HMAC key, and a non-loopback ``[ui] host`` without ``--ui-host``).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
 
@@ -64,6 +68,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "page, the slave and later children do not inherit it)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    ap.add_argument("--ui-host", metavar="ADDR",
+                    help="serve the operator page on ADDR instead of 127.0.0.1 (it has no "
+                         "authentication: anyone reaching it can Disarm or Land; prefer an "
+                         "SSH tunnel)")
+    add_link_arguments(ap, "master")
     return ap.parse_args(argv)
 
 
@@ -106,11 +115,17 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += link_overrides(args, "master")
         cf = base.with_overrides(overrides)
+        from master.ui_exposure import ui_host_overrides
+
+        ui_sets = ui_host_overrides(cf.section("ui", required=False).str("host", "127.0.0.1"),
+                                    args.ui_host)
+        cf = cf.with_overrides(ui_sets)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
         _validate(cf)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"master: {exc}", file=sys.stderr)
         return 2
     log_dir = Path(mcfg.log_dir)
@@ -139,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
         if impair:
             if lcfg.transport != "udp":
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+            if not lcfg.loopback_only:
+                raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
+                                  "tc netem (python -m common.link.netem)")
             from common.link.relay import Relay
 
             seed = args.seed if args.seed is not None else \
@@ -182,8 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session)
-        where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
-                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        where = describe(lcfg, "master", peer_port=peer_port)
         print(f"master: pilot {pilot_name}, transport {where}, "
               f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
         if relay is not None:
@@ -193,6 +210,13 @@ def main(argv: list[str] | None = None) -> int:
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
         if ui is not None:
+            from master.ui_exposure import page_warning
+
+            ucfg = cf.section("ui", required=False)
+            warning = page_warning(ucfg.str("host", "127.0.0.1"), ucfg.int("port", 8080))
+            if warning:
+                print(warning, flush=True)
+                log.warning("%s", warning)
             print(f"UI: {ui.url}", flush=True)
         print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
                                           else ""), flush=True)

@@ -3,13 +3,16 @@
 Usage::
 
     python -m slave [--config FILE] [--transport udp|zenoh] [--realtime]
-                    [--summary FILE] [--duration S] [--set KEY=VALUE ...]
+                    [--summary FILE] [--duration S] [--master-host ADDR]
+                    [--slave-host ADDR] [--peer-host ADDR] [--bind-host ADDR]
+                    [--router ADDR[:PORT]] [--vehicle ID] [--set KEY=VALUE ...]
 
 Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
 the master's references on the ``[link]`` port and sends its state at
 ``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
 JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
-stderr. Exit status: 0 after a clean stop, 2 for a configuration error.
+stderr. Exit status: 0 after a clean stop, 2 for a configuration error (including an
+address beyond loopback without an HMAC key).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from slave.loop import FixedRateLoop
 from slave.site import SlaveSite, load_parts, run
@@ -56,6 +60,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "--set link.slave_port=47102 (VALUE in TOML syntax; repeatable)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_link_arguments(ap, "slave")
     return ap.parse_args(argv)
 
 
@@ -87,10 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += link_overrides(args, "slave")
         cf = base.with_overrides(overrides)
         params, gains, scfg = load_parts(cf)
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"slave: {exc}", file=sys.stderr)
         return 2
 
@@ -114,8 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                          final_stats=loop.stats.snapshot)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
-        where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"
-                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        where = describe(lcfg, "slave")
         log.info("slave ready: %g Hz loop, state at %g Hz, %s, %s backend, HMAC %s",
                  scfg.rate_hz, scfg.state_rate_hz, where, site.vehicle.backend,
                  "on" if lcfg.authenticated else "off")

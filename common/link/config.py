@@ -9,6 +9,15 @@ Usage (master or slave)::
     with LinkEndpoint.from_config(cfg, role="slave") as link:
         ...
 
+Addresses (SPEC 8.3): ``master_host`` is where the master is reached, ``slave_host``
+where the slave is; each side binds its own by default (``bind_host`` overrides, e.g.
+with the address of a NAT'd interface, or ``0.0.0.0`` written out to bind every
+interface) and sends to the other's. All are IPv4 literals, 127.0.0.1 by default, and
+**any address beyond loopback needs the HMAC key** (:mod:`common.link.addresses`):
+starting without one is a :class:`ConfigError` naming ``link.hmac_key_env`` /
+``link.hmac_key_file``. Zenoh in peer mode listens on the listener's own address; in
+client mode both sides connect to the router at ``router_host:router_port``.
+
 The HMAC key never lives in the repository: ``hmac_key_env`` names an environment
 variable holding it, or ``hmac_key_file`` a file holding it (raw bytes; one trailing
 newline is stripped). Either way it must be at least 16 bytes; authentication is on
@@ -27,13 +36,13 @@ from pathlib import Path
 from typing import Literal
 
 from common.config import ConfigError, Section
+from common.link.addresses import KEY_REQUIRED, check_address, is_loopback, parse_ipv4
 from common.link.codec import MIN_KEY_BYTES
 from common.link.protocol import MAX_DATAGRAM_BYTES
 from common.link.transport import (
     DEFAULT_RCVBUF_BYTES,
     Transport,
     UdpTransport,
-    require_loopback,
 )
 
 log = logging.getLogger(__name__)
@@ -49,7 +58,9 @@ class LinkConfig:
     """Everything the link needs; build with :meth:`from_section`."""
 
     transport: Literal["udp", "zenoh"] = "udp"
-    host: str = "127.0.0.1"
+    master_host: str = "127.0.0.1"  # the master's address (the slave sends here)
+    slave_host: str = "127.0.0.1"   # the slave's address (the master sends here)
+    bind_host: str = ""           # "" = this side's own host; "0.0.0.0" only if written
     master_port: int = 47001      # UDP port the master receives on
     slave_port: int = 47002       # UDP port the slave receives on
     rate_hz: float = 100.0        # send rate of each side
@@ -57,6 +68,10 @@ class LinkConfig:
     rcvbuf_bytes: int = DEFAULT_RCVBUF_BYTES  # UDP SO_RCVBUF asked for (0: kernel default)
     zenoh_port: int = 47010       # TCP port of the Zenoh link
     zenoh_listener: Role = "slave"  # which side listens; the other connects
+    zenoh_mode: Literal["peer", "client"] = "peer"  # client: both connect to a router
+    router_host: str = "127.0.0.1"  # the Zenoh router (client mode)
+    router_port: int = 47011
+    zenoh_multicast_scouting: bool = False  # off unless configured
     zenoh_prefix: str = "quadtele"
     vehicle: str = "drone1"       # key expressions: <prefix>/<vehicle>/ref and /state
     zenoh_queue_len: int = 256
@@ -70,6 +85,40 @@ class LinkConfig:
     def authenticated(self) -> bool:
         return self.key is not None
 
+    def own_host(self, role: Role) -> str:
+        """The address ``role`` is reached at (``master_host`` or ``slave_host``)."""
+        return self.master_host if role == "master" else self.slave_host
+
+    def peer_host(self, role: Role) -> str:
+        """The address of the other side of ``role``."""
+        return self.slave_host if role == "master" else self.master_host
+
+    def bind_for(self, role: Role) -> str:
+        """The local address ``role`` binds: ``bind_host`` if set, else its own host."""
+        return self.bind_host or self.own_host(role)
+
+    def addresses(self) -> dict[str, str]:
+        """Every address this config may use, by key (``bind_host`` only if set)."""
+        out = {"master_host": self.master_host, "slave_host": self.slave_host,
+               "router_host": self.router_host}
+        if self.bind_host:
+            out["bind_host"] = self.bind_host
+        return out
+
+    @property
+    def loopback_only(self) -> bool:
+        """True when every address is loopback (no key needed)."""
+        return all(is_loopback(a) for a in self.addresses().values())
+
+    def require_key_beyond_loopback(self) -> None:
+        """ValueError (naming the key options) if an address is beyond loopback and no
+        key is configured."""
+        if self.key is not None:
+            return
+        for k, a in self.addresses().items():
+            if not is_loopback(a):
+                raise ValueError(f"link.{k} is {a}: {KEY_REQUIRED}")
+
     @property
     def ref_key(self) -> str:
         return f"{self.zenoh_prefix}/{self.vehicle}/ref"
@@ -82,12 +131,12 @@ class LinkConfig:
     def from_section(cls, sec: Section, *, environ: dict[str, str] | None = None) -> LinkConfig:
         """Read and check ``[link]``; resolves the HMAC key (``environ`` defaults to os)."""
         transport = sec.str("transport", "udp", choices=["udp", "zenoh"])
-        host = sec.str("host", "127.0.0.1")
-        try:
-            require_loopback(host)
-        except ValueError as exc:
-            raise sec.fail("host", f"must be a loopback address such as 127.0.0.1 ({exc})") \
-                from None
+        if sec.has("host"):
+            raise sec.fail("host", "was replaced by master_host, slave_host and bind_host "
+                                   "(all 127.0.0.1 by default); rename it")
+        hosts = {k: _host(sec, k, d) for k, d in (
+            ("master_host", "127.0.0.1"), ("slave_host", "127.0.0.1"), ("bind_host", ""),
+            ("router_host", "127.0.0.1"))}
         master_port = sec.int("master_port", 47001, ge=1, le=65535)
         slave_port = sec.int("slave_port", 47002, ge=1, le=65535)
         if master_port == slave_port:
@@ -103,9 +152,16 @@ class LinkConfig:
             raise sec.fail("hmac_key_file", "cannot be set together with hmac_key_env; "
                                             "choose one source for the key")
         key = _load_key(sec, key_env, key_file, os.environ if environ is None else environ)
+        for k, a in hosts.items():
+            try:
+                check_address(a or "127.0.0.1", authenticated=key is not None,
+                              bind=k == "bind_host")
+            except ValueError as exc:
+                raise sec.fail(k, f"is {a}: " + str(exc).removeprefix(f"{a} is beyond "
+                                                                        "loopback: ")) from None
         return cls(
             transport=transport,  # type: ignore[arg-type]
-            host=host,
+            **hosts,
             master_port=master_port,
             slave_port=slave_port,
             rate_hz=sec.float("rate_hz", 100.0, gt=0, le=1000),
@@ -115,6 +171,9 @@ class LinkConfig:
                                  le=_MAX_RCVBUF_BYTES),
             zenoh_port=sec.int("zenoh_port", 47010, ge=1, le=65535),
             zenoh_listener=sec.str("zenoh_listener", "slave", choices=list(ROLES)),  # type: ignore[arg-type]
+            zenoh_mode=sec.str("zenoh_mode", "peer", choices=["peer", "client"]),  # type: ignore[arg-type]
+            router_port=sec.int("router_port", 47011, ge=1, le=65535),
+            zenoh_multicast_scouting=sec.bool("zenoh_multicast_scouting", False),
             zenoh_prefix=prefix,
             vehicle=vehicle,
             zenoh_queue_len=sec.int("zenoh_queue_len", 256, ge=1, le=65536),
@@ -124,6 +183,18 @@ class LinkConfig:
             hmac_key_file=key_file,
             key=key,
         )
+
+
+def _host(sec: Section, key: str, default: str) -> str:
+    """An IPv4 literal (or "" for ``bind_host``: this side's own host)."""
+    value = sec.str(key, default)
+    if value == "" and key == "bind_host":
+        return value
+    try:
+        parse_ipv4(value)
+    except ValueError as exc:
+        raise sec.fail(key, f"must be an IPv4 address: {exc}") from None
+    return value
 
 
 def _load_key(sec: Section, env: str, file: str, environ: dict[str, str]) -> bytes | None:
@@ -163,24 +234,36 @@ def make_transport(cfg: LinkConfig, role: Role, *, peer_port: int | None = None)
     """
     if role not in ROLES:
         raise ValueError(f"role must be 'master' or 'slave', got {role!r}")
+    cfg.require_key_beyond_loopback()  # also for configs built without from_section
+    remote_ok = cfg.key is not None
     if cfg.transport == "udp":
         local, peer = ((cfg.master_port, cfg.slave_port) if role == "master"
                        else (cfg.slave_port, cfg.master_port))
-        return UdpTransport(local, peer if peer_port is None else peer_port, cfg.host,
-                            max_datagram_bytes=cfg.max_datagram_bytes,
+        return UdpTransport(local, peer if peer_port is None else peer_port,
+                            cfg.bind_for(role), peer_host=cfg.peer_host(role),
+                            remote_ok=remote_ok, max_datagram_bytes=cfg.max_datagram_bytes,
                             rcvbuf_bytes=cfg.rcvbuf_bytes)
     if cfg.transport == "zenoh":
         if peer_port is not None:
             raise ValueError("peer_port applies to the UDP transport only")
-        from common.link.zenoh_transport import ZenohTransport
+        from common.link.zenoh_transport import ZenohTransport, tcp_endpoint
 
         pub, sub = ((cfg.ref_key, cfg.state_key) if role == "master"
                     else (cfg.state_key, cfg.ref_key))
-        listens = cfg.zenoh_listener == role
+        if cfg.zenoh_mode == "client":
+            listen: list[str] = []
+            connect = [tcp_endpoint(cfg.router_host, cfg.router_port, remote_ok=remote_ok)]
+        elif cfg.zenoh_listener == role:
+            listen = [tcp_endpoint(cfg.bind_for(role), cfg.zenoh_port, remote_ok=remote_ok,
+                                   bind=True)]
+            connect = []
+        else:
+            listen = []
+            connect = [tcp_endpoint(cfg.own_host(cfg.zenoh_listener), cfg.zenoh_port,
+                                    remote_ok=remote_ok)]
         return ZenohTransport(
-            pub, sub, host=cfg.host,
-            listen_port=cfg.zenoh_port if listens else None,
-            connect_port=None if listens else cfg.zenoh_port,
+            pub, sub, listen=listen, connect=connect, mode=cfg.zenoh_mode,
+            multicast_scouting=cfg.zenoh_multicast_scouting, remote_ok=remote_ok,
             queue_len=cfg.zenoh_queue_len, max_datagram_bytes=cfg.max_datagram_bytes,
         )
     raise ConfigError(f"unknown link transport {cfg.transport!r}")

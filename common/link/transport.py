@@ -4,14 +4,16 @@ One small interface, :class:`Transport`, shaped for a fixed-rate control loop: `
 never blocks, ``poll`` drains every datagram already waiting and returns at once, and
 ``wait`` lets a loop with nothing else to do sleep until data arrives.
 
-* :class:`UdpTransport` (default): one UDP socket bound to 127.0.0.1:local_port that sends
-  to 127.0.0.1:peer_port. The master receives on ``master_port`` and sends to
+* :class:`UdpTransport` (default): one UDP socket bound to host:local_port that sends
+  to peer_host:peer_port. The master receives on ``master_port`` and sends to
   ``slave_port``; the slave the other way round.
-* :class:`common.link.zenoh_transport.ZenohTransport`: Eclipse Zenoh pub/sub in peer mode
-  with explicit loopback endpoints and scouting off.
+* :class:`common.link.zenoh_transport.ZenohTransport`: Eclipse Zenoh pub/sub, a peer
+  with explicit endpoints or a client of a router, scouting off.
 
-Everything binds and connects to the loopback interface only; a non-loopback host is
-refused with a :class:`ValueError` (the link carries flight commands).
+Addresses are IPv4 literals, 127.0.0.1 by default. An address beyond loopback is
+refused with a :class:`ValueError` unless the caller says the link is authenticated
+(``remote_ok=True``, which :func:`common.link.config.make_transport` passes only when an
+HMAC key is configured; see :mod:`common.link.addresses`).
 
 The UDP socket asks for a receive buffer of :data:`DEFAULT_RCVBUF_BYTES` (1 MiB) instead
 of the kernel default (``net.core.rmem_default``, 212,992 bytes on most Linux systems,
@@ -33,6 +35,7 @@ import socket
 from types import TracebackType
 from typing import Protocol, Self, runtime_checkable
 
+from common.link.addresses import check_address
 from common.link.protocol import MAX_DATAGRAM_BYTES
 
 log = logging.getLogger(__name__)
@@ -107,7 +110,11 @@ class Transport(Protocol):
 
 
 class UdpTransport:
-    """Non-blocking UDP on 127.0.0.1: bind ``local_port``, send to ``peer_port``.
+    """Non-blocking UDP: bind ``host:local_port``, send to ``peer_host:peer_port``.
+
+    ``peer_host`` defaults to ``host`` (both 127.0.0.1: one machine). Any address beyond
+    loopback needs ``remote_ok=True`` (the link has an HMAC key); ``0.0.0.0`` may be
+    bound only when written out as ``host``.
 
     Port 0 binds an ephemeral port (tests); read it back from :attr:`local_port`.
     ``peer_port`` may be 0 until :meth:`set_peer_port` is called (datagrams sent before
@@ -121,16 +128,19 @@ class UdpTransport:
     """
 
     def __init__(self, local_port: int, peer_port: int, host: str = "127.0.0.1", *,
+                 peer_host: str | None = None, remote_ok: bool = False,
                  max_datagram_bytes: int = MAX_DATAGRAM_BYTES,
                  rcvbuf_bytes: int = DEFAULT_RCVBUF_BYTES) -> None:
-        require_loopback(host)
+        peer_host = peer_host or host
+        check_address(host, authenticated=remote_ok, bind=True)
+        check_address(peer_host, authenticated=remote_ok)
         for name, port in (("local_port", local_port), ("peer_port", peer_port)):
             if not 0 <= port <= 65535:
                 raise ValueError(f"UDP {name} must be in 0..65535, got {port}")
         if rcvbuf_bytes < 0:
             raise ValueError(f"UDP rcvbuf_bytes must be >= 0, got {rcvbuf_bytes}")
         self._host = host
-        self._peer = (host, peer_port)
+        self._peer = (peer_host, peer_port)
         self._bufsize = max_datagram_bytes + 1  # one more, so oversize shows as too_large
         self._counts = {"send_failed": 0, "refused": 0, "no_peer": 0, "recv_errors": 0}
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -138,8 +148,10 @@ class UdpTransport:
             sock.bind((host, local_port))
         except OSError as exc:
             sock.close()
-            hint = (" (another master/slave running? change [link] ports)"
-                    if exc.errno == errno.EADDRINUSE else "")
+            hint = {errno.EADDRINUSE: " (another master/slave running? change [link] ports)",
+                    errno.EADDRNOTAVAIL: f" ({host} is not an address of this machine; "
+                                         "set [link] bind_host to one of its own, see "
+                                         "`ip -br addr`)"}.get(exc.errno or 0, "")
             raise OSError(exc.errno, f"cannot bind UDP {host}:{local_port}: "
                                      f"{exc.strerror}{hint}") from None
         sock.setblocking(False)
@@ -152,11 +164,15 @@ class UdpTransport:
     def peer_port(self) -> int:
         return self._peer[1]
 
+    @property
+    def peer_host(self) -> str:
+        return self._peer[0]
+
     def set_peer_port(self, port: int) -> None:
-        """Send to 127.0.0.1:``port`` from now on (e.g. to go through a relay)."""
+        """Send to ``peer_host:port`` from now on (e.g. to go through a relay)."""
         if not 0 < port <= 65535:
             raise ValueError(f"UDP peer port must be in 1..65535, got {port}")
-        self._peer = (self._host, port)
+        self._peer = (self._peer[0], port)
 
     def send(self, data: bytes) -> None:
         if self._sock is None:

@@ -1,17 +1,25 @@
-"""Zenoh transport: the same datagrams as UDP, carried by Eclipse Zenoh pub/sub (SPEC 6).
+"""Zenoh transport: the same datagrams as UDP, carried by Eclipse Zenoh pub/sub (SPEC 6, 8.3).
 
 Each side publishes on one key expression and subscribes to the other's, e.g. the master
-publishes ``quadtele/<vehicle>/ref`` and subscribes ``quadtele/<vehicle>/state``.
+publishes ``quadtele/<vehicle>/ref`` and subscribes ``quadtele/<vehicle>/state``; the
+vehicle id in the key lets several vehicles share one Zenoh network.
 
-The session is a *peer* that talks only to the endpoints it is given:
+The session talks only to the endpoints it is given:
 
-* multicast scouting off (it would join 224.0.0.224 on every interface) and gossip
-  scouting off (it would forward peers' locators), scouting delay 0;
-* ``listen/endpoints`` is exactly ``tcp/127.0.0.1:PORT`` on the listening side and empty
-  on the connecting side (Zenoh's default listener would be on every interface);
-* ``connect/endpoints`` is ``tcp/127.0.0.1:PORT`` on the connecting side, retried every
-  0.1–1 s, so the two processes can start in any order;
+* *peer* mode (default): one side listens on ``tcp/ADDR:PORT`` (its own address, 127.0.0.1
+  by default), the other connects to it; or
+* *client* mode: both sides connect out to a router (``python -m common.link.router``),
+  for sites where neither can accept a connection;
+* multicast scouting off (it would join 224.0.0.224 on every interface) unless asked for,
+  gossip scouting off (it would forward peers' locators), scouting delay 0;
+* ``listen/endpoints`` is exactly what is given (Zenoh's default listener would be on every
+  interface); ``connect/endpoints`` retried every 0.1-1 s, so the processes can start in
+  any order;
 * the admin space stays disabled and received messages are capped at 64 KiB.
+
+Addresses beyond loopback need ``remote_ok=True`` (an HMAC key on the link,
+:mod:`common.link.addresses`): Zenoh itself authenticates nothing here, the link's
+HMAC does, end to end, through any router.
 
 The subscriber callback runs on a Zenoh thread: it only appends the payload bytes to a
 bounded deque (oldest dropped and counted when full); :meth:`ZenohTransport.poll` drains
@@ -29,19 +37,25 @@ from collections import deque
 from types import TracebackType
 from typing import Any, Self
 
+from common.link.addresses import check_address
 from common.link.protocol import MAX_DATAGRAM_BYTES
-from common.link.transport import MAX_POLL, require_loopback
+from common.link.transport import MAX_POLL
 
 log = logging.getLogger(__name__)
 
 _RX_MAX_MESSAGE_BYTES = 65536
 
 
-def zenoh_config_json(*, listen: list[str], connect: list[str]) -> dict[str, str]:
-    """The ``insert_json5`` (key → JSON5 value) pairs of a loopback-only peer session."""
+ZENOH_MODES = ("peer", "client")
+
+
+def zenoh_config_json(*, listen: list[str], connect: list[str], mode: str = "peer",
+                      multicast_scouting: bool = False) -> dict[str, str]:
+    """The ``insert_json5`` (key → JSON5 value) pairs of a session that talks to exactly
+    the endpoints given (``mode``: "peer", "client" or "router")."""
     return {
-        "mode": '"peer"',
-        "scouting/multicast/enabled": "false",
+        "mode": json.dumps(mode),
+        "scouting/multicast/enabled": json.dumps(bool(multicast_scouting)),
         "scouting/gossip/enabled": "false",
         "scouting/delay": "0",
         "listen/endpoints": json.dumps(listen),
@@ -52,40 +66,79 @@ def zenoh_config_json(*, listen: list[str], connect: list[str]) -> dict[str, str
     }
 
 
-def loopback_endpoint(host: str, port: int) -> str:
-    """``tcp/HOST:PORT`` after checking HOST is loopback and PORT a real port."""
-    require_loopback(host)
+def tcp_endpoint(host: str, port: int, *, remote_ok: bool = False, bind: bool = False) -> str:
+    """``tcp/HOST:PORT`` after checking the address (:func:`check_address`) and the port."""
+    check_address(host, authenticated=remote_ok, bind=bind)
     if not 0 < port <= 65535:
         raise ValueError(f"Zenoh TCP port must be in 1..65535, got {port}")
     return f"tcp/{host}:{port}"
 
 
-class ZenohTransport:
-    """Zenoh peer session publishing ``pub_key`` and subscribed to ``sub_key``.
+def parse_endpoint(endpoint: str, *, remote_ok: bool = False, bind: bool = False) -> str:
+    """Check a ``tcp/ADDR:PORT`` endpoint (IPv4 literal) and return it unchanged."""
+    proto, sep, rest = endpoint.partition("/")
+    host, colon, port = rest.rpartition(":")
+    if proto != "tcp" or not sep or not colon or not port.isdigit():
+        raise ValueError(f"Zenoh endpoint {endpoint!r} must look like tcp/ADDR:PORT, "
+                         "e.g. tcp/10.0.0.3:47011")
+    return tcp_endpoint(host, int(port), remote_ok=remote_ok, bind=bind)
 
-    Exactly one of ``listen_port`` / ``connect_port`` is given: the listening side opens
-    tcp/127.0.0.1:listen_port, the other connects to it.
+
+def loopback_endpoint(host: str, port: int) -> str:
+    """``tcp/HOST:PORT`` for a loopback HOST (kept for callers of the loopback-only era)."""
+    return tcp_endpoint(host, port)
+
+
+class ZenohTransport:
+    """Zenoh session publishing ``pub_key`` and subscribed to ``sub_key``.
+
+    Endpoints, either as ports on ``host`` (exactly one of ``listen_port`` /
+    ``connect_port``: the listening side opens tcp/host:listen_port, the other connects
+    to it) or as explicit lists ``listen`` / ``connect`` of ``tcp/ADDR:PORT``. ``mode``
+    "client" connects to a router and never listens.
     """
 
     def __init__(self, pub_key: str, sub_key: str, *, listen_port: int | None = None,
                  connect_port: int | None = None, host: str = "127.0.0.1",
-                 queue_len: int = 256, max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
-        if (listen_port is None) == (connect_port is None):
-            raise ValueError("ZenohTransport needs exactly one of listen_port or connect_port")
+                 listen: list[str] | None = None, connect: list[str] | None = None,
+                 mode: str = "peer", multicast_scouting: bool = False,
+                 remote_ok: bool = False, queue_len: int = 256,
+                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+        if mode not in ZENOH_MODES:
+            raise ValueError(f"Zenoh mode must be one of {', '.join(ZENOH_MODES)}, got {mode!r}")
+        if listen is None and connect is None:
+            if (listen_port is None) == (connect_port is None):
+                raise ValueError("ZenohTransport needs exactly one of listen_port or "
+                                 "connect_port (or explicit listen/connect endpoints)")
+            listen = [] if listen_port is None else [
+                tcp_endpoint(host, listen_port, remote_ok=remote_ok, bind=True)]
+            connect = [] if connect_port is None else [
+                tcp_endpoint(host, connect_port, remote_ok=remote_ok)]
+        else:
+            listen = [parse_endpoint(e, remote_ok=remote_ok, bind=True) for e in listen or []]
+            connect = [parse_endpoint(e, remote_ok=remote_ok) for e in connect or []]
+        if mode == "client" and (listen or not connect):
+            raise ValueError("a Zenoh client connects to a router and listens nowhere: "
+                             "give connect endpoints only")
+        if not (listen or connect or multicast_scouting):
+            raise ValueError("a Zenoh peer with no listen or connect endpoint and scouting "
+                             "off would never meet its peer")
         if queue_len < 1:
             raise ValueError(f"queue_len must be >= 1, got {queue_len}")
         import zenoh  # imported here so UDP-only use does not need it
 
-        listen = [] if listen_port is None else [loopback_endpoint(host, listen_port)]
-        connect = [] if connect_port is None else [loopback_endpoint(host, connect_port)]
         conf = zenoh.Config()
-        for k, v in zenoh_config_json(listen=listen, connect=connect).items():
+        for k, v in zenoh_config_json(listen=listen, connect=connect, mode=mode,
+                                      multicast_scouting=multicast_scouting).items():
             conf.insert_json5(k, v)
         self.pub_key = pub_key
         self.sub_key = sub_key
-        self.endpoint = (listen or connect)[0]
-        self.port: int = listen_port if listen_port is not None else connect_port  # type: ignore[assignment]
-        self.listening = listen_port is not None
+        self.mode = mode
+        self.listen_endpoints = tuple(listen)
+        self.connect_endpoints = tuple(connect)
+        self.endpoint = (listen or connect or ["scouting"])[0]
+        self.port: int = int(self.endpoint.rpartition(":")[2]) if listen or connect else 0
+        self.listening = bool(listen)
         self._max = max_datagram_bytes
         self._queue: deque[bytes] = deque(maxlen=queue_len)
         self._ready = threading.Event()
@@ -95,13 +148,14 @@ class ZenohTransport:
             self._session: Any = zenoh.open(conf)
         except zenoh.ZError as exc:
             raise OSError(f"cannot open Zenoh session on {self.endpoint}: {exc} "
-                          "(port in use? change [link] zenoh_port)") from None
+                          "(port in use, or not an address of this machine? change "
+                          "[link] zenoh_port / bind_host)") from None
         self._pub = self._session.declare_publisher(
             pub_key, congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME, express=True)
         self._sub = self._session.declare_subscriber(sub_key, self._on_sample)
-        log.debug("Zenoh %s %s: pub %s, sub %s", "listening on" if self.listening
-                  else "connecting to", self.endpoint, pub_key, sub_key)
+        log.debug("Zenoh %s: listen %s, connect %s; pub %s, sub %s", mode, list(listen),
+                  list(connect), pub_key, sub_key)
 
     def _on_sample(self, sample: Any) -> None:  # Zenoh thread
         payload = sample.payload
@@ -162,5 +216,6 @@ class ZenohTransport:
         self.close()
 
     def __repr__(self) -> str:
-        mode = "listen" if self.listening else "connect"
-        return f"ZenohTransport({mode} {self.endpoint}, pub {self.pub_key}, sub {self.sub_key})"
+        how = "listen" if self.listening else "connect"
+        return (f"ZenohTransport({self.mode} {how} {self.endpoint}, pub {self.pub_key}, "
+                f"sub {self.sub_key})")

@@ -364,9 +364,14 @@ def test_command_is_repeated_and_latest_kept() -> None:
 
 
 def test_udp_refuses_non_loopback_and_survives_absent_peer() -> None:
-    for host in ("0.0.0.0", "192.168.1.10", "localhost", "::1"):
-        with pytest.raises(ValueError, match="loopback"):
+    for host in ("0.0.0.0", "192.168.1.10"):  # beyond loopback: only with a key
+        with pytest.raises(ValueError, match=r"beyond loopback: .*hmac_key_env"):
             UdpTransport(0, 47002, host)
+        with pytest.raises(ValueError, match=r"beyond loopback|wildcard"):
+            UdpTransport(0, 47002, peer_host=host)
+    for host in ("localhost", "::1"):  # never: names are not resolved, IPv4 only
+        with pytest.raises(ValueError, match="IPv4"):
+            UdpTransport(0, 47002, host, remote_ok=True)
     assert require_loopback("127.0.0.1") == "127.0.0.1"
     with UdpTransport(0, _free_tcp_port()) as t:  # nobody listens on the peer port
         for _ in range(5):

@@ -31,8 +31,11 @@ def test_default_toml_section() -> None:
 
 @pytest.mark.parametrize(("link", "match"), [
     ({"transport": "tcp"}, "link.transport must be one of udp, zenoh"),
-    ({"host": "0.0.0.0"}, "link.host must be a loopback address"),
-    ({"host": "example.com"}, "link.host must be a loopback address"),
+    ({"host": "127.0.0.1"}, "link.host was replaced by master_host, slave_host and bind_host"),
+    ({"slave_host": "example.com"}, "link.slave_host must be an IPv4 address"),
+    ({"master_host": "::1"}, "link.master_host must be an IPv4 address: ::1 is IPv6"),
+    ({"slave_host": "0.0.0.0"}, "link.slave_host is 0.0.0.0: 0.0.0.0 is the wildcard"),
+    ({"zenoh_mode": "router"}, "link.zenoh_mode must be one of peer, client"),
     ({"master_port": 70000}, "link.master_port must be <= 65535"),
     ({"master_port": 47002}, "link.slave_port must differ from master_port"),
     ({"rate_hz": 0}, "link.rate_hz must be > 0"),
