@@ -25,10 +25,11 @@ Commands (root needed; iproute2 provides ``ip`` and ``tc``)::
 
 ``run`` gives both commands ``QT_MASTER_ADDR``, ``QT_SLAVE_ADDR`` and ``QT_NETNS`` in
 their environment, stops the other command when one exits (or on Ctrl-C) and always
-tears the namespaces down. The link's UDP transport is loopback-only, so for the real
-master and slave use ``run --bridge MASTER_PORT SLAVE_PORT``: a small bridge in each
-namespace carries 127.0.0.1 traffic on those ports across the veth (through netem), and
-the processes keep their usual 127.0.0.1 configuration::
+tears the namespaces down. The real master and slave can use those addresses directly
+(``--master-host $QT_MASTER_ADDR --slave-host $QT_SLAVE_ADDR`` plus the HMAC key, which
+any address beyond loopback needs), or keep their 127.0.0.1 configuration with
+``run --bridge MASTER_PORT SLAVE_PORT``: a small bridge in each namespace carries
+127.0.0.1 traffic on those ports across the veth (through netem)::
 
     python -m common.link.netem run --impair "delay 100ms 10ms" --bridge 47000 47001 \\
         --master "python -m master ..." --slave "python -m slave ..."
