@@ -10,9 +10,10 @@ The master and slave processes need only what is exported here:
 * payloads :class:`Reference` (master → slave) and :class:`StateReport` (slave → master),
   enums :class:`Command` and :class:`Mode`.
 
-Wire format (version 1): one msgpack map per datagram (``body``), then a 16-byte
-truncated HMAC-SHA256 tag of it when a key is configured, else its 4-byte CRC-32
-(big-endian) — ``body || tag`` or ``body || crc``; the map's keys:
+Wire format (version 1; every field, rule and reason is in ``PROTOCOL.md`` at the top
+of the repository, for people writing their own client): one msgpack map per datagram
+(``body``), then a 16-byte truncated HMAC-SHA256 tag of it when a key is configured,
+else its 4-byte CRC-32 (big-endian) — ``body || tag`` or ``body || crc``; the map's keys:
 
 ====  =====================================  ====  ==================================
 key   envelope                               key   Reference payload ``p``

@@ -1,0 +1,137 @@
+"""PROTOCOL.md matches the code: every field (with its type), every bound, command,
+mode, failsafe token and rejection reason the code has is in the document, nothing the
+code lacks is, and the worked example is byte for byte what the encoder sends."""
+
+from __future__ import annotations
+
+import re
+import zlib
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from common.link import codec, protocol
+from common.link.codec import REASONS, encode
+from common.link.protocol import Command, Header, Message, Mode, Reference
+from slave import modes
+from tests.link.factories import header, reference, state
+
+DOC = (Path(__file__).resolve().parents[2] / "PROTOCOL.md").read_text()
+
+
+def _section(title: str) -> str:
+    m = re.search(rf"^#+ {re.escape(title)}\n(.*?)(?=^#+ )", DOC + "\n# end", re.M | re.S)
+    assert m, f"PROTOCOL.md has no section {title!r}"
+    return m.group(1)
+
+
+def _rows(title: str) -> dict[str, list[str]]:
+    """First-column key (in backticks) -> the other cells, for one section's table."""
+    out = {}
+    for line in _section(title).splitlines():
+        m = re.match(r"\| `([^`]+)` \|(.*)\|\s*$", line)
+        if m:
+            out[m.group(1)] = [c.strip() for c in m.group(2).split(" | ")]
+    return out
+
+
+def _type_ok(doc_type: str, value: object) -> bool:
+    if doc_type.startswith("float["):
+        n = int(doc_type[6:-1])
+        return type(value) is list and len(value) == n and all(type(v) is float for v in value)
+    return {
+        "uint": lambda v: type(v) is int and v >= 0,
+        "uint64": lambda v: type(v) is int and 0 <= v < 2**64,
+        "uint32": lambda v: type(v) is int and 0 <= v < 2**32,
+        "str": lambda v: type(v) is str,
+        "bool": lambda v: type(v) is bool,
+        "float": lambda v: type(v) is float,
+        "float or nil": lambda v: v is None or type(v) is float,
+        "map": lambda v: type(v) is dict,
+    }[doc_type](value)
+
+
+@pytest.mark.parametrize(("title", "payload"), [
+    ("Reference payload (`t` = `ref`, master → slave)", reference()),
+    ("State payload (`t` = `state`, slave → master)", state(ref_age_ms=3.5)),
+])
+def test_every_field_is_documented_with_its_type(title: str, payload: object) -> None:
+    wire = msgpack.unpackb(encode(Message(header(), payload))[:-codec.CRC_BYTES])  # type: ignore[arg-type]
+    env, p = _rows("Envelope (both types)"), _rows(title)
+    assert set(env) == set(wire) == codec._HEADER_KEYS
+    keys = codec.REFERENCE_KEYS if isinstance(payload, Reference) else codec.STATE_KEYS
+    assert set(p) == set(wire["p"]) == set(keys)
+    for k, cells in env.items():
+        assert _type_ok(cells[1], wire[k]), (k, cells[1], wire[k])
+    for k, cells in p.items():
+        assert _type_ok(cells[1], wire["p"][k]), (k, cells[1], wire["p"][k])
+
+
+def test_every_rejection_reason_and_no_other() -> None:
+    documented = list(_rows("8. Rejection reasons"))
+    assert sorted(documented) == sorted(REASONS) and len(set(documented)) == len(documented)
+
+
+def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
+    ref, st = (_rows("Reference payload (`t` = `ref`, master → slave)"),
+               _rows("State payload (`t` = `state`, slave → master)"))
+    assert re.findall(r"`(\w+)`", ref["c"][-1]) == [c.value for c in Command]
+    assert re.findall(r"`(\w+)`", st["md"][-1]) == [m.value for m in Mode]
+    tokens = [v for k, v in vars(modes).items() if k in (
+        "FAILSAFE_OK", "LINK_LOST_HOLD", "LINK_LOST_LAND", "LINK_LOST_DISARM", "MASTER_RESTART")]
+    assert set(re.findall(r"`(\w+)`", st["fs"][-1])) == set(tokens)
+
+
+def test_constants_in_the_text_are_the_codes() -> None:
+    assert protocol.VERSION == 1 and "version 1" in DOC and "exactly 1 (`VERSION`)" in DOC
+    assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
+    assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
+    assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
+    assert protocol.UNIT_QUATERNION_TOL == 1e-3 and "within 1e-3" in DOC
+    assert zlib.crc32(b"123456789") == 0xCBF43926 and "0xCBF43926" in DOC
+    lim = codec._UNPACK_LIMITS
+    assert (f"strings ≤ {lim['max_str_len']} bytes, arrays ≤ {lim['max_array_len']} items, "
+            f"maps ≤ {lim['max_map_len']} entries") in DOC
+    assert lim["max_bin_len"] == lim["max_ext_len"] == 0 and "`bin` and `ext` are refused" in DOC
+    ref = _rows("Reference payload (`t` = `ref`, master → slave)")
+    st = _rows("State payload (`t` = `state`, slave → master)")
+    assert f"≤ {protocol.MAX_POSITION_M:g}" in ref["x"][-1] == st["x"][-1]
+    assert f"≤ {protocol.MAX_VELOCITY_M_S:g}" in ref["xd"][-1] == st["xd"][-1]
+    assert f"≤ {protocol.MAX_BODY_RATE_RAD_S:g}" in st["w"][-1]
+    assert f"≤ {protocol.MAX_ROTOR_SPEED_RAD_S:g}" in st["rw"][-1]
+    assert f"0 … {protocol.MAX_LOOP_HZ:.0f}" in st["lh"][-1]
+    for k in ("pe", "ra"):
+        assert f"0 … {protocol.MAX_MS:.0f}" in st[k][-1]
+    assert f"0 … {protocol.MAX_COMMAND_COUNTER}" in ref["cn"][-1]
+    assert f"≤ {protocol.MAX_PILOT_CHARS} printable" in ref["pl"][-1]
+    assert "1–16 of `A-Z a-z 0-9 _ . -`" in DOC and protocol._SENDER.pattern == \
+        r"[A-Za-z0-9_.\-]{1,16}"
+    assert "1–24 of `A-Z a-z 0-9 _ . -`" in st["fs"][-1] and protocol._TOKEN.pattern == \
+        r"[A-Za-z0-9_.\-]{1,24}"
+
+
+def test_sequence_rules_in_the_text_are_the_filters() -> None:
+    from common.link import sequence
+
+    assert f"a {sequence.WINDOW}-wide window" in DOC
+    assert f"The last {sequence.RETIRED_SESSIONS} replaced\n   sessions" in DOC
+
+
+def _hex_block() -> bytes:
+    m = re.search(r"## 9\. Worked example.*?```\n(.*?)```", DOC, re.S)
+    assert m
+    return bytes.fromhex("".join(m.group(1).split()))
+
+
+def test_worked_example_is_what_the_encoder_sends() -> None:
+    h = Header("master", 0x0123456789ABCDEF, 1, 5_000_000_000, 0, 0, 0)
+    r = Reference((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                  (1.0, 0.0, 0.0, 0.0), Command.ARM, 1, "doc")
+    plain = encode(Message(h, r))
+    assert _hex_block() == plain and f"({len(plain)} bytes;" in DOC
+    assert plain[-4:] == zlib.crc32(plain[:-4]).to_bytes(4, "big")
+    keyed = encode(Message(h, r), b"0123456789abcdef")
+    assert keyed[:-16] == plain[:-4]
+    assert f"`{keyed[-16:].hex()}` ({len(keyed)} bytes)" in DOC
+    assert codec.decode(plain).payload == r
