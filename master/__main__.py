@@ -8,6 +8,7 @@ Usage::
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
                      [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
                      [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
+                     [--key-file PATH | --key-env VAR]
                      [--ui-host ADDR] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.

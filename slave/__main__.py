@@ -5,7 +5,8 @@ Usage::
     python -m slave [--config FILE] [--transport udp|zenoh] [--realtime]
                     [--summary FILE] [--duration S] [--master-host ADDR]
                     [--slave-host ADDR] [--peer-host ADDR] [--bind-host ADDR]
-                    [--router ADDR[:PORT]] [--vehicle ID] [--set KEY=VALUE ...]
+                    [--router ADDR[:PORT]] [--vehicle ID]
+                    [--key-file PATH | --key-env VAR] [--set KEY=VALUE ...]
 
 Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
 the master's references on the ``[link]`` port and sends its state at

@@ -14,6 +14,8 @@ also refuses any address beyond loopback without an HMAC key::
     --router ADDR[:PORT] link.zenoh_mode="client", link.router_host[, router_port]
                          (Zenoh through ``python -m common.link.router``)
     --vehicle ID         link.vehicle       key expressions quadtele/<ID>/ref, /state
+    --key-file PATH      link.hmac_key_file the shared HMAC key (a chmod-600 file)
+    --key-env VAR        link.hmac_key_env  ... or an environment variable holding it
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ def add_link_arguments(ap: argparse.ArgumentParser, role: Role) -> None:
                    help="Zenoh through a router (python -m common.link.router): client mode")
     g.add_argument("--vehicle", metavar="ID", help="vehicle id in the Zenoh key expressions "
                                                    "(link.vehicle)")
+    g.add_argument("--key-file", metavar="PATH", help="file holding the shared HMAC key "
+                                                      "(link.hmac_key_file)")
+    g.add_argument("--key-env", metavar="VAR", help="environment variable holding the HMAC "
+                                                    "key (link.hmac_key_env)")
 
 
 def link_overrides(args: argparse.Namespace, role: Role) -> list[str]:
@@ -56,7 +62,8 @@ def link_overrides(args: argparse.Namespace, role: Role) -> list[str]:
 
     for flag, key in (("master_host", "master_host"), ("slave_host", "slave_host"),
                       ("peer_host", f"{other}_host"), ("bind_host", "bind_host"),
-                      ("vehicle", "vehicle")):
+                      ("vehicle", "vehicle"), ("key_file", "hmac_key_file"),
+                      ("key_env", "hmac_key_env")):
         v = getattr(args, flag, None)
         if v is not None:
             put(key, v)

@@ -148,6 +148,8 @@ def test_cli_flags_are_set_overrides() -> None:
         'link.vehicle="d2"', 'link.zenoh_mode="client"', 'link.router_host="10.0.0.3"',
         "link.router_port=7447"]
     assert _flags("master") == []
+    assert _flags("slave", "--key-file", "~/k", "--key-env", "K") == [
+        'link.hmac_key_file="~/k"', 'link.hmac_key_env="K"']
     cf = ConfigFile.from_dict({"link": {}}).with_overrides(
         _flags("master", "--master-host", "10.0.0.1", "--slave-host", "10.0.0.2"))
     with pytest.raises(ConfigError, match=r"link.master_host is 10.0.0.1"):
