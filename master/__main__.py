@@ -9,11 +9,13 @@ Usage::
                      [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
                      [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
                      [--key-file PATH | --key-env VAR]
-                     [--ui-host ADDR] [--set KEY=VALUE ...]
+                     [--ui-host ADDR] [--fleet] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
 ``--set`` overrides, and stops it at the end (SIGINT, SIGTERM, kill; bounded).
+``--fleet`` flies the vehicles of ``[fleet]`` at their formation offsets over Zenoh
+(:mod:`master.fleet`; with ``--spawn-slave`` one slave per vehicle).
 ``--duration`` counts from the first state report of the slave (its start-up is not
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
@@ -30,6 +32,7 @@ import logging
 import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -73,6 +76,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="serve the operator page on ADDR instead of 127.0.0.1 (it has no "
                          "authentication: anyone reaching it can Disarm or Land; prefer an "
                          "SSH tunnel)")
+    ap.add_argument("--fleet", action="store_true",
+                    help="fly the [fleet] vehicles at their formation offsets (Zenoh)")
     add_link_arguments(ap, "master")
     return ap.parse_args(argv)
 
@@ -125,6 +130,11 @@ def main(argv: list[str] | None = None) -> int:
         cf = cf.with_overrides(ui_sets)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
+        fcfg = None
+        if args.fleet:
+            from master.fleet import FleetConfig
+
+            fcfg = FleetConfig.from_section(cf.section("fleet"))
         _validate(cf)
     except (ConfigError, ValueError) as exc:
         print(f"master: {exc}", file=sys.stderr)
@@ -168,8 +178,14 @@ def main(argv: list[str] | None = None) -> int:
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
-            link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
-                                            accept_from="slave")
+            if fcfg is not None:
+                from master.fleet import FleetLink
+
+                link = FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
+                                      link_timeout_s=mcfg.link_timeout_s)
+            else:
+                link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
+                                                accept_from="slave")
         except (OSError, ValueError) as exc:
             print(f"master: cannot open the link: {exc}", file=sys.stderr)
             return 2
@@ -185,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"master: {exc}", file=sys.stderr)
             return 2
         session.transport_name = lcfg.transport
+        if fcfg is not None:
+            link.attach(session)
         if pilot_name == "joystick":
             try:
                 _attach_joystick(session, cf)
@@ -196,14 +214,25 @@ def main(argv: list[str] | None = None) -> int:
 
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
-            slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                 overrides=slave_overrides, log_file=log_dir / "slave.log")
+            if fcfg is not None:
+                from master.fleet import FleetSlaves
+
+                slave = FleetSlaves(args.config, fcfg, overrides=slave_overrides,
+                                    log_dir=log_dir, summary_stem=slave_summary)
+            else:
+                slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
+                                     overrides=slave_overrides, log_file=log_dir / "slave.log")
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session)
-        where = describe(lcfg, "master", peer_port=peer_port)
+        where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
+                         "master", peer_port=peer_port)
         print(f"master: pilot {pilot_name}, transport {where}, "
               f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
+        if fcfg is not None:
+            print(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
+                f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
+                                                      strict=True)), flush=True)
         if relay is not None:
             print(f"master: impairment relay up: {relay.impairment.up} / "
                   f"{relay.impairment.down} (master -> :{relay.ports.master_sends_to}, "
@@ -271,8 +300,13 @@ def main(argv: list[str] | None = None) -> int:
         exit_code = 2
     finally:
         t_end = time.monotonic()
+        page_fleet = None
         if ui is not None:
             ui_stats = ui.stats()
+            last = getattr(ui, "last", None)
+            if last is not None and last.fleet:  # what the page showed last, per vehicle
+                page_fleet = {v.id: {"state": v.state, "mode": v.mode,
+                                     "failsafe": v.failsafe} for v in last.fleet}
             ui.stop()
         slave_summary_data = None
         if slave is not None:
@@ -294,6 +328,12 @@ def main(argv: list[str] | None = None) -> int:
                 summary.update(timing.summary())
             if ui_stats is not None:
                 summary["ui"] = ui_stats
+            if fcfg is not None:
+                summary["fleet"] = link.summary()
+                summary["fleet"]["page"] = page_fleet
+                for vid, ss in (slave_summary_data or {}).items():
+                    summary["fleet"]["vehicles"][vid]["slave"] = ss
+                slave_summary_data = None
             if slave_summary_data is not None:
                 summary["slave"] = slave_summary_data
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")

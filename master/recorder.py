@@ -10,7 +10,9 @@ Studio shows the fields and plots them:
 * ``/pilot/sticks`` — roll, pitch, yaw, thrust sticks, pilot name and phase;
 * ``/error/position`` — e = ξ_v − ξ_r,v (x, y, z, norm) and whether it is counted;
 * ``/link/stats`` — the master endpoint's link statistics (RTT, loss, jitter…);
-* ``/events`` — commands and other discrete events.
+* ``/events`` — commands and other discrete events;
+* with a fleet, per vehicle ``/fleet/<id>/real/state`` and ``/fleet/<id>/error/position``
+  (its phantom, and its error from the virtual drone plus its formation offset).
 
 Log time = master monotonic time (ns since the session start + the file's start stamp).
 :func:`read_log` reads a file back into ``{topic: [message dict, …]}`` for the plots.
@@ -105,6 +107,17 @@ class FlightRecorder:
             self._channels[topic] = self._w.register_channel(topic, "json", sid)
             self._seq[topic] = 0
         self.closed = False
+
+    def add_channel(self, topic: str, *, like: str) -> None:
+        """Register ``topic`` with the schema of channel ``like`` (e.g. one
+        ``/fleet/<vehicle>/real/state`` per vehicle of a fleet, like ``/real/state``)."""
+        if self.closed or topic in self._channels:
+            return
+        name, schema = SCHEMAS[like]
+        sid = self._w.register_schema(name=name, encoding="jsonschema",
+                                      data=json.dumps(schema).encode())
+        self._channels[topic] = self._w.register_channel(topic, "json", sid)
+        self._seq[topic] = 0
 
     def write(self, channel: str, t_s: float, message: dict[str, Any]) -> None:
         if self.closed or channel not in self._channels:

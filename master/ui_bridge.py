@@ -1,5 +1,9 @@
 """Between the master session and the operator page (``master.ui``, Viser).
 
+With a fleet (``master.fleet``) the snapshot carries one view per vehicle (its phantom,
+link state, mode, failsafe) and a page command with ``vehicle`` set goes to that vehicle
+only.
+
 :class:`UiBridge` builds a :class:`master.ui.UiSnapshot` from the session (virtual drone,
 phantom mapped into V, error, link status, slave mode) and turns the page's
 :class:`master.ui.Command` objects into session actions (arm, disarm, take off, land,
@@ -52,6 +56,11 @@ class UiBridge:
                 s.operator("goto", target=cmd.target_v)
             elif cmd.name == "pilot":
                 s.operator("pilot", pilot=cmd.pilot)
+            elif getattr(cmd, "vehicle", None) and hasattr(s.link, "command"):
+                try:  # a fleet: this flight command for one vehicle only
+                    s.link.command(cmd.vehicle, cmd.name)  # type: ignore[union-attr]
+                except ValueError as exc:
+                    log.warning("%s", exc)
             else:
                 s.operator(cmd.name)
 
@@ -71,6 +80,7 @@ class UiBridge:
 
     def publish(self) -> None:
         from master.ui import LinkStatus, UiSnapshot
+        from master.ui.snapshot import VehicleView
 
         s = self.session
         d = s.drone
@@ -79,14 +89,20 @@ class UiBridge:
         rec = s.recorder
         target = s.pilot.target() if s.pilot.name == "click" else None
         path = s.pilot.reference_path() if s.pilot.name == "square" else None
+        views = s.link.views() if hasattr(s.link, "views") else []  # a fleet
+        fleet = tuple(VehicleView(v["id"], v["state"], v["mode"], v["failsafe"],
+                                  v["position_v"], v["attitude_v"], v["error_m"], v["leader"])
+                      for v in views)
+        # a fleet: one phantom per vehicle instead of the offset-corrected leader
+        shown = None if fleet else ph
         self.last = UiSnapshot(
             t_s=s.now(),
             virtual_position=d.position,
             virtual_attitude=d.attitude,
             rotor_speeds=d.rotor_speeds(),
             thrust_n=d.thrust_N,
-            phantom_position=None if ph is None else ph.xi_v,
-            phantom_attitude=None if ph is None else ph.q_v,
+            phantom_position=None if shown is None else shown.xi_v,
+            phantom_attitude=None if shown is None else shown.q_v,
             position_error=s.error,
             link=LinkStatus(s.link_state, snap.get("rtt_ms_p50"), snap.get("loss_ratio"),
                             snap.get("one_way_ms_p50"),
@@ -97,6 +113,7 @@ class UiBridge:
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,
+            fleet=fleet,
         )
         self.ui.publish(self.last)
 

@@ -84,6 +84,28 @@ def parse_endpoint(endpoint: str, *, remote_ok: bool = False, bind: bool = False
     return tcp_endpoint(host, int(port), remote_ok=remote_ok, bind=bind)
 
 
+def open_session(*, listen: list[str], connect: list[str], mode: str = "peer",
+                 multicast_scouting: bool = False) -> Any:
+    """A Zenoh session on exactly these (already checked) endpoints; OSError if it fails.
+
+    Several :class:`ZenohTransport` objects may share one (``session=``): the fleet
+    master talks to every vehicle through one session.
+    """
+    import zenoh
+
+    conf = zenoh.Config()
+    for k, v in zenoh_config_json(listen=listen, connect=connect, mode=mode,
+                                  multicast_scouting=multicast_scouting).items():
+        conf.insert_json5(k, v)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        where = ", ".join(listen or connect) or "scouting"
+        raise OSError(f"cannot open Zenoh session on {where}: {exc} (port in use, or not "
+                      "an address of this machine? change [link] zenoh_port / bind_host)") \
+            from None
+
+
 def loopback_endpoint(host: str, port: int) -> str:
     """``tcp/HOST:PORT`` for a loopback HOST (kept for callers of the loopback-only era)."""
     return tcp_endpoint(host, port)
@@ -95,7 +117,9 @@ class ZenohTransport:
     Endpoints, either as ports on ``host`` (exactly one of ``listen_port`` /
     ``connect_port``: the listening side opens tcp/host:listen_port, the other connects
     to it) or as explicit lists ``listen`` / ``connect`` of ``tcp/ADDR:PORT``. ``mode``
-    "client" connects to a router and never listens.
+    "client" connects to a router and never listens. Or ``session``: an open session
+    (:func:`open_session`) shared with other transports, which :meth:`close` leaves open;
+    ``ready``: an event shared with them, set whenever any of them receives.
     """
 
     def __init__(self, pub_key: str, sub_key: str, *, listen_port: int | None = None,
@@ -103,10 +127,13 @@ class ZenohTransport:
                  listen: list[str] | None = None, connect: list[str] | None = None,
                  mode: str = "peer", multicast_scouting: bool = False,
                  remote_ok: bool = False, queue_len: int = 256,
-                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES, session: Any = None,
+                 ready: threading.Event | None = None) -> None:
         if mode not in ZENOH_MODES:
             raise ValueError(f"Zenoh mode must be one of {', '.join(ZENOH_MODES)}, got {mode!r}")
-        if listen is None and connect is None:
+        if session is not None:
+            listen, connect = list(listen or []), list(connect or [])
+        elif listen is None and connect is None:
             if (listen_port is None) == (connect_port is None):
                 raise ValueError("ZenohTransport needs exactly one of listen_port or "
                                  "connect_port (or explicit listen/connect endpoints)")
@@ -117,20 +144,16 @@ class ZenohTransport:
         else:
             listen = [parse_endpoint(e, remote_ok=remote_ok, bind=True) for e in listen or []]
             connect = [parse_endpoint(e, remote_ok=remote_ok) for e in connect or []]
-        if mode == "client" and (listen or not connect):
+        if session is None and mode == "client" and (listen or not connect):
             raise ValueError("a Zenoh client connects to a router and listens nowhere: "
                              "give connect endpoints only")
-        if not (listen or connect or multicast_scouting):
+        if session is None and not (listen or connect or multicast_scouting):
             raise ValueError("a Zenoh peer with no listen or connect endpoint and scouting "
                              "off would never meet its peer")
         if queue_len < 1:
             raise ValueError(f"queue_len must be >= 1, got {queue_len}")
         import zenoh  # imported here so UDP-only use does not need it
 
-        conf = zenoh.Config()
-        for k, v in zenoh_config_json(listen=listen, connect=connect, mode=mode,
-                                      multicast_scouting=multicast_scouting).items():
-            conf.insert_json5(k, v)
         self.pub_key = pub_key
         self.sub_key = sub_key
         self.mode = mode
@@ -141,15 +164,12 @@ class ZenohTransport:
         self.listening = bool(listen)
         self._max = max_datagram_bytes
         self._queue: deque[bytes] = deque(maxlen=queue_len)
-        self._ready = threading.Event()
+        self._ready = ready if ready is not None else threading.Event()
         self._counts = {"queue_drops": 0, "oversized": 0, "send_failed": 0}
         self._closed = False
-        try:
-            self._session: Any = zenoh.open(conf)
-        except zenoh.ZError as exc:
-            raise OSError(f"cannot open Zenoh session on {self.endpoint}: {exc} "
-                          "(port in use, or not an address of this machine? change "
-                          "[link] zenoh_port / bind_host)") from None
+        self._owns_session = session is None
+        self._session: Any = session if session is not None else open_session(
+            listen=listen, connect=connect, mode=mode, multicast_scouting=multicast_scouting)
         self._pub = self._session.declare_publisher(
             pub_key, congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME, express=True)
@@ -177,6 +197,11 @@ class ZenohTransport:
         except Exception as exc:  # zenoh.ZError; never let the link kill the loop
             self._counts["send_failed"] += 1
             log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
+
+    @property
+    def pending(self) -> int:
+        """Datagrams received and not yet polled."""
+        return len(self._queue)
 
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
         out: list[bytes] = []
@@ -206,7 +231,8 @@ class ZenohTransport:
                 obj.undeclare()
             except Exception as exc:  # already gone with the session
                 log.debug("Zenoh undeclare failed: %s", exc)
-        self._session.close()
+        if self._owns_session:
+            self._session.close()
 
     def __enter__(self) -> Self:
         return self

@@ -234,6 +234,7 @@ class OperatorPage:
         add_workspace(scene, ws)
         self._drone: DroneNodes = add_virtual_drone(scene, cfg.arm_scale_m)
         self._phantom = add_phantom(scene)
+        self._fleet_phantoms: dict[str, viser.FrameHandle] = {}
         self._trail_handles = add_trails(scene)
         self._reference = add_reference(scene)
         self._target = add_target(scene, float(ws.room.lo[1]))
@@ -304,6 +305,10 @@ class OperatorPage:
                 btn.on_click(self._button_cb(name))
             self._buttons = {"arm": b_arm, "disarm": b_disarm, "takeoff": b_take,
                              "land": b_land, "hold": b_hold, "resume": b_resume}
+            # with a fleet: which vehicle the buttons above command (options filled in
+            # from the first snapshot that has a fleet)
+            self._vehicle = gui.add_dropdown("Commands to", ("all",), initial_value="all",
+                                             visible=False)
             labels = tuple(PILOT_SOURCES.values())
             self._pilot = gui.add_dropdown("Pilot", labels, initial_value=PILOT_SOURCES["hover"])
             self._pilot.on_update(self._on_pilot)
@@ -331,16 +336,22 @@ class OperatorPage:
                               description="Chase → free orbit → top (follow) → top (workspace)")
         cam.on_trigger(self._cycle_camera)
 
+    def _target_vehicle(self) -> str | None:
+        v = self._vehicle.value
+        return None if v == "all" else v
+
     def _button_cb(self, name: str) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
-            self._emit(Command(name, source="button", client_id=self._client_id(event)))  # type: ignore[arg-type]
+            self._emit(Command(name, source="button", client_id=self._client_id(event),  # type: ignore[arg-type]
+                               vehicle=self._target_vehicle()))
         return cb
 
     def _hotkey_cb(self, name: str) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
             client = getattr(event, "client", None)
             self._emit(Command(name, source="hotkey",  # type: ignore[arg-type]
-                               client_id=None if client is None else client.client_id))
+                               client_id=None if client is None else client.client_id,
+                               vehicle=self._target_vehicle()))
         return cb
 
     def _on_pilot(self, event: Any) -> None:
@@ -464,6 +475,14 @@ class OperatorPage:
                 self._phantom.visible = True
             else:
                 self._phantom.visible = False
+            for v in snap.fleet:
+                h = self._fleet_phantoms.get(v.id)
+                if h is None:
+                    h = self._fleet_phantoms[v.id] = add_phantom(server.scene, f"/fleet/{v.id}")
+                if v.position is not None:
+                    h.position = v.position
+                    h.wxyz = v.attitude if v.attitude is not None else IDENTITY
+                h.visible = v.position is not None
             if new:
                 floor_y = float(self.workspace.room.lo[1])
                 place_ground_mark(server.scene, self._ground[0], "virtual",
@@ -577,6 +596,10 @@ class OperatorPage:
         table = status_html(snap)
         if self._status.content != table:
             self._status.content = table
+        ids = ("all", *(v.id for v in snap.fleet))
+        if snap.fleet and tuple(self._vehicle.options) != ids:
+            self._vehicle.options = ids
+            self._vehicle.visible = True
         n = snap.error_norm
         set_if_changed(self._err_norm, "—" if n is None else f"{n:.3f} m")
         set_if_changed(self._pilot, PILOT_SOURCES.get(snap.pilot, self._pilot.value))
@@ -630,6 +653,13 @@ def status_html(snap: UiSnapshot | None) -> str:
              else f'<span style="color:#e03131">● {html.escape(snap.recording)}</span>'),
             ("Position ξ_v", " ".join(f"{v:+.2f}" for v in snap.virtual_position) + " m"),
         ]
+        for v in snap.fleet:  # a fleet: one row per vehicle
+            c = _LINK_COLOURS.get("down" if v.state == "lost" else v.state, "#868e96")
+            err = "—" if v.error_m is None else f"{v.error_m:.2f} m"
+            rows.append((f"Vehicle {html.escape(v.id)}",
+                         f'<b style="color:{c}">{html.escape(v.state)}</b> · '
+                         f"{html.escape(v.mode)} · failsafe {html.escape(v.failsafe)} · "
+                         f"‖e‖ {err}" + (" · leader" if v.leader else "")))
     body = "".join(
         f'<tr><th style="text-align:left;font-weight:500;color:#868e96;padding:1px 8px 1px 0;'
         f'white-space:nowrap">{k}</th><td data-field="{k}" style="padding:1px 0">{v}</td></tr>'

@@ -137,11 +137,11 @@ def place_ground_mark(scene: viser.SceneApi, mark: viser.FrameHandle, name: str,
     mark.visible = True
 
 
-def add_phantom(scene: viser.SceneApi) -> viser.FrameHandle:
-    root = scene.add_frame("/phantom", show_axes=False, visible=False)
-    scene.add_icosphere("/phantom/ellipsoid", radius=1.0, color=PHANTOM_RGB, subdivisions=3,
+def add_phantom(scene: viser.SceneApi, name: str = "/phantom") -> viser.FrameHandle:
+    root = scene.add_frame(name, show_axes=False, visible=False)
+    scene.add_icosphere(f"{name}/ellipsoid", radius=1.0, color=PHANTOM_RGB, subdivisions=3,
                         scale=PHANTOM_RADII, opacity=PHANTOM_OPACITY, cast_shadow=False)
-    scene.add_box("/phantom/nose", color=(200, 90, 0), dimensions=(0.12, 0.02, 0.02),
+    scene.add_box(f"{name}/nose", color=(200, 90, 0), dimensions=(0.12, 0.02, 0.02),
                   position=(PHANTOM_RADII[0] + 0.04, 0.0, 0.0))
     return root
 

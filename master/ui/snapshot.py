@@ -99,6 +99,30 @@ class LinkStatus:
 
 
 @dataclass(frozen=True)
+class VehicleView:
+    """One vehicle of a fleet (``master.fleet``): its own phantom and status."""
+
+    id: str
+    state: str = "waiting"
+    """Link state of this vehicle: "up", "lost" (no report for the link timeout) or
+    "waiting" (never heard)."""
+    mode: str = "unknown"
+    failsafe: str = "none"
+    position: Array | None = None
+    """Its real position mapped into V (not offset-corrected), m."""
+    attitude: Array | None = None
+    error_m: float | None = None
+    """‖ξ_v + d_v − ξ_r,v‖: distance from its formation slot, m."""
+    leader: bool = False
+
+    def __post_init__(self) -> None:
+        if self.position is not None:
+            object.__setattr__(self, "position", _vec(self.position, 3, "position"))
+        if self.attitude is not None:
+            object.__setattr__(self, "attitude", _quat(self.attitude, "attitude"))
+
+
+@dataclass(frozen=True)
 class UiSnapshot:
     """The state shown on the page at one instant (V frame, SI units).
 
@@ -133,6 +157,8 @@ class UiSnapshot:
     """Optional (N, 3) polyline in V drawn in the scene and top views (e.g. the square)."""
     target: Array | None = None
     """Optional click-to-fly target (x, y, z) in V that the autopilot is flying to."""
+    fleet: tuple[VehicleView, ...] = ()
+    """With a fleet: one view per vehicle (one phantom each, status rows)."""
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -161,6 +187,8 @@ class UiSnapshot:
             put(self, "reference_path", p)
         if self.target is not None:
             put(self, "target", _vec(self.target, 3, "target"))
+        put(self, "fleet", tuple(v if isinstance(v, VehicleView) else VehicleView(**v)
+                                 for v in self.fleet))
 
     @property
     def error_norm(self) -> float | None:
@@ -189,6 +217,7 @@ class Command:
 
     ``source`` says where it came from ("button", "hotkey", "dropdown", "checkbox",
     "click", "api"); ``client_id`` is the viser client (browser tab), if any.
+    ``vehicle``: with a fleet, the one vehicle a flight command is for (None: all).
     """
 
     name: CommandName
@@ -198,6 +227,7 @@ class Command:
     altitude_m: float | None = None
     source: str = "api"
     client_id: int | None = None
+    vehicle: str | None = None
 
     def __post_init__(self) -> None:
         if self.name not in COMMAND_NAMES:
