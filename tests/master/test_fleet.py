@@ -170,3 +170,51 @@ def test_page_rows_show_each_vehicle_and_a_lost_one() -> None:
     html = status_html(UiSnapshot(0.0, np.zeros(3), fleet=views))
     assert 'data-field="Vehicle d2"' in html and ">lost</b>" in html
     assert html.count(">up</b>") >= 2 and "leader" in html
+
+
+class Wire:
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+        self.inbox: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def poll(self, max_items: int = 256) -> list[bytes]:
+        out, self.inbox = self.inbox, []
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        return bool(self.inbox)
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_datagram_of_one_vehicle_replayed_on_anothers_key_is_refused() -> None:
+    from common.link import LinkEndpoint
+    from common.link.protocol import MessageType
+
+    key = b"fleet-test-key-0123456789"
+    wires = {n: Wire() for n in ("m1", "m2", "s1", "s2")}
+    m = {i: LinkEndpoint(wires[f"m{i}"], sender_id="master", sends=MessageType.REFERENCE,
+                         key=key, accept_from="slave") for i in (1, 2)}
+    s = {i: LinkEndpoint(wires[f"s{i}"], sender_id="slave", sends=MessageType.STATE,
+                         key=key, accept_from="master") for i in (1, 2)}
+    for _ in range(3):  # each vehicle's pair has heard each other
+        for i in (1, 2):
+            s[i].send(state())
+            wires[f"m{i}"].inbox += wires[f"s{i}"].sent
+            wires[f"s{i}"].sent.clear()
+            m[i].poll()
+            m[i].send(_ref())
+            wires[f"s{i}"].inbox += wires[f"m{i}"].sent
+            wires[f"m{i}"].sent.clear()
+            assert all(rx.confirmed for rx in s[i].poll())
+    m[1].send(_ref(Command.LAND, 9))  # genuine, for vehicle 1 ...
+    wires["s2"].inbox += wires["m1"].sent  # ... put on vehicle 2's key
+    assert s[2].poll() == []
+    assert s[2].stats.rejected["unconfirmed_session"] == 1
