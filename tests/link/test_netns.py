@@ -106,3 +106,33 @@ def test_namespaces_of_a_dead_run_are_removed_as_stale() -> None:
             assert netns.exists(mine)
     finally:
         subprocess.run(["ip", "netns", "del", stale], capture_output=True)
+
+
+@needs_root_and_ip
+def test_netem_on_the_bed_where_the_kernel_has_none_fails_cleanly() -> None:
+    from common.link.impairment import Impairment
+    from common.link.netem import NetemError, check
+
+    if check().available:
+        pytest.skip("kernel has sch_netem: nothing to refuse")
+    b = netns.Bed.for_this_process("d")
+    with pytest.raises(NetemError, match="no sch_netem"):
+        netns.setup(b, {"master": Impairment.parse("delay 10ms")})
+    assert not netns.exists(b)
+
+
+@needs_root_and_ip
+def test_cli_setup_show_teardown() -> None:
+    prefix = f"qtbcli{os.getpid() % 100000}"
+    run = [sys.executable, "-m", "common.link.netns"]
+    try:
+        res = subprocess.run([*run, "setup", "--prefix", prefix], capture_output=True,
+                             text=True, timeout=60)
+        assert res.returncode == 0, res.stderr
+        assert f"master  netns {prefix}-master" in res.stdout and "10.77.0.3" in res.stdout
+        assert subprocess.run([*run, "show", "--prefix", prefix], capture_output=True,
+                              timeout=60).returncode == 0
+    finally:
+        res = subprocess.run([*run, "teardown", "--prefix", prefix], capture_output=True,
+                             text=True, timeout=60)
+    assert res.stdout.startswith("removed: ") and not netns.exists(netns.Bed(prefix))
