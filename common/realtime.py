@@ -29,3 +29,19 @@ def request_realtime(priority: int = 10, *, reset_on_fork: bool = False) -> tupl
     except OSError as exc:
         return False, f"SCHED_FIFO refused ({exc.strerror}); running with normal priority"
     return True, f"running with SCHED_FIFO priority {prio}"
+
+
+def realtime_permitted(priority: int = 10) -> tuple[bool, str]:
+    """Whether this process may use SCHED_FIFO, without changing any running thread.
+
+    The scheduling class is per thread on Linux: the probe asks for it in a short-lived
+    thread of its own, so the caller (e.g. a master about to spawn ``slave --realtime``)
+    can say up front whether the child will get it. Returns (permitted, sentence)."""
+    import threading
+
+    out: list[tuple[bool, str]] = []
+    th = threading.Thread(target=lambda: out.append(request_realtime(priority)),
+                          name="realtime-probe", daemon=True)
+    th.start()
+    th.join(5.0)
+    return out[0] if out else (False, "SCHED_FIFO probe did not finish; assuming refused")

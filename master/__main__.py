@@ -61,7 +61,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="override a config value (TOML syntax), also passed to the slave")
     ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
                     help="run the loop thread with SCHED_FIFO (default priority 10; the "
-                         "page, the slave and later children do not inherit it)")
+                         "page does not inherit it; a spawned slave asks for its own)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap.parse_args(argv)
@@ -178,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
             slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                 overrides=slave_overrides, log_file=log_dir / "slave.log")
+                                 overrides=slave_overrides, log_file=log_dir / "slave.log",
+                                 realtime=args.realtime is not None)
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session)
@@ -192,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"slave -> :{relay.ports.slave_sends_to})", flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
+            print(f"master: slave {_slave_realtime(slave.realtime)}", flush=True)
         if ui is not None:
             print(f"UI: {ui.url}", flush=True)
         print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
@@ -302,6 +304,17 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             return
         if link.wait(remaining):
             session.poll_link()
+
+
+def _slave_realtime(requested: bool) -> str:
+    """What the spawned slave's 500 Hz loop runs with, in one phrase."""
+    if not requested:
+        return "at normal priority (add --realtime for SCHED_FIFO)"
+    from common.realtime import realtime_permitted
+
+    ok, msg = realtime_permitted()
+    return ("asked for SCHED_FIFO (--realtime): permitted" if ok else
+            f"asked for SCHED_FIFO (--realtime) but it is not permitted: {msg}")
 
 
 def _validate(cf: ConfigFile) -> None:

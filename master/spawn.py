@@ -1,7 +1,9 @@
 """``--spawn-slave``: run ``python -m slave`` as a child process and stop it cleanly.
 
 The child gets the same config file and transport, plus ``--set`` overrides (e.g. the
-port it sends to when an impairment relay sits in between). It runs in its own process
+port it sends to when an impairment relay sits in between), and ``--realtime`` when the
+master runs with it (SCHED_FIFO for the 500 Hz loop where permitted: with a browser on
+the same two cores the slave otherwise misses its deadlines). It runs in its own process
 group, so a Ctrl-C in the terminal reaches the master only and the master stops the
 child itself, in bounded steps: SIGINT (the slave writes its summary and exits), then
 SIGTERM, then SIGKILL, each waited for at most ``timeout_s``.
@@ -27,7 +29,7 @@ class SlaveProcess:
 
     def __init__(self, config: str, transport: str, *, summary: str | Path | None = None,
                  overrides: list[str] | None = None, log_file: str | Path | None = None,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None, realtime: bool = False) -> None:
         self.summary_path = Path(summary) if summary else None
         self.cmd = [sys.executable, "-m", "slave", "--config", str(config),
                     "--transport", transport]
@@ -35,6 +37,9 @@ class SlaveProcess:
             self.cmd += ["--summary", str(self.summary_path)]
         for o in overrides or []:
             self.cmd += ["--set", o]
+        if realtime:  # SCHED_FIFO for the 500 Hz loop; the slave says if it got it
+            self.cmd.append("--realtime")
+        self.realtime = realtime
         self.cmd += extra_args or []
         self.log_path = Path(log_file) if log_file else None
         self.proc: subprocess.Popen[bytes] | None = None

@@ -6,12 +6,16 @@ the scene moves), each ``--duration`` seconds of link time:
 1. ``headless``   — ``--headless``: no page at all;
 2. ``ui-idle``    — the page served, no browser;
 3. ``ui-browser`` — one headless Chromium tab connected (chase camera);
-4. (``--phases ...,ui-browser-realtime``) the same with the master's ``--realtime``.
+4. (``--phases ...,ui-browser-realtime``) the same with the master's ``--realtime``
+   (SCHED_FIFO for the master's loop thread, and ``slave --realtime`` for the slave it
+   spawns).
 
 For each run, from the master's summary: its 100 Hz loop (achieved rate, tick period
 p50/p99/max, *overruns* = ticks that started more than one period late, ticks that
 had to skip simulated time), the virtual drone's simulation rate (RK4 steps per second
-of wall time, 1 kHz nominal), the slave's loop, and the page's render thread (tick
+of wall time, 1 kHz nominal); from the slave's own end-of-run summary its 500 Hz loop
+over the whole run (``slave``: rate, period error p50/p99/max, overruns and their share
+of the ticks, whether SCHED_FIFO was granted); and the page's render thread (tick
 rate, work per tick, snapshots drawn per second). With the browser, measured *in the
 page*: WebSocket frames per second, the rate of pose updates of the virtual drone
 (``/virtual``) and of the phantom (``/phantom``) that reach the browser — the scene
@@ -246,8 +250,31 @@ def run_master(phase: str, seconds: float, workdir: Path,
         ui = s["ui"]
         dur = float(s.get("session_s") or s.get("duration_s") or seconds)
         res["render"] = {**ui, "snapshots_per_s": round(ui["snapshots_seen"] / dur, 2)}
+    res["slave"] = slave_figures(s.get("slave"))
     res["exit_code"] = proc.returncode
     return res
+
+
+def slave_figures(slave: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The slave's loop over its whole run, from its own summary (None if it wrote none):
+    rate, period error p50/p99/max (ms), overruns and their percentage of the ticks,
+    real-time scheduling asked for / granted."""
+    if not slave:
+        return None
+    loop = slave.get("loop") or {}
+    ticks = int(loop.get("ticks") or 0)
+    overruns = slave.get("overruns")
+    rt = slave.get("realtime") or {}
+    return {"loop_hz": slave.get("loop_hz"),
+            "period_error_p50_ms": slave.get("period_error_p50_ms"),
+            "period_error_p99_ms": slave.get("period_error_p99_ms"),
+            "period_error_max_ms": loop.get("period_error_max_ms"),
+            "ticks": ticks, "overruns": overruns,
+            "overruns_percent": (round(100.0 * overruns / ticks, 3)
+                                 if ticks and overruns is not None else None),
+            "resyncs": loop.get("resyncs"),
+            "realtime_requested": rt.get("requested"), "realtime_granted": rt.get("granted"),
+            "failsafe_events": slave.get("failsafe_events")}
 
 
 def run(seconds: float, phases: list[str], extra_sets: tuple[str, ...] = ()
@@ -264,7 +291,9 @@ def run(seconds: float, phases: list[str], extra_sets: tuple[str, ...] = ()
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m master.ui.bench --real")
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--phases", default="headless,ui-idle,ui-browser")
+    ap.add_argument("--phases", default="headless,ui-idle,ui-browser,ui-browser-realtime",
+                    help="ui-browser-realtime is how `make run` runs (master --realtime, "
+                         "slave --realtime)")
     ap.add_argument("--out", default="build/ui_bench_real.json")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to the master (e.g. ui.render_hz=40)")
@@ -275,6 +304,13 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
     sys.stdout.write(json.dumps(res, indent=2) + "\n")
+    for phase in (k for k in res if isinstance(res[k], dict) and "master" in res[k]):
+        sl = res[phase].get("slave") or {}
+        sys.stdout.write(f"{phase}: slave {sl.get('loop_hz')} Hz, period error p99 "
+                         f"{sl.get('period_error_p99_ms')} ms, overruns {sl.get('overruns')} "
+                         f"({sl.get('overruns_percent')} %), SCHED_FIFO "
+                         f"{sl.get('realtime_granted')}; master loop "
+                         f"{res[phase]['master'].get('loop_hz')} Hz\n")
     return 0
 
 
