@@ -1,5 +1,6 @@
 # Quadrotor teleoperation with input delay — the two commands a fresh machine needs:
 #   make run    set up .venv if missing, start slave + master, print the page URL
+#   make train  the same page and pilots with the virtual drone alone (no slave)
 #   make test   set up .venv if missing, run the test suite
 PY      ?= python3
 VENV    := .venv
@@ -8,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run bench figures lint chromium netem-check clean
+.PHONY: setup test run train bench figures lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -28,6 +29,10 @@ lint: $(STAMP)
 # --realtime: SCHED_FIFO for the master loop when permitted (else normal priority, said so).
 run: $(STAMP)
 	$(VPY) -m master --config $(CONFIG) --spawn-slave --pilot auto --realtime --record build/run.mcap $(ARGS)
+
+# Training mode: the virtual drone alone (same page and pilots, no slave, no link).
+train: $(STAMP)
+	$(VPY) -m master --config $(CONFIG) --training --pilot auto --realtime --record build/train.mcap $(ARGS)
 
 # Long measurements, not part of `make test`.
 bench: $(STAMP)

@@ -6,13 +6,14 @@ Usage::
                      [--transport udp|zenoh] [--headless] [--duration S]
                      [--summary FILE] [--spawn-slave] [--record FILE.mcap]
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
-                     [--set KEY=VALUE ...]
+                     [--training] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
 ``--set`` overrides, and stops it at the end (SIGINT, SIGTERM, kill; bounded).
 ``--duration`` counts from the first state report of the slave (its start-up is not
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
+``--training`` flies the virtual drone alone (no slave, no link; :mod:`master.training`).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
 died, 2 for a configuration error.
@@ -34,6 +35,7 @@ from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
 from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
+from master.training import TRAINING_SUMMARY_KEYS, TrainingSession
 
 log = logging.getLogger("master")
 
@@ -62,6 +64,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
                     help="run the loop thread with SCHED_FIFO (default priority 10; the "
                          "page does not inherit it; a spawned slave asks for its own)")
+    ap.add_argument("--training", action="store_true",
+                    help="training mode: the virtual drone alone, same page and pilots, "
+                         "no slave and no link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap.parse_args(argv)
@@ -134,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     ui_stats: dict[str, Any] | None = None
     try:
         impair = args.impair or args.impair_up or args.impair_down
+        if args.training and (args.spawn_slave or impair):
+            raise ConfigError("--training flies without a slave and a link: drop "
+                              "--spawn-slave and --impair*")
         slave_overrides = list(overrides)
         peer_port = None
         if impair:
@@ -149,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
-            link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
-                                            accept_from="slave")
+            link = None if args.training else LinkEndpoint.from_config(
+                lcfg, "master", peer_port=peer_port, accept_from="slave")
         except (OSError, ValueError) as exc:
             print(f"master: cannot open the link: {exc}", file=sys.stderr)
             return 2
@@ -161,11 +169,13 @@ def main(argv: list[str] | None = None) -> int:
             recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
                 "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
         try:
-            session = MasterSession(cf, pilot=pilot_name, link=link, recorder=recorder)
+            session = (TrainingSession if args.training else MasterSession)(
+                cf, pilot=pilot_name, link=link, recorder=recorder)
         except (ConfigError, RuntimeError, ValueError) as exc:
             print(f"master: {exc}", file=sys.stderr)
             return 2
-        session.transport_name = lcfg.transport
+        if link is not None:
+            session.transport_name = lcfg.transport
         if pilot_name == "joystick":
             try:
                 _attach_joystick(session, cf)
@@ -185,8 +195,10 @@ def main(argv: list[str] | None = None) -> int:
             ui = _start_ui(cf, session)
         where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
                  if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
-        print(f"master: pilot {pilot_name}, transport {where}, "
-              f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
+        print(f"master: pilot {pilot_name}, " + (
+            "training mode: the virtual drone alone (no slave, no link)" if link is None
+            else f"transport {where}, HMAC {'on' if lcfg.authenticated else 'off'}"),
+            flush=True)
         if relay is not None:
             print(f"master: impairment relay up: {relay.impairment.up} / "
                   f"{relay.impairment.down} (master -> :{relay.ports.master_sends_to}, "
@@ -215,10 +227,11 @@ def main(argv: list[str] | None = None) -> int:
             timing.started(time.monotonic(), next_t)
             session.tick()
             now = time.monotonic()
-            if t_link_up is None and session.phantom is not None:
-                t_link_up = now
-                log.info("link up after %.2f s (slave mode %s)", now - t_start,
-                         session.slave_mode)
+            if t_link_up is None and (session.phantom is not None or link is None):
+                t_link_up = now  # training: the flight time counts from the start
+                if link is not None:
+                    log.info("link up after %.2f s (slave mode %s)", now - t_start,
+                             session.slave_mode)
             if ui is not None:
                 _ui_step(ui, session, ui_every)
             if args.duration is not None and t_link_up is not None \
@@ -285,8 +298,8 @@ def main(argv: list[str] | None = None) -> int:
                 Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
                 Path(args.summary).write_text(line + "\n")
                 print(f"master: summary {args.summary}", flush=True)
-            if session.phantom is None and exit_code == 0 and (args.spawn_slave
-                                                                or args.duration):
+            if session.phantom is None and exit_code == 0 and link is not None and (
+                    args.spawn_slave or args.duration):
                 exit_code = 1
             print("master: " + _one_line(summary), flush=True)
         if link is not None:
@@ -329,9 +342,10 @@ def _validate(cf: ConfigFile) -> None:
 
 
 def _one_line(s: dict[str, Any]) -> str:
-    keys = ("duration_s", "refs_sent", "states_received", "datagrams_rejected",
-            "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
-            "link_rtt_ms_p50", "failsafe_events")
+    keys = TRAINING_SUMMARY_KEYS if s.get("mode") == "training" else (
+        "duration_s", "refs_sent", "states_received", "datagrams_rejected",
+        "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
+        "link_rtt_ms_p50", "failsafe_events")
     return " ".join(f"{k}={s.get(k)}" for k in keys)
 
 

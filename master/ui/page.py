@@ -73,7 +73,8 @@ HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "
 CAMERA_HOTKEY = "C"
 """Cycles this tab's camera mode (chase → free → top follow → top workspace)."""
 
-_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131"}
+_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131",
+                 "training": "#7048e8"}
 
 
 @dataclass(frozen=True)

@@ -28,8 +28,9 @@ from numpy.typing import ArrayLike
 
 from common.maths.quaternion import IDENTITY, Array
 
-LinkState = Literal["up", "down", "waiting"]
-LINK_STATES: tuple[str, ...] = ("up", "down", "waiting")
+LinkState = Literal["up", "down", "waiting", "training"]
+LINK_STATES: tuple[str, ...] = ("up", "down", "waiting", "training")
+"""``training``: no link at all, the virtual drone flies alone (``master --training``)."""
 
 CommandName = Literal["arm", "disarm", "takeoff", "land", "hold", "resume", "pilot", "record",
                       "goto"]
