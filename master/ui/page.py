@@ -6,15 +6,17 @@ thread of the caller's process. See :mod:`master.ui.app` for the threads and
 :data:`CAMERA_MODES`, :data:`HOTKEYS` for what the operator can do.
 
 The page: (A) the 3D canvas — per browser tab a *Camera* dropdown picks chase (behind
-the virtual drone), free orbit (the camera is left to the mouse), top view following
-the drone, or fixed top view of the workspace; (B) the top view following the drone
-and (C) the fixed top view of the workspace as images; (D) the position error
-e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot) and its
-norm; status (link, RTT, loss, delay, slave mode, failsafe, pilot, recording) and
-controls (arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
-altitude). Hotkeys: T take off, L land, H hold, R resume, C cycle this tab's camera
-(W A S D Q E and the arrows stay with the viewer's camera). Click-to-fly: a plain click
-on the floor sends ``Command("goto", target_xz=(x, z), altitude_m=<slider>)``.
+the virtual drone), first person (on the drone, rolling and pitching with it, with a
+horizon, a pitch ladder and a boresight mark: :mod:`master.ui.fpv`), free orbit (the
+camera is left to the mouse), top view following the drone, or fixed top view of the
+workspace; (B) the top view following the drone and (C) the fixed top view of the
+workspace as images; (D) the position error e = ξ_v − ξ_r,v per axis over the last
+``error_window_s`` seconds (uPlot) and its norm; status (link, RTT, loss, delay, slave
+mode, failsafe, pilot, recording) and controls (arm, disarm, take off, land, hold,
+resume, pilot source, record, click-to-fly altitude). Hotkeys: T take off, L land, H
+hold, R resume, C cycle this tab's camera (W A S D Q E and the arrows stay with the
+viewer's camera). Click-to-fly: a plain click on the floor sends ``Command("goto",
+target_xz=(x, z), altitude_m=<slider>)``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import viser
 from common.control.workspace import Workspace
 from common.maths.quaternion import IDENTITY, Array
 from master.ui.config import UiConfig
+from master.ui.fpv import FirstPersonHud, first_person_pose
 from master.ui.history import ErrorHistory, Trail
 from master.ui.scene import (
     DroneNodes,
@@ -62,6 +65,7 @@ log = logging.getLogger(__name__)
 
 CAMERA_MODES: dict[str, str] = {
     "chase": "Chase (behind drone)",
+    "fpv": "First person (on the drone)",
     "free": "Free orbit",
     "top-follow": "Top view (follow)",
     "top-fixed": "Top view (workspace)",
@@ -71,7 +75,8 @@ CAMERA_MODES: dict[str, str] = {
 HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
 """Command → key. Chosen away from the viewer's camera keys (W A S D Q E, arrows)."""
 CAMERA_HOTKEY = "C"
-"""Cycles this tab's camera mode (chase → free → top follow → top workspace)."""
+"""Cycles this tab's camera mode (chase → first person → free → top follow → top
+workspace)."""
 
 _LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131",
                  "training": "#7048e8"}
@@ -104,6 +109,7 @@ class _ClientView:
     heading: Array = field(default_factory=lambda: np.array([1.0, 0.0]))
     applied_fixed: bool = False
     dropdown: Any = None
+    hud: FirstPersonHud | None = None
 
 
 class OperatorPage:
@@ -329,7 +335,8 @@ class OperatorPage:
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
         cam = gui.add_command("Cycle camera", hotkey=CAMERA_HOTKEY,
-                              description="Chase → free orbit → top (follow) → top (workspace)")
+                              description="Chase → first person → free orbit → top "
+                                          "(follow) → top (workspace)")
         cam.on_trigger(self._cycle_camera)
 
     def _button_cb(self, name: str) -> Callable[[Any], None]:
@@ -533,6 +540,18 @@ class OperatorPage:
             p = snap.virtual_position
             try:
                 with view.client.atomic():
+                    if view.mode == "fpv":
+                        pose = first_person_pose(p, snap.virtual_attitude)
+                        if view.hud is None:
+                            view.hud = FirstPersonHud(
+                                view.client, float(self.workspace.room.lo[1]))
+                        view.hud.follow(pose, snap.virtual_attitude)
+                        view.hud.show(True)
+                        cam.up_direction = pose.up
+                        cam.position = pose.eye
+                        cam.look_at = pose.look_at
+                    elif view.hud is not None:
+                        view.hud.show(False)
                     if view.mode == "chase":
                         h = heading_xz(snap.virtual_attitude)
                         if h is not None:
