@@ -14,6 +14,7 @@ from pathlib import Path
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
+from master.guidance import next_step
 from master.session import MasterSession
 
 log = logging.getLogger(__name__)
@@ -97,6 +98,7 @@ class UiBridge:
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,
+            hint=next_step(s),
         )
         self.ui.publish(self.last)
 

@@ -37,6 +37,7 @@ import viser
 from common.control.workspace import Workspace
 from common.maths.quaternion import IDENTITY, Array
 from master.ui.config import UiConfig
+from master.ui.errorplot import ErrorAxis, error_axes, error_axis, error_scales
 from master.ui.fpv import FirstPersonHud, first_person_pose
 from master.ui.history import ErrorHistory, Trail
 from master.ui.scene import (
@@ -275,8 +276,9 @@ class OperatorPage:
             self._img_fixed = server.gui.add_image(
                 blank, label="(C) Top view of the workspace", format="jpeg", jpeg_quality=85)
             server.gui.add_markdown(
-                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame, m)")
+                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame)")
             zeros = np.zeros(2)
+            ax0 = error_axis(zeros)
             self._plot = server.gui.add_uplot(
                 (np.array([-cfg.error_window_s, 0.0]), zeros, zeros, zeros),
                 (
@@ -285,12 +287,12 @@ class OperatorPage:
                     {"label": "e_y", "stroke": "#2f9e44", "width": 2},
                     {"label": "e_z", "stroke": "#1c64dc", "width": 2},
                 ),
-                scales={"x": {"time": False, "range": (-cfg.error_window_s, 0.0)},
-                        "y": {"auto": True}},
-                axes=({"label": "t − now (s)"}, {"label": "m"}),
+                scales=error_scales(ax0, cfg.error_window_s),
+                axes=error_axes(ax0),
                 height=190,
             )
             self._err_norm = server.gui.add_text("‖e‖", "—", disabled=True)
+            self._axis: ErrorAxis | None = ax0
         panel.dock_left()
         panel.set_width(max(n + 40, 300))
 
@@ -334,6 +336,8 @@ class OperatorPage:
             cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,  # type: ignore[arg-type]
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
+        with gui.add_folder("Keyboard shortcuts"):
+            gui.add_html(shortcut_legend_html())
         cam = gui.add_command("Cycle camera", hotkey=CAMERA_HOTKEY,
                               description="Chase → first person → free orbit → top "
                                           "(follow) → top (workspace)")
@@ -588,7 +592,13 @@ class OperatorPage:
         t, e = t[ok], e[ok]
         if len(t) >= 2:
             rel = t - self._errors.last_t
-            self._plot.data = (rel, e[:, 0].copy(), e[:, 1].copy(), e[:, 2].copy())
+            ax = error_axis(e, None if self._axis is None else self._axis.unit)
+            if ax != self._axis:  # unit, range and ticks readable at any error size
+                self._plot.scales = error_scales(ax, cfg.error_window_s)
+                self._plot.axes = error_axes(ax)
+                self._axis = ax
+            k = ax.factor
+            self._plot.data = (rel, k * e[:, 0], k * e[:, 1], k * e[:, 2])
 
     def _draw_status(self, snap: UiSnapshot) -> None:
         banner = self._banner_html(snap)
@@ -598,7 +608,8 @@ class OperatorPage:
         if self._status.content != table:
             self._status.content = table
         n = snap.error_norm
-        set_if_changed(self._err_norm, "—" if n is None else f"{n:.3f} m")
+        set_if_changed(self._err_norm, f"{n:.3f} m" if n is not None else
+                       "— (training: no real drone)" if snap.link.state == "training" else "—")
         set_if_changed(self._pilot, PILOT_SOURCES.get(snap.pilot, self._pilot.value))
         set_if_changed(self._record, snap.recording is not None)
         set_if_changed(self._rec_path, snap.recording or "—")
@@ -620,12 +631,44 @@ class OperatorPage:
             f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
             f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span><br>'
             f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
-            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}</div>')
+            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}'
+            f'{hint_html(None if snap is None else snap.hint)}</div>')
 
 
 # -- small pure helpers -------------------------------------------------------------------
 def _ms(v: float | None) -> str:
     return "—" if v is None else f"{v:.1f} ms"
+
+
+def hint_html(hint: str | None) -> str:
+    """The "what next" box under the status pills (empty without a hint)."""
+    if not hint:
+        return ""
+    return ('<div data-field="Next" style="margin-top:4px;padding:4px 6px;border-radius:4px;'
+            'background:#fff3bf;color:#5c3c00;line-height:1.35">'
+            f'<b>➜</b> {html.escape(hint)}</div>')
+
+
+def shortcut_legend_html() -> str:
+    """The keyboard-shortcut legend (the page's hotkeys and the viewer's own keys)."""
+    names = {"takeoff": "take off", "land": "land", "hold": "hold position",
+             "resume": "resume (sticks back to the pilot)"}
+    rows = [(key, names.get(cmd, cmd)) for cmd, key in HOTKEYS.items()]
+    rows += [(CAMERA_HOTKEY, "next camera (" + " → ".join(
+                 v.split(" (")[0].lower() for v in CAMERA_MODES.values()) + ")"),
+             ("Ctrl/⌘ K", "command palette (the same commands)"),
+             ("W A S D Q E, arrows", "move the camera (free orbit)"),
+             ("click the floor", "click-to-fly there (at the slider's altitude)")]
+    kbd = ("display:inline-block;min-width:1.3em;padding:0 4px;border:1px solid #adb5bd;"
+           "border-radius:3px;font-family:monospace;text-align:center;background:#f8f9fa")
+    body = "".join(f'<tr><td style="padding:1px 8px 1px 0;white-space:nowrap">'
+                   f'<span style="{kbd}">{html.escape(k)}</span></td>'
+                   f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>'
+                   for k, v in rows)
+    return ('<table style="font-family:sans-serif;font-size:0.8em;width:100%;'
+            f'border-collapse:collapse">{body}</table>'
+            '<div style="font-size:0.75em;color:#868e96">Keys act when no control has the '
+            'focus (click the 3D view first). Arm has no key, on purpose.</div>')
 
 
 def status_html(snap: UiSnapshot | None) -> str:

@@ -134,6 +134,8 @@ class UiSnapshot:
     """Optional (N, 3) polyline in V drawn in the scene and top views (e.g. the square)."""
     target: Array | None = None
     """Optional click-to-fly target (x, y, z) in V that the autopilot is flying to."""
+    hint: str | None = None
+    """What the operator can do next (e.g. after the scripted mission), or None."""
 
     def __post_init__(self) -> None:
         put = object.__setattr__

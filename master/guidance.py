@@ -1,0 +1,38 @@
+"""What the operator can do next, in one sentence for the page's status.
+
+A new user who starts ``make run`` watches the scripted square land after ~30 s and
+then sees an idle drone; :func:`next_step` says what to do at such moments (the
+mission is over, the pilot waits for a take-off, the link failsafe latched, the joystick
+pilot is disarmed). ``None`` while there is nothing to say (flying normally).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def next_step(session: Any) -> str | None:
+    """The hint for the session's current situation (a :class:`master.session.
+    MasterSession`, or a training session), or None."""
+    from master.ui.page import CAMERA_HOTKEY, HOTKEYS  # the keys the page binds
+
+    takeoff = f"Take off ({HOTKEYS['takeoff']})"
+    p, d = session.pilot, session.drone
+    ph = session.phantom
+    failsafe = "ok" if ph is None else ph.report.failsafe
+    if failsafe != "ok" and not p.auto_rearm:
+        return (f"Link failsafe ({failsafe}): the real drone holds, then lands. Once the "
+                f"link is up again press Arm, then {takeoff}.")
+    if p.done and d.on_ground:
+        what = ("the square is flown and the drone has landed" if p.name == "square"
+                else "the drone has landed")
+        return (f"Mission done: {what}. Next: {takeoff} flies "
+                f"{'it again' if p.name == 'square' else 'again'}; the Pilot menu picks "
+                "another pilot (click-to-fly: then click the floor); Ctrl-C in the "
+                "terminal ends the run and writes the summary and the flight log.")
+    if getattr(p, "waiting", False):
+        return f"Armed on the ground and waiting for you: press {takeoff}."
+    if p.name == "joystick" and d.on_ground and not d.armed:
+        return (f"On the ground, disarmed: press Arm (joystick Start), then {takeoff} or "
+                f"push the thrust stick. {CAMERA_HOTKEY} changes the camera.")
+    return None

@@ -1,0 +1,63 @@
+"""The page says what to do next: after the scripted mission, while the pilot waits for
+a take-off, and not while flying (issue 11)."""
+
+from __future__ import annotations
+
+from common.config import ConfigFile
+from master.guidance import next_step
+from master.pilots import mission_duration_s
+from master.training import TrainingSession
+from master.ui.page import OperatorPage, hint_html, shortcut_legend_html
+from master.ui.snapshot import UiSnapshot
+
+CF = ConfigFile.load("configs/default.toml")
+
+
+class Clock:
+    t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _run(s: TrainingSession, clock: Clock, seconds: float) -> list[str | None]:
+    hints = []
+    for _ in range(round(seconds * 100)):
+        clock.t += 0.01
+        s.tick()
+        hints.append(next_step(s))
+    return hints
+
+
+def test_after_the_scripted_square_lands_the_status_says_what_to_do_next() -> None:
+    clock = Clock()
+    s = TrainingSession(CF, pilot="square", clock=clock)
+    hints = _run(s, clock, 5.0)
+    assert set(hints) == {None}                                # flying the square
+    hints = _run(s, clock, mission_duration_s(s.pilot.cfg))
+    last = hints[-1]
+    assert last is not None and last.startswith("Mission done")
+    assert "Take off (T)" in last and "Ctrl-C" in last and "Pilot menu" in last
+    s.operator("takeoff")                                      # doing what it says
+    assert _run(s, clock, 3.0)[-1] is None and s.drone.armed
+
+
+def test_a_pilot_waiting_for_take_off_is_told_to_press_it() -> None:
+    cf = ConfigFile.from_dict({**CF.data, "pilot": {**CF.data["pilot"],
+                                                    "wait_for_takeoff": True}}, CF.path)
+    clock = Clock()
+    s = TrainingSession(cf, pilot="square", clock=clock)
+    hint = _run(s, clock, 2.0)[-1]
+    assert hint is not None and "waiting" in hint and "Take off (T)" in hint
+
+
+def test_the_banner_shows_the_hint_and_the_legend_lists_every_hotkey() -> None:
+    snap = UiSnapshot(t_s=0.0, virtual_position=[0, 0, 0], hint="Press <T>")
+    page = OperatorPage.__new__(OperatorPage)
+    banner = page._banner_html(snap)
+    assert 'data-field="Next"' in banner and "Press &lt;T&gt;" in banner
+    assert hint_html(None) == "" and 'data-field="Next"' not in page._banner_html(None)
+    legend = shortcut_legend_html()
+    for key in ("T", "L", "H", "R", "C"):
+        assert f'data-key="{key}"' in legend, key
+    assert "first person" in legend and "click-to-fly" in legend
