@@ -339,6 +339,9 @@ def _validate(cf: ConfigFile) -> None:
     build_drone(cf)
     PilotConfig.from_section(cf.section("pilot", required=False))
     JoystickConfig.from_section(cf.section("joystick", required=False))
+    from master.rumble import RumbleConfig
+
+    RumbleConfig.from_section(cf.section("joystick", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:
@@ -357,6 +360,9 @@ def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
     dev = PygameJoystick(p.jcfg.index)
     p.reader = dev.read
     print(f"master: joystick {dev.name!r}", flush=True)
+    from master.rumble import attach_tactile_cue
+
+    attach_tactile_cue(session, cf, dev.js, repr(dev.name))  # [joystick] rumble*
 
 
 def _start_ui(cf: ConfigFile, session: MasterSession) -> Any:

@@ -1,0 +1,195 @@
+"""Tactile cue: the joystick rumbles with the position error and on a link failsafe.
+
+Thesis future work: tactile feedback, so the pilot *feels* how far the real drone is
+behind the virtual one. Through pygame's ``Joystick.rumble(low, high, duration_ms)``
+(SDL_JoystickRumble) where the device has rumble motors:
+
+* **error cue** — with e = ξ_v − ξ_r,v (V frame) and the thresholds of ``[joystick]``,
+
+      s(‖e‖) = 0                                           for ‖e‖ ≤ e_0,
+      s(‖e‖) = s_min + (1 − s_min)·min(1, (‖e‖ − e_0)/(e_1 − e_0))   above,
+
+  on the low-frequency (heavy) motor, with ``rumble_high_ratio``·s on the high one: it
+  starts at s_min just beyond e_0 (``rumble_threshold_m``) and grows linearly to full
+  strength at e_1 (``rumble_full_m``);
+* **failsafe pattern** — distinct from any error level: pulses on the high-frequency
+  motor only, 2 per second while the slave *holds* (``link_lost_hold``,
+  ``master_restart``, or the master hears nothing), 4 per second on both motors while
+  it *lands* (``link_lost_land``). It overrides the error cue.
+
+Each request lasts ``rumble_refresh_s``·3, and is renewed every ``rumble_refresh_s`` (or
+at once when the strength changes by more than 0.05), so the motors stop by themselves if
+the master stalls. A joystick that cannot rumble (``rumble()`` returns False, or a
+pygame without it) turns the cue off, and the log says so once.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from common.config import Section
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RumbleConfig:
+    """The ``rumble*`` keys of ``[joystick]``."""
+
+    enabled: bool = True
+    threshold_m: float = 0.15
+    full_m: float = 0.6
+    min_strength: float = 0.2
+    high_ratio: float = 0.5
+    refresh_s: float = 0.1
+
+    @classmethod
+    def from_section(cls, sec: Section) -> RumbleConfig:
+        d = cls()
+        thr = sec.float("rumble_threshold_m", d.threshold_m, ge=0)
+        full = sec.float("rumble_full_m", d.full_m, gt=0)
+        if full <= thr:
+            raise sec.fail("rumble_full_m", f"must be > rumble_threshold_m ({thr:g}), "
+                                            f"got {full:g}")
+        return cls(enabled=sec.bool("rumble", d.enabled), threshold_m=thr, full_m=full,
+                   min_strength=sec.float("rumble_min_strength", d.min_strength, ge=0, le=1),
+                   high_ratio=sec.float("rumble_high_ratio", d.high_ratio, ge=0, le=1),
+                   refresh_s=sec.float("rumble_refresh_s", d.refresh_s, gt=0, le=1))
+
+
+@dataclass(frozen=True)
+class Rumble:
+    """One request: motor strengths in [0, 1] and how long it lasts."""
+
+    low: float
+    high: float
+    duration_ms: int
+    cause: str  # "error", "hold", "landing", "off"
+
+
+def error_strength(e_norm_m: float | None, cfg: RumbleConfig) -> float:
+    """s(‖e‖) of the module text: 0 up to the threshold, then s_min … 1 at ``full_m``."""
+    if e_norm_m is None or not math.isfinite(e_norm_m) or e_norm_m <= cfg.threshold_m:
+        return 0.0
+    x = min(1.0, (e_norm_m - cfg.threshold_m) / (cfg.full_m - cfg.threshold_m))
+    return cfg.min_strength + (1.0 - cfg.min_strength) * x
+
+
+def failsafe_kind(failsafe: str, link_state: str) -> str | None:
+    """"hold", "landing" or None for the slave's failsafe and the master's link state."""
+    if "land" in failsafe:
+        return "landing"
+    if failsafe not in ("ok", "none", "") or link_state == "down":
+        return "hold"
+    return None
+
+
+def failsafe_pulse(kind: str, t_s: float) -> tuple[float, float]:
+    """(low, high) of the failsafe pattern at time ``t_s``: hold = 2 Hz pulses on the high
+    motor (150 ms on), landing = 4 Hz pulses on both motors (120 ms on)."""
+    if kind == "landing":
+        on = (t_s % 0.25) < 0.12
+        return (1.0, 1.0) if on else (0.0, 0.0)
+    on = (t_s % 0.5) < 0.15
+    return (0.0, 1.0) if on else (0.0, 0.0)
+
+
+class RumbleDevice(Protocol):
+    def rumble(self, low_frequency: float, high_frequency: float, duration: int) -> bool: ...
+
+    def stop_rumble(self) -> None: ...
+
+
+class TactileCue:
+    """Drives one joystick's rumble from the session: :meth:`update` once per tick."""
+
+    def __init__(self, cfg: RumbleConfig, device: RumbleDevice | None,
+                 name: str = "joystick") -> None:
+        self.cfg = cfg
+        self.device = device
+        self.name = name
+        self.active = cfg.enabled and device is not None
+        self.requests: list[Rumble] = []     # every request sent (bounded below)
+        self._last: Rumble | None = None
+        self._last_t = -math.inf
+        if cfg.enabled and device is not None and not hasattr(device, "rumble"):
+            self._unsupported("this pygame has no Joystick.rumble")
+
+    def _unsupported(self, why: str) -> None:
+        if self.active or self.device is not None:
+            log.warning("tactile cue off: %s cannot rumble (%s)", self.name, why)
+        self.active = False
+        self.device = None
+
+    def wanted(self, t_s: float, e_norm_m: float | None, failsafe: str = "ok",
+               link_state: str = "up") -> Rumble:
+        """The request for this instant (pure apart from the config)."""
+        dur = round(3e3 * self.cfg.refresh_s)
+        kind = failsafe_kind(failsafe, link_state)
+        if kind is not None:
+            lo, hi = failsafe_pulse(kind, t_s)
+            return Rumble(lo, hi, dur, kind)
+        s = error_strength(e_norm_m, self.cfg)
+        return Rumble(s, self.cfg.high_ratio * s, dur, "error" if s > 0 else "off")
+
+    def update(self, t_s: float, e_norm_m: float | None, failsafe: str = "ok",
+               link_state: str = "up") -> Rumble | None:
+        """Send the request when it changed or is due for renewal; returns what was sent."""
+        if not self.active or self.device is None:
+            return None
+        r = self.wanted(t_s, e_norm_m, failsafe, link_state)
+        last = self._last
+        if last is None and r.cause == "off":
+            return None  # quiet from the start: nothing to stop
+        changed = (last is None or abs(r.low - last.low) > 0.05
+                   or abs(r.high - last.high) > 0.05 or r.cause != last.cause)
+        due = t_s - self._last_t >= self.cfg.refresh_s and (r.low > 0 or r.high > 0)
+        if not (changed or due):
+            return None
+        try:
+            if r.low == 0.0 and r.high == 0.0:
+                self.device.stop_rumble()
+            elif not self.device.rumble(r.low, r.high, r.duration_ms):
+                self._unsupported("SDL_JoystickRumble is not supported by the device")
+                return None
+        except Exception as exc:  # pygame.error or an unexpected driver failure
+            self._unsupported(repr(exc))
+            return None
+        self._last, self._last_t = r, t_s
+        if len(self.requests) < 100_000:
+            self.requests.append(r)
+        return r
+
+    def on_tick(self, session: Any) -> None:
+        """``MasterSession.on_snapshot`` hook: the session's error, failsafe, link."""
+        if session.pilot.name != "joystick":
+            if self._last is not None and (self._last.low or self._last.high):
+                self.update(session.now(), None)
+            return
+        e = session.error
+        ph = session.phantom
+        self.update(session.now(), None if e is None else float(np.linalg.norm(e)),
+                    "ok" if ph is None else ph.report.failsafe, session.link_state)
+
+    def stop(self) -> None:
+        if self.device is not None:
+            try:
+                self.device.stop_rumble()
+            except Exception:  # at exit: never fatal
+                log.debug("stop_rumble failed", exc_info=True)
+
+
+def attach_tactile_cue(session: Any, cf: Any, joystick: Any, name: str) -> TactileCue:
+    """Build the cue from ``[joystick]`` and hook it to the session's every tick."""
+    cfg = RumbleConfig.from_section(cf.section("joystick", required=False))
+    cue = TactileCue(cfg, joystick if cfg.enabled else None, name)
+    if cfg.enabled and cue.active:
+        log.info("tactile cue on %s: rumble from ‖e‖ > %.2f m (full at %.2f m), "
+                 "pulses on a link failsafe", name, cfg.threshold_m, cfg.full_m)
+    session.on_snapshot = cue.on_tick
+    return cue
