@@ -167,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
 
             rate = cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0)
             recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
-                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
+                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config,
+                "overrides": json.dumps(overrides), "training": str(args.training)})
         try:
             session = (TrainingSession if args.training else MasterSession)(
                 cf, pilot=pilot_name, link=link, recorder=recorder)

@@ -10,6 +10,8 @@ Studio shows the fields and plots them:
 * ``/pilot/sticks`` — roll, pitch, yaw, thrust sticks, pilot name and phase;
 * ``/error/position`` — e = ξ_v − ξ_r,v (x, y, z, norm) and whether it is counted;
 * ``/link/stats`` — the master endpoint's link statistics (RTT, loss, jitter…);
+* ``/pilot/reference`` — the reference path (scripted square) and the click-to-fly
+  target the page draws, written when they change (for the replay);
 * ``/events`` — commands and other discrete events.
 
 Log time = master monotonic time (ns since the session start + the file's start stamp).
@@ -61,9 +63,16 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         "rtt_ms_p50": {"type": ["number", "null"]}, "rtt_ms_p99": {"type": ["number", "null"]},
         "lost": {"type": "integer"}, "rejected": {"type": "integer"},
         "jitter_ms": _NUM, "state": {"type": "string"}})),
+    "/pilot/reference": ("quadtele.Reference", _schema("reference path and target drawn", {
+        "path": {"type": ["array", "null"], "items": _VEC3},
+        "target": {"oneOf": [_VEC3, {"type": "null"}]}})),
     "/events": ("quadtele.Event", _schema("discrete event", {
         "event": {"type": "string"}, "detail": {"type": "string"}})),
 }
+
+
+UNTHROTTLED = ("/events", "/pilot/reference")
+"""Channels written on change, never dropped by the rate limit."""
 
 
 def _clean(v: Any) -> Any:
@@ -110,7 +119,7 @@ class FlightRecorder:
         if self.closed or channel not in self._channels:
             return
         last = self._last.get(channel)
-        if channel != "/events" and last is not None and t_s - last < self._min_dt * 0.999:
+        if channel not in UNTHROTTLED and last is not None and t_s - last < self._min_dt * 0.999:
             return
         self._last[channel] = t_s
         stamp = self._origin_ns + int(t_s * 1e9)

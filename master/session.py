@@ -483,6 +483,16 @@ class MasterSession:
             rec.write("/error/position", t, {"t_s": t, "x": e[0], "y": e[1], "z": e[2],
                                              "norm": float(np.linalg.norm(e)),
                                              "counted": self.flight_on})
+        # what the page draws besides the vehicles (replay: master/replay.py), on change
+        path = self.pilot.reference_path() if self.pilot.name == "square" else None
+        tgt = self.pilot.target() if self.pilot.name == "click" else None
+        key = (id(rec), None if path is None else path.tobytes(),
+               None if tgt is None else tgt.tobytes())
+        if key != getattr(self, "_recorded_reference", None):
+            self._recorded_reference = key
+            rec.write("/pilot/reference", t, {
+                "t_s": t, "path": None if path is None else path.tolist(),
+                "target": None if tgt is None else tgt.tolist()})
         if self.link is not None and self.counters.ticks % 10 == 0:
             snap = self.link.snapshot()
             rec.write("/link/stats", t, {"t_s": t, **{k: v for k, v in snap.items()

@@ -103,6 +103,19 @@ class RenderStats:
     """Distinct snapshots the render thread has drawn."""
 
 
+@dataclass(frozen=True)
+class PageHistory:
+    """Samples before a snapshot (oldest first; NaN rows = no phantom / no error) from
+    which the page rebuilds its trails and the error plot (:meth:`OperatorPage.
+    replace_history`); at most about ``render_hz`` samples per second."""
+
+    snapshot: UiSnapshot
+    t_s: Array
+    virtual: Array
+    phantom: Array
+    error: Array
+
+
 @dataclass
 class _ClientView:
     client: viser.ClientHandle
@@ -143,6 +156,8 @@ class OperatorPage:
         self._snapshots_seen = 0
         self._clear_trails = False
         self._trail_versions = [-1, -1]
+        self._history: PageHistory | None = None
+        self._history_lock = threading.Lock()
 
     # -- public API ----------------------------------------------------------------
     @property
@@ -182,6 +197,39 @@ class OperatorPage:
     @property
     def latest(self) -> UiSnapshot | None:
         return self._latest
+
+    def replace_history(self, history: PageHistory) -> None:
+        """Draw ``history.snapshot`` next with trails and error plot rebuilt from the
+        history's samples, as they were live at that instant (the replay's seek)."""
+        with self._history_lock:
+            self._history = history
+            self._latest = history.snapshot
+
+    def set_controls_enabled(self, enabled: bool) -> None:
+        """Show or hide the flight controls (a replay has nothing to command)."""
+        for b in self._buttons.values():
+            b.visible = enabled
+        self._pilot.disabled = not enabled
+        self._record.disabled = not enabled
+
+    def _take_history(self) -> UiSnapshot | None:
+        """Render thread: apply a pending :meth:`replace_history`; its snapshot or None."""
+        with self._history_lock:
+            h, self._history = self._history, None
+        if h is None:
+            return None
+        cfg = self.config
+        self._trail_v = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._trail_p = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._errors = ErrorHistory(cfg.error_window_s, cfg.render_hz)
+        for k, t in enumerate(h.t_s):
+            self._trail_v.add(h.virtual[k])
+            if np.all(np.isfinite(h.phantom[k])):
+                self._trail_p.add(h.phantom[k])
+            e = h.error[k]
+            self._errors.add(float(t), e if np.all(np.isfinite(e)) else None)
+        self._trail_versions = [-1, -1]
+        return h.snapshot
 
     def stop(self) -> None:
         """Stop the render thread and the web server (idempotent)."""
@@ -438,7 +486,7 @@ class OperatorPage:
             dt, last = now - last, now
             self._tick_starts.append(now)
             try:
-                snap = self._latest
+                snap = self._take_history() or self._latest
                 if snap is not None:
                     if snap is not drawn:
                         self._snapshots_seen += 1
