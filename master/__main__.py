@@ -9,7 +9,7 @@ Usage::
                      [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
                      [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
                      [--key-file PATH | --key-env VAR]
-                     [--ui-host ADDR] [--fleet] [--set KEY=VALUE ...]
+                     [--ui-host ADDR] [--fleet] [--training] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
@@ -18,6 +18,7 @@ Usage::
 (:mod:`master.fleet`; with ``--spawn-slave`` one slave per vehicle).
 ``--duration`` counts from the first state report of the slave (its start-up is not
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
+``--training`` flies the virtual drone alone (no slave, no link; :mod:`master.training`).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
 died, 2 for a configuration error (including an address beyond loopback without an
@@ -42,6 +43,7 @@ from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
+from master.training import TRAINING_SUMMARY_KEYS, TrainingSession
 
 log = logging.getLogger("master")
 
@@ -69,7 +71,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="override a config value (TOML syntax), also passed to the slave")
     ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
                     help="run the loop thread with SCHED_FIFO (default priority 10; the "
-                         "page, the slave and later children do not inherit it)")
+                         "page does not inherit it; a spawned slave asks for its own)")
+    ap.add_argument("--training", action="store_true",
+                    help="training mode: the virtual drone alone, same page and pilots, "
+                         "no slave and no link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     ap.add_argument("--ui-host", metavar="ADDR",
@@ -160,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     ui_stats: dict[str, Any] | None = None
     try:
         impair = args.impair or args.impair_up or args.impair_down
+        if args.training and (args.spawn_slave or impair or args.fleet):
+            raise ConfigError("--training flies without a slave and a link: drop "
+                              "--spawn-slave, --fleet and --impair*")
         slave_overrides = list(overrides)
         peer_port = None
         if impair:
@@ -178,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
-            if fcfg is not None:
+            if args.training:
+                link = None
+            elif fcfg is not None:
                 from master.fleet import FleetLink
 
                 link = FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
@@ -194,14 +204,17 @@ def main(argv: list[str] | None = None) -> int:
 
             rate = cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0)
             recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
-                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
+                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config,
+                "overrides": json.dumps(overrides), "training": str(args.training)})
         try:
-            session = MasterSession(cf, pilot=pilot_name, link=link, recorder=recorder)
+            session = (TrainingSession if args.training else MasterSession)(
+                cf, pilot=pilot_name, link=link, recorder=recorder)
         except (ConfigError, RuntimeError, ValueError) as exc:
             print(f"master: {exc}", file=sys.stderr)
             return 2
-        session.transport_name = lcfg.transport
-        if fcfg is not None:
+        if link is not None:
+            session.transport_name = lcfg.transport
+        if fcfg is not None and link is not None:
             link.attach(session)
         if pilot_name == "joystick":
             try:
@@ -221,15 +234,18 @@ def main(argv: list[str] | None = None) -> int:
                                     log_dir=log_dir, summary_stem=slave_summary)
             else:
                 slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                     overrides=slave_overrides, log_file=log_dir / "slave.log")
+                                     overrides=slave_overrides, log_file=log_dir / "slave.log",
+                                     realtime=args.realtime is not None)
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session)
         where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
                          "master", peer_port=peer_port)
-        print(f"master: pilot {pilot_name}, transport {where}, "
-              f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
-        if fcfg is not None:
+        print(f"master: pilot {pilot_name}, " + (
+            "training mode: the virtual drone alone (no slave, no link)" if link is None
+            else f"transport {where}, HMAC {'on' if lcfg.authenticated else 'off'}"),
+            flush=True)
+        if fcfg is not None and link is not None:
             print(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
                 f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
                                                       strict=True)), flush=True)
@@ -239,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"slave -> :{relay.ports.slave_sends_to})", flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
+            print(f"master: slave {_slave_realtime(slave.realtime)}", flush=True)
         if ui is not None:
             from master.ui_exposure import page_warning
 
@@ -267,10 +284,11 @@ def main(argv: list[str] | None = None) -> int:
             timing.started(time.monotonic(), next_t)
             session.tick()
             now = time.monotonic()
-            if t_link_up is None and session.phantom is not None:
-                t_link_up = now
-                log.info("link up after %.2f s (slave mode %s)", now - t_start,
-                         session.slave_mode)
+            if t_link_up is None and (session.phantom is not None or link is None):
+                t_link_up = now  # training: the flight time counts from the start
+                if link is not None:
+                    log.info("link up after %.2f s (slave mode %s)", now - t_start,
+                             session.slave_mode)
             if ui is not None:
                 _ui_step(ui, session, ui_every)
             if args.duration is not None and t_link_up is not None \
@@ -348,8 +366,8 @@ def main(argv: list[str] | None = None) -> int:
                 Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
                 Path(args.summary).write_text(line + "\n")
                 print(f"master: summary {args.summary}", flush=True)
-            if session.phantom is None and exit_code == 0 and (args.spawn_slave
-                                                                or args.duration):
+            if session.phantom is None and exit_code == 0 and link is not None and (
+                    args.spawn_slave or args.duration):
                 exit_code = 1
             print("master: " + _one_line(summary), flush=True)
         if link is not None:
@@ -369,6 +387,17 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             session.poll_link()
 
 
+def _slave_realtime(requested: bool) -> str:
+    """What the spawned slave's 500 Hz loop runs with, in one phrase."""
+    if not requested:
+        return "at normal priority (add --realtime for SCHED_FIFO)"
+    from common.realtime import realtime_permitted
+
+    ok, msg = realtime_permitted()
+    return ("asked for SCHED_FIFO (--realtime): permitted" if ok else
+            f"asked for SCHED_FIFO (--realtime) but it is not permitted: {msg}")
+
+
 def _validate(cf: ConfigFile) -> None:
     """Build the pure objects once so a bad key fails before any socket is opened."""
     from master.build import build_drone
@@ -378,12 +407,16 @@ def _validate(cf: ConfigFile) -> None:
     build_drone(cf)
     PilotConfig.from_section(cf.section("pilot", required=False))
     JoystickConfig.from_section(cf.section("joystick", required=False))
+    from master.rumble import RumbleConfig
+
+    RumbleConfig.from_section(cf.section("joystick", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:
-    keys = ("duration_s", "refs_sent", "states_received", "datagrams_rejected",
-            "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
-            "link_rtt_ms_p50", "failsafe_events")
+    keys = TRAINING_SUMMARY_KEYS if s.get("mode") == "training" else (
+        "duration_s", "refs_sent", "states_received", "datagrams_rejected",
+        "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
+        "link_rtt_ms_p50", "failsafe_events")
     return " ".join(f"{k}={s.get(k)}" for k in keys)
 
 
@@ -395,6 +428,9 @@ def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
     dev = PygameJoystick(p.jcfg.index)
     p.reader = dev.read
     print(f"master: joystick {dev.name!r}", flush=True)
+    from master.rumble import attach_tactile_cue
+
+    attach_tactile_cue(session, cf, dev.js, repr(dev.name))  # [joystick] rumble*
 
 
 def _start_ui(cf: ConfigFile, session: MasterSession) -> Any:

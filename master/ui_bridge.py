@@ -18,6 +18,7 @@ from pathlib import Path
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
+from master.guidance import next_step
 from master.session import MasterSession
 
 log = logging.getLogger(__name__)
@@ -114,6 +115,7 @@ class UiBridge:
             reference_path=path,
             target=target,
             fleet=fleet,
+            hint=next_step(s),
         )
         self.ui.publish(self.last)
 

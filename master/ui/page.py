@@ -6,15 +6,17 @@ thread of the caller's process. See :mod:`master.ui.app` for the threads and
 :data:`CAMERA_MODES`, :data:`HOTKEYS` for what the operator can do.
 
 The page: (A) the 3D canvas — per browser tab a *Camera* dropdown picks chase (behind
-the virtual drone), free orbit (the camera is left to the mouse), top view following
-the drone, or fixed top view of the workspace; (B) the top view following the drone
-and (C) the fixed top view of the workspace as images; (D) the position error
-e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot) and its
-norm; status (link, RTT, loss, delay, slave mode, failsafe, pilot, recording) and
-controls (arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
-altitude). Hotkeys: T take off, L land, H hold, R resume, C cycle this tab's camera
-(W A S D Q E and the arrows stay with the viewer's camera). Click-to-fly: a plain click
-on the floor sends ``Command("goto", target_xz=(x, z), altitude_m=<slider>)``.
+the virtual drone), first person (on the drone, rolling and pitching with it, with a
+horizon, a pitch ladder and a boresight mark: :mod:`master.ui.fpv`), free orbit (the
+camera is left to the mouse), top view following the drone, or fixed top view of the
+workspace; (B) the top view following the drone and (C) the fixed top view of the
+workspace as images; (D) the position error e = ξ_v − ξ_r,v per axis over the last
+``error_window_s`` seconds (uPlot) and its norm; status (link, RTT, loss, delay, slave
+mode, failsafe, pilot, recording) and controls (arm, disarm, take off, land, hold,
+resume, pilot source, record, click-to-fly altitude). Hotkeys: T take off, L land, H
+hold, R resume, C cycle this tab's camera (W A S D Q E and the arrows stay with the
+viewer's camera). Click-to-fly: a plain click on the floor sends ``Command("goto",
+target_xz=(x, z), altitude_m=<slider>)``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ import viser
 from common.control.workspace import Workspace
 from common.maths.quaternion import IDENTITY, Array
 from master.ui.config import UiConfig
+from master.ui.errorplot import ErrorAxis, error_axes, error_axis, error_scales
+from master.ui.fpv import FirstPersonHud, first_person_pose
 from master.ui.history import ErrorHistory, Trail
 from master.ui.scene import (
     DroneNodes,
@@ -62,6 +66,7 @@ log = logging.getLogger(__name__)
 
 CAMERA_MODES: dict[str, str] = {
     "chase": "Chase (behind drone)",
+    "fpv": "First person (on the drone)",
     "free": "Free orbit",
     "top-follow": "Top view (follow)",
     "top-fixed": "Top view (workspace)",
@@ -71,9 +76,11 @@ CAMERA_MODES: dict[str, str] = {
 HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
 """Command → key. Chosen away from the viewer's camera keys (W A S D Q E, arrows)."""
 CAMERA_HOTKEY = "C"
-"""Cycles this tab's camera mode (chase → free → top follow → top workspace)."""
+"""Cycles this tab's camera mode (chase → first person → free → top follow → top
+workspace)."""
 
-_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131"}
+_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131",
+                 "training": "#7048e8"}
 
 
 @dataclass(frozen=True)
@@ -96,6 +103,19 @@ class RenderStats:
     """Distinct snapshots the render thread has drawn."""
 
 
+@dataclass(frozen=True)
+class PageHistory:
+    """Samples before a snapshot (oldest first; NaN rows = no phantom / no error) from
+    which the page rebuilds its trails and the error plot (:meth:`OperatorPage.
+    replace_history`); at most about ``render_hz`` samples per second."""
+
+    snapshot: UiSnapshot
+    t_s: Array
+    virtual: Array
+    phantom: Array
+    error: Array
+
+
 @dataclass
 class _ClientView:
     client: viser.ClientHandle
@@ -103,6 +123,7 @@ class _ClientView:
     heading: Array = field(default_factory=lambda: np.array([1.0, 0.0]))
     applied_fixed: bool = False
     dropdown: Any = None
+    hud: FirstPersonHud | None = None
 
 
 class OperatorPage:
@@ -135,6 +156,8 @@ class OperatorPage:
         self._snapshots_seen = 0
         self._clear_trails = False
         self._trail_versions = [-1, -1]
+        self._history: PageHistory | None = None
+        self._history_lock = threading.Lock()
 
     # -- public API ----------------------------------------------------------------
     @property
@@ -174,6 +197,39 @@ class OperatorPage:
     @property
     def latest(self) -> UiSnapshot | None:
         return self._latest
+
+    def replace_history(self, history: PageHistory) -> None:
+        """Draw ``history.snapshot`` next with trails and error plot rebuilt from the
+        history's samples, as they were live at that instant (the replay's seek)."""
+        with self._history_lock:
+            self._history = history
+            self._latest = history.snapshot
+
+    def set_controls_enabled(self, enabled: bool) -> None:
+        """Show or hide the flight controls (a replay has nothing to command)."""
+        for b in self._buttons.values():
+            b.visible = enabled
+        self._pilot.disabled = not enabled
+        self._record.disabled = not enabled
+
+    def _take_history(self) -> UiSnapshot | None:
+        """Render thread: apply a pending :meth:`replace_history`; its snapshot or None."""
+        with self._history_lock:
+            h, self._history = self._history, None
+        if h is None:
+            return None
+        cfg = self.config
+        self._trail_v = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._trail_p = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._errors = ErrorHistory(cfg.error_window_s, cfg.render_hz)
+        for k, t in enumerate(h.t_s):
+            self._trail_v.add(h.virtual[k])
+            if np.all(np.isfinite(h.phantom[k])):
+                self._trail_p.add(h.phantom[k])
+            e = h.error[k]
+            self._errors.add(float(t), e if np.all(np.isfinite(e)) else None)
+        self._trail_versions = [-1, -1]
+        return h.snapshot
 
     def stop(self) -> None:
         """Stop the render thread and the web server (idempotent)."""
@@ -269,8 +325,9 @@ class OperatorPage:
             self._img_fixed = server.gui.add_image(
                 blank, label="(C) Top view of the workspace", format="jpeg", jpeg_quality=85)
             server.gui.add_markdown(
-                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame, m)")
+                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame)")
             zeros = np.zeros(2)
+            ax0 = error_axis(zeros)
             self._plot = server.gui.add_uplot(
                 (np.array([-cfg.error_window_s, 0.0]), zeros, zeros, zeros),
                 (
@@ -279,12 +336,12 @@ class OperatorPage:
                     {"label": "e_y", "stroke": "#2f9e44", "width": 2},
                     {"label": "e_z", "stroke": "#1c64dc", "width": 2},
                 ),
-                scales={"x": {"time": False, "range": (-cfg.error_window_s, 0.0)},
-                        "y": {"auto": True}},
-                axes=({"label": "t − now (s)"}, {"label": "m"}),
+                scales=error_scales(ax0, cfg.error_window_s),
+                axes=error_axes(ax0),
                 height=190,
             )
             self._err_norm = server.gui.add_text("‖e‖", "—", disabled=True)
+            self._axis: ErrorAxis | None = ax0
         panel.dock_left()
         panel.set_width(max(n + 40, 300))
 
@@ -332,8 +389,11 @@ class OperatorPage:
             cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,  # type: ignore[arg-type]
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
+        with gui.add_folder("Keyboard shortcuts"):
+            gui.add_html(shortcut_legend_html())
         cam = gui.add_command("Cycle camera", hotkey=CAMERA_HOTKEY,
-                              description="Chase → free orbit → top (follow) → top (workspace)")
+                              description="Chase → first person → free orbit → top "
+                                          "(follow) → top (workspace)")
         cam.on_trigger(self._cycle_camera)
 
     def _target_vehicle(self) -> str | None:
@@ -437,7 +497,7 @@ class OperatorPage:
             dt, last = now - last, now
             self._tick_starts.append(now)
             try:
-                snap = self._latest
+                snap = self._take_history() or self._latest
                 if snap is not None:
                     if snap is not drawn:
                         self._snapshots_seen += 1
@@ -551,6 +611,18 @@ class OperatorPage:
             p = snap.virtual_position
             try:
                 with view.client.atomic():
+                    if view.mode == "fpv":
+                        pose = first_person_pose(p, snap.virtual_attitude)
+                        if view.hud is None:
+                            view.hud = FirstPersonHud(
+                                view.client, float(self.workspace.room.lo[1]))
+                        view.hud.follow(pose, snap.virtual_attitude)
+                        view.hud.show(True)
+                        cam.up_direction = pose.up
+                        cam.position = pose.eye
+                        cam.look_at = pose.look_at
+                    elif view.hud is not None:
+                        view.hud.show(False)
                     if view.mode == "chase":
                         h = heading_xz(snap.virtual_attitude)
                         if h is not None:
@@ -587,7 +659,13 @@ class OperatorPage:
         t, e = t[ok], e[ok]
         if len(t) >= 2:
             rel = t - self._errors.last_t
-            self._plot.data = (rel, e[:, 0].copy(), e[:, 1].copy(), e[:, 2].copy())
+            ax = error_axis(e, None if self._axis is None else self._axis.unit)
+            if ax != self._axis:  # unit, range and ticks readable at any error size
+                self._plot.scales = error_scales(ax, cfg.error_window_s)
+                self._plot.axes = error_axes(ax)
+                self._axis = ax
+            k = ax.factor
+            self._plot.data = (rel, k * e[:, 0], k * e[:, 1], k * e[:, 2])
 
     def _draw_status(self, snap: UiSnapshot) -> None:
         banner = self._banner_html(snap)
@@ -601,7 +679,8 @@ class OperatorPage:
             self._vehicle.options = ids
             self._vehicle.visible = True
         n = snap.error_norm
-        set_if_changed(self._err_norm, "—" if n is None else f"{n:.3f} m")
+        set_if_changed(self._err_norm, f"{n:.3f} m" if n is not None else
+                       "— (training: no real drone)" if snap.link.state == "training" else "—")
         set_if_changed(self._pilot, PILOT_SOURCES.get(snap.pilot, self._pilot.value))
         set_if_changed(self._record, snap.recording is not None)
         set_if_changed(self._rec_path, snap.recording or "—")
@@ -623,12 +702,44 @@ class OperatorPage:
             f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
             f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span><br>'
             f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
-            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}</div>')
+            f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; {rec}'
+            f'{hint_html(None if snap is None else snap.hint)}</div>')
 
 
 # -- small pure helpers -------------------------------------------------------------------
 def _ms(v: float | None) -> str:
     return "—" if v is None else f"{v:.1f} ms"
+
+
+def hint_html(hint: str | None) -> str:
+    """The "what next" box under the status pills (empty without a hint)."""
+    if not hint:
+        return ""
+    return ('<div data-field="Next" style="margin-top:4px;padding:4px 6px;border-radius:4px;'
+            'background:#fff3bf;color:#5c3c00;line-height:1.35">'
+            f'<b>➜</b> {html.escape(hint)}</div>')
+
+
+def shortcut_legend_html() -> str:
+    """The keyboard-shortcut legend (the page's hotkeys and the viewer's own keys)."""
+    names = {"takeoff": "take off", "land": "land", "hold": "hold position",
+             "resume": "resume (sticks back to the pilot)"}
+    rows = [(key, names.get(cmd, cmd)) for cmd, key in HOTKEYS.items()]
+    rows += [(CAMERA_HOTKEY, "next camera (" + " → ".join(
+                 v.split(" (")[0].lower() for v in CAMERA_MODES.values()) + ")"),
+             ("Ctrl/⌘ K", "command palette (the same commands)"),
+             ("W A S D Q E, arrows", "move the camera (free orbit)"),
+             ("click the floor", "click-to-fly there (at the slider's altitude)")]
+    kbd = ("display:inline-block;min-width:1.3em;padding:0 4px;border:1px solid #adb5bd;"
+           "border-radius:3px;font-family:monospace;text-align:center;background:#f8f9fa")
+    body = "".join(f'<tr><td style="padding:1px 8px 1px 0;white-space:nowrap">'
+                   f'<span style="{kbd}">{html.escape(k)}</span></td>'
+                   f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>'
+                   for k, v in rows)
+    return ('<table style="font-family:sans-serif;font-size:0.8em;width:100%;'
+            f'border-collapse:collapse">{body}</table>'
+            '<div style="font-size:0.75em;color:#868e96">Keys act when no control has the '
+            'focus (click the 3D view first). Arm has no key, on purpose.</div>')
 
 
 def status_html(snap: UiSnapshot | None) -> str:

@@ -28,8 +28,9 @@ from numpy.typing import ArrayLike
 
 from common.maths.quaternion import IDENTITY, Array
 
-LinkState = Literal["up", "down", "waiting"]
-LINK_STATES: tuple[str, ...] = ("up", "down", "waiting")
+LinkState = Literal["up", "down", "waiting", "training"]
+LINK_STATES: tuple[str, ...] = ("up", "down", "waiting", "training")
+"""``training``: no link at all, the virtual drone flies alone (``master --training``)."""
 
 CommandName = Literal["arm", "disarm", "takeoff", "land", "hold", "resume", "pilot", "record",
                       "goto"]
@@ -159,6 +160,8 @@ class UiSnapshot:
     """Optional click-to-fly target (x, y, z) in V that the autopilot is flying to."""
     fleet: tuple[VehicleView, ...] = ()
     """With a fleet: one view per vehicle (one phantom each, status rows)."""
+    hint: str | None = None
+    """What the operator can do next (e.g. after the scripted mission), or None."""
 
     def __post_init__(self) -> None:
         put = object.__setattr__
