@@ -69,6 +69,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
                     help="run the loop thread with SCHED_FIFO (default priority 10; the "
                          "page, the slave and later children do not inherit it)")
+    ap.add_argument("--control", choices=["onboard", "ground"],
+                    help="where the position loop runs ([control] mode, SPEC 8.2)")
+    ap.add_argument("--predictor", choices=["none", "ftc"],
+                    help="ground control: FTC predictor (4.91)-(4.92) or none")
+    ap.add_argument("--lead", choices=["on", "off"],
+                    help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return ap.parse_args(argv)
@@ -113,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
+            "predictor", args.predictor), ("lead", args.lead)) if v]
         cf = base.with_overrides(overrides)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
@@ -205,6 +213,15 @@ def main(argv: list[str] | None = None) -> int:
                     if relay.schedule is None else f"schedule {relay.schedule}")
             print(f"master: impairment relay up: {what} (master -> "
                   f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})",
+                  flush=True)
+        print(f"master: {session.compensation.describe()}", flush=True)
+        if session.compensation.cfg.mode == "ground" and not (
+                lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
+            log.warning("ground control without a fixed playout: the loop delay varies; "
+                        "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
+        elif session.compensation.cfg.mode == "ground":
+            print(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
+                  f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling",
                   flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
@@ -341,7 +358,8 @@ def _validate(cf: ConfigFile) -> None:
 def _one_line(s: dict[str, Any]) -> str:
     keys = ("duration_s", "refs_sent", "states_received", "datagrams_rejected",
             "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
-            "link_rtt_ms_p50", "failsafe_events")
+            "link_rtt_ms_p50", "failsafe_events", "rms_m", "rms_shifted_m", "max_m",
+            "ground_fallback")
     return " ".join(f"{k}={s.get(k)}" for k in keys)
 
 

@@ -262,6 +262,9 @@ class MasterSession:
         self._next_pilot_t = 0.0
         self._sticks: Sticks | None = None
         self.transport_name = "none" if link is None else type(link.transport).__name__
+        from master.ground import Compensation  # [control]: lead, ground force, errors
+
+        self.compensation = Compensation(cf, self.control_dt)
 
     # -- time ---------------------------------------------------------------------
     def restart_clock(self) -> None:
@@ -367,6 +370,7 @@ class MasterSession:
                 continue
             self.counters.states_received += 1
             self.phantom = Phantom.of(self.now(), rep)
+            self.compensation.on_report(rx, self)
             self.counters.slave_modes[rep.mode.value] = \
                 self.counters.slave_modes.get(rep.mode.value, 0) + 1
             if rep.failsafe != self._last_failsafe:
@@ -451,8 +455,10 @@ class MasterSession:
         d = self.drone
         acked = self.phantom.report.command_ack if self.phantom is not None else None
         cmd, counter = self.commands.next(acked)
-        return Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
-                         pilot=self.pilot.name)
+        ref = Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
+                        pilot=self.pilot.name)
+        now_ns = self.link.now_ns() if self.link is not None else int(self.clock() * 1e9)
+        return self.compensation.reference(ref, self, now_ns)
 
     def send_reference(self) -> None:
         ref = self.reference()
@@ -543,6 +549,7 @@ class MasterSession:
             "late_ticks": self.counters.late_ticks,
             "authenticated": snap.get("authenticated"),
         }
+        out.update(self.compensation.summary())
         return out
 
 

@@ -30,6 +30,7 @@ from typing import Any
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
 from common.realtime import request_realtime
+from slave.force_mode import build_ground_force
 from slave.loop import FixedRateLoop
 from slave.site import SlaveSite, load_parts, run
 from slave.truth import TruthLink, TruthLog
@@ -121,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         truth = TruthLog() if args.truth else None
         site = SlaveSite(scfg, params, gains,
                          link if truth is None else TruthLink(link, truth),  # type: ignore[arg-type]
-                         loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot)
+                         loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
+                         ground=build_ground_force(cf, params, gains.K_pt))
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"

@@ -31,6 +31,7 @@ from common.control.quaternion_feedback import QuaternionGains
 from common.link import LinkStats, Mode, Received, Reference, Rejected, StateReport
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
+from slave.force_mode import ForceCommand, GroundForce
 from slave.loop import FixedRateLoop, LoopStats
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
@@ -122,8 +123,10 @@ class SlaveSite:
 
     def __init__(self, cfg: SlaveConfig, params: QuadParams, gains: QuaternionGains,
                  link: Link, *, loop_stats: Callable[[], LoopStats] | None = None,
-                 final_stats: Callable[[], LoopStats] | None = None) -> None:
+                 final_stats: Callable[[], LoopStats] | None = None,
+                 ground: GroundForce | None = None) -> None:
         self.cfg = cfg
+        self.ground = ground  # ground control (SPEC 8.2): the master's F_u, slave.force_mode
         self.link = link
         self.vehicle = Vehicle(
             params, gains, dt_s=cfg.integrator_dt_s, control_rate_hz=cfg.rate_hz,
@@ -149,6 +152,7 @@ class SlaveSite:
         self.unconfirmed = 0
         self.last_ref_age_ms: float | None = None
         self.last_report: StateReport | None = None
+        self.control = "onboard"  # what was applied at the last tick (StateReport.control)
 
     # -- one control period --------------------------------------------------------
     def tick(self, t_s: float, now_ns: int) -> None:
@@ -163,6 +167,7 @@ class SlaveSite:
             self._advance_modes(t_s, now_ns, rx, x)
         virtual = self._virtual_r()
         ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
+        ref = self._ground_reference(ref, received, t_s, x)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None:
             self.vehicle.step(ref, dt)
@@ -254,6 +259,36 @@ class SlaveSite:
             self._mapped = (rx, map_reference(rx.payload))
         return self._mapped[1]
 
+    def _ground_reference(self, ref: RefR | None, received: list[Received], t_s: float,
+                          x: np.ndarray) -> RefR | None:
+        """In flying, under ground control: the reference that applies the master's F_u
+        (or the fallback hold); else ``ref`` (slave.force_mode)."""
+        g = self.ground
+        if g is None:
+            return ref
+        if self.mode.mode is not Mode.FLYING:
+            if g.command is not None or g.fallback is not None:
+                g.reset()
+            self.control = "onboard"
+            return ref
+        for rx in received:
+            r = rx.payload
+            assert isinstance(r, Reference)
+            if r.control == "ground" and r.F_u is not None:
+                m = map_reference(r)
+                g.offer(ForceCommand(np.asarray(r.F_u), m.q_psi, m.xi, rx.header.seq), t_s)
+        latest = self._latest.payload if self._latest is not None else None
+        if g.fallback is None and not (isinstance(latest, Reference)
+                                       and latest.control == "ground"):
+            self.control = "onboard"
+            return ref
+        out = g.reference(x, t_s)
+        if out is None:
+            self.control = "onboard"
+            return ref
+        self.control = g.control
+        return out
+
     def _on_ground(self, x: np.ndarray) -> bool:
         return bool(x[2] - self.cfg.modes.ground_z_m <= self.cfg.modes.touchdown_height_m)
 
@@ -307,6 +342,7 @@ class SlaveSite:
             refs_accepted=st.accepted,
             refs_rejected=sum(st.rejected.values()),
             command_ack=self.mode.last_counter,
+            control=self.control,
         )
 
     def _send_state(self) -> None:
@@ -353,6 +389,7 @@ class SlaveSite:
             "ground_contacts": self.vehicle.ground_contacts,
             "state_send_errors": dict(self.state_send_errors),
             "backend": self.vehicle.backend,
+            "ground": self.ground.summary() if self.ground is not None else None,
         }
 
 

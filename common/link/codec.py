@@ -94,6 +94,7 @@ _HEADER_KEYS: Final = frozenset({"v", "t", "id", "ss", "n", "ts", "ec", "eh", "e
 REFERENCE_KEYS: Final = {
     "x": "xi_v", "xd": "xi_dot_v", "q": "q_v", "qy": "q_vpsi",
     "c": "command", "cn": "command_counter", "pl": "pilot",
+    "cm": "control", "f": "F_u",  # wire v2
 }
 #: Wire keys of a StateReport payload → dataclass field.
 STATE_KEYS: Final = {
@@ -101,6 +102,7 @@ STATE_KEYS: Final = {
     "md": "mode", "fs": "failsafe", "ar": "armed", "lh": "loop_hz",
     "pe": "period_error_p99_ms", "ov": "overruns", "ra": "ref_age_ms",
     "na": "refs_accepted", "nr": "refs_rejected", "ca": "command_ack",
+    "cm": "control",  # wire v2
 }
 _REF_SET: Final = frozenset(REFERENCE_KEYS)
 _STATE_SET: Final = frozenset(STATE_KEYS)
@@ -170,6 +172,7 @@ def _reference_wire(r: Reference) -> dict[str, Any]:
     return {
         "x": list(r.xi_v), "xd": list(r.xi_dot_v), "q": list(r.q_v), "qy": list(r.q_vpsi),
         "c": r.command.value, "cn": r.command_counter, "pl": r.pilot,
+        "cm": r.control, "f": None if r.F_u is None else list(r.F_u),
     }
 
 
@@ -179,7 +182,7 @@ def _state_wire(s: StateReport) -> dict[str, Any]:
         "rw": list(s.rotor_speeds_rad_s), "md": s.mode.value, "fs": s.failsafe,
         "ar": s.armed, "lh": s.loop_hz, "pe": s.period_error_p99_ms, "ov": s.overruns,
         "ra": s.ref_age_ms, "na": s.refs_accepted, "nr": s.refs_rejected,
-        "ca": s.command_ack,
+        "ca": s.command_ack, "cm": s.control,
     }
 
 
@@ -298,7 +301,8 @@ def _reference(p: dict[str, Any]) -> Reference:
         xi_v=_floats(p["x"], 3, "xi_v"), xi_dot_v=_floats(p["xd"], 3, "xi_dot_v"),
         q_v=_floats(p["q"], 4, "q_v"), q_vpsi=_floats(p["qy"], 4, "q_vpsi"),
         command=Command(c), command_counter=_uint(p["cn"], "command_counter"),
-        pilot=_str(p["pl"], "pilot"),
+        pilot=_str(p["pl"], "pilot"), control=_str(p["cm"], "control"),
+        F_u=None if p["f"] is None else _floats(p["f"], 3, "F_u"),
     )
 
 
@@ -322,7 +326,7 @@ def _state(p: dict[str, Any]) -> StateReport:
         ref_age_ms=None if ra is None else _float(ra, "ref_age_ms"),
         refs_accepted=_uint(p["na"], "refs_accepted"),
         refs_rejected=_uint(p["nr"], "refs_rejected"),
-        command_ack=_uint(p["ca"], "command_ack"),
+        command_ack=_uint(p["ca"], "command_ack"), control=_str(p["cm"], "control"),
     )
 
 
@@ -364,7 +368,9 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
     if type(v) is not int:
         raise _schema("version missing")
     if v != VERSION:
-        raise Rejected("bad_version", f"got {v}, this code speaks {VERSION}")
+        hint = (" (a peer from before the [control] fields of v2: update it)"
+                if v < VERSION else " (a newer peer: update this side)")
+        raise Rejected("bad_version", f"got {v}, this code speaks {VERSION}{hint}")
     t = obj.get("t")
     if t == MessageType.REFERENCE.value:
         mtype = MessageType.REFERENCE

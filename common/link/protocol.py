@@ -31,7 +31,20 @@ from enum import StrEnum
 from typing import Final
 
 #: Wire format version; a receiver rejects any other value ("bad_version").
-VERSION: Final = 1
+#: 2: the control split of SPEC 8.2 — Reference ``cm`` (control) and ``f`` (F_u),
+#: StateReport ``cm`` (the control the slave applied). A version-1 peer predates them.
+VERSION: Final = 2
+
+#: What ``Reference.control`` may say: the slave's own position loop, or the master's
+#: force command F_u (SPEC 8.2, ground control).
+CONTROLS: Final = ("onboard", "ground")
+
+#: What ``StateReport.control`` may say: the two above, or the slave's onboard hold after
+#: the ground loop misbehaved (slave.force_mode).
+APPLIED_CONTROLS: Final = ("onboard", "ground", "fallback")
+
+#: Largest force command accepted (N): far above any small quadrotor's thrust.
+MAX_FORCE_N: Final = 1000.0
 
 #: Largest datagram a receiver accepts, HMAC tag included ("too_large").
 MAX_DATAGRAM_BYTES: Final = 1024
@@ -102,6 +115,11 @@ def _vec(value: Iterable[float], n: int, name: str) -> tuple[float, ...]:
 class Reference:
     """Master → slave: the virtual drone's state in frame V and the pilot's command.
 
+    ``control`` (wire v2) is "onboard" (the slave tracks ξ_v, ξ̇_v with (3.13)–(3.16)) or
+    "ground" (the slave applies ``F_u``, the force of (4.89)–(4.90) computed at the
+    master, in frame R, N, through its attitude loop (3.14)–(3.16)); ``F_u`` is None
+    in onboard control or before the master has a state report.
+
     ``command_counter`` increases by one each time the pilot issues a new command; the
     master keeps repeating the latest (command, counter) pair in every packet and the
     slave acts when the counter differs from the last one it executed (and reports that
@@ -115,8 +133,13 @@ class Reference:
     command: Command = Command.NONE
     command_counter: int = 0
     pilot: str = ""
+    control: str = "onboard"
+    F_u: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.F_u is not None:
+            object.__setattr__(self, "F_u", _vec(self.F_u, 3, "F_u"))
+        object.__setattr__(self, "control", str(self.control))
         object.__setattr__(self, "xi_v", _vec(self.xi_v, 3, "xi_v"))
         object.__setattr__(self, "xi_dot_v", _vec(self.xi_dot_v, 3, "xi_dot_v"))
         object.__setattr__(self, "q_v", _vec(self.q_v, 4, "q_v"))
@@ -133,7 +156,9 @@ class StateReport:
     ``rotor_speeds_rad_s`` are the four commanded rotor speeds ω_i in rad/s (forces are
     f_i = k_f ω_i², SPEC 3). ``ref_age_ms`` is how old (slave receive time minus master
     send stamp, plus the time it waited in the slave) the reference used by the last
-    control step was, or ``None`` before the first reference.
+    control step was, or ``None`` before the first reference. ``control`` (wire v2) is
+    what the slave applied: "onboard", "ground", or "fallback" (its onboard hold after
+    the ground loop misbehaved).
     """
 
     xi_r: tuple[float, ...]
@@ -151,8 +176,10 @@ class StateReport:
     refs_accepted: int = 0
     refs_rejected: int = 0
     command_ack: int = 0
+    control: str = "onboard"
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "control", str(self.control))
         object.__setattr__(self, "xi_r", _vec(self.xi_r, 3, "xi_r"))
         object.__setattr__(self, "xi_dot_r", _vec(self.xi_dot_r, 3, "xi_dot_r"))
         object.__setattr__(self, "q_r", _vec(self.q_r, 4, "q_r"))
@@ -270,6 +297,13 @@ def check_reference(r: Reference) -> str | None:
         return "out_of_bounds"
     if len(r.pilot) > MAX_PILOT_CHARS or not r.pilot.isprintable():
         return "schema"
+    if r.control not in CONTROLS:
+        return "schema"
+    if r.F_u is not None:
+        if not _finite(r.F_u):
+            return "non_finite"
+        if not _within(r.F_u, MAX_FORCE_N):
+            return "out_of_bounds"
     return None
 
 
@@ -296,7 +330,7 @@ def check_state(s: StateReport) -> str | None:
     )
     if not ok:
         return "out_of_bounds"
-    if not _TOKEN.fullmatch(s.failsafe):
+    if not _TOKEN.fullmatch(s.failsafe) or s.control not in APPLIED_CONTROLS:
         return "schema"
     return None
 

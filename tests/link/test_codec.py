@@ -27,7 +27,7 @@ from common.link.codec import (
     mac_tag,
     seal,
 )
-from common.link.protocol import MAX_DATAGRAM_BYTES, Message, MessageType
+from common.link.protocol import MAX_DATAGRAM_BYTES, VERSION, Message, MessageType, Reference
 from tests.link.factories import KEY, header, message, messages, reference, state
 
 
@@ -232,7 +232,7 @@ def test_out_of_bounds(kind: str, key: str, value: object) -> None:
 
 def test_bad_version_and_type() -> None:
     w = _wire()
-    w["v"] = 2
+    w["v"] = VERSION + 1
     assert _reason(_pack(w)) == "bad_version"
     assert _reason(_pack({"v": 99, "whatever": 1})) == "bad_version"  # checked before keys
     w = _wire()
@@ -358,3 +358,31 @@ def test_largest_messages_fit_the_smallest_allowed_datagram() -> None:
         data = encode(Message(h, p), KEY)
         assert len(data) < 512, (type(p).__name__, len(data))
         assert len(encode(Message(h, p))) == len(data) - TAG_BYTES + CRC_BYTES
+
+
+def test_version_1_peer_is_rejected_with_the_reason() -> None:
+    """A peer from before the [control] fields (wire v1) is refused, saying why."""
+    w = _wire()
+    w["v"] = 1
+    for k in ("cm", "f"):
+        w["p"].pop(k, None)
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == "bad_version"
+    assert "v2" in str(info.value) and "update it" in str(info.value)
+
+
+def test_ground_force_round_trips_and_is_checked() -> None:
+    """Reference.F_u and control travel; a NaN force or an unknown control is refused."""
+    r = reference()
+    g = Reference(r.xi_v, r.xi_dot_v, r.q_v, r.q_vpsi, control="ground",
+                  F_u=(0.1, -0.2, 4.1))
+    out = decode(encode(message(g))).payload
+    assert out.control == "ground" and out.F_u == (0.1, -0.2, 4.1)
+    for bad, reason in ((Reference(r.xi_v, r.xi_dot_v, r.q_v, r.q_vpsi, control="ground",
+                                   F_u=(float("nan"), 0.0, 4.0)), "non_finite"),
+                        (Reference(r.xi_v, r.xi_dot_v, r.q_v, r.q_vpsi, control="remote"),
+                         "schema")):
+        with pytest.raises(Rejected) as info:
+            encode(message(bad))
+        assert info.value.reason == reason

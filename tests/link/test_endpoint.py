@@ -171,7 +171,7 @@ def test_udp_garbage_is_counted_and_link_keeps_working(
         assert isinstance(master.transport, UdpTransport)
         _connect(master, slave)
         # raw (no CRC-32 trailer) or sealed with a valid one, to reach the parser
-        garbage = [b"hello", b"\x00" * 2000, seal(b"hello"), seal(b"\x81\xa1v\x02"),
+        garbage = [b"hello", b"\x00" * 2000, seal(b"hello"), seal(b"\x81\xa1v\x63"),
                    seal(b"\xde\xad\xbe\xef" * 50)]
         with caplog.at_level(logging.WARNING, logger="common.link.endpoint"):
             for _ in range(20):

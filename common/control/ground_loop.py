@@ -1,0 +1,163 @@
+"""Ground control of the translation over a delayed link (SPEC 8.2, thesis 4.5 live).
+
+The position loop runs at the ground station (the master), as in a motion-capture
+arena: it takes the slave's *reported* state ξ_r, ξ̇_r (frame R, z up), the virtual drone
+as the reference, and sends the force of (4.89)–(4.90)
+
+    F_u = −K_pt (ξ̂ − ξ_ref) − K_dt (ξ̂̇ − ξ̇_ref) + m g e_z
+
+which the slave applies at its playout time through its onboard attitude loop
+(3.14)–(3.16). The loop delay is h = (age of the report at the master) + ĥ_up.
+
+* ``predictor = "none"``: ξ̂ = the latest report (the plain delayed loop);
+* ``predictor = "ftc"``: (4.91)–(4.92), ξ̂ = the latest report + the double integral of
+  the forces sent during the last h (:class:`common.control.predictors.TranslationPredictor`,
+  reused as it is: inputs by age, newest first, held for one link period each).
+
+:func:`delay_margin_s` is the analytic delay margin of the linearised loop
+m s² + (K_p + K_d s) e^{−sh}, the figure SPEC 8.2 quotes (≈ 0.19 s for the default gains).
+:func:`bound_force` keeps F_u inside the envelope's thrust and tilt (SPEC 8.1), at the
+master (so the predictor integrates what the slave will really apply) and at the slave.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from common.config import Section
+from common.control.envelope import Envelope
+from common.control.predictors import TranslationPredictor
+from common.control.quaternion_feedback import QuaternionController
+from common.maths.quaternion import Array
+
+CONTROL_MODES = ("onboard", "ground")
+PREDICTORS = ("none", "ftc")
+
+#: Lowest vertical force of a ground command, as a share of m g (the thrust direction
+#: stays defined and points up whatever the master asks).
+FORCE_FLOOR_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The ``[control]`` section (SPEC 8.2): where the position loop runs and how the
+    delay is compensated. Read by the master and the slave."""
+
+    mode: str = "onboard"             # onboard | ground
+    predictor: str = "none"           # ground: none | ftc (4.91)-(4.92)
+    lead: bool = False                # roll the virtual drone forward over ĥ_up
+    delay_scale: float = 1.0          # ĥ = scale × measured (robustness: 0.8 … 1.2)
+    lead_dt_s: float = 0.002          # step of the reference-lead rollout
+    ground_silence_s: float = 0.1     # slave: no fresh F_u this long -> onboard hold
+    ground_limit_hold_s: float = 0.5  # slave: F_u at the envelope limit this long -> hold
+    ground_max_error_m: float = 1.5   # slave: this far from ξ_ref in ground -> hold
+
+    @classmethod
+    def from_section(cls, sec: Section) -> ControlConfig:
+        d = cls()
+        lead = sec.str("lead", "on" if d.lead else "off", choices=["on", "off"])
+        return cls(
+            mode=sec.str("mode", d.mode, choices=list(CONTROL_MODES)),
+            predictor=sec.str("predictor", d.predictor, choices=list(PREDICTORS)),
+            lead=lead == "on",
+            delay_scale=sec.float("delay_scale", d.delay_scale, gt=0, le=5),
+            lead_dt_s=sec.float("lead_dt_s", d.lead_dt_s, gt=0, le=0.05),
+            ground_silence_s=sec.float("ground_silence_s", d.ground_silence_s, gt=0, le=5),
+            ground_limit_hold_s=sec.float("ground_limit_hold_s", d.ground_limit_hold_s,
+                                          gt=0, le=60),
+            ground_max_error_m=sec.float("ground_max_error_m", d.ground_max_error_m, gt=0),
+        )
+
+
+def delay_margin_s(mass_kg: float, K_p: float, K_d: float) -> tuple[float, float, float]:
+    """(h*, ω_c, phase margin) of L(s) = (K_p + K_d s) e^{−sh} / (m s²).
+
+    Crossover |K_p + j K_d ω| = m ω²: ω_c² = (K_d² + sqrt(K_d⁴ + 4 m² K_p²)) / (2 m²);
+    phase margin φ = atan(K_d ω_c / K_p) (the double integrator's −180° is offset by
+    the PD's lead); delay margin h* = φ / ω_c. K_p = 5, K_d = 2.9, m = 0.42:
+    ω_c ≈ 7.1 rad/s, φ ≈ 76°, h* ≈ 0.19 s (SPEC 8.2).
+    """
+    w2 = (K_d ** 2 + math.sqrt(K_d ** 4 + 4.0 * mass_kg ** 2 * K_p ** 2)) / (2 * mass_kg ** 2)
+    w_c = math.sqrt(w2)
+    phi = math.atan2(K_d * w_c, K_p)
+    return phi / w_c, w_c, phi
+
+
+def bound_force(F_u: ArrayLike, env: Envelope) -> tuple[Array, bool]:
+    """F_u inside the envelope (R frame, z up); (bounded force, whether a limit bit).
+
+    Vertical first: F_z in [FORCE_FLOOR_FRACTION m g, T_usable cos θ_max]; then the
+    horizontal part, direction kept, to min(sqrt(T_usable² − F_z²), F_z tan θ_max).
+    """
+    F = np.array(F_u, dtype=float)
+    lo = FORCE_FLOOR_FRACTION * env.hover_thrust_N
+    hi = env.thrust_usable_N * math.cos(env.tilt_max_rad)
+    hit = False
+    if not lo <= F[2] <= hi:
+        F[2] = min(max(F[2], lo), hi)
+        hit = True
+    h = math.hypot(F[0], F[1])
+    h_max = min(math.sqrt(max(env.thrust_usable_N ** 2 - F[2] ** 2, 0.0)),
+                F[2] * math.tan(env.tilt_max_rad))
+    if h > h_max:
+        F[0:2] *= h_max / h
+        hit = True
+    return F, hit
+
+
+class GroundLaw:
+    """(4.89)–(4.90) on the reported state, with or without the FTC predictor (4.91)–(4.92).
+
+    ``force(xi, xi_dot, xi_ref, xi_dot_ref, h_s)`` returns the bounded F_u to send now and
+    remembers it as the newest input of the delay line. ``h_s`` is the loop delay: the
+    age of the report plus ĥ_up; the predictor integrates the ``round(h/dt)`` newest
+    forces sent before this one (those act between the report and the moment this one
+    arrives).
+    """
+
+    def __init__(self, law: QuaternionController, env: Envelope, dt_s: float,
+                 predictor: str = "none", history_s: float = 2.0) -> None:
+        if predictor not in PREDICTORS:
+            raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+        self.law = law
+        self.env = env
+        self.dt_s = dt_s
+        self.predictor = predictor
+        self.ages = max(1, round(history_s / dt_s))
+        self._sent = np.zeros((self.ages, 1, 3))  # by age, newest first
+        self._sent[:, 0, 2] = law.mass_kg * law.g
+        self._pred: dict[int, TranslationPredictor] = {}
+        self.limit_hits = 0
+        self.last_prediction: tuple[Array, Array] | None = None
+
+    def _predictor(self, n: int) -> TranslationPredictor:
+        p = self._pred.get(n)
+        if p is None:
+            p = TranslationPredictor(self.dt_s, n * self.dt_s, self.law.mass_kg, self.law.g,
+                                     up_index=2, ages=n)
+            self._pred[n] = p
+        return p
+
+    def predict(self, xi: ArrayLike, xi_dot: ArrayLike, h_s: float) -> tuple[Array, Array]:
+        """(ξ̂, ξ̂̇): the report itself (``none``) or (4.91)–(4.92) over h (``ftc``)."""
+        xi, xi_dot = np.asarray(xi, float), np.asarray(xi_dot, float)
+        if self.predictor == "none":
+            return xi, xi_dot
+        n = min(self.ages, max(1, round(h_s / self.dt_s)))
+        a, b = self._predictor(n).predict(xi[None], xi_dot[None], self._sent)
+        return a[0], b[0]
+
+    def force(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
+              xi_dot_ref: ArrayLike, h_s: float) -> Array:
+        xi_hat, xi_dot_hat = self.predict(xi, xi_dot, h_s)
+        self.last_prediction = (xi_hat, xi_dot_hat)
+        F = self.law.force(xi_hat, xi_dot_hat, xi_ref, xi_dot_ref)
+        F, hit = bound_force(F, self.env)
+        self.limit_hits += int(hit)
+        self._sent = np.roll(self._sent, 1, axis=0)
+        self._sent[0, 0] = F
+        return F

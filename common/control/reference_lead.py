@@ -1,0 +1,44 @@
+"""Onboard reference lead (SPEC 8.2): the virtual drone rolled forward over ĥ_up.
+
+With onboard control the delay only shifts the reference: the slave tracks at time t
+the virtual state sent at t − h_up, so the real drone lags the virtual one by the
+up-link delay. Reference lead sends instead the state the virtual drone will have when
+the reference arrives, predicted with the virtual drone's own model (2.60)–(2.62) and
+PID (3.5)–(3.8) under the pilot's *current* sticks, held over the horizon:
+
+    ξ_lead(t) = Φ_{ĥ_up}(x_v(t), sticks(t))  ≈  ξ_v(t + ĥ_up)
+
+so the real drone at t + h_up tracks where the virtual drone is at that moment. The
+prediction is exact while the sticks do not change over ĥ_up; a stick change shows
+up h_up late, as without lead, but only its effect over ĥ_up is missed.
+
+:func:`roll_forward` is duck-typed on a copy of the virtual drone (any object with
+``x``, ``armed``, ``pid._int`` and ``step(sticks, dt)``), so it is pure with respect to
+the drone being flown.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from common.control.virtual_pid import Sticks
+
+
+def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
+                 dt_s: float) -> int:
+    """Put ``shadow`` in ``drone``'s state and step it ``horizon_s`` ahead with ``sticks``.
+
+    Copies the 13-state, the arming and the PID's integrators (the whole state of
+    (3.5)–(3.8)); returns the number of steps taken (⌈horizon/dt⌉, the last one shorter).
+    """
+    shadow.x = list(drone.x)
+    shadow.armed = drone.armed
+    shadow.pid._int = list(drone.pid._int)
+    if horizon_s <= 0.0:
+        return 0
+    n = math.ceil(horizon_s / dt_s - 1e-9)
+    last = horizon_s - (n - 1) * dt_s
+    for i in range(n):
+        shadow.step(sticks, dt_s if i < n - 1 else last)
+    return n

@@ -1,0 +1,210 @@
+"""The master's side of delay compensation (SPEC 8.2): control split, lead and errors.
+
+:class:`Compensation` sits between the session's virtual drone and the reference it
+sends (``[control]``, ``--control``, ``--predictor``, ``--lead``):
+
+* **reference lead** (``lead = on``): the reference carries the virtual drone rolled
+  forward over ĥ_up with its own model and the current sticks
+  (:func:`common.control.reference_lead.roll_forward`);
+* **ground control** (``mode = ground``): the reference also carries F_u of
+  (4.89)–(4.90) computed on the latest state report, with or without the FTC
+  predictor (4.91)–(4.92) (:class:`common.control.ground_loop.GroundLaw`), over the
+  loop delay h = (age of the report here) + ĥ_up.
+
+ĥ_up is measured, not configured: the median of the ``ref_age_ms`` the slave reports
+(how old the reference it used was: the up-link delay including its playout buffer),
+times ``delay_scale`` (for robustness sweeps).
+
+It also measures the tracking error the way the delay chapter needs it, per state
+report, with the report's send time t_r mapped to this clock:
+
+* ``rms_m``: ‖ξ_r(t_r) − ξ_v(t_r)‖, real against virtual at the same instant;
+* ``rms_shifted_m``: ‖ξ_r(t_r) − ξ_v(t_r − ĥ_up)‖, against the virtual drone delayed by
+  the up-link delay (what an exact ground predictor achieves: the delay-free loop
+  shifted by the up-link part).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from common.config import ConfigFile
+from common.control.envelope import Envelope
+from common.control.ground_loop import ControlConfig, GroundLaw, delay_margin_s
+from common.control.quaternion_feedback import QuaternionController, QuaternionGains
+from common.control.reference_lead import roll_forward
+from common.link import Received, Reference, StateReport
+from common.maths.frames import vector_r_to_v, vector_v_to_r
+from common.maths.quaternion import Array
+from common.models.params import QuadParams
+
+if TYPE_CHECKING:
+    from master.session import MasterSession
+
+log = logging.getLogger(__name__)
+
+#: Reports whose ref_age_ms make the ĥ_up median.
+AGE_WINDOW = 100
+#: Virtual-drone history kept for the shifted error (s).
+HISTORY_S = 5.0
+#: An error above this (m) counts a flight as diverged in the summary.
+DIVERGED_M = 1.0
+
+
+class _Err:
+    def __init__(self) -> None:
+        self.n = 0
+        self.sum_sq = 0.0
+        self.max = 0.0
+
+    def add(self, e: float) -> None:
+        self.n += 1
+        self.sum_sq += e * e
+        self.max = max(self.max, e)
+
+    @property
+    def rms(self) -> float | None:
+        return math.sqrt(self.sum_sq / self.n) if self.n else None
+
+
+class Compensation:
+    """Lead, ground force and the two errors for one :class:`MasterSession`."""
+
+    def __init__(self, cf: ConfigFile, control_dt_s: float) -> None:
+        from master.build import build_drone
+
+        self.cfg = ControlConfig.from_section(cf.section("control", required=False))
+        p = QuadParams.from_section(cf.section("vehicle"))
+        gains = QuaternionGains.from_section(cf.section("controller.slave"))
+        self.gains = gains
+        self.params = p
+        law = QuaternionController(p.mass_kg, p.inertia_in("z"), gains, p.g, up="z")
+        env = Envelope.from_section(p, cf.section("envelope", required=False))
+        self.ground = (GroundLaw(law, env, control_dt_s, self.cfg.predictor)
+                       if self.cfg.mode == "ground" else None)
+        self.shadow = build_drone(cf) if self.cfg.lead else None
+        self.latest: Received | None = None
+        self._ages: deque[float] = deque(maxlen=AGE_WINDOW)
+        self._hist_t: deque[int] = deque()
+        self._hist_x: deque[Array] = deque()
+        self.same = _Err()
+        self.shifted = _Err()
+        self.loop_delays_s: deque[float] = deque(maxlen=6000)
+        self.lead_s: deque[float] = deque(maxlen=6000)
+        self.controls_seen: dict[str, int] = {}
+        self.fallback_reports = 0
+
+    # -- margins -----------------------------------------------------------------------
+    def delay_margins_s(self) -> dict[str, float]:
+        """Analytic delay margin h* of each axis of the linearised ground loop."""
+        K_p, K_d = np.diag(self.gains.K_pt), np.diag(self.gains.K_dt)
+        return {ax: delay_margin_s(self.params.mass_kg, float(K_p[i]), float(K_d[i]))[0]
+                for i, ax in enumerate("xyz")}
+
+    def describe(self) -> str:
+        c = self.cfg
+        m = self.delay_margins_s()
+        return (f"control {c.mode}, predictor {c.predictor}, lead {'on' if c.lead else 'off'}"
+                f"; analytic delay margin of the linearised ground loop m s² + (K_p + K_d s)"
+                f" e^(-sh): h* = {m['x']:.3f} s (x, y), {m['z']:.3f} s (z)")
+
+    # -- inputs ------------------------------------------------------------------------
+    @property
+    def h_up_s(self) -> float:
+        """ĥ_up: the median up-link age the slave reports (0 before any)."""
+        return float(np.median(self._ages)) / 1e3 if self._ages else 0.0
+
+    def on_report(self, rx: Received, session: MasterSession) -> None:
+        rep = rx.payload
+        assert isinstance(rep, StateReport)
+        self.latest = rx
+        if rep.ref_age_ms is not None:
+            self._ages.append(rep.ref_age_ms)
+        self.controls_seen[rep.control] = self.controls_seen.get(rep.control, 0) + 1
+        if rep.control == "fallback":
+            self.fallback_reports += 1
+        if session.flight_on and self._hist_t:
+            t_r = rx.sent_ns
+            real = vector_r_to_v(rep.xi_r)
+            v_now = self._virtual_at(t_r)
+            v_shift = self._virtual_at(t_r - int(self.h_up_s * 1e9))
+            if v_now is not None and v_shift is not None:
+                self.same.add(float(np.linalg.norm(real - v_now)))
+                self.shifted.add(float(np.linalg.norm(real - v_shift)))
+
+    def _virtual_at(self, t_ns: int) -> Array | None:
+        ts = self._hist_t
+        if not ts or t_ns < ts[0]:
+            return None
+        if t_ns >= ts[-1]:
+            return self._hist_x[-1]
+        i = int(np.searchsorted(np.asarray(ts), t_ns))
+        t0, t1 = ts[i - 1], ts[i]
+        a = (t_ns - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return (1 - a) * self._hist_x[i - 1] + a * self._hist_x[i]
+
+    # -- output ------------------------------------------------------------------------
+    def reference(self, ref: Reference, session: MasterSession, now_ns: int) -> Reference:
+        """The reference to send: ``ref`` led and/or carrying F_u."""
+        d = session.drone
+        self._hist_t.append(now_ns)
+        self._hist_x.append(d.position)
+        while self._hist_t and now_ns - self._hist_t[0] > HISTORY_S * 1e9:
+            self._hist_t.popleft()
+            self._hist_x.popleft()
+        h_up = self.h_up_s * self.cfg.delay_scale
+        xi, xi_dot, q, q_psi = ref.xi_v, ref.xi_dot_v, ref.q_v, ref.q_vpsi
+        if self.shadow is not None and session._sticks is not None and d.armed:
+            roll_forward(self.shadow, d, session._sticks, h_up, self.cfg.lead_dt_s)
+            s = self.shadow
+            xi, xi_dot, q, q_psi = s.x[0:3], s.x[3:6], s.x[6:10], s.yaw_quaternion
+            self.lead_s.append(h_up)
+        F_u = None
+        if self.ground is not None and self.latest is not None:
+            rep = self.latest.payload
+            assert isinstance(rep, StateReport)
+            age_s = max(0.0, (now_ns - self.latest.sent_ns) / 1e9)
+            h = (age_s + self.h_up_s) * self.cfg.delay_scale
+            self.loop_delays_s.append(age_s + self.h_up_s)
+            F_u = self.ground.force(rep.xi_r, rep.xi_dot_r, vector_v_to_r(np.asarray(xi)),
+                                    vector_v_to_r(np.asarray(xi_dot)), h)
+        return Reference(xi, xi_dot, q, q_psi, ref.command, ref.command_counter,
+                         pilot=ref.pilot, control=self.cfg.mode,
+                         F_u=None if F_u is None else tuple(float(v) for v in F_u))
+
+    # -- results -----------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        c = self.cfg
+        loop = np.asarray(self.loop_delays_s) if self.loop_delays_s else None
+        mx = self.same.max if self.same.n else None
+        return {
+            "control": {
+                "mode": c.mode, "predictor": c.predictor, "lead": c.lead,
+                "delay_scale": c.delay_scale,
+                "h_up_ms": _r(1e3 * self.h_up_s),
+                "loop_delay_ms_p50": _r(1e3 * float(np.median(loop))) if loop is not None
+                else None,
+                "lead_ms_p50": _r(1e3 * float(np.median(self.lead_s))) if self.lead_s
+                else None,
+                "delay_margin_s": {k: _r(v) for k, v in self.delay_margins_s().items()},
+                "ground_limit_hits": self.ground.limit_hits if self.ground else None,
+                "slave_control_seen": self.controls_seen,
+                "fallback_reports": self.fallback_reports,
+            },
+            "rms_m": _r(self.same.rms),
+            "rms_shifted_m": _r(self.shifted.rms),
+            "max_m": _r(mx),
+            "max_shifted_m": _r(self.shifted.max if self.shifted.n else None),
+            "compensation_samples": self.same.n,
+            "ground_fallback": self.fallback_reports > 0,
+            "diverged": bool(self.fallback_reports > 0 or (mx is not None and mx > DIVERGED_M)),
+        }
+
+
+def _r(v: float | None, nd: int = 4) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
