@@ -8,7 +8,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run bench figures lint chromium netem-check clean
+.PHONY: setup test run bench figures compensation lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,11 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	$(VPY) -m common.sim.experiments --out figures
+
+# Live delay margin (SPEC 8.2): the square over constant delays, each control configuration
+# (real processes and relay; ~7 min). Table and figure in build/compensation.{json,png}.
+compensation: $(STAMP)
+	flock /tmp/quadtele-flight.lock $(VPY) -m master.compensation --out build/compensation.json $(ARGS)
 
 # Debian chromium for the headless browser tests (never `playwright install`).
 chromium:

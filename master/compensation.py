@@ -1,0 +1,186 @@
+"""``python -m master.compensation``: the live delay margin of each control configuration.
+
+Flies the scripted square with real processes (``python -m master --spawn-slave`` and
+the user-space impairment relay) over a range of constant delays, for each
+configuration {onboard, lead off/on} and {ground, predictor none/ftc}, and writes rows
+
+    {control, predictor, lead, impairment, loop_delay_ms, rms_m, rms_shifted_m, max_m,
+     diverged, failsafe}
+
+to ``--out`` (JSON), with a figure of rms_m (onboard) / rms_shifted_m (ground) against
+the loop delay next to the analytic margin of the linearised ground loop
+(:func:`common.control.ground_loop.delay_margin_s`). Ground flights use a fixed playout
+of (delay + jitter + ``--playout-margin-ms``) each way, so the loop delay is constant.
+
+Each flight takes ``--duration`` s (≤ 60); ``--jobs`` flights run at once (default 2),
+all under ``flock /tmp/quadtele-flight.lock`` when ``--lock`` is given (the Makefile does).
+
+Usage::
+
+    python -m master.compensation --out build/compensation.json [--delays-ms 0,50,100]
+        [--jitter-ms 0] [--configs ground:none,ground:ftc,onboard:off,onboard:on]
+        [--duration 40] [--jobs 2] [--figure build/compensation.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "configs" / "default.toml"
+
+
+def flight_args(control: str, option: str, delay_ms: float, jitter_ms: float,
+                playout_margin_ms: float) -> tuple[list[str], str]:
+    """(master arguments, impairment string) of one sweep point."""
+    imp = f"delay {delay_ms:g}ms {jitter_ms:g}ms" if delay_ms > 0 else ""
+    args = ["--control", control]
+    if control == "ground":
+        H = delay_ms + jitter_ms + playout_margin_ms
+        args += ["--predictor", option, "--set", 'link.playout="on"',
+                 "--set", f"link.playout_ms={H:g}"]
+    else:
+        args += ["--lead", option]
+    return args, imp
+
+
+def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s: float,
+        port: int, playout_margin_ms: float, work: Path) -> dict[str, Any]:
+    """One flight; its row."""
+    args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms)
+    tag = f"{control}-{option}-{delay_ms:g}"
+    summary = work / f"{tag}.json"
+    cmd = [sys.executable, "-m", "master", "--config", str(CONFIG), "--headless",
+           "--pilot", "square", "--spawn-slave", "--duration", f"{duration_s:g}",
+           "--summary", str(summary), "--set", f"link.master_port={port}",
+           "--set", f"link.slave_port={port + 1}", "--set", f"link.zenoh_port={port + 2}",
+           "--set", f'master.log_dir="{work / tag}"', *args]
+    if imp:
+        cmd += ["--impair", imp]
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
+           "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=duration_s + 90)
+    row: dict[str, Any] = {"control": control,
+                           "predictor": option if control == "ground" else "none",
+                           "lead": option == "on" if control == "onboard" else False,
+                           "impairment": imp or "none", "delay_ms_each_way": delay_ms}
+    if not summary.exists():
+        row.update(error=f"exit {proc.returncode}: {proc.stderr[-400:]}", diverged=True,
+                   failsafe=True)
+        return row
+    s = json.loads(summary.read_text())
+    c = s.get("control", {})
+    loop = c.get("loop_delay_ms_p50")
+    if loop is None:  # onboard: the loop delay the reference sees is the up-link part
+        loop = c.get("h_up_ms")
+    row.update(loop_delay_ms=loop, h_up_ms=c.get("h_up_ms"), rms_m=s.get("rms_m"),
+               rms_shifted_m=s.get("rms_shifted_m"), max_m=s.get("max_m"),
+               diverged=bool(s.get("diverged")),
+               failsafe=bool(s.get("failsafe_events") or s.get("ground_fallback")),
+               mission_done=s.get("mission_done"), exit_code=proc.returncode)
+    return row
+
+
+def figure(rows: list[dict[str, Any]], path: Path, margin_s: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    keys = sorted({(r["control"], r["predictor"], r["lead"]) for r in rows})
+    for k in keys:
+        pts = sorted((r["loop_delay_ms"], r["rms_shifted_m"] if k[0] == "ground"
+                      else r["rms_m"], r["diverged"]) for r in rows
+                     if (r["control"], r["predictor"], r["lead"]) == k
+                     and r.get("loop_delay_ms") is not None and r.get("rms_m") is not None)
+        if not pts:
+            continue
+        label = (f"ground, predictor {k[1]} (rms_shifted_m)" if k[0] == "ground"
+                 else f"onboard, lead {'on' if k[2] else 'off'} (rms_m)")
+        xs, ys, dv = zip(*pts, strict=True)
+        line, = ax.plot(xs, ys, "o-", label=label)
+        ax.plot([x for x, d in zip(xs, dv, strict=True) if d],
+                [y for y, d in zip(ys, dv, strict=True) if d], "x", ms=12,
+                color=line.get_color())
+    ax.axvline(1e3 * margin_s, ls="--", color="grey",
+               label=f"analytic margin h* = {margin_s:.3f} s (ground, no predictor)")
+    ax.set_xlabel("loop delay (ms): ground H_up + H_down; onboard ĥ_up")
+    ax.set_ylabel("position error RMS (m)")
+    ax.set_yscale("log")
+    ax.set_title("Live delay compensation on the square (x = diverged / fallback)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m master.compensation", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="build/compensation.json")
+    ap.add_argument("--figure", default=None, help="PNG (default: next to --out)")
+    ap.add_argument("--delays-ms", default="0,50,100,150,200",
+                    help="constant delays, each way (comma-separated)")
+    ap.add_argument("--jitter-ms", type=float, default=0.0)
+    ap.add_argument("--configs", default="ground:none,ground:ftc,onboard:off,onboard:on")
+    ap.add_argument("--duration", type=float, default=40.0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--playout-margin-ms", type=float, default=10.0)
+    ap.add_argument("--port-base", type=int, default=48600)
+    a = ap.parse_args(argv)
+    if not 0 < a.duration <= 60:
+        ap.error("--duration must be in (0, 60] s")
+    delays = [float(d) for d in a.delays_ms.split(",") if d.strip()]
+    configs = [tuple(c.split(":")) for c in a.configs.split(",") if c.strip()]
+    for c in configs:
+        if len(c) != 2 or c[0] not in ("ground", "onboard"):
+            ap.error(f"--configs items are ground:none|ftc or onboard:off|on, got {c}")
+    points = [(c, o, d) for (c, o) in configs for d in delays]
+    from tqdm import tqdm
+
+    from common.config import ConfigFile
+    from master.ground import Compensation
+
+    comp = Compensation(ConfigFile.load(CONFIG), 0.01)
+    margin = comp.delay_margins_s()["x"]
+    print(f"compensation: analytic delay margin of the linearised ground loop "
+          f"h* = {margin:.3f} s (x, y), {comp.delay_margins_s()['z']:.3f} s (z)", flush=True)
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="compensation-") as tmp, \
+            ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+        futs = [pool.submit(fly, c, o, d, a.jitter_ms, a.duration, a.port_base + 10 * i,
+                            a.playout_margin_ms, Path(tmp)) for i, (c, o, d) in
+                enumerate(points)]
+        for f in tqdm(as_completed(futs), total=len(futs), desc="flights", unit="flight"):
+            rows.append(f.result())
+    rows.sort(key=lambda r: (r["control"], r["predictor"], r["lead"],
+                             r["delay_ms_each_way"]))
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig = Path(a.figure) if a.figure else out.with_suffix(".png")
+    doc = {"analytic_delay_margin_s": comp.delay_margins_s(), "duration_s": a.duration,
+           "jitter_ms": a.jitter_ms, "figure": str(fig), "rows": rows}
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    figure(rows, fig, margin)
+    for r in rows:
+        print(f"{r['control']:8s} {r['predictor']:5s} lead={r['lead']!s:5s} "
+              f"{r['impairment']:22s} loop={r.get('loop_delay_ms')} ms "
+              f"rms={r.get('rms_m')} shifted={r.get('rms_shifted_m')} max={r.get('max_m')} "
+              f"diverged={r['diverged']} failsafe={r['failsafe']}")
+    print(f"compensation: {out}, {fig}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
