@@ -1,0 +1,107 @@
+"""Pure parts of the live delay compensation: margin, bound, force mode, predictor, lead."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.config import ConfigFile
+from common.control.envelope import Envelope
+from common.control.ground_loop import ControlConfig, GroundLaw, bound_force, delay_margin_s
+from common.control.quaternion_feedback import QuaternionController, QuaternionGains
+from common.control.reference_lead import roll_forward
+from common.control.virtual_pid import Sticks
+from common.models.params import QuadParams
+from master.build import build_drone
+from slave.force_mode import ForceCommand, GroundForce
+from tests.system.harness import CONFIG
+
+CF = ConfigFile.load(CONFIG)
+P = QuadParams.from_section(CF.section("vehicle"))
+G = QuaternionGains.from_section(CF.section("controller.slave"))
+ENV = Envelope.from_section(P, CF.section("envelope", required=False))
+LAW = QuaternionController(P.mass_kg, P.inertia_in("z"), G, P.g, up="z")
+
+
+def test_delay_margin_of_the_linearised_loop_is_spec_8_2() -> None:
+    h, w_c, phi = delay_margin_s(0.42, 5.0, 2.9)
+    assert w_c == pytest.approx(7.1, abs=0.05)
+    assert math.degrees(phi) == pytest.approx(76.0, abs=0.6)
+    assert h == pytest.approx(0.19, abs=0.005)
+
+
+def test_bound_force_keeps_tilt_and_thrust_and_passes_small_forces() -> None:
+    hover = np.array([0.1, -0.2, P.mass_kg * P.g])
+    F, hit = bound_force(hover, ENV)
+    assert not hit and np.array_equal(F, hover)
+    F, hit = bound_force([30.0, 0.0, 1.0], ENV)
+    assert hit
+    assert math.atan2(math.hypot(F[0], F[1]), F[2]) <= ENV.tilt_max_rad + 1e-9
+    assert np.linalg.norm(F) <= ENV.thrust_usable_N + 1e-9
+
+
+def test_force_mode_reference_makes_the_slave_law_give_F_u() -> None:
+    g = GroundForce(ControlConfig(mode="ground"), ENV, G.K_pt)
+    x = np.zeros(13)
+    x[0:3], x[3:6], x[6] = (0.3, -1.0, 1.2), (0.5, 0.1, -0.2), 1.0
+    F_u = np.array([0.4, -0.3, 4.3])
+    g.offer(ForceCommand(F_u, np.array([1.0, 0, 0, 0]), x[0:3].copy(), 1), 0.0)
+    ref = g.reference(x, 0.01)
+    assert ref is not None and g.control == "ground"
+    F = LAW.force(x[0:3], x[3:6], ref.xi, ref.xi_dot)
+    np.testing.assert_allclose(F, F_u, atol=1e-12)
+
+
+@pytest.mark.parametrize("reason", ["silence", "error", "limit"])
+def test_force_mode_falls_back_to_a_hold(reason: str) -> None:
+    cfg = ControlConfig(mode="ground", ground_silence_s=0.1, ground_limit_hold_s=0.3,
+                        ground_max_error_m=1.0)
+    g = GroundForce(cfg, ENV, G.K_pt)
+    x = np.zeros(13)
+    x[2], x[6] = 1.0, 1.0
+    F = np.array([0.0, 0.0, 4.0]) if reason != "limit" else np.array([20.0, 0.0, 4.0])
+    xi_ref = x[0:3] + (np.array([2.0, 0, 0]) if reason == "error" else 0.0)
+    q = np.array([1.0, 0, 0, 0])
+    g.offer(ForceCommand(F, q, xi_ref, 1), 0.0)
+    t = 0.0
+    for k in range(100):
+        t = 0.01 * k
+        if reason == "limit":
+            g.offer(ForceCommand(F, q, xi_ref, k + 2), t)
+        ref = g.reference(x, t)
+    assert g.fallback == reason and g.control == "fallback"
+    assert ref is not None and np.allclose(ref.xi, x[0:3]) and np.allclose(ref.xi_dot, 0)
+
+
+def test_ftc_prediction_is_exact_for_the_double_integrator() -> None:
+    """With the plant = m ξ̈ = F − m g e_z and the forces it was sent, (4.91)–(4.92)
+    predicts the state h later exactly (the chapter-4 predictor, reused)."""
+    dt, n = 0.01, 30
+    gl = GroundLaw(LAW, ENV, dt, "ftc")
+    rng = np.random.default_rng(1)
+    xi, v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    for _ in range(n):  # send n forces (kept inside the envelope)
+        gl.force(xi, v, xi + rng.normal(0, 0.05, 3), np.zeros(3), n * dt)
+    xi_hat, v_hat = gl.predict(xi, v, n * dt)
+    x, vv = xi.copy(), v.copy()
+    for a in range(n - 1, -1, -1):  # oldest first, held dt each
+        acc = gl._sent[a, 0] / P.mass_kg - np.array([0, 0, P.g])
+        x, vv = x + vv * dt + 0.5 * acc * dt * dt, vv + acc * dt
+    np.testing.assert_allclose(xi_hat, x, atol=1e-12)
+    np.testing.assert_allclose(v_hat, vv, atol=1e-12)
+
+
+def test_reference_lead_matches_the_virtual_drone_ahead_with_held_sticks() -> None:
+    d, shadow = build_drone(CF), build_drone(CF)
+    d.armed = True
+    s = Sticks(roll=0.2, pitch=-0.3, yaw=0.1, thrust=0.3)
+    for _ in range(500):
+        d.step(s, 0.001)
+    roll_forward(shadow, d, s, 0.2, 0.001)
+    for _ in range(200):
+        d.step(s, 0.001)
+    np.testing.assert_allclose(shadow.x[0:6], d.x[0:6], atol=1e-9)
+    roll_forward(shadow, d, s, 0.0, 0.001)
+    assert shadow.x == d.x
