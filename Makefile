@@ -8,7 +8,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run bench figures compensation lint chromium netem-check clean
+.PHONY: setup test run bench figures envelope compensation lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -41,6 +41,10 @@ figures: $(STAMP)
 # (real processes and relay; ~7 min). Table and figure in build/compensation.{json,png}.
 compensation: $(STAMP)
 	flock /tmp/quadtele-flight.lock $(VPY) -m master.compensation --out build/compensation.json $(ARGS)
+
+# Offline flight-envelope sweep (issue 9): 1000 seeded beginner pilots x delays 0 / 250 ms.
+envelope: $(STAMP)
+	$(VPY) -m common.sim.envelope --pilots 1000 --out build/envelope.json --fig figures/envelope.png
 
 # Debian chromium for the headless browser tests (never `playwright install`).
 chromium:

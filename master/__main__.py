@@ -8,16 +8,23 @@ Usage::
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
                      [--impair-schedule "0s: delay 50ms; 20s: delay 250ms"]
                      [--relay-log FILE.csv]
-                     [--set KEY=VALUE ...]
+                     [--control onboard|ground] [--predictor none|ftc] [--lead on|off]
+                     [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
+                     [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
+                     [--key-file PATH | --key-env VAR]
+                     [--ui-host ADDR] [--fleet] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
 ``--set`` overrides, and stops it at the end (SIGINT, SIGTERM, kill; bounded).
+``--fleet`` flies the vehicles of ``[fleet]`` at their formation offsets over Zenoh
+(:mod:`master.fleet`; with ``--spawn-slave`` one slave per vehicle).
 ``--duration`` counts from the first state report of the slave (its start-up is not
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
-died, 2 for a configuration error.
+died, 2 for a configuration error (including an address beyond loopback without an
+HMAC key, and a non-loopback ``[ui] host`` without ``--ui-host``).
 """
 
 from __future__ import annotations
@@ -28,12 +35,14 @@ import logging
 import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
 
@@ -77,6 +86,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    ap.add_argument("--ui-host", metavar="ADDR",
+                    help="serve the operator page on ADDR instead of 127.0.0.1 (it has no "
+                         "authentication: anyone reaching it can Disarm or Land; prefer an "
+                         "SSH tunnel)")
+    ap.add_argument("--fleet", action="store_true",
+                    help="fly the [fleet] vehicles at their formation offsets (Zenoh)")
+    add_link_arguments(ap, "master")
     return ap.parse_args(argv)
 
 
@@ -121,11 +137,22 @@ def main(argv: list[str] | None = None) -> int:
             overrides.append(f'link.transport="{args.transport}"')
         overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
             "predictor", args.predictor), ("lead", args.lead)) if v]
+        overrides += link_overrides(args, "master")
         cf = base.with_overrides(overrides)
+        from master.ui_exposure import ui_host_overrides
+
+        ui_sets = ui_host_overrides(cf.section("ui", required=False).str("host", "127.0.0.1"),
+                                    args.ui_host)
+        cf = cf.with_overrides(ui_sets)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
+        fcfg = None
+        if args.fleet:
+            from master.fleet import FleetConfig
+
+            fcfg = FleetConfig.from_section(cf.section("fleet"))
         _validate(cf)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"master: {exc}", file=sys.stderr)
         return 2
     log_dir = Path(mcfg.log_dir)
@@ -158,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
         if impair or args.impair_schedule:
             if lcfg.transport != "udp":
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+            if not lcfg.loopback_only:
+                raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
+                                  "tc netem (python -m common.link.netem)")
             from common.link.impairment import ImpairmentError
             from common.link.relay import Relay
 
@@ -173,8 +203,14 @@ def main(argv: list[str] | None = None) -> int:
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
-            link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
-                                            accept_from="slave")
+            if fcfg is not None:
+                from master.fleet import FleetLink
+
+                link = FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
+                                      link_timeout_s=mcfg.link_timeout_s)
+            else:
+                link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
+                                                accept_from="slave")
         except (OSError, ValueError) as exc:
             print(f"master: cannot open the link: {exc}", file=sys.stderr)
             return 2
@@ -195,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"master: {exc}", file=sys.stderr)
             return 2
         session.transport_name = lcfg.transport
+        if fcfg is not None:
+            link.attach(session)
         if pilot_name == "joystick":
             try:
                 _attach_joystick(session, cf)
@@ -207,16 +245,26 @@ def main(argv: list[str] | None = None) -> int:
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
             truth_path = slave_summary.with_suffix(".truth.npz")
-            slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                 overrides=slave_overrides, log_file=log_dir / "slave.log",
-                                 truth=truth_path)
+            if fcfg is not None:
+                from master.fleet import FleetSlaves
+
+                slave = FleetSlaves(args.config, fcfg, overrides=slave_overrides,
+                                    log_dir=log_dir, summary_stem=slave_summary)
+            else:
+                slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
+                                     overrides=slave_overrides, log_file=log_dir / "slave.log",
+                                     truth=truth_path)
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session, display)
-        where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
-                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
+                         "master", peer_port=peer_port)
         print(f"master: pilot {pilot_name}, transport {where}, "
               f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
+        if fcfg is not None:
+            print(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
+                f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
+                                                      strict=True)), flush=True)
         if relay is not None:
             what = (f"{relay.impairment.up} / {relay.impairment.down}"
                     if relay.schedule is None else f"schedule {relay.schedule}")
@@ -235,6 +283,13 @@ def main(argv: list[str] | None = None) -> int:
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
         if ui is not None:
+            from master.ui_exposure import page_warning
+
+            ucfg = cf.section("ui", required=False)
+            warning = page_warning(ucfg.str("host", "127.0.0.1"), ucfg.int("port", 8080))
+            if warning:
+                print(warning, flush=True)
+                log.warning("%s", warning)
             print(f"UI: {ui.url}", flush=True)
         print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
                                           else ""), flush=True)
@@ -292,8 +347,13 @@ def main(argv: list[str] | None = None) -> int:
         exit_code = 2
     finally:
         t_end = time.monotonic()
+        page_fleet = None
         if ui is not None:
             ui_stats = ui.stats()
+            last = getattr(ui, "last", None)
+            if last is not None and last.fleet:  # what the page showed last, per vehicle
+                page_fleet = {v.id: {"state": v.state, "mode": v.mode,
+                                     "failsafe": v.failsafe} for v in last.fleet}
             ui.stop()
         slave_summary_data = None
         if slave is not None:
@@ -317,6 +377,12 @@ def main(argv: list[str] | None = None) -> int:
                 summary.update(timing.summary())
             if ui_stats is not None:
                 summary["ui"] = ui_stats
+            if fcfg is not None:
+                summary["fleet"] = link.summary()
+                summary["fleet"]["page"] = page_fleet
+                for vid, ss in (slave_summary_data or {}).items():
+                    summary["fleet"]["vehicles"][vid]["slave"] = ss
+                slave_summary_data = None
             if slave_summary_data is not None:
                 summary["slave"] = slave_summary_data
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")

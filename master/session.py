@@ -265,6 +265,10 @@ class MasterSession:
         from master.ground import Compensation  # [control]: lead, ground force, errors
 
         self.compensation = Compensation(cf, self.control_dt)
+        env = self.drone.envelope
+        self.handoff_height_m = env.floor_margin_m if env is not None else 0.0
+        self.landing_handed_off = False
+        self.disarm_pending = False
 
     # -- time ---------------------------------------------------------------------
     def restart_clock(self) -> None:
@@ -299,7 +303,16 @@ class MasterSession:
 
     # -- commands -----------------------------------------------------------------
     def request(self, name: str) -> None:
-        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm."""
+        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm.
+
+        Two rules keep the real drone safe at the end of a flight (SPEC 8.1):
+        a landing already handed to the slave (:meth:`_hand_off_landing`) is not sent
+        twice, and a disarm waits until the slave reports it is down (the slave ignores
+        a disarm while it is still landing, so sending it early would leave it armed).
+        """
+        if name in ("arm", "takeoff", "hold"):
+            self.landing_handed_off = False
+            self.disarm_pending = False
         if name == "arm":
             self.drone.armed = True
         elif name == "disarm":
@@ -307,6 +320,16 @@ class MasterSession:
                 log.warning("disarm refused: the virtual drone is in the air (land first)")
                 return
             self.drone.armed = False
+            if self.link is not None and self.slave_mode in ("landing", "takeoff",
+                                                             "flying", "hold"):
+                self.disarm_pending = True
+                log.info("disarm waits for the slave to touch down (mode %s)",
+                         self.slave_mode)
+                return
+        if name == "land" and self.landing_handed_off:
+            if self.flight_on and self.drone.on_ground:
+                self._end_flight()
+            return
         if name == "land" and self.flight_on and self.drone.on_ground:
             self._end_flight()
         if name in LINK_COMMANDS:
@@ -422,6 +445,8 @@ class MasterSession:
         self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
         self._last_pos = pos
         self._update_error(pos)
+        self._hand_off_landing(pos)
+        self._send_pending_disarm()
         self.send_reference()
         if self.recorder is not None:
             self.record()
@@ -437,6 +462,34 @@ class MasterSession:
         self._sticks = out.sticks
         self._next_pilot_t = max(self._next_pilot_t + self.control_dt,
                                  self.t_sim + 0.5 * self.control_dt)
+
+    def _hand_off_landing(self, pos: Array) -> None:
+        """Hand the landing to the slave at the envelope's floor margin (SPEC 8.1).
+
+        While flying, the slave keeps its references ``floor_margin_m`` above the floor
+        (it never touches the floor unless told to land). So when the pilot's landing
+        (:attr:`master.pilots.Pilot.landing`) takes the virtual drone down through that
+        height, the master sends LAND: the
+        real drone touches down by itself from there, as the virtual one does, and the
+        flight — and its error statistics — end at the hand-off.
+        """
+        if (self.link is None or self.landing_handed_off or not self.flight_on
+                or not self.pilot.landing or self.handoff_height_m <= 0.0):
+            return
+        descending = self.drone.x[4] < -0.05
+        if descending and pos[1] - self.drone.workspace.lo[1] <= self.handoff_height_m:
+            self.request("land")
+            self.landing_handed_off = True
+            self.events.append((self.now(), "landing_handed_off"))
+            self._end_flight()
+
+    def _send_pending_disarm(self) -> None:
+        """Send a disarm held back by :meth:`request` once the slave is down."""
+        if self.disarm_pending and self.slave_mode in ("landed", "armed", "idle"):
+            self.disarm_pending = False
+            self.commands.push(LINK_COMMANDS["disarm"])
+            self.events.append((self.now(), "disarm"))
+            log.info("command disarm (the slave is down)")
 
     def _update_error(self, pos: Array) -> None:
         ph = self.phantom
@@ -479,7 +532,8 @@ class MasterSession:
             "t_s": t, "position": list(d.x[0:3]), "velocity": list(d.x[3:6]),
             "attitude": list(d.x[6:10]), "body_rate": list(d.x[10:13]),
             "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
-            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d})
+            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d,
+            "limits": d.limits})
         s = d.sticks
         rec.write("/pilot/sticks", t, {"t_s": t, "roll": s.roll, "pitch": s.pitch,
                                        "yaw": s.yaw, "thrust": s.thrust,
@@ -518,6 +572,10 @@ class MasterSession:
             "error_samples": self.errors.n,
             "virtual_path_length_m": round(self.path_length_m, 3),
             "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
+            "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
+                                         self.drone.time_at_limits_s.items()},
+            "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),
+            "virtual_box_clamps": self.drone.box_clamps,
             "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
                                 if self._slave_loop_hz else None),
             "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))

@@ -3,7 +3,10 @@
 Usage::
 
     python -m slave [--config FILE] [--transport udp|zenoh] [--realtime]
-                    [--summary FILE] [--truth FILE.npz] [--duration S] [--set KEY=VALUE ...]
+                    [--summary FILE] [--truth FILE.npz] [--duration S] [--master-host ADDR]
+                    [--slave-host ADDR] [--peer-host ADDR] [--bind-host ADDR]
+                    [--router ADDR[:PORT]] [--vehicle ID]
+                    [--key-file PATH | --key-env VAR] [--set KEY=VALUE ...]
 
 Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
 the master's references on the ``[link]`` port and sends its state at
@@ -11,7 +14,8 @@ the master's references on the ``[link]`` port and sends its state at
 JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
 stderr. ``--truth FILE.npz`` records the state of every report sent, stamped in the
 link clock (:mod:`slave.truth`), to judge the master's phantoms against. Exit status: 0
-after a clean stop, 2 for a configuration error.
+after a clean stop, 2 for a configuration error (including an address beyond loopback
+without an HMAC key).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from slave.force_mode import build_ground_force
 from slave.loop import FixedRateLoop
@@ -62,6 +67,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "--set link.slave_port=47102 (VALUE in TOML syntax; repeatable)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_link_arguments(ap, "slave")
     return ap.parse_args(argv)
 
 
@@ -93,10 +99,11 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += link_overrides(args, "slave")
         cf = base.with_overrides(overrides)
         params, gains, scfg = load_parts(cf)
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"slave: {exc}", file=sys.stderr)
         return 2
 
@@ -126,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                          ground=build_ground_force(cf, params, gains.K_pt))
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
-        where = (f"udp 127.0.0.1:{lcfg.slave_port} -> :{lcfg.master_port}"
-                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
+        where = describe(lcfg, "slave")
         log.info("slave ready: %g Hz loop, state at %g Hz, %s, %s backend, HMAC %s",
                  scfg.rate_hz, scfg.state_rate_hz, where, site.vehicle.backend,
                  "on" if lcfg.authenticated else "off")
@@ -164,6 +170,7 @@ def _warm_up(site: SlaveSite) -> None:
     d = site.vehicle.drone
     d.reset(d.state, motors="off")
     d.step(2)
+    d.reset_monitor()  # the summary's limit counters start with the flight
     gc.collect()
     gc.freeze()  # start-up objects never scanned again: shorter GC pauses in the loop
     log.debug("slave: kernels ready in %.2f s", time.perf_counter() - t0)

@@ -11,7 +11,12 @@ at this control tick:
 
 (recomputed every control period from the current state, so the slave's own position
 feedback contributes nothing; any envelope bound the slave puts on (3.13) still acts on
-F_u). F_u is first bounded with :func:`common.control.ground_loop.bound_force`.
+F_u). F_u is first bounded with :func:`common.control.ground_loop.bound_force`, the
+slave's bounded law of SPEC 8.1 (main's :mod:`common.control.bounded_force`): the
+command is judged at the limit here, for the ``limit`` fallback, and the vehicle's own
+bounded controller then leaves it unchanged (it is already inside the envelope). The
+velocity-setpoint limit of that law, v_sp = ξ̇ + K_dt⁻¹ (F_u − m g e_z) here, can still
+cut a command that would speed the vehicle past the envelope's speeds.
 
 The ground loop is trusted only while it behaves. The slave falls back to its own
 onboard hold at the current position (latched until it leaves flying) when:
@@ -98,7 +103,7 @@ class GroundForce:
             return self._fall_back("silence", x, cmd)
         if float(np.linalg.norm(x[0:3] - cmd.xi_ref)) > self.cfg.ground_max_error_m:
             return self._fall_back("error", x, cmd)
-        F, hit = bound_force(cmd.F_u, self.env)
+        F, hit = bound_force(cmd.F_u, self.env, x[3:6])
         if hit:
             self.limit_ticks += 1
             if self._limit_since is None:

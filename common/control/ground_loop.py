@@ -16,8 +16,10 @@ which the slave applies at its playout time through its onboard attitude loop
 
 :func:`delay_margin_s` is the analytic delay margin of the linearised loop
 m s² + (K_p + K_d s) e^{−sh}, the figure SPEC 8.2 quotes (≈ 0.19 s for the default gains).
-:func:`bound_force` keeps F_u inside the envelope's thrust and tilt (SPEC 8.1), at the
-master (so the predictor integrates what the slave will really apply) and at the slave.
+:func:`bound_force` keeps F_u inside the envelope's thrust and tilt (SPEC 8.1) with
+the slave's own bounded law (:func:`common.control.bounded_force.bounded_force`, vertical
+priority, tilt limit, braking first), at the master (so the predictor integrates what the
+slave will really apply) and at the slave.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.config import Section
+from common.control.bounded_force import THRUST_FLOOR_FRACTION, bounded_force
 from common.control.envelope import Envelope
 from common.control.predictors import TranslationPredictor
 from common.control.quaternion_feedback import QuaternionController
@@ -37,9 +40,8 @@ from common.maths.quaternion import Array
 CONTROL_MODES = ("onboard", "ground")
 PREDICTORS = ("none", "ftc")
 
-#: Lowest vertical force of a ground command, as a share of m g (the thrust direction
-#: stays defined and points up whatever the master asks).
-FORCE_FLOOR_FRACTION = 0.5
+#: Lowest vertical force of a ground command, as a share of m g: the bounded law's.
+FORCE_FLOOR_FRACTION = THRUST_FLOOR_FRACTION
 
 
 @dataclass(frozen=True)
@@ -87,26 +89,17 @@ def delay_margin_s(mass_kg: float, K_p: float, K_d: float) -> tuple[float, float
     return phi / w_c, w_c, phi
 
 
-def bound_force(F_u: ArrayLike, env: Envelope) -> tuple[Array, bool]:
+def bound_force(F_u: ArrayLike, env: Envelope,
+                velocity: ArrayLike | None = None) -> tuple[Array, bool]:
     """F_u inside the envelope (R frame, z up); (bounded force, whether a limit bit).
 
-    Vertical first: F_z in [FORCE_FLOOR_FRACTION m g, T_usable cos θ_max]; then the
-    horizontal part, direction kept, to min(sqrt(T_usable² − F_z²), F_z tan θ_max).
+    The slave's bounded law (SPEC 8.1, :func:`common.control.bounded_force.bounded_force`):
+    F_z in [THRUST_FLOOR_FRACTION m g, T_usable cos θ_max] first, then the horizontal
+    part to min(sqrt(T_usable² − F_z²), F_z tan θ_max), braking part first when the
+    velocity is given. Unchanged (the same floats) while no limit bites.
     """
-    F = np.array(F_u, dtype=float)
-    lo = FORCE_FLOOR_FRACTION * env.hover_thrust_N
-    hi = env.thrust_usable_N * math.cos(env.tilt_max_rad)
-    hit = False
-    if not lo <= F[2] <= hi:
-        F[2] = min(max(F[2], lo), hi)
-        hit = True
-    h = math.hypot(F[0], F[1])
-    h_max = min(math.sqrt(max(env.thrust_usable_N ** 2 - F[2] ** 2, 0.0)),
-                F[2] * math.tan(env.tilt_max_rad))
-    if h > h_max:
-        F[0:2] *= h_max / h
-        hit = True
-    return F, hit
+    F, flags = bounded_force(np.asarray(F_u, dtype=float), env, velocity=velocity)
+    return F, bool(flags != 0)
 
 
 class GroundLaw:
@@ -156,7 +149,7 @@ class GroundLaw:
         xi_hat, xi_dot_hat = self.predict(xi, xi_dot, h_s)
         self.last_prediction = (xi_hat, xi_dot_hat)
         F = self.law.force(xi_hat, xi_dot_hat, xi_ref, xi_dot_ref)
-        F, hit = bound_force(F, self.env)
+        F, hit = bound_force(F, self.env, xi_dot_hat)
         self.limit_hits += int(hit)
         self._sent = np.roll(self._sent, 1, axis=0)
         self._sent[0, 0] = F

@@ -29,12 +29,16 @@ def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
                  dt_s: float) -> int:
     """Put ``shadow`` in ``drone``'s state and step it ``horizon_s`` ahead with ``sticks``.
 
-    Copies the 13-state, the arming and the PID's integrators (the whole state of
-    (3.5)–(3.8)); returns the number of steps taken (⌈horizon/dt⌉, the last one shorter).
+    Copies the 13-state, the arming, the PID's integrators (the whole state of
+    (3.5)–(3.8)) and, with an envelope, the governor's state (its jerk-limited vertical
+    demand, SPEC 8.1); returns the number of steps taken (⌈horizon/dt⌉, the last one shorter).
     """
     shadow.x = list(drone.x)
     shadow.armed = drone.armed
     shadow.pid._int = list(drone.pid._int)
+    gov, sgov = getattr(drone, "governor", None), getattr(shadow, "governor", None)
+    if gov is not None and sgov is not None:
+        sgov.z[:] = gov.z
     if horizon_s <= 0.0:
         return 0
     n = math.ceil(horizon_s / dt_s - 1e-9)
