@@ -38,11 +38,63 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "default.toml"
 
 
+#: The default sweep: ``control:option[:delay_scale]=delays each way (ms, "/"-separated)``.
+#: Ground without a predictor up to a little past its edge, FTC to 3.5× that delay, FTC
+#: with the delay estimate 20 % short and 20 % long, onboard lead off and on.
+DEFAULT_CONFIGS = ("ground:none=0/50/75/100/150,ground:ftc=0/50/100/150/250/350,"
+                   "ground:ftc:0.8=250,ground:ftc:1.2=250,"
+                   "onboard:off=0/100/200,onboard:on=0/100/200")
+
+
+def parse_configs(text: str, default_delays: list[float]) -> list[tuple[str, str, float, float]]:
+    """``control:option[:scale][=d1/d2…]`` items → (control, option, scale, delay) points."""
+    points = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        spec, _, ds = item.partition("=")
+        parts = spec.split(":")
+        if len(parts) not in (2, 3) or parts[0] not in ("ground", "onboard") or \
+                parts[1] not in (("none", "ftc") if parts[0] == "ground" else ("off", "on")):
+            raise ValueError(f"--configs items are ground:none|ftc[:scale][=d/d…] or "
+                             f"onboard:off|on[=d/d…], got {item!r}")
+        scale = float(parts[2]) if len(parts) == 3 else 1.0
+        delays = [float(d) for d in ds.split("/")] if ds else default_delays
+        points += [(parts[0], parts[1], scale, d) for d in delays]
+    return points
+
+
+def stability_edges(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Per configuration: the largest loop delay flown stable with every smaller one
+    stable too (``stable_to_ms``) and the smallest that diverged (``fails_at_ms``)."""
+    out: dict[str, dict[str, float | None]] = {}
+    for key in sorted({config_name(r) for r in rows}):
+        pts = sorted((r["delay_ms_each_way"], r.get("loop_delay_ms"), r["diverged"])
+                     for r in rows if config_name(r) == key)
+        stable_to = fails_at = None
+        for _, loop, dv in pts:
+            if dv:
+                fails_at = loop
+                break
+            stable_to = loop
+        out[key] = {"stable_to_ms": stable_to, "fails_at_ms": fails_at}
+    return out
+
+
+def config_name(r: dict[str, Any]) -> str:
+    if r["control"] == "ground":
+        sc = r.get("delay_scale", 1.0)
+        return f"ground {r['predictor']}" + ("" if sc == 1.0 else f" scale {sc:g}")
+    return f"onboard lead {'on' if r['lead'] else 'off'}"
+
+
 def flight_args(control: str, option: str, delay_ms: float, jitter_ms: float,
-                playout_margin_ms: float) -> tuple[list[str], str]:
+                playout_margin_ms: float, scale: float = 1.0) -> tuple[list[str], str]:
     """(master arguments, impairment string) of one sweep point."""
     imp = f"delay {delay_ms:g}ms {jitter_ms:g}ms" if delay_ms > 0 else ""
     args = ["--control", control]
+    if scale != 1.0:
+        args += ["--set", f"control.delay_scale={scale:g}"]
     if control == "ground":
         H = delay_ms + jitter_ms + playout_margin_ms
         args += ["--predictor", option, "--set", 'link.playout="on"',
@@ -53,10 +105,10 @@ def flight_args(control: str, option: str, delay_ms: float, jitter_ms: float,
 
 
 def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s: float,
-        port: int, playout_margin_ms: float, work: Path) -> dict[str, Any]:
+        port: int, playout_margin_ms: float, work: Path, scale: float = 1.0) -> dict[str, Any]:
     """One flight; its row."""
-    args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms)
-    tag = f"{control}-{option}-{delay_ms:g}"
+    args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms, scale)
+    tag = f"{control}-{option}-{scale:g}-{delay_ms:g}"
     summary = work / f"{tag}.json"
     cmd = [sys.executable, "-m", "master", "--config", str(CONFIG), "--headless",
            "--pilot", "square", "--spawn-slave", "--duration", f"{duration_s:g}",
@@ -72,7 +124,8 @@ def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s
     row: dict[str, Any] = {"control": control,
                            "predictor": option if control == "ground" else "none",
                            "lead": option == "on" if control == "onboard" else False,
-                           "impairment": imp or "none", "delay_ms_each_way": delay_ms}
+                           "impairment": imp or "none", "delay_ms_each_way": delay_ms,
+                           "delay_scale": scale}
     if not summary.exists():
         row.update(error=f"exit {proc.returncode}: {proc.stderr[-400:]}", diverged=True,
                    failsafe=True)
@@ -86,8 +139,18 @@ def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s
                rms_shifted_m=s.get("rms_shifted_m"), max_m=s.get("max_m"),
                diverged=bool(s.get("diverged")),
                failsafe=bool(s.get("failsafe_events") or s.get("ground_fallback")),
-               mission_done=s.get("mission_done"), exit_code=proc.returncode)
+               mission_done=s.get("mission_done"), exit_code=proc.returncode,
+               ground_fallbacks=_slave_ground(summary.with_suffix(".slave.json")))
     return row
+
+
+def _slave_ground(path: Path) -> dict[str, Any] | None:
+    """The slave's ground-control record (fallback reasons), if it wrote one."""
+    try:
+        g = json.loads(path.read_text()).get("ground")
+    except (OSError, ValueError):
+        return None
+    return None if g is None else g.get("fallbacks")
 
 
 def figure(rows: list[dict[str, Any]], path: Path, margin_s: float) -> None:
@@ -97,16 +160,15 @@ def figure(rows: list[dict[str, Any]], path: Path, margin_s: float) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    keys = sorted({(r["control"], r["predictor"], r["lead"]) for r in rows})
+    keys = sorted({config_name(r) for r in rows})
     for k in keys:
-        pts = sorted((r["loop_delay_ms"], r["rms_shifted_m"] if k[0] == "ground"
+        pts = sorted((r["loop_delay_ms"], r["rms_shifted_m"] if r["control"] == "ground"
                       else r["rms_m"], r["diverged"]) for r in rows
-                     if (r["control"], r["predictor"], r["lead"]) == k
+                     if config_name(r) == k
                      and r.get("loop_delay_ms") is not None and r.get("rms_m") is not None)
         if not pts:
             continue
-        label = (f"ground, predictor {k[1]} (rms_shifted_m)" if k[0] == "ground"
-                 else f"onboard, lead {'on' if k[2] else 'off'} (rms_m)")
+        label = k + (" (rms_shifted_m)" if k.startswith("ground") else " (rms_m)")
         xs, ys, dv = zip(*pts, strict=True)
         line, = ax.plot(xs, ys, "o-", label=label)
         ax.plot([x for x, d in zip(xs, dv, strict=True) if d],
@@ -131,9 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="build/compensation.json")
     ap.add_argument("--figure", default=None, help="PNG (default: next to --out)")
     ap.add_argument("--delays-ms", default="0,50,100,150,200",
-                    help="constant delays, each way (comma-separated)")
+                    help="constant delays each way (comma-separated), for --configs items "
+                         "without their own =d/d/…")
     ap.add_argument("--jitter-ms", type=float, default=0.0)
-    ap.add_argument("--configs", default="ground:none,ground:ftc,onboard:off,onboard:on")
+    ap.add_argument("--configs", default=DEFAULT_CONFIGS,
+                    help="control:option[:delay_scale][=d/d/…] items, comma-separated")
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--playout-margin-ms", type=float, default=10.0)
@@ -142,11 +206,10 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < a.duration <= 60:
         ap.error("--duration must be in (0, 60] s")
     delays = [float(d) for d in a.delays_ms.split(",") if d.strip()]
-    configs = [tuple(c.split(":")) for c in a.configs.split(",") if c.strip()]
-    for c in configs:
-        if len(c) != 2 or c[0] not in ("ground", "onboard"):
-            ap.error(f"--configs items are ground:none|ftc or onboard:off|on, got {c}")
-    points = [(c, o, d) for (c, o) in configs for d in delays]
+    try:
+        points = parse_configs(a.configs, delays)
+    except ValueError as exc:
+        ap.error(str(exc))
     from tqdm import tqdm
 
     from common.config import ConfigFile
@@ -160,24 +223,28 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="compensation-") as tmp, \
             ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
         futs = [pool.submit(fly, c, o, d, a.jitter_ms, a.duration, a.port_base + 10 * i,
-                            a.playout_margin_ms, Path(tmp)) for i, (c, o, d) in
+                            a.playout_margin_ms, Path(tmp), sc) for i, (c, o, sc, d) in
                 enumerate(points)]
         for f in tqdm(as_completed(futs), total=len(futs), desc="flights", unit="flight"):
             rows.append(f.result())
-    rows.sort(key=lambda r: (r["control"], r["predictor"], r["lead"],
+    rows.sort(key=lambda r: (r["control"], r["predictor"], r["lead"], r["delay_scale"],
                              r["delay_ms_each_way"]))
+    edges = stability_edges(rows)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig = Path(a.figure) if a.figure else out.with_suffix(".png")
     doc = {"analytic_delay_margin_s": comp.delay_margins_s(), "duration_s": a.duration,
-           "jitter_ms": a.jitter_ms, "figure": str(fig), "rows": rows}
+           "jitter_ms": a.jitter_ms, "figure": str(fig), "edges": edges, "rows": rows}
     out.write_text(json.dumps(doc, indent=2) + "\n")
     figure(rows, fig, margin)
     for r in rows:
-        print(f"{r['control']:8s} {r['predictor']:5s} lead={r['lead']!s:5s} "
+        print(f"{config_name(r):24s} "
               f"{r['impairment']:22s} loop={r.get('loop_delay_ms')} ms "
               f"rms={r.get('rms_m')} shifted={r.get('rms_shifted_m')} max={r.get('max_m')} "
               f"diverged={r['diverged']} failsafe={r['failsafe']}")
+    for k, e in edges.items():
+        print(f"edge: {k:24s} stable to {e['stable_to_ms']} ms loop delay, "
+              f"fails at {e['fails_at_ms']} ms", flush=True)
     print(f"compensation: {out}, {fig}")
     return 0
 
