@@ -159,7 +159,7 @@ def figure(rows: list[dict[str, Any]], path: Path, margin_s: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(10, 4.4))
     keys = sorted({config_name(r) for r in rows})
     for k in keys:
         pts = sorted((r["loop_delay_ms"], r["rms_shifted_m"] if r["control"] == "ground"
@@ -180,11 +180,39 @@ def figure(rows: list[dict[str, Any]], path: Path, margin_s: float) -> None:
     ax.set_ylabel("position error RMS (m)")
     ax.set_yscale("log")
     ax.set_title("Live delay compensation on the square (x = diverged / fallback)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
+
+
+def merge(paths: list[str], out: Path, fig: Path | None) -> int:
+    """Join earlier runs' rows (a later run's row replaces an equal point's)."""
+    from common.config import ConfigFile
+    from master.ground import Compensation
+
+    by_point: dict[tuple[Any, ...], dict[str, Any]] = {}
+    doc: dict[str, Any] = {}
+    for p in paths:
+        doc = json.loads(Path(p).read_text())
+        for r in doc["rows"]:
+            by_point[(config_name(r), r["delay_ms_each_way"])] = r
+    rows = sorted(by_point.values(), key=lambda r: (r["control"], r["predictor"], r["lead"],
+                                                    r.get("delay_scale", 1.0),
+                                                    r["delay_ms_each_way"]))
+    fig = fig or out.with_suffix(".png")
+    margins = Compensation(ConfigFile.load(CONFIG), 0.01).delay_margins_s()
+    doc.update(rows=rows, edges=stability_edges(rows), figure=str(fig), merged_from=paths,
+               analytic_delay_margin_s=margins)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    figure(rows, fig, margins["x"])
+    for k, e in doc["edges"].items():
+        print(f"edge: {k:24s} stable to {e['stable_to_ms']} ms loop delay, "
+              f"fails at {e['fails_at_ms']} ms")
+    print(f"compensation: {out}, {fig}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -202,10 +230,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--playout-margin-ms", type=float, default=10.0)
     ap.add_argument("--port-base", type=int, default=48600)
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="fly nothing: join the rows of earlier runs into --out (and its "
+                         "figure and edges)")
     a = ap.parse_args(argv)
     if not 0 < a.duration <= 60:
         ap.error("--duration must be in (0, 60] s")
     delays = [float(d) for d in a.delays_ms.split(",") if d.strip()]
+    if a.merge:
+        return merge(a.merge, Path(a.out), Path(a.figure) if a.figure else None)
     try:
         points = parse_configs(a.configs, delays)
     except ValueError as exc:
