@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run train bench figures envelope lint chromium netem-check clean
+.PHONY: setup test run train bench figures envelope compensation lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -41,6 +41,11 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	$(VPY) -m common.sim.experiments --out figures
+
+# Live delay margin (SPEC 8.2): the square over constant delays, each control configuration
+# (real processes and relay; ~7 min, 19 flights). Table and figure in build/compensation.{json,png}.
+compensation: $(STAMP)
+	flock /tmp/quadtele-flight.lock $(VPY) -m master.compensation --out build/compensation.json $(ARGS)
 
 # Offline flight-envelope sweep (issue 9): 1000 seeded beginner pilots x delays 0 / 250 ms.
 envelope: $(STAMP)

@@ -29,7 +29,6 @@ me = {"ss": secrets.randbits(64) | 1, "n": 0, "c": "none", "cn": 0}  # session, 
 peer: dict = {}  # the slave's newest state datagram, plus "rx": when it arrived (ns)
 seen: dict = {"err": [], "xr": []}
 
-
 def tail(b: bytes) -> bytes:  # HMAC-SHA256 truncated to 16 bytes, else CRC-32 big-endian
     return hmac.digest(KEY, b, hashlib.sha256)[:16] if KEY else zlib.crc32(b).to_bytes(4, "big")
 
@@ -39,8 +38,9 @@ def tick(xi_v, xd_v=(0.0, 0.0, 0.0)) -> None:
     me["n"], now = me["n"] + 1, time.monotonic_ns()
     ec, eh, es = (peer["ts"], now - peer["rx"], peer["ss"]) if peer else (0, 0, 0)
     p = {"x": [float(v) for v in xi_v], "xd": [float(v) for v in xd_v], "q": [1.0, 0.0, 0.0, 0.0],
-         "qy": [1.0, 0.0, 0.0, 0.0], "c": me["c"], "cn": me["cn"], "pl": "minimal"}
-    body = msgpack.packb({"v": 1, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
+         "qy": [1.0, 0.0, 0.0, 0.0], "c": me["c"], "cn": me["cn"], "pl": "minimal",
+         "cm": "onboard", "f": None}  # v2: the slave's own position loop, no force
+    body = msgpack.packb({"v": 2, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
                           "ts": now, "ec": ec, "eh": eh, "es": es, "p": p})
     sock.sendto(body + tail(body), addr(args.slave))
     t_end = time.monotonic() + 0.01

@@ -6,6 +6,9 @@ Usage::
                      [--transport udp|zenoh] [--headless] [--duration S]
                      [--summary FILE] [--spawn-slave] [--record FILE.mcap]
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
+                     [--impair-schedule "0s: delay 50ms; 20s: delay 250ms"]
+                     [--relay-log FILE.csv]
+                     [--control onboard|ground] [--predictor none|ftc] [--lead on|off]
                      [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
                      [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
                      [--key-file PATH | --key-env VAR]
@@ -66,6 +69,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--impair", metavar="NETEM", help='relay impairment, e.g. "delay 50ms"')
     ap.add_argument("--impair-up", metavar="NETEM", help="master→slave only (overrides)")
     ap.add_argument("--impair-down", metavar="NETEM", help="slave→master only (overrides)")
+    ap.add_argument("--impair-schedule", metavar="SCHEDULE",
+                    help='time-varying relay impairment, e.g. "0s: delay 50ms; 20s: delay '
+                         '250ms 30ms; 40s: delay 100ms" (both ways, times from the start)')
+    ap.add_argument("--relay-log", metavar="FILE.csv",
+                    help="with a relay: write the delay it applied to each datagram")
     ap.add_argument("--seed", type=int, default=None, help="impairment seed ([impair] seed)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value (TOML syntax), also passed to the slave")
@@ -75,6 +83,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--training", action="store_true",
                     help="training mode: the virtual drone alone, same page and pilots, "
                          "no slave and no link")
+    ap.add_argument("--control", choices=["onboard", "ground"],
+                    help="where the position loop runs ([control] mode, SPEC 8.2)")
+    ap.add_argument("--predictor", choices=["none", "ftc"],
+                    help="ground control: FTC predictor (4.91)-(4.92) or none")
+    ap.add_argument("--lead", choices=["on", "off"],
+                    help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     ap.add_argument("--ui-host", metavar="ADDR",
@@ -126,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
+            "predictor", args.predictor), ("lead", args.lead)) if v]
         overrides += link_overrides(args, "master")
         cf = base.with_overrides(overrides)
         from master.ui_exposure import ui_host_overrides
@@ -155,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
 
     relay = None
     slave = None
+    display = None
+    truth_path: Path | None = None
     ui = None
     recorder = None
     link = None
@@ -170,19 +188,26 @@ def main(argv: list[str] | None = None) -> int:
                               "--spawn-slave, --fleet and --impair*")
         slave_overrides = list(overrides)
         peer_port = None
-        if impair:
+        if impair and args.impair_schedule:
+            raise ConfigError("give --impair* or --impair-schedule, not both")
+        if impair or args.impair_schedule:
             if lcfg.transport != "udp":
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
             if not lcfg.loopback_only:
                 raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
                                   "tc netem (python -m common.link.netem)")
+            from common.link.impairment import ImpairmentError
             from common.link.relay import Relay
 
             seed = args.seed if args.seed is not None else \
                 cf.section("impair", required=False).int("seed", 0)
-            relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
-                                  impair_up=args.impair_up, impair_down=args.impair_down,
-                                  seed=seed)
+            try:
+                relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
+                                      impair_up=args.impair_up, impair_down=args.impair_down,
+                                      seed=seed, schedule=args.impair_schedule,
+                                      record_applied=bool(args.relay_log))
+            except ImpairmentError as exc:
+                raise ConfigError(str(exc)) from None
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
@@ -207,8 +232,13 @@ def main(argv: list[str] | None = None) -> int:
                 "pilot": pilot_name, "transport": lcfg.transport, "config": args.config,
                 "overrides": json.dumps(overrides), "training": str(args.training)})
         try:
+            from master.prediction import PredictiveDisplay, RecordingLink
+
+            display = (None if link is None or fcfg is not None
+                       else PredictiveDisplay.from_config(cf))
             session = (TrainingSession if args.training else MasterSession)(
-                cf, pilot=pilot_name, link=link, recorder=recorder)
+                cf, pilot=pilot_name, recorder=recorder,
+                link=link if display is None else RecordingLink(link, display.history))  # type: ignore[arg-type]
         except (ConfigError, RuntimeError, ValueError) as exc:
             print(f"master: {exc}", file=sys.stderr)
             return 2
@@ -227,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
 
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
+            truth_path = slave_summary.with_suffix(".truth.npz")
             if fcfg is not None:
                 from master.fleet import FleetSlaves
 
@@ -235,10 +266,11 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
                                      overrides=slave_overrides, log_file=log_dir / "slave.log",
-                                     realtime=args.realtime is not None)
+                                     realtime=args.realtime is not None,
+                                     truth=truth_path)
             slave.start()
         if not args.headless:
-            ui = _start_ui(cf, session)
+            ui = _start_ui(cf, session, display)
         where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
                          "master", peer_port=peer_port)
         print(f"master: pilot {pilot_name}, " + (
@@ -250,9 +282,20 @@ def main(argv: list[str] | None = None) -> int:
                 f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
                                                       strict=True)), flush=True)
         if relay is not None:
-            print(f"master: impairment relay up: {relay.impairment.up} / "
-                  f"{relay.impairment.down} (master -> :{relay.ports.master_sends_to}, "
-                  f"slave -> :{relay.ports.slave_sends_to})", flush=True)
+            what = (f"{relay.impairment.up} / {relay.impairment.down}"
+                    if relay.schedule is None else f"schedule {relay.schedule}")
+            print(f"master: impairment relay up: {what} (master -> "
+                  f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})",
+                  flush=True)
+        print(f"master: {session.compensation.describe()}", flush=True)
+        if session.compensation.cfg.mode == "ground" and not (
+                lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
+            log.warning("ground control without a fixed playout: the loop delay varies; "
+                        "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
+        elif session.compensation.cfg.mode == "ground":
+            print(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
+                  f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling",
+                  flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
             print(f"master: slave {_slave_realtime(slave.realtime)}", flush=True)
@@ -283,6 +326,10 @@ def main(argv: list[str] | None = None) -> int:
         while stop.signal is None:
             timing.started(time.monotonic(), next_t)
             session.tick()
+            if display is not None:
+                display.update(session, link)
+            if recorder is not None and session.counters.ticks % 10 == 0:
+                _record_delay(recorder, session, link, display)
             now = time.monotonic()
             if t_link_up is None and (session.phantom is not None or link is None):
                 t_link_up = now  # training: the flight time counts from the start
@@ -334,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
         if relay is not None:
             relay.stop()
             relay_stats = relay.stats().to_dict()
+            if args.relay_log:
+                relay.write_applied_log(args.relay_log)
         if session is not None:
             if recorder is not None:
                 for t, e in session.events:
@@ -357,6 +406,16 @@ def main(argv: list[str] | None = None) -> int:
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
                 summary["slave_period_error_p99_ms_final"] = \
                     slave_summary_data.get("period_error_p99_ms")
+            if link is not None:
+                from master.delay_report import delay_summary
+
+                summary["link_delay"] = link.delay_snapshot(fresh=True)
+                summary.update(delay_summary(summary["link_delay"], slave_summary_data))
+                if display is not None:
+                    from master.prediction import predictive_summary
+
+                    summary.update(predictive_summary(display, truth_path,
+                                                      link.timesync.estimate()))
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:
@@ -416,7 +475,8 @@ def _one_line(s: dict[str, Any]) -> str:
     keys = TRAINING_SUMMARY_KEYS if s.get("mode") == "training" else (
         "duration_s", "refs_sent", "states_received", "datagrams_rejected",
         "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
-        "link_rtt_ms_p50", "failsafe_events")
+        "link_rtt_ms_p50", "failsafe_events", "rms_m", "rms_shifted_m", "max_m",
+        "ground_fallback")
     return " ".join(f"{k}={s.get(k)}" for k in keys)
 
 
@@ -433,10 +493,25 @@ def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
     attach_tactile_cue(session, cf, dev.js, repr(dev.name))  # [joystick] rumble*
 
 
-def _start_ui(cf: ConfigFile, session: MasterSession) -> Any:
+def _record_delay(recorder: Any, session: MasterSession, link: LinkEndpoint,
+                  display: Any) -> None:
+    """``/link/delay`` at 10 Hz: what the master knows of the clock and the delays."""
+    b = link.delay_brief()
+    ph = session.phantom
+    t = session.now()
+    recorder.write("/link/delay", t, {
+        "t_s": t, "offset_ms": b["offset_ms"], "skew_ppm": b["skew_ppm"],
+        "one_way_down_ms": b["one_way_in_ms"], "one_way_up_ms": b["one_way_out_ms"],
+        "playout_down_ms": b["playout_ms"], "late_fraction_down": b["late_fraction"],
+        "up_delay_ms": None if ph is None else ph.report.ref_age_ms,
+        "horizon_ms": None if display is None or display.latest is None
+        else display.latest.horizon_s * 1e3, "link_ns": b["now_ns"]})
+
+
+def _start_ui(cf: ConfigFile, session: MasterSession, display: Any = None) -> Any:
     from master.ui_bridge import UiBridge
 
-    bridge = UiBridge(cf, session)
+    bridge = UiBridge(cf, session, display)
     bridge.start()
     return bridge
 

@@ -12,6 +12,10 @@ Studio shows the fields and plots them:
 * ``/link/stats`` — the master endpoint's link statistics (RTT, loss, jitter…);
 * ``/pilot/reference`` — the reference path (scripted square) and the click-to-fly
   target the page draws, written when they change (for the replay);
+* ``/real/predicted`` — the predictive display's forecast of the real drone now
+  (:mod:`master.prediction`), with its horizon and the up-link delay it used;
+* ``/link/delay`` — clock offset, one-way delays (recent medians) both ways, the
+  master's playout delay and late fraction, 10 Hz (:mod:`common.link.clock`);
 * ``/events`` — commands and other discrete events;
 * with a fleet, per vehicle ``/fleet/<id>/real/state`` and ``/fleet/<id>/error/position``
   (its phantom, and its error from the virtual drone plus its formation offset).
@@ -68,6 +72,19 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/pilot/reference": ("quadtele.Reference", _schema("reference path and target drawn", {
         "path": {"type": ["array", "null"], "items": _VEC3},
         "target": {"oneOf": [_VEC3, {"type": "null"}]}})),
+    "/real/predicted": ("quadtele.PredictedState", _schema(
+        "predicted real drone now (predictive display, SPEC 8.2), V and R", {
+            "position_v": _VEC3, "velocity_v": _VEC3, "attitude_v": _QUAT,
+            "position_r": _VEC3, "horizon_ms": _NUM, "up_delay_ms": _NUM,
+            "mode": {"type": "string"}, "link_ns": {"type": "integer"}})),
+    "/link/delay": ("quadtele.LinkDelay", _schema("clock offset, one-way delays, playout", {
+        "offset_ms": {"type": ["number", "null"]}, "skew_ppm": {"type": ["number", "null"]},
+        "one_way_down_ms": {"type": ["number", "null"]},
+        "one_way_up_ms": {"type": ["number", "null"]},
+        "playout_down_ms": {"type": ["number", "null"]},
+        "up_delay_ms": {"type": ["number", "null"]},
+        "late_fraction_down": _NUM, "horizon_ms": {"type": ["number", "null"]},
+        "link_ns": {"type": "integer"}})),
     "/events": ("quadtele.Event", _schema("discrete event", {
         "event": {"type": "string"}, "detail": {"type": "string"}})),
 }

@@ -40,6 +40,7 @@ from common.link import LinkStats, Mode, Received, Reference, Rejected, StateRep
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
 from common.sim import kernels as kern
+from slave.force_mode import ForceCommand, GroundForce
 from slave.loop import FixedRateLoop, LoopStats
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
@@ -149,8 +150,10 @@ class SlaveSite:
 
     def __init__(self, cfg: SlaveConfig, params: QuadParams, gains: QuaternionGains,
                  link: Link, *, loop_stats: Callable[[], LoopStats] | None = None,
-                 final_stats: Callable[[], LoopStats] | None = None) -> None:
+                 final_stats: Callable[[], LoopStats] | None = None,
+                 ground: GroundForce | None = None) -> None:
         self.cfg = cfg
+        self.ground = ground  # ground control (SPEC 8.2): the master's F_u, slave.force_mode
         self.link = link
         self.vehicle = Vehicle(
             params, gains, dt_s=cfg.integrator_dt_s, control_rate_hz=cfg.rate_hz,
@@ -189,6 +192,7 @@ class SlaveSite:
         self.unconfirmed = 0
         self.last_ref_age_ms: float | None = None
         self.last_report: StateReport | None = None
+        self.control = "onboard"  # what was applied at the last tick (StateReport.control)
         # the envelope statistics of the summary
         self.time_box_s = 0.0
         self.time_speed_s = 0.0
@@ -216,6 +220,12 @@ class SlaveSite:
                 gflags = vflags
             else:  # take-off and hold references made here
                 ref, gflags = guarded(self.guard_low, ref)
+        # ground control: the reference that applies the master's F_u (not box-guarded:
+        # it is the current state plus K_pt^-1 (F_u - m g); the bounded law still bounds
+        # F_u, and the ground fallback holds onboard when the loop misbehaves)
+        gref = self._ground_reference(ref, received, t_s, x)
+        if gref is not ref:
+            ref, gflags = gref, 0
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None:
             contacts = self.vehicle.ground_contacts
@@ -341,6 +351,36 @@ class SlaveSite:
             if self.min_flying_altitude_m is None or h < self.min_flying_altitude_m:
                 self.min_flying_altitude_m = h
 
+    def _ground_reference(self, ref: RefR | None, received: list[Received], t_s: float,
+                          x: np.ndarray) -> RefR | None:
+        """In flying, under ground control: the reference that applies the master's F_u
+        (or the fallback hold); else ``ref`` (slave.force_mode)."""
+        g = self.ground
+        if g is None:
+            return ref
+        if self.mode.mode is not Mode.FLYING:
+            if g.command is not None or g.fallback is not None:
+                g.reset()
+            self.control = "onboard"
+            return ref
+        for rx in received:
+            r = rx.payload
+            assert isinstance(r, Reference)
+            if r.control == "ground" and r.F_u is not None:
+                m = map_reference(r)
+                g.offer(ForceCommand(np.asarray(r.F_u), m.q_psi, m.xi, rx.header.seq), t_s)
+        latest = self._latest.payload if self._latest is not None else None
+        if g.fallback is None and not (isinstance(latest, Reference)
+                                       and latest.control == "ground"):
+            self.control = "onboard"
+            return ref
+        out = g.reference(x, t_s)
+        if out is None:
+            self.control = "onboard"
+            return ref
+        self.control = g.control
+        return out
+
     def _on_ground(self, x: np.ndarray) -> bool:
         return bool(x[2] - self.cfg.modes.ground_z_m <= self.cfg.modes.touchdown_height_m)
 
@@ -373,7 +413,7 @@ class SlaveSite:
         if self._latest is None:
             self.last_ref_age_ms = None
             return
-        age = (now_ns - self._latest.header.stamp_ns) / 1e6
+        age = (now_ns - self._latest.sent_ns) / 1e6  # send time in this clock (SPEC 8.2)
         self.last_ref_age_ms = min(max(age, 0.0), MAX_MS)
 
     # -- reporting -----------------------------------------------------------------
@@ -394,6 +434,7 @@ class SlaveSite:
             refs_accepted=st.accepted,
             refs_rejected=sum(st.rejected.values()),
             command_ack=self.mode.last_counter,
+            control=self.control,
         )
 
     def _send_state(self) -> None:
@@ -426,6 +467,7 @@ class SlaveSite:
             "rejected_by_reason": snap["rejected_by_reason"],
             "link": {k: snap[k] for k in ("sent", "received", "lost", "sessions",
                                           "rtt_ms_p50", "one_way_ms_p50", "authenticated")},
+            "delay": snap.get("delay"),
             "failsafe_events": dict(self.failsafe_count),
             "failsafe_log": self.failsafe_events,
             "mode_transitions": self.transition_count,
@@ -439,6 +481,7 @@ class SlaveSite:
             "ground_contacts": self.vehicle.ground_contacts,
             "state_send_errors": dict(self.state_send_errors),
             "backend": self.vehicle.backend,
+            "ground": self.ground.summary() if self.ground is not None else None,
             **self.envelope_summary(),
         }
 

@@ -37,6 +37,8 @@ def _rows(title: str) -> dict[str, list[str]]:
 
 
 def _type_ok(doc_type: str, value: object) -> bool:
+    if doc_type.endswith(" or nil") and doc_type.startswith("float["):
+        return value is None or _type_ok(doc_type.removesuffix(" or nil"), value)
     if doc_type.startswith("float["):
         n = int(doc_type[6:-1])
         return type(value) is list and len(value) == n and all(type(v) is float for v in value)
@@ -84,7 +86,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 1 and "version 1" in DOC and "exactly 1 (`VERSION`)" in DOC
+    assert protocol.VERSION == 2 and "version 2" in DOC and "exactly 2 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
@@ -104,6 +106,9 @@ def test_constants_in_the_text_are_the_codes() -> None:
     for k in ("pe", "ra"):
         assert f"0 … {protocol.MAX_MS:.0f}" in st[k][-1]
     assert f"0 … {protocol.MAX_COMMAND_COUNTER}" in ref["cn"][-1]
+    assert f"≤ {protocol.MAX_FORCE_N:g}" in ref["f"][-1]
+    assert [f"`{c}`" in ref["cm"][-1] for c in protocol.CONTROLS] == [True] * 2
+    assert all(f"`{c}`" in st["cm"][-1] for c in protocol.APPLIED_CONTROLS)
     assert f"≤ {protocol.MAX_PILOT_CHARS} printable" in ref["pl"][-1]
     assert "1–16 of `A-Z a-z 0-9 _ . -`" in DOC and protocol._SENDER.pattern == \
         r"[A-Za-z0-9_.\-]{1,16}"
