@@ -376,7 +376,8 @@ def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(page: object) -
 
 def test_c_hotkey_cycles_the_camera_of_the_tab(page: object) -> None:
     assert page.evaluate(_JS_INPUT, "Camera").startswith("Chase")  # type: ignore[attr-defined]
-    for label in ("Free orbit", "Top view (follow)", "Top view (workspace)"):
+    for label in ("First person (on the drone)", "Free orbit", "Top view (follow)",
+                  "Top view (workspace)"):
         page.keyboard.press("c")  # type: ignore[attr-defined]
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and page.evaluate(_JS_INPUT, "Camera") != label:  # type: ignore[attr-defined]
