@@ -406,7 +406,9 @@ def main(argv: list[str] | None = None) -> int:
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
                 summary["slave_period_error_p99_ms_final"] = \
                     slave_summary_data.get("period_error_p99_ms")
-            if link is not None:
+            if link is not None and fcfg is not None:
+                summary["link_delay"] = link.delay_snapshot(fresh=True)  # per vehicle
+            elif link is not None:
                 from master.delay_report import delay_summary
 
                 summary["link_delay"] = link.delay_snapshot(fresh=True)

@@ -225,6 +225,14 @@ class FleetLink:
     def key(self) -> bytes | None:
         return self.leader.endpoint.key
 
+    def now_ns(self) -> int:
+        """The leader endpoint's clock (the fleet's references are stamped in it)."""
+        return self.leader.endpoint.now_ns()
+
+    def delay_snapshot(self, *, fresh: bool = False) -> dict[str, Any]:
+        """Clock offset, one-way delays and playout per vehicle (each its own estimate)."""
+        return {v.id: v.endpoint.delay_snapshot(fresh=fresh) for v in self.vehicles}
+
     def poll(self, max_items: int = 256) -> list[Received]:
         raw: list[Received] = []
         t = self._now()

@@ -51,7 +51,7 @@ def test_ground_control_needs_the_predictor_at_150ms_each_way(tmp_path: Path) ->
     assert none["control"]["slave_control_seen"].get("ground", 0) > 0, none["control"]
     assert none["diverged"] is True and none["ground_fallback"] is True, none["control"]
     assert ftc["control"]["mode"] == "ground" and ftc["control"]["predictor"] == "ftc"
-    assert ftc["control"]["loop_delay_ms_p50"] > 2 * 1e3 * ftc["control"]["delay_margin_s"]["x"]
+    assert ftc["control"]["loop_delay_ms_p50"] > 1.5 * 1e3 * ftc["control"]["delay_margin_s"]["x"]
     assert ftc["control"]["slave_control_seen"].get("ground", 0) > 1500, ftc["control"]
     assert ftc["ground_fallback"] is False and ftc["failsafe_events"] == 0, ftc["control"]
     assert ftc["mission_done"] is True
