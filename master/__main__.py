@@ -328,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
             session.tick()
             if display is not None:
                 display.update(session, link)
-            if recorder is not None and session.counters.ticks % 10 == 0:
+            if (recorder is not None and session.counters.ticks % 10 == 0
+                    and hasattr(link, "delay_brief")):  # one link (a fleet: per vehicle)
                 _record_delay(recorder, session, link, display)
             now = time.monotonic()
             if t_link_up is None and (session.phantom is not None or link is None):

@@ -245,7 +245,10 @@ class LinkEndpoint:
                      h.session, h.sender)
             self.timesync.reset()
             self.playout.reset_session()
-        genuine = v.accepted or v is Verdict.STALE  # current session, not a duplicate
+        # current session, not a duplicate, and not older than the replay window: a
+        # datagram too old to tell is a replay as likely as a late one, and its stamp
+        # would teach the clock filter and the playout buffer a delay nobody has
+        genuine = v.accepted or (v is Verdict.STALE and res.reordered)
         if genuine and confirmed and h.echo_stamp_ns:
             rtt = now - h.echo_stamp_ns - h.echo_hold_ns
             if 0 <= rtt < _MAX_RTT_NS:
