@@ -224,13 +224,18 @@ class OperatorPage:
         cfg = self.config
         self._trail_v = Trail(cfg.trail_points, cfg.trail_step_m)
         self._trail_p = Trail(cfg.trail_points, cfg.trail_step_m)
-        self._errors = ErrorHistory(cfg.error_window_s, cfg.render_hz)
+        self._errors = ErrorHistory(cfg.error_window_s, cfg.render_hz,
+                                    width=self._errors.width)
         for k, t in enumerate(h.t_s):
             self._trail_v.add(h.virtual[k])
             if np.all(np.isfinite(h.phantom[k])):
                 self._trail_p.add(h.phantom[k])
             e = h.error[k]
-            self._errors.add(float(t), e if np.all(np.isfinite(e)) else None)
+            if not np.all(np.isfinite(e)):
+                self._errors.add(float(t), None)
+            else:  # as _update_trails: e, ‖e‖ and (no prediction recorded) ‖e‖ again
+                n = float(np.linalg.norm(e))
+                self._errors.add(float(t), (*e, n, n)[:self._errors.width])
         self._trail_versions = [-1, -1]
         return h.snapshot
 

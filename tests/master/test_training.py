@@ -79,13 +79,13 @@ def test_the_page_says_training_where_the_link_status_is() -> None:
     clock = Clock()
     s = TrainingSession(CF, pilot="hover", clock=clock)
     _run(s, clock, 1.0)
-    bridge = UiBridge.__new__(UiBridge)  # publish() without serving a page
+    bridge = UiBridge(CF, s)  # not started: publish() without serving a page
 
     class Sink:
         def publish(self, snap: object) -> None:
             self.snap = snap
 
-    bridge.session, bridge.ui = s, Sink()
+    bridge.ui = Sink()
     bridge.publish()
     snap = bridge.ui.snap
     assert snap.link.state == TRAINING and snap.phantom_position is None

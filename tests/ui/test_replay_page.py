@@ -40,6 +40,6 @@ def test_replace_history_draws_the_snapshot_with_its_past() -> None:
         assert np.all(trail[:, 0] <= 2.5 + 1e-9)          # nothing of the flight at x = 3
         assert np.allclose(page._trail_p.points()[0], pp[20])
         t, e = page._errors.window()
-        assert t[0] == 0.0 and t[-1] == 5.0 and np.allclose(e[:-1], [0.1, 0.0, 0.0])
+        assert t[0] == 0.0 and t[-1] == 5.0 and np.allclose(e[:-1, :3], [0.1, 0.0, 0.0])
     finally:
         front.stop()
