@@ -418,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
 
                     summary.update(predictive_summary(display, truth_path,
                                                       link.timesync.estimate()))
+            if session.coupling is not None:  # [bilateral] enabled
+                summary["bilateral"] = session.coupling.stats()
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:
@@ -471,6 +473,9 @@ def _validate(cf: ConfigFile) -> None:
     from master.rumble import RumbleConfig
 
     RumbleConfig.from_section(cf.section("joystick", required=False))
+    from common.control.bilateral import BilateralConfig
+
+    BilateralConfig.from_section(cf.section("bilateral", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:

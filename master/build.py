@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from common.config import ConfigError, ConfigFile
+from common.control.bilateral import BilateralConfig, BilateralCoupling
 from common.control.envelope import Envelope
 from common.control.envelope_governor import GovernorConfig
 from common.control.virtual_pid import VirtualPID, VirtualPIDGains
@@ -61,3 +62,10 @@ def build_pilot(cf: ConfigFile, name: str, pid: VirtualPID) -> Pilot:
         raise ValueError(f"unknown pilot {name!r}; choose one of joystick, "
                          f"{', '.join(PILOTS)}")
     return PILOTS[name](pcfg, pid)
+
+
+def build_coupling(cf: ConfigFile, drone: VirtualDrone) -> BilateralCoupling | None:
+    """``[bilateral]`` (issue 11): the coupling of the virtual drone to the phantom, or
+    None when it is off (the default: the thesis's unilateral scheme)."""
+    cfg = BilateralConfig.from_section(cf.section("bilateral", required=False))
+    return BilateralCoupling(cfg, drone.pid) if cfg.enabled else None

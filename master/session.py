@@ -39,7 +39,7 @@ from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
-from master.build import build_drone, build_pilot
+from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
 from master.virtual_drone import VirtualDrone
 
@@ -261,6 +261,7 @@ class MasterSession:
         self.max_catch_up_s = 0.5
         self._next_pilot_t = 0.0
         self._sticks: Sticks | None = None
+        self.coupling = build_coupling(cf, self.drone)  # [bilateral], None when off
         self.transport_name = "none" if link is None else type(link.transport).__name__
         from master.ground import Compensation  # [control]: lead, ground force, errors
 
@@ -459,9 +460,21 @@ class MasterSession:
         for r in out.requests:
             self.request(r)
         self.setpoint = out.setpoint
-        self._sticks = out.sticks
+        self._sticks = out.sticks if self.coupling is None else self._couple(out.sticks)
         self._next_pilot_t = max(self._next_pilot_t + self.control_dt,
                                  self.t_sim + 0.5 * self.control_dt)
+
+    def _couple(self, sticks: Sticks) -> Sticks:
+        """Bilateral coupling (common/control/bilateral.py): beyond ``[bilateral]
+        bound_m`` the virtual drone is pulled toward the phantom, the pilot's sticks
+        fade; only while the link is up and the slave flies."""
+        assert self.coupling is not None
+        ph = self.phantom
+        active = ph is not None and self.link_up and ph.report.mode is Mode.FLYING
+        return self.coupling.sticks(sticks, self.drone.state,
+                                    None if ph is None else ph.xi_v,
+                                    None if ph is None else ph.xi_dot_v,
+                                    self.control_dt, active=active)
 
     def _hand_off_landing(self, pos: Array) -> None:
         """Hand the landing to the slave at the envelope's floor margin (SPEC 8.1).
