@@ -419,6 +419,8 @@ def main(argv: list[str] | None = None) -> int:
 
                     summary.update(predictive_summary(display, truth_path,
                                                       link.timesync.estimate()))
+                    if args.summary:  # for python -m master.delay_plot
+                        display.save(Path(args.summary).with_suffix(".phantoms.npz"))
             if session.coupling is not None:  # [bilateral] enabled
                 summary["bilateral"] = session.coupling.stats()
             if relay_stats is not None:

@@ -245,9 +245,9 @@ class LinkEndpoint:
                      h.session, h.sender)
             self.timesync.reset()
             self.playout.reset_session()
-        # current session, not a duplicate, and not older than the replay window: a
-        # datagram too old to tell is a replay as likely as a late one, and its stamp
-        # would teach the clock filter and the playout buffer a delay nobody has
+        # genuine: new, or overtaken in the network (reordered: inside the replay window
+        # and never seen). Not a duplicate, and not an old datagram replayed from beyond
+        # the window, whose age would pollute the delays, the echo and the clock.
         genuine = v.accepted or (v is Verdict.STALE and res.reordered)
         if genuine and confirmed and h.echo_stamp_ns:
             rtt = now - h.echo_stamp_ns - h.echo_hold_ns
