@@ -8,16 +8,24 @@ Usage::
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
                      [--impair-schedule "0s: delay 50ms; 20s: delay 250ms"]
                      [--relay-log FILE.csv]
-                     [--set KEY=VALUE ...]
+                     [--control onboard|ground] [--predictor none|ftc] [--lead on|off]
+                     [--master-host ADDR] [--slave-host ADDR] [--peer-host ADDR]
+                     [--bind-host ADDR] [--router ADDR[:PORT]] [--vehicle ID]
+                     [--key-file PATH | --key-env VAR]
+                     [--ui-host ADDR] [--fleet] [--training] [--set KEY=VALUE ...]
 
 ``auto`` flies with the joystick if one is connected, else the scripted square.
 ``--spawn-slave`` starts ``python -m slave`` with the same config, transport and
 ``--set`` overrides, and stops it at the end (SIGINT, SIGTERM, kill; bounded).
+``--fleet`` flies the vehicles of ``[fleet]`` at their formation offsets over Zenoh
+(:mod:`master.fleet`; with ``--spawn-slave`` one slave per vehicle).
 ``--duration`` counts from the first state report of the slave (its start-up is not
 flight time). ``--impair`` puts the user-space impairment relay between the two (UDP).
+``--training`` flies the virtual drone alone (no slave, no link; :mod:`master.training`).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
-died, 2 for a configuration error.
+died, 2 for a configuration error (including an address beyond loopback without an
+HMAC key, and a non-loopback ``[ui] host`` without ``--ui-host``).
 """
 
 from __future__ import annotations
@@ -28,14 +36,17 @@ import logging
 import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from common.config import ConfigError, ConfigFile
 from common.link import LinkConfig, LinkEndpoint
+from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
 from master.session import LoopTiming, MasterConfig, MasterSession
+from master.training import TRAINING_SUMMARY_KEYS, TrainingSession
 
 log = logging.getLogger("master")
 
@@ -68,9 +79,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="override a config value (TOML syntax), also passed to the slave")
     ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
                     help="run the loop thread with SCHED_FIFO (default priority 10; the "
-                         "page, the slave and later children do not inherit it)")
+                         "page does not inherit it; a spawned slave asks for its own)")
+    ap.add_argument("--training", action="store_true",
+                    help="training mode: the virtual drone alone, same page and pilots, "
+                         "no slave and no link")
+    ap.add_argument("--control", choices=["onboard", "ground"],
+                    help="where the position loop runs ([control] mode, SPEC 8.2)")
+    ap.add_argument("--predictor", choices=["none", "ftc"],
+                    help="ground control: FTC predictor (4.91)-(4.92) or none")
+    ap.add_argument("--lead", choices=["on", "off"],
+                    help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    ap.add_argument("--ui-host", metavar="ADDR",
+                    help="serve the operator page on ADDR instead of 127.0.0.1 (it has no "
+                         "authentication: anyone reaching it can Disarm or Land; prefer an "
+                         "SSH tunnel)")
+    ap.add_argument("--fleet", action="store_true",
+                    help="fly the [fleet] vehicles at their formation offsets (Zenoh)")
+    add_link_arguments(ap, "master")
     return ap.parse_args(argv)
 
 
@@ -113,11 +140,24 @@ def main(argv: list[str] | None = None) -> int:
         overrides = list(args.set)
         if args.transport:
             overrides.append(f'link.transport="{args.transport}"')
+        overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
+            "predictor", args.predictor), ("lead", args.lead)) if v]
+        overrides += link_overrides(args, "master")
         cf = base.with_overrides(overrides)
+        from master.ui_exposure import ui_host_overrides
+
+        ui_sets = ui_host_overrides(cf.section("ui", required=False).str("host", "127.0.0.1"),
+                                    args.ui_host)
+        cf = cf.with_overrides(ui_sets)
         mcfg = MasterConfig.from_section(cf.section("master", required=False))
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
+        fcfg = None
+        if args.fleet:
+            from master.fleet import FleetConfig
+
+            fcfg = FleetConfig.from_section(cf.section("fleet"))
         _validate(cf)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"master: {exc}", file=sys.stderr)
         return 2
     log_dir = Path(mcfg.log_dir)
@@ -143,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     ui_stats: dict[str, Any] | None = None
     try:
         impair = args.impair or args.impair_up or args.impair_down
+        if args.training and (args.spawn_slave or impair or args.fleet):
+            raise ConfigError("--training flies without a slave and a link: drop "
+                              "--spawn-slave, --fleet and --impair*")
         slave_overrides = list(overrides)
         peer_port = None
         if impair and args.impair_schedule:
@@ -150,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         if impair or args.impair_schedule:
             if lcfg.transport != "udp":
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+            if not lcfg.loopback_only:
+                raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
+                                  "tc netem (python -m common.link.netem)")
             from common.link.impairment import ImpairmentError
             from common.link.relay import Relay
 
@@ -165,8 +211,16 @@ def main(argv: list[str] | None = None) -> int:
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:
-            link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
-                                            accept_from="slave")
+            if args.training:
+                link = None
+            elif fcfg is not None:
+                from master.fleet import FleetLink
+
+                link = FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
+                                      link_timeout_s=mcfg.link_timeout_s)
+            else:
+                link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
+                                                accept_from="slave")
         except (OSError, ValueError) as exc:
             print(f"master: cannot open the link: {exc}", file=sys.stderr)
             return 2
@@ -175,18 +229,23 @@ def main(argv: list[str] | None = None) -> int:
 
             rate = cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0)
             recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
-                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config})
+                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config,
+                "overrides": json.dumps(overrides), "training": str(args.training)})
         try:
             from master.prediction import PredictiveDisplay, RecordingLink
 
-            display = PredictiveDisplay.from_config(cf)
-            session = MasterSession(
+            display = (None if link is None or fcfg is not None
+                       else PredictiveDisplay.from_config(cf))
+            session = (TrainingSession if args.training else MasterSession)(
                 cf, pilot=pilot_name, recorder=recorder,
                 link=link if display is None else RecordingLink(link, display.history))  # type: ignore[arg-type]
         except (ConfigError, RuntimeError, ValueError) as exc:
             print(f"master: {exc}", file=sys.stderr)
             return 2
-        session.transport_name = lcfg.transport
+        if link is not None:
+            session.transport_name = lcfg.transport
+        if fcfg is not None and link is not None:
+            link.attach(session)
         if pilot_name == "joystick":
             try:
                 _attach_joystick(session, cf)
@@ -199,25 +258,55 @@ def main(argv: list[str] | None = None) -> int:
             slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                              else log_dir / "slave-summary.json")
             truth_path = slave_summary.with_suffix(".truth.npz")
-            slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                 overrides=slave_overrides, log_file=log_dir / "slave.log",
-                                 truth=truth_path)
+            if fcfg is not None:
+                from master.fleet import FleetSlaves
+
+                slave = FleetSlaves(args.config, fcfg, overrides=slave_overrides,
+                                    log_dir=log_dir, summary_stem=slave_summary)
+            else:
+                slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
+                                     overrides=slave_overrides, log_file=log_dir / "slave.log",
+                                     realtime=args.realtime is not None,
+                                     truth=truth_path)
             slave.start()
         if not args.headless:
             ui = _start_ui(cf, session, display)
-        where = (f"udp 127.0.0.1:{lcfg.master_port} -> :{peer_port or lcfg.slave_port}"
-                 if lcfg.transport == "udp" else f"zenoh tcp/127.0.0.1:{lcfg.zenoh_port}")
-        print(f"master: pilot {pilot_name}, transport {where}, "
-              f"HMAC {'on' if lcfg.authenticated else 'off'}", flush=True)
+        where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
+                         "master", peer_port=peer_port)
+        print(f"master: pilot {pilot_name}, " + (
+            "training mode: the virtual drone alone (no slave, no link)" if link is None
+            else f"transport {where}, HMAC {'on' if lcfg.authenticated else 'off'}"),
+            flush=True)
+        if fcfg is not None and link is not None:
+            print(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
+                f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
+                                                      strict=True)), flush=True)
         if relay is not None:
             what = (f"{relay.impairment.up} / {relay.impairment.down}"
                     if relay.schedule is None else f"schedule {relay.schedule}")
             print(f"master: impairment relay up: {what} (master -> "
                   f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})",
                   flush=True)
+        print(f"master: {session.compensation.describe()}", flush=True)
+        if session.compensation.cfg.mode == "ground" and not (
+                lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
+            log.warning("ground control without a fixed playout: the loop delay varies; "
+                        "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
+        elif session.compensation.cfg.mode == "ground":
+            print(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
+                  f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling",
+                  flush=True)
         if slave is not None:
             print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
+            print(f"master: slave {_slave_realtime(slave.realtime)}", flush=True)
         if ui is not None:
+            from master.ui_exposure import page_warning
+
+            ucfg = cf.section("ui", required=False)
+            warning = page_warning(ucfg.str("host", "127.0.0.1"), ucfg.int("port", 8080))
+            if warning:
+                print(warning, flush=True)
+                log.warning("%s", warning)
             print(f"UI: {ui.url}", flush=True)
         print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
                                           else ""), flush=True)
@@ -239,13 +328,15 @@ def main(argv: list[str] | None = None) -> int:
             session.tick()
             if display is not None:
                 display.update(session, link)
-            if recorder is not None and session.counters.ticks % 10 == 0:
+            if (recorder is not None and session.counters.ticks % 10 == 0
+                    and hasattr(link, "delay_brief")):  # one link (a fleet: per vehicle)
                 _record_delay(recorder, session, link, display)
             now = time.monotonic()
-            if t_link_up is None and session.phantom is not None:
-                t_link_up = now
-                log.info("link up after %.2f s (slave mode %s)", now - t_start,
-                         session.slave_mode)
+            if t_link_up is None and (session.phantom is not None or link is None):
+                t_link_up = now  # training: the flight time counts from the start
+                if link is not None:
+                    log.info("link up after %.2f s (slave mode %s)", now - t_start,
+                             session.slave_mode)
             if ui is not None:
                 _ui_step(ui, session, ui_every)
             if args.duration is not None and t_link_up is not None \
@@ -275,8 +366,13 @@ def main(argv: list[str] | None = None) -> int:
         exit_code = 2
     finally:
         t_end = time.monotonic()
+        page_fleet = None
         if ui is not None:
             ui_stats = ui.stats()
+            last = getattr(ui, "last", None)
+            if last is not None and last.fleet:  # what the page showed last, per vehicle
+                page_fleet = {v.id: {"state": v.state, "mode": v.mode,
+                                     "failsafe": v.failsafe} for v in last.fleet}
             ui.stop()
         slave_summary_data = None
         if slave is not None:
@@ -300,12 +396,20 @@ def main(argv: list[str] | None = None) -> int:
                 summary.update(timing.summary())
             if ui_stats is not None:
                 summary["ui"] = ui_stats
+            if fcfg is not None:
+                summary["fleet"] = link.summary()
+                summary["fleet"]["page"] = page_fleet
+                for vid, ss in (slave_summary_data or {}).items():
+                    summary["fleet"]["vehicles"][vid]["slave"] = ss
+                slave_summary_data = None
             if slave_summary_data is not None:
                 summary["slave"] = slave_summary_data
                 summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
                 summary["slave_period_error_p99_ms_final"] = \
                     slave_summary_data.get("period_error_p99_ms")
-            if link is not None:
+            if link is not None and fcfg is not None:
+                summary["link_delay"] = link.delay_snapshot(fresh=True)  # per vehicle
+            elif link is not None:
                 from master.delay_report import delay_summary
 
                 summary["link_delay"] = link.delay_snapshot(fresh=True)
@@ -317,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
                                                       link.timesync.estimate()))
                     if args.summary:  # for python -m master.delay_plot
                         display.save(Path(args.summary).with_suffix(".phantoms.npz"))
+            if session.coupling is not None:  # [bilateral] enabled
+                summary["bilateral"] = session.coupling.stats()
             if relay_stats is not None:
                 summary["relay"] = relay_stats
             if args.record:
@@ -326,8 +432,8 @@ def main(argv: list[str] | None = None) -> int:
                 Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
                 Path(args.summary).write_text(line + "\n")
                 print(f"master: summary {args.summary}", flush=True)
-            if session.phantom is None and exit_code == 0 and (args.spawn_slave
-                                                                or args.duration):
+            if session.phantom is None and exit_code == 0 and link is not None and (
+                    args.spawn_slave or args.duration):
                 exit_code = 1
             print("master: " + _one_line(summary), flush=True)
         if link is not None:
@@ -347,6 +453,17 @@ def _wait_until(session: MasterSession, deadline: float) -> None:
             session.poll_link()
 
 
+def _slave_realtime(requested: bool) -> str:
+    """What the spawned slave's 500 Hz loop runs with, in one phrase."""
+    if not requested:
+        return "at normal priority (add --realtime for SCHED_FIFO)"
+    from common.realtime import realtime_permitted
+
+    ok, msg = realtime_permitted()
+    return ("asked for SCHED_FIFO (--realtime): permitted" if ok else
+            f"asked for SCHED_FIFO (--realtime) but it is not permitted: {msg}")
+
+
 def _validate(cf: ConfigFile) -> None:
     """Build the pure objects once so a bad key fails before any socket is opened."""
     from master.build import build_drone
@@ -356,12 +473,20 @@ def _validate(cf: ConfigFile) -> None:
     build_drone(cf)
     PilotConfig.from_section(cf.section("pilot", required=False))
     JoystickConfig.from_section(cf.section("joystick", required=False))
+    from master.rumble import RumbleConfig
+
+    RumbleConfig.from_section(cf.section("joystick", required=False))
+    from common.control.bilateral import BilateralConfig
+
+    BilateralConfig.from_section(cf.section("bilateral", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:
-    keys = ("duration_s", "refs_sent", "states_received", "datagrams_rejected",
-            "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
-            "link_rtt_ms_p50", "failsafe_events")
+    keys = TRAINING_SUMMARY_KEYS if s.get("mode") == "training" else (
+        "duration_s", "refs_sent", "states_received", "datagrams_rejected",
+        "rms_position_error_m", "max_position_error_m", "virtual_path_length_m",
+        "link_rtt_ms_p50", "failsafe_events", "rms_m", "rms_shifted_m", "max_m",
+        "ground_fallback")
     return " ".join(f"{k}={s.get(k)}" for k in keys)
 
 
@@ -373,6 +498,9 @@ def _attach_joystick(session: MasterSession, cf: ConfigFile) -> None:
     dev = PygameJoystick(p.jcfg.index)
     p.reader = dev.read
     print(f"master: joystick {dev.name!r}", flush=True)
+    from master.rumble import attach_tactile_cue
+
+    attach_tactile_cue(session, cf, dev.js, repr(dev.name))  # [joystick] rumble*
 
 
 def _record_delay(recorder: Any, session: MasterSession, link: LinkEndpoint,

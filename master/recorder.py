@@ -10,11 +10,15 @@ Studio shows the fields and plots them:
 * ``/pilot/sticks`` — roll, pitch, yaw, thrust sticks, pilot name and phase;
 * ``/error/position`` — e = ξ_v − ξ_r,v (x, y, z, norm) and whether it is counted;
 * ``/link/stats`` — the master endpoint's link statistics (RTT, loss, jitter…);
+* ``/pilot/reference`` — the reference path (scripted square) and the click-to-fly
+  target the page draws, written when they change (for the replay);
 * ``/real/predicted`` — the predictive display's forecast of the real drone now
   (:mod:`master.prediction`), with its horizon and the up-link delay it used;
 * ``/link/delay`` — clock offset, one-way delays (recent medians) both ways, the
   master's playout delay and late fraction, 10 Hz (:mod:`common.link.clock`);
-* ``/events`` — commands and other discrete events.
+* ``/events`` — commands and other discrete events;
+* with a fleet, per vehicle ``/fleet/<id>/real/state`` and ``/fleet/<id>/error/position``
+  (its phantom, and its error from the virtual drone plus its formation offset).
 
 Log time = master monotonic time (ns since the session start + the file's start stamp).
 :func:`read_log` reads a file back into ``{topic: [message dict, …]}`` for the plots.
@@ -65,6 +69,9 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         "rtt_ms_p50": {"type": ["number", "null"]}, "rtt_ms_p99": {"type": ["number", "null"]},
         "lost": {"type": "integer"}, "rejected": {"type": "integer"},
         "jitter_ms": _NUM, "state": {"type": "string"}})),
+    "/pilot/reference": ("quadtele.Reference", _schema("reference path and target drawn", {
+        "path": {"type": ["array", "null"], "items": _VEC3},
+        "target": {"oneOf": [_VEC3, {"type": "null"}]}})),
     "/real/predicted": ("quadtele.PredictedState", _schema(
         "predicted real drone now (predictive display, SPEC 8.2), V and R", {
             "position_v": _VEC3, "velocity_v": _VEC3, "attitude_v": _QUAT,
@@ -81,6 +88,10 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/events": ("quadtele.Event", _schema("discrete event", {
         "event": {"type": "string"}, "detail": {"type": "string"}})),
 }
+
+
+UNTHROTTLED = ("/events", "/pilot/reference")
+"""Channels written on change, never dropped by the rate limit."""
 
 
 def _clean(v: Any) -> Any:
@@ -123,11 +134,22 @@ class FlightRecorder:
             self._seq[topic] = 0
         self.closed = False
 
+    def add_channel(self, topic: str, *, like: str) -> None:
+        """Register ``topic`` with the schema of channel ``like`` (e.g. one
+        ``/fleet/<vehicle>/real/state`` per vehicle of a fleet, like ``/real/state``)."""
+        if self.closed or topic in self._channels:
+            return
+        name, schema = SCHEMAS[like]
+        sid = self._w.register_schema(name=name, encoding="jsonschema",
+                                      data=json.dumps(schema).encode())
+        self._channels[topic] = self._w.register_channel(topic, "json", sid)
+        self._seq[topic] = 0
+
     def write(self, channel: str, t_s: float, message: dict[str, Any]) -> None:
         if self.closed or channel not in self._channels:
             return
         last = self._last.get(channel)
-        if channel != "/events" and last is not None and t_s - last < self._min_dt * 0.999:
+        if channel not in UNTHROTTLED and last is not None and t_s - last < self._min_dt * 0.999:
             return
         self._last[channel] = t_s
         stamp = self._origin_ns + int(t_s * 1e9)

@@ -39,7 +39,7 @@ from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
-from master.build import build_drone, build_pilot
+from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
 from master.virtual_drone import VirtualDrone
 
@@ -261,7 +261,15 @@ class MasterSession:
         self.max_catch_up_s = 0.5
         self._next_pilot_t = 0.0
         self._sticks: Sticks | None = None
+        self.coupling = build_coupling(cf, self.drone)  # [bilateral], None when off
         self.transport_name = "none" if link is None else type(link.transport).__name__
+        from master.ground import Compensation  # [control]: lead, ground force, errors
+
+        self.compensation = Compensation(cf, self.control_dt)
+        env = self.drone.envelope
+        self.handoff_height_m = env.floor_margin_m if env is not None else 0.0
+        self.landing_handed_off = False
+        self.disarm_pending = False
 
     # -- time ---------------------------------------------------------------------
     def restart_clock(self) -> None:
@@ -296,7 +304,16 @@ class MasterSession:
 
     # -- commands -----------------------------------------------------------------
     def request(self, name: str) -> None:
-        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm."""
+        """A link command from a pilot or the operator: arm, takeoff, land, hold, disarm.
+
+        Two rules keep the real drone safe at the end of a flight (SPEC 8.1):
+        a landing already handed to the slave (:meth:`_hand_off_landing`) is not sent
+        twice, and a disarm waits until the slave reports it is down (the slave ignores
+        a disarm while it is still landing, so sending it early would leave it armed).
+        """
+        if name in ("arm", "takeoff", "hold"):
+            self.landing_handed_off = False
+            self.disarm_pending = False
         if name == "arm":
             self.drone.armed = True
         elif name == "disarm":
@@ -304,6 +321,16 @@ class MasterSession:
                 log.warning("disarm refused: the virtual drone is in the air (land first)")
                 return
             self.drone.armed = False
+            if self.link is not None and self.slave_mode in ("landing", "takeoff",
+                                                             "flying", "hold"):
+                self.disarm_pending = True
+                log.info("disarm waits for the slave to touch down (mode %s)",
+                         self.slave_mode)
+                return
+        if name == "land" and self.landing_handed_off:
+            if self.flight_on and self.drone.on_ground:
+                self._end_flight()
+            return
         if name == "land" and self.flight_on and self.drone.on_ground:
             self._end_flight()
         if name in LINK_COMMANDS:
@@ -367,6 +394,7 @@ class MasterSession:
                 continue
             self.counters.states_received += 1
             self.phantom = Phantom.of(self.now(), rep)
+            self.compensation.on_report(rx, self)
             self.counters.slave_modes[rep.mode.value] = \
                 self.counters.slave_modes.get(rep.mode.value, 0) + 1
             if rep.failsafe != self._last_failsafe:
@@ -418,6 +446,8 @@ class MasterSession:
         self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
         self._last_pos = pos
         self._update_error(pos)
+        self._hand_off_landing(pos)
+        self._send_pending_disarm()
         self.send_reference()
         if self.recorder is not None:
             self.record()
@@ -430,9 +460,49 @@ class MasterSession:
         for r in out.requests:
             self.request(r)
         self.setpoint = out.setpoint
-        self._sticks = out.sticks
+        self._sticks = out.sticks if self.coupling is None else self._couple(out.sticks)
         self._next_pilot_t = max(self._next_pilot_t + self.control_dt,
                                  self.t_sim + 0.5 * self.control_dt)
+
+    def _couple(self, sticks: Sticks) -> Sticks:
+        """Bilateral coupling (common/control/bilateral.py): beyond ``[bilateral]
+        bound_m`` the virtual drone is pulled toward the phantom, the pilot's sticks
+        fade; only while the link is up and the slave flies."""
+        assert self.coupling is not None
+        ph = self.phantom
+        active = ph is not None and self.link_up and ph.report.mode is Mode.FLYING
+        return self.coupling.sticks(sticks, self.drone.state,
+                                    None if ph is None else ph.xi_v,
+                                    None if ph is None else ph.xi_dot_v,
+                                    self.control_dt, active=active)
+
+    def _hand_off_landing(self, pos: Array) -> None:
+        """Hand the landing to the slave at the envelope's floor margin (SPEC 8.1).
+
+        While flying, the slave keeps its references ``floor_margin_m`` above the floor
+        (it never touches the floor unless told to land). So when the pilot's landing
+        (:attr:`master.pilots.Pilot.landing`) takes the virtual drone down through that
+        height, the master sends LAND: the
+        real drone touches down by itself from there, as the virtual one does, and the
+        flight — and its error statistics — end at the hand-off.
+        """
+        if (self.link is None or self.landing_handed_off or not self.flight_on
+                or not self.pilot.landing or self.handoff_height_m <= 0.0):
+            return
+        descending = self.drone.x[4] < -0.05
+        if descending and pos[1] - self.drone.workspace.lo[1] <= self.handoff_height_m:
+            self.request("land")
+            self.landing_handed_off = True
+            self.events.append((self.now(), "landing_handed_off"))
+            self._end_flight()
+
+    def _send_pending_disarm(self) -> None:
+        """Send a disarm held back by :meth:`request` once the slave is down."""
+        if self.disarm_pending and self.slave_mode in ("landed", "armed", "idle"):
+            self.disarm_pending = False
+            self.commands.push(LINK_COMMANDS["disarm"])
+            self.events.append((self.now(), "disarm"))
+            log.info("command disarm (the slave is down)")
 
     def _update_error(self, pos: Array) -> None:
         ph = self.phantom
@@ -451,8 +521,10 @@ class MasterSession:
         d = self.drone
         acked = self.phantom.report.command_ack if self.phantom is not None else None
         cmd, counter = self.commands.next(acked)
-        return Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
-                         pilot=self.pilot.name)
+        ref = Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
+                        pilot=self.pilot.name)
+        now_ns = self.link.now_ns() if self.link is not None else int(self.clock() * 1e9)
+        return self.compensation.reference(ref, self, now_ns)
 
     def send_reference(self) -> None:
         ref = self.reference()
@@ -473,7 +545,8 @@ class MasterSession:
             "t_s": t, "position": list(d.x[0:3]), "velocity": list(d.x[3:6]),
             "attitude": list(d.x[6:10]), "body_rate": list(d.x[10:13]),
             "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
-            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d})
+            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d,
+            "limits": d.limits})
         s = d.sticks
         rec.write("/pilot/sticks", t, {"t_s": t, "roll": s.roll, "pitch": s.pitch,
                                        "yaw": s.yaw, "thrust": s.thrust,
@@ -483,6 +556,16 @@ class MasterSession:
             rec.write("/error/position", t, {"t_s": t, "x": e[0], "y": e[1], "z": e[2],
                                              "norm": float(np.linalg.norm(e)),
                                              "counted": self.flight_on})
+        # what the page draws besides the vehicles (replay: master/replay.py), on change
+        path = self.pilot.reference_path() if self.pilot.name == "square" else None
+        tgt = self.pilot.target() if self.pilot.name == "click" else None
+        key = (id(rec), None if path is None else path.tobytes(),
+               None if tgt is None else tgt.tobytes())
+        if key != getattr(self, "_recorded_reference", None):
+            self._recorded_reference = key
+            rec.write("/pilot/reference", t, {
+                "t_s": t, "path": None if path is None else path.tolist(),
+                "target": None if tgt is None else tgt.tolist()})
         if self.link is not None and self.counters.ticks % 10 == 0:
             snap = self.link.snapshot()
             rec.write("/link/stats", t, {"t_s": t, **{k: v for k, v in snap.items()
@@ -512,6 +595,10 @@ class MasterSession:
             "error_samples": self.errors.n,
             "virtual_path_length_m": round(self.path_length_m, 3),
             "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
+            "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
+                                         self.drone.time_at_limits_s.items()},
+            "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),
+            "virtual_box_clamps": self.drone.box_clamps,
             "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
                                 if self._slave_loop_hz else None),
             "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))
@@ -543,6 +630,7 @@ class MasterSession:
             "late_ticks": self.counters.late_ticks,
             "authenticated": snap.get("authenticated"),
         }
+        out.update(self.compensation.summary())
         return out
 
 

@@ -1,5 +1,9 @@
 """Between the master session and the operator page (``master.ui``, Viser).
 
+With a fleet (``master.fleet``) the snapshot carries one view per vehicle (its phantom,
+link state, mode, failsafe) and a page command with ``vehicle`` set goes to that vehicle
+only.
+
 :class:`UiBridge` builds a :class:`master.ui.UiSnapshot` from the session (virtual drone,
 phantom mapped into V, error, link status, slave mode) and turns the page's
 :class:`master.ui.Command` objects into session actions (arm, disarm, take off, land,
@@ -15,6 +19,7 @@ from typing import Any
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
+from master.guidance import next_step
 from master.session import MasterSession
 
 log = logging.getLogger(__name__)
@@ -54,6 +59,11 @@ class UiBridge:
                 s.operator("goto", target=cmd.target_v)
             elif cmd.name == "pilot":
                 s.operator("pilot", pilot=cmd.pilot)
+            elif getattr(cmd, "vehicle", None) and hasattr(s.link, "command"):
+                try:  # a fleet: this flight command for one vehicle only
+                    s.link.command(cmd.vehicle, cmd.name)  # type: ignore[union-attr]
+                except ValueError as exc:
+                    log.warning("%s", exc)
             else:
                 s.operator(cmd.name)
 
@@ -73,6 +83,7 @@ class UiBridge:
 
     def publish(self) -> None:
         from master.ui import LinkStatus, UiSnapshot
+        from master.ui.snapshot import VehicleView
 
         s = self.session
         d = s.drone
@@ -84,14 +95,20 @@ class UiBridge:
         rec = s.recorder
         target = s.pilot.target() if s.pilot.name == "click" else None
         path = s.pilot.reference_path() if s.pilot.name == "square" else None
+        views = s.link.views() if hasattr(s.link, "views") else []  # a fleet
+        fleet = tuple(VehicleView(v["id"], v["state"], v["mode"], v["failsafe"],
+                                  v["position_v"], v["attitude_v"], v["error_m"], v["leader"])
+                      for v in views)
+        # a fleet: one phantom per vehicle instead of the offset-corrected leader
+        shown = None if fleet else ph
         self.last = UiSnapshot(
             t_s=s.now(),
             virtual_position=d.position,
             virtual_attitude=d.attitude,
             rotor_speeds=d.rotor_speeds(),
             thrust_n=d.thrust_N,
-            phantom_position=None if ph is None else ph.xi_v,
-            phantom_attitude=None if ph is None else ph.q_v,
+            phantom_position=None if shown is None else shown.xi_v,
+            phantom_attitude=None if shown is None else shown.q_v,
             position_error=s.error,
             link=LinkStatus(s.link_state, snap.get("rtt_ms_p50"), snap.get("loss_ratio"),
                             snap.get("one_way_ms_p50"),
@@ -106,6 +123,8 @@ class UiBridge:
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,
+            fleet=fleet,
+            hint=next_step(s),
             predicted_position=None if pred is None else pred.xi_v,
             predicted_attitude=None if pred is None else pred.q_v,
         )

@@ -6,15 +6,16 @@ thread of the caller's process. See :mod:`master.ui.app` for the threads and
 :data:`CAMERA_MODES`, :data:`HOTKEYS` for what the operator can do.
 
 The page: (A) the 3D canvas — per browser tab a *Camera* dropdown picks chase (behind
-the virtual drone), free orbit (the camera is left to the mouse), top view following
-the drone, or fixed top view of the workspace; (B) the top view following the drone
-and (C) the fixed top view of the workspace as images; (D) the position error
-e = ξ_v − ξ_r,v per axis over the last ``error_window_s`` seconds (uPlot), its norm and
-the norm of the error against the predicted phantom (the real drone now, drawn as a
-violet wireframe, toggled in *View*); status (link, RTT, loss, delay, one-way delay up
-and down, clock offset, playout H and late fraction, prediction horizon, slave mode,
-failsafe, pilot, recording) and
-controls (arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
+the virtual drone), first person (on the drone, rolling and pitching with it, with a
+horizon, a pitch ladder and a boresight mark: :mod:`master.ui.fpv`), free orbit (the
+camera is left to the mouse), top view following the drone, or fixed top view of the
+workspace; (B) the top view following the drone and (C) the fixed top view of the
+workspace as images; (D) the position error e = ξ_v − ξ_r,v per axis over the last
+``error_window_s`` seconds (uPlot), its norm and the norm of the error against the
+predicted phantom (the real drone now, drawn as a violet wireframe, toggled in *View*);
+status (link, RTT, loss, delay, one-way delay up and down, clock offset, playout H and
+late fraction, prediction horizon, slave mode, failsafe, pilot, recording) and controls
+(arm, disarm, take off, land, hold, resume, pilot source, record, click-to-fly
 altitude). Hotkeys: T take off, L land, H hold, R resume, C cycle this tab's camera
 (W A S D Q E and the arrows stay with the viewer's camera). Click-to-fly: a plain click
 on the floor sends ``Command("goto", target_xz=(x, z), altitude_m=<slider>)``.
@@ -38,6 +39,8 @@ import viser
 from common.control.workspace import Workspace
 from common.maths.quaternion import IDENTITY, Array
 from master.ui.config import UiConfig
+from master.ui.errorplot import ErrorAxis, error_axes, error_axis, error_scales
+from master.ui.fpv import FirstPersonHud, first_person_pose
 from master.ui.history import ErrorHistory, Trail
 from master.ui.scene import (
     DroneNodes,
@@ -66,6 +69,7 @@ log = logging.getLogger(__name__)
 
 CAMERA_MODES: dict[str, str] = {
     "chase": "Chase (behind drone)",
+    "fpv": "First person (on the drone)",
     "free": "Free orbit",
     "top-follow": "Top view (follow)",
     "top-fixed": "Top view (workspace)",
@@ -75,9 +79,11 @@ CAMERA_MODES: dict[str, str] = {
 HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
 """Command → key. Chosen away from the viewer's camera keys (W A S D Q E, arrows)."""
 CAMERA_HOTKEY = "C"
-"""Cycles this tab's camera mode (chase → free → top follow → top workspace)."""
+"""Cycles this tab's camera mode (chase → first person → free → top follow → top
+workspace)."""
 
-_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131"}
+_LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131",
+                 "training": "#7048e8"}
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,19 @@ class RenderStats:
     """Distinct snapshots the render thread has drawn."""
 
 
+@dataclass(frozen=True)
+class PageHistory:
+    """Samples before a snapshot (oldest first; NaN rows = no phantom / no error) from
+    which the page rebuilds its trails and the error plot (:meth:`OperatorPage.
+    replace_history`); at most about ``render_hz`` samples per second."""
+
+    snapshot: UiSnapshot
+    t_s: Array
+    virtual: Array
+    phantom: Array
+    error: Array
+
+
 @dataclass
 class _ClientView:
     client: viser.ClientHandle
@@ -107,6 +126,7 @@ class _ClientView:
     heading: Array = field(default_factory=lambda: np.array([1.0, 0.0]))
     applied_fixed: bool = False
     dropdown: Any = None
+    hud: FirstPersonHud | None = None
 
 
 class OperatorPage:
@@ -139,6 +159,8 @@ class OperatorPage:
         self._snapshots_seen = 0
         self._clear_trails = False
         self._trail_versions = [-1, -1]
+        self._history: PageHistory | None = None
+        self._history_lock = threading.Lock()
 
     # -- public API ----------------------------------------------------------------
     @property
@@ -178,6 +200,44 @@ class OperatorPage:
     @property
     def latest(self) -> UiSnapshot | None:
         return self._latest
+
+    def replace_history(self, history: PageHistory) -> None:
+        """Draw ``history.snapshot`` next with trails and error plot rebuilt from the
+        history's samples, as they were live at that instant (the replay's seek)."""
+        with self._history_lock:
+            self._history = history
+            self._latest = history.snapshot
+
+    def set_controls_enabled(self, enabled: bool) -> None:
+        """Show or hide the flight controls (a replay has nothing to command)."""
+        for b in self._buttons.values():
+            b.visible = enabled
+        self._pilot.disabled = not enabled
+        self._record.disabled = not enabled
+
+    def _take_history(self) -> UiSnapshot | None:
+        """Render thread: apply a pending :meth:`replace_history`; its snapshot or None."""
+        with self._history_lock:
+            h, self._history = self._history, None
+        if h is None:
+            return None
+        cfg = self.config
+        self._trail_v = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._trail_p = Trail(cfg.trail_points, cfg.trail_step_m)
+        self._errors = ErrorHistory(cfg.error_window_s, cfg.render_hz,
+                                    width=self._errors.width)
+        for k, t in enumerate(h.t_s):
+            self._trail_v.add(h.virtual[k])
+            if np.all(np.isfinite(h.phantom[k])):
+                self._trail_p.add(h.phantom[k])
+            e = h.error[k]
+            if not np.all(np.isfinite(e)):
+                self._errors.add(float(t), None)
+            else:  # as _update_trails: e, ‖e‖ and (no prediction recorded) ‖e‖ again
+                n = float(np.linalg.norm(e))
+                self._errors.add(float(t), (*e, n, n)[:self._errors.width])
+        self._trail_versions = [-1, -1]
+        return h.snapshot
 
     def stop(self) -> None:
         """Stop the render thread and the web server (idempotent)."""
@@ -238,6 +298,7 @@ class OperatorPage:
         add_workspace(scene, ws)
         self._drone: DroneNodes = add_virtual_drone(scene, cfg.arm_scale_m)
         self._phantom = add_phantom(scene)
+        self._fleet_phantoms: dict[str, viser.FrameHandle] = {}
         self._predicted = add_predicted(scene)
         self._trail_handles = add_trails(scene)
         self._reference = add_reference(scene)
@@ -273,8 +334,9 @@ class OperatorPage:
             self._img_fixed = server.gui.add_image(
                 blank, label="(C) Top view of the workspace", format="jpeg", jpeg_quality=85)
             server.gui.add_markdown(
-                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame, m)")
+                "**(D) Position error** e = ξ<sub>v</sub> − ξ<sub>r</sub> (V frame)")
             zeros = np.zeros(2)
+            ax0 = error_axis(zeros)
             self._plot = server.gui.add_uplot(
                 (np.array([-cfg.error_window_s, 0.0]), zeros, zeros, zeros, zeros, zeros),
                 (
@@ -286,12 +348,12 @@ class OperatorPage:
                     {"label": "‖e‖ predicted phantom", "stroke": "#783ceb", "width": 1.5,
                      "dash": (6.0, 4.0)},
                 ),
-                scales={"x": {"time": False, "range": (-cfg.error_window_s, 0.0)},
-                        "y": {"auto": True}},
-                axes=({"label": "t − now (s)"}, {"label": "m"}),
+                scales=error_scales(ax0, cfg.error_window_s),
+                axes=error_axes(ax0),
                 height=190,
             )
             self._err_norm = server.gui.add_text("‖e‖", "—", disabled=True)
+            self._axis: ErrorAxis | None = ax0
             self._err_pred = server.gui.add_text("‖e‖ predicted", "—", disabled=True)
             server.gui.add_markdown(
                 "<small>‖e‖ against the phantom (the real drone one down-link delay ago); "
@@ -317,6 +379,10 @@ class OperatorPage:
                 btn.on_click(self._button_cb(name))
             self._buttons = {"arm": b_arm, "disarm": b_disarm, "takeoff": b_take,
                              "land": b_land, "hold": b_hold, "resume": b_resume}
+            # with a fleet: which vehicle the buttons above command (options filled in
+            # from the first snapshot that has a fleet)
+            self._vehicle = gui.add_dropdown("Commands to", ("all",), initial_value="all",
+                                             visible=False)
             labels = tuple(PILOT_SOURCES.values())
             self._pilot = gui.add_dropdown("Pilot", labels, initial_value=PILOT_SOURCES["hover"])
             self._pilot.on_update(self._on_pilot)
@@ -344,20 +410,29 @@ class OperatorPage:
             cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,  # type: ignore[arg-type]
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
+        with gui.add_folder("Keyboard shortcuts"):
+            gui.add_html(shortcut_legend_html())
         cam = gui.add_command("Cycle camera", hotkey=CAMERA_HOTKEY,
-                              description="Chase → free orbit → top (follow) → top (workspace)")
+                              description="Chase → first person → free orbit → top "
+                                          "(follow) → top (workspace)")
         cam.on_trigger(self._cycle_camera)
+
+    def _target_vehicle(self) -> str | None:
+        v = self._vehicle.value
+        return None if v == "all" else v
 
     def _button_cb(self, name: str) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
-            self._emit(Command(name, source="button", client_id=self._client_id(event)))  # type: ignore[arg-type]
+            self._emit(Command(name, source="button", client_id=self._client_id(event),  # type: ignore[arg-type]
+                               vehicle=self._target_vehicle()))
         return cb
 
     def _hotkey_cb(self, name: str) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
             client = getattr(event, "client", None)
             self._emit(Command(name, source="hotkey",  # type: ignore[arg-type]
-                               client_id=None if client is None else client.client_id))
+                               client_id=None if client is None else client.client_id,
+                               vehicle=self._target_vehicle()))
         return cb
 
     def _on_pilot(self, event: Any) -> None:
@@ -443,7 +518,7 @@ class OperatorPage:
             dt, last = now - last, now
             self._tick_starts.append(now)
             try:
-                snap = self._latest
+                snap = self._take_history() or self._latest
                 if snap is not None:
                     if snap is not drawn:
                         self._snapshots_seen += 1
@@ -481,6 +556,14 @@ class OperatorPage:
                 self._phantom.visible = True
             else:
                 self._phantom.visible = False
+            for v in snap.fleet:
+                h = self._fleet_phantoms.get(v.id)
+                if h is None:
+                    h = self._fleet_phantoms[v.id] = add_phantom(server.scene, f"/fleet/{v.id}")
+                if v.position is not None:
+                    h.position = v.position
+                    h.wxyz = v.attitude if v.attitude is not None else IDENTITY
+                h.visible = v.position is not None
             if snap.predicted_position is not None and bool(self._show_predicted.value):
                 self._predicted.position = snap.predicted_position
                 self._predicted.wxyz = (snap.predicted_attitude
@@ -562,6 +645,18 @@ class OperatorPage:
             p = snap.virtual_position
             try:
                 with view.client.atomic():
+                    if view.mode == "fpv":
+                        pose = first_person_pose(p, snap.virtual_attitude)
+                        if view.hud is None:
+                            view.hud = FirstPersonHud(
+                                view.client, float(self.workspace.room.lo[1]))
+                        view.hud.follow(pose, snap.virtual_attitude)
+                        view.hud.show(True)
+                        cam.up_direction = pose.up
+                        cam.position = pose.eye
+                        cam.look_at = pose.look_at
+                    elif view.hud is not None:
+                        view.hud.show(False)
                     if view.mode == "chase":
                         h = heading_xz(snap.virtual_attitude)
                         if h is not None:
@@ -599,7 +694,13 @@ class OperatorPage:
         t, e = t[ok], e[ok]
         if len(t) >= 2:
             rel = t - self._errors.last_t
-            self._plot.data = (rel, *(e[:, k].copy() for k in range(5)))
+            ax = error_axis(e, None if self._axis is None else self._axis.unit)
+            if ax != self._axis:  # unit, range and ticks readable at any error size
+                self._plot.scales = error_scales(ax, cfg.error_window_s)
+                self._plot.axes = error_axes(ax)
+                self._axis = ax
+            k = ax.factor
+            self._plot.data = (rel, *(k * e[:, j] for j in range(e.shape[1])))
 
     def _draw_status(self, snap: UiSnapshot) -> None:
         banner = self._banner_html(snap)
@@ -608,8 +709,13 @@ class OperatorPage:
         table = status_html(snap)
         if self._status.content != table:
             self._status.content = table
+        ids = ("all", *(v.id for v in snap.fleet))
+        if snap.fleet and tuple(self._vehicle.options) != ids:
+            self._vehicle.options = ids
+            self._vehicle.visible = True
         n = snap.error_norm
-        set_if_changed(self._err_norm, "—" if n is None else f"{n:.3f} m")
+        set_if_changed(self._err_norm, f"{n:.3f} m" if n is not None else
+                       "— (training: no real drone)" if snap.link.state == "training" else "—")
         n = snap.predicted_error_norm
         set_if_changed(self._err_pred, "—" if n is None else f"{n:.3f} m")
         set_if_changed(self._pilot, PILOT_SOURCES.get(snap.pilot, self._pilot.value))
@@ -634,12 +740,44 @@ class OperatorPage:
             f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span><br>'
             f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
             f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; '
-            f'<span style="color:#783ceb">□</span> predicted (now)&nbsp; {rec}</div>')
+            f'<span style="color:#783ceb">□</span> predicted (now)&nbsp; {rec}'
+            f'{hint_html(None if snap is None else snap.hint)}</div>')
 
 
 # -- small pure helpers -------------------------------------------------------------------
 def _ms(v: float | None, nd: int = 1) -> str:
     return "—" if v is None else f"{v:.{nd}f} ms"
+
+
+def hint_html(hint: str | None) -> str:
+    """The "what next" box under the status pills (empty without a hint)."""
+    if not hint:
+        return ""
+    return ('<div data-field="Next" style="margin-top:4px;padding:4px 6px;border-radius:4px;'
+            'background:#fff3bf;color:#5c3c00;line-height:1.35">'
+            f'<b>➜</b> {html.escape(hint)}</div>')
+
+
+def shortcut_legend_html() -> str:
+    """The keyboard-shortcut legend (the page's hotkeys and the viewer's own keys)."""
+    names = {"takeoff": "take off", "land": "land", "hold": "hold position",
+             "resume": "resume (sticks back to the pilot)"}
+    rows = [(key, names.get(cmd, cmd)) for cmd, key in HOTKEYS.items()]
+    rows += [(CAMERA_HOTKEY, "next camera (" + " → ".join(
+                 v.split(" (")[0].lower() for v in CAMERA_MODES.values()) + ")"),
+             ("Ctrl/⌘ K", "command palette (the same commands)"),
+             ("W A S D Q E, arrows", "move the camera (free orbit)"),
+             ("click the floor", "click-to-fly there (at the slider's altitude)")]
+    kbd = ("display:inline-block;min-width:1.3em;padding:0 4px;border:1px solid #adb5bd;"
+           "border-radius:3px;font-family:monospace;text-align:center;background:#f8f9fa")
+    body = "".join(f'<tr><td style="padding:1px 8px 1px 0;white-space:nowrap">'
+                   f'<span style="{kbd}">{html.escape(k)}</span></td>'
+                   f'<td data-key="{html.escape(k)}">{html.escape(v)}</td></tr>'
+                   for k, v in rows)
+    return ('<table style="font-family:sans-serif;font-size:0.8em;width:100%;'
+            f'border-collapse:collapse">{body}</table>'
+            '<div style="font-size:0.75em;color:#868e96">Keys act when no control has the '
+            'focus (click the 3D view first). Arm has no key, on purpose.</div>')
 
 
 def status_html(snap: UiSnapshot | None) -> str:
@@ -671,6 +809,13 @@ def status_html(snap: UiSnapshot | None) -> str:
              else f'<span style="color:#e03131">● {html.escape(snap.recording)}</span>'),
             ("Position ξ_v", " ".join(f"{v:+.2f}" for v in snap.virtual_position) + " m"),
         ]
+        for v in snap.fleet:  # a fleet: one row per vehicle
+            c = _LINK_COLOURS.get("down" if v.state == "lost" else v.state, "#868e96")
+            err = "—" if v.error_m is None else f"{v.error_m:.2f} m"
+            rows.append((f"Vehicle {html.escape(v.id)}",
+                         f'<b style="color:{c}">{html.escape(v.state)}</b> · '
+                         f"{html.escape(v.mode)} · failsafe {html.escape(v.failsafe)} · "
+                         f"‖e‖ {err}" + (" · leader" if v.leader else "")))
     body = "".join(
         f'<tr><th style="text-align:left;font-weight:500;color:#868e96;padding:1px 8px 1px 0;'
         f'white-space:nowrap">{k}</th><td data-field="{k}" style="padding:1px 0">{v}</td></tr>'
