@@ -53,6 +53,11 @@ LADDER_DISTANCE_M = 20.0
 lowest rung (−20°) stays above the ground (only the angles show)."""
 BORESIGHT_RGB = (255, 190, 0)
 GROUND_RGB = (214, 210, 196)
+NEAR_HIDE_M = 0.6
+NEAR_SHOW_M = 0.8
+"""A phantom closer than NEAR_HIDE_M to the eye is hidden in first person (its
+ellipsoid's semi-axis is 0.24 m, its nose tick 0.28 m ahead), shown again beyond
+NEAR_SHOW_M."""
 
 _EX = np.array([1.0, 0.0, 0.0])
 _EY = np.array([0.0, 1.0, 0.0])
@@ -160,6 +165,7 @@ class FirstPersonHud:
             thickness=3.0, thickness_units="screen", visible=False)
         self.shown = False
         self._trail_shadow: Any = None
+        self._near: dict[str, Any] = {}  # shadows of the phantoms too close to the eye
 
     def show(self, on: bool) -> None:
         if on == self.shown:
@@ -176,7 +182,23 @@ class FirstPersonHud:
         elif self._trail_shadow is not None:
             self._trail_shadow.remove()
             self._trail_shadow = None
+        if not on:
+            for h in self._near.values():
+                h.remove()
+            self._near.clear()
         self.shown = on
+
+    def hide_near(self, eye: Array, nodes: dict[str, Array | None]) -> None:
+        """Hide, in this tab only, the nodes (e.g. ``/phantom``) whose position is within
+        ``NEAR_HIDE_M`` of the eye — a camera inside the translucent phantom sees only its
+        inside — and show them again beyond ``NEAR_SHOW_M`` (hysteresis)."""
+        for name, pos in nodes.items():
+            d = math.inf if pos is None else float(np.linalg.norm(np.asarray(pos) - eye))
+            if d < NEAR_HIDE_M and name not in self._near:
+                self._near[name] = self.scene.add_frame(name, show_axes=False,
+                                                        visible=False)
+            elif d > NEAR_SHOW_M and name in self._near:
+                self._near.pop(name).remove()
 
     def follow(self, pose: CameraPose, attitude_v: ArrayLike) -> None:
         """Keep the horizon centred on the eye and the ladder along the heading ψ."""

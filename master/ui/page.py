@@ -651,6 +651,9 @@ class OperatorPage:
                             view.hud = FirstPersonHud(
                                 view.client, float(self.workspace.room.lo[1]))
                         view.hud.follow(pose, snap.virtual_attitude)
+                        view.hud.hide_near(pose.eye, {
+                            "/phantom": snap.phantom_position,
+                            "/predicted": snap.predicted_position})
                         view.hud.show(True)
                         cam.up_direction = pose.up
                         cam.position = pose.eye

@@ -81,6 +81,7 @@ class Flight:
     proc: Proc | None = None
     proxy: TcpDelayProxy | None = None
     rc: int | None = None
+    sets: tuple[str, ...] = ()  # extra --set overrides (e.g. bilateral.enabled=true)
 
     @property
     def dir(self) -> Path:
@@ -103,6 +104,7 @@ class Flight:
             self.proxy = TcpDelayProxy(self.ports.zenoh, behind, DELAY, seed=self.seed)
             self.proxy.__enter__()
             env["QT_SLAVE_EXTRA_SETS"] = f"link.zenoh_port={behind}"
+        extra += [a for s in self.sets for a in ("--set", s)]
         args = master_cmd(d, self.ports, "--pilot", "joystick", "--spawn-slave",
                           "--transport", self.transport, "--duration", str(FLY_S + 60),
                           "--summary", str(d / "master.json"), "--record",

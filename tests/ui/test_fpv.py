@@ -73,3 +73,46 @@ def test_ladder_rungs_stay_above_the_ground_at_any_height() -> None:
     bars = up[up[:, 0, 1] == up[:, 1, 1]]
     assert np.allclose(bars[..., 1], math.tan(math.radians(10.0)))
     assert np.all(np.abs(bars[..., 2]) > 0)  # a gap in the middle for the boresight
+
+
+class _FakeHandle:
+    def __init__(self, scene: _FakeScene, name: str) -> None:
+        self.scene, self.name, self.visible = scene, name, True
+        self.position = self.wxyz = self.scale = None
+
+    def remove(self) -> None:
+        self.scene.nodes.remove(self.name)
+
+
+class _FakeScene:
+    def __init__(self) -> None:
+        self.nodes: list[str] = []
+
+    def _add(self, name: str, *_a: object, **k: object) -> _FakeHandle:
+        self.nodes.append(name)
+        h = _FakeHandle(self, name)
+        h.visible = bool(k.get("visible", True))
+        return h
+
+    add_frame = add_line_segments = add_cylinder = _add
+
+
+def test_a_phantom_at_the_eye_is_hidden_in_first_person_and_comes_back() -> None:
+    from types import SimpleNamespace
+
+    from master.ui.fpv import FirstPersonHud
+
+    scene = _FakeScene()
+    hud = FirstPersonHud(SimpleNamespace(scene=scene))
+    hud.show(True)
+    assert "/trails/virtual" in scene.nodes            # own trail hidden in this tab
+    eye = np.array([1.0, 1.5, 0.0])
+    hud.hide_near(eye, {"/phantom": eye + np.array([0.05, 0, 0]), "/predicted": None})
+    assert scene.nodes.count("/phantom") == 1 and "/predicted" not in scene.nodes
+    hud.hide_near(eye, {"/phantom": eye + np.array([0.7, 0, 0])})  # between the two: unchanged
+    assert scene.nodes.count("/phantom") == 1
+    hud.hide_near(eye, {"/phantom": eye + np.array([1.0, 0, 0])})
+    assert "/phantom" not in scene.nodes
+    hud.hide_near(eye, {"/phantom": eye})
+    hud.show(False)                                    # leaving first person: all back
+    assert "/phantom" not in scene.nodes and "/trails/virtual" not in scene.nodes
