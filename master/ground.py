@@ -85,7 +85,13 @@ class Compensation:
         self.params = p
         law = QuaternionController(p.mass_kg, p.inertia_in("z"), gains, p.g, up="z")
         env = Envelope.from_section(p, cf.section("envelope", required=False))
-        self.ground = (GroundLaw(law, env, control_dt_s, self.cfg.predictor)
+        self.response: Array | None = None
+        if self.cfg.mode == "ground" and self.cfg.predictor == "ftc" and self.cfg.ftc_attitude:
+            from common.sim.attitude_response import force_step_response
+
+            self.response = force_step_response(p, gains, env, control_dt_s)
+        self.ground = (GroundLaw(law, env, control_dt_s, self.cfg.predictor,
+                                 response=self.response)
                        if self.cfg.mode == "ground" else None)
         self.shadow = build_drone(cf) if self.cfg.lead else None
         self.latest: Received | None = None
@@ -109,7 +115,15 @@ class Compensation:
     def describe(self) -> str:
         c = self.cfg
         m = self.delay_margins_s()
-        return (f"control {c.mode}, predictor {c.predictor}, lead {'on' if c.lead else 'off'}"
+        lag = ""
+        if self.response is not None:
+            from common.sim.attitude_response import first_moment_s
+
+            m1 = first_moment_s(self.response, self.ground.dt_s if self.ground else 0.01)
+            lag = (f" (with the attitude loop's response: first moment {1e3 * m1[0]:.0f} ms"
+                   f" on x, y, {1e3 * m1[2]:.0f} ms on z)")
+        return (f"control {c.mode}, predictor {c.predictor}{lag}, "
+                f"lead {'on' if c.lead else 'off'}"
                 f"; analytic delay margin of the linearised ground loop m s² + (K_p + K_d s)"
                 f" e^(-sh): h* = {m['x']:.3f} s (x, y), {m['z']:.3f} s (z)")
 
@@ -186,6 +200,7 @@ class Compensation:
             "control": {
                 "mode": c.mode, "predictor": c.predictor, "lead": c.lead,
                 "delay_scale": c.delay_scale,
+                "ftc_attitude": self.response is not None,
                 "h_up_ms": _r(1e3 * self.h_up_s),
                 "loop_delay_ms_p50": _r(1e3 * float(np.median(loop))) if loop is not None
                 else None,

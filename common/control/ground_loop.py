@@ -13,6 +13,13 @@ which the slave applies at its playout time through its onboard attitude loop
 * ``predictor = "ftc"``: (4.91)–(4.92), ξ̂ = the latest report + the double integral of
   the forces sent during the last h (:class:`common.control.predictors.TranslationPredictor`,
   reused as it is: inputs by age, newest first, held for one link period each).
+  (4.91)–(4.92) assume the vehicle produces F_u at once; the real one tilts first (its
+  attitude loop (3.14)–(3.16): an S-shaped response with a first moment of ≈ 0.15 s on
+  x and y, as long as most of the loop's delay margin). With ``response`` (the vehicle's
+  unit step response, :func:`common.sim.attitude_response.force_step_response`) the
+  integrals are of the force it *produces*, Σ_i (s_i − s_{i−1}) F_u(k − i), and the
+  prediction stays exact for the double integrator behind that response
+  (``[control] ftc_attitude = true``, the default).
 
 :func:`delay_margin_s` is the analytic delay margin of the linearised loop
 m s² + (K_p + K_d s) e^{−sh}, the figure SPEC 8.2 quotes (≈ 0.19 s for the default gains).
@@ -57,6 +64,7 @@ class ControlConfig:
     ground_silence_s: float = 0.1     # slave: no fresh F_u this long -> onboard hold
     ground_limit_hold_s: float = 0.5  # slave: F_u at the envelope limit this long -> hold
     ground_max_error_m: float = 1.5   # slave: this far from ξ_ref in ground -> hold
+    ftc_attitude: bool = True         # ftc: integrate the force the attitude loop produces
 
     @classmethod
     def from_section(cls, sec: Section) -> ControlConfig:
@@ -72,6 +80,7 @@ class ControlConfig:
             ground_limit_hold_s=sec.float("ground_limit_hold_s", d.ground_limit_hold_s,
                                           gt=0, le=60),
             ground_max_error_m=sec.float("ground_max_error_m", d.ground_max_error_m, gt=0),
+            ftc_attitude=sec.bool("ftc_attitude", d.ftc_attitude),
         )
 
 
@@ -109,11 +118,13 @@ class GroundLaw:
     remembers it as the newest input of the delay line. ``h_s`` is the loop delay: the
     age of the report plus ĥ_up; the predictor integrates the ``round(h/dt)`` newest
     forces sent before this one (those act between the report and the moment this one
-    arrives).
+    arrives). ``response`` (L, 3), the vehicle's unit step response per period of
+    ``dt_s``, makes the predictor integrate the produced force instead of F_u itself.
     """
 
     def __init__(self, law: QuaternionController, env: Envelope, dt_s: float,
-                 predictor: str = "none", history_s: float = 2.0) -> None:
+                 predictor: str = "none", history_s: float = 2.0,
+                 response: ArrayLike | None = None) -> None:
         if predictor not in PREDICTORS:
             raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
         self.law = law
@@ -123,6 +134,15 @@ class GroundLaw:
         self.ages = max(1, round(history_s / dt_s))
         self._sent = np.zeros((self.ages, 1, 3))  # by age, newest first
         self._sent[:, 0, 2] = law.mass_kg * law.g
+        self._applied = self._sent.copy()  # the force the vehicle produces, by age
+        self.taps: Array | None = None
+        if response is not None:
+            s_k = np.asarray(response, dtype=float)
+            if s_k.ndim != 2 or s_k.shape[1] != 3 or not 0 < len(s_k) <= self.ages:
+                raise ValueError(f"response must be (L, 3) with 0 < L <= {self.ages}, "
+                                 f"got shape {s_k.shape}")
+            s_k = s_k / s_k[-1]  # unit gain at the end: a held F_u is produced exactly
+            self.taps = np.diff(np.concatenate([np.zeros((1, 3)), s_k]), axis=0)
         self._pred: dict[int, TranslationPredictor] = {}
         self.limit_hits = 0
         self.last_prediction: tuple[Array, Array] | None = None
@@ -141,7 +161,7 @@ class GroundLaw:
         if self.predictor == "none":
             return xi, xi_dot
         n = min(self.ages, max(1, round(h_s / self.dt_s)))
-        a, b = self._predictor(n).predict(xi[None], xi_dot[None], self._sent)
+        a, b = self._predictor(n).predict(xi[None], xi_dot[None], self._applied)
         return a[0], b[0]
 
     def force(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
@@ -153,4 +173,10 @@ class GroundLaw:
         self.limit_hits += int(hit)
         self._sent = np.roll(self._sent, 1, axis=0)
         self._sent[0, 0] = F
+        self._applied = np.roll(self._applied, 1, axis=0)
+        if self.taps is None:
+            self._applied[0, 0] = F
+        else:
+            L = len(self.taps)
+            self._applied[0, 0] = np.einsum("ld,ld->d", self.taps, self._sent[:L, 0])
         return F

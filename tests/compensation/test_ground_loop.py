@@ -105,3 +105,39 @@ def test_reference_lead_matches_the_virtual_drone_ahead_with_held_sticks() -> No
     np.testing.assert_allclose(shadow.x[0:6], d.x[0:6], atol=1e-9)
     roll_forward(shadow, d, s, 0.0, 0.001)
     assert shadow.x == d.x
+
+
+def test_ftc_with_the_attitude_response_predicts_the_force_the_vehicle_produces() -> None:
+    """With ``response``, (4.91)–(4.92) integrate Σ_i (s_i − s_{i−1}) F_u(k − i): exact for
+    a double integrator driven through that response, and a held F_u is produced exactly."""
+    dt, n, L = 0.01, 40, 25
+    s = 1.0 - np.exp(-np.arange(1, L + 1) * dt / 0.05)[:, None] * np.ones(3)
+    gl = GroundLaw(LAW, ENV, dt, "ftc", response=s)
+    rng = np.random.default_rng(2)
+    xi, v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    for _ in range(n):
+        gl.force(xi, v, xi + rng.normal(0, 0.05, 3), np.zeros(3), n * dt)
+    taps = np.diff(np.concatenate([np.zeros((1, 3)), s / s[-1]]), axis=0)
+    sent = gl._sent[:, 0]  # newest first
+    produced = np.array([np.einsum("ld,ld->d", taps, sent[a:a + L]) for a in range(n)])
+    xi_hat, v_hat = gl.predict(xi, v, n * dt)
+    x, vv = xi.copy(), v.copy()
+    for a in range(n - 1, -1, -1):
+        acc = produced[a] / P.mass_kg - np.array([0, 0, P.g])
+        x, vv = x + vv * dt + 0.5 * acc * dt * dt, vv + acc * dt
+    np.testing.assert_allclose(xi_hat, x, atol=1e-12)
+    np.testing.assert_allclose(v_hat, vv, atol=1e-12)
+    assert not np.allclose(produced[0], sent[0])  # the lag is really there
+    held = GroundLaw(LAW, ENV, dt, "none", response=s)  # constant F_u: a held command
+    for _ in range(L + 1):
+        F = held.force(xi, v, xi + np.array([0.05, 0.0, 0.0]), np.zeros(3), dt)
+    np.testing.assert_allclose(held._applied[0, 0], F, atol=1e-12)
+
+
+def test_the_emulated_drones_force_response_lags_on_x_y_more_than_on_z() -> None:
+    from common.sim.attitude_response import first_moment_s, force_step_response
+
+    s = force_step_response(P, G, ENV, 0.01, duration_s=1.0)
+    m1 = first_moment_s(s, 0.01)
+    assert s.shape == (100, 3) and abs(s[-1] - 1).max() < 0.05
+    assert 0.08 < m1[0] < 0.25 and abs(m1[0] - m1[1]) < 1e-6 and m1[2] < 0.05
