@@ -39,10 +39,11 @@ CONFIG = ROOT / "configs" / "default.toml"
 
 
 #: The default sweep: ``control:option[:delay_scale]=delays each way (ms, "/"-separated)``.
-#: Ground without a predictor up to a little past its edge, FTC to 3.5× that delay, FTC
-#: with the delay estimate 20 % short and 20 % long, onboard lead off and on.
-DEFAULT_CONFIGS = ("ground:none=0/50/75/100/150,ground:ftc=0/50/100/150/250/350,"
-                   "ground:ftc:0.8=250,ground:ftc:1.2=250,"
+#: Ground without a predictor in 10 ms steps each way up to a little past its edge, FTC
+#: to ≈ 10× that delay, FTC with the delay estimate 20 % short and 20 % long around 3×
+#: that edge, onboard lead off and on.
+DEFAULT_CONFIGS = ("ground:none=0/10/20/30/40/50/75,ground:ftc=0/50/150/250/350/450,"
+                   "ground:ftc:0.8=150/200/250,ground:ftc:1.2=150/175/200,"
                    "onboard:off=0/100/200,onboard:on=0/100/200")
 
 
