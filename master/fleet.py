@@ -40,7 +40,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -74,6 +74,8 @@ class FleetConfig:
 
     vehicles: tuple[str, ...] = ()
     offsets_r_m: tuple[tuple[float, float, float], ...] = ()
+
+    CONFIG_KEYS: ClassVar[tuple[str, ...]] = ("vehicles", "offsets_m")
 
     @classmethod
     def from_section(cls, sec: Section) -> FleetConfig:

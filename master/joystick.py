@@ -26,6 +26,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from common.config import Section
 from common.control.virtual_pid import Sticks as _Sticks
@@ -35,6 +36,7 @@ from master.pilots import IDLE_STICKS, Pilot, PilotConfig, PilotContext, PilotOu
 log = logging.getLogger(__name__)
 
 BUTTONS = ("arm", "disarm", "takeoff", "land", "hold")
+AXES = ("roll", "pitch", "yaw", "thrust")
 
 
 @dataclass(frozen=True)
@@ -46,12 +48,15 @@ class JoystickConfig:
     buttons: dict[str, int] = field(default_factory=lambda: {
         "arm": 7, "disarm": 6, "takeoff": 0, "land": 1, "hold": 2})
 
+    CONFIG_KEYS: ClassVar[tuple[str, ...]] = (
+        "index", *(f"axis_{n}" for n in AXES), *(f"invert_{n}" for n in AXES), "dead_zone",
+        *(f"button_{b}" for b in BUTTONS))
+
     @classmethod
     def from_section(cls, sec: Section) -> JoystickConfig:
         d = cls()
-        names = ("roll", "pitch", "yaw", "thrust")
-        axes = tuple(sec.int(f"axis_{n}", d.axes[i], ge=0, le=63) for i, n in enumerate(names))
-        inv = tuple(sec.bool(f"invert_{n}", d.invert[i]) for i, n in enumerate(names))
+        axes = tuple(sec.int(f"axis_{n}", d.axes[i], ge=0, le=63) for i, n in enumerate(AXES))
+        inv = tuple(sec.bool(f"invert_{n}", d.invert[i]) for i, n in enumerate(AXES))
         buttons = {b: sec.int(f"button_{b}", d.buttons[b], ge=0, le=127) for b in BUTTONS}
         return cls(index=sec.int("index", 0, ge=0), axes=axes, invert=inv,  # type: ignore[arg-type]
                    dead_zone=sec.float("dead_zone", d.dead_zone, ge=0, lt=1), buttons=buttons)

@@ -21,12 +21,12 @@ master to send LAND and DISARM). A pilot *requests* link commands
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, nested, param, read_config
 from common.control.stick_autopilot import (
     AutopilotGains,
     MinimumJerkPath,
@@ -43,34 +43,22 @@ IDLE_STICKS = Sticks(thrust=-1.0)
 class PilotConfig:
     """``[pilot]``: the scripted task and the autopilot limits."""
 
-    square_side_m: float = 3.0
-    altitude_m: float = 1.5
-    speed_m_s: float = 1.2           # peak speed along the square's legs
-    climb_speed_m_s: float = 1.2     # peak speed of take-off and landing (accel-limited)
-    max_path_accel_m_s2: float = 0.8
-    corner_dwell_s: float = 0.5
-    arm_timeout_s: float = 3.0       # wait this long for the slave to report armed
-    wait_for_takeoff: bool = False   # scripted pilots arm, then wait for the operator's
-    #                                  Take off (page button / T) instead of flying at once
-    landing_descent_stick: float = -0.25
-    gains: AutopilotGains = field(default_factory=AutopilotGains)
+    square_side_m: float = param(3.0, gt=0)
+    altitude_m: float = param(1.5, gt=0)
+    speed_m_s: float = param(1.2, gt=0, doc="peak speed along the square's legs")
+    climb_speed_m_s: float = param(1.2, gt=0,
+                                   doc="peak speed of take-off and landing (accel-limited)")
+    max_path_accel_m_s2: float = param(0.8, gt=0)
+    corner_dwell_s: float = param(0.5, ge=0)
+    arm_timeout_s: float = param(3.0, gt=0, doc="wait this long for the slave's armed")
+    wait_for_takeoff: bool = param(False, doc="scripted pilots arm, then wait for the "
+                                              "operator's Take off (page button / T)")
+    landing_descent_stick: float = param(-0.25, ge=-1, lt=0)
+    gains: AutopilotGains = nested(AutopilotGains)
 
     @classmethod
     def from_section(cls, sec: Section) -> PilotConfig:
-        d = cls()
-        return cls(
-            square_side_m=sec.float("square_side_m", d.square_side_m, gt=0),
-            altitude_m=sec.float("altitude_m", d.altitude_m, gt=0),
-            speed_m_s=sec.float("speed_m_s", d.speed_m_s, gt=0),
-            climb_speed_m_s=sec.float("climb_speed_m_s", d.climb_speed_m_s, gt=0),
-            max_path_accel_m_s2=sec.float("max_path_accel_m_s2", d.max_path_accel_m_s2, gt=0),
-            corner_dwell_s=sec.float("corner_dwell_s", d.corner_dwell_s, ge=0),
-            arm_timeout_s=sec.float("arm_timeout_s", d.arm_timeout_s, gt=0),
-            wait_for_takeoff=sec.bool("wait_for_takeoff", d.wait_for_takeoff),
-            landing_descent_stick=sec.float("landing_descent_stick", d.landing_descent_stick,
-                                            ge=-1, lt=0),
-            gains=AutopilotGains.from_section(sec),
-        )
+        return read_config(cls, sec)
 
 
 @dataclass(frozen=True)

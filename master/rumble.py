@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from common.config import Section
+from common.config import Section, param, read_config
 
 log = logging.getLogger(__name__)
 
@@ -41,25 +41,20 @@ log = logging.getLogger(__name__)
 class RumbleConfig:
     """The ``rumble*`` keys of ``[joystick]``."""
 
-    enabled: bool = True
-    threshold_m: float = 0.15
-    full_m: float = 0.6
-    min_strength: float = 0.2
-    high_ratio: float = 0.5
-    refresh_s: float = 0.1
+    enabled: bool = param(True, key="rumble")
+    threshold_m: float = param(0.15, key="rumble_threshold_m", ge=0)
+    full_m: float = param(0.6, key="rumble_full_m", gt=0)
+    min_strength: float = param(0.2, key="rumble_min_strength", ge=0, le=1)
+    high_ratio: float = param(0.5, key="rumble_high_ratio", ge=0, le=1)
+    refresh_s: float = param(0.1, key="rumble_refresh_s", gt=0, le=1)
 
     @classmethod
     def from_section(cls, sec: Section) -> RumbleConfig:
-        d = cls()
-        thr = sec.float("rumble_threshold_m", d.threshold_m, ge=0)
-        full = sec.float("rumble_full_m", d.full_m, gt=0)
-        if full <= thr:
-            raise sec.fail("rumble_full_m", f"must be > rumble_threshold_m ({thr:g}), "
-                                            f"got {full:g}")
-        return cls(enabled=sec.bool("rumble", d.enabled), threshold_m=thr, full_m=full,
-                   min_strength=sec.float("rumble_min_strength", d.min_strength, ge=0, le=1),
-                   high_ratio=sec.float("rumble_high_ratio", d.high_ratio, ge=0, le=1),
-                   refresh_s=sec.float("rumble_refresh_s", d.refresh_s, gt=0, le=1))
+        cfg = read_config(cls, sec)
+        if cfg.full_m <= cfg.threshold_m:
+            raise sec.fail("rumble_full_m", f"must be > rumble_threshold_m "
+                                            f"({cfg.threshold_m:g}), got {cfg.full_m:g}")
+        return cfg
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from common.config import ConfigFile, Section
+from common.config import ConfigFile, Section, param, read_config
 from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
@@ -53,31 +53,19 @@ LINK_COMMANDS = {"arm": Command.ARM, "takeoff": Command.TAKEOFF, "land": Command
 class MasterConfig:
     """``[master]`` section."""
 
-    pilot: str = "auto"
-    command_repeats: int = 10
-    link_timeout_s: float = 0.5
-    error_after_takeoff_m: float = 0.2
-    ui_rate_hz: float = 30.0
-    slave_startup_timeout_s: float = 20.0
-    slave_stop_timeout_s: float = 5.0
-    log_dir: str = "build"
+    pilot: str = param("auto", choices=("auto", "joystick", "square", "hover"))
+    command_repeats: int = param(10, ge=1, le=1000)
+    link_timeout_s: float = param(0.5, gt=0)
+    error_after_takeoff_m: float = param(0.2, ge=0)
+    ui_rate_hz: float = param(30.0, gt=0, le=240)
+    slave_startup_timeout_s: float = param(20.0, gt=0)
+    slave_stop_timeout_s: float = param(5.0, gt=0)
+    log_dir: str = param("build")
+    predictive_display: bool = param(True, doc="second phantom (master/prediction.py)")
 
     @classmethod
     def from_section(cls, sec: Section) -> MasterConfig:
-        d = cls()
-        return cls(
-            pilot=sec.str("pilot", d.pilot, choices=["auto", "joystick", "square", "hover"]),
-            command_repeats=sec.int("command_repeats", d.command_repeats, ge=1, le=1000),
-            link_timeout_s=sec.float("link_timeout_s", d.link_timeout_s, gt=0),
-            error_after_takeoff_m=sec.float("error_after_takeoff_m", d.error_after_takeoff_m,
-                                            ge=0),
-            ui_rate_hz=sec.float("ui_rate_hz", d.ui_rate_hz, gt=0, le=240),
-            slave_startup_timeout_s=sec.float("slave_startup_timeout_s",
-                                              d.slave_startup_timeout_s, gt=0),
-            slave_stop_timeout_s=sec.float("slave_stop_timeout_s", d.slave_stop_timeout_s,
-                                           gt=0),
-            log_dir=sec.str("log_dir", d.log_dir),
-        )
+        return read_config(cls, sec)
 
 
 class CommandChannel:

@@ -53,7 +53,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Final
 
-from common.config import Section
+from common.config import Section, param, read_fields
 from common.link import Command, Mode
 
 FAILSAFE_OK: Final = "ok"
@@ -72,14 +72,14 @@ TRACKING: Final = frozenset({Mode.TAKEOFF, Mode.FLYING})
 class ModeConfig:
     """Timings and flight-phase parameters of the ``[slave]`` section."""
 
-    hold_after_s: float = 0.5
-    land_after_s: float = 5.0
-    takeoff_altitude_m: float = 1.0
-    takeoff_speed_m_s: float = 0.5
-    landing_speed_m_s: float = 0.4
-    ground_z_m: float = 0.0
-    capture_radius_m: float = 0.15
-    touchdown_height_m: float = 0.03
+    hold_after_s: float = param(0.5, gt=0)
+    land_after_s: float = param(5.0, gt=0)
+    takeoff_altitude_m: float = param(1.0, gt=0)
+    takeoff_speed_m_s: float = param(0.5, gt=0)
+    landing_speed_m_s: float = param(0.4, gt=0)
+    ground_z_m: float = param(0.0)
+    capture_radius_m: float = param(0.15, gt=0)
+    touchdown_height_m: float = param(0.03, gt=0)
 
     def __post_init__(self) -> None:
         if not 0 < self.hold_after_s < self.land_after_s:
@@ -88,20 +88,11 @@ class ModeConfig:
 
     @classmethod
     def from_section(cls, sec: Section) -> ModeConfig:
-        hold = sec.float("hold_after_s", 0.5, gt=0)
-        land = sec.float("land_after_s", 5.0, gt=0)
-        if land <= hold:
-            raise sec.fail("land_after_s", f"must be > hold_after_s ({hold:g}), got {land:g}")
-        return cls(
-            hold_after_s=hold,
-            land_after_s=land,
-            takeoff_altitude_m=sec.float("takeoff_altitude_m", 1.0, gt=0),
-            takeoff_speed_m_s=sec.float("takeoff_speed_m_s", 0.5, gt=0),
-            landing_speed_m_s=sec.float("landing_speed_m_s", 0.4, gt=0),
-            ground_z_m=sec.float("ground_z_m", 0.0),
-            capture_radius_m=sec.float("capture_radius_m", 0.15, gt=0),
-            touchdown_height_m=sec.float("touchdown_height_m", 0.03, gt=0),
-        )
+        v = read_fields(cls, sec)
+        if v["land_after_s"] <= v["hold_after_s"]:
+            raise sec.fail("land_after_s", f"must be > hold_after_s ({v['hold_after_s']:g}), "
+                                           f"got {v['land_after_s']:g}")
+        return cls(**v)
 
 
 @dataclass(frozen=True)

@@ -26,12 +26,12 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
 
-from common.config import ConfigFile, Section
+from common.config import ConfigFile, Section, derived, nested, param, read_fields
 from common.control.box_guard import GUARD_BOX, GUARD_SPEED, BoxGuard, box_v_to_r
 from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
@@ -65,19 +65,19 @@ class SlaveConfig:
     (None: no box). :func:`load_parts` fills both from the config file.
     """
 
-    rate_hz: float = 500.0
-    state_rate_hz: float = 100.0
-    integrator_dt_s: float = 1e-3
-    spin_s: float = 2e-4
-    resync_after_periods: int = 50
-    idle_spin_fraction: float = 0.3
-    realtime_priority: int = 10
-    backend: str = "auto"
-    accept_from: str = ""
-    max_datagrams_per_tick: int = 16
-    modes: ModeConfig = field(default_factory=ModeConfig)
-    envelope: Envelope | None = None
-    workspace: Workspace | None = None
+    rate_hz: float = param(500.0, gt=0, le=10_000)
+    state_rate_hz: float = param(100.0, gt=0)
+    integrator_dt_s: float = param(1e-3, gt=0)
+    spin_s: float = param(2e-4, ge=0, doc="below the period 1/rate_hz")
+    resync_after_periods: int = param(50, ge=1)
+    idle_spin_fraction: float = param(0.3, ge=0, lt=1)
+    realtime_priority: int = param(10, ge=1, le=99)
+    backend: str = param("auto", choices=("auto", "numba", "numpy"))
+    accept_from: str = param("")
+    max_datagrams_per_tick: int = param(16, ge=1, le=4096)
+    modes: ModeConfig = nested(ModeConfig)
+    envelope: Envelope | None = derived(None)
+    workspace: Workspace | None = derived(None)
 
     @property
     def period_s(self) -> float:
@@ -90,28 +90,19 @@ class SlaveConfig:
 
     @classmethod
     def from_section(cls, sec: Section) -> SlaveConfig:
-        rate = sec.float("rate_hz", 500.0, gt=0, le=10_000)
-        dt = sec.float("integrator_dt_s", 1e-3, gt=0)
+        """``[slave]``, with the checks between keys (substeps, report rate, spin)."""
+        v = read_fields(cls, sec, only=[f for f in cls.__dataclass_fields__ if f != "modes"])
+        rate, dt = v["rate_hz"], v["integrator_dt_s"]
         ratio = 1.0 / (rate * dt)
         if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
             raise sec.fail("integrator_dt_s", f"must divide the control period 1/{rate:g} s "
                                               f"into whole substeps, got {dt:g} s")
-        state_rate = sec.float("state_rate_hz", 100.0, gt=0)
-        if state_rate > rate:
-            raise sec.fail("state_rate_hz", f"must be <= rate_hz ({rate:g}), got {state_rate:g}")
-        return cls(
-            rate_hz=rate,
-            state_rate_hz=state_rate,
-            integrator_dt_s=dt,
-            spin_s=sec.float("spin_s", 2e-4, ge=0, lt=1.0 / rate),
-            resync_after_periods=sec.int("resync_after_periods", 50, ge=1),
-            idle_spin_fraction=sec.float("idle_spin_fraction", 0.3, ge=0, lt=1),
-            realtime_priority=sec.int("realtime_priority", 10, ge=1, le=99),
-            backend=sec.str("backend", "auto", choices=["auto", "numba", "numpy"]),
-            accept_from=sec.str("accept_from", ""),
-            max_datagrams_per_tick=sec.int("max_datagrams_per_tick", 16, ge=1, le=4096),
-            modes=ModeConfig.from_section(sec),
-        )
+        if v["state_rate_hz"] > rate:
+            raise sec.fail("state_rate_hz", f"must be <= rate_hz ({rate:g}), "
+                                            f"got {v['state_rate_hz']:g}")
+        if not v["spin_s"] < 1.0 / rate:
+            raise sec.fail("spin_s", f"must be < {1.0 / rate:g}, got {v['spin_s']:g}")
+        return cls(**v, modes=ModeConfig.from_section(sec))
 
 
 class Link(Protocol):

@@ -1,7 +1,9 @@
 """Configuration: TOML files in configs/ read into validated, typed values (SPEC 7)."""
 
 from common.config.loader import ConfigError, ConfigFile, Section, apply_overrides
+from common.config.schema import config_keys, derived, nested, param, read_config, read_fields
 
 DEFAULT_CONFIG = "configs/default.toml"
 
-__all__ = ["DEFAULT_CONFIG", "ConfigError", "ConfigFile", "Section", "apply_overrides"]
+__all__ = ["DEFAULT_CONFIG", "ConfigError", "ConfigFile", "Section", "apply_overrides",
+           "config_keys", "derived", "nested", "param", "read_config", "read_fields"]

@@ -40,6 +40,8 @@ class ConfigFile:
 
     path: str
     data: dict[str, Any]
+    overridden: frozenset[str] = frozenset()
+    """Dotted keys set with ``--set`` (errors about them say "via --set")."""
 
     @classmethod
     def load(cls, path: str | Path) -> ConfigFile:
@@ -71,7 +73,16 @@ class ConfigFile:
 
     def with_overrides(self, items: Sequence[str]) -> ConfigFile:
         """A copy with command-line ``--set section.key=value`` overrides applied."""
-        return ConfigFile(self.path, apply_overrides(self.data, items))
+        keys = {item.partition("=")[0].strip() for item in items}
+        return ConfigFile(self.path, apply_overrides(self.data, items),
+                          self.overridden | keys)
+
+    def origin(self, dotted: str) -> str:
+        """Where ``dotted`` came from: the file, or the file "via --set"."""
+        if any(dotted == k or dotted.startswith(k + ".") or k.startswith(dotted + ".")
+               for k in self.overridden):
+            return f"{self.path} via --set"
+        return self.path
 
     def has(self, dotted: str) -> bool:
         node: Any = self.data

@@ -36,12 +36,12 @@ Every step is continuous in (‖e‖, state, sticks) and λ is rate-limited, so 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, nested, param, read_config
 from common.control.stick_autopilot import AutopilotGains, Setpoint, StickAutopilot
 from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
 
@@ -50,37 +50,20 @@ from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
 class BilateralConfig:
     """``[bilateral]``: off by default (the thesis's unilateral scheme)."""
 
-    enabled: bool = False
-    bound_m: float = 0.1
-    width_m: float = 0.2
-    max_coupling: float = 1.0
-    rate_per_s: float = 8.0
-    lead_s: float = 0.3
-    velocity_share: float = 0.0
-    gains: AutopilotGains = field(default_factory=lambda: AutopilotGains(
-        kp_xz=2.0, kd_xz=4.0, kp_y=2.0, kd_y=4.0))
+    enabled: bool = param(False)
+    bound_m: float = param(0.1, ge=0)
+    width_m: float = param(0.2, gt=0)
+    max_coupling: float = param(1.0, ge=0, le=1)
+    rate_per_s: float = param(8.0, gt=0)
+    lead_s: float = param(0.3, ge=0, le=5)
+    velocity_share: float = param(0.0, ge=0, le=1)
+    gains: AutopilotGains = nested(
+        lambda: AutopilotGains(kp_xz=2.0, kd_xz=4.0, kp_y=2.0, kd_y=4.0),
+        only=("kp_xz", "kd_xz", "kp_y", "kd_y", "max_accel_xz"))
 
     @classmethod
     def from_section(cls, sec: Section) -> BilateralConfig:
-        d = cls()
-        g = d.gains
-        return cls(
-            enabled=sec.bool("enabled", d.enabled),
-            bound_m=sec.float("bound_m", d.bound_m, ge=0),
-            width_m=sec.float("width_m", d.width_m, gt=0),
-            max_coupling=sec.float("max_coupling", d.max_coupling, ge=0, le=1),
-            rate_per_s=sec.float("rate_per_s", d.rate_per_s, gt=0),
-            lead_s=sec.float("lead_s", d.lead_s, ge=0, le=5),
-            velocity_share=sec.float("velocity_share", d.velocity_share, ge=0, le=1),
-            gains=AutopilotGains(kp_xz=sec.float("kp_xz", g.kp_xz, gt=0),
-                                 kd_xz=sec.float("kd_xz", g.kd_xz, ge=0),
-                                 kp_y=sec.float("kp_y", g.kp_y, gt=0),
-                                 kd_y=sec.float("kd_y", g.kd_y, ge=0),
-                                 max_accel_xz=sec.float("max_accel_xz", g.max_accel_xz, gt=0),
-                                 max_accel_up=g.max_accel_up,
-                                 max_accel_down=g.max_accel_down,
-                                 max_tilt_rad=g.max_tilt_rad, k_yaw=g.k_yaw),
-        )
+        return read_config(cls, sec)
 
 
 def coupling_target(e_norm_m: float, cfg: BilateralConfig) -> float:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from common.config import ConfigError, Section
+from common.config import Section, derived, param, read_config
 from common.models.params import QuadParams
 
 
@@ -64,20 +64,22 @@ class Envelope:
         it is told to land).
     """
 
-    mass_kg: float
-    g: float
-    T_max_N: float
-    tilt_max_rad: float = math.radians(35.0)
-    thrust_fraction: float = 0.9
-    attitude_rate_max_rad_s: float = math.radians(220.0)
-    speed_max_xy_m_s: float = 3.0
-    speed_max_up_m_s: float = 1.5
-    speed_max_down_m_s: float = 1.0
-    accel_max_xy_m_s2: float = 4.0
-    accel_max_z_m_s2: float = 3.0
-    brake_accel_m_s2: float = 2.5
-    box_margin_m: float = 0.3
-    floor_margin_m: float = 0.3
+    mass_kg: float = derived()
+    g: float = derived()
+    T_max_N: float = derived()
+    tilt_max_rad: float = param(math.radians(35.0), key="tilt_max_deg", gt=0, lt=90,
+                                unit="deg")
+    thrust_fraction: float = param(0.9, gt=0, le=1)
+    attitude_rate_max_rad_s: float = param(math.radians(220.0), key="attitude_rate_max_deg_s",
+                                           gt=0, unit="deg")
+    speed_max_xy_m_s: float = param(3.0, gt=0)
+    speed_max_up_m_s: float = param(1.5, gt=0)
+    speed_max_down_m_s: float = param(1.0, gt=0)
+    accel_max_xy_m_s2: float = param(4.0, gt=0)
+    accel_max_z_m_s2: float = param(3.0, gt=0)
+    brake_accel_m_s2: float = param(2.5, gt=0)
+    box_margin_m: float = param(0.3, ge=0)
+    floor_margin_m: float = param(0.3, ge=0)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.tilt_max_rad < math.pi / 2:
@@ -128,27 +130,4 @@ class Envelope:
     @classmethod
     def from_section(cls, p: QuadParams, sec: Section) -> Envelope:
         """``[envelope]`` with the vehicle's m, g and 4 f_max (every key optional)."""
-        d = cls(p.mass_kg, p.g, 4.0 * p.rotors.f_max_N)
-        tilt = sec.float("tilt_max_deg", math.degrees(d.tilt_max_rad), gt=0, lt=90)
-        try:
-            return cls(
-                mass_kg=p.mass_kg,
-                g=p.g,
-                T_max_N=4.0 * p.rotors.f_max_N,
-                tilt_max_rad=math.radians(tilt),
-                thrust_fraction=sec.float("thrust_fraction", d.thrust_fraction, gt=0, le=1),
-                attitude_rate_max_rad_s=math.radians(sec.float(
-                    "attitude_rate_max_deg_s", math.degrees(d.attitude_rate_max_rad_s),
-                    gt=0)),
-                speed_max_xy_m_s=sec.float("speed_max_xy_m_s", d.speed_max_xy_m_s, gt=0),
-                speed_max_up_m_s=sec.float("speed_max_up_m_s", d.speed_max_up_m_s, gt=0),
-                speed_max_down_m_s=sec.float("speed_max_down_m_s", d.speed_max_down_m_s,
-                                             gt=0),
-                accel_max_xy_m_s2=sec.float("accel_max_xy_m_s2", d.accel_max_xy_m_s2, gt=0),
-                accel_max_z_m_s2=sec.float("accel_max_z_m_s2", d.accel_max_z_m_s2, gt=0),
-                brake_accel_m_s2=sec.float("brake_accel_m_s2", d.brake_accel_m_s2, gt=0),
-                box_margin_m=sec.float("box_margin_m", d.box_margin_m, ge=0),
-                floor_margin_m=sec.float("floor_margin_m", d.floor_margin_m, ge=0),
-            )
-        except ValueError as exc:
-            raise ConfigError(f"config section [{sec.name}]: {exc} ({sec.path})") from None
+        return read_config(cls, sec, mass_kg=p.mass_kg, g=p.g, T_max_N=4.0 * p.rotors.f_max_N)

@@ -98,7 +98,7 @@ import math
 from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass
 
-from common.config import Section
+from common.config import Section, param, read_config
 from common.control.envelope import Envelope
 from common.control.virtual_pid import TILT_LIMIT_RAD, Sticks, VirtualPIDGains
 from common.control.workspace import Workspace
@@ -152,14 +152,14 @@ class GovernorConfig:
         persistent error (e.g. a turning yaw frame) does not push the drone through.
     """
 
-    touchdown_speed_m_s: float = 0.3
-    jerk_max_z_m_s3: float = 40.0
-    speed_gain_xy_1_s: float = 3.0
-    speed_gain_z_1_s: float = 4.0
-    wall_gain_1_s: float = 5.0
-    wall_blend_speed_m_s: float = 1.0
-    lag_scale: float = 1.0
-    lag_error_time_s: float = 0.02
+    touchdown_speed_m_s: float = param(0.3, ge=0)
+    jerk_max_z_m_s3: float = param(40.0, gt=0)
+    speed_gain_xy_1_s: float = param(3.0, gt=0)
+    speed_gain_z_1_s: float = param(4.0, gt=0)
+    wall_gain_1_s: float = param(5.0, gt=0)
+    wall_blend_speed_m_s: float = param(1.0, gt=0)
+    lag_scale: float = param(1.0, ge=0)
+    lag_error_time_s: float = param(0.02, ge=0)
 
     def __post_init__(self) -> None:
         for name in ("jerk_max_z_m_s3", "speed_gain_xy_1_s", "speed_gain_z_1_s",
@@ -172,19 +172,7 @@ class GovernorConfig:
 
     @classmethod
     def from_section(cls, sec: Section) -> GovernorConfig:
-        d = cls()
-        return cls(
-            touchdown_speed_m_s=sec.float("touchdown_speed_m_s", d.touchdown_speed_m_s,
-                                          ge=0),
-            jerk_max_z_m_s3=sec.float("jerk_max_z_m_s3", d.jerk_max_z_m_s3, gt=0),
-            speed_gain_xy_1_s=sec.float("speed_gain_xy_1_s", d.speed_gain_xy_1_s, gt=0),
-            speed_gain_z_1_s=sec.float("speed_gain_z_1_s", d.speed_gain_z_1_s, gt=0),
-            wall_gain_1_s=sec.float("wall_gain_1_s", d.wall_gain_1_s, gt=0),
-            wall_blend_speed_m_s=sec.float("wall_blend_speed_m_s", d.wall_blend_speed_m_s,
-                                           gt=0),
-            lag_scale=sec.float("lag_scale", d.lag_scale, ge=0),
-            lag_error_time_s=sec.float("lag_error_time_s", d.lag_error_time_s, ge=0),
-        )
+        return read_config(cls, sec)
 
 
 # -- flat parameter layout of govern() ------------------------------------------------

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, param, read_config
 from common.control.bounded_force import THRUST_FLOOR_FRACTION, bounded_force
 from common.control.envelope import Envelope
 from common.control.predictors import TranslationPredictor
@@ -49,30 +49,21 @@ class ControlConfig:
     """The ``[control]`` section (SPEC 8.2): where the position loop runs and how the
     delay is compensated. Read by the master and the slave."""
 
-    mode: str = "onboard"             # onboard | ground
-    predictor: str = "none"           # ground: none | ftc (4.91)-(4.92)
-    lead: bool = False                # roll the virtual drone forward over ĥ_up
-    delay_scale: float = 1.0          # ĥ = scale × measured (robustness: 0.8 … 1.2)
-    lead_dt_s: float = 0.002          # step of the reference-lead rollout
-    ground_silence_s: float = 0.1     # slave: no fresh F_u this long -> onboard hold
-    ground_limit_hold_s: float = 0.5  # slave: F_u at the envelope limit this long -> hold
-    ground_max_error_m: float = 1.5   # slave: this far from ξ_ref in ground -> hold
+    mode: str = param("onboard", choices=CONTROL_MODES)
+    predictor: str = param("none", choices=PREDICTORS, doc="ground: (4.91)-(4.92)")
+    lead: bool = param(False, onoff=True, doc="roll the virtual drone forward over ĥ_up")
+    delay_scale: float = param(1.0, gt=0, le=5, doc="ĥ = scale × measured (0.8 … 1.2)")
+    lead_dt_s: float = param(0.002, gt=0, le=0.05, doc="step of the reference-lead rollout")
+    ground_silence_s: float = param(0.1, gt=0, le=5,
+                                    doc="slave: no fresh F_u this long -> onboard hold")
+    ground_limit_hold_s: float = param(0.5, gt=0, le=60,
+                                       doc="slave: F_u at the envelope limit this long -> hold")
+    ground_max_error_m: float = param(1.5, gt=0,
+                                      doc="slave: this far from ξ_ref in ground -> hold")
 
     @classmethod
     def from_section(cls, sec: Section) -> ControlConfig:
-        d = cls()
-        lead = sec.str("lead", "on" if d.lead else "off", choices=["on", "off"])
-        return cls(
-            mode=sec.str("mode", d.mode, choices=list(CONTROL_MODES)),
-            predictor=sec.str("predictor", d.predictor, choices=list(PREDICTORS)),
-            lead=lead == "on",
-            delay_scale=sec.float("delay_scale", d.delay_scale, gt=0, le=5),
-            lead_dt_s=sec.float("lead_dt_s", d.lead_dt_s, gt=0, le=0.05),
-            ground_silence_s=sec.float("ground_silence_s", d.ground_silence_s, gt=0, le=5),
-            ground_limit_hold_s=sec.float("ground_limit_hold_s", d.ground_limit_hold_s,
-                                          gt=0, le=60),
-            ground_max_error_m=sec.float("ground_max_error_m", d.ground_max_error_m, gt=0),
-        )
+        return read_config(cls, sec)
 
 
 def delay_margin_s(mass_kg: float, K_p: float, K_d: float) -> tuple[float, float, float]:

@@ -31,7 +31,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, param, read_config
 from common.control.bounded_force import (
     FLAG_RATE,
     FLAG_SPEED,
@@ -51,19 +51,15 @@ _AXES = {"y": 1, "z": 2}
 class QuaternionGains:
     """Positive-definite gain matrices K_pt, K_dt (translation), K_pa, K_da (attitude)."""
 
-    K_pt: Array
-    K_dt: Array
-    K_pa: Array
-    K_da: Array
+    K_pt: Array = param(kind="gain_matrix")
+    K_dt: Array = param(kind="gain_matrix")
+    K_pa: Array = param(kind="gain_matrix")
+    K_da: Array = param(kind="gain_matrix")
 
     @classmethod
     def from_section(cls, sec: Section) -> QuaternionGains:
-        return cls(
-            sec.gain_matrix("K_pt"),
-            sec.gain_matrix("K_dt"),
-            sec.gain_matrix("K_pa"),
-            sec.gain_matrix("K_da"),
-        )
+        """Positive-definite matrices: a number k (k·I), 3 numbers (diag) or 3×3 rows."""
+        return read_config(cls, sec)
 
     @classmethod
     def diagonal(cls, k_pt: ArrayLike, k_dt: ArrayLike, k_pa: ArrayLike,

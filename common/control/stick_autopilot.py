@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, param, read_config
 from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
 from common.maths.quaternion import Array
 
@@ -60,33 +60,23 @@ class Setpoint:
 class AutopilotGains:
     """Gains of the position/velocity loop (units 1/s², 1/s) and its limits."""
 
-    kp_xz: float = 2.25          # ω_n = 1.5 rad/s horizontally (feed-forward does the rest)
-    kd_xz: float = 3.0           # ζ = 1
-    kp_y: float = 4.0            # ω_n = 2 rad/s vertically
-    kd_y: float = 4.0
-    max_accel_xz: float = 3.0    # m/s²
-    max_accel_up: float = 3.0
-    max_accel_down: float = 3.0
-    max_tilt_rad: float = math.radians(25.0)
-    k_yaw: float = 1.5           # yaw-rate command per rad of yaw error, 1/s
+    # ω_n = 1.5 rad/s horizontally (feed-forward does the rest), ζ = 1
+    kp_xz: float = param(2.25, gt=0, unit="1/s²")
+    kd_xz: float = param(3.0, ge=0, unit="1/s")
+    kp_y: float = param(4.0, gt=0, unit="1/s²")   # ω_n = 2 rad/s vertically
+    kd_y: float = param(4.0, ge=0, unit="1/s")
+    max_accel_xz: float = param(3.0, gt=0, unit="m/s²")
+    max_accel_up: float = param(3.0, gt=0, unit="m/s²")
+    max_accel_down: float = param(3.0, gt=0, lt=9.8, unit="m/s²")
+    max_tilt_rad: float = param(math.radians(25.0), key="max_tilt_deg", gt=0, le=60,
+                                unit="deg")
+    k_yaw: float = param(1.5, ge=0, unit="1/s", doc="yaw-rate command per rad of yaw error")
 
     @classmethod
     def from_section(cls, sec: Section) -> AutopilotGains:
         """``[pilot]`` keys kp_xz, kd_xz, kp_y, kd_y, max_accel_xz, max_accel_up,
         max_accel_down, max_tilt_deg (≤ 60), k_yaw."""
-        d = cls()
-        return cls(
-            kp_xz=sec.float("kp_xz", d.kp_xz, gt=0),
-            kd_xz=sec.float("kd_xz", d.kd_xz, ge=0),
-            kp_y=sec.float("kp_y", d.kp_y, gt=0),
-            kd_y=sec.float("kd_y", d.kd_y, ge=0),
-            max_accel_xz=sec.float("max_accel_xz", d.max_accel_xz, gt=0),
-            max_accel_up=sec.float("max_accel_up", d.max_accel_up, gt=0),
-            max_accel_down=sec.float("max_accel_down", d.max_accel_down, gt=0, lt=9.8),
-            max_tilt_rad=math.radians(sec.float("max_tilt_deg", math.degrees(d.max_tilt_rad),
-                                                gt=0, le=60)),
-            k_yaw=sec.float("k_yaw", d.k_yaw, ge=0),
-        )
+        return read_config(cls, sec)
 
 
 def wrap_pi(a: float) -> float:

@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.config import Section
+from common.config import Section, param, read_config
 from common.maths.quaternion import Array
 
 #: Hard bound on the desired roll and pitch (thesis 3.2.2).
@@ -95,21 +95,29 @@ def _clip1(v: float) -> float:
     return -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
 
 
+_NEGATIVE = "negative gains of (3.6)–(3.7)"
+
+
 @dataclass(frozen=True)
 class VirtualPIDGains:
     """Gains and stick limits of (3.5)–(3.8); see the module docstring for the signs."""
 
-    k_p: tuple[float, float] = (-0.86, -0.65)     # (roll, pitch), N·m per unit of q_e
-    k_d: tuple[float, float] = (-0.144, -0.108)   # N·m·s
-    k_i: tuple[float, float] = (-0.02, -0.015)    # N·m/s (slow: PI zero at k_p/k_i ≈ 40 s)
-    k_wp: float = 0.05                            # yaw rate P, N·m·s/rad (> 0, see above)
-    k_wi: float = 0.1                             # yaw rate I, N·m/rad
-    max_tilt_rad: float = math.radians(35.0)      # φ_max = θ_max ≤ π/3
-    max_yaw_rate_rad_s: float = math.radians(120.0)
-    thrust_authority: float = 0.8                 # a in T = m g (1 + a·stick)
-    tilt_compensation: bool = True                # divide T by cos(tilt) (≥ cos φ_max)
-    integral_limit: float = 0.2                   # |∫ q_e| and |∫ ω_e| bounds
-    torque_limit_Nm: tuple[float, float, float] = (0.3, 0.05, 0.3)  # body x, y, z
+    # (roll, pitch), N·m per unit of q_e; ≤ 0 by the sign convention of (3.6)–(3.7)
+    k_p: tuple[float, float] = param((-0.86, -0.65), le=0, doc=_NEGATIVE)
+    k_d: tuple[float, float] = param((-0.144, -0.108), le=0, doc=_NEGATIVE)   # N·m·s
+    # N·m/s (slow: PI zero at k_p/k_i ≈ 40 s)
+    k_i: tuple[float, float] = param((-0.02, -0.015), le=0, doc=_NEGATIVE)
+    k_wp: float = param(0.05, ge=0, doc="yaw rate P, N·m·s/rad (> 0, see above)")
+    k_wi: float = param(0.1, ge=0, doc="yaw rate I, N·m/rad")
+    max_tilt_rad: float = param(math.radians(35.0), key="max_tilt_deg", gt=0, le=60,
+                                unit="deg", doc="φ_max = θ_max ≤ π/3")
+    max_yaw_rate_rad_s: float = param(math.radians(120.0), key="max_yaw_rate_deg_s", gt=0,
+                                      unit="deg")
+    thrust_authority: float = param(0.8, gt=0, le=3, doc="a in T = m g (1 + a·stick)")
+    tilt_compensation: bool = param(True, doc="divide T by cos(tilt) (≥ cos φ_max)")
+    integral_limit: float = param(0.2, gt=0, doc="|∫ q_e| and |∫ ω_e| bounds")
+    torque_limit_Nm: tuple[float, float, float] = param((0.3, 0.05, 0.3), positive=True,
+                                                        doc="body x, y, z")
 
     def __post_init__(self) -> None:
         if not 0.0 < self.max_tilt_rad <= TILT_LIMIT_RAD + 1e-12:
@@ -125,31 +133,7 @@ class VirtualPIDGains:
         """Read ``[virtual]``: k_p, k_d, k_i = [roll, pitch] (≤ 0), k_wp, k_wi (≥ 0),
         max_tilt_deg (≤ 60), max_yaw_rate_deg_s, thrust_authority, tilt_compensation,
         integral_limit, torque_limit_Nm."""
-        d = cls()
-
-        def pair(key: str, default: tuple[float, float]) -> tuple[float, float]:
-            v = sec.vector(key, 2, list(default))
-            if np.any(v > 0):
-                raise sec.fail(key, f"must be ≤ 0 (negative gains of (3.6)–(3.7)), got "
-                                    f"{v.tolist()}")
-            return (float(v[0]), float(v[1]))
-
-        tilt_deg = sec.float("max_tilt_deg", math.degrees(d.max_tilt_rad), gt=0, le=60)
-        torque = sec.vector("torque_limit_Nm", 3, list(d.torque_limit_Nm), positive=True)
-        return cls(
-            k_p=pair("k_p", d.k_p),
-            k_d=pair("k_d", d.k_d),
-            k_i=pair("k_i", d.k_i),
-            k_wp=sec.float("k_wp", d.k_wp, ge=0),
-            k_wi=sec.float("k_wi", d.k_wi, ge=0),
-            max_tilt_rad=math.radians(tilt_deg),
-            max_yaw_rate_rad_s=math.radians(
-                sec.float("max_yaw_rate_deg_s", math.degrees(d.max_yaw_rate_rad_s), gt=0)),
-            thrust_authority=sec.float("thrust_authority", d.thrust_authority, gt=0, le=3),
-            tilt_compensation=sec.bool("tilt_compensation", d.tilt_compensation),
-            integral_limit=sec.float("integral_limit", d.integral_limit, gt=0),
-            torque_limit_Nm=(float(torque[0]), float(torque[1]), float(torque[2])),
-        )
+        return read_config(cls, sec)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
@@ -45,6 +46,8 @@ class Workspace:
 
     room: Box
     obstacles: tuple[Box, ...] = field(default_factory=tuple)
+
+    CONFIG_KEYS: ClassVar[tuple[str, ...]] = ("lo_m", "hi_m", "obstacles")
 
     @property
     def lo(self) -> Array:

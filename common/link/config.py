@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from common.config import ConfigError, Section
+from common.config import ConfigError, Section, nested, param, read_fields
 from common.link.addresses import KEY_REQUIRED, check_address, is_loopback, parse_ipv4
-from common.link.clock import CLOCK_MODES, ClockMode
+from common.link.clock import ClockMode
 from common.link.codec import MIN_KEY_BYTES
 from common.link.playout import PlayoutConfig
 from common.link.protocol import MAX_DATAGRAM_BYTES
@@ -53,43 +53,49 @@ Role = Literal["master", "slave"]
 ROLES: tuple[Role, ...] = ("master", "slave")
 _KEY_PART = re.compile(r"[A-Za-z0-9_\-]{1,32}")
 _MAX_RCVBUF_BYTES = 256 << 20  # a typo guard; the kernel caps far lower anyway
+_HOSTS = ("master_host", "slave_host", "bind_host", "router_host")
 
 
 @dataclass(frozen=True)
 class LinkConfig:
     """Everything the link needs; build with :meth:`from_section`."""
 
-    transport: Literal["udp", "zenoh"] = "udp"
-    master_host: str = "127.0.0.1"  # the master's address (the slave sends here)
-    slave_host: str = "127.0.0.1"   # the slave's address (the master sends here)
-    bind_host: str = ""           # "" = this side's own host; "0.0.0.0" only if written
-    master_port: int = 47001      # UDP port the master receives on
-    slave_port: int = 47002       # UDP port the slave receives on
-    rate_hz: float = 100.0        # send rate of each side
-    max_datagram_bytes: int = MAX_DATAGRAM_BYTES
-    rcvbuf_bytes: int = DEFAULT_RCVBUF_BYTES  # UDP SO_RCVBUF asked for (0: kernel default)
-    zenoh_port: int = 47010       # TCP port of the Zenoh link
-    zenoh_listener: Role = "slave"  # which side listens; the other connects
-    zenoh_mode: Literal["peer", "client"] = "peer"  # client: both connect to a router
-    router_host: str = "127.0.0.1"  # the Zenoh router (client mode)
-    router_port: int = 47011
-    zenoh_multicast_scouting: bool = False  # off unless configured
-    zenoh_prefix: str = "quadtele"
-    vehicle: str = "drone1"       # key expressions: <prefix>/<vehicle>/ref and /state
-    zenoh_queue_len: int = 256
-    rtt_window: int = 256         # samples in the rolling RTT / delay percentiles
-    reject_log_interval_s: float = 5.0
-    hmac_key_env: str = ""
-    hmac_key_file: str = ""
-    key: bytes | None = field(default=None, repr=False)  # resolved secret, never printed
-    clock: ClockMode = "estimate"  # "estimate" | "shared" | "synced" (common.link.clock)
-    clock_window_s: float = 30.0   # line fit of the clock offset over this window
-    clock_bin_s: float = 1.0       # one minimum-RTT sample per bin
-    playout: PlayoutConfig = field(default_factory=PlayoutConfig)
+    transport: Literal["udp", "zenoh"] = param("udp")
+    # IPv4 literals (read by _host); "" bind_host = this side's own host
+    master_host: str = param("127.0.0.1", doc="the master's address (the slave sends here)")
+    slave_host: str = param("127.0.0.1", doc="the slave's address (the master sends here)")
+    bind_host: str = param("", doc='"0.0.0.0" only if written')
+    master_port: int = param(47001, ge=1, le=65535, doc="UDP port the master receives on")
+    slave_port: int = param(47002, ge=1, le=65535, doc="UDP port the slave receives on")
+    rate_hz: float = param(100.0, gt=0, le=1000, doc="send rate of each side")
+    max_datagram_bytes: int = param(MAX_DATAGRAM_BYTES, ge=512, le=MAX_DATAGRAM_BYTES)
+    rcvbuf_bytes: int = param(DEFAULT_RCVBUF_BYTES, ge=0, le=_MAX_RCVBUF_BYTES,
+                              doc="UDP SO_RCVBUF asked for (0: kernel default)")
+    zenoh_port: int = param(47010, ge=1, le=65535, doc="TCP port of the Zenoh link")
+    zenoh_listener: Role = param("slave", doc="which side listens; the other connects")
+    zenoh_mode: Literal["peer", "client"] = param("peer", doc="client: through a router")
+    router_host: str = param("127.0.0.1", doc="the Zenoh router (client mode)")
+    router_port: int = param(47011, ge=1, le=65535)
+    zenoh_multicast_scouting: bool = param(False, doc="off unless configured")
+    zenoh_prefix: str = param("quadtele")
+    vehicle: str = param("drone1", doc="key expressions: <prefix>/<vehicle>/ref and /state")
+    zenoh_queue_len: int = param(256, ge=1, le=65536)
+    rtt_window: int = param(256, ge=8, le=100_000,
+                            doc="samples in the rolling RTT / delay percentiles")
+    reject_log_interval_s: float = param(5.0, ge=0)
+    hmac_key_env: str = param("")
+    hmac_key_file: str = param("")
+    key: bytes | None = field(default=None, repr=False,  # resolved secret, never printed
+                              metadata={"config": False})
+    clock: ClockMode = param("estimate", doc="common.link.clock")
+    clock_window_s: float = param(30.0, gt=0, le=3600,
+                                  doc="line fit of the clock offset over this window")
+    clock_bin_s: float = param(1.0, gt=0, le=60, doc="one minimum-RTT sample per bin")
+    playout: PlayoutConfig = nested(PlayoutConfig)
     # test only: an artificial clock (offset + skew) on the side(s) named by the role
-    test_clock_offset_s: float = 0.0
-    test_clock_skew_ppm: float = 0.0
-    test_clock_role: Literal["both", "master", "slave"] = "both"
+    test_clock_offset_s: float = param(0.0, ge=-1e6, le=1e6)
+    test_clock_skew_ppm: float = param(0.0, ge=-1e4, le=1e4)
+    test_clock_role: Literal["both", "master", "slave"] = param("both")
 
     @property
     def authenticated(self) -> bool:
@@ -140,33 +146,26 @@ class LinkConfig:
     @classmethod
     def from_section(cls, sec: Section, *, environ: dict[str, str] | None = None) -> LinkConfig:
         """Read and check ``[link]``; resolves the HMAC key (``environ`` defaults to os)."""
-        transport = sec.str("transport", "udp", choices=["udp", "zenoh"])
         if sec.has("host"):
             raise sec.fail("host", "was replaced by master_host, slave_host and bind_host "
                                    "(all 127.0.0.1 by default); rename it")
-        hosts = {k: _host(sec, k, d) for k, d in (
-            ("master_host", "127.0.0.1"), ("slave_host", "127.0.0.1"), ("bind_host", ""),
-            ("router_host", "127.0.0.1"))}
-        master_port = sec.int("master_port", 47001, ge=1, le=65535)
-        slave_port = sec.int("slave_port", 47002, ge=1, le=65535)
-        if master_port == slave_port:
-            raise sec.fail("slave_port", f"must differ from master_port ({master_port})")
-        prefix = sec.str("zenoh_prefix", "quadtele")
-        vehicle = sec.str("vehicle", "drone1")
-        for k, v in (("zenoh_prefix", prefix), ("vehicle", vehicle)):
-            if not _KEY_PART.fullmatch(v):
-                raise sec.fail(k, f"must be 1-32 letters, digits, _ or -, got {v!r}")
-        key_env = sec.str("hmac_key_env", "")
-        key_file = sec.str("hmac_key_file", "")
+        d = cls()
+        hosts = {k: _host(sec, k, getattr(d, k)) for k in _HOSTS}
+        v = read_fields(cls, sec, only=[f for f in cls.__dataclass_fields__ if f not in _HOSTS])
+        if v["master_port"] == v["slave_port"]:
+            raise sec.fail("slave_port", f"must differ from master_port ({v['master_port']})")
+        for k in ("zenoh_prefix", "vehicle"):
+            if not _KEY_PART.fullmatch(v[k]):
+                raise sec.fail(k, f"must be 1-32 letters, digits, _ or -, got {v[k]!r}")
+        key_env, key_file = v["hmac_key_env"], v["hmac_key_file"]
         if key_env and key_file:
             raise sec.fail("hmac_key_file", "cannot be set together with hmac_key_env; "
                                             "choose one source for the key")
         key = _load_key(sec, key_env, key_file, os.environ if environ is None else environ)
-        bin_s = sec.float("clock_bin_s", 1.0, gt=0, le=60)
-        window = sec.float("clock_window_s", 30.0, gt=0, le=3600)
-        if window < 2 * bin_s:
+        if v["clock_window_s"] < 2 * v["clock_bin_s"]:
             raise sec.fail("clock_window_s", f"must be at least twice clock_bin_s "
-                                             f"({bin_s:g} s), got {window:g} s")
+                                             f"({v['clock_bin_s']:g} s), got "
+                                             f"{v['clock_window_s']:g} s")
         for k, a in hosts.items():
             try:
                 check_address(a or "127.0.0.1", authenticated=key is not None,
@@ -174,38 +173,7 @@ class LinkConfig:
             except ValueError as exc:
                 raise sec.fail(k, f"is {a}: " + str(exc).removeprefix(f"{a} is beyond "
                                                                         "loopback: ")) from None
-        return cls(
-            transport=transport,  # type: ignore[arg-type]
-            **hosts,
-            master_port=master_port,
-            slave_port=slave_port,
-            rate_hz=sec.float("rate_hz", 100.0, gt=0, le=1000),
-            max_datagram_bytes=sec.int("max_datagram_bytes", MAX_DATAGRAM_BYTES, ge=512,
-                                       le=MAX_DATAGRAM_BYTES),
-            rcvbuf_bytes=sec.int("rcvbuf_bytes", DEFAULT_RCVBUF_BYTES, ge=0,
-                                 le=_MAX_RCVBUF_BYTES),
-            zenoh_port=sec.int("zenoh_port", 47010, ge=1, le=65535),
-            zenoh_listener=sec.str("zenoh_listener", "slave", choices=list(ROLES)),  # type: ignore[arg-type]
-            zenoh_mode=sec.str("zenoh_mode", "peer", choices=["peer", "client"]),  # type: ignore[arg-type]
-            router_port=sec.int("router_port", 47011, ge=1, le=65535),
-            zenoh_multicast_scouting=sec.bool("zenoh_multicast_scouting", False),
-            zenoh_prefix=prefix,
-            vehicle=vehicle,
-            zenoh_queue_len=sec.int("zenoh_queue_len", 256, ge=1, le=65536),
-            rtt_window=sec.int("rtt_window", 256, ge=8, le=100_000),
-            reject_log_interval_s=sec.float("reject_log_interval_s", 5.0, ge=0),
-            hmac_key_env=key_env,
-            hmac_key_file=key_file,
-            key=key,
-            clock=sec.str("clock", "estimate", choices=list(CLOCK_MODES)),  # type: ignore[arg-type]
-            clock_window_s=window,
-            clock_bin_s=bin_s,
-            playout=PlayoutConfig.from_section(sec),
-            test_clock_offset_s=sec.float("test_clock_offset_s", 0.0, ge=-1e6, le=1e6),
-            test_clock_skew_ppm=sec.float("test_clock_skew_ppm", 0.0, ge=-1e4, le=1e4),
-            test_clock_role=sec.str("test_clock_role", "both",  # type: ignore[arg-type]
-                                    choices=["both", "master", "slave"]),
-        )
+        return cls(**hosts, **v, key=key)
 
 
 def _host(sec: Section, key: str, default: str) -> str:

@@ -79,7 +79,7 @@ from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from fractions import Fraction
 from statistics import NormalDist
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 if TYPE_CHECKING:
     from common.config import Section
@@ -275,6 +275,8 @@ class LinkImpairment:
 
     up: Impairment = field(default_factory=Impairment)
     down: Impairment = field(default_factory=Impairment)
+
+    CONFIG_KEYS: ClassVar[tuple[str, ...]] = ("both", "up", "down", "seed")
 
     @classmethod
     def parse(cls, both: str | None = None, *, up: str | None = None,

@@ -52,6 +52,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Generic, Literal, TypeVar
 
+from common.config.schema import derived, param, read_config
+
 if TYPE_CHECKING:
     from common.config import Section
 
@@ -67,41 +69,27 @@ _EVAL_EVERY_NS = 100 * _MS  # recompute the percentile target 10 times a second
 class PlayoutConfig:
     """The playout keys of ``[link]``."""
 
-    mode: PlayoutMode = "auto"
-    fixed_ms: float = 0.0             # playout_ms: > 0 fixed H, 0 adaptive
-    percentile: float = 99.0
-    margin_ms: float = 5.0
-    margin_spread: float = 0.1        # + this × (p99 − p50): more margin for a wider tail
-    window_s: float = 5.0
-    slew_up_ms_per_s: float = 100.0
-    slew_down_ms_per_s: float = 10.0
-    shrink_tau_s: float = 5.0
-    max_jump_ms: float = 200.0
-    auto_jitter_ms: float = 5.0
-    auto_off_s: float = 10.0
-    max_ms: float = 2000.0
-    min_samples: int = 20
-    max_items: int = 4096
+    mode: PlayoutMode = param("auto", key="playout", choices=PLAYOUT_MODES)
+    fixed_ms: float = param(0.0, key="playout_ms", ge=0, le=10_000,
+                            doc="> 0 fixed H, 0 adaptive")
+    percentile: float = param(99.0, key="playout_percentile", gt=0, le=100)
+    margin_ms: float = param(5.0, key="playout_margin_ms", ge=0, le=10_000)
+    margin_spread: float = param(0.1, key="playout_margin_spread", ge=0, le=10,
+                                 doc="+ this × (p99 − p50): more margin for a wider tail")
+    window_s: float = param(5.0, key="playout_window_s", gt=0, le=600)
+    slew_up_ms_per_s: float = param(100.0, key="playout_slew_up_ms_per_s", gt=0)
+    slew_down_ms_per_s: float = param(10.0, key="playout_slew_down_ms_per_s", gt=0)
+    shrink_tau_s: float = param(5.0, key="playout_shrink_tau_s", gt=0)
+    max_jump_ms: float = param(200.0, key="playout_max_jump_ms", ge=0, le=450)
+    auto_jitter_ms: float = param(5.0, key="playout_auto_jitter_ms", gt=0)
+    auto_off_s: float = param(10.0, key="playout_auto_off_s", ge=0)
+    max_ms: float = param(2000.0, key="playout_max_ms", gt=0, le=60_000)
+    min_samples: int = derived(20)
+    max_items: int = derived(4096)
 
     @classmethod
     def from_section(cls, sec: Section) -> PlayoutConfig:
-        d = cls()
-        return cls(
-            mode=sec.str("playout", d.mode, choices=list(PLAYOUT_MODES)),  # type: ignore[arg-type]
-            fixed_ms=sec.float("playout_ms", d.fixed_ms, ge=0, le=10_000),
-            percentile=sec.float("playout_percentile", d.percentile, gt=0, le=100),
-            margin_ms=sec.float("playout_margin_ms", d.margin_ms, ge=0, le=10_000),
-            margin_spread=sec.float("playout_margin_spread", d.margin_spread, ge=0, le=10),
-            window_s=sec.float("playout_window_s", d.window_s, gt=0, le=600),
-            slew_up_ms_per_s=sec.float("playout_slew_up_ms_per_s", d.slew_up_ms_per_s, gt=0),
-            slew_down_ms_per_s=sec.float("playout_slew_down_ms_per_s", d.slew_down_ms_per_s,
-                                         gt=0),
-            shrink_tau_s=sec.float("playout_shrink_tau_s", d.shrink_tau_s, gt=0),
-            max_jump_ms=sec.float("playout_max_jump_ms", d.max_jump_ms, ge=0, le=450),
-            auto_jitter_ms=sec.float("playout_auto_jitter_ms", d.auto_jitter_ms, gt=0),
-            auto_off_s=sec.float("playout_auto_off_s", d.auto_off_s, ge=0),
-            max_ms=sec.float("playout_max_ms", d.max_ms, gt=0, le=60_000),
-        )
+        return read_config(cls, sec)
 
 
 def playout_target_ns(one_way_ns: list[int], percentile: float, margin_ns: float) -> float:

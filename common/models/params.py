@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from common.config import ConfigFile, Section
+from common.config import ConfigFile, Section, nested, param, read_config
 from common.maths.frames import Q_R_FROM_V
 from common.maths.quaternion import Array, to_matrix
 
@@ -22,11 +22,11 @@ class RotorParams:
     a first-order lag of time constant ``motor_tau_s`` (0 = ideal).
     """
 
-    arm_length_m: float
-    k_f: float
-    k_tau: float
-    f_max_N: float
-    motor_tau_s: float
+    arm_length_m: float = param(gt=0, unit="m", doc="lever arm l of (2.59)")
+    k_f: float = param(gt=0, doc="thrust coefficient of (2.1)")
+    k_tau: float = param(gt=0, doc="drag coefficient of (2.2)")
+    f_max_N: float = param(gt=0, unit="N", doc="per-motor thrust limit")
+    motor_tau_s: float = param(optional=0.0, ge=0, unit="s", doc="first-order motor lag")
 
     @property
     def omega_max_rad_s(self) -> float:
@@ -38,12 +38,12 @@ class QuadParams:
     """Rigid body (2.56)–(2.58) plus rotors. ``J`` is the body inertia in the real
     (z-up) body frame; :meth:`inertia_in` gives it for the y-up virtual body."""
 
-    name: str
-    mass_kg: float
-    J: Array
-    g: float
-    rotors: RotorParams
-    model: str = "quaternion"
+    name: str = param(optional="vehicle")
+    mass_kg: float = param(gt=0, unit="kg")
+    J: Array = param(key="J_kg_m2", kind="inertia", unit="kg m²")
+    g: float = param(key="g_m_s2", optional=9.81, gt=0, unit="m/s²")
+    rotors: RotorParams = nested()
+    model: str = param("quaternion", choices=MODEL_NAMES)
 
     def inertia_in(self, up: str) -> Array:
         """J in a body frame whose thrust axis is ``up`` ('z' real, 'y' virtual).
@@ -67,26 +67,11 @@ class QuadParams:
 
     @classmethod
     def from_section(cls, sec: Section) -> QuadParams:
-        model = sec.str("model", "quaternion", choices=MODEL_NAMES)
-        rotors = RotorParams(
-            arm_length_m=sec.float("arm_length_m", gt=0),
-            k_f=sec.float("k_f", gt=0),
-            k_tau=sec.float("k_tau", gt=0),
-            f_max_N=sec.float("f_max_N", gt=0),
-            motor_tau_s=sec.float("motor_tau_s", 0.0, ge=0),
-        )
-        p = cls(
-            name=sec.str("name", "vehicle"),
-            mass_kg=sec.float("mass_kg", gt=0),
-            J=sec.inertia("J_kg_m2"),
-            g=sec.float("g_m_s2", 9.81, gt=0),
-            rotors=rotors,
-            model=model,
-        )
-        if 4 * rotors.f_max_N <= p.hover_thrust_N:
+        p = read_config(cls, sec)
+        if 4 * p.rotors.f_max_N <= p.hover_thrust_N:
             raise sec.fail(
                 "f_max_N",
-                f"is too small to hover: 4 x {rotors.f_max_N:g} N <= m g = "
+                f"is too small to hover: 4 x {p.rotors.f_max_N:g} N <= m g = "
                 f"{p.hover_thrust_N:.3f} N",
             )
         return p
