@@ -42,6 +42,7 @@ from types import FrameType
 from typing import Any
 
 from common.config import ConfigError, ConfigFile
+from common.config.sections import check_keys
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
@@ -157,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
 
             fcfg = FleetConfig.from_section(cf.section("fleet"))
         _validate(cf)
+        check_keys(cf, sides=("common", "master"))  # a typo'd key fails, not flies
     except (ConfigError, ValueError) as exc:
         print(f"master: {exc}", file=sys.stderr)
         return 2

@@ -32,6 +32,7 @@ from types import FrameType
 from typing import Any
 
 from common.config import ConfigError, ConfigFile
+from common.config.sections import check_keys
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         cf = base.with_overrides(overrides)
         params, gains, scfg = load_parts(cf)
         lcfg = LinkConfig.from_section(cf.section("link", required=False))
+        check_keys(cf, sides=("common", "slave"))  # a typo'd key fails, not flies
     except (ConfigError, ValueError) as exc:
         print(f"slave: {exc}", file=sys.stderr)
         return 2

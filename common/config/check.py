@@ -1,11 +1,16 @@
 """Check configuration files: ``python -m common.config.check FILE [FILE ...]``.
 
-Each file is parsed and every section the project knows is validated by the code that
-will read it (``[vehicle]`` always; ``[workspace]``, ``[controller.*]`` and ``[link]``
-when present). A good file prints ``ok: FILE``; the first problem of a bad file is
-printed as the one-line :class:`~common.config.ConfigError` message on stderr, e.g.::
+Every section of each file is validated by the code that will read it (the registry
+of :mod:`common.config.sections`: ``[vehicle]`` always; ``[workspace]``,
+``[envelope]``, ``[controller.*]``, ``[link]``, ``[control]``, ``[slave]``,
+``[impair]``, ``[master]``, ``[ui]``, ``[fleet]``, ``[virtual]``, ``[pilot]``,
+``[joystick]``, ``[bilateral]`` and ``[recorder]`` when present), and any section or
+key that no reader knows is an error with the nearest valid one. A good file prints
+``ok: FILE``; the first problem of a bad file is printed as the one-line
+:class:`~common.config.ConfigError` message on stderr, e.g.::
 
     config key vehicle.mass_kg must be > 0, got -1 (configs/bad.toml)
+    unknown config key link.slave_prot (configs/bad.toml); did you mean link.slave_port?
 
 Exit status: 0 when every file is good, 2 when any is not.
 """
@@ -16,32 +21,34 @@ import sys
 from collections.abc import Sequence
 
 from common.config.loader import ConfigError, ConfigFile
+from common.config.schema import read_config
+from common.config.sections import SECTIONS, check_keys, reader
 
 EXIT_BAD_CONFIG = 2
 
 
-def check_file(path: str) -> None:
-    """Validate one file; raises :class:`ConfigError` on the first problem."""
+def check_config(cf: ConfigFile) -> None:
+    """Validate every section of ``cf`` (keys and values); raises :class:`ConfigError`."""
     from common.models.params import QuadParams
 
-    cf = ConfigFile.load(path)
-    QuadParams.from_section(cf.section("vehicle"))
-    if cf.has("workspace"):
-        from common.control.workspace import Workspace
+    check_keys(cf)
+    params = QuadParams.from_section(cf.section("vehicle"))
+    for name, spec in SECTIONS.items():
+        if spec.side == "doc" or name == "vehicle" or not cf.has(name):
+            continue
+        sec = cf.section(name)
+        for cls in map(reader, spec.readers):
+            if name == "envelope" and cls.__name__ == "Envelope":
+                cls.from_section(params, sec)
+            elif hasattr(cls, "from_section"):
+                cls.from_section(sec)
+            else:
+                read_config(cls, sec)
 
-        Workspace.from_section(cf.section("workspace"))
-    if cf.has("controller"):
-        from common.control.quaternion_feedback import QuaternionGains
 
-        controllers = cf.section("controller")
-        for name in controllers.data:
-            sub = controllers.sub(name)
-            if "K_pt" in sub.data or "K_pa" in sub.data:
-                QuaternionGains.from_section(sub)
-    if cf.has("link"):
-        from common.link.config import LinkConfig
-
-        LinkConfig.from_section(cf.section("link"))
+def check_file(path: str) -> None:
+    """Validate one file; raises :class:`ConfigError` on the first problem."""
+    check_config(ConfigFile.load(path))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
