@@ -56,7 +56,7 @@ chromium:
 	@test -x /usr/bin/chromium || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium)
 
 netem-check: $(STAMP)
-	$(VPY) -m common.link.netem check
+	$(VPY) -m common.netlab.netem check
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

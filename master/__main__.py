@@ -195,9 +195,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
             if not lcfg.loopback_only:
                 raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
-                                  "tc netem (python -m common.link.netem)")
-            from common.link.impairment import ImpairmentError
-            from common.link.relay import Relay
+                                  "tc netem (python -m common.netlab.netem)")
+            from common.netlab.impairment import ImpairmentError
+            from common.netlab.relay import Relay
 
             seed = args.seed if args.seed is not None else \
                 cf.section("impair", required=False).int("seed", 0)

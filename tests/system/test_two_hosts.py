@@ -24,8 +24,8 @@ from typing import Any
 
 import pytest
 
-from common.link import netns
-from common.link.netem import NetemError, require_tools
+from common.netlab import netns
+from common.netlab.netem import NetemError, require_tools
 from tests.system.harness import CONFIG, ROOT, SHORT_SQUARE, Proc, read_json, set_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]

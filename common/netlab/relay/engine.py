@@ -2,7 +2,7 @@
 
 For kernels without ``sch_netem`` (the development machines), the relay sits between
 the two processes and applies the same netem-like parameters as
-:mod:`common.link.netem`, through the pure model :class:`~common.link.impairment.
+:mod:`common.netlab.netem`, through the pure model :class:`~common.netlab.impairment.
 ImpairmentEngine`::
 
     master ──► 127.0.0.1:master_sends_to ─┐ relay ┌─► 127.0.0.1:to_slave  ──► slave
@@ -42,11 +42,11 @@ The same from a child process, which shares no interpreter lock with the caller
 
 Command line::
 
-    python -m common.link.relay --listen-master 47001 --listen-slave 47002 \\
+    python -m common.netlab.relay --listen-master 47001 --listen-slave 47002 \\
         --to-master 47000 --to-slave 47003 --impair "delay 50ms 5ms loss 1%" --seed 1
 
 A delay that changes during the flight: ``--impair-schedule "0s: delay 50ms; 20s: delay
-250ms 30ms; 40s: delay 100ms"`` (:mod:`common.link.schedule`; times from the relay's
+250ms 30ms; 40s: delay 100ms"`` (:mod:`common.netlab.schedule`; times from the relay's
 start). What the relay applied to each datagram — arrival and departure (monotonic ns,
 the clock of every process on the host), the delay added and the schedule entry — is
 kept when asked (``record_applied=True``, always with a schedule) and written as CSV by
@@ -77,8 +77,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from common.link.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
-from common.link.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
+from common.netlab.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
+from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
 
 __all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayProcess", "RelayStats", "main"]
 
@@ -561,7 +561,7 @@ def _pump_stderr(proc: subprocess.Popen, keep: deque[str]) -> None:
 
 
 class RelayProcess:
-    """The relay in a child process (``python -m common.link.relay --json``), so that it
+    """The relay in a child process (``python -m common.netlab.relay --json``), so that it
     shares no interpreter lock with the caller: the precise choice when the caller's own
     threads are busy (the master's loop and UI). Same ports and statistics as
     :class:`Relay`; statistics arrive every ``stats_every`` seconds and at :meth:`stop`.
@@ -595,7 +595,7 @@ class RelayProcess:
             link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
         if isinstance(schedule, str):
             schedule = LinkSchedule.parse(schedule)
-        argv = [python, "-m", "common.link.relay", "--listen-master", "0", "--listen-slave",
+        argv = [python, "-m", "common.netlab.relay", "--listen-master", "0", "--listen-slave",
                 "0", "--to-master", str(master_port), "--to-slave", str(slave_port),
                 "--seed", str(seed), "--json", "--stats-every", str(stats_every),
                 "--priority", priority]
@@ -672,9 +672,9 @@ class RelayProcess:
 # -- command line -------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m common.link.relay",
+        prog="python -m common.netlab.relay",
         description="User-space UDP impairment relay between master and slave on 127.0.0.1 "
-                    "(the netem-free equivalent of `python -m common.link.netem run`).")
+                    "(the netem-free equivalent of `python -m common.netlab.netem run`).")
     p.add_argument("--listen-master", type=int, required=True, metavar="PORT",
                    help="port the master sends to instead of the slave's (0 = any free)")
     p.add_argument("--listen-slave", type=int, required=True, metavar="PORT",

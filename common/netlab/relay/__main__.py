@@ -1,0 +1,5 @@
+import sys
+
+from common.netlab.relay.engine import main
+
+sys.exit(main())
