@@ -191,23 +191,14 @@ def main(argv: list[str] | None = None) -> int:
         if impair and args.impair_schedule:
             raise ConfigError("give --impair* or --impair-schedule, not both")
         if impair or args.impair_schedule:
-            if lcfg.transport != "udp":
-                raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
-            if not lcfg.loopback_only:
-                raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
-                                  "tc netem (python -m common.netlab.netem)")
-            from common.netlab.impairment import ImpairmentError
-            from common.netlab.relay import Relay
+            # the one lab import of the runtime, lazily (master/impair.py; tests/test_layering.py)
+            from master.impair import start_relay
 
             seed = args.seed if args.seed is not None else \
                 cf.section("impair", required=False).int("seed", 0)
-            try:
-                relay = Relay.between(lcfg.master_port, lcfg.slave_port, impair=args.impair,
-                                      impair_up=args.impair_up, impair_down=args.impair_down,
-                                      seed=seed, schedule=args.impair_schedule,
-                                      record_applied=bool(args.relay_log))
-            except ImpairmentError as exc:
-                raise ConfigError(str(exc)) from None
+            relay = start_relay(lcfg, impair=args.impair, impair_up=args.impair_up,
+                                impair_down=args.impair_down, schedule=args.impair_schedule,
+                                seed=seed, record_applied=bool(args.relay_log))
             peer_port = relay.ports.master_sends_to
             slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
         try:

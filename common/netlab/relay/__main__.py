@@ -1,5 +1,7 @@
+"""``python -m common.netlab.relay``: see :mod:`common.netlab.relay.cli`."""
+
 import sys
 
-from common.netlab.relay.engine import main
+from common.netlab.relay.cli import main
 
 sys.exit(main())

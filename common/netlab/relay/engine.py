@@ -1,4 +1,4 @@
-"""User-space UDP impairment relay between master and slave on 127.0.0.1 (SPEC 6).
+"""The relay engine: user-space UDP impairment relay between master and slave on 127.0.0.1 (SPEC 6).
 
 For kernels without ``sch_netem`` (the development machines), the relay sits between
 the two processes and applies the same netem-like parameters as
@@ -22,28 +22,10 @@ leave within a few tens of µs of their time, and spinning is capped at 3 % of a
 that, in a second with very many departures, select's precision is what one gets).
 On a busy machine the scheduler, not the relay, sets the tail: the ``priority`` option
 (``high`` = nice -10, ``realtime`` = SCHED_FIFO, both need root) keeps the p99 lateness
-near 0.1 ms where a normal thread sees milliseconds; :class:`RelayProcess` runs the relay
-in its own process at ``realtime`` by default.
+near 0.1 ms where a normal thread sees milliseconds; :class:`~common.netlab.relay.process.
+RelayProcess` runs the relay in its own process at ``realtime`` by default.
 Memory is bounded: the engine's ``limit`` (packets) and ``max_queue_bytes`` per
 direction; over either, a datagram is dropped and counted as overflow.
-
-Library use (what the master does when given ``--impair``)::
-
-    relay = Relay.between(master_port, slave_port, impair="delay 100ms 10ms", seed=1)
-    ... master sends to relay.ports.master_sends_to, slave to relay.ports.slave_sends_to
-    relay.stats().up.delay_mean_ms
-    relay.stop()
-
-The same from a child process, which shares no interpreter lock with the caller
-(more precise when the caller's threads are busy; SCHED_FIFO by default)::
-
-    with RelayProcess.between(master_port, slave_port, impair="delay 100ms") as relay:
-        ... relay.ports ... relay.stats()   # stats every second; relay.stop() → final
-
-Command line::
-
-    python -m common.netlab.relay --listen-master 47001 --listen-slave 47002 \\
-        --to-master 47000 --to-slave 47003 --impair "delay 50ms 5ms loss 1%" --seed 1
 
 A delay that changes during the flight: ``--impair-schedule "0s: delay 50ms; 20s: delay
 250ms 30ms; 40s: delay 100ms"`` (:mod:`common.netlab.schedule`; times from the relay's
@@ -57,18 +39,14 @@ schedule entry's delay statistics.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import ctypes
 import heapq
-import json
 import logging
 import math
 import os
 import select
-import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -77,10 +55,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from common.netlab.impairment import ImpairmentEngine, ImpairmentError, LinkImpairment
+from common.netlab.impairment import ImpairmentEngine, LinkImpairment
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
 
-__all__ = ["DirectionStats", "Relay", "RelayPorts", "RelayProcess", "RelayStats", "main"]
+__all__ = ["PRIORITIES", "DirectionStats", "Relay", "RelayPorts", "RelayStats"]
 
 log = logging.getLogger(__name__)
 
@@ -548,247 +526,3 @@ def _entry_stats(schedule: ImpairmentSchedule, recs: list[tuple[int, int, int]]
                     "delay_p50_ms": float(np.percentile(d, 50)) if d.size else None,
                     "delay_p99_ms": float(np.percentile(d, 99)) if d.size else None})
     return out
-
-
-def _pump_stderr(proc: subprocess.Popen, keep: deque[str]) -> None:
-    """Log the child's stderr lines (so its pipe never fills), keeping the last few."""
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        line = line.rstrip()
-        if line:
-            keep.append(line)
-            log.info("relay[%d]: %s", proc.pid, line)
-
-
-class RelayProcess:
-    """The relay in a child process (``python -m common.netlab.relay --json``), so that it
-    shares no interpreter lock with the caller: the precise choice when the caller's own
-    threads are busy (the master's loop and UI). Same ports and statistics as
-    :class:`Relay`; statistics arrive every ``stats_every`` seconds and at :meth:`stop`.
-    """
-
-    def __init__(self, proc: subprocess.Popen, ready: dict, impairment: LinkImpairment,
-                 seed: int) -> None:
-        self._proc = proc
-        self.impairment = impairment
-        self.seed = seed
-        self.ports = RelayPorts(ready["master_sends_to"], ready["slave_sends_to"])
-        self.pid = proc.pid
-        self._latest: RelayStats | None = None
-        self._final: RelayStats | None = None
-        self._reader = threading.Thread(target=self._read, name="relay-stats", daemon=True)
-        self._reader.start()
-
-    @classmethod
-    def between(cls, master_port: int, slave_port: int, *,
-                impair: LinkImpairment | str | None = None, impair_up: str | None = None,
-                impair_down: str | None = None, seed: int = 0, stats_every: float = 1.0,
-                priority: str = "realtime", python: str = sys.executable,
-                timeout_s: float = 10.0, schedule: LinkSchedule | str | None = None,
-                applied_log: str | None = None) -> RelayProcess:
-        """Start the child relay for a master receiving on ``master_port`` and a slave on
-        ``slave_port`` and wait until it listens (bad strings raise ``ImpairmentError``
-        here, before any process starts)."""
-        if isinstance(impair, LinkImpairment):
-            link = impair
-        else:
-            link = LinkImpairment.parse(impair, up=impair_up, down=impair_down)
-        if isinstance(schedule, str):
-            schedule = LinkSchedule.parse(schedule)
-        argv = [python, "-m", "common.netlab.relay", "--listen-master", "0", "--listen-slave",
-                "0", "--to-master", str(master_port), "--to-slave", str(slave_port),
-                "--seed", str(seed), "--json", "--stats-every", str(stats_every),
-                "--priority", priority]
-        if schedule is not None:
-            argv += ["--impair-schedule-up", str(schedule.up),
-                     "--impair-schedule-down", str(schedule.down)]
-        else:
-            argv += ["--impair-up", link.up.to_string() or "none",
-                     "--impair-down", link.down.to_string() or "none"]
-        if applied_log:
-            argv += ["--applied-log", applied_log]
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        ready: dict = {}
-        box: list[str] = []
-        err_lines: deque[str] = deque(maxlen=20)
-        pump = threading.Thread(target=_pump_stderr, args=(proc, err_lines), daemon=True,
-                                name="relay-stderr")
-        pump.start()
-        t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
-        t.start()
-        t.join(timeout_s)
-        if box and box[0].strip():
-            with contextlib.suppress(json.JSONDecodeError):
-                ready = json.loads(box[0])
-        if ready.get("event") != "ready":
-            proc.kill()
-            proc.wait(5)
-            pump.join(2)
-            raise RuntimeError("relay process did not start: "
-                               f"{' | '.join(err_lines) or 'no output'}")
-        return cls(proc, ready, link, seed)
-
-    def _read(self) -> None:
-        assert self._proc.stdout is not None
-        for line in self._proc.stdout:
-            with contextlib.suppress(json.JSONDecodeError, KeyError, TypeError):
-                msg = json.loads(line)
-                st = RelayStats.from_dict(msg)
-                if msg.get("event") == "final":
-                    self._final = st
-                self._latest = st
-
-    @property
-    def running(self) -> bool:
-        return self._proc.poll() is None
-
-    def stats(self) -> RelayStats | None:
-        """The latest statistics the child printed (None before the first)."""
-        return self._latest
-
-    def stop(self, timeout_s: float = 5.0) -> RelayStats | None:
-        """SIGTERM the child, wait, and return its final statistics."""
-        if self._proc.poll() is None:
-            self._proc.send_signal(signal.SIGTERM)
-            try:
-                self._proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                log.warning("relay process %d ignored SIGTERM; killing it", self.pid)
-                self._proc.kill()
-                self._proc.wait()
-        self._reader.join(timeout_s)
-        if self._proc.stdout is not None:
-            self._proc.stdout.close()
-        return self._final or self._latest
-
-    def __enter__(self) -> RelayProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-
-# -- command line -------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m common.netlab.relay",
-        description="User-space UDP impairment relay between master and slave on 127.0.0.1 "
-                    "(the netem-free equivalent of `python -m common.netlab.netem run`).")
-    p.add_argument("--listen-master", type=int, required=True, metavar="PORT",
-                   help="port the master sends to instead of the slave's (0 = any free)")
-    p.add_argument("--listen-slave", type=int, required=True, metavar="PORT",
-                   help="port the slave sends to instead of the master's (0 = any free)")
-    p.add_argument("--to-master", type=int, required=True, metavar="PORT",
-                   help="port the master receives on")
-    p.add_argument("--to-slave", type=int, required=True, metavar="PORT",
-                   help="port the slave receives on")
-    p.add_argument("--impair", default="", metavar="SPEC",
-                   help='netem-like string for both directions, e.g. "delay 100ms 10ms loss 1%%"')
-    p.add_argument("--impair-up", default="", metavar="SPEC", help="master→slave only")
-    p.add_argument("--impair-down", default="", metavar="SPEC", help="slave→master only")
-    p.add_argument("--impair-schedule", default="", metavar="SCHEDULE",
-                   help='time-varying impairment, both directions, e.g. "0s: delay 50ms; '
-                        '20s: delay 250ms 30ms; 40s: delay 100ms" (times from the start)')
-    p.add_argument("--impair-schedule-up", default="", metavar="SCHEDULE",
-                   help="master→slave schedule (overrides --impair-schedule)")
-    p.add_argument("--impair-schedule-down", default="", metavar="SCHEDULE",
-                   help="slave→master schedule (overrides --impair-schedule)")
-    p.add_argument("--applied-log", metavar="FILE.csv",
-                   help="at exit, write what was applied to each datagram (arrival and "
-                        "departure in monotonic ns, delay, schedule entry)")
-    p.add_argument("--config", metavar="TOML",
-                   help="read [impair] both/up/down/seed from this file when no --impair* given")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (default: until Ctrl-C)")
-    p.add_argument("--stats-every", type=float, default=0.0, metavar="S",
-                   help="print statistics every S seconds")
-    p.add_argument("--json", action="store_true", help="print ready line and stats as JSON")
-    p.add_argument("--priority", choices=PRIORITIES, default="normal",
-                   help="scheduling priority of the relay thread: high = nice -10, "
-                        "realtime = SCHED_FIFO (root); keeps timing tight on a busy machine")
-    return p
-
-
-def _link_from_args(args: argparse.Namespace) -> tuple[LinkImpairment, int]:
-    seed = args.seed
-    if not (args.impair or args.impair_up or args.impair_down) and args.config:
-        from common.config import ConfigFile
-
-        sec = ConfigFile.load(args.config).section("impair", required=False)
-        link = LinkImpairment.from_section(sec)
-        if seed is None:
-            seed = sec.int("seed", 0)
-    else:
-        link = LinkImpairment.parse(args.impair or None, up=args.impair_up or None,
-                                    down=args.impair_down or None)
-    return link, 0 if seed is None else seed
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        link, seed = _link_from_args(args)
-        schedule = None
-        if args.impair_schedule or args.impair_schedule_up or args.impair_schedule_down:
-            schedule = LinkSchedule.parse(args.impair_schedule or None,
-                                          up=args.impair_schedule_up or None,
-                                          down=args.impair_schedule_down or None)
-        relay = Relay(listen_master=args.listen_master, listen_slave=args.listen_slave,
-                      to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed,
-                      priority=args.priority, schedule=schedule,
-                      record_applied=bool(args.applied_log))
-    except (ImpairmentError, ValueError, OSError) as exc:
-        print(f"relay: {exc}", file=sys.stderr)
-        return 2
-
-    def emit(kind: str) -> None:
-        st = relay.stats()
-        if args.json:
-            print(json.dumps({"event": kind, **st.to_dict()}, allow_nan=False), flush=True)
-        else:
-            print(f"[{st.uptime_s:8.2f} s] {st.up.summary()}", flush=True)
-            print(f"[{st.uptime_s:8.2f} s] {st.down.summary()}", flush=True)
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    if args.priority != "normal":
-        # this thread too: preempted while holding the GIL, it would stall the relay
-        _raise_priority(args.priority)
-    relay.start()
-    if args.json:
-        print(json.dumps({"event": "ready", "master_sends_to": relay.ports.master_sends_to,
-                          "slave_sends_to": relay.ports.slave_sends_to, "pid": os.getpid(),
-                          "up": str(link.up), "down": str(link.down), "seed": seed,
-                          "schedule": None if schedule is None else str(schedule),
-                          "origin_ns": relay.origin_ns}),
-              flush=True)
-    else:
-        print(f"relay ready: master sends to {LOOPBACK}:{relay.ports.master_sends_to}, "
-              f"slave sends to {LOOPBACK}:{relay.ports.slave_sends_to}; "
-              f"{relay.describe()}; seed {seed}", flush=True)
-    deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
-    next_stats = time.monotonic() + args.stats_every if args.stats_every > 0 else math.inf
-    try:
-        while not stop.is_set() and relay.running:
-            now = time.monotonic()
-            if now >= deadline:
-                break
-            if now >= next_stats:
-                emit("stats")
-                next_stats += args.stats_every
-            stop.wait(min(5.0, max(0.0, min(deadline, next_stats) - now)))
-    finally:
-        relay.stop()  # joins the thread: the final counts are complete
-        emit("final")
-        if args.applied_log:
-            n = relay.write_applied_log(args.applied_log)
-            log.info("relay: %d applied delays written to %s", n, args.applied_log)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
