@@ -68,11 +68,11 @@ from common.control.envelope_governor import GovernorConfig
 from common.control.quaternion_feedback import QuaternionGains
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import Workspace
+from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.frames import Q_R_FROM_V, vector_v_to_r
 from common.maths.quaternion import Array, to_matrix
 from common.models.params import QuadParams
 from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, BeginnerStyle
-from common.sim.delay_line import DelayLine, delay_steps
 
 log = logging.getLogger(__name__)
 

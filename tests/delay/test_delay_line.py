@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from common.sim.delay_line import DelayLine, delay_steps
+from common.maths.delay_line import DelayLine, delay_steps
 
 
 def test_single_row_delays_by_n_steps_with_history():

@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.control.predictors.ftc import ftc_weights, taylor_transition
+from common.maths.delay_line import delay_steps
 from common.maths.quaternion import Array
-from common.sim.delay_line import delay_steps
 
 
 class EulerLagrangePredictor:

@@ -22,8 +22,8 @@ from math import factorial
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.maths.delay_line import delay_steps
 from common.maths.quaternion import Array
-from common.sim.delay_line import delay_steps
 
 
 def taylor_transition(order: int, h_s: ArrayLike) -> Array:
@@ -62,7 +62,7 @@ class ChainPredictor:
     ``delay_s`` is the delay the predictor assumes (an estimate ĥ in robustness
     sweeps), scalar or (N,). ``predict(x, recent)`` takes the state stacked by
     derivative order, shape (N, order, d) (position, velocity, … per axis), and the
-    delay line's :meth:`~common.sim.delay_line.DelayLine.recent` inputs (ages, N, d).
+    delay line's :meth:`~common.maths.delay_line.DelayLine.recent` inputs (ages, N, d).
     """
 
     def __init__(self, order: int, dt_s: float, delay_s: ArrayLike, gain: ArrayLike = 1.0,

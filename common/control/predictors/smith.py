@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.quaternion import Array
-from common.sim.delay_line import DelayLine, delay_steps
 
 
 @dataclass(frozen=True)

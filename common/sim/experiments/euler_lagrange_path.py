@@ -35,8 +35,8 @@ import numpy as np
 
 from common.control import nested_saturation as ns
 from common.control.predictors.euler_lagrange import EulerLagrangePredictor
+from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.quaternion import Array
-from common.sim.delay_line import DelayLine, delay_steps
 from common.sim.experiments.metrics import MetricsRow, delay_margin, metrics_row, pd_delay_margin
 from common.sim.experiments.plotting import path_figure_3d, time_figure
 from common.sim.experiments.rows import Rows

@@ -38,9 +38,9 @@ import numpy as np
 
 from common.control.predictors.quaternion import AttitudePredictor, TranslationPredictor
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
+from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.quaternion import Array, canonical, from_euler, to_euler
 from common.models.quaternion_model import QuaternionModel
-from common.sim.delay_line import DelayLine, delay_steps
 from common.sim.experiments.euler_lagrange_path import constant, square_path
 from common.sim.experiments.metrics import MetricsRow, delay_margin, metrics_row, pd_delay_margin
 from common.sim.experiments.plotting import path_figure_3d, time_figure

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from common.control.predictors.smith import FirstOrderDeadTime, PIController, SmithPredictor
+from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.quaternion import Array
-from common.sim.delay_line import DelayLine, delay_steps
 from common.sim.experiments.metrics import MetricsRow, delay_margin, metrics_row
 from common.sim.experiments.plotting import time_figure
 
