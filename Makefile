@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test run train bench figures envelope compensation lint chromium netem-check clean
+.PHONY: setup test run train bench bench-page bench-page-real demo figures envelope compensation lint chromium netem-check clean
 
 setup: $(STAMP)
 
@@ -37,7 +37,19 @@ train: $(STAMP)
 # Long measurements, not part of `make test`.
 bench: $(STAMP)
 	$(VPY) -m pip install --quiet -e '.[bench]' || echo "bench extra (rotorpy) not installable: comparison row skipped"
-	$(VPY) -m common.sim.bench --out build/bench.json
+	$(VPY) -m benchmarks.sim --out build/bench.json
+
+# The operator page's cost (benchmarks/page.py): a stand-in 1 kHz loop with and without the
+# page; -real: the real master and slave (real processes, so under the flight lock).
+bench-page: $(STAMP)
+	$(VPY) -m benchmarks.page --out build/ui_bench.json $(ARGS)
+
+bench-page-real: $(STAMP)
+	flock /tmp/quadtele-flight.lock $(VPY) -m benchmarks.page --real --out build/ui_bench_real.json $(ARGS)
+
+# The operator page on a scripted drone, nothing else (examples/page_demo.py).
+demo: $(STAMP)
+	$(VPY) -m examples.page_demo $(ARGS)
 
 figures: $(STAMP)
 	$(VPY) -m common.sim.experiments --out figures

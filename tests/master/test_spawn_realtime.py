@@ -8,9 +8,9 @@ import os
 import pytest
 
 import common.realtime as rt
+from benchmarks.page_real import slave_figures
 from master.__main__ import _slave_realtime
 from master.spawn import SlaveProcess
-from master.ui.bench_real import slave_figures
 
 
 def test_spawned_slave_is_asked_for_realtime_only_when_the_master_runs_with_it() -> None:

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.ui.bench_real import renice_browser
+from benchmarks.page_real import renice_browser
 from master.ui.topview import PHANTOM_RGB, PREDICTED_RGB, REFERENCE_RGB
 
 REPO = Path(__file__).resolve().parents[2]

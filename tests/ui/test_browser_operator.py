@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.page_real import renice_browser
 from master.recorder import read_log
-from master.ui.bench_real import renice_browser
 from master.ui.topview import TopViewWindow
 from tests.ui.test_browser import (
     _JS_INPUT,
@@ -299,7 +299,7 @@ class SceneState:
         self.position: dict[str, tuple[float, float, float]] = {}
 
     def on_frame(self, payload: bytes | str) -> None:
-        from master.ui.bench_real import _decode_window
+        from benchmarks.page_real import _decode_window
 
         if isinstance(payload, str):
             return

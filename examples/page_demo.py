@@ -1,6 +1,6 @@
 """Look at the operator page without the rest of the system.
 
-    python -m master.ui.demo [--config configs/default.toml] [--port 8080] [--seconds N]
+    python -m examples.page_demo [--config configs/default.toml] [--port 8080] [--seconds N]
 
 A synthetic feeder publishes snapshots at 200 Hz: the virtual drone flies a circle
 (banked, heading along the path, rotors faster on the outside), the phantom follows it
@@ -31,7 +31,7 @@ from master.ui.app import CommandQueue, OperatorUI
 from master.ui.config import UiConfig
 from master.ui.snapshot import Command, LinkStatus, UiSnapshot
 
-log = logging.getLogger("master.ui.demo")
+log = logging.getLogger("examples.page_demo")
 
 HOVER_OMEGA = 270.0  # rad/s, an AR.Drone-class hover speed (display only)
 PHANTOM_LAG_S = 0.35
@@ -143,7 +143,7 @@ class DemoFeeder:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m master.ui.demo",
+    ap = argparse.ArgumentParser(prog="python -m examples.page_demo",
                                  description="Operator page with a synthetic snapshot feeder.")
     ap.add_argument("--config", default=DEFAULT_CONFIG)
     ap.add_argument("--port", type=int, default=None, help="override [ui] port (0 = any free)")

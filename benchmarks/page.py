@@ -1,9 +1,9 @@
 """Measure what the operator page costs the master, and how fast it updates.
 
-    python -m master.ui.bench [--seconds 10] [--loop-hz 1000] [--out build/ui_bench.json]
-    python -m master.ui.bench --real [--seconds 20] [--out build/ui_bench_real.json]
+    python -m benchmarks.page [--seconds 10] [--loop-hz 1000] [--out build/ui_bench.json]
+    python -m benchmarks.page --real [--seconds 20] [--out build/ui_bench_real.json]
 
-``--real`` measures the real master and slave instead (:mod:`master.ui.bench_real`).
+``--real`` measures the real master and slave instead (:mod:`benchmarks.page_real`).
 Without it:
 
 Three phases of the same 1 kHz stand-in simulation loop (a thread doing ~30 µs of
@@ -42,7 +42,7 @@ from master.ui.app import OperatorUI
 from master.ui.config import UiConfig
 from master.ui.snapshot import UiSnapshot
 
-log = logging.getLogger("master.ui.bench")
+log = logging.getLogger("benchmarks.page")
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -166,10 +166,10 @@ def run(seconds: float, loop_hz: float, separate: bool = True) -> dict[str, Any]
 def main(argv: list[str] | None = None) -> int:
     args_in = list(sys.argv[1:] if argv is None else argv)
     if "--real" in args_in:
-        from master.ui import bench_real
+        from benchmarks import page_real
 
-        return bench_real.main([a for a in args_in if a != "--real"])
-    ap = argparse.ArgumentParser(prog="python -m master.ui.bench")
+        return page_real.main([a for a in args_in if a != "--real"])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.page")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--loop-hz", type=float, default=1000.0)
     ap.add_argument("--mode", choices=("process", "thread"), default="process",

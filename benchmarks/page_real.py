@@ -1,4 +1,4 @@
-"""The operator page's cost with the REAL master: ``python -m master.ui.bench --real``.
+"""The operator page's cost with the REAL master: ``python -m benchmarks.page --real``.
 
 Three runs of ``python -m master --spawn-slave --pilot square`` (the scripted square, so
 the scene moves), each ``--duration`` seconds of link time:
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-log = logging.getLogger("master.ui.bench_real")
+log = logging.getLogger("benchmarks.page_real")
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -289,7 +289,7 @@ def run(seconds: float, phases: list[str], extra_sets: tuple[str, ...] = ()
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m master.ui.bench --real")
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.page --real")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--phases", default="headless,ui-idle,ui-browser,ui-browser-realtime",
                     help="ui-browser-realtime is how `make run` runs (master --realtime, "

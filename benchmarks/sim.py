@@ -1,4 +1,4 @@
-"""Simulation benchmark (issue 2): ``python -m common.sim.bench --out build/bench.json``.
+"""Simulation benchmark (issue 2): ``python -m benchmarks.sim --out build/bench.json``.
 
 What one *step* is here: the slave controller (3.13)–(3.16) evaluated on the state,
 its wrench through the priority mixer (2.59) into rotor-speed commands, the rotors
@@ -57,14 +57,14 @@ from common.sim.batch import BatchSimulator
 from common.sim.emulated_drone import EmulatedDrone
 from common.sim.integrators import renormalise_quaternion, rk4_step
 
-_log = logging.getLogger("common.sim.bench")
+_log = logging.getLogger("benchmarks.sim")
 
 DT_S = 1e-3
 N_BATCH = 1000
 TARGETS = {"sim_single_steps_per_s": 20_000, "sim_batched_drone_steps_per_s": 1_000_000,
            "slave_tick_us": 30.0}
 """Issue 2 targets, reported next to the measurements (never asserted)."""
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "default.toml"
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "default.toml"
 REFERENCE = (np.array([0.5, 1.5, -0.3]), np.zeros(3), from_axis_angle([0.0, 1.0, 0.0], 0.7))
 
 
@@ -279,7 +279,7 @@ def bench_compile() -> dict[str, Any]:
         for label in ("cold", "warm"):
             r = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], env=env,
                                capture_output=True, text=True, timeout=900,
-                               cwd=Path(__file__).resolve().parents[2])
+                               cwd=Path(__file__).resolve().parents[1])
             if r.returncode != 0:
                 return {"available": False, "reason": r.stderr.strip()[-500:]}
             out[label] = json.loads(r.stdout.strip().splitlines()[-1])
@@ -433,7 +433,7 @@ def table(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m common.sim.bench", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.sim", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="build/bench.json", help="JSON metrics file")
     ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="vehicle/gains TOML")
