@@ -1,11 +1,11 @@
-"""The benchmark CLI runs and writes its JSON (numbers are reported, never asserted)."""
+"""benchmarks/sim.py: the CLI runs and writes its JSON (numbers are reported, never asserted)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from common.sim import bench
+from benchmarks import sim as bench
 
 
 def test_bench_quick_writes_the_issue_2_keys(tmp_path: Path, capsys) -> None:

@@ -16,7 +16,7 @@ import pytest
 from common.netlab import netem
 from common.netlab.impairment import ImpairmentError
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
-from tests.link.test_relay import drain, link, retry, send_up
+from tests.netlab.test_relay import drain, link, retry, send_up
 
 SPEC = "0s: delay 50ms; 20s: delay 250ms 30ms; 40s: delay 100ms"
 
@@ -99,7 +99,7 @@ def test_relay_refuses_a_schedule_and_an_impairment_together():
 
 
 def test_relay_cli_plays_a_schedule_and_writes_the_log(tmp_path):
-    from tests.link.test_relay import Endpoint
+    from tests.netlab.test_relay import Endpoint
     m, s = Endpoint(), Endpoint()
     log = tmp_path / "a.csv"
     p = subprocess.Popen([sys.executable, "-m", "common.netlab.relay", "--listen-master", "0",
