@@ -73,7 +73,7 @@ SECTIONS: dict[str, SectionSpec] = {
     "link": SectionSpec("common", ("common.link.config:LinkConfig",)),
     "control": SectionSpec("common", ("common.control.ground_loop:ControlConfig",)),
     "slave": SectionSpec("slave", ("slave.site:SlaveConfig",)),
-    "impair": SectionSpec("master", ("common.link.impairment:LinkImpairment",)),
+    "impair": SectionSpec("master", ("master.impair:LinkImpairment",)),  # the lab, lazily
     "ui": SectionSpec("master", ("master.ui.config:UiConfig",)),
     "fleet": SectionSpec("master", ("master.fleet:FleetConfig",)),
     "master": SectionSpec("master", ("master.session:MasterConfig",)),
