@@ -19,9 +19,14 @@ driven by the references the slave was using over that interval:
 
 Timing errors cancel where they can: with an offset error e (an asymmetric path), t_r
 and A are off by −e and +e, so the references line up exactly; only the horizon is off
-by e. In the slave's own modes (take-off, hold, landing) the references are made on
-board: hold keeps the reported position; take-off and landing are extrapolated at the
-reported velocity. On the ground nothing moves.
+by e. In ground control (SPEC 8.2, ``report.control == "ground"``) the slave applies the
+force F_u each reference carries instead of tracking its position: the rollout then hands
+the controller, every control period, the force-mode reference of :mod:`slave.force_mode`
+(ξ_ref = ξ + K_pt⁻¹ (F_u − m g e_z), ξ̇_ref = ξ̇, F_u bounded by the envelope first), as the
+slave does; after a ground fallback the slave holds where it was. In the slave's own modes
+(take-off, hold, landing) the references are made on board: hold keeps the reported
+position; take-off and landing are extrapolated at the reported velocity. On the ground
+nothing moves.
 
 :class:`PredictiveDisplay` runs the predictor once per master tick, records
 ``/real/predicted`` and keeps the timelines of the predicted and of the delayed
@@ -42,6 +47,8 @@ from typing import Any
 import numpy as np
 
 from common.config import ConfigFile
+from common.control.envelope import Envelope
+from common.control.ground_loop import bound_force
 from common.control.quaternion_feedback import QuaternionGains
 from common.link import Message, Mode, Reference, StateReport
 from common.maths.frames import Q_V_FROM_R
@@ -89,18 +96,23 @@ class PredictedPhantom:
         return attitude_r_to_v_fast(self.q_r)
 
 
+#: One sent reference: ξ_v, ξ̇_v, q_vψ (V frame) and the ground command F_u (R) or None.
+HistoryEntry = tuple[Array, Array, Array, Array | None]
+
+
 class ReferenceHistory:
     """The references the master sent, by send stamp (master link clock), last ``keep_s``."""
 
     def __init__(self, keep_s: float = 10.0) -> None:
         self.keep_ns = round(keep_s * 1e9)
         self._t: deque[int] = deque()
-        self._ref: deque[tuple[Array, Array, Array]] = deque()
+        self._ref: deque[HistoryEntry] = deque()
 
     def add(self, stamp_ns: int, ref: Reference) -> None:
         self._t.append(stamp_ns)
         self._ref.append((np.asarray(ref.xi_v, float), np.asarray(ref.xi_dot_v, float),
-                          np.asarray(ref.q_vpsi, float)))
+                          np.asarray(ref.q_vpsi, float),
+                          None if ref.F_u is None else np.asarray(ref.F_u, float)))
         while self._t and self._t[0] < stamp_ns - self.keep_ns:
             self._t.popleft()
             self._ref.popleft()
@@ -108,8 +120,7 @@ class ReferenceHistory:
     def __len__(self) -> int:
         return len(self._t)
 
-    def window(self, t0_ns: int, t1_ns: int) -> tuple[list[int], list[tuple[Array, Array,
-                                                                            Array]]]:
+    def window(self, t0_ns: int, t1_ns: int) -> tuple[list[int], list[HistoryEntry]]:
         """The reference in force at ``t0_ns`` (newest sent at or before it) and every one
         sent in (t0, t1]: (stamps, references)."""
         ts = list(self._t)
@@ -140,9 +151,13 @@ class PhantomPredictor:
 
     def __init__(self, params: QuadParams, gains: QuaternionGains, *, dt_s: float = 1e-3,
                  control_rate_hz: float = 500.0, backend: str = "auto",
-                 max_horizon_s: float = 2.0) -> None:
+                 max_horizon_s: float = 2.0, envelope: Envelope | None = None) -> None:
         self.drone = EmulatedDrone(params, gains, dt_s=dt_s, control_rate_hz=control_rate_hz,
-                                   backend=backend)
+                                   backend=backend, envelope=envelope)
+        self.envelope = envelope
+        self.K_pt_inv = np.linalg.inv(np.asarray(gains.K_pt, float))
+        self.weight = np.array([0.0, 0.0, params.mass_kg * params.g])
+        self.control_dt_ns = round(1e9 / control_rate_hz)
         self.dt_ns = round(dt_s * 1e9)
         self.max_horizon_ns = round(max_horizon_s * 1e9)
         self.calls = 0
@@ -163,11 +178,13 @@ class PhantomPredictor:
     def from_config(cls, cf: ConfigFile) -> PhantomPredictor:
         """The slave's vehicle, gains, control rate and substep, from the shared config."""
         sl = cf.section("slave", required=False)
-        return cls(QuadParams.from_section(cf.section("vehicle")),
-                   QuaternionGains.from_section(cf.section("controller.slave")),
+        params = QuadParams.from_section(cf.section("vehicle"))
+        return cls(params, QuaternionGains.from_section(cf.section("controller.slave")),
                    dt_s=sl.float("integrator_dt_s", 1e-3, gt=0),
                    control_rate_hz=sl.float("rate_hz", 500.0, gt=0),
-                   backend=sl.str("backend", "auto", choices=["auto", "numba", "numpy"]))
+                   backend=sl.str("backend", "auto", choices=["auto", "numba", "numpy"]),
+                   envelope=Envelope.from_section(params,
+                                                  cf.section("envelope", required=False)))
 
     def predict(self, report: StateReport, sent_ns: int, now_ns: int,
                 history: ReferenceHistory) -> PredictedPhantom:
@@ -194,17 +211,19 @@ class PhantomPredictor:
         d = self.drone
         w = np.asarray(report.rotor_speeds_rad_s, float)
         d.set_state(x0, motor_speeds=w, motor_commands=w)
-        if report.mode is Mode.HOLD or not len(history):
+        if report.mode is Mode.HOLD or not len(history) or report.control == "fallback":
             d.set_reference_r(x0[0:3], np.zeros(3), _yaw_r(x0[6:10]))
             d.step(max(0, round(horizon_ns / self.dt_ns)))
             return d.state
         # slave time τ uses the reference sent at τ − A
         shift = round(up_ns)
         stamps, refs = history.window(sent_ns - shift, sent_ns + horizon_ns - shift)
+        if report.control == "ground":
+            return self._roll_ground(stamps, refs, sent_ns, horizon_ns, shift)
         t = sent_ns
         end = sent_ns + horizon_ns
         done = 0  # substeps taken
-        for k, (xi, xi_dot, q_psi) in enumerate(refs):
+        for k, (xi, xi_dot, q_psi, _F_u) in enumerate(refs):
             nxt = stamps[k + 1] + shift if k + 1 < len(stamps) else end
             d.set_reference(xi, xi_dot, q_psi)
             n = round((min(nxt, end) - sent_ns) / self.dt_ns) - done
@@ -217,6 +236,33 @@ class PhantomPredictor:
         rest = round(horizon_ns / self.dt_ns) - done
         if rest > 0:
             d.step(rest)
+        return d.state
+
+
+    def _roll_ground(self, stamps: list[int], refs: list[HistoryEntry], sent_ns: int,
+                     horizon_ns: int, shift: int) -> Array:
+        """Ground control: F_u of the reference in force, as the slave's force mode applies
+        it, recomputed every control period from the rolled state."""
+        d = self.drone
+        per = max(1, d.substeps_per_control)
+        n_total = round(horizon_ns / self.dt_ns)
+        k, done = 0, 0
+        while done < n_total:
+            t = sent_ns + done * self.dt_ns
+            while k + 1 < len(stamps) and stamps[k + 1] + shift <= t:
+                k += 1
+            xi_v, xi_dot_v, q_psi_v, F_u = refs[k]
+            x = d.state
+            d.set_reference(xi_v, xi_dot_v, q_psi_v)  # maps the yaw into R
+            if F_u is not None:
+                F = F_u if self.envelope is None else bound_force(F_u, self.envelope,
+                                                                  x[3:6])[0]
+                q_psi_r = d.reference_r[2]
+                d.set_reference_r(x[0:3] + self.K_pt_inv @ (F - self.weight), x[3:6].copy(),
+                                  q_psi_r)
+            n = min(per, n_total - done)
+            d.step(n)
+            done += n
         return d.state
 
 

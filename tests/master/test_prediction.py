@@ -117,3 +117,54 @@ def test_truth_is_mapped_into_the_master_clock_with_the_offset():
     t_slave = t_master + 1e12 + 100e-6 * (t_master - 10_000 * MS)
     np.testing.assert_allclose(truth_in_master_clock(t_slave, off), t_master, atol=1)
     np.testing.assert_array_equal(truth_in_master_clock(t_master, None), t_master)
+
+
+def test_in_ground_control_the_forecast_applies_the_forces_in_flight():
+    """Ground control (SPEC 8.2): the slave produces the F_u each reference carries through
+    its force mode; the forecast must do the same, not track the references' positions."""
+    from common.control.envelope import Envelope
+    from common.control.ground_loop import bound_force
+
+    cf = ConfigFile.load(DEFAULT_CONFIG)
+    pred = PhantomPredictor.from_config(cf)
+    p_, g = pred.drone.params, _gains(cf)
+    env = Envelope.from_section(p_, cf.section("envelope", required=False))
+    truth = EmulatedDrone(p_, g, dt_s=1e-3, control_rate_hz=500.0, envelope=env)
+    truth.reset(np.array([0, 0, 1.0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0], float))
+    K_inv, w = np.linalg.inv(np.asarray(g.K_pt, float)), np.array([0, 0, p_.mass_kg * p_.g])
+
+    def F_at(t: float) -> tuple[float, float, float]:  # a force swinging the drone along x_r
+        return (0.4 * np.sin(2 * np.pi * 0.7 * t), 0.2 * np.cos(2 * np.pi * 0.5 * t),
+                float(w[2]) + 0.3 * np.sin(2 * np.pi * 0.3 * t))
+
+    hist = ReferenceHistory()
+    up, down, t_r = 0.15, 0.15, 2.0
+    for k in range(int((t_r + down) / 0.01) + 1):  # positions say "stay put": only F_u moves it
+        hist.add(k * 10 * MS, Reference((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (1, 0, 0, 0),
+                                        (1, 0, 0, 0), control="ground", F_u=F_at(k * 0.01)))
+    report = None
+    for i in range(round((t_r + down) / 0.002)):
+        t = i * 0.002
+        if abs(t - t_r) < 1e-9:
+            x = truth.state
+            report = StateReport(x[0:3], x[3:6], x[6:10] / np.linalg.norm(x[6:10]), x[10:13],
+                                 truth.motor_commands, mode=Mode.FLYING, ref_age_ms=up * 1e3,
+                                 control="ground")
+        k = int(np.floor((t - up) / 0.01 + 1e-9))
+        x = truth.state
+        F = bound_force(F_at(max(k, 0) * 0.01), env, x[3:6])[0]
+        truth.set_reference_r(x[0:3] + K_inv @ (F - w), x[3:6].copy(), np.array([1.0, 0, 0, 0]))
+        truth.step(2)
+    assert report is not None
+    x_true = truth.state
+    p = pred.predict(report, round(t_r * 1e9), round((t_r + down) * 1e9), hist)
+    delayed_err = np.linalg.norm(np.asarray(report.xi_r) - x_true[0:3])
+    pred_err = np.linalg.norm(p.xi_r - x_true[0:3])
+    assert delayed_err > 0.05, delayed_err
+    assert pred_err < 0.02 * delayed_err + 1e-3, (pred_err, delayed_err)
+    # the onboard rollout (tracking the references' positions) would be far off
+    onboard = pred.predict(StateReport(report.xi_r, report.xi_dot_r, report.q_r, report.omega_r,
+                                       report.rotor_speeds_rad_s, mode=Mode.FLYING,
+                                       ref_age_ms=up * 1e3, control="onboard"),
+                           round(t_r * 1e9), round((t_r + down) * 1e9), hist)
+    assert np.linalg.norm(onboard.xi_r - x_true[0:3]) > 5 * pred_err + 1e-3
