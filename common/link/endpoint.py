@@ -203,8 +203,10 @@ class LinkEndpoint:
         )
         data = encode(msg, self.key, max_bytes=self.max_datagram_bytes)
         self._seq += 1  # only once encoded: a refused payload leaves no gap at the peer
-        self.transport.send(data)
-        self.stats.on_sent(len(data))
+        if self.transport.send(data):
+            self.stats.on_sent(len(data))
+        else:  # dropped before the wire (the peer sees a gap): not sent, not its bytes
+            self.stats.on_send_error()
         return msg
 
     # -- receiving -----------------------------------------------------------------------

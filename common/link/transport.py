@@ -89,8 +89,12 @@ def _set_rcvbuf(sock: socket.socket, want: int, port: int) -> int:
 class Transport(Protocol):
     """What :class:`common.link.endpoint.LinkEndpoint` needs from a transport."""
 
-    def send(self, data: bytes) -> None:
-        """Send one datagram; never blocks, never raises for a peer that is not up."""
+    def send(self, data: bytes) -> bool:
+        """Send one datagram; never blocks, never raises for a peer that is not up.
+
+        True if the datagram was handed to the network, False if it was dropped here
+        (full buffer, refused, no peer yet…; the reason is in :meth:`counters`).
+        """
 
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
         """Every datagram received so far (up to ``max_items``), without blocking."""
@@ -121,7 +125,8 @@ class UdpTransport:
     are counted in ``no_peer`` and dropped).
 
     "Connection refused" (an ICMP port-unreachable because the peer is not up yet) and a
-    full socket buffer are counted, not raised: the control loop goes on regardless.
+    full socket buffer are counted, not raised, and :meth:`send` returns False: the
+    control loop goes on regardless.
 
     ``rcvbuf_bytes``: the SO_RCVBUF to ask for (0: keep the kernel default); the size the
     kernel granted is in :attr:`rcvbuf_bytes`.
@@ -174,19 +179,22 @@ class UdpTransport:
             raise ValueError(f"UDP peer port must be in 1..65535, got {port}")
         self._peer = (self._peer[0], port)
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         if self._sock is None:
             raise RuntimeError("UdpTransport.send after close()")
         if self._peer[1] == 0:
             self._counts["no_peer"] += 1
-            return
+            return False
         try:
             self._sock.sendto(data, self._peer)
         except ConnectionRefusedError:
             self._counts["refused"] += 1
-        except OSError as exc:  # ENOBUFS / EAGAIN on a full buffer, EMSGSIZE…
+            return False
+        except OSError as exc:  # BlockingIOError on a full buffer, ENOBUFS, EMSGSIZE…
             self._counts["send_failed"] += 1
             log.debug("UDP send to %s:%d failed: %s", *self._peer, exc)
+            return False
+        return True
 
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
         if self._sock is None:

@@ -189,7 +189,7 @@ class ZenohTransport:
         self._queue.append(data)
         self._ready.set()
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         if self._closed:
             raise RuntimeError("ZenohTransport.send after close()")
         try:
@@ -197,6 +197,8 @@ class ZenohTransport:
         except Exception as exc:  # zenoh.ZError; never let the link kill the loop
             self._counts["send_failed"] += 1
             log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
+            return False
+        return True
 
     @property
     def pending(self) -> int:

@@ -225,8 +225,9 @@ class _Wire:
         self.inbox: list[bytes] = []
         self.closed = False
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         self.sent.append(data)
+        return True
 
     def poll(self, max_items: int = 256) -> list[bytes]:
         out, self.inbox = self.inbox[:max_items], self.inbox[max_items:]
@@ -349,6 +350,86 @@ def test_wrong_direction_sender_filter_and_send_errors() -> None:
     assert only.poll() == [] and only.stats.rejected["unknown_sender"] == 1
     with pytest.raises(ValueError, match="sender_id"):
         LinkEndpoint(_Wire(), sender_id="has space", sends=MessageType.STATE)
+
+
+class _DroppingWire(_Wire):
+    """A transport whose sends fail while ``up`` is False (as a full buffer would)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.up = False
+
+    def send(self, data: bytes) -> bool:
+        if not self.up:
+            return False
+        return super().send(data)
+
+
+def test_a_datagram_the_transport_dropped_is_a_send_error_not_sent() -> None:
+    w = _DroppingWire()
+    m = LinkEndpoint(w, sender_id="master", sends=MessageType.REFERENCE, key=KEY)
+    for _ in range(3):
+        m.send(reference())
+    assert (m.stats.sent, m.stats.bytes_sent, m.stats.send_errors) == (0, 0, 3)
+    w.up = True
+    msg = m.send(reference())
+    assert msg.header.seq == 4  # the dropped ones are a gap at the peer, as on the wire
+    snap = m.snapshot()
+    assert (snap["sent"], snap["send_errors"]) == (1, 3)
+    assert snap["bytes_sent"] == len(w.sent[0]) > 0
+
+
+class _FullSocket:
+    """Stands in for a UDP socket whose send buffer is full (or refuses)."""
+
+    def __init__(self, exc: OSError) -> None:
+        self.exc = exc
+
+    def sendto(self, data: bytes, addr: object) -> int:
+        raise self.exc
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("exc, counter", [
+    (BlockingIOError(11, "Resource temporarily unavailable"), "send_failed"),
+    (OSError(105, "No buffer space available"), "send_failed"),
+    (ConnectionRefusedError(111, "Connection refused"), "refused")])
+def test_udp_send_failure_is_reported_and_counted(exc: OSError, counter: str) -> None:
+    t = UdpTransport(0, _free_tcp_port())
+    real = t._sock
+    assert real is not None
+    try:
+        assert t.send(b"x") is True
+        t._sock = _FullSocket(exc)  # type: ignore[assignment]
+        m = LinkEndpoint(t, sender_id="master", sends=MessageType.REFERENCE)
+        m.send(reference())
+        assert t.counters()[counter] == 1
+        assert (m.stats.sent, m.stats.bytes_sent, m.stats.send_errors) == (0, 0, 1)
+    finally:
+        real.close()
+    with UdpTransport(0, 0) as t:
+        assert t.send(b"x") is False  # no peer port yet
+
+
+def test_zenoh_put_error_is_reported_and_counted() -> None:
+    t = ZenohTransport("qt/test/up", "qt/test/down", listen_port=_free_tcp_port())
+    with t:
+        assert t.send(b"x") is True
+
+        class _BrokenPublisher:
+            def put(self, data: bytes) -> None:
+                raise RuntimeError("zenoh: session closed by peer")
+
+        real, t._pub = t._pub, _BrokenPublisher()
+        try:
+            m = LinkEndpoint(t, sender_id="slave", sends=MessageType.STATE)
+            m.send(state())
+            assert t.counters()["send_failed"] == 1
+            assert (m.stats.sent, m.stats.bytes_sent, m.stats.send_errors) == (0, 0, 1)
+        finally:
+            t._pub = real
 
 
 def test_command_is_repeated_and_latest_kept() -> None:

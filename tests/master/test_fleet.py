@@ -177,8 +177,9 @@ class Wire:
         self.sent: list[bytes] = []
         self.inbox: list[bytes] = []
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         self.sent.append(data)
+        return True
 
     def poll(self, max_items: int = 256) -> list[bytes]:
         out, self.inbox = self.inbox, []

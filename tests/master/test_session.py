@@ -23,8 +23,9 @@ class Pipe:
 
     def end(self, inbox: list[bytes], outbox: list[bytes]):
         class T:
-            def send(self, data: bytes) -> None:
+            def send(self, data: bytes) -> bool:
                 outbox.append(data)
+                return True
 
             def poll(self, max_items: int = 256) -> list[bytes]:
                 out = inbox[:max_items]

@@ -80,8 +80,9 @@ class PipeEnd:
     def __init__(self, out: DelayedDirection, inbox: DelayedDirection) -> None:
         self.out, self.inbox = out, inbox
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         self.out.put(data)
+        return True
 
     def poll(self, max_items: int = 256) -> list[bytes]:
         return self.inbox.take(max_items)
