@@ -18,8 +18,8 @@ current counter (before its first state report: after ``command_repeats`` refere
 The latest (command, counter) pair keeps riding in every packet, so a lost or reordered
 datagram never loses a command and the slave acts on each counter once.
 
-The time source is injectable (``clock``) and nothing here sleeps: :func:`run_loop`
-does the pacing, so tests can drive a session tick by tick.
+The time source is injectable (``clock``) and nothing here sleeps: the loop in
+:func:`master.__main__.main` does the pacing, so tests can drive a session tick by tick.
 """
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ from master.pilots import Pilot, PilotContext
 from master.virtual_drone import VirtualDrone
 
 log = logging.getLogger(__name__)
+
+#: The slave's loop figures (rate, p99 period error) the summary takes the median of:
+#: the last this many state reports (2 s at 100 Hz).
+SLAVE_LOOP_WINDOW = 200
 
 LINK_COMMANDS = {"arm": Command.ARM, "takeoff": Command.TAKEOFF, "land": Command.LAND,
                  "hold": Command.HOLD, "disarm": Command.DISARM}
@@ -250,8 +254,8 @@ class MasterSession:
         self.t_sim = 0.0
         self._last_pos = self.drone.position
         self._last_failsafe = "ok"
-        self._slave_loop_hz: list[float] = []
-        self._slave_p99: list[float] = []
+        self._slave_loop_hz: deque[float] = deque(maxlen=SLAVE_LOOP_WINDOW)
+        self._slave_p99: deque[float] = deque(maxlen=SLAVE_LOOP_WINDOW)
         self.setpoint = None
         self.events: list[tuple[float, str]] = []
         self.stopped = False
@@ -599,9 +603,9 @@ class MasterSession:
                                          self.drone.time_at_limits_s.items()},
             "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),
             "virtual_box_clamps": self.drone.box_clamps,
-            "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
+            "slave_loop_hz": _r(float(np.median(self._slave_loop_hz))
                                 if self._slave_loop_hz else None),
-            "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))
+            "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99))
                                             if self._slave_p99 else None),
             "link_rtt_ms_p50": _r(snap.get("rtt_ms_p50")),
             "link_rtt_ms_p99": _r(snap.get("rtt_ms_p99")),

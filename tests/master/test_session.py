@@ -9,7 +9,7 @@ from common.config import ConfigFile
 from common.link import Command, LinkEndpoint, MessageType, Mode, StateReport
 from common.maths.frames import attitude_v_to_r, vector_v_to_r
 from common.maths.quaternion import from_axis_angle
-from master.session import CommandChannel, MasterSession
+from master.session import SLAVE_LOOP_WINDOW, CommandChannel, MasterSession
 
 CF = ConfigFile.load("configs/default.toml")
 
@@ -116,6 +116,33 @@ def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
     assert summ["error_samples"] > 0 and summ["link_rtt_ms_p50"] is not None
     # references carry the virtual state in V
     assert refs[-1].xi_v == pytest.approx(tuple(s.drone.x[0:3]), abs=0.05)
+
+
+def test_slave_loop_figures_keep_a_bounded_window_however_long_the_flight() -> None:
+    """At 100 Hz for hours the session must not keep every report's loop figures: it
+    holds the last SLAVE_LOOP_WINDOW and the summary is their median."""
+    pipe = Pipe()
+    clock = Clock()
+    ns = lambda: int(clock.t * 1e9)  # noqa: E731
+    master_link = LinkEndpoint(pipe.end(pipe.a, pipe.b), sender_id="master",
+                               sends=MessageType.REFERENCE, clock=ns)
+    slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
+                              sends=MessageType.STATE, clock=ns)
+    s = MasterSession(CF, pilot="hover", link=master_link, clock=clock)
+    n = 5 * SLAVE_LOOP_WINDOW
+    for k in range(n):
+        clock.t = k * 0.01
+        slave_link.send(StateReport((0, 0, 0), (0, 0, 0), (1, 0, 0, 0), (0, 0, 0),
+                                    (0, 0, 0, 0), loop_hz=100.0 + k,
+                                    period_error_p99_ms=0.01 * k))
+        s.tick()
+        slave_link.poll()
+    assert s.counters.states_received == n
+    assert len(s._slave_loop_hz) == len(s._slave_p99) == SLAVE_LOOP_WINDOW
+    last = np.arange(n - SLAVE_LOOP_WINDOW, n)
+    summ = s.summary()
+    assert summ["slave_loop_hz"] == pytest.approx(100.0 + np.median(last))
+    assert summ["slave_period_error_p99_ms"] == pytest.approx(0.01 * np.median(last))
 
 
 class FakeSlave:
