@@ -156,7 +156,7 @@ class PeriodStats:
 
 
 class FixedRateLoop:
-    """Ticks at ``rate_hz`` on absolute deadlines: ``for t in loop.ticks(): work(t)``.
+    """Ticks at ``rate_hz`` on absolute deadlines: ``while running: t = loop.wait(); work(t)``.
 
     ``clock`` and ``sleep`` are injectable (tests); ``clock`` returns seconds. ``sleep``
     is a public attribute: the slave replaces it by :meth:`slave.site.SlaveSite.idle`,

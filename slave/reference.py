@@ -15,8 +15,10 @@ come. The other airborne modes make their own references in R:
 * landing: the position captured at entry, descending at ``landing_speed_m_s`` to a
   little below the ground (so the vehicle really touches down), yaw held.
 
-:class:`RefR` is one such reference in R; :func:`to_virtual` turns it back into V so the
-same controller entry point (which takes virtual references) serves every mode.
+:class:`RefR` is one such reference in R; every mode's reference goes to the controller
+in R as it is (:meth:`slave.plant.Vehicle.step` →
+:meth:`common.sim.emulated_drone.EmulatedDrone.set_reference_r`). :func:`to_virtual` is
+the inverse of :func:`map_reference`, to check it.
 :func:`guarded` passes one through the slave's own box (:mod:`common.control.box_guard`).
 """
 
