@@ -375,7 +375,3 @@ def path_length(points: ArrayLike) -> float:
     p = np.asarray(points, dtype=float)
     return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if len(p) > 1 else 0.0
 
-
-def mission_duration_s(cfg: PilotConfig) -> float:
-    """How long the square path takes (without arming)."""
-    return square_path((0.0, 0.0, 0.0), cfg).end_s + math.ceil(cfg.corner_dwell_s)

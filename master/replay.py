@@ -246,7 +246,6 @@ class ReplayPlayer:
         self._last_wall: float | None = None
         self._slider: Any = None
         self._play: Any = None
-        self._time_text: Any = None
         self.stop = threading.Event()
 
     # -- controls (viser callbacks, any thread) ----------------------------------------

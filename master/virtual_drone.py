@@ -27,7 +27,6 @@ same drone for N vehicles at once (checked against this one).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -46,15 +45,6 @@ from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
 from common.models.rotors import Mixer
 from common.sim.integrators import QuaternionStepper
-
-
-@dataclass(frozen=True)
-class DroneConfig:
-    """``[virtual]`` simulation settings."""
-
-    sim_rate_hz: float = 1000.0
-    initial_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    initial_yaw_rad: float = 0.0
 
 
 class VirtualDrone:

@@ -169,7 +169,3 @@ class ReferenceShaper:
         reached = bool(np.allclose(self._point, self.target, atol=1e-9))
         near = float(np.linalg.norm(np.asarray(position, float) - self.target))
         return reached and near < self.cfg.capture_radius_m
-
-    def hold_yaw(self, q_r: ArrayLike) -> None:
-        """Set the held yaw (e.g. from the vehicle's attitude before take-off)."""
-        self._yaw = yaw_of(q_r)

@@ -191,7 +191,6 @@ class SlaveSite:
         self.poll_errors = 0
         self.unconfirmed = 0
         self.last_ref_age_ms: float | None = None
-        self.last_report: StateReport | None = None
         self.control = "onboard"  # what was applied at the last tick (StateReport.control)
         # the envelope statistics of the summary
         self.time_box_s = 0.0
@@ -441,7 +440,6 @@ class SlaveSite:
         try:
             rep = self.report()
             self.link.send(rep)
-            self.last_report = rep
         except Rejected as exc:  # a diverged simulation: report it, keep the loop alive
             self.state_send_errors[exc.reason] += 1
             if self.state_send_errors[exc.reason] == 1:

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.config import Section
-from common.control.bounded_force import THRUST_FLOOR_FRACTION, bounded_force
+from common.control.bounded_force import bounded_force
 from common.control.envelope import Envelope
 from common.control.predictors import TranslationPredictor
 from common.control.quaternion_feedback import QuaternionController
@@ -39,9 +39,6 @@ from common.maths.quaternion import Array
 
 CONTROL_MODES = ("onboard", "ground")
 PREDICTORS = ("none", "ftc")
-
-#: Lowest vertical force of a ground command, as a share of m g: the bounded law's.
-FORCE_FLOOR_FRACTION = THRUST_FLOOR_FRACTION
 
 
 @dataclass(frozen=True)
@@ -125,7 +122,6 @@ class GroundLaw:
         self._sent[:, 0, 2] = law.mass_kg * law.g
         self._pred: dict[int, TranslationPredictor] = {}
         self.limit_hits = 0
-        self.last_prediction: tuple[Array, Array] | None = None
 
     def _predictor(self, n: int) -> TranslationPredictor:
         p = self._pred.get(n)
@@ -147,7 +143,6 @@ class GroundLaw:
     def force(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
               xi_dot_ref: ArrayLike, h_s: float) -> Array:
         xi_hat, xi_dot_hat = self.predict(xi, xi_dot, h_s)
-        self.last_prediction = (xi_hat, xi_dot_hat)
         F = self.law.force(xi_hat, xi_dot_hat, xi_ref, xi_dot_ref)
         F, hit = bound_force(F, self.env, xi_dot_hat)
         self.limit_hits += int(hit)

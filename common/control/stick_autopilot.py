@@ -229,9 +229,3 @@ class MinimumJerkPath:
             if t < seg.t1_s:
                 return seg.at(t)
         return self.segments[-1].at(t)
-
-    def segment_index(self, t: float) -> int:
-        for i, seg in enumerate(self.segments):
-            if t < seg.t1_s:
-                return i
-        return len(self.segments)

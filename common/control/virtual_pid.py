@@ -85,9 +85,6 @@ class Sticks:
         return (self.roll, self.pitch, self.yaw, self.thrust)
 
 
-NEUTRAL = Sticks()
-
-
 def _clip1(v: float) -> float:
     v = float(v)
     if not math.isfinite(v):

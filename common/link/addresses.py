@@ -47,10 +47,6 @@ def is_loopback(host: str) -> bool:
     return parse_ipv4(host).is_loopback
 
 
-def is_wildcard(host: str) -> bool:
-    return parse_ipv4(host) == ipaddress.IPv4Address(WILDCARD)
-
-
 def check_address(host: str, *, authenticated: bool, bind: bool = False) -> str:
     """Return ``host`` if the link may use it, else raise ValueError.
 

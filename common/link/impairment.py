@@ -3,7 +3,7 @@
 One parameter string drives both ways of degrading the master↔slave link:
 
 * the kernel's ``tc netem`` qdisc inside network namespaces (:mod:`common.link.netem`),
-  where the kernel has ``sch_netem``; :meth:`Impairment.to_netem_args` renders it;
+  where the kernel has ``sch_netem``; :meth:`Impairment.netem_args` renders it;
 * the user-space UDP relay (:mod:`common.link.relay`), which pushes every datagram
   through :class:`ImpairmentEngine`, a pure model of what netem does to a packet.
 
@@ -74,7 +74,7 @@ import heapq
 import math
 import random
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from fractions import Fraction
@@ -248,10 +248,6 @@ class Impairment:
         if self.rate_bps:
             a += ["rate", _fmt_rate(self.rate_bps)]
         return a
-
-    def to_netem_args(self) -> list[str]:
-        """The netem part as ``tc qdisc add dev DEV root netem ARGS...`` arguments."""
-        return self.netem_args()
 
     def to_string(self) -> str:
         """A string that :meth:`parse` turns back into this value."""
@@ -768,11 +764,3 @@ def simulate(impairment: Impairment, arrivals: Iterable[tuple[float, bytes]],
     order = sorted(range(len(deps)), key=lambda k: (deps[k].time_s, k))
     return [deps[k] for k in order], eng.counts
 
-
-def describe(deps: Sequence[Departure]) -> str:
-    """A one-line summary of a departure list (for logs and the CLI)."""
-    if not deps:
-        return "0 departures"
-    delays = [d.delay_s for d in deps]
-    return (f"{len(deps)} departures, mean added delay {1e3 * sum(delays) / len(delays):.3f} ms,"
-            f" max {1e3 * max(delays):.3f} ms")

@@ -221,7 +221,7 @@ def netem_commands(topo: Topology, link: LinkImpairment, verb: str = "add", *,
                          (topo.ns_slave, topo.veth_slave, link.down)):
         if always or not imp.is_identity:
             cmds.append(["tc", "-n", ns, "qdisc", verb, "dev", dev, "root", "netem",
-                         *imp.to_netem_args()])
+                         *imp.netem_args()])
     return cmds
 
 

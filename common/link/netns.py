@@ -141,7 +141,7 @@ def setup(bed: Bed, netem: Mapping[str, Impairment] | None = None) -> None:
             _sh(["ip", "-n", bed.ns(h), "link", "set", here, "up"])
         for h, imp in shaped.items():
             _sh(["tc", "-n", bed.ns(h), "qdisc", "add", "dev", bed.veth(h)[0], "root",
-                 "netem", *imp.to_netem_args()])
+                 "netem", *imp.netem_args()])
     except BaseException:
         teardown(bed)
         raise

@@ -106,11 +106,6 @@ def open_session(*, listen: list[str], connect: list[str], mode: str = "peer",
             from None
 
 
-def loopback_endpoint(host: str, port: int) -> str:
-    """``tcp/HOST:PORT`` for a loopback HOST (kept for callers of the loopback-only era)."""
-    return tcp_endpoint(host, port)
-
-
 class ZenohTransport:
     """Zenoh session publishing ``pub_key`` and subscribed to ``sub_key``.
 

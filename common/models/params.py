@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,9 +61,6 @@ class QuadParams:
     @property
     def hover_thrust_N(self) -> float:
         return self.mass_kg * self.g
-
-    def with_mass(self, mass_kg: float) -> QuadParams:
-        return replace(self, mass_kg=mass_kg)
 
     @classmethod
     def from_section(cls, sec: Section) -> QuadParams:

@@ -47,10 +47,6 @@ class DelayLine:
         self._buf = np.array(np.broadcast_to(h, (self.size, *h.shape)))
         self._head = 0
 
-    @property
-    def dim(self) -> int:
-        return self._buf.shape[-1]
-
     def _out(self, a: Array) -> Array:
         return a[0] if self._single else a
 

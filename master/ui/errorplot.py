@@ -24,7 +24,6 @@ from numpy.typing import ArrayLike
 
 MM_BELOW_M = 0.1
 """Show millimetres while max |e| < this (m) ..."""
-M_ABOVE_M = 0.1
 BACK_TO_MM_BELOW_M = 0.08
 """... and go back from metres to millimetres only below this (hysteresis)."""
 MIN_SPAN = {"mm": 10.0, "m": 0.2}

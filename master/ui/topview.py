@@ -21,7 +21,6 @@ each with a heading arrow (body +x projected on the floor), and a scale bar.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -423,8 +422,3 @@ def render_top_view(window: TopViewWindow, workspace: Workspace, scene: TopViewS
     draw_overlay_key(img, window)
     return img
 
-
-def points_or_none(points: Sequence[ArrayLike] | Array | None) -> Array | None:
-    if points is None or len(points) == 0:
-        return None
-    return np.asarray(points, dtype=np.float64)

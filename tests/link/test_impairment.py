@@ -46,7 +46,7 @@ def test_parse_full_example():
 
 
 def test_to_netem_args_example():
-    assert Impairment.parse(EXAMPLE).to_netem_args() == [
+    assert Impairment.parse(EXAMPLE).netem_args() == [
         "limit", "1000", "delay", "100ms", "20ms", "distribution", "normal",
         "loss", "random", "10%", "25%", "duplicate", "5%", "reorder", "10%", "50%",
         "corrupt", "5%", "rate", "1mbit"]

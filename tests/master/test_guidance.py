@@ -3,14 +3,21 @@ a take-off, and not while flying (issue 11)."""
 
 from __future__ import annotations
 
+import math
+
 from common.config import ConfigFile
 from master.guidance import next_step
-from master.pilots import mission_duration_s
+from master.pilots import PilotConfig, square_path
 from master.training import TrainingSession
 from master.ui.page import OperatorPage, hint_html, shortcut_legend_html
 from master.ui.snapshot import UiSnapshot
 
 CF = ConfigFile.load("configs/default.toml")
+
+
+def _square_s(cfg: PilotConfig) -> float:
+    """How long the scripted square flies (its path and the last corner's dwell)."""
+    return square_path((0.0, 0.0, 0.0), cfg).end_s + math.ceil(cfg.corner_dwell_s)
 
 
 class Clock:
@@ -34,7 +41,7 @@ def test_after_the_scripted_square_lands_the_status_says_what_to_do_next() -> No
     s = TrainingSession(CF, pilot="square", clock=clock)
     hints = _run(s, clock, 5.0)
     assert set(hints) == {None}                                # flying the square
-    hints = _run(s, clock, mission_duration_s(s.pilot.cfg))
+    hints = _run(s, clock, _square_s(s.pilot.cfg))
     last = hints[-1]
     assert last is not None and last.startswith("Mission done")
     assert "Take off (T)" in last and "Ctrl-C" in last and "Pilot menu" in last

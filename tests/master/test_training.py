@@ -3,15 +3,22 @@ and the operator's commands act as in a real flight (issue 11)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from common.config import ConfigFile
-from master.pilots import mission_duration_s, square_waypoints
+from master.pilots import PilotConfig, square_path, square_waypoints
 from master.training import TRAINING, TrainingSession
 from master.ui_bridge import UiBridge
 
 CF = ConfigFile.load("configs/default.toml")
+
+
+def _square_s(cfg: PilotConfig) -> float:
+    """How long the scripted square flies (its path and the last corner's dwell)."""
+    return square_path((0.0, 0.0, 0.0), cfg).end_s + math.ceil(cfg.corner_dwell_s)
 
 
 class Clock:
@@ -36,7 +43,7 @@ def test_training_flies_the_scripted_square_with_no_link_and_reports_virtual_fig
     clock = Clock()
     s = TrainingSession(CF, pilot="square", link=object(), clock=clock)  # link ignored
     assert s.link is None and s.link_state == TRAINING and s.phantom is None
-    pos = _run(s, clock, mission_duration_s(s.pilot.cfg) + 4.0)
+    pos = _run(s, clock, _square_s(s.pilot.cfg) + 4.0)
     for corner in square_waypoints((0, 0, 0), 3.0, 1.5)[1:5]:
         assert np.min(np.linalg.norm(pos - corner, axis=1)) < 0.10, corner
     assert s.drone.on_ground and not s.drone.armed and s.pilot.done
@@ -45,7 +52,7 @@ def test_training_flies_the_scripted_square_with_no_link_and_reports_virtual_fig
     assert summ["virtual_takeoffs"] == 1 and summ["virtual_landings"] == 1
     assert summ["virtual_path_length_m"] > 12.0
     assert summ["virtual_max_altitude_m"] == pytest.approx(1.5, abs=0.1)
-    assert 0 < summ["virtual_airborne_s"] < mission_duration_s(s.pilot.cfg)
+    assert 0 < summ["virtual_airborne_s"] < _square_s(s.pilot.cfg)
     assert summ["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
     assert s.flight_over and not s.flight_on
     assert "rms_position_error_m" not in summ and "link_rtt_ms_p50" not in summ
