@@ -6,6 +6,7 @@ Each test uses fresh ports, its own log directory and kills every process it sta
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import sys
@@ -48,6 +49,10 @@ def _assert_clean_flight(s: dict, *, min_path_m: float, max_lost: int = 0) -> No
     assert s["slave_loop_hz"] == pytest.approx(500.0, rel=0.05)
 
 
+#: The link's RTT (time on the wire both ways, the peer's hold removed) on one host.
+LOOPBACK_RTT_P50_MS = 20.0
+
+
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
 def test_loopback_square_flight(tmp_path: Path, transport: str) -> None:
     ports = Ports()
@@ -65,7 +70,9 @@ def test_loopback_square_flight(tmp_path: Path, transport: str) -> None:
     # 1.5 m square + 2 × 1.2 m up/down = 8.4 m
     _assert_clean_flight(s, min_path_m=8.0)
     assert s["datagrams_rejected"] == 0
-    assert s["refs_sent"] >= 1500 and s["link_rtt_ms_p50"] is not None
+    assert s["refs_sent"] >= 1500
+    print(f"\n{transport}: RTT p50 {s['link_rtt_ms_p50']} ms, p99 {s['link_rtt_ms_p99']} ms")
+    assert 0.0 < s["link_rtt_ms_p50"] <= LOOPBACK_RTT_P50_MS, s["link_rtt_ms_p50"]
     assert s["slave"]["refs_rejected"] == 0
     # the printed start-up lines
     assert "master: pilot square" in out and "master: slave started" in out
@@ -166,8 +173,8 @@ def test_wrong_hmac_key_is_rejected(tmp_path: Path) -> None:
 
 
 def _slave_transitions(ss: dict) -> list[tuple[str, str, str]]:
-    return [(t.get("from") or t.get("source"), t.get("to") or t.get("target"),
-             t.get("cause")) for t in ss["transitions"]]
+    """(from, to, cause) of each mode change, as the slave's summary lists them."""
+    return [(t["from"], t["to"], t["cause"]) for t in ss["transitions"]]
 
 
 def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
@@ -199,6 +206,11 @@ def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
     assert ss["final_mode"] == "landed" and not ss["armed"]
 
 
+#: Bound on ‖e‖ over the last 2 s of the second master's hover (measured: see the report
+#: of issue 13: below 0.1 mm; a hovering slave settles on its reference).
+RESTART_FINAL_ERROR_M = 0.01
+
+
 def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path) -> None:
     ports = Ports()
     ssum = tmp_path / "slave.json"
@@ -214,8 +226,10 @@ def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path
             m1.kill()
         time.sleep(1.5)  # the slave is in hold now (0.5 s of silence)
         msum = tmp_path / "master2.json"
+        rec = tmp_path / "master2.mcap"
         with Proc(master_cmd(tmp_path, ports, "--pilot", "hover", "--duration", "10",
-                             "--summary", str(msum)), log=tmp_path / "master2.out") as m2:
+                             "--summary", str(msum), "--record", str(rec)),
+                  log=tmp_path / "master2.out") as m2:
             rc = m2.wait(40)
         sl.stop()
     assert rc == 0, m2.output()[-3000:]
@@ -229,7 +243,16 @@ def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path
     assert "arm" in s["commands_issued"]
     assert s["slave_modes_seen"].get("flying", 0) > 200
     # tracking again: the error at the end is small (the hover set-point is reached)
-    assert s["max_position_error_m"] is not None
+    from master.recorder import read_log
+
+    err = [e for e in read_log(rec)["/error/position"] if e["counted"]]
+    t_end = err[-1]["t_s"]
+    last_2s = [e["norm"] for e in err if e["t_s"] >= t_end - 2.0]
+    print(f"\nrestart: error over the last 2 s max {max(last_2s):.4f} m "
+          f"({len(last_2s)} samples); flight max {s['max_position_error_m']} m, "
+          f"rms {s['rms_position_error_m']} m")
+    assert len(last_2s) > 100, len(last_2s)
+    assert max(last_2s) <= RESTART_FINAL_ERROR_M, last_2s[-5:]
 
 
 JOYSTICK_DRIVER = r'''
@@ -289,7 +312,7 @@ def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
         rc = m.wait(60)
         out = m.output()
     assert rc == 0, out[-3000:]
-    assert "joystick 'Virtual Controller'" in out or "Virtual" in out, out[-2000:]
+    assert re.search(r"master: joystick '[^']*Virtual[^']*'", out), out[-2000:]
     s = read_json(msum)
     assert s["pilot"] == "joystick"
     assert s["commands_issued"][:2] == ["arm", "takeoff"]
@@ -297,8 +320,10 @@ def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
     assert s["virtual_path_length_m"] > 1.5 * 2 + 1.0   # up, forward, down
     assert 1.0 < s["final_virtual_position_m"][0] < 4.0  # it flew forward (+x_v)
     assert s["slave_modes_seen"].get("flying", 0) > 300
-    if s["failsafe_events"] == 0:  # (a CPU-starved machine can trip the link failsafe)
-        assert s["rms_position_error_m"] <= 0.15
+    assert s["failsafe_events"] == 0, s["failsafe_kinds"]  # none expected: a failure
+    print(f"\njoystick: rms {s['rms_position_error_m']} m, max "
+          f"{s['max_position_error_m']} m")
+    assert s["rms_position_error_m"] <= 0.15, s
 
 
 def test_ctrl_c_stops_both_processes_and_flushes_the_log(tmp_path: Path) -> None:
