@@ -113,7 +113,9 @@ def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
     assert s.drone.position[1] == pytest.approx(1.5, abs=0.05)   # the hover pilot flew
     summ = s.summary()
     assert summ["refs_sent"] == 600 and summ["states_received"] >= 590
-    assert summ["error_samples"] > 0 and summ["link_rtt_ms_p50"] is not None
+    assert summ["error_samples"] > 0
+    # the slave answers at once; the master reads the answer one period (10 ms) later
+    assert summ["link_rtt_ms_p50"] == pytest.approx(10.0) == summ["link_rtt_ms_p99"]
     # references carry the virtual state in V
     assert refs[-1].xi_v == pytest.approx(tuple(s.drone.x[0:3]), abs=0.05)
 

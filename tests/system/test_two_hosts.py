@@ -182,8 +182,7 @@ def _assert_clean_flight_across(r: dict[str, Any],
     assert s["mission_done"] is True
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
     assert ss["final_mode"] in ("idle", "landed") and not ss["armed"]
-    assert ss["failsafe_events"] == {} or sum(ss["failsafe_events"].values()) == 0, \
-        ss["failsafe_events"]
+    assert sum(ss["failsafe_events"].values()) == 0, ss["failsafe_events"]
     assert s["virtual_path_length_m"] >= 8.0
     assert s["states_received"] > 0.9 * 100 * s["duration_s"] * 0.9
     # every forged datagram that reached a site was rejected there, with its reason
