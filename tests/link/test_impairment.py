@@ -45,7 +45,7 @@ def test_parse_full_example():
     assert imp.outages == (Outage(12.0, 2.0),)
 
 
-def test_to_netem_args_example():
+def test_netem_args_example():
     assert Impairment.parse(EXAMPLE).netem_args() == [
         "limit", "1000", "delay", "100ms", "20ms", "distribution", "normal",
         "loss", "random", "10%", "25%", "duplicate", "5%", "reorder", "10%", "50%",
