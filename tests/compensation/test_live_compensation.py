@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.system.harness import Ports, Proc, master_cmd, read_json
+from tests.system.harness import Ports, Proc, master_cmd, read_json, stop_after_disarm
 
 pytestmark = pytest.mark.slow
 
@@ -31,8 +31,8 @@ def _fly(tmp: Path, name: str, impair: str, pilot: str, duration_s: float, *args
 
 def _both(tmp: Path, a: tuple[Proc, Path], b: tuple[Proc, Path]) -> tuple[dict, dict]:
     try:
-        for p, _ in (a, b):
-            p.wait(120)
+        for p, _ in (a, b):  # a square is over at its disarm; a hover at its duration
+            stop_after_disarm(p, 120)
     finally:
         a[0].kill()
         b[0].kill()

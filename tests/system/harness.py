@@ -165,6 +165,18 @@ def wait_for(pred: Any, timeout_s: float, step_s: float = 0.05) -> bool:
     return bool(pred())
 
 
+def stop_after_disarm(m: Proc, timeout_s: float, after_s: float = 1.0) -> int:
+    """Wait until the master sent the disarm (the square is flown and the slave is down),
+    ``after_s`` more for the slave's last reports, then SIGINT it (it stops its slave and
+    writes the summaries); its exit code. A master that stops by itself first (its
+    ``--duration``) ends the wait."""
+    ok = wait_for(lambda: "command disarm" in m.output() or not m.alive(), timeout_s, 0.1)
+    assert ok, f"no disarm within {timeout_s} s\n{m.output()[-3000:]}"
+    time.sleep(after_s)
+    m.signal(signal.SIGINT)
+    return m.wait(30)
+
+
 # -- aggressive-pilot flights (tests/system/test_envelope_flights.py) ----------------------
 
 def joystick_axis_values(sticks: Sequence[float], axes: Sequence[int],

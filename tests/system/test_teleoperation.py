@@ -28,6 +28,7 @@ from tests.system.harness import (
     master_cmd,
     read_json,
     slave_cmd,
+    stop_after_disarm,
     wait_for,
 )
 
@@ -62,7 +63,7 @@ def test_loopback_square_flight(tmp_path: Path, transport: str) -> None:
                          "--transport", transport, "--duration", "20", "--summary",
                          str(summary), "--record", str(rec), sets=SHORT_SQUARE),
               log=tmp_path / "master.out") as m:
-        rc = m.wait(60)
+        rc = stop_after_disarm(m, 60)
         out = m.output()
     assert rc == 0, out[-3000:]
     s = read_json(summary)
@@ -131,7 +132,7 @@ def test_garbage_and_forged_datagrams_are_rejected_and_harmless(tmp_path: Path) 
 
         th = threading.Thread(target=flood, daemon=True)
         th.start()
-        rc = m.wait(60)
+        rc = stop_after_disarm(m, 60)
         stop.set()
         th.join(5)
     assert rc == 0, m.output()[-3000:]
@@ -309,7 +310,7 @@ def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
     args[1:3] = [str(driver)]  # python driver.py <master args>
     env = {"PYTHONPATH": str(ROOT)}
     with Proc([sys.executable, *args[1:]], env=env, log=tmp_path / "master.out") as m:
-        rc = m.wait(60)
+        rc = stop_after_disarm(m, 60)
         out = m.output()
     assert rc == 0, out[-3000:]
     assert re.search(r"master: joystick '[^']*Virtual[^']*'", out), out[-2000:]

@@ -26,7 +26,15 @@ import pytest
 
 from common.link import netns
 from common.link.netem import NetemError, require_tools
-from tests.system.harness import CONFIG, ROOT, SHORT_SQUARE, Proc, read_json, set_args
+from tests.system.harness import (
+    CONFIG,
+    ROOT,
+    SHORT_SQUARE,
+    Proc,
+    read_json,
+    set_args,
+    stop_after_disarm,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
@@ -156,7 +164,7 @@ def _fly(b: netns.Bed, tmp: Path, transport: str, mode: str) -> dict[str, Any]:
             _in(b, "router", "-c", FORGER, "udp" if mode == "udp" else mode, targets,
                 str(FORGE_ROUNDS)), cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert forger.returncode == 0, forger.stderr
-        rc = master.wait(90)
+        rc = stop_after_disarm(master, 90)
         slave.stop()
         if mode == "router":
             router.stop()
