@@ -1,8 +1,12 @@
 """The operator page of the real master in headless Chromium, end to end.
 
 One master (``python -m master --spawn-slave --pilot square`` with
-``pilot.wait_for_takeoff=true``) and its slave serve the page for the whole module; the
-tests run in file order, as one operator session:
+``pilot.wait_for_takeoff=true``) and its slave serve the page to one Chromium for the
+module (:class:`Operator`). Each test asks the operator for the state it starts from
+(waiting armed on the ground, or in the air on the square's second side, a camera): what
+is already there is used, and a master whose flight is past that state is replaced by a
+fresh one. So each test passes alone and in any order; in file order the module flies
+once, as one operator session:
 
 1. the page shows the panels of Fig. 3.5 and the status; the scripted pilot has armed
    and waits on the ground (the slave reports ``armed``), the square is already drawn;
@@ -37,11 +41,13 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from master.ui.bench_real import renice_browser
+from master.ui.page import CAMERA_MODES
 from master.ui.topview import PHANTOM_RGB, PREDICTED_RGB, REFERENCE_RGB
 
 REPO = Path(__file__).resolve().parents[2]
@@ -136,10 +142,8 @@ class Master:
             self.proc.wait(timeout=10)
 
 
-@pytest.fixture(scope="module")
-def master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
+def _start_master(tmp: Path) -> Master:
     """``python -m master --spawn-slave --pilot square`` waiting for the take-off."""
-    tmp = tmp_path_factory.mktemp("ui-master")
     sets = [f"link.master_port={_free_port()}", f"link.slave_port={_free_port()}",
             f"link.zenoh_port={_free_port(socket.SOCK_STREAM)}", "ui.port=0",
             f'master.log_dir="{tmp}"', "pilot.wait_for_takeoff=true", *SQUARE]
@@ -155,16 +159,20 @@ def master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
     try:
         m.slave_pid = int(m.wait_line(SLAVE_RE, 60.0).group(1))
         m.url = m.wait_line(URL_RE, 60.0).group(1)
-        yield m
-    finally:
-        if proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                pass
-        m.kill()
+    except BaseException:
+        _stop_master(m)
+        raise
+    return m
+
+
+def _stop_master(m: Master) -> None:
+    """SIGINT (the master stops its slave), then SIGKILL whatever is left."""
+    if m.proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(m.proc.pid, signal.SIGINT)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            m.proc.wait(timeout=15)
+    m.kill()
 
 
 def _ensure_chromium() -> None:
@@ -175,7 +183,7 @@ def _ensure_chromium() -> None:
 
 
 @pytest.fixture(scope="module")
-def page(master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
+def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
     _ensure_chromium()
     from playwright.sync_api import sync_playwright
 
@@ -198,12 +206,104 @@ def page(master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[o
         renice_browser(str(profile))
         pg = context.pages[0] if context.pages else context.new_page()
         pg.set_default_timeout(20000)
-        pg.goto(master.url)
         try:
             yield pg
         finally:
             stop_renice.set()
             context.close()
+
+
+@dataclass
+class Operator:
+    """The page and the master behind it, and how far the master's flight has gone.
+
+    A flight only goes forward (a square flown cannot be unflown, a stopped master not
+    restarted): a test that needs an earlier state gets a fresh master, its page loaded.
+    """
+
+    page: Any
+    tmp: pytest.TempPathFactory
+    master: Master | None = None
+    took_off: bool = False
+    spoiled: bool = False  # a wait for the waiting state failed: start afresh next time
+    starts: int = 0
+
+    def running(self) -> Master:
+        """A live master with its page loaded (a new one if there is none)."""
+        if self.master is None or self.master.proc.poll() is not None:
+            self.restart()
+        assert self.master is not None
+        return self.master
+
+    def restart(self) -> None:
+        if self.master is not None:
+            _stop_master(self.master)
+        self.starts += 1
+        self.master = _start_master(self.tmp.mktemp(f"ui-master-{self.starts}"))
+        self.took_off = self.spoiled = False
+        self.page.goto(self.master.url)
+        self.page.get_by_text("(B) Top view following the drone").first.wait_for(
+            state="visible")
+
+    def waiting(self) -> Master:
+        """The scripted pilot armed and waiting on the ground for the take-off."""
+        if self.took_off or self.spoiled:
+            self.restart()
+        m = self.running()
+        self.spoiled = True
+        _wait(self.page, "link up and the slave armed",
+              lambda f: f.get("Link") == "up" and f.get("Slave mode") == "armed")
+        self.spoiled = False
+        return m
+
+    def take_off(self) -> dict[str, str]:
+        """From waiting: click *Take off (T)*, wait until the slave flies and the virtual
+        drone is on the square's second side; the status fields then."""
+        self.waiting()
+        self.took_off = True
+        pg = self.page
+        pg.get_by_role("button", name="Take off (T)").click(force=True)
+        _wait(pg, "the slave taking off", lambda f: f.get("Slave mode") in MODES_AFTER_TAKEOFF,
+              10.0)
+        _wait(pg, "the slave flying", lambda f: f.get("Slave mode") == "flying", 15.0)
+        # along the first side of the square, into the second (x up to 2 m, then z)
+        return _wait(pg, "the virtual drone on the square's second side",
+                     lambda f: _position(f)[0] > 1.8 and _position(f)[2] > 0.3, 20.0)
+
+    def in_the_air(self) -> Master:
+        """The slave flying (or holding) the virtual drone after the take-off."""
+        self.running()
+        if self.took_off and _fields(self.page).get("Slave mode") not in ("flying", "hold"):
+            self.restart()  # landed (the square ended) or lost: fly again
+        if not self.took_off:
+            self.take_off()
+        assert self.master is not None
+        return self.master
+
+    def camera(self, label: str) -> None:
+        """This tab's camera set to ``label`` with the C hotkey."""
+        self.running()
+        _blur(self.page)
+        for _ in range(len(CAMERA_MODES)):
+            if self.page.evaluate(_JS_INPUT, "Camera") == label:
+                return
+            before = self.page.evaluate(_JS_INPUT, "Camera")
+            self.page.keyboard.press("c")
+            deadline = time.monotonic() + 10
+            while (time.monotonic() < deadline
+                   and self.page.evaluate(_JS_INPUT, "Camera") == before):
+                time.sleep(0.1)
+        assert self.page.evaluate(_JS_INPUT, "Camera") == label
+
+
+@pytest.fixture(scope="module")
+def operator(page: object, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Operator]:
+    op = Operator(page, tmp_path_factory)
+    try:
+        yield op
+    finally:
+        if op.master is not None:
+            _stop_master(op.master)
 
 
 # Software WebGL keeps the page's main thread busy, so Playwright's actionability
@@ -260,6 +360,12 @@ def _box(page: object, text: str) -> dict[str, float]:
 def _screenshot(page: object, path: Path | None = None) -> np.ndarray:
     from PIL import Image
 
+    # close viser's "software WebGL" notice so it does not cover the canvas
+    closed = page.evaluate("() => { const b = [...document.querySelectorAll("  # type: ignore[attr-defined]
+                           "'.mantine-Notification-closeButton')]; "
+                           "b.forEach(x => x.click()); return b.length; }")
+    if closed:
+        time.sleep(0.5)  # its closing animation
     png = page.screenshot(path=str(path) if path else None)  # type: ignore[attr-defined]
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
@@ -305,11 +411,12 @@ def _top_view_images(page: object) -> list[np.ndarray]:
     return out
 
 
-def test_page_shows_the_panels_and_the_pilot_waiting_armed_on_the_ground(page: object
-                                                                         ) -> None:
-    page.get_by_text("(B) Top view following the drone").first.wait_for(state="visible")  # type: ignore[attr-defined]
-    fields = _wait(page, "link up and the slave armed",
-                   lambda f: f.get("Link") == "up" and f.get("Slave mode") == "armed")
+def test_page_shows_the_panels_and_the_pilot_waiting_armed_on_the_ground(
+        operator: Operator) -> None:
+    operator.waiting()
+    page = operator.page
+    fields = _fields(page)
+    assert fields.get("Link") == "up" and fields.get("Slave mode") == "armed", fields
     texts = page.evaluate("() => document.body.innerText")  # type: ignore[attr-defined]
     for label in ("(B) Top view following the drone", "(C) Top view of the workspace",
                   "(D) Position error", "‖e‖", "Take off (T)", "Land (L)", "Hold (H)", "Pilot",
@@ -334,20 +441,13 @@ def test_page_shows_the_panels_and_the_pilot_waiting_armed_on_the_ground(page: o
         time.sleep(0.3)
     assert len(views) >= 2, "the two top views (B, C) are not images on the page"
     assert _near(views[1], REFERENCE_RGB, 40) > 100, "no square reference path in view C"
-    # close viser's "software WebGL" notice so it does not cover the canvas
-    page.evaluate("() => document.querySelectorAll('.mantine-Notification-closeButton')"  # type: ignore[attr-defined]
-                  ".forEach(b => b.click())")
 
 
-def test_take_off_button_flies_the_square_with_phantom_and_reference_drawn(page: object
-                                                                           ) -> None:
-    page.get_by_role("button", name="Take off (T)").click(force=True)  # type: ignore[attr-defined]
-    _wait(page, "the slave taking off", lambda f: f.get("Slave mode") in MODES_AFTER_TAKEOFF,
-          10.0)
-    _wait(page, "the slave flying", lambda f: f.get("Slave mode") == "flying", 15.0)
-    # along the first side of the square, into the second (x up to 2 m, then z)
-    f = _wait(page, "the virtual drone on the square's second side",
-              lambda f: _position(f)[0] > 1.8 and _position(f)[2] > 0.3, 20.0)
+def test_take_off_button_flies_the_square_with_phantom_and_reference_drawn(
+        operator: Operator) -> None:
+    f = operator.take_off()
+    operator.camera(CAMERA_MODES["chase"])
+    page = operator.page
     assert _position(f)[1] == pytest.approx(1.2, abs=0.15), f
 
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
@@ -360,7 +460,10 @@ def test_take_off_button_flies_the_square_with_phantom_and_reference_drawn(page:
 
 
 
-def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(page: object) -> None:
+def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(operator: Operator) -> None:
+    operator.in_the_air()
+    operator.camera(CAMERA_MODES["chase"])  # the phantoms are counted in its view
+    page = operator.page
     _blur(page)
     page.keyboard.press("h")  # type: ignore[attr-defined]
     t_hold = time.monotonic()
@@ -395,8 +498,9 @@ def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(page: object) -
     assert f["Slave mode"] == "flying", f
 
 
-def test_c_hotkey_cycles_the_camera_of_the_tab(page: object) -> None:
-    assert page.evaluate(_JS_INPUT, "Camera").startswith("Chase")  # type: ignore[attr-defined]
+def test_c_hotkey_cycles_the_camera_of_the_tab(operator: Operator) -> None:
+    operator.camera(CAMERA_MODES["chase"])
+    page = operator.page
     for label in ("First person (on the drone)", "Free orbit", "Top view (follow)",
                   "Top view (workspace)"):
         page.keyboard.press("c")  # type: ignore[attr-defined]
@@ -406,8 +510,10 @@ def test_c_hotkey_cycles_the_camera_of_the_tab(page: object) -> None:
         assert page.evaluate(_JS_INPUT, "Camera") == label  # type: ignore[attr-defined]
 
 
-def test_click_on_the_floor_flies_the_virtual_drone_there(page: object, master: Master
-                                                          ) -> None:
+def test_click_on_the_floor_flies_the_virtual_drone_there(operator: Operator) -> None:
+    master = operator.in_the_air()
+    operator.camera(CAMERA_MODES["top-fixed"])
+    page = operator.page
     time.sleep(1.0)  # the workspace camera has moved
     start = _position(_fields(page))
     left = _box(page, "(B) Top view following the drone")
@@ -425,7 +531,8 @@ def test_click_on_the_floor_flies_the_virtual_drone_there(page: object, master: 
     assert f["Slave mode"] in ("flying", "hold"), f
 
 
-def test_ctrl_c_stops_the_master_and_its_slave(master: Master) -> None:
+def test_ctrl_c_stops_the_master_and_its_slave(operator: Operator) -> None:
+    master = operator.running()
     assert master.slave_pid is not None and _alive(master.slave_pid)
     os.killpg(master.proc.pid, signal.SIGINT)
     assert master.proc.wait(timeout=20) == 0, "".join(master.lines[-30:])
