@@ -15,8 +15,10 @@ come. The other airborne modes make their own references in R:
 * landing: the position captured at entry, descending at ``landing_speed_m_s`` to a
   little below the ground (so the vehicle really touches down), yaw held.
 
-:class:`RefR` is one such reference in R; :func:`to_virtual` turns it back into V so the
-same controller entry point (which takes virtual references) serves every mode.
+:class:`RefR` is one such reference in R; every mode's reference goes to the controller
+in R as it is (:meth:`slave.plant.Vehicle.step` →
+:meth:`common.sim.emulated_drone.EmulatedDrone.set_reference_r`). :func:`to_virtual` is
+the inverse of :func:`map_reference`, to check it.
 :func:`guarded` passes one through the slave's own box (:mod:`common.control.box_guard`).
 """
 
@@ -167,7 +169,3 @@ class ReferenceShaper:
         reached = bool(np.allclose(self._point, self.target, atol=1e-9))
         near = float(np.linalg.norm(np.asarray(position, float) - self.target))
         return reached and near < self.cfg.capture_radius_m
-
-    def hold_yaw(self, q_r: ArrayLike) -> None:
-        """Set the held yaw (e.g. from the vehicle's attitude before take-off)."""
-        self._yaw = yaw_of(q_r)

@@ -106,11 +106,6 @@ def open_session(*, listen: list[str], connect: list[str], mode: str = "peer",
             from None
 
 
-def loopback_endpoint(host: str, port: int) -> str:
-    """``tcp/HOST:PORT`` for a loopback HOST (kept for callers of the loopback-only era)."""
-    return tcp_endpoint(host, port)
-
-
 class ZenohTransport:
     """Zenoh session publishing ``pub_key`` and subscribed to ``sub_key``.
 
@@ -189,7 +184,7 @@ class ZenohTransport:
         self._queue.append(data)
         self._ready.set()
 
-    def send(self, data: bytes) -> None:
+    def send(self, data: bytes) -> bool:
         if self._closed:
             raise RuntimeError("ZenohTransport.send after close()")
         try:
@@ -197,6 +192,8 @@ class ZenohTransport:
         except Exception as exc:  # zenoh.ZError; never let the link kill the loop
             self._counts["send_failed"] += 1
             log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
+            return False
+        return True
 
     @property
     def pending(self) -> int:

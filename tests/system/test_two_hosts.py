@@ -26,7 +26,15 @@ import pytest
 
 from common.netlab import netns
 from common.netlab.netem import NetemError, require_tools
-from tests.system.harness import CONFIG, ROOT, SHORT_SQUARE, Proc, read_json, set_args
+from tests.system.harness import (
+    CONFIG,
+    ROOT,
+    SHORT_SQUARE,
+    Proc,
+    read_json,
+    set_args,
+    stop_after_disarm,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
@@ -156,7 +164,7 @@ def _fly(b: netns.Bed, tmp: Path, transport: str, mode: str) -> dict[str, Any]:
             _in(b, "router", "-c", FORGER, "udp" if mode == "udp" else mode, targets,
                 str(FORGE_ROUNDS)), cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert forger.returncode == 0, forger.stderr
-        rc = master.wait(90)
+        rc = stop_after_disarm(master, 90)
         slave.stop()
         if mode == "router":
             router.stop()
@@ -182,8 +190,7 @@ def _assert_clean_flight_across(r: dict[str, Any],
     assert s["mission_done"] is True
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
     assert ss["final_mode"] in ("idle", "landed") and not ss["armed"]
-    assert ss["failsafe_events"] == {} or sum(ss["failsafe_events"].values()) == 0, \
-        ss["failsafe_events"]
+    assert sum(ss["failsafe_events"].values()) == 0, ss["failsafe_events"]
     assert s["virtual_path_length_m"] >= 8.0
     assert s["states_received"] > 0.9 * 100 * s["duration_s"] * 0.9
     # every forged datagram that reached a site was rejected there, with its reason
