@@ -24,6 +24,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .
+	$(VPY) -m mypy
 
 # Slave and master together; joystick if one is connected, otherwise the scripted pilot.
 # --realtime: SCHED_FIFO for the master loop when permitted (else normal priority, said so).
@@ -71,4 +72,4 @@ netem-check: $(STAMP)
 	$(VPY) -m common.netlab.netem check
 
 clean:
-	rm -rf build .pytest_cache .ruff_cache
+	rm -rf build .pytest_cache .ruff_cache .mypy_cache
