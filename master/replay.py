@@ -44,6 +44,7 @@ from common.control.workspace import Workspace
 from common.maths.frames import vector_v_to_r
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.protocols import RotorMixer
 from common.models.rotors import Mixer
 from master.recorder import read_log
 from master.ui.config import UiConfig
@@ -125,7 +126,7 @@ def settings_for(path: str | Path, config: str | None = None) -> ReplaySettings:
 class FlightLog:
     """A recorded flight, as the snapshots the page was shown."""
 
-    def __init__(self, path: str | Path, mixer: Mixer | None = None) -> None:
+    def __init__(self, path: str | Path, mixer: RotorMixer | None = None) -> None:
         self.path = Path(path)
         topics = read_log(self.path)
         self.virtual = Track(topics.get("/virtual/state", []))

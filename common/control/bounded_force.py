@@ -78,10 +78,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from common.control.envelope import Envelope
 from common.maths.quaternion import Array
+
+Flags = NDArray[np.int64]
+"""The ``FLAG_*`` bits of the limits that bit, one int per vehicle (shape (...))."""
+Mask = NDArray[np.bool_]
+"""One bool per vehicle (shape (...)): True where a limit bit."""
 
 FLAG_TILT = 1
 """The tilt limit (c) bounded the horizontal force."""
@@ -175,7 +180,7 @@ def braking_part(fa: Array, fb: Array, va: Array, vb: Array) -> tuple[Array, Arr
 
 
 def bounded_force(F_u: ArrayLike, envelope: Envelope, up: str = "z",
-                  velocity: ArrayLike | None = None) -> tuple[Array, Array]:
+                  velocity: ArrayLike | None = None) -> tuple[Array, Flags]:
     """F_u of (3.13) saturated with vertical priority and the tilt limit (SPEC 8.1).
 
     Parameters
@@ -250,7 +255,7 @@ def attitude_rate_gain(K_pa: ArrayLike, K_da: ArrayLike) -> Array:
 
 
 def limit_velocity_setpoint(v_sp: ArrayLike, envelope: Envelope, up: str = "z"
-                            ) -> tuple[Array, Array]:
+                            ) -> tuple[Array, Mask]:
     """v_sp (..., 3) limited to the envelope speeds; (v, bool mask of the limited rows).
 
     Horizontal: the norm scaled down to ``speed_max_xy_m_s`` (direction kept); vertical:
@@ -277,7 +282,7 @@ def limit_velocity_setpoint(v_sp: ArrayLike, envelope: Envelope, up: str = "z"
 
 
 def limit_attitude_error(ln_q_e: ArrayLike, G_att: ArrayLike, omega_max_rad_s: float
-                         ) -> tuple[Array, Array]:
+                         ) -> tuple[Array, Mask]:
     """ln q_e (..., 3) scaled so that ‖G_att ln q_e‖ ≤ ω_max; (ln q_e, bool mask).
 
     ``G_att`` = 2 K_da⁻¹ K_pa (:func:`attitude_rate_gain`): the rate the attitude loop

@@ -41,7 +41,7 @@ from common.config import Section, param, read_config
 from common.control.bounded_force import THRUST_FLOOR_FRACTION, bounded_force
 from common.control.envelope import Envelope
 from common.control.predictors import TranslationPredictor
-from common.control.quaternion_feedback import QuaternionController
+from common.control.protocols import TranslationLaw
 from common.maths.quaternion import Array
 
 CONTROL_MODES = ("onboard", "ground")
@@ -113,7 +113,7 @@ class GroundLaw:
     ``dt_s``, makes the predictor integrate the produced force instead of F_u itself.
     """
 
-    def __init__(self, law: QuaternionController, env: Envelope, dt_s: float,
+    def __init__(self, law: TranslationLaw, env: Envelope, dt_s: float,
                  predictor: str = "none", history_s: float = 2.0,
                  response: ArrayLike | None = None) -> None:
         if predictor not in PREDICTORS:

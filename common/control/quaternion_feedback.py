@@ -35,6 +35,7 @@ from common.config import Section, param, read_config
 from common.control.bounded_force import (
     FLAG_RATE,
     FLAG_SPEED,
+    Flags,
     attitude_rate_gain,
     bounded_force,
     limit_attitude_error,
@@ -111,7 +112,7 @@ class QuaternionController:
         return -(e @ k.K_pt.T) - (de @ k.K_dt.T) + (self.mass_kg * self.g) * self.e_up
 
     def force_bounded(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
-                      xi_dot_ref: ArrayLike) -> tuple[Array, Array]:
+                      xi_dot_ref: ArrayLike) -> tuple[Array, Flags]:
         """(F_u, flags): (3.13), then with an envelope the velocity-setpoint limit and
         :func:`~common.control.bounded_force.bounded_force` (thrust, tilt).
 
@@ -146,7 +147,7 @@ class QuaternionController:
         return self.torque_and_flags(q, omega, q_d, omega_ref)[0]
 
     def torque_and_flags(self, q: ArrayLike, omega: ArrayLike, q_d: ArrayLike,
-                         omega_ref: ArrayLike = (0.0, 0.0, 0.0)) -> tuple[Array, Array]:
+                         omega_ref: ArrayLike = (0.0, 0.0, 0.0)) -> tuple[Array, Flags]:
         """(τ, flags): (3.15); with an envelope ln q_e is first scaled so that the rate
         asked for, ‖2 K_da⁻¹ K_pa ln q_e‖, stays within ``attitude_rate_max_rad_s``
         (:data:`~common.control.bounded_force.FLAG_RATE` where it was)."""
@@ -167,7 +168,7 @@ class QuaternionController:
         return alpha + np.cross(omega, Jw), flags
 
     def control(self, x: ArrayLike, xi_ref: ArrayLike, xi_dot_ref: ArrayLike,
-                q_psi: ArrayLike = IDENTITY) -> tuple[Array, Array, Array]:
+                q_psi: ArrayLike = IDENTITY) -> tuple[Array, Array, Flags]:
         """(T, τ, flags) for state x (13,) or (N, 13): thrust ‖F_u‖ (3.16), torque (3.15)
         and the ``FLAG_*`` bits of the envelope limits that bit (0 without envelope)."""
         x = np.asarray(x, float)

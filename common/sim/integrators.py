@@ -8,8 +8,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from common.maths.quaternion import Array
+from common.models.protocols import RigidBodyModel
+from common.models.quaternion_model import QuaternionModel
 
 Derivative = Callable[..., Array]
 
@@ -30,10 +33,10 @@ def renormalise_quaternion(x: Array, sl: slice = slice(6, 10)) -> Array:
     return x
 
 
-def step_rigid_body(model: object, x: Array, thrust_N: object, torque_Nm: object,
-                    dt_s: float) -> Array:
+def step_rigid_body(model: RigidBodyModel, x: Array, thrust_N: ArrayLike,
+                    torque_Nm: ArrayLike, dt_s: float) -> Array:
     """RK4 step of a quaternion-state model followed by renormalisation of q."""
-    x_next = rk4_step(model.derivative, x, dt_s, thrust_N, torque_Nm)  # type: ignore[attr-defined]
+    x_next = rk4_step(model.derivative, x, dt_s, thrust_N, torque_Nm)
     return renormalise_quaternion(x_next)
 
 
@@ -47,7 +50,7 @@ class QuaternionStepper:
     (up 'y' or 'z'); backend 'auto' | 'numba' | 'numpy'.
     """
 
-    def __init__(self, model: object, backend: str = "auto") -> None:
+    def __init__(self, model: QuaternionModel, backend: str = "auto") -> None:
         from common.sim import kernels  # lazy: importing this module must not import numba
 
         self.model = model
