@@ -16,6 +16,7 @@ Usage::
 
 from __future__ import annotations
 
+import builtins
 import copy
 import math
 import tomllib
@@ -184,12 +185,12 @@ class Section:
     # -- arrays ------------------------------------------------------------------
     def vector(
         self,
-        key: str,
-        n: int,
+        key: builtins.str,
+        n: builtins.int,
         default: Any = _MISSING,
         *,
-        positive: bool = False,
-        nonnegative: bool = False,
+        positive: builtins.bool = False,
+        nonnegative: builtins.bool = False,
     ) -> np.ndarray:
         val = self._get(key, default)
         try:
@@ -207,7 +208,7 @@ class Section:
         arr.setflags(write=False)
         return arr
 
-    def gain_matrix(self, key: str, default: Any = _MISSING) -> np.ndarray:
+    def gain_matrix(self, key: builtins.str, default: Any = _MISSING) -> np.ndarray:
         """A positive gain matrix: a number k (→ k·I), a list of 3 (→ diag) or 3×3 rows."""
         val = self._get(key, default)
         try:
@@ -229,7 +230,7 @@ class Section:
         arr.setflags(write=False)
         return arr
 
-    def inertia(self, key: str, default: Any = _MISSING) -> np.ndarray:
+    def inertia(self, key: builtins.str, default: Any = _MISSING) -> np.ndarray:
         """An inertia matrix: 3 principal moments or 3×3 rows; symmetric positive definite
         and physically realisable (each principal moment ≤ the sum of the other two)."""
         val = self._get(key, default)

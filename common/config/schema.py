@@ -168,7 +168,7 @@ def read_config(cls: type[T], sec: Section, *, defaults: Any = None,
     values.update(given)
     try:
         if defaults is not None:
-            return dataclasses.replace(defaults, **values)  # type: ignore[no-any-return]
+            return dataclasses.replace(defaults, **values)
         return cls(**values)
     except ConfigError:
         raise
@@ -202,8 +202,8 @@ def _read_value(sec: Section, name: str, hint: Any, m: typing.Mapping[str, Any],
         return sec.int(key, *req, **_bounds(m))
     if hint is float:
         if m.get("unit") == "deg":
-            d = (math.degrees(default),) if req else ()
-            return math.radians(sec.float(key, *d, **_bounds(m)))
+            d_deg = (math.degrees(default),) if req else ()
+            return math.radians(sec.float(key, *d_deg, **_bounds(m)))
         return sec.float(key, *req, **_bounds(m))
     if hint is str or origin is Literal:
         choices = m.get("choices") or (list(typing.get_args(hint)) if origin is Literal

@@ -87,13 +87,15 @@ def u_phi(phi: ArrayLike, phi_dot: ArrayLike, y_err: ArrayLike, y_dot_err: Array
 def u_psi(psi: ArrayLike, psi_dot: ArrayLike, psi_ref: ArrayLike = 0.0,
           p: NestedSaturationGains = TABLE_4_1) -> Array:
     """(4.63): yaw PD."""
-    return -p.k_ppsi * (np.asarray(psi) - psi_ref) - p.k_dpsi * np.asarray(psi_dot)
+    return (-p.k_ppsi * (np.asarray(psi, float) - np.asarray(psi_ref, float))
+            - p.k_dpsi * np.asarray(psi_dot, float))
 
 
 def r1(z: ArrayLike, z_dot: ArrayLike, z_ref: ArrayLike, z_dot_ref: ArrayLike = 0.0,
        p: NestedSaturationGains = TABLE_4_1) -> Array:
     """(4.60): altitude PD, the part of the thrust that the predictor (4.84)–(4.85) integrates."""
-    return -p.k_pz * (np.asarray(z) - z_ref) - p.k_dz * (np.asarray(z_dot) - z_dot_ref)
+    return (-p.k_pz * (np.asarray(z, float) - np.asarray(z_ref, float))
+            - p.k_dz * (np.asarray(z_dot, float) - np.asarray(z_dot_ref, float)))
 
 
 def thrust(r1_value: ArrayLike, theta: ArrayLike, phi: ArrayLike,

@@ -53,13 +53,16 @@ called at the simulation rate with the step ``dt``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from common.config import Section, param, read_config
 from common.maths.quaternion import Array
+
+Components = Sequence[float] | Array
+"""A quaternion (4) or a body rate (3) read component by component: a tuple, list or array."""
 
 #: Hard bound on the desired roll and pitch (thesis 3.2.2).
 TILT_LIMIT_RAD = math.pi / 3
@@ -159,9 +162,9 @@ def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, flo
             a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
 
 
-def yaw_twist(q: ArrayLike) -> tuple[float, float, float, float]:
+def yaw_twist(q: Components) -> tuple[float, float, float, float]:
     """q_vψ: the twist of q about y_v (3.1), q0 ≥ 0; identity for a half-turn tilt."""
-    q0, q2 = float(q[0]), float(q[2])  # type: ignore[index]
+    q0, q2 = float(q[0]), float(q[2])
     n = math.hypot(q0, q2)
     if n < 1e-9:
         return (1.0, 0.0, 0.0, 0.0)
@@ -169,15 +172,15 @@ def yaw_twist(q: ArrayLike) -> tuple[float, float, float, float]:
     return (s * q0 / n, 0.0, s * q2 / n, 0.0)
 
 
-def tilt_of(q: ArrayLike) -> tuple[float, float, float, float]:
+def tilt_of(q: Components) -> tuple[float, float, float, float]:
     """q_vφθ = q_vψ* ⊗ q_v: the tilt (swing) part of the attitude, q0 ≥ 0."""
-    qt = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))  # type: ignore[index]
+    qt = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
     w = yaw_twist(qt)
     s = _qmul((w[0], -w[1], -w[2], -w[3]), qt)
     return s if s[0] >= 0 else (-s[0], -s[1], -s[2], -s[3])
 
 
-def yaw_angle(q: ArrayLike) -> float:
+def yaw_angle(q: Components) -> float:
     """ψ of q_vψ = cos(ψ/2) + sin(ψ/2) j (3.1), in (−π, π]."""
     w = yaw_twist(q)
     return 2.0 * math.atan2(w[2], w[0])
@@ -197,9 +200,9 @@ def desired_tilt(phi: float, theta: float) -> tuple[float, float, float, float]:
     return (cp * ct, sp * ct, -sp * st, cp * st)
 
 
-def body_up_cos(q: ArrayLike) -> float:
+def body_up_cos(q: Components) -> float:
     """cos of the tilt: the y component of the body y axis, 1 − 2(q1² + q3²)."""
-    q1, q3 = float(q[1]), float(q[3])  # type: ignore[index]
+    q1, q3 = float(q[1]), float(q[3])
     return 1.0 - 2.0 * (q1 * q1 + q3 * q3)
 
 
@@ -228,21 +231,21 @@ class VirtualPID:
         theta = max(-lim, min(lim, s.pitch * lim))
         return phi, theta, s.yaw * self.gains.max_yaw_rate_rad_s
 
-    def thrust_for(self, stick: float, q: ArrayLike) -> float:
+    def thrust_for(self, stick: float, q: Components) -> float:
         """Total thrust of the thrust stick at attitude q (clipped to [0, T_max])."""
         T = self.hover_thrust_N * (1.0 + _clip1(stick) * self.gains.thrust_authority)
         if self.gains.tilt_compensation:
             T /= max(body_up_cos(q), math.cos(self.gains.max_tilt_rad))
         return max(0.0, min(self.thrust_max_N, T))
 
-    def stick_for_thrust(self, thrust_N: float, q: ArrayLike) -> float:
+    def stick_for_thrust(self, thrust_N: float, q: Components) -> float:
         """Inverse of :meth:`thrust_for`: the stick that asks for ``thrust_N`` at q."""
         T = float(thrust_N)
         if self.gains.tilt_compensation:
             T *= max(body_up_cos(q), math.cos(self.gains.max_tilt_rad))
         return _clip1((T / self.hover_thrust_N - 1.0) / self.gains.thrust_authority)
 
-    def __call__(self, sticks: Sticks, q_v: ArrayLike, omega: ArrayLike, dt_s: float,
+    def __call__(self, sticks: Sticks, q_v: Components, omega: Components, dt_s: float,
                  *, integrate: bool = True) -> PIDOutput:
         """Thrust and body torque for sticks, attitude q_v and body rate Ω (V body)."""
         phi_d, theta_d, w_d = self.desired_angles(sticks)

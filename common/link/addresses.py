@@ -39,7 +39,7 @@ def parse_ipv4(host: str) -> ipaddress.IPv4Address:
             from None
     if addr.version != 4:
         raise ValueError(f"{host} is IPv6; the link speaks IPv4 only (e.g. 127.0.0.1)")
-    return addr  # type: ignore[return-value]
+    return addr
 
 
 def is_loopback(host: str) -> bool:

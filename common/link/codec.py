@@ -196,8 +196,8 @@ def encode(msg: Message, key: bytes | None = None, *,
         raise Rejected(reason, f"refusing to send an invalid {type(msg.payload).__name__}")
     h = msg.header
     mtype = message_type(msg.payload)
-    payload = (_reference_wire(msg.payload) if mtype is MessageType.REFERENCE
-               else _state_wire(msg.payload))  # type: ignore[arg-type]
+    payload = (_reference_wire(msg.payload) if isinstance(msg.payload, Reference)
+               else _state_wire(msg.payload))
     wire = {
         "v": VERSION, "t": mtype.value, "id": h.sender, "ss": h.session, "n": h.seq,
         "ts": h.stamp_ns, "ec": h.echo_stamp_ns, "eh": h.echo_hold_ns, "es": h.echo_session,

@@ -31,9 +31,10 @@ import logging
 import os
 import re
 import stat
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from common.config import ConfigError, Section, nested, param, read_fields
 from common.link.addresses import KEY_REQUIRED, check_address, is_loopback, parse_ipv4
@@ -144,13 +145,14 @@ class LinkConfig:
         return f"{self.zenoh_prefix}/{self.vehicle}/state"
 
     @classmethod
-    def from_section(cls, sec: Section, *, environ: dict[str, str] | None = None) -> LinkConfig:
+    def from_section(cls, sec: Section, *,
+                     environ: Mapping[str, str] | None = None) -> LinkConfig:
         """Read and check ``[link]``; resolves the HMAC key (``environ`` defaults to os)."""
         if sec.has("host"):
             raise sec.fail("host", "was replaced by master_host, slave_host and bind_host "
                                    "(all 127.0.0.1 by default); rename it")
         d = cls()
-        hosts = {k: _host(sec, k, getattr(d, k)) for k in _HOSTS}
+        hosts: dict[str, Any] = {k: _host(sec, k, getattr(d, k)) for k in _HOSTS}
         v = read_fields(cls, sec, only=[f for f in cls.__dataclass_fields__ if f not in _HOSTS])
         if v["master_port"] == v["slave_port"]:
             raise sec.fail("slave_port", f"must differ from master_port ({v['master_port']})")
@@ -188,7 +190,7 @@ def _host(sec: Section, key: str, default: str) -> str:
     return value
 
 
-def _load_key(sec: Section, env: str, file: str, environ: dict[str, str]) -> bytes | None:
+def _load_key(sec: Section, env: str, file: str, environ: Mapping[str, str]) -> bytes | None:
     if env:
         if env not in environ:
             raise sec.fail("hmac_key_env", f"names environment variable {env}, which is not set;"

@@ -44,6 +44,7 @@ import subprocess
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from common.netlab.impairment import Impairment
 from common.netlab.netem import NetemError, _preflight, _sh, check
@@ -201,7 +202,7 @@ def testbed(bed: Bed | None = None, netem: Mapping[str, Impairment] | None = Non
         atexit.unregister(teardown)
 
 
-def exec_in(bed: Bed, host: str, argv: Sequence[str], **kwargs) -> subprocess.Popen:
+def exec_in(bed: Bed, host: str, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen:
     """Start ``argv`` inside ``host``'s namespace (``ip netns exec``; the command replaces
     ``ip``, so the pid is the command's)."""
     return subprocess.Popen(["ip", "netns", "exec", bed.ns(host), *argv], **kwargs)

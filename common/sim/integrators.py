@@ -5,7 +5,7 @@ Works on one state (13,) or a batch (N, 13) alike: the derivative function decid
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -65,7 +65,7 @@ class QuaternionStepper:
             x0[6] = 1.0
             self.step(x0, 0.0, (0.0, 0.0, 0.0), 1e-3, out=x0)
 
-    def step(self, x: Array, thrust_N: float, torque_Nm: Array, dt_s: float,
+    def step(self, x: Array, thrust_N: float, torque_Nm: Sequence[float] | Array, dt_s: float,
              out: Array | None = None) -> Array:
         """x(t + dt) for the wrench (T, τ) held over the step; into ``out`` if given
         (may be ``x`` itself), else a new array."""

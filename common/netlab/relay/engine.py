@@ -52,6 +52,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -139,7 +140,8 @@ class RelayStats:
     @classmethod
     def from_dict(cls, d: dict) -> RelayStats:
         def load(x: dict) -> DirectionStats:
-            return DirectionStats(**{k: (math.nan if v is None else v) for k, v in x.items()})
+            fields: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in x.items()}
+            return DirectionStats(**fields)
         return cls(load(d["up"]), load(d["down"]), d["uptime_s"], d.get("schedule"))
 
     def summary(self) -> str:
@@ -321,7 +323,7 @@ class Relay:
     def between(cls, master_port: int, slave_port: int, *,
                 impair: LinkImpairment | str | None = None, impair_up: str | None = None,
                 impair_down: str | None = None, seed: int = 0, start: bool = True,
-                schedule: LinkSchedule | str | None = None, **kwargs) -> Relay:
+                schedule: LinkSchedule | str | None = None, **kwargs: Any) -> Relay:
         """A relay for a master receiving on ``master_port`` and a slave receiving on
         ``slave_port``, on two free ports (:attr:`ports`); started unless ``start=False``.
 
