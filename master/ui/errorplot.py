@@ -17,10 +17,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # viser's uPlot option types (TypedDicts); no import at run time
+    from viser import uplot
 
 MM_BELOW_M = 0.1
 """Show millimetres while max |e| < this (m) ..."""
@@ -89,13 +92,13 @@ def error_axis(e_m: ArrayLike, previous_unit: str | None = None) -> ErrorAxis:
     return ErrorAxis(unit, factor, float(lo), float(hi), ticks, tick_labels(ticks, step))
 
 
-def error_scales(ax: ErrorAxis, window_s: float) -> dict[str, Any]:
+def error_scales(ax: ErrorAxis, window_s: float) -> dict[str, uplot.Scale]:
     """uPlot scales of panel (D): the time window on x, the fixed range on y."""
     return {"x": {"time": False, "range": (-window_s, 0.0)},
             "y": {"auto": False, "range": (ax.lo, ax.hi)}}
 
 
-def error_axes(ax: ErrorAxis) -> tuple[dict[str, Any], dict[str, Any]]:
+def error_axes(ax: ErrorAxis) -> tuple[uplot.Axis, uplot.Axis]:
     """uPlot axes of panel (D): the y ticks and their labels given, not computed."""
     return ({"label": "t − now (s)"},
             {"label": ax.unit, "splits": ax.ticks, "values": ax.labels})

@@ -31,7 +31,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import viser
@@ -56,7 +56,7 @@ from master.ui.scene import (
     polyline_segments,
     spin,
 )
-from master.ui.snapshot import PILOT_SOURCES, Command, UiSnapshot
+from master.ui.snapshot import PILOT_SOURCES, Command, CommandName, UiSnapshot
 from master.ui.topview import (
     TopViewScene,
     TopViewWindow,
@@ -76,9 +76,12 @@ CAMERA_MODES: dict[str, str] = {
 }
 """Per-tab camera modes of the 3D canvas: key → label in the *Camera* dropdown."""
 
-HOTKEYS: dict[str, str] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
+Hotkey = Literal["T", "L", "H", "R", "C"]
+"""The keys the page binds (each one of viser's hotkey names)."""
+
+HOTKEYS: dict[CommandName, Hotkey] = {"takeoff": "T", "land": "L", "hold": "H", "resume": "R"}
 """Command → key. Chosen away from the viewer's camera keys (W A S D Q E, arrows)."""
-CAMERA_HOTKEY = "C"
+CAMERA_HOTKEY: Hotkey = "C"
 """Cycles this tab's camera mode (chase → first person → free → top follow → top
 workspace)."""
 
@@ -275,7 +278,7 @@ class OperatorPage:
             log.exception("on_command raised for %s", cmd)
 
     @staticmethod
-    def _client_id(event: Any) -> int | None:
+    def _client_id(event: viser.GuiEvent[Any] | viser.CommandEvent) -> int | None:
         return None if event.client is None else event.client.client_id
 
     # -- page construction -----------------------------------------------------------
@@ -289,6 +292,7 @@ class OperatorPage:
         # Software WebGL (no GPU) renders several times faster without shadows and
         # without the HDRI environment light; both are configurable.
         scene.configure_default_lights(True, cast_shadow=cfg.shadows)
+        # type: ignore: a str that UiConfig checked against ENVIRONMENTS, viser's names
         scene.configure_environment_map(None if cfg.environment == "none"
                                         else cfg.environment)  # type: ignore[arg-type]
         if cfg.environment == "none":  # without the HDRI, light the scene from the sky
@@ -374,11 +378,11 @@ class OperatorPage:
             b_land = gui.add_button("Land (L)", color="orange", icon=viser.Icon.ARROW_BAR_DOWN)
             b_hold = gui.add_button("Hold (H)", color="gray", icon=viser.Icon.PLAYER_PAUSE)
             b_resume = gui.add_button("Resume (R)", color="teal", icon=viser.Icon.PLAYER_PLAY)
-            for btn, name in ((b_arm, "arm"), (b_disarm, "disarm"), (b_take, "takeoff"),
-                              (b_land, "land"), (b_hold, "hold"), (b_resume, "resume")):
+            self._buttons: dict[CommandName, viser.GuiButtonHandle] = {
+                "arm": b_arm, "disarm": b_disarm, "takeoff": b_take, "land": b_land,
+                "hold": b_hold, "resume": b_resume}
+            for name, btn in self._buttons.items():
                 btn.on_click(self._button_cb(name))
-            self._buttons = {"arm": b_arm, "disarm": b_disarm, "takeoff": b_take,
-                             "land": b_land, "hold": b_hold, "resume": b_resume}
             # with a fleet: which vehicle the buttons above command (options filled in
             # from the first snapshot that has a fleet)
             self._vehicle = gui.add_dropdown("Commands to", ("all",), initial_value="all",
@@ -407,7 +411,7 @@ class OperatorPage:
             clear = gui.add_button("Clear trails", icon=viser.Icon.ERASER)
             clear.on_click(lambda _e: setattr(self, "_clear_trails", True))
         for name, key in HOTKEYS.items():
-            cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,  # type: ignore[arg-type]
+            cmd = gui.add_command(self._buttons[name].label.split(" (")[0], hotkey=key,
                                   description=f"Send {name} to the drone")
             cmd.on_trigger(self._hotkey_cb(name))
         with gui.add_folder("Keyboard shortcuts"):
@@ -421,21 +425,20 @@ class OperatorPage:
         v = self._vehicle.value
         return None if v == "all" else v
 
-    def _button_cb(self, name: str) -> Callable[[Any], None]:
-        def cb(event: Any) -> None:
-            self._emit(Command(name, source="button", client_id=self._client_id(event),  # type: ignore[arg-type]
+    def _button_cb(self, name: CommandName
+                   ) -> Callable[[viser.GuiEvent[viser.GuiButtonHandle]], None]:
+        def cb(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+            self._emit(Command(name, source="button", client_id=self._client_id(event),
                                vehicle=self._target_vehicle()))
         return cb
 
-    def _hotkey_cb(self, name: str) -> Callable[[Any], None]:
-        def cb(event: Any) -> None:
-            client = getattr(event, "client", None)
-            self._emit(Command(name, source="hotkey",  # type: ignore[arg-type]
-                               client_id=None if client is None else client.client_id,
+    def _hotkey_cb(self, name: CommandName) -> Callable[[viser.CommandEvent], None]:
+        def cb(event: viser.CommandEvent) -> None:
+            self._emit(Command(name, source="hotkey", client_id=self._client_id(event),
                                vehicle=self._target_vehicle()))
         return cb
 
-    def _on_pilot(self, event: Any) -> None:
+    def _on_pilot(self, event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
         if event.client is None:  # set by the server to mirror the snapshot
             return
         label = self._pilot.value
@@ -443,13 +446,13 @@ class OperatorPage:
         self._emit(Command("pilot", pilot=name, source="dropdown",
                            client_id=self._client_id(event)))
 
-    def _on_record(self, event: Any) -> None:
+    def _on_record(self, event: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
         if event.client is None:
             return
         self._emit(Command("record", on=bool(self._record.value), source="checkbox",
                            client_id=self._client_id(event)))
 
-    def _on_scene_click(self, event: Any) -> None:
+    def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
         hit = floor_hit(event.ray_origin, event.ray_direction, float(self.workspace.room.lo[1]))
         if hit is None:
             return
@@ -469,7 +472,7 @@ class OperatorPage:
                                          initial_value=CAMERA_MODES["chase"], order=-1.0)
 
         @dd.on_update
-        def _(_event: Any) -> None:
+        def _(_event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
             key = next((k for k, v in CAMERA_MODES.items() if v == dd.value), "free")
             view.mode = key
             view.applied_fixed = False
@@ -482,7 +485,7 @@ class OperatorPage:
         with self._views_lock:
             self._views.pop(client.client_id, None)
 
-    def _cycle_camera(self, event: Any) -> None:
+    def _cycle_camera(self, event: viser.CommandEvent) -> None:
         if event.client is None:
             return
         with self._views_lock:
@@ -629,8 +632,8 @@ class OperatorPage:
         h = float(target[1]) - floor_y
         if goal is not None:
             goal.position = (0.0, h, 0.0)
-        if stem is not None:
-            stem.points = np.array([[[0.0, 0.0, 0.0], [0.0, h, 0.0]]], dtype=np.float32)  # type: ignore[attr-defined]
+        if isinstance(stem, viser.LineSegmentsHandle):
+            stem.points = np.array([[[0.0, 0.0, 0.0], [0.0, h, 0.0]]], dtype=np.float32)
         self._target.visible = True
         self._target_shown = np.array(target)
 
@@ -765,7 +768,7 @@ def shortcut_legend_html() -> str:
     """The keyboard-shortcut legend (the page's hotkeys and the viewer's own keys)."""
     names = {"takeoff": "take off", "land": "land", "hold": "hold position",
              "resume": "resume (sticks back to the pilot)"}
-    rows = [(key, names.get(cmd, cmd)) for cmd, key in HOTKEYS.items()]
+    rows: list[tuple[str, str]] = [(key, names.get(cmd, cmd)) for cmd, key in HOTKEYS.items()]
     rows += [(CAMERA_HOTKEY, "next camera (" + " → ".join(
                  v.split(" (")[0].lower() for v in CAMERA_MODES.values()) + ")"),
              ("Ctrl/⌘ K", "command palette (the same commands)"),

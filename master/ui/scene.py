@@ -54,7 +54,7 @@ _Y_AXIS_CYLINDER = from_axis_angle([1.0, 0.0, 0.0], math.pi / 2)
 PHANTOM_OPACITY = 0.55
 PHANTOM_RADII = (0.24, 0.09, 0.24)
 """Semi-axes (x, y, z) of the phantom ellipsoid in its body frame, m."""
-PREDICTED_RADII = tuple(1.2 * r for r in PHANTOM_RADII)
+PREDICTED_RADII = (1.2 * PHANTOM_RADII[0], 1.2 * PHANTOM_RADII[1], 1.2 * PHANTOM_RADII[2])
 """The predicted phantom's wireframe is a little larger, so that where the two coincide
 (a short delay) it shows as a cage around the phantom."""
 
@@ -77,8 +77,9 @@ def add_workspace(scene: viser.SceneApi, workspace: Workspace) -> None:
     scene.add_line_segments("/workspace/walls", box_edges(room), (90, 96, 110), thickness=0.012)
     for i, ob in enumerate(workspace.obstacles):
         scene.add_box(f"/workspace/obstacle_{i}", color=OBSTACLE_RGB,
-                      dimensions=tuple(float(v) for v in ob.size), opacity=0.8,
-                      position=tuple(float(v) for v in ob.center))
+                      dimensions=(float(ob.size[0]), float(ob.size[1]), float(ob.size[2])),
+                      opacity=0.8,
+                      position=(float(ob.center[0]), float(ob.center[1]), float(ob.center[2])))
 
 
 @dataclass
@@ -138,8 +139,8 @@ def place_ground_mark(scene: viser.SceneApi, mark: viser.FrameHandle, name: str,
         return
     mark.position = (float(position[0]), floor_y + 0.003, float(position[2]))
     plumb = scene.get_handle_by_name(f"/ground/{name}/plumb")
-    if plumb is not None:
-        plumb.points = np.array([[[0.0, 0.0, 0.0], [0.0, float(position[1]) - floor_y, 0.0]]],  # type: ignore[attr-defined]
+    if isinstance(plumb, viser.LineSegmentsHandle):
+        plumb.points = np.array([[[0.0, 0.0, 0.0], [0.0, float(position[1]) - floor_y, 0.0]]],
                                 dtype=np.float32)
     mark.visible = True
 
