@@ -55,7 +55,7 @@ def simulate(sc: DoubleIntegrator, rows: Rows, duration_s: float | None = None
         u = -sc.k_p * (x_pre[:, 0] - sc.x_ref) - sc.k_d * x_pre[:, 1]   # (4.52)
         u_arr = line.push(u[:, None])[:, 0]
         x = x @ Phi.T + (b * u_arr)[:, None] * Gamma
-    return np.arange(steps + 1) * sc.dt_s, xs, xp
+    return np.arange(steps + 1, dtype=np.float64) * sc.dt_s, xs, xp
 
 
 def analytic_margins(sc: DoubleIntegrator) -> dict[str, float]:

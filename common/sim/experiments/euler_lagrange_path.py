@@ -166,7 +166,8 @@ def simulate(sc: NestedSaturationScenario, rows: Rows, duration_s: float | None 
             blew_at_s = np.where(bad & ~blew, t + dt, blew_at_s)
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
-    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, blew_at_s)
+    return Run(np.arange(n_rec, dtype=np.float64) * dt * record_every, xs, refs, blew,
+               blew_at_s)
 
 
 def analytic_margins(sc: NestedSaturationScenario) -> dict[str, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
@@ -17,15 +18,13 @@ STYLES = {"ref": "--", "free": "-", "delay": "-", "pre": "-"}
 DPI = 100
 
 
-def _clip(y: Array | None, lim: float) -> Array | None:
+def _clip(y: Array, lim: float) -> Array:
     """Diverged runs are drawn clipped, so the other curves stay readable."""
-    if y is None:
-        return None
     y = np.asarray(y, float)
     return np.where(np.isfinite(y), np.clip(y, -lim, lim), np.nan)
 
 
-def time_figure(path: Path, title: str, t: Array, curves: dict[str, Array | None],
+def time_figure(path: Path, title: str, t: Array, curves: Mapping[str, Array | None],
                 labels: list[str], ylabel: str = "", clip: float = 1e3,
                 ylim_from: tuple[str, ...] = ("ref", "free", "pre")) -> Path:
     """One subplot per component; curves maps ref/free/delay/pre to (T, k) arrays."""
@@ -40,10 +39,11 @@ def time_figure(path: Path, title: str, t: Array, curves: dict[str, Array | None
             ax.plot(t, yc, STYLES[name], color=COLOURS[name], lw=1.2, label=name)
             if name in ylim_from and np.any(np.isfinite(yc)):
                 lo, hi = min(lo, np.nanmin(yc)), max(hi, np.nanmax(yc))
-        if np.isfinite(lo) and curves.get("delay") is not None:
+        delay = curves.get("delay")
+        if np.isfinite(lo) and delay is not None:
             # Keep a diverging "delay" from flattening the others: 3 × their span.
             span = max(hi - lo, 1e-3)
-            d = _clip(curves["delay"][:, c], clip)
+            d = _clip(delay[:, c], clip)
             dlo, dhi = np.nanmin(d), np.nanmax(d)
             ax.set_ylim(min(lo, max(dlo, lo - 1.5 * span)) - 0.05 * span,
                         max(hi, min(dhi, hi + 1.5 * span)) + 0.05 * span)
@@ -58,12 +58,13 @@ def time_figure(path: Path, title: str, t: Array, curves: dict[str, Array | None
     return path
 
 
-def path_figure_3d(path: Path, title: str, curves: dict[str, Array | None],
+def path_figure_3d(path: Path, title: str, curves: Mapping[str, Array | None],
                    clip: float = 50.0) -> Path:
     """3D position (Fig. 4.17, 4.29); curves (T, 3)."""
     fig = plt.figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
-    lo = hi = None
+    lo: Array | None = None
+    hi: Array | None = None
     ref = curves.get("ref")
     if ref is not None:
         pts = np.concatenate([p for k, p in curves.items() if k in ("ref", "free")
@@ -75,11 +76,11 @@ def path_figure_3d(path: Path, title: str, curves: dict[str, Array | None],
         if p is None:
             continue
         p = _clip(p, clip)
-        if lo is not None:   # 3D axes do not clip: hide what leaves the box
+        if lo is not None and hi is not None:  # 3D axes do not clip: hide what leaves the box
             p = np.where(np.all((p >= lo) & (p <= hi), axis=-1)[:, None], p, np.nan)
         ax.plot(p[:, 0], p[:, 1], p[:, 2], STYLES[name], color=COLOURS[name], lw=1.2,
                 label=name)
-    if lo is not None:
+    if lo is not None and hi is not None:
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_zlim(lo[2], hi[2])

@@ -123,15 +123,16 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
     x = np.zeros((N, 13))
     x[:, 6:10] = sc.q0
     q_ref = np.asarray(sc.q_ref, float)
-    attitude_only = sc.reference is None
+    reference = sc.reference
+    attitude_only = reference is None
     # initial history (stated past state: at rest at the origin, q = 1; or hover)
     past = np.zeros((N, 13))
     past[:, 6] = 1.0
-    if attitude_only:
+    if reference is None:
         F_hist = np.zeros((N, 3))
         q_d_hist = np.broadcast_to(q_ref, (N, 4))
     elif sc.history == "past_state":
-        F_hist = ctrl.force(past[:, 0:3], past[:, 3:6], *sc.reference(0.0))
+        F_hist = ctrl.force(past[:, 0:3], past[:, 3:6], *reference(0.0))
         q_d_hist = ctrl.desired_attitude(F_hist)
     else:
         F_hist = np.broadcast_to(sc.mass_kg * G * np.array([0.0, 0.0, 1.0]), (N, 3))
@@ -155,10 +156,10 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
     with np.errstate(all="ignore"):
         for k in range(steps + 1):
             t = k * dt
-            if attitude_only:
+            if reference is None:
                 xi_ref = xi_dot_ref = np.zeros(3)
             else:
-                xi_ref, xi_dot_ref = sc.reference(t)
+                xi_ref, xi_dot_ref = reference(t)
             if k % record_every == 0:
                 xs[k // record_every] = x
                 refs[k // record_every] = xi_ref
@@ -181,7 +182,8 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
             blew_at_s = np.where(bad & ~blew, t + dt, blew_at_s)
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
-    return Run(np.arange(n_rec) * dt * record_every, xs, refs, blew, qds, blew_at_s)
+    return Run(np.arange(n_rec, dtype=np.float64) * dt * record_every, xs, refs, blew, qds,
+               blew_at_s)
 
 
 def analytic_margins(sc: QuaternionScenario) -> dict[str, float]:
@@ -302,11 +304,12 @@ def run_scenario(sc: QuaternionScenario, out: Path, quick: bool = False,
         time_figure(out / "fig4_35_quaternion_rate.png", "Fig. 4.35 — angular speed", run.t,
                     _drawn(run, rate), wlab)
     step = sc.name.startswith("quaternion_translation")
-    target = np.asarray(sc.reference(0.0)[0]) if step else None
+    target = np.asarray(sc.reference(0.0)[0]) if step and sc.reference is not None else None
     return [metrics_row(sc.name, sc.thesis_figures, h, "position [m]", run.t, pos["free"],
                         pos["delay"], pos["pre"], n, 1.0 if step else 10.0,
                         (bool(run.blew_up[1]), bool(run.blew_up[2])), analytic_margins(sc),
-                        target=target, band=0.02 * np.linalg.norm(target) if step else None,
+                        target=target,
+                        band=0.02 * float(np.linalg.norm(target)) if target is not None else None,
                         reference=ref if step else None,
                         notes=f"dt = {dt} s, m = {sc.mass_kg} kg",
                         governing_margin_s=governing_margin(analytic_margins(sc)))]

@@ -48,7 +48,7 @@ def simulate(sc: SmithExample) -> tuple[Array, Array]:
         u = sc.pi.k_p * (e + integral / sc.pi.T_i_s)           # (4.23)
         smith.update(u)
         y = a * y + b * line.push(u[:, None])[:, 0]
-    return np.arange(steps + 1) * sc.dt_s, ys
+    return np.arange(steps + 1, dtype=np.float64) * sc.dt_s, ys
 
 
 def analytic_margins(sc: SmithExample) -> dict[str, float]:
