@@ -98,7 +98,7 @@ class FleetConfig:
             if len(v) != 3 or not all(np.isfinite(v)):
                 raise sec.fail("offsets_m", f"entry {i} must be [x, y, z] in metres, got {o!r}")
             offsets.append(v)
-        return cls(tuple(ids), tuple(offsets))  # type: ignore[arg-type]
+        return cls(tuple(ids), tuple(offsets))
 
 
 @dataclass
@@ -314,7 +314,7 @@ class FleetLink:
         msg: Message | None = None
         for v in self.vehicles:
             cmd, n = v.commands.next(v.acked)
-            m = v.endpoint.send(Reference(xi_v + v.offset_v, ref.xi_dot_v, ref.q_v,
+            m = v.endpoint.send(Reference(tuple(xi_v + v.offset_v), ref.xi_dot_v, ref.q_v,
                                           ref.q_vpsi, cmd, n, pilot=ref.pilot))
             self._track_error(v, xi_v)
             if v is self.leader:

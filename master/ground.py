@@ -29,6 +29,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -165,6 +166,10 @@ class Compensation:
     # -- output ------------------------------------------------------------------------
     def reference(self, ref: Reference, session: MasterSession, now_ns: int) -> Reference:
         """The reference to send: ``ref`` led and/or carrying F_u."""
+        xi: Sequence[float] | Array  # the reference as sent, or led by the shadow drone
+        xi_dot: Sequence[float] | Array
+        q: Sequence[float] | Array
+        q_psi: Sequence[float] | Array
         d = session.drone
         self._hist_t.append(now_ns)
         self._hist_x.append(d.position)
@@ -187,7 +192,8 @@ class Compensation:
             self.loop_delays_s.append(age_s + self.h_up_s)
             F_u = self.ground.force(rep.xi_r, rep.xi_dot_r, vector_v_to_r(np.asarray(xi)),
                                     vector_v_to_r(np.asarray(xi_dot)), h)
-        return Reference(xi, xi_dot, q, q_psi, ref.command, ref.command_counter,
+        return Reference(tuple(xi), tuple(xi_dot), tuple(q), tuple(q_psi), ref.command,
+                         ref.command_counter,
                          pilot=ref.pilot, control=self.cfg.mode,
                          F_u=None if F_u is None else tuple(float(v) for v in F_u))
 

@@ -48,7 +48,7 @@ from common.models.protocols import RotorMixer
 from common.models.rotors import Mixer
 from master.recorder import read_log
 from master.ui.config import UiConfig
-from master.ui.snapshot import LinkStatus, UiSnapshot
+from master.ui.snapshot import LinkState, LinkStatus, UiSnapshot
 
 log = logging.getLogger("master.replay")
 
@@ -172,9 +172,10 @@ class FlightLog:
         if self.training:
             return LinkStatus("training")
         ls = self.link.at(t_s)
-        state = "waiting" if real is None else "up"
-        if ls is not None and ls.get("state") in ("up", "down", "waiting"):
-            state = ls["state"]
+        state: LinkState = "waiting" if real is None else "up"
+        recorded = None if ls is None else ls.get("state")
+        if recorded == "up" or recorded == "down" or recorded == "waiting":
+            state = recorded
         if ls is None:
             return LinkStatus(state, None, None, None,
                               None if real is None else real.get("ref_age_ms"))
@@ -200,7 +201,7 @@ class FlightLog:
             phantom_position=None if r is None else r["position_v"],
             phantom_attitude=None if r is None else r["attitude_v"],
             position_error=(None if e is None or r is None else
-                            [e["x"], e["y"], e["z"]]),
+                            np.array([e["x"], e["y"], e["z"]], dtype=float)),
             link=self.link_status(t, r),
             slave_mode="no slave" if self.training else
             ("unknown" if r is None else str(r.get("mode", "unknown"))),

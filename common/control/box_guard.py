@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.control.bounded_force import horizontal_indices, up_index
+from common.control.bounded_force import Flags, horizontal_indices, up_index
 from common.control.envelope import Envelope
 from common.maths.frames import vector_v_to_r
 from common.maths.quaternion import Array
@@ -119,7 +119,7 @@ class BoxGuard:
 
 
 def guard_reference(guard: BoxGuard, xi: ArrayLike, xi_dot: ArrayLike
-                    ) -> tuple[Array, Array, Array]:
+                    ) -> tuple[Array, Array, Flags]:
     """(ξ, ξ̇, flags): the references kept in the box with braking and speed limits.
 
     ``xi``, ``xi_dot`` (..., 3) in R. Returns new arrays (the inputs are not modified)
@@ -161,7 +161,7 @@ def guard_reference(guard: BoxGuard, xi: ArrayLike, xi_dot: ArrayLike
 
 
 
-def _guard_one(guard: BoxGuard, xi: ArrayLike, xi_dot: ArrayLike) -> tuple[Array, Array, Array]:
+def _guard_one(guard: BoxGuard, xi: ArrayLike, xi_dot: ArrayLike) -> tuple[Array, Array, Flags]:
     """:func:`guard_reference` for one reference, on Python floats (same operations)."""
     p = [float(a) for a in np.asarray(xi, float)]
     v = [float(a) for a in np.asarray(xi_dot, float)]

@@ -299,7 +299,7 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
     for i, seed in enumerate(seeds):
         for j, delay in enumerate(cfg.delays_s):
             r = i * D + j
-            row = {
+            row: dict[str, Any] = {
                 "seed": int(seed),
                 "delay_s": float(delay),
                 "max_outside_box_m": _r(max_out[r]),
