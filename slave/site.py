@@ -151,7 +151,7 @@ class SlaveSite:
             ground_z_m=cfg.modes.ground_z_m, idle_spin_fraction=cfg.idle_spin_fraction,
             backend=cfg.backend, max_step_s=5 * cfg.period_s, envelope=cfg.envelope,
         )
-        ground = cfg.modes.ground_z_m
+        ground_z_m = cfg.modes.ground_z_m
         ws, env = cfg.workspace, cfg.envelope
         #: The real [workspace] box in R (what max_outside_box_m is measured against).
         self.box_r: tuple[list[float], list[float]] | None = None
@@ -162,8 +162,8 @@ class SlaveSite:
             lo, hi = box_v_to_r(ws.lo, ws.hi)
             self.box_r = (lo.tolist(), hi.tolist())
             if env is not None:
-                self.guard = BoxGuard.from_workspace(ws.lo, ws.hi, env, ground)
-                self.guard_low = self.guard.with_floor(ground)
+                self.guard = BoxGuard.from_workspace(ws.lo, ws.hi, env, ground_z_m)
+                self.guard_low = self.guard.with_floor(ground_z_m)
         self.shaper = ReferenceShaper(cfg.modes)
         self.mode = ModeState()
         self._loop_stats = loop_stats
@@ -200,7 +200,8 @@ class SlaveSite:
         self._t_prev = t_s
         x = self.vehicle.state
         received = self._poll()
-        for rx in received or [None]:
+        pending: list[Received | None] = [*received] if received else [None]
+        for rx in pending:
             self._advance_modes(t_s, now_ns, rx, x)
         virtual, vflags = self._virtual_r()
         ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
