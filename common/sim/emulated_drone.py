@@ -342,8 +342,9 @@ class EmulatedDrone:
                     self._last[:] = 0.0
                     mon[kern.M_FLAGS] = 0.0
             self._phase = (self._phase + 1) % self.substeps_per_control
-            T, tau = m.advance(self.dt_s)
-            x = renormalise_quaternion(rk4_step(self.model.derivative, x, self.dt_s, T, tau))
+            T_rotors, tau_rotors = m.advance(self.dt_s)  # the wrench the rotors produce
+            x = renormalise_quaternion(rk4_step(self.model.derivative, x, self.dt_s,
+                                                T_rotors, tau_rotors))
             monitor_state(mon, x, 2)
         self._x[:] = x
 

@@ -31,6 +31,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common.control.envelope_governor import LIMITS, Z_SIZE
 from common.control.envelope_governor import govern as _govern_py
@@ -217,7 +218,7 @@ def virtual_step(x: Array, z: Array, integ: Array, sticks: Array, armed: bool, G
 
 
 @_jit()
-def virtual_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: Array, G: Array,
+def virtual_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: NDArray[np.bool_], G: Array,
                        K: Array, P: Array, dt: float, n_steps: int, W: Array, TAL: Array,
                        S: Array, O: Array) -> None:
     """``n_steps`` steps of :func:`virtual_step` with the sticks held, N vehicles in
@@ -233,7 +234,8 @@ if HAVE_NUMBA:
 
     @_numba.njit(cache=True, error_model="numpy", parallel=True)
     def virtual_step_batch_parallel(X: Array, Z: Array, I: Array, U: Array,
-                                    armed: Array, G: Array, K: Array, P: Array, dt: float,
+                                    armed: NDArray[np.bool_], G: Array, K: Array, P: Array,
+                                    dt: float,
                                     n_steps: int, W: Array, TAL: Array, S: Array,
                                     O: Array) -> None:
         """:func:`virtual_step_batch` with the vehicles spread over threads (prange)."""
@@ -243,7 +245,8 @@ if HAVE_NUMBA:
                              S[i], O[i])
 
 else:  # pragma: no cover - QUADTELE_NO_NUMBA=1
-    virtual_step_batch_parallel = virtual_step_batch
+    # type: ignore: numba types the compiled one as a Dispatcher, this is the plain function
+    virtual_step_batch_parallel = virtual_step_batch  # type: ignore[assignment]
 
 
 def _drop_stale_cache() -> None:
@@ -259,12 +262,13 @@ def _drop_stale_cache() -> None:
     from common.sim import kernels
 
     try:
+        # type: ignore: _jit types the kernel as a plain callable; numba's has a _cache
         cache_dir = Path(virtual_step._cache._cache_path)  # type: ignore[attr-defined]
     except AttributeError:  # pragma: no cover - another numba layout: keep its cache
         return
     h = hashlib.sha256()
     for mod in (envelope_governor, kernels):
-        h.update(Path(mod.__file__).read_bytes())  # type: ignore[arg-type]
+        h.update(Path(str(mod.__file__)).read_bytes())
     stamp = h.hexdigest()
     stamp_file = cache_dir / "virtual_kernels.deps"
     try:
