@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                              resync_after_periods=scfg.resync_after_periods)
         truth = TruthLog() if args.truth else None
         site = SlaveSite(scfg, params, gains,
-                         link if truth is None else TruthLink(link, truth),  # type: ignore[arg-type]
+                         link if truth is None else TruthLink(link, truth),
                          loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
                          ground=build_ground_force(cf, params, gains.K_pt))
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival

@@ -416,8 +416,8 @@ class SlaveSite:
         ls = self._loop_stats() if self._loop_stats is not None else None
         st = self.link.stats
         return StateReport(
-            xi_r=x[0:3], xi_dot_r=x[3:6], q_r=q, omega_r=x[10:13],
-            rotor_speeds_rad_s=self.vehicle.motor_commands,  # commanded (protocol doc)
+            xi_r=tuple(x[0:3]), xi_dot_r=tuple(x[3:6]), q_r=tuple(q), omega_r=tuple(x[10:13]),
+            rotor_speeds_rad_s=tuple(self.vehicle.motor_commands),  # commanded (protocol doc)
             mode=self.mode.mode, failsafe=self.mode.failsafe, armed=self.mode.armed,
             loop_hz=ls.loop_hz_recent if ls else 0.0,
             period_error_p99_ms=ls.period_error_p99_ms if ls else 0.0,

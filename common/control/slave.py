@@ -81,7 +81,7 @@ class SlaveController:
         return self.law(np.asarray(x_r, float), xi_ref, xi_dot_ref, q_psi_r)
 
     def control(self, x_r: ArrayLike, xi_v: ArrayLike, xi_dot_v: ArrayLike,
-                q_v: ArrayLike) -> tuple[Array, Array, Array]:
+                q_v: ArrayLike) -> tuple[Array, Array, np.typing.NDArray[np.int64]]:
         """(T, τ_u, flags): as :meth:`__call__` plus the envelope limits that bit
         (``FLAG_*`` bits of :mod:`common.control.bounded_force`)."""
         xi_ref, xi_dot_ref, q_psi_r = self.references_in_r(xi_v, xi_dot_v, q_v)

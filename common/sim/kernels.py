@@ -86,10 +86,10 @@ try:
 except Exception as _exc:  # pragma: no cover - exercised with QUADTELE_NO_NUMBA=1
     # ImportError when absent or disabled; a broken install (numba built against another
     # numpy) can raise other errors at import: fall back in every case.
-    _numba = None
+    _numba = None  # type: ignore[assignment]  # numba quirk: the module's name kept, unused
     HAVE_NUMBA = False
     NUMBA_VERSION = None
-    prange = range
+    prange = range  # type: ignore[misc]  # numba quirk: prange is range without numba
     _log.debug("numba kernels unavailable (%s): numpy fallback", _exc)
 
 BACKEND: str = "numba" if HAVE_NUMBA else "numpy"
@@ -785,7 +785,8 @@ if HAVE_NUMBA:
     @_numba.njit(cache=True, error_model="numpy", parallel=True)
     def emulated_run_batch_parallel(X: Array, S: Array, C: Array, R: Array, P: Array,
                                     dt: float, n_substeps: int, ctrl_every: int,
-                                    phase: int, on: Array, last: Array, mon: Array) -> None:
+                                    phase: int, on: np.typing.NDArray[np.bool_],
+                                    last: Array, mon: Array) -> None:
         """:func:`emulated_run_batch` with the vehicles spread over threads (prange)."""
         n = X.shape[0]
         for i in _numba.prange(n):
@@ -794,7 +795,7 @@ if HAVE_NUMBA:
                          on[i], last[i], work, mon[i])
 
 else:  # pragma: no cover
-    emulated_run_batch_parallel = emulated_run_batch
+    emulated_run_batch_parallel = emulated_run_batch  # type: ignore[assignment]  # numba: Dispatcher
 
 
 def warm_up(batch: bool = False, parallel: bool = False) -> None:
