@@ -44,10 +44,11 @@ from common.control.workspace import Workspace
 from common.maths.frames import vector_v_to_r
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.protocols import RotorMixer
 from common.models.rotors import Mixer
 from master.recorder import read_log
 from master.ui.config import UiConfig
-from master.ui.snapshot import LinkStatus, UiSnapshot
+from master.ui.snapshot import LinkState, LinkStatus, UiSnapshot
 
 log = logging.getLogger("master.replay")
 
@@ -125,7 +126,7 @@ def settings_for(path: str | Path, config: str | None = None) -> ReplaySettings:
 class FlightLog:
     """A recorded flight, as the snapshots the page was shown."""
 
-    def __init__(self, path: str | Path, mixer: Mixer | None = None) -> None:
+    def __init__(self, path: str | Path, mixer: RotorMixer | None = None) -> None:
         self.path = Path(path)
         topics = read_log(self.path)
         self.virtual = Track(topics.get("/virtual/state", []))
@@ -171,9 +172,10 @@ class FlightLog:
         if self.training:
             return LinkStatus("training")
         ls = self.link.at(t_s)
-        state = "waiting" if real is None else "up"
-        if ls is not None and ls.get("state") in ("up", "down", "waiting"):
-            state = ls["state"]
+        state: LinkState = "waiting" if real is None else "up"
+        recorded = None if ls is None else ls.get("state")
+        if recorded == "up" or recorded == "down" or recorded == "waiting":
+            state = recorded
         if ls is None:
             return LinkStatus(state, None, None, None,
                               None if real is None else real.get("ref_age_ms"))
@@ -199,7 +201,7 @@ class FlightLog:
             phantom_position=None if r is None else r["position_v"],
             phantom_attitude=None if r is None else r["attitude_v"],
             position_error=(None if e is None or r is None else
-                            [e["x"], e["y"], e["z"]]),
+                            np.array([e["x"], e["y"], e["z"]], dtype=float)),
             link=self.link_status(t, r),
             slave_mode="no slave" if self.training else
             ("unknown" if r is None else str(r.get("mode", "unknown"))),
