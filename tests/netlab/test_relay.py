@@ -366,8 +366,9 @@ def test_cli_rejects_bad_impairment():
          "0", "--to-master", "5", "--to-slave", "6", "--impair", "loss 150%"],
         capture_output=True, text=True, timeout=20)
     assert res.returncode == 2
-    assert res.stderr.strip() == ("relay: impairment 'loss 150%': loss must be in [0, 100] %, "
-                                  "got 150%")
+    assert res.stderr.strip() == ("relay: argument --impair: impairment 'loss 150%': loss "
+                                  "must be in [0, 100] %, got 150% "
+                                  "(python -m common.netlab.relay --help)")
 
 
 @retry()

@@ -3,7 +3,9 @@
     python -m common.netlab.relay --listen-master 47001 --listen-slave 47002 \\
         --to-master 47000 --to-slave 47003 --impair "delay 50ms 5ms loss 1%" --seed 1
 
-Bad strings print one line (``relay: ...``) and exit 2. With ``--json`` it prints the
+Every flag is checked before a socket opens: a bad port, number, path or impairment
+string prints one line naming the flag (``relay: argument --impair: ...``) and exits 2
+(:mod:`common.cli`). With ``--json`` it prints the
 ``ready``, ``stats`` and ``final`` lines that :class:`~common.netlab.relay.process.
 RelayProcess` reads.
 """
@@ -20,48 +22,73 @@ import sys
 import threading
 import time
 
-from common.netlab.impairment import ImpairmentError, LinkImpairment
+from common.cli import OneLineParser, existing_file, integer, number, port, writable_file
+from common.netlab.impairment import Impairment, ImpairmentError, LinkImpairment
 from common.netlab.relay.engine import LOOPBACK, PRIORITIES, Relay, _raise_priority
-from common.netlab.schedule import LinkSchedule
+from common.netlab.schedule import ImpairmentSchedule, LinkSchedule
 
-__all__ = ["main"]
+__all__ = ["impairment_arg", "main", "schedule_arg"]
 
 log = logging.getLogger(__name__)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+def impairment_arg(text: str) -> str:
+    """``type=`` of an impairment flag: the string, once the relay's own parser took it."""
+    try:
+        Impairment.parse(text)
+    except ImpairmentError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def schedule_arg(text: str) -> str:
+    """``type=`` of a schedule flag: the string, once the relay's own parser took it."""
+    try:
+        ImpairmentSchedule.parse(text)
+    except ImpairmentError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _parser() -> OneLineParser:
+    p = OneLineParser(
+        name="relay",
         prog="python -m common.netlab.relay",
         description="User-space UDP impairment relay between master and slave on 127.0.0.1 "
                     "(the netem-free equivalent of `python -m common.netlab.netem run`).")
-    p.add_argument("--listen-master", type=int, required=True, metavar="PORT",
+    p.add_argument("--listen-master", type=port(allow_zero=True), required=True,
+                   metavar="PORT",
                    help="port the master sends to instead of the slave's (0 = any free)")
-    p.add_argument("--listen-slave", type=int, required=True, metavar="PORT",
+    p.add_argument("--listen-slave", type=port(allow_zero=True), required=True,
+                   metavar="PORT",
                    help="port the slave sends to instead of the master's (0 = any free)")
-    p.add_argument("--to-master", type=int, required=True, metavar="PORT",
+    p.add_argument("--to-master", type=port(), required=True, metavar="PORT",
                    help="port the master receives on")
-    p.add_argument("--to-slave", type=int, required=True, metavar="PORT",
+    p.add_argument("--to-slave", type=port(), required=True, metavar="PORT",
                    help="port the slave receives on")
-    p.add_argument("--impair", default="", metavar="SPEC",
+    p.add_argument("--impair", default=None, type=impairment_arg, metavar="SPEC",
                    help='netem-like string for both directions, e.g. "delay 100ms 10ms loss 1%%"')
-    p.add_argument("--impair-up", default="", metavar="SPEC", help="master→slave only")
-    p.add_argument("--impair-down", default="", metavar="SPEC", help="slave→master only")
-    p.add_argument("--impair-schedule", default="", metavar="SCHEDULE",
+    p.add_argument("--impair-up", default=None, type=impairment_arg, metavar="SPEC",
+                   help="master→slave only")
+    p.add_argument("--impair-down", default=None, type=impairment_arg, metavar="SPEC",
+                   help="slave→master only")
+    p.add_argument("--impair-schedule", default=None, type=schedule_arg, metavar="SCHEDULE",
                    help='time-varying impairment, both directions, e.g. "0s: delay 50ms; '
                         '20s: delay 250ms 30ms; 40s: delay 100ms" (times from the start)')
-    p.add_argument("--impair-schedule-up", default="", metavar="SCHEDULE",
+    p.add_argument("--impair-schedule-up", default=None, type=schedule_arg, metavar="SCHEDULE",
                    help="master→slave schedule (overrides --impair-schedule)")
-    p.add_argument("--impair-schedule-down", default="", metavar="SCHEDULE",
+    p.add_argument("--impair-schedule-down", default=None, type=schedule_arg, metavar="SCHEDULE",
                    help="slave→master schedule (overrides --impair-schedule)")
-    p.add_argument("--applied-log", metavar="FILE.csv",
+    p.add_argument("--applied-log", metavar="FILE.csv", type=writable_file,
                    help="at exit, write what was applied to each datagram (arrival and "
                         "departure in monotonic ns, delay, schedule entry)")
-    p.add_argument("--config", metavar="TOML",
+    p.add_argument("--config", metavar="TOML", type=existing_file,
                    help="read [impair] both/up/down/seed from this file when no --impair* given")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (default: until Ctrl-C)")
-    p.add_argument("--stats-every", type=float, default=0.0, metavar="S",
+    p.add_argument("--seed", type=integer(ge=0), default=None,
+                   help="random seed, >= 0 (default 0)")
+    p.add_argument("--duration", type=number(ge=0, unit="s"), default=0.0,
+                   help="stop after this many seconds (default 0: until Ctrl-C)")
+    p.add_argument("--stats-every", type=number(ge=0, unit="s"), default=0.0, metavar="S",
                    help="print statistics every S seconds")
     p.add_argument("--json", action="store_true", help="print ready line and stats as JSON")
     p.add_argument("--priority", choices=PRIORITIES, default="normal",
@@ -80,26 +107,41 @@ def _link_from_args(args: argparse.Namespace) -> tuple[LinkImpairment, int]:
         if seed is None:
             seed = sec.int("seed", 0)
     else:
-        link = LinkImpairment.parse(args.impair or None, up=args.impair_up or None,
-                                    down=args.impair_down or None)
+        link = LinkImpairment.parse(args.impair, up=args.impair_up, down=args.impair_down)
     return link, 0 if seed is None else seed
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+def _impairment_and_schedule(p: OneLineParser, args: argparse.Namespace
+                             ) -> tuple[LinkImpairment, int, LinkSchedule | None]:
+    """The flags' impairment, seed and schedule, or one line and exit 2 (no socket yet)."""
+    impair = args.impair or args.impair_up or args.impair_down
+    sched = args.impair_schedule or args.impair_schedule_up or args.impair_schedule_down
+    if impair and sched:
+        p.fail("give --impair* or --impair-schedule*, not both (a schedule sets the "
+               "impairment at every time)")
     try:
         link, seed = _link_from_args(args)
         schedule = None
-        if args.impair_schedule or args.impair_schedule_up or args.impair_schedule_down:
-            schedule = LinkSchedule.parse(args.impair_schedule or None,
-                                          up=args.impair_schedule_up or None,
-                                          down=args.impair_schedule_down or None)
+        if sched:
+            schedule = LinkSchedule.parse(args.impair_schedule,
+                                          up=args.impair_schedule_up,
+                                          down=args.impair_schedule_down)
+    except (ImpairmentError, ValueError) as exc:  # ConfigError is a ValueError
+        p.fail(str(exc))
+    return link, seed, schedule
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    link, seed, schedule = _impairment_and_schedule(p, args)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
         relay = Relay(listen_master=args.listen_master, listen_slave=args.listen_slave,
                       to_master=args.to_master, to_slave=args.to_slave, impair=link, seed=seed,
                       priority=args.priority, schedule=schedule,
                       record_applied=bool(args.applied_log))
-    except (ImpairmentError, ValueError, OSError) as exc:
+    except (ValueError, OSError) as exc:  # a port in use
         print(f"relay: {exc}", file=sys.stderr)
         return 2
 
