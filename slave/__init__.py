@@ -3,8 +3,9 @@
 Run it with ``python -m slave`` (see :mod:`slave.__main__`). One datum through it, in
 the order of the folders:
 
-* :mod:`slave.loop` — fixed-rate loop on absolute deadlines (500 Hz), its statistics and
-  the optional SCHED_FIFO request;
+* :mod:`common.timing` — the fixed-rate loop on absolute deadlines (500 Hz here, the
+  master's 100 Hz there) and its statistics; :mod:`common.realtime` the optional
+  SCHED_FIFO request;
 * :mod:`slave.modes` — the pure mode machine (idle, armed, takeoff, flying, hold, landing,
   landed) with the link-loss failsafe;
 * :mod:`slave.reference` — what the controller tracks in each mode (the master's mapped

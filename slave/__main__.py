@@ -12,7 +12,9 @@ Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, rec
 the master's references on the ``[link]`` port and sends its state at
 ``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
 JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
-stderr. ``--truth FILE.npz`` records the state of every report sent, stamped in the
+stderr. Every flag and config value is checked before the socket opens: a bad one
+prints one line naming the flag or key and exits 2 (:mod:`common.cli`).
+``--truth FILE.npz`` records the state of every report sent, stamped in the
 link clock (:mod:`slave.truth`), to judge the master's phantoms against. Exit status: 0
 after a clean stop, 2 for a configuration error (including an address beyond loopback
 without an HMAC key).
@@ -31,13 +33,14 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from common.cli import OneLineParser, existing_file, number, writable_file
 from common.config import ConfigError, ConfigFile
 from common.config.sections import check_keys
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
+from common.timing import FixedRateLoop
 from slave.force_mode import build_ground_force
-from slave.loop import FixedRateLoop
 from slave.site import SlaveSite, load_parts, run
 from slave.truth import TruthLink, TruthLog
 
@@ -47,22 +50,23 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.t
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
+        name="slave",
         prog="python -m slave",
         description="Slave site: emulated real drone tracking the master's virtual drone.",
     )
-    ap.add_argument("--config", default=str(DEFAULT_CONFIG),
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), type=existing_file,
                     help="TOML config file (default: configs/default.toml)")
     ap.add_argument("--transport", choices=["udp", "zenoh"],
                     help="override [link] transport")
     ap.add_argument("--realtime", action="store_true",
                     help="ask for SCHED_FIFO (needs root or CAP_SYS_NICE); says if it worked")
-    ap.add_argument("--summary", metavar="FILE",
+    ap.add_argument("--summary", metavar="FILE", type=writable_file,
                     help="write the final JSON summary here instead of stdout")
-    ap.add_argument("--truth", metavar="FILE.npz",
+    ap.add_argument("--truth", metavar="FILE.npz", type=writable_file,
                     help="record (link-clock stamp, position) of every state report sent")
-    ap.add_argument("--duration", type=float, metavar="S",
-                    help="stop by itself after S seconds (default: run until signalled)")
+    ap.add_argument("--duration", type=number(gt=0, unit="s"), metavar="S",
+                    help="stop by itself after S > 0 seconds (default: run until signalled)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value, e.g. --set slave.rate_hz=250 "
                          "--set link.slave_port=47102 (VALUE in TOML syntax; repeatable)")

@@ -15,7 +15,7 @@ period (:meth:`SlaveSite.tick`), in this order::
                           (common.control.bounded_force), motors, RK4, ground
       → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
 
-:func:`run` drives it from a :class:`slave.loop.FixedRateLoop` until asked to stop and
+:func:`run` drives it from a :class:`common.timing.FixedRateLoop` until asked to stop and
 returns the summary. Time enters only as the tick time handed to :meth:`tick`.
 """
 
@@ -40,8 +40,8 @@ from common.link import LinkStats, Mode, Received, Reference, Rejected, StateRep
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
 from common.sim import kernels as kern
+from common.timing import FixedRateLoop, LoopStats
 from slave.force_mode import ForceCommand, GroundForce
-from slave.loop import FixedRateLoop, LoopStats
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
 from slave.reference import ReferenceShaper, RefR, guarded, map_reference

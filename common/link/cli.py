@@ -3,7 +3,9 @@
 
 Each flag is a shorthand for a ``--set link.KEY=VALUE`` override, so the config file,
 ``--set`` and the flags meet in one place (:class:`common.link.config.LinkConfig`), which
-also refuses any address beyond loopback without an HMAC key::
+also refuses any address beyond loopback without an HMAC key. The form of each value (an
+IPv4 literal, ``ADDR[:PORT]``, a vehicle id) is checked by argparse, so a bad one names
+its flag (``master: argument --router: ...``)::
 
     --master-host ADDR   link.master_host   the master's address
     --slave-host ADDR    link.slave_host    the slave's address
@@ -24,7 +26,33 @@ import argparse
 import json
 from typing import Any
 
-from common.link.config import LinkConfig, Role
+from common.link.addresses import parse_ipv4
+from common.link.config import _KEY_PART, LinkConfig, Role
+
+
+def ipv4_arg(text: str) -> str:
+    """``type=`` of an address flag: an IPv4 literal (host names are not resolved)."""
+    try:
+        parse_ipv4(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def router_arg(text: str) -> str:
+    """``type=`` of ``--router``: ``ADDR`` or ``ADDR:PORT`` (port 1-65535)."""
+    host, _, port = text.partition(":")
+    ipv4_arg(host)
+    if port and not (port.isdigit() and 1 <= int(port) <= 65535):
+        raise argparse.ArgumentTypeError(f"{text}: the port must be 1-65535, got {port!r}")
+    return text
+
+
+def vehicle_arg(text: str) -> str:
+    """``type=`` of ``--vehicle``: 1-32 letters, digits, _ or - (a key-expression part)."""
+    if not _KEY_PART.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"must be 1-32 letters, digits, _ or -, got {text!r}")
+    return text
 
 
 def add_link_arguments(ap: argparse.ArgumentParser, role: Role) -> None:
@@ -33,19 +61,19 @@ def add_link_arguments(ap: argparse.ArgumentParser, role: Role) -> None:
     g = ap.add_argument_group(
         "link addresses", "IPv4 literals, 127.0.0.1 by default; any address beyond "
         "loopback needs the HMAC key (link.hmac_key_env or link.hmac_key_file)")
-    g.add_argument("--master-host", metavar="ADDR", help="the master's address "
+    g.add_argument("--master-host", metavar="ADDR", type=ipv4_arg, help="the master's address "
                    "(link.master_host)")
-    g.add_argument("--slave-host", metavar="ADDR", help="the slave's address "
+    g.add_argument("--slave-host", metavar="ADDR", type=ipv4_arg, help="the slave's address "
                    "(link.slave_host)")
-    g.add_argument("--peer-host", metavar="ADDR",
+    g.add_argument("--peer-host", metavar="ADDR", type=ipv4_arg,
                    help=f"the {other}'s address (link.{other}_host)")
-    g.add_argument("--bind-host", metavar="ADDR",
+    g.add_argument("--bind-host", metavar="ADDR", type=ipv4_arg,
                    help=f"local address to bind (link.bind_host; default: the {role}'s "
                         "own host; 0.0.0.0 binds every interface)")
-    g.add_argument("--router", metavar="ADDR[:PORT]",
+    g.add_argument("--router", metavar="ADDR[:PORT]", type=router_arg,
                    help="Zenoh through a router (python -m common.link.router): client mode")
-    g.add_argument("--vehicle", metavar="ID", help="vehicle id in the Zenoh key expressions "
-                                                   "(link.vehicle)")
+    g.add_argument("--vehicle", metavar="ID", type=vehicle_arg,
+                   help="vehicle id in the Zenoh key expressions (link.vehicle)")
     g.add_argument("--key-file", metavar="PATH", help="file holding the shared HMAC key "
                                                       "(link.hmac_key_file)")
     g.add_argument("--key-env", metavar="VAR", help="environment variable holding the HMAC "

@@ -1,5 +1,6 @@
-"""The fixed-rate absolute-deadline loop (slave/loop.py): logic with a fake clock, then
-the achieved rate of the real loop (in-process and as ``python -m slave``)."""
+"""The fixed-rate absolute-deadline loop (common/timing.py, of the slave and the master):
+logic with a fake clock, then the achieved rate of the real loop (in-process and as
+``python -m slave``)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from common.realtime import request_realtime
-from slave.loop import FixedRateLoop, PeriodStats
+from common.timing import FixedRateLoop, PeriodStats
 from tests.slave.harness import ROOT, free_port
 
 

@@ -1,4 +1,5 @@
-"""Fixed-rate loop with absolute deadlines, and its statistics.
+"""Fixed-rate loop with absolute deadlines, and its statistics: the one loop of both sites
+(the slave's 500 Hz control loop, the master's 100 Hz reference loop).
 
 Absolute-deadline scheduling: the k-th tick is due at t0 + k·T, whatever the previous
 tick cost, so errors do not accumulate (a relative ``sleep(T)`` would drift by the work
@@ -156,12 +157,12 @@ class PeriodStats:
 
 
 class FixedRateLoop:
-    """Ticks at ``rate_hz`` on absolute deadlines: ``for t in loop.ticks(): work(t)``.
+    """Ticks at ``rate_hz`` on absolute deadlines: ``while ...: t = loop.wait(); work(t)``.
 
     ``clock`` and ``sleep`` are injectable (tests); ``clock`` returns seconds. ``sleep``
-    is a public attribute: the slave replaces it by :meth:`slave.site.SlaveSite.idle`,
-    which waits on the link and takes datagrams as they arrive (it must return by the
-    time it is given, like ``time.sleep``).
+    is a public attribute: the slave replaces it by :meth:`slave.site.SlaveSite.idle`
+    and the master by a wait that drains its link, so that datagrams are taken as they
+    arrive (it must return by the time it is given, like ``time.sleep``).
     """
 
     def __init__(self, rate_hz: float, *, spin_s: float = 2e-4,
@@ -194,7 +195,8 @@ class FixedRateLoop:
             late = now - self._deadline
             if late > self.resync_after_s:
                 self.stats.resyncs += 1
-                log.warning("slave loop %.1f ms behind schedule; resynchronising", late * 1e3)
+                log.warning("%g Hz loop %.1f ms behind schedule; resynchronising",
+                            1.0 / self.period_s, late * 1e3)
                 self._deadline = now
             elif late > 0:
                 self.stats.overruns += 1
