@@ -24,28 +24,45 @@ flight time). ``--impair`` puts the user-space impairment relay between the two 
 ``--training`` flies the virtual drone alone (no slave, no link; :mod:`master.training`).
 Ctrl-C (or SIGTERM) stops the master and the slave, flushes the log and writes the
 summary. Exit status: 0 after a clean run, 1 if the link never came up or the slave
-died, 2 for a configuration error (including an address beyond loopback without an
-HMAC key, and a non-loopback ``[ui] host`` without ``--ui-host``).
+died, 2 for bad input: every flag (:mod:`common.cli`) and config value is checked before
+any socket or process starts, and a bad one prints one line naming the flag or key
+(including an address beyond loopback without an HMAC key, and a non-loopback
+``[ui] host`` without ``--ui-host``).
+
+:func:`main` reads top-down: :func:`parse_args` (flags), :func:`configure` (the config),
+:func:`build` (relay, link, recorder, session, slave, page), :func:`announce`,
+:func:`run` (the loop on :class:`common.timing.FixedRateLoop`), :func:`stop_parts` and
+:func:`report` (the summary).
 """
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import logging
 import signal
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from common.cli import (
+    SCHED_FIFO_PRIORITIES,
+    OneLineParser,
+    existing_file,
+    integer,
+    number,
+    writable_file,
+)
 from common.config import ConfigError, ConfigFile
-from common.config.sections import check_keys
+from common.config.check import check_config
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.realtime import request_realtime
+from common.timing import FixedRateLoop
 from master.session import LoopTiming, MasterConfig, MasterSession
 from master.training import TRAINING_SUMMARY_KEYS, TrainingSession
 
@@ -53,34 +70,70 @@ log = logging.getLogger("master")
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.toml"
 
+#: The sections the master reads (the slave checks its own).
+MASTER_SIDES = ("common", "master")
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m master",
-                                 description="Master site: the virtual drone and its pilot.")
-    ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML config file")
+
+# -- 1. parse: every flag checked by argparse --------------------------------------------
+def _impairment(text: str) -> str:
+    from master.impair import impairment_arg  # the lab, only for --impair*
+
+    return impairment_arg(text)
+
+
+def _schedule(text: str) -> str:
+    from master.impair import schedule_arg  # the lab, only for --impair-schedule
+
+    return schedule_arg(text)
+
+
+def _ui_host(text: str) -> str:
+    if text != "localhost":
+        try:
+            ipaddress.ip_address(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an IP address (e.g. 0.0.0.0 or 192.168.1.20) or localhost, "
+                f"got {text!r}") from None
+    return text
+
+
+def build_parser() -> OneLineParser:
+    ap = OneLineParser(name="master", prog="python -m master",
+                       description="Master site: the virtual drone and its pilot.")
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), type=existing_file,
+                    help="TOML config file")
     ap.add_argument("--pilot", choices=["joystick", "square", "hover", "auto"],
                     help="input source (default: [master] pilot, i.e. auto)")
     ap.add_argument("--transport", choices=["udp", "zenoh"], help="override [link] transport")
     ap.add_argument("--headless", action="store_true", help="no web page")
-    ap.add_argument("--duration", type=float, metavar="S",
-                    help="stop after S seconds of link time (default: until Ctrl-C)")
-    ap.add_argument("--summary", metavar="FILE", help="write the run summary JSON here")
+    ap.add_argument("--duration", type=number(gt=0, unit="s"), metavar="S",
+                    help="stop after S > 0 seconds of link time (default: until Ctrl-C)")
+    ap.add_argument("--summary", metavar="FILE", type=writable_file,
+                    help="write the run summary JSON here")
     ap.add_argument("--spawn-slave", action="store_true", help="start python -m slave too")
-    ap.add_argument("--record", metavar="FILE.mcap", help="flight recorder (MCAP, JSON)")
-    ap.add_argument("--impair", metavar="NETEM", help='relay impairment, e.g. "delay 50ms"')
-    ap.add_argument("--impair-up", metavar="NETEM", help="master→slave only (overrides)")
-    ap.add_argument("--impair-down", metavar="NETEM", help="slave→master only (overrides)")
-    ap.add_argument("--impair-schedule", metavar="SCHEDULE",
+    ap.add_argument("--record", metavar="FILE.mcap", type=writable_file,
+                    help="flight recorder (MCAP, JSON)")
+    ap.add_argument("--impair", metavar="NETEM", type=_impairment,
+                    help='relay impairment, e.g. "delay 50ms"')
+    ap.add_argument("--impair-up", metavar="NETEM", type=_impairment,
+                    help="master→slave only (overrides)")
+    ap.add_argument("--impair-down", metavar="NETEM", type=_impairment,
+                    help="slave→master only (overrides)")
+    ap.add_argument("--impair-schedule", metavar="SCHEDULE", type=_schedule,
                     help='time-varying relay impairment, e.g. "0s: delay 50ms; 20s: delay '
                          '250ms 30ms; 40s: delay 100ms" (both ways, times from the start)')
-    ap.add_argument("--relay-log", metavar="FILE.csv",
+    ap.add_argument("--relay-log", metavar="FILE.csv", type=writable_file,
                     help="with a relay: write the delay it applied to each datagram")
-    ap.add_argument("--seed", type=int, default=None, help="impairment seed ([impair] seed)")
+    ap.add_argument("--seed", type=integer(ge=0), default=None,
+                    help="impairment seed, >= 0 ([impair] seed)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value (TOML syntax), also passed to the slave")
-    ap.add_argument("--realtime", nargs="?", type=int, const=10, default=None, metavar="PRIO",
-                    help="run the loop thread with SCHED_FIFO (default priority 10; the "
-                         "page does not inherit it; a spawned slave asks for its own)")
+    lo, hi = SCHED_FIFO_PRIORITIES
+    ap.add_argument("--realtime", nargs="?", type=integer(ge=lo, le=hi), const=10,
+                    default=None, metavar="PRIO",
+                    help=f"run the loop thread with SCHED_FIFO (priority {lo}-{hi}, default "
+                         "10; the page does not inherit it; a spawned slave asks for its own)")
     ap.add_argument("--training", action="store_true",
                     help="training mode: the virtual drone alone, same page and pilots, "
                          "no slave and no link")
@@ -92,14 +145,118 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
-    ap.add_argument("--ui-host", metavar="ADDR",
+    ap.add_argument("--ui-host", metavar="ADDR", type=_ui_host,
                     help="serve the operator page on ADDR instead of 127.0.0.1 (it has no "
                          "authentication: anyone reaching it can Disarm or Land; prefer an "
                          "SSH tunnel)")
     ap.add_argument("--fleet", action="store_true",
                     help="fly the [fleet] vehicles at their formation offsets (Zenoh)")
     add_link_arguments(ap, "master")
-    return ap.parse_args(argv)
+    return ap
+
+
+def wants_relay(args: argparse.Namespace) -> bool:
+    return bool(args.impair or args.impair_up or args.impair_down or args.impair_schedule)
+
+
+def check_flags(ap: OneLineParser, args: argparse.Namespace) -> None:
+    """The flags that exclude or need each other (one line, exit 2)."""
+    impair = args.impair or args.impair_up or args.impair_down
+    if args.training and (args.spawn_slave or wants_relay(args) or args.fleet):
+        ap.fail("--training flies without a slave and a link: drop --spawn-slave, --fleet "
+                "and --impair*")
+    if impair and args.impair_schedule:
+        ap.fail("give --impair* or --impair-schedule, not both")
+    if args.relay_log and not wants_relay(args):
+        ap.fail("--relay-log logs the relay's delays: give --impair* or --impair-schedule")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    check_flags(ap, args)
+    return args
+
+
+# -- 2. validate: the configuration, before any socket or process --------------------------
+@dataclass(frozen=True)
+class Setup:
+    """The checked flags and configuration of one run."""
+
+    args: argparse.Namespace
+    cf: ConfigFile
+    overrides: tuple[str, ...]   # --set and the flags' overrides, passed to a spawned slave
+    mcfg: MasterConfig
+    lcfg: LinkConfig
+    fcfg: Any                    # master.fleet.FleetConfig with --fleet, else None
+    pilot_name: str
+    seed: int                    # the relay's
+    recorder_rate_hz: float
+
+    @property
+    def log_path(self) -> Path:
+        return Path(self.mcfg.log_dir) / "master.log"
+
+
+def configure(args: argparse.Namespace) -> Setup:
+    """Load the config with the flags' overrides and check every value the master reads;
+    raises :class:`ConfigError` (one line naming the file and the key)."""
+    overrides = list(args.set)
+    if args.transport:
+        overrides.append(f'link.transport="{args.transport}"')
+    overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
+        "predictor", args.predictor), ("lead", args.lead)) if v]
+    overrides += link_overrides(args, "master")
+    cf = ConfigFile.load(args.config).with_overrides(overrides)
+    from master.ui_exposure import ui_host_overrides
+
+    cf = cf.with_overrides(ui_host_overrides(
+        cf.section("ui", required=False).str("host", "127.0.0.1"), args.ui_host))
+    check_config(cf, MASTER_SIDES)  # keys (a typo fails, not flies) and values
+    mcfg = MasterConfig.from_section(cf.section("master", required=False))
+    lcfg = LinkConfig.from_section(cf.section("link", required=False))
+    fcfg = None
+    if args.fleet:
+        from master.fleet import FleetConfig
+
+        fcfg = FleetConfig.from_section(cf.section("fleet"))
+        if lcfg.transport != "zenoh":
+            raise ConfigError('--fleet flies over Zenoh: set link.transport = "zenoh" (or '
+                              "--transport zenoh); UDP stays one to one")
+    _validate(cf, mcfg)
+    if wants_relay(args):
+        from master.impair import check_relay_link
+
+        check_relay_link(lcfg)
+    seed = args.seed if args.seed is not None else \
+        cf.section("impair", required=False).int("seed", 0, ge=0)
+    pilot_name = choose_pilot(args.pilot or mcfg.pilot)
+    if pilot_name == "joystick" and args.pilot == "joystick":
+        _check_joystick(cf)
+    return Setup(args, cf, tuple(overrides), mcfg, lcfg, fcfg, pilot_name, seed,
+                 cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0))
+
+
+def _validate(cf: ConfigFile, mcfg: MasterConfig) -> None:
+    """Build the pure objects once so a value that only fails in combination with others
+    (the envelope against the vehicle, the predictor's [slave] keys) fails before any
+    socket is opened."""
+    from master.build import build_drone
+
+    build_drone(cf)
+    if mcfg.predictive_display:
+        from master.prediction import PhantomPredictor
+
+        PhantomPredictor.from_config(cf)  # the [slave] keys the master reads
+
+
+def _check_joystick(cf: ConfigFile) -> None:
+    from master.joystick import JoystickConfig, joystick_count
+
+    index = JoystickConfig.from_section(cf.section("joystick", required=False)).index
+    if joystick_count() <= index:
+        raise ConfigError(f"--pilot joystick: no joystick {index} connected "
+                          f"({joystick_count()} found); plug one in or use --pilot square")
 
 
 class StopFlag:
@@ -134,304 +291,333 @@ def setup_logging(level: str, log_path: Path) -> None:
     root.handlers[:] = [sh, fh]
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    try:
-        base = ConfigFile.load(args.config)
-        overrides = list(args.set)
-        if args.transport:
-            overrides.append(f'link.transport="{args.transport}"')
-        overrides += [f'control.{k}="{v}"' for k, v in (("mode", args.control), (
-            "predictor", args.predictor), ("lead", args.lead)) if v]
-        overrides += link_overrides(args, "master")
-        cf = base.with_overrides(overrides)
-        from master.ui_exposure import ui_host_overrides
+# -- 3. build: relay, link, recorder, session, slave, page ---------------------------------
+class StartError(Exception):
+    """A part that could not start (a port in use, no joystick): one line, exit 2."""
 
-        ui_sets = ui_host_overrides(cf.section("ui", required=False).str("host", "127.0.0.1"),
-                                    args.ui_host)
-        cf = cf.with_overrides(ui_sets)
-        mcfg = MasterConfig.from_section(cf.section("master", required=False))
-        lcfg = LinkConfig.from_section(cf.section("link", required=False))
-        fcfg = None
-        if args.fleet:
-            from master.fleet import FleetConfig
 
-            fcfg = FleetConfig.from_section(cf.section("fleet"))
-        _validate(cf)
-        check_keys(cf, sides=("common", "master"))  # a typo'd key fails, not flies
-    except (ConfigError, ValueError) as exc:
-        print(f"master: {exc}", file=sys.stderr)
-        return 2
-    log_dir = Path(mcfg.log_dir)
-    log_path = log_dir / "master.log"
-    setup_logging(args.log_level, log_path)
-    pilot_name = choose_pilot(args.pilot or mcfg.pilot)
+@dataclass
+class Parts:
+    """What runs, so that :func:`stop_parts` stops exactly that."""
 
-    stop = StopFlag()
-    signal.signal(signal.SIGINT, stop.handle)
-    signal.signal(signal.SIGTERM, stop.handle)
-
-    relay = None
-    slave = None
-    display = None
-    truth_path: Path | None = None
-    ui = None
-    recorder = None
-    link = None
+    relay: Any = None
+    link: Any = None
+    recorder: Any = None
+    display: Any = None
     session: MasterSession | None = None
-    exit_code = 0
+    slave: Any = None
+    ui: Any = None
+    truth_path: Path | None = None
+    peer_port: int | None = None
+
+
+@dataclass
+class Flight:
+    """What the loop measured: when the link came up, its timing, the exit status."""
+
+    exit_code: int = 0
     t_link_up: float | None = None
     timing: LoopTiming | None = None
     ui_stats: dict[str, Any] | None = None
+    page_fleet: dict[str, Any] | None = None
+
+
+def build(setup: Setup, parts: Parts) -> None:
+    """Start every part in order; each one lands in ``parts`` as soon as it runs."""
+    args, cf, lcfg, fcfg = setup.args, setup.cf, setup.lcfg, setup.fcfg
+    slave_overrides = list(setup.overrides)
+    if wants_relay(args):
+        # the one lab import of the runtime, lazily (master/impair.py; tests/test_layering.py)
+        from master.impair import start_relay
+
+        parts.relay = start_relay(lcfg, impair=args.impair, impair_up=args.impair_up,
+                                  impair_down=args.impair_down, schedule=args.impair_schedule,
+                                  seed=setup.seed, record_applied=bool(args.relay_log))
+        parts.peer_port = parts.relay.ports.master_sends_to
+        slave_overrides.append(f"link.master_port={parts.relay.ports.slave_sends_to}")
+    parts.link = _open_link(setup, parts.peer_port)
+    link = parts.link
+    if args.record:
+        from master.recorder import FlightRecorder
+
+        parts.recorder = FlightRecorder(args.record, rate_hz=setup.recorder_rate_hz, metadata={
+            "pilot": setup.pilot_name, "transport": lcfg.transport, "config": args.config,
+            "overrides": json.dumps(list(setup.overrides)), "training": str(args.training)})
+    from master.prediction import PredictiveDisplay, RecordingLink
+
     try:
-        impair = args.impair or args.impair_up or args.impair_down
-        if args.training and (args.spawn_slave or impair or args.fleet):
-            raise ConfigError("--training flies without a slave and a link: drop "
-                              "--spawn-slave, --fleet and --impair*")
-        slave_overrides = list(overrides)
-        peer_port = None
-        if impair and args.impair_schedule:
-            raise ConfigError("give --impair* or --impair-schedule, not both")
-        if impair or args.impair_schedule:
-            # the one lab import of the runtime, lazily (master/impair.py; tests/test_layering.py)
-            from master.impair import start_relay
-
-            seed = args.seed if args.seed is not None else \
-                cf.section("impair", required=False).int("seed", 0)
-            relay = start_relay(lcfg, impair=args.impair, impair_up=args.impair_up,
-                                impair_down=args.impair_down, schedule=args.impair_schedule,
-                                seed=seed, record_applied=bool(args.relay_log))
-            peer_port = relay.ports.master_sends_to
-            slave_overrides.append(f"link.master_port={relay.ports.slave_sends_to}")
+        parts.display = (None if link is None or fcfg is not None
+                         else PredictiveDisplay.from_config(cf))
+        session = parts.session = (TrainingSession if args.training else MasterSession)(
+            cf, pilot=setup.pilot_name, recorder=parts.recorder,
+            link=link if parts.display is None else RecordingLink(link, parts.display.history))  # type: ignore[arg-type]
+    except (RuntimeError, ValueError) as exc:  # ConfigError is a ValueError
+        raise StartError(str(exc)) from None
+    if link is not None:
+        session.transport_name = lcfg.transport
+    if fcfg is not None and link is not None:
+        link.attach(session)
+    if setup.pilot_name == "joystick":
         try:
-            if args.training:
-                link = None
-            elif fcfg is not None:
-                from master.fleet import FleetLink
+            _attach_joystick(session, cf)
+        except Exception as exc:  # no device / no SDL joystick support
+            raise StartError(f"no joystick: {exc} (use --pilot square)") from None
+    if args.spawn_slave:
+        parts.slave = _spawn_slave(setup, parts, slave_overrides)
+    if not args.headless:
+        parts.ui = _start_ui(cf, session, parts.display)
 
-                link = FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
-                                      link_timeout_s=mcfg.link_timeout_s)
-            else:
-                link = LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
-                                                accept_from="slave")
-        except (OSError, ValueError) as exc:
-            print(f"master: cannot open the link: {exc}", file=sys.stderr)
-            return 2
-        if args.record:
-            from master.recorder import FlightRecorder
 
-            rate = cf.section("recorder", required=False).float("rate_hz", 100.0, gt=0)
-            recorder = FlightRecorder(args.record, rate_hz=rate, metadata={
-                "pilot": pilot_name, "transport": lcfg.transport, "config": args.config,
-                "overrides": json.dumps(overrides), "training": str(args.training)})
-        try:
-            from master.prediction import PredictiveDisplay, RecordingLink
+def _open_link(setup: Setup, peer_port: int | None) -> Any:
+    """The link endpoint (a fleet: one per vehicle); None in training."""
+    lcfg, mcfg, fcfg = setup.lcfg, setup.mcfg, setup.fcfg
+    try:
+        if setup.args.training:
+            return None
+        if fcfg is not None:
+            from master.fleet import FleetLink
 
-            display = (None if link is None or fcfg is not None
-                       else PredictiveDisplay.from_config(cf))
-            session = (TrainingSession if args.training else MasterSession)(
-                cf, pilot=pilot_name, recorder=recorder,
-                link=link if display is None else RecordingLink(link, display.history))  # type: ignore[arg-type]
-        except (ConfigError, RuntimeError, ValueError) as exc:
-            print(f"master: {exc}", file=sys.stderr)
-            return 2
-        if link is not None:
-            session.transport_name = lcfg.transport
-        if fcfg is not None and link is not None:
-            link.attach(session)
-        if pilot_name == "joystick":
-            try:
-                _attach_joystick(session, cf)
-            except Exception as exc:  # no device / no SDL joystick support
-                print(f"master: no joystick: {exc} (use --pilot square)", file=sys.stderr)
-                return 2
-        if args.spawn_slave:
-            from master.spawn import SlaveProcess
+            return FleetLink.open(lcfg, fcfg, command_repeats=mcfg.command_repeats,
+                                  link_timeout_s=mcfg.link_timeout_s)
+        return LinkEndpoint.from_config(lcfg, "master", peer_port=peer_port,
+                                        accept_from="slave")
+    except (OSError, ValueError) as exc:
+        raise StartError(f"cannot open the link: {exc}") from None
 
-            slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
-                             else log_dir / "slave-summary.json")
-            truth_path = slave_summary.with_suffix(".truth.npz")
-            if fcfg is not None:
-                from master.fleet import FleetSlaves
 
-                slave = FleetSlaves(args.config, fcfg, overrides=slave_overrides,
-                                    log_dir=log_dir, summary_stem=slave_summary)
-            else:
-                slave = SlaveProcess(args.config, lcfg.transport, summary=slave_summary,
-                                     overrides=slave_overrides, log_file=log_dir / "slave.log",
-                                     realtime=args.realtime is not None,
-                                     truth=truth_path)
-            slave.start()
-        if not args.headless:
-            ui = _start_ui(cf, session, display)
-        where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
-                         "master", peer_port=peer_port)
-        print(f"master: pilot {pilot_name}, " + (
-            "training mode: the virtual drone alone (no slave, no link)" if link is None
-            else f"transport {where}, HMAC {'on' if lcfg.authenticated else 'off'}"),
-            flush=True)
-        if fcfg is not None and link is not None:
-            print(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
-                f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
-                                                      strict=True)), flush=True)
-        if relay is not None:
-            what = (f"{relay.impairment.up} / {relay.impairment.down}"
-                    if relay.schedule is None else f"schedule {relay.schedule}")
-            print(f"master: impairment relay up: {what} (master -> "
-                  f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})",
-                  flush=True)
-        print(f"master: {session.compensation.describe()}", flush=True)
-        if session.compensation.cfg.mode == "ground" and not (
-                lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
-            log.warning("ground control without a fixed playout: the loop delay varies; "
-                        "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
-        elif session.compensation.cfg.mode == "ground":
-            print(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
-                  f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling",
-                  flush=True)
-        if slave is not None:
-            print(f"master: slave started, pid {slave.pid}, log {slave.log_path}", flush=True)
-            print(f"master: slave {_slave_realtime(slave.realtime)}", flush=True)
+def _spawn_slave(setup: Setup, parts: Parts, overrides: list[str]) -> Any:
+    args = setup.args
+    log_dir = Path(setup.mcfg.log_dir)
+    slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
+                     else log_dir / "slave-summary.json")
+    parts.truth_path = slave_summary.with_suffix(".truth.npz")
+    if setup.fcfg is not None:
+        from master.fleet import FleetSlaves
+
+        slave = FleetSlaves(args.config, setup.fcfg, overrides=overrides, log_dir=log_dir,
+                            summary_stem=slave_summary)
+    else:
+        from master.spawn import SlaveProcess
+
+        slave = SlaveProcess(args.config, setup.lcfg.transport, summary=slave_summary,
+                             overrides=overrides, log_file=log_dir / "slave.log",
+                             realtime=args.realtime is not None, truth=parts.truth_path)
+    slave.start()
+    return slave
+
+
+def announce(setup: Setup, parts: Parts) -> None:
+    """What started, on stdout: pilot, transport, relay, compensation, slave, page, log."""
+    lcfg, fcfg, session, relay = setup.lcfg, setup.fcfg, parts.session, parts.relay
+    assert session is not None
+    where = describe(lcfg if fcfg is None else replace(lcfg, zenoh_listener="master"),
+                     "master", peer_port=parts.peer_port)
+    say(f"master: pilot {setup.pilot_name}, " + (
+        "training mode: the virtual drone alone (no slave, no link)" if parts.link is None
+        else f"transport {where}, HMAC {'on' if lcfg.authenticated else 'off'}"))
+    if fcfg is not None and parts.link is not None:
+        say(f"master: fleet of {len(fcfg.vehicles)}: " + ", ".join(
+            f"{v} at {list(o)} m" for v, o in zip(fcfg.vehicles, fcfg.offsets_r_m,
+                                                  strict=True)))
+    if relay is not None:
+        what = (f"{relay.impairment.up} / {relay.impairment.down}"
+                if relay.schedule is None else f"schedule {relay.schedule}")
+        say(f"master: impairment relay up: {what} (master -> "
+            f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})")
+    say(f"master: {session.compensation.describe()}")
+    if session.compensation.cfg.mode == "ground" and not (
+            lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
+        log.warning("ground control without a fixed playout: the loop delay varies; "
+                    "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
+    elif session.compensation.cfg.mode == "ground":
+        say(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
+            f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling")
+    if parts.slave is not None:
+        say(f"master: slave started, pid {parts.slave.pid}, log {parts.slave.log_path}")
+        say(f"master: slave {_slave_realtime(parts.slave.realtime)}")
+    if parts.ui is not None:
+        from master.ui_exposure import page_warning
+
+        ucfg = setup.cf.section("ui", required=False)
+        warning = page_warning(ucfg.str("host", "127.0.0.1"), ucfg.int("port", 8080))
+        if warning:
+            say(warning)
+            log.warning("%s", warning)
+        say(f"UI: {parts.ui.url}")
+    say(f"master: log {setup.log_path}" + (f", flight record {setup.args.record}"
+                                           if setup.args.record else ""))
+
+
+def say(line: str) -> None:
+    """A CLI line on stdout, flushed (a parent process reads it as it comes)."""
+    print(line, flush=True)
+
+
+# -- 4. run: the fixed-rate loop -------------------------------------------------------
+def run(setup: Setup, parts: Parts, flight: Flight, stop: StopFlag) -> None:
+    """Tick the session at ``[link] rate_hz`` on :class:`common.timing.FixedRateLoop`
+    until Ctrl-C, ``--duration`` of link time, a slave that never reports or dies."""
+    args, mcfg, session, link, ui = setup.args, setup.mcfg, parts.session, parts.link, parts.ui
+    assert session is not None
+    # wait on the link between ticks: receive stamps, RTT and phantom not held a period
+    loop = FixedRateLoop(setup.lcfg.rate_hz, spin_s=0.0, resync_after_periods=10,
+                         clock=time.monotonic,
+                         sleep=lambda dt_s: _wait_until(session, time.monotonic() + dt_s))
+    # The page's render thread shares the GIL with this loop: hand the GIL over
+    # every 1 ms (default 5 ms) so the 100 Hz ticks are not delayed behind it.
+    sys.setswitchinterval(0.001)
+    if args.realtime is not None:
+        _, msg = request_realtime(args.realtime, reset_on_fork=True)
+        log.info("realtime (loop thread; children do not inherit it): %s", msg)
+    session.restart_clock()
+    t_start = time.monotonic()
+    ui_every = max(1, round(setup.lcfg.rate_hz / mcfg.ui_rate_hz))
+    timing = flight.timing = LoopTiming(loop.period_s)
+    while stop.signal is None:
+        t = loop.wait()
+        assert loop.deadline is not None
+        timing.started(t, loop.deadline)
+        session.tick()
+        if parts.display is not None:
+            parts.display.update(session, link)
+        if (parts.recorder is not None and session.counters.ticks % 10 == 0
+                and hasattr(link, "delay_brief")):  # one link (a fleet: per vehicle)
+            _record_delay(parts.recorder, session, link, parts.display)
+        now = time.monotonic()
+        if flight.t_link_up is None and (session.phantom is not None or link is None):
+            flight.t_link_up = now  # training: the flight time counts from the start
+            if link is not None:
+                log.info("link up after %.2f s (slave mode %s)", now - t_start,
+                         session.slave_mode)
         if ui is not None:
-            from master.ui_exposure import page_warning
+            _ui_step(ui, session, ui_every)
+        if args.duration is not None and flight.t_link_up is not None \
+                and now - flight.t_link_up >= args.duration:
+            break
+        if flight.t_link_up is None and now - t_start > mcfg.slave_startup_timeout_s \
+                and (args.spawn_slave or args.duration is not None):
+            log.error("no state report from the slave within %.0f s",
+                      mcfg.slave_startup_timeout_s)
+            flight.exit_code = 1
+            break
+        if parts.slave is not None and not parts.slave.alive():
+            log.error("the slave exited (code %s)", parts.slave.proc.returncode
+                      if parts.slave.proc else None)
+            flight.exit_code = 1
+            break
+    if stop.signal is not None:
+        log.info("stopping (%s)", stop.signal)
 
-            ucfg = cf.section("ui", required=False)
-            warning = page_warning(ucfg.str("host", "127.0.0.1"), ucfg.int("port", 8080))
-            if warning:
-                print(warning, flush=True)
-                log.warning("%s", warning)
-            print(f"UI: {ui.url}", flush=True)
-        print(f"master: log {log_path}" + (f", flight record {args.record}" if args.record
-                                          else ""), flush=True)
 
-        period = 1.0 / lcfg.rate_hz
-        # The page's render thread shares the GIL with this loop: hand the GIL over
-        # every 1 ms (default 5 ms) so the 100 Hz ticks are not delayed behind it.
-        sys.setswitchinterval(0.001)
-        if args.realtime is not None:
-            _, msg = request_realtime(args.realtime, reset_on_fork=True)
-            log.info("realtime (loop thread; children do not inherit it): %s", msg)
-        session.restart_clock()
-        t_start = time.monotonic()
-        next_t = t_start
-        ui_every = max(1, round(lcfg.rate_hz / mcfg.ui_rate_hz))
-        timing = LoopTiming(period)
-        while stop.signal is None:
-            timing.started(time.monotonic(), next_t)
-            session.tick()
+# -- 5. report: stop everything, then the summary --------------------------------------
+def stop_parts(setup: Setup, parts: Parts, flight: Flight) -> dict[str, Any]:
+    """Stop page, slave and relay (in that order); what they said at the end."""
+    out: dict[str, Any] = {}
+    if parts.ui is not None:
+        flight.ui_stats = parts.ui.stats()
+        last = getattr(parts.ui, "last", None)
+        if last is not None and last.fleet:  # what the page showed last, per vehicle
+            flight.page_fleet = {v.id: {"state": v.state, "mode": v.mode,
+                                        "failsafe": v.failsafe} for v in last.fleet}
+        parts.ui.stop()
+    if parts.slave is not None:
+        parts.slave.stop(setup.mcfg.slave_stop_timeout_s)
+        out["slave"] = parts.slave.summary()
+    if parts.relay is not None:
+        parts.relay.stop()
+        out["relay"] = parts.relay.stats().to_dict()
+        if setup.args.relay_log:
+            parts.relay.write_applied_log(setup.args.relay_log)
+    return out
+
+
+def report(setup: Setup, parts: Parts, flight: Flight, stop: StopFlag, t_end: float,
+           ended: dict[str, Any]) -> None:
+    """Close the flight record, write the summary (``--summary``) and print its line."""
+    args, session, link, display = setup.args, parts.session, parts.link, parts.display
+    assert session is not None
+    if parts.recorder is not None:
+        for t, e in session.events:
+            parts.recorder.event(t, e)
+        parts.recorder.close()
+    dur = (t_end - flight.t_link_up) if flight.t_link_up is not None else session.now()
+    summary = session.summary(dur)
+    summary["stopped_by"] = stop.signal or ("duration" if flight.exit_code == 0 else "error")
+    if flight.timing is not None:
+        summary.update(flight.timing.summary())
+    if flight.ui_stats is not None:
+        summary["ui"] = flight.ui_stats
+    slave_summary = ended.get("slave")
+    if setup.fcfg is not None and link is not None:
+        summary["fleet"] = link.summary()
+        summary["fleet"]["page"] = flight.page_fleet
+        for vid, ss in (slave_summary or {}).items():
+            summary["fleet"]["vehicles"][vid]["slave"] = ss
+        summary["link_delay"] = link.delay_snapshot(fresh=True)  # per vehicle
+    else:
+        if slave_summary is not None:
+            summary["slave"] = slave_summary
+            summary["slave_loop_hz_final"] = slave_summary.get("loop_hz")
+            summary["slave_period_error_p99_ms_final"] = \
+                slave_summary.get("period_error_p99_ms")
+        if link is not None:
+            from master.delay_report import delay_summary
+
+            summary["link_delay"] = link.delay_snapshot(fresh=True)
+            summary.update(delay_summary(summary["link_delay"], slave_summary))
             if display is not None:
-                display.update(session, link)
-            if (recorder is not None and session.counters.ticks % 10 == 0
-                    and hasattr(link, "delay_brief")):  # one link (a fleet: per vehicle)
-                _record_delay(recorder, session, link, display)
-            now = time.monotonic()
-            if t_link_up is None and (session.phantom is not None or link is None):
-                t_link_up = now  # training: the flight time counts from the start
-                if link is not None:
-                    log.info("link up after %.2f s (slave mode %s)", now - t_start,
-                             session.slave_mode)
-            if ui is not None:
-                _ui_step(ui, session, ui_every)
-            if args.duration is not None and t_link_up is not None \
-                    and now - t_link_up >= args.duration:
-                break
-            if t_link_up is None and now - t_start > mcfg.slave_startup_timeout_s \
-                    and (args.spawn_slave or args.duration is not None):
-                log.error("no state report from the slave within %.0f s",
-                          mcfg.slave_startup_timeout_s)
-                exit_code = 1
-                break
-            if slave is not None and not slave.alive():
-                log.error("the slave exited (code %s)", slave.proc.returncode if slave.proc
-                          else None)
-                exit_code = 1
-                break
-            next_t += period
-            if next_t - time.monotonic() < -10 * period:
-                next_t = time.monotonic()
-            _wait_until(session, next_t)
-        if stop.signal is not None:
-            log.info("stopping (%s)", stop.signal)
+                from master.prediction import predictive_summary
+
+                summary.update(predictive_summary(display, parts.truth_path,
+                                                  link.timesync.estimate()))
+                if args.summary:  # for python -m master.delay_plot
+                    display.save(Path(args.summary).with_suffix(".phantoms.npz"))
+    if session.coupling is not None:  # [bilateral] enabled
+        summary["bilateral"] = session.coupling.stats()
+    if "relay" in ended:
+        summary["relay"] = ended["relay"]
+    if args.record:
+        summary["record"] = args.record
+    line = json.dumps(summary, indent=2, allow_nan=False, default=str)
+    if args.summary:
+        Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.summary).write_text(line + "\n")
+        say(f"master: summary {args.summary}")
+    if session.phantom is None and flight.exit_code == 0 and link is not None and (
+            args.spawn_slave or args.duration):
+        flight.exit_code = 1
+    say("master: " + _one_line(summary))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        setup = configure(args)
+    except (ConfigError, ValueError) as exc:
+        print(f"master: {exc}", file=sys.stderr)
+        return 2
+    setup_logging(args.log_level, setup.log_path)
+    stop = StopFlag()
+    signal.signal(signal.SIGINT, stop.handle)
+    signal.signal(signal.SIGTERM, stop.handle)
+    parts, flight = Parts(), Flight()
+    try:
+        build(setup, parts)
+        announce(setup, parts)
+        run(setup, parts, flight, stop)
     except KeyboardInterrupt:
         log.info("stopping (second interrupt)")
-    except ConfigError as exc:
+    except (ConfigError, StartError) as exc:
         print(f"master: {exc}", file=sys.stderr)
-        exit_code = 2
+        flight.exit_code = 2
     finally:
         t_end = time.monotonic()
-        page_fleet = None
-        if ui is not None:
-            ui_stats = ui.stats()
-            last = getattr(ui, "last", None)
-            if last is not None and last.fleet:  # what the page showed last, per vehicle
-                page_fleet = {v.id: {"state": v.state, "mode": v.mode,
-                                     "failsafe": v.failsafe} for v in last.fleet}
-            ui.stop()
-        slave_summary_data = None
-        if slave is not None:
-            slave.stop(mcfg.slave_stop_timeout_s)
-            slave_summary_data = slave.summary()
-        relay_stats = None
-        if relay is not None:
-            relay.stop()
-            relay_stats = relay.stats().to_dict()
-            if args.relay_log:
-                relay.write_applied_log(args.relay_log)
-        if session is not None:
-            if recorder is not None:
-                for t, e in session.events:
-                    recorder.event(t, e)
-                recorder.close()
-            dur = (t_end - t_link_up) if t_link_up is not None else session.now()
-            summary = session.summary(dur)
-            summary["stopped_by"] = stop.signal or ("duration" if exit_code == 0 else "error")
-            if timing is not None:
-                summary.update(timing.summary())
-            if ui_stats is not None:
-                summary["ui"] = ui_stats
-            if fcfg is not None:
-                summary["fleet"] = link.summary()
-                summary["fleet"]["page"] = page_fleet
-                for vid, ss in (slave_summary_data or {}).items():
-                    summary["fleet"]["vehicles"][vid]["slave"] = ss
-                slave_summary_data = None
-            if slave_summary_data is not None:
-                summary["slave"] = slave_summary_data
-                summary["slave_loop_hz_final"] = slave_summary_data.get("loop_hz")
-                summary["slave_period_error_p99_ms_final"] = \
-                    slave_summary_data.get("period_error_p99_ms")
-            if link is not None and fcfg is not None:
-                summary["link_delay"] = link.delay_snapshot(fresh=True)  # per vehicle
-            elif link is not None:
-                from master.delay_report import delay_summary
-
-                summary["link_delay"] = link.delay_snapshot(fresh=True)
-                summary.update(delay_summary(summary["link_delay"], slave_summary_data))
-                if display is not None:
-                    from master.prediction import predictive_summary
-
-                    summary.update(predictive_summary(display, truth_path,
-                                                      link.timesync.estimate()))
-                    if args.summary:  # for python -m master.delay_plot
-                        display.save(Path(args.summary).with_suffix(".phantoms.npz"))
-            if session.coupling is not None:  # [bilateral] enabled
-                summary["bilateral"] = session.coupling.stats()
-            if relay_stats is not None:
-                summary["relay"] = relay_stats
-            if args.record:
-                summary["record"] = args.record
-            line = json.dumps(summary, indent=2, allow_nan=False, default=str)
-            if args.summary:
-                Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
-                Path(args.summary).write_text(line + "\n")
-                print(f"master: summary {args.summary}", flush=True)
-            if session.phantom is None and exit_code == 0 and link is not None and (
-                    args.spawn_slave or args.duration):
-                exit_code = 1
-            print("master: " + _one_line(summary), flush=True)
-        if link is not None:
-            link.close()
-    return exit_code
+        ended = stop_parts(setup, parts, flight)
+        if parts.session is not None:
+            report(setup, parts, flight, stop, t_end, ended)
+        if parts.link is not None:
+            parts.link.close()
+    return flight.exit_code
 
 
 def _wait_until(session: MasterSession, deadline: float) -> None:
@@ -455,23 +641,6 @@ def _slave_realtime(requested: bool) -> str:
     ok, msg = realtime_permitted()
     return ("asked for SCHED_FIFO (--realtime): permitted" if ok else
             f"asked for SCHED_FIFO (--realtime) but it is not permitted: {msg}")
-
-
-def _validate(cf: ConfigFile) -> None:
-    """Build the pure objects once so a bad key fails before any socket is opened."""
-    from master.build import build_drone
-    from master.joystick import JoystickConfig
-    from master.pilots import PilotConfig
-
-    build_drone(cf)
-    PilotConfig.from_section(cf.section("pilot", required=False))
-    JoystickConfig.from_section(cf.section("joystick", required=False))
-    from master.rumble import RumbleConfig
-
-    RumbleConfig.from_section(cf.section("joystick", required=False))
-    from common.control.bilateral import BilateralConfig
-
-    BilateralConfig.from_section(cf.section("bilateral", required=False))
 
 
 def _one_line(s: dict[str, Any]) -> str:

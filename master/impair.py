@@ -16,11 +16,22 @@ from typing import TYPE_CHECKING
 from common.config import ConfigError
 from common.netlab.impairment import ImpairmentError, LinkImpairment
 from common.netlab.relay import Relay
+from common.netlab.relay.cli import impairment_arg, schedule_arg
 
 if TYPE_CHECKING:
     from common.link import LinkConfig
 
-__all__ = ["LinkImpairment", "Relay", "start_relay"]
+__all__ = ["LinkImpairment", "Relay", "check_relay_link", "impairment_arg", "schedule_arg",
+           "start_relay"]
+
+
+def check_relay_link(lcfg: LinkConfig) -> None:
+    """The relay runs on 127.0.0.1 and speaks UDP: else :class:`ConfigError` (exit 2)."""
+    if lcfg.transport != "udp":
+        raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
+    if not lcfg.loopback_only:
+        raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
+                          "tc netem (python -m common.netlab.netem)")
 
 
 def start_relay(lcfg: LinkConfig, *, impair: str | None, impair_up: str | None,
@@ -30,11 +41,7 @@ def start_relay(lcfg: LinkConfig, *, impair: str | None, impair_up: str | None,
     ``lcfg.slave_port``; the master then sends to ``relay.ports.master_sends_to`` and the
     slave to ``relay.ports.slave_sends_to``. A bad impairment or schedule string raises
     :class:`ConfigError` (one line, exit 2) before any socket opens."""
-    if lcfg.transport != "udp":
-        raise ConfigError("--impair needs the UDP transport (the relay is UDP)")
-    if not lcfg.loopback_only:
-        raise ConfigError("--impair runs the relay on 127.0.0.1; across hosts use "
-                          "tc netem (python -m common.netlab.netem)")
+    check_relay_link(lcfg)
     try:
         return Relay.between(lcfg.master_port, lcfg.slave_port, impair=impair,
                              impair_up=impair_up, impair_down=impair_down, seed=seed,

@@ -18,23 +18,26 @@ Exit status: 0 when every file is good, 2 when any is not.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from common.config.loader import ConfigError, ConfigFile
 from common.config.schema import read_config
-from common.config.sections import SECTIONS, check_keys, reader
+from common.config.sections import SECTIONS, SIDES, check_keys, reader
 
 EXIT_BAD_CONFIG = 2
 
 
-def check_config(cf: ConfigFile) -> None:
-    """Validate every section of ``cf`` (keys and values); raises :class:`ConfigError`."""
+def check_config(cf: ConfigFile, sides: Iterable[str] = SIDES) -> None:
+    """Validate every section of ``cf`` (keys and values) whose readers run on one of
+    ``sides`` (``python -m master`` checks "common" and "master", before any socket);
+    raises :class:`ConfigError`."""
     from common.models.params import QuadParams
 
-    check_keys(cf)
+    sides = set(sides)
+    check_keys(cf, sides)
     params = QuadParams.from_section(cf.section("vehicle"))
     for name, spec in SECTIONS.items():
-        if spec.side == "doc" or name == "vehicle" or not cf.has(name):
+        if spec.side not in sides or name == "vehicle" or not cf.has(name):
             continue
         sec = cf.section(name)
         for cls in map(reader, spec.readers):
