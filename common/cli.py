@@ -119,7 +119,7 @@ def existing_file(text: str) -> str:
     p = Path(text)
     if not p.is_file():
         raise argparse.ArgumentTypeError(
-            f"{text}: {'is a directory' if p.is_dir() else 'no such file'}")
+            f"{text}: {'is a directory' if p.is_dir() else 'file not found'}")
     if not os.access(p, os.R_OK):
         raise argparse.ArgumentTypeError(f"{text}: cannot be read (permissions)")
     return text

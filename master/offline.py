@@ -1,11 +1,15 @@
-"""Fly a pilot against the virtual drone in pure simulation (no link, no clock).
+"""Fly a pilot against the virtual drone in pure simulation (no link, no wall clock).
 
     from master.offline import fly
     log = fly(cf, "square", duration_s=40.0)
     log.positions  # (N, 3) in V
 
-The same objects as the live master, stepped with simulated time: the pilot decides
-at ``control_hz`` (the reference rate), the drone integrates at ``sim_rate_hz``.
+The live master's own session, stepped in simulated time: a
+:class:`master.training.TrainingSession` (the link taken as up, the slave armed exactly
+when the virtual drone is) on a clock that advances ``1 / tick_hz`` per tick. So the
+arm/disarm rules (:meth:`master.session.MasterSession.request`), the drone's
+``[virtual] sim_rate_hz`` and the pilot's decision every ``[link] rate_hz`` period are
+the session's, read where the session reads them.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ import numpy as np
 from common.config import ConfigFile
 from common.maths.quaternion import Array
 from master.build import build_drone, build_pilot
-from master.pilots import Pilot, PilotContext, path_length
+from master.pilots import Pilot, path_length
+from master.training import TrainingSession
 from master.virtual_drone import VirtualDrone
 
 
@@ -38,34 +43,46 @@ class OfflineLog:
         return path_length(self.positions)
 
 
+class SimulatedClock:
+    """Seconds of simulated time, set by the caller (the session's ``clock``)."""
+
+    def __init__(self) -> None:
+        self.t_s = 0.0
+
+    def __call__(self) -> float:
+        return self.t_s
+
+
+class OfflineSession(TrainingSession):
+    """The training session, noting every request of the pilot (arm, take-off, ...)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        self.requests: list[tuple[float, str]] = []
+
+    def request(self, name: str) -> None:
+        self.requests.append((self.t_sim, name))
+        super().request(name)
+
+
 def fly(cf: ConfigFile, pilot: str | Pilot, duration_s: float, *,
-        drone: VirtualDrone | None = None, control_hz: float = 100.0) -> OfflineLog:
-    """Run ``pilot`` for ``duration_s`` of simulated time; the link is taken as up and the
-    slave as armed."""
+        drone: VirtualDrone | None = None, tick_hz: float = 100.0) -> OfflineLog:
+    """Run ``pilot`` for ``duration_s`` of simulated time, one log row per tick of
+    ``1 / tick_hz``; ``drone`` (default: built from ``cf``) is flown in place."""
     drone = drone or build_drone(cf)
     p = build_pilot(cf, pilot, drone.pid) if isinstance(pilot, str) else pilot
-    dt = 1.0 / drone_rate(cf)
-    n_sub = max(1, round(1.0 / (control_hz * dt)))
-    ts, xs, ss, tilts, reqs = [], [], [], [], []
-    t = 0.0
-    for _ in range(round(duration_s * control_hz)):
-        ctx = PilotContext(t, drone.state, drone.armed, drone.on_ground)
-        out = p.update(ctx)
-        for r in out.requests:
-            reqs.append((t, r))
-            if r == "arm":
-                drone.armed = True
-            elif r == "disarm":
-                drone.armed = False
-        for _ in range(n_sub):
-            drone.step(out.sticks, dt)
-        t += n_sub * dt
-        ts.append(t)
+    clock = SimulatedClock()
+    session = OfflineSession(cf, pilot=p, link=None, clock=clock, drone=drone)
+    session.restart_clock()
+    ts, xs, ss, tilts = [], [], [], []
+    for k in range(1, round(duration_s * tick_hz) + 1):
+        clock.t_s = k / tick_hz
+        session.tick()
+        ts.append(session.t_sim)
         xs.append(drone.state)
-        ss.append(out.sticks.as_tuple())
+        sticks = session._sticks  # what the pilot held over this tick
+        assert sticks is not None
+        ss.append(sticks.as_tuple())
         tilts.append((drone.phi_d, drone.theta_d))
-    return OfflineLog(np.array(ts), np.array(xs), np.array(ss), np.array(tilts), tuple(reqs))
-
-
-def drone_rate(cf: ConfigFile) -> float:
-    return cf.section("virtual", required=False).float("sim_rate_hz", 1000.0, gt=0, le=10000)
+    return OfflineLog(np.array(ts), np.array(xs), np.array(ss), np.array(tilts),
+                      tuple(session.requests))

@@ -215,10 +215,11 @@ class MasterSession:
     def __init__(self, cf: ConfigFile, *, pilot: str | Pilot, link: LinkEndpoint | None,
                  clock: Callable[[], float] = time.monotonic,
                  recorder: Sink | None = None,
-                 on_snapshot: Callable[[MasterSession], None] | None = None) -> None:
+                 on_snapshot: Callable[[MasterSession], None] | None = None,
+                 drone: VirtualDrone | None = None) -> None:
         self.cf = cf
         self.cfg = MasterConfig.from_section(cf.section("master", required=False))
-        self.drone: VirtualDrone = build_drone(cf)
+        self.drone: VirtualDrone = drone if drone is not None else build_drone(cf)
         sec = cf.section("virtual", required=False)
         self.sim_dt = 1.0 / sec.float("sim_rate_hz", 1000.0, gt=0, le=10000)
         self.pilot = build_pilot(cf, pilot, self.drone.pid) if isinstance(pilot, str) else pilot
