@@ -35,13 +35,15 @@ from typing import Any
 
 from common.cli import OneLineParser, existing_file, number, writable_file
 from common.config import ConfigError, ConfigFile
-from common.config.sections import check_keys
+from common.config.check import check_config
+from common.control.quaternion_feedback import QuaternionGains
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
+from common.models.params import QuadParams
 from common.realtime import request_realtime
 from common.timing import FixedRateLoop
-from slave.force_mode import build_ground_force
-from slave.site import SlaveSite, load_parts, run
+from slave.force_mode import GroundForce, build_ground_force
+from slave.site import SlaveConfig, SlaveSite, load_parts, run
 from slave.truth import TruthLink, TruthLog
 
 log = logging.getLogger("slave")
@@ -92,26 +94,35 @@ class StopFlag:
         self.signal = signal.Signals(signum).name
 
 
+def configure(args: argparse.Namespace
+              ) -> tuple[QuadParams, QuaternionGains, SlaveConfig, LinkConfig, GroundForce]:
+    """(params, gains, [slave], [link], ground force) from the config with the flags'
+    overrides, every value the slave reads checked before the socket opens; raises
+    :class:`ConfigError` naming the file and the key."""
+    overrides = list(args.set)
+    if args.transport:
+        overrides.append(f'link.transport="{args.transport}"')
+    overrides += link_overrides(args, "slave")
+    cf = ConfigFile.load(args.config).with_overrides(overrides)
+    check_config(cf, ("common", "slave"))  # a typo'd key fails, not flies
+    params, gains, scfg = load_parts(cf)
+    ground = build_ground_force(cf, params, gains.K_pt)  # [control] against the vehicle
+    lcfg = LinkConfig.from_section(cf.section("link", required=False))
+    return params, gains, scfg, lcfg, ground
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    try:
+        params, gains, scfg, lcfg, ground = configure(args)
+    except (ConfigError, ValueError) as exc:
+        print(f"slave: {exc}", file=sys.stderr)
+        return 2
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     stop = StopFlag(None if args.duration is None else time.monotonic() + args.duration)
     signal.signal(signal.SIGINT, stop.handle)
     signal.signal(signal.SIGTERM, stop.handle)
-    try:
-        base = ConfigFile.load(args.config)
-        overrides = list(args.set)
-        if args.transport:
-            overrides.append(f'link.transport="{args.transport}"')
-        overrides += link_overrides(args, "slave")
-        cf = base.with_overrides(overrides)
-        params, gains, scfg = load_parts(cf)
-        lcfg = LinkConfig.from_section(cf.section("link", required=False))
-        check_keys(cf, sides=("common", "slave"))  # a typo'd key fails, not flies
-    except (ConfigError, ValueError) as exc:
-        print(f"slave: {exc}", file=sys.stderr)
-        return 2
 
     realtime: dict[str, Any] = {"requested": args.realtime, "granted": False}
     if args.realtime:
@@ -136,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         site = SlaveSite(scfg, params, gains,
                          link if truth is None else TruthLink(link, truth),  # type: ignore[arg-type]
                          loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
-                         ground=build_ground_force(cf, params, gains.K_pt))
+                         ground=ground)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = describe(lcfg, "slave")
