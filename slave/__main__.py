@@ -12,7 +12,9 @@ Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, rec
 the master's references on the ``[link]`` port and sends its state at
 ``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
 JSON line (the run summary) on stdout, or writes it to ``--summary FILE``. Logs go to
-stderr. ``--truth FILE.npz`` records the state of every report sent, stamped in the
+stderr. Every flag and config value is checked before the socket opens: a bad one
+prints one line naming the flag or key and exits 2 (:mod:`common.cli`).
+``--truth FILE.npz`` records the state of every report sent, stamped in the
 link clock (:mod:`slave.truth`), to judge the master's phantoms against. Exit status: 0
 after a clean stop, 2 for a configuration error (including an address beyond loopback
 without an HMAC key).
@@ -31,14 +33,17 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from common.cli import OneLineParser, existing_file, number, writable_file
 from common.config import ConfigError, ConfigFile
-from common.config.sections import check_keys
+from common.config.check import check_config
+from common.control.quaternion_feedback import QuaternionGains
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
+from common.models.params import QuadParams
 from common.realtime import request_realtime
-from slave.force_mode import build_ground_force
-from slave.loop import FixedRateLoop
-from slave.site import SlaveSite, load_parts, run
+from common.timing import FixedRateLoop
+from slave.force_mode import GroundForce, build_ground_force
+from slave.site import SlaveConfig, SlaveSite, load_parts, run
 from slave.truth import TruthLink, TruthLog
 
 log = logging.getLogger("slave")
@@ -47,22 +52,23 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.t
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
+        name="slave",
         prog="python -m slave",
         description="Slave site: emulated real drone tracking the master's virtual drone.",
     )
-    ap.add_argument("--config", default=str(DEFAULT_CONFIG),
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), type=existing_file,
                     help="TOML config file (default: configs/default.toml)")
     ap.add_argument("--transport", choices=["udp", "zenoh"],
                     help="override [link] transport")
     ap.add_argument("--realtime", action="store_true",
                     help="ask for SCHED_FIFO (needs root or CAP_SYS_NICE); says if it worked")
-    ap.add_argument("--summary", metavar="FILE",
+    ap.add_argument("--summary", metavar="FILE", type=writable_file,
                     help="write the final JSON summary here instead of stdout")
-    ap.add_argument("--truth", metavar="FILE.npz",
+    ap.add_argument("--truth", metavar="FILE.npz", type=writable_file,
                     help="record (link-clock stamp, position) of every state report sent")
-    ap.add_argument("--duration", type=float, metavar="S",
-                    help="stop by itself after S seconds (default: run until signalled)")
+    ap.add_argument("--duration", type=number(gt=0, unit="s"), metavar="S",
+                    help="stop by itself after S > 0 seconds (default: run until signalled)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value, e.g. --set slave.rate_hz=250 "
                          "--set link.slave_port=47102 (VALUE in TOML syntax; repeatable)")
@@ -88,26 +94,35 @@ class StopFlag:
         self.signal = signal.Signals(signum).name
 
 
+def configure(args: argparse.Namespace
+              ) -> tuple[QuadParams, QuaternionGains, SlaveConfig, LinkConfig, GroundForce]:
+    """(params, gains, [slave], [link], ground force) from the config with the flags'
+    overrides, every value the slave reads checked before the socket opens; raises
+    :class:`ConfigError` naming the file and the key."""
+    overrides = list(args.set)
+    if args.transport:
+        overrides.append(f'link.transport="{args.transport}"')
+    overrides += link_overrides(args, "slave")
+    cf = ConfigFile.load(args.config).with_overrides(overrides)
+    check_config(cf, ("common", "slave"))  # a typo'd key fails, not flies
+    params, gains, scfg = load_parts(cf)
+    ground = build_ground_force(cf, params, gains.K_pt)  # [control] against the vehicle
+    lcfg = LinkConfig.from_section(cf.section("link", required=False))
+    return params, gains, scfg, lcfg, ground
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    try:
+        params, gains, scfg, lcfg, ground = configure(args)
+    except (ConfigError, ValueError) as exc:
+        print(f"slave: {exc}", file=sys.stderr)
+        return 2
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     stop = StopFlag(None if args.duration is None else time.monotonic() + args.duration)
     signal.signal(signal.SIGINT, stop.handle)
     signal.signal(signal.SIGTERM, stop.handle)
-    try:
-        base = ConfigFile.load(args.config)
-        overrides = list(args.set)
-        if args.transport:
-            overrides.append(f'link.transport="{args.transport}"')
-        overrides += link_overrides(args, "slave")
-        cf = base.with_overrides(overrides)
-        params, gains, scfg = load_parts(cf)
-        lcfg = LinkConfig.from_section(cf.section("link", required=False))
-        check_keys(cf, sides=("common", "slave"))  # a typo'd key fails, not flies
-    except (ConfigError, ValueError) as exc:
-        print(f"slave: {exc}", file=sys.stderr)
-        return 2
 
     realtime: dict[str, Any] = {"requested": args.realtime, "granted": False}
     if args.realtime:
@@ -132,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         site = SlaveSite(scfg, params, gains,
                          link if truth is None else TruthLink(link, truth),
                          loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
-                         ground=build_ground_force(cf, params, gains.K_pt))
+                         ground=ground)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = describe(lcfg, "slave")
