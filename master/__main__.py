@@ -47,7 +47,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from common.cli import (
     SCHED_FIFO_PRIORITIES,
@@ -65,6 +65,10 @@ from common.realtime import request_realtime
 from common.timing import FixedRateLoop
 from master.session import LoopTiming, MasterConfig, MasterSession
 from master.training import TRAINING_SUMMARY_KEYS, TrainingSession
+
+if TYPE_CHECKING:
+    from master.fleet import FleetSlaves
+    from master.spawn import SlaveProcess
 
 log = logging.getLogger("master")
 
@@ -385,12 +389,13 @@ def _open_link(setup: Setup, peer_port: int | None) -> Any:
         raise StartError(f"cannot open the link: {exc}") from None
 
 
-def _spawn_slave(setup: Setup, parts: Parts, overrides: list[str]) -> Any:
+def _spawn_slave(setup: Setup, parts: Parts, overrides: list[str]) -> FleetSlaves | SlaveProcess:
     args = setup.args
     log_dir = Path(setup.mcfg.log_dir)
     slave_summary = (Path(args.summary).with_suffix(".slave.json") if args.summary
                      else log_dir / "slave-summary.json")
     parts.truth_path = slave_summary.with_suffix(".truth.npz")
+    slave: FleetSlaves | SlaveProcess
     if setup.fcfg is not None:
         from master.fleet import FleetSlaves
 
