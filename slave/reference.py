@@ -29,8 +29,8 @@ from numpy.typing import ArrayLike
 
 from common.control.box_guard import BoxGuard, guard_reference
 from common.link import Mode, Reference
-from common.maths.frames import Q_R_FROM_V, UP_R, attitude_r_to_v, vector_r_to_v
-from common.maths.quaternion import IDENTITY, Array, canonical, to_matrix, twist_about
+from common.maths.frames import UP_R, attitude_r_to_v, references_v_to_r, vector_r_to_v
+from common.maths.quaternion import IDENTITY, Array, canonical, twist_about
 from slave.modes import ModeConfig, ModeState
 
 #: How far below the ground the landing reference goes (m), so touchdown is certain.
@@ -46,21 +46,10 @@ class RefR:
     q_psi: Array
 
 
-#: R(q_r←v): ξ_r = R ξ_v is (3.11); for attitudes (3.12) keeps the scalar part and
-#: rotates the vector part by the same R. (A matrix product costs ~1 µs; the quaternion
-#: sandwich in numpy ~100 µs, too much for every 2 ms tick.)
-R_R_FROM_V: Array = to_matrix(Q_R_FROM_V)
-
-
 def map_reference(ref: Reference) -> RefR:
-    """The master's virtual references mapped to R (3.11)–(3.12)."""
-    q = np.asarray(ref.q_vpsi, float)
-    q_r = np.empty(4)
-    q_r[0], q_r[1:] = q[0], R_R_FROM_V @ q[1:]
-    if q_r[0] < 0.0:
-        q_r = -q_r
-    return RefR(R_R_FROM_V @ np.asarray(ref.xi_v, float),
-                R_R_FROM_V @ np.asarray(ref.xi_dot_v, float), q_r)
+    """The master's virtual references mapped to R (3.11)–(3.12)
+    (:func:`common.maths.frames.references_v_to_r`)."""
+    return RefR(*references_v_to_r(ref.xi_v, ref.xi_dot_v, ref.q_vpsi))
 
 
 def guarded(guard: BoxGuard, r: RefR) -> tuple[RefR, int]:

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from common.config import Section
 from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
-from common.maths.frames import UP_V, attitude_v_to_r, vector_v_to_r
+from common.maths.frames import UP_V, references_v_to_r
 from common.maths.quaternion import Array, twist_about
 from common.models.params import QuadParams
 
@@ -67,12 +67,9 @@ class SlaveController:
 
     def references_in_r(self, xi_v: ArrayLike, xi_dot_v: ArrayLike,
                         q_v: ArrayLike) -> tuple[Array, Array, Array]:
-        """ξ_ref, ξ̇_ref and q_ψr in R from the virtual references (3.11)–(3.12)."""
-        return (
-            vector_v_to_r(xi_v),
-            vector_v_to_r(xi_dot_v),
-            attitude_v_to_r(yaw_of_virtual(q_v)),
-        )
+        """ξ_ref, ξ̇_ref and q_ψr in R from the virtual references (3.11)–(3.12), with
+        q_vψ the twist of q_v about y_v (:func:`common.maths.frames.references_v_to_r`)."""
+        return references_v_to_r(xi_v, xi_dot_v, yaw_of_virtual(q_v))
 
     def __call__(self, x_r: ArrayLike, xi_v: ArrayLike, xi_dot_v: ArrayLike,
                  q_v: ArrayLike) -> tuple[Array, Array]:

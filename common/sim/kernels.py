@@ -414,7 +414,11 @@ def rk4_quat_step_batch(X: Array, T: Array, tau: Array, dt: float, P: Array,
 # --------------------------------------------------------------------------------------
 @_jit()
 def map_virtual_reference(xi_v: Array, xi_dot_v: Array, q_v: Array, out: Array) -> None:
-    """(3.11)–(3.12): ξ_ref, ξ̇_ref and q_ψr = q_r←v ⊗ twist_y(q_v) ⊗ q_r←v* into out (10,)."""
+    """(3.11)–(3.12): ξ_ref, ξ̇_ref and q_ψr = q_r←v ⊗ twist_y(q_v) ⊗ q_r←v* into out (10,).
+
+    The compiled copy of :func:`common.maths.frames.references_v_to_r` (with the twist
+    of :func:`common.maths.quaternion.twist_about` about y_v), tested equal to it on
+    random inputs to 1e-15 (``tests/sim/test_kernels.py``)."""
     h = 0.5  # q_r←v = ½ + ½i + ½j + ½k (3.10)
     r = qrotate3(h, h, h, h, xi_v[0], xi_v[1], xi_v[2])
     out[0], out[1], out[2] = r[0], r[1], r[2]

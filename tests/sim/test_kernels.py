@@ -17,6 +17,7 @@ from common.control.bounded_force import FLAG_RATE, FLAG_SPEED, FLAG_THRUST, FLA
 from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
 from common.control.slave import SlaveController
+from common.maths.frames import UP_V, references_v_to_r
 from common.maths.quaternion import (
     IDENTITY,
     from_axis_angle,
@@ -134,6 +135,21 @@ def test_rk4_step_matches_reference_single_and_batched(up: str) -> None:
             single = renormalise_quaternion(rk4_step(model.derivative, X[i], dt, T[i], tau[i]))
             close(x, single)
             assert abs(np.linalg.norm(x[6:10]) - 1.0) < 1e-15
+
+
+def test_map_virtual_reference_is_the_frames_map_on_random_inputs() -> None:
+    """The kernel's compiled (3.11)–(3.12) equals the one numpy source, frames.py, to
+    1e-15 on unit-scale inputs (the kernel's sandwich rounds differently from the exact
+    permutation matrix by an ulp or two: 7e-15 m on 10 m positions)."""
+    rng = np.random.default_rng(311)
+    n = 2000
+    xi_v = rng.uniform(-1.0, 1.0, (n, 3))
+    xi_dot_v = rng.uniform(-1.0, 1.0, (n, 3))
+    q_v = qnormalize(rng.normal(size=(n, 4)))
+    out = np.empty((n, kern.REF_SIZE))
+    kern.map_virtual_reference_batch(xi_v, xi_dot_v, q_v, out)
+    xi_r, xi_dot_r, q_psi_r = references_v_to_r(xi_v, xi_dot_v, twist_about(q_v, UP_V))
+    np.testing.assert_allclose(out, np.hstack((xi_r, xi_dot_r, q_psi_r)), rtol=0, atol=1e-15)
 
 
 def _slave_reference(law: QuaternionController, X: np.ndarray, xi_v: np.ndarray,
