@@ -63,6 +63,7 @@ from common.control.bounded_force import (
     thrust_floor_N,
     vertical_force_max_N,
 )
+from common.maths.frames import R_R_FROM_V
 from common.maths.quaternion import Array
 
 _log = logging.getLogger(__name__)
@@ -412,6 +413,9 @@ def rk4_quat_step_batch(X: Array, T: Array, tau: Array, dt: float, P: Array,
 # --------------------------------------------------------------------------------------
 # Controller (3.13)–(3.16)
 # --------------------------------------------------------------------------------------
+_R_R_FROM_V = np.ascontiguousarray(R_R_FROM_V)  # a global array: a constant to numba
+
+
 @_jit()
 def map_virtual_reference(xi_v: Array, xi_dot_v: Array, q_v: Array, out: Array) -> None:
     """(3.11)–(3.12): ξ_ref, ξ̇_ref and q_ψr = q_r←v ⊗ twist_y(q_v) ⊗ q_r←v* into out (10,).
@@ -419,15 +423,14 @@ def map_virtual_reference(xi_v: Array, xi_dot_v: Array, q_v: Array, out: Array) 
     The compiled copy of :func:`common.maths.frames.references_v_to_r` (with the twist
     of :func:`common.maths.quaternion.twist_about` about y_v), tested equal to it on
     random inputs to 1e-15 (``tests/sim/test_kernels.py``)."""
-    h = 0.5  # q_r←v = ½ + ½i + ½j + ½k (3.10)
-    r = qrotate3(h, h, h, h, xi_v[0], xi_v[1], xi_v[2])
-    out[0], out[1], out[2] = r[0], r[1], r[2]
-    r = qrotate3(h, h, h, h, xi_dot_v[0], xi_dot_v[1], xi_dot_v[2])
-    out[3], out[4], out[5] = r[0], r[1], r[2]
+    R = _R_R_FROM_V  # R(q_r←v), the exact permutation of frames.py: bit-equal results
+    for k in range(3):
+        out[k] = R[k, 0] * xi_v[0] + R[k, 1] * xi_v[1] + R[k, 2] * xi_v[2]
+        out[3 + k] = R[k, 0] * xi_dot_v[0] + R[k, 1] * xi_dot_v[1] + R[k, 2] * xi_dot_v[2]
     y0, y1, y2, y3 = twist4(q_v[0], q_v[1], q_v[2], q_v[3], 0.0, 1.0, 0.0)
-    a0, a1, a2, a3 = qmul4(h, h, h, h, y0, y1, y2, y3)
-    b0, b1, b2, b3 = qmul4(a0, a1, a2, a3, h, -h, -h, -h)
-    out[6], out[7], out[8], out[9] = b0, b1, b2, b3
+    out[6] = y0  # (3.12): the scalar part kept (y0 ≥ 0), the vector part rotated by R
+    for k in range(3):
+        out[7 + k] = R[k, 0] * y1 + R[k, 1] * y2 + R[k, 2] * y3
 
 
 @_jit()

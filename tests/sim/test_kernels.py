@@ -139,12 +139,12 @@ def test_rk4_step_matches_reference_single_and_batched(up: str) -> None:
 
 def test_map_virtual_reference_is_the_frames_map_on_random_inputs() -> None:
     """The kernel's compiled (3.11)–(3.12) equals the one numpy source, frames.py, to
-    1e-15 on unit-scale inputs (the kernel's sandwich rounds differently from the exact
-    permutation matrix by an ulp or two: 7e-15 m on 10 m positions)."""
+    1e-15 (both multiply by the same exact permutation R(q_r←v); only the twist may
+    round differently)."""
     rng = np.random.default_rng(311)
     n = 2000
-    xi_v = rng.uniform(-1.0, 1.0, (n, 3))
-    xi_dot_v = rng.uniform(-1.0, 1.0, (n, 3))
+    xi_v = rng.normal(0.0, 10.0, (n, 3))
+    xi_dot_v = rng.normal(0.0, 3.0, (n, 3))
     q_v = qnormalize(rng.normal(size=(n, 4)))
     out = np.empty((n, kern.REF_SIZE))
     kern.map_virtual_reference_batch(xi_v, xi_dot_v, q_v, out)
