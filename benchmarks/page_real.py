@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from common.process import stop_process
+
 log = logging.getLogger("benchmarks.page_real")
 
 CHROMIUM = "/usr/bin/chromium"
@@ -235,15 +237,8 @@ def run_master(phase: str, seconds: float, workdir: Path,
                            "browser_threads_reniced": probe.reniced,
                            "error": probe.error}
     finally:
-        if proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
+        stop_process(proc, grace_s=20.0, signals=(signal.SIGINT, signal.SIGKILL), group=True,
+                     name="master")
     s = json.loads(summary.read_text())
     res["master"] = {k: s.get(k) for k in _SUMMARY_KEYS}
     if "ui" in s:

@@ -6,7 +6,8 @@ master runs with it (SCHED_FIFO for the 500 Hz loop where permitted: with a brow
 the same two cores the slave otherwise misses its deadlines). It runs in its own process
 group, so a Ctrl-C in the terminal reaches the master only and the master stops the
 child itself, in bounded steps: SIGINT (the slave writes its summary and exits), then
-SIGTERM, then SIGKILL, each waited for at most ``timeout_s``.
+SIGTERM, then SIGKILL, each waited for at most ``timeout_s``
+(:func:`common.process.stop_process`).
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ import contextlib
 import json
 import logging
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+from common.process import stop_process
 
 log = logging.getLogger(__name__)
 
@@ -79,16 +81,7 @@ class SlaveProcess:
         p = self.proc
         if p is None:
             return None
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if p.poll() is not None:
-                break
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(sig)
-            try:
-                p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                log.warning("slave (pid %d) still running after %s; escalating", p.pid,
-                            signal.Signals(sig).name)
+        stop_process(p, grace_s=timeout_s, name="slave")
         if self._log_fh is not None:
             self._log_fh.close()
             self._log_fh = None

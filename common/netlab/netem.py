@@ -62,6 +62,7 @@ from pathlib import Path
 
 from common.netlab.impairment import ImpairmentError, LinkImpairment
 from common.netlab.schedule import LinkSchedule
+from common.process import stop_process
 
 __all__ = [
     "NetemError",
@@ -407,18 +408,12 @@ def bridge(side: str, topo: Topology, master_port: int, slave_port: int,
 
 # -- run --------------------------------------------------------------------------------------
 def _terminate(proc: subprocess.Popen, name: str, grace_s: float = 3.0) -> bool:
-    """Stop ``proc``'s process group; False when it had already ended by itself."""
+    """Stop ``proc``'s process group (SIGTERM, then SIGKILL); False when it had already
+    ended by itself."""
     if proc.poll() is not None:
         return False
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(grace_s)
-    except subprocess.TimeoutExpired:
-        log.warning("%s did not stop on SIGTERM; killing it", name)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(grace_s)
+    stop_process(proc, grace_s=grace_s, signals=(signal.SIGTERM, signal.SIGKILL), group=True,
+                 name=name)
     return True
 
 

@@ -19,6 +19,7 @@ from collections import deque
 from common.netlab.impairment import LinkImpairment
 from common.netlab.relay.engine import RelayPorts, RelayStats
 from common.netlab.schedule import LinkSchedule
+from common.process import stop_process
 
 __all__ = ["RelayProcess"]
 
@@ -97,8 +98,7 @@ class RelayProcess:
             with contextlib.suppress(json.JSONDecodeError):
                 ready = json.loads(box[0])
         if ready.get("event") != "ready":
-            proc.kill()
-            proc.wait(5)
+            stop_process(proc, grace_s=5.0, signals=(signal.SIGKILL,), name="relay process")
             pump.join(2)
             raise RuntimeError("relay process did not start: "
                                f"{' | '.join(err_lines) or 'no output'}")
@@ -123,15 +123,10 @@ class RelayProcess:
         return self._latest
 
     def stop(self, timeout_s: float = 5.0) -> RelayStats | None:
-        """SIGTERM the child, wait, and return its final statistics."""
-        if self._proc.poll() is None:
-            self._proc.send_signal(signal.SIGTERM)
-            try:
-                self._proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                log.warning("relay process %d ignored SIGTERM; killing it", self.pid)
-                self._proc.kill()
-                self._proc.wait()
+        """SIGTERM the child (SIGKILL after ``timeout_s``), wait, and return its final
+        statistics (:func:`common.process.stop_process`)."""
+        stop_process(self._proc, grace_s=timeout_s, signals=(signal.SIGTERM, signal.SIGKILL),
+                     name="relay process")
         self._reader.join(timeout_s)
         if self._proc.stdout is not None:
             self._proc.stdout.close()
