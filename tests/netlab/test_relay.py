@@ -421,3 +421,21 @@ def test_cli_reads_impair_section_of_a_config(tmp_path):
     assert res.returncode == 0, res.stderr
     ready = json.loads(res.stdout.splitlines()[0])
     assert (ready["up"], ready["down"], ready["seed"]) == ("delay 10ms", "loss random 5%", 9)
+
+
+def test_relay_realtime_priority_is_the_common_sched_fifo_request(monkeypatch) -> None:
+    """``--priority realtime`` asks through common.realtime (one SCHED_FIFO request)."""
+    import os
+
+    from common.netlab.relay import engine
+
+    calls: list[int] = []
+    monkeypatch.setattr(os, "sched_setscheduler", lambda pid, pol, prm: calls.append(pol))
+    assert engine._raise_priority("realtime") == "realtime"
+    assert calls and calls[0] & os.SCHED_FIFO
+
+    def refuse(*_: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    assert engine._raise_priority("realtime") == "normal"

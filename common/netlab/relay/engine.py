@@ -57,6 +57,7 @@ import numpy as np
 
 from common.netlab.impairment import ImpairmentEngine, LinkImpairment
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
+from common.realtime import request_realtime
 
 __all__ = ["PRIORITIES", "DirectionStats", "Relay", "RelayPorts", "RelayStats"]
 
@@ -212,22 +213,26 @@ PRIORITIES = ("normal", "high", "realtime")
 def _raise_priority(priority: str) -> str:
     """Raise the calling thread's scheduling priority; returns what was obtained.
 
-    ``high`` is nice -10 (CFS weight ≈ 10× a normal thread), ``realtime`` SCHED_FIFO 10;
+    ``high`` is nice -10 (CFS weight ≈ 10× a normal thread), ``realtime`` SCHED_FIFO 10
+    (:func:`common.realtime.request_realtime`);
     both need root or CAP_SYS_NICE, and fall back to ``normal`` with a warning. On a
     busy machine this is what keeps the p99 lateness near 0.1 ms instead of many ms.
     """
     if priority not in PRIORITIES:
         raise ValueError(f"relay priority must be one of {', '.join(PRIORITIES)}, "
                          f"got {priority!r}")
-    try:
-        if priority == "realtime":
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # this thread
-        elif priority == "high":
+    if priority == "realtime":  # the one SCHED_FIFO request of both sites, this thread
+        granted, said = request_realtime(10)
+        if not granted:
+            log.warning("relay: %s", said)
+            return "normal"
+    elif priority == "high":
+        try:
             os.setpriority(os.PRIO_PROCESS, 0, -10)  # Linux: 0 = this thread
-    except (OSError, AttributeError) as exc:
-        log.warning("relay: cannot get %s priority (%s); running at normal priority",
-                    priority, exc)
-        return "normal"
+        except (OSError, AttributeError) as exc:
+            log.warning("relay: cannot get high priority (%s); running at normal priority",
+                        exc)
+            return "normal"
     return priority
 
 
