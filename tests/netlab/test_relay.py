@@ -425,8 +425,6 @@ def test_cli_reads_impair_section_of_a_config(tmp_path):
 
 def test_relay_realtime_priority_is_the_common_sched_fifo_request(monkeypatch) -> None:
     """``--priority realtime`` asks through common.realtime (one SCHED_FIFO request)."""
-    import os
-
     from common.netlab.relay import engine
 
     calls: list[int] = []
