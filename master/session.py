@@ -39,6 +39,7 @@ from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
+from common.stats import RollingWindow
 from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
 from master.virtual_drone import VirtualDrone
@@ -180,7 +181,7 @@ class LoopTiming:
         self.ticks = 0
         self.overruns = 0
         self.max_late_s = 0.0
-        self._periods: deque[float] = deque(maxlen=window)
+        self._periods = RollingWindow(window)  # s
         self._last: float | None = None
         self._first: float | None = None
 
@@ -197,13 +198,14 @@ class LoopTiming:
         self.max_late_s = max(self.max_late_s, late)
 
     def summary(self) -> dict[str, Any]:
-        p = np.array(self._periods) * 1e3 if self._periods else np.zeros(1)
+        p50, p99, p100 = self._periods.percentiles([50, 99, 100], of=lambda v: v * 1e3) \
+            or [0.0, 0.0, 0.0]  # ms
         span = (self._last or 0.0) - (self._first or 0.0)
         return {
             "loop_hz": _r((self.ticks - 1) / span if span > 0 else None, 2),
-            "loop_period_ms_p50": _r(float(np.percentile(p, 50)), 3),
-            "loop_period_ms_p99": _r(float(np.percentile(p, 99)), 3),
-            "loop_period_ms_max": _r(float(p.max()), 3),
+            "loop_period_ms_p50": _r(p50, 3),
+            "loop_period_ms_p99": _r(p99, 3),
+            "loop_period_ms_max": _r(p100, 3),
             "loop_overruns": self.overruns,
             "loop_max_late_ms": _r(1e3 * self.max_late_s, 3),
         }

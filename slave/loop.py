@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from common.stats import RollingWindow
 
 log = logging.getLogger(__name__)
 
@@ -80,8 +81,8 @@ class PeriodStats:
         self.period_s = period_s
         self.refresh_ticks = refresh_ticks
         self._cached: LoopStats | None = None
-        self._intervals: deque[float] = deque(maxlen=window)
-        self._busy: deque[float] = deque(maxlen=window)
+        self._intervals = RollingWindow(window)  # s
+        self._busy = RollingWindow(window)  # s
         self._busy_total = 0.0
         self._hist = [0] * (self.HIST_MAX_US + 1)
         self._first: float | None = None
@@ -121,9 +122,9 @@ class PeriodStats:
 
     def _percentiles_ms(self, whole_run: bool) -> tuple[float, float]:
         if not whole_run:
-            iv = np.fromiter(self._intervals, float, len(self._intervals))
-            p50, p99 = np.percentile(np.abs(iv - self.period_s), [50, 99])
-            return float(p50) * 1e3, float(p99) * 1e3
+            p50, p99 = self._intervals.percentiles(
+                [50, 99], of=lambda iv: np.abs(iv - self.period_s)) or [0.0, 0.0]
+            return p50 * 1e3, p99 * 1e3
         cum = np.cumsum(self._hist)
         n = int(cum[-1])
         # Bin b holds errors in [b, b + 1) µs; report its centre (±0.5 µs).
@@ -134,11 +135,11 @@ class PeriodStats:
         elapsed = 0.0 if self._first is None or self._last is None else self._last - self._first
         n = len(self._intervals)
         if n:
-            span = float(sum(self._intervals))
+            span = self._intervals.sum()
             p50, p99 = self._percentiles_ms(whole_run)
             recent = n / span if span > 0 else 0.0
             busy = (self._busy_total / elapsed if whole_run and elapsed > 0
-                    else sum(self._busy) / span if span > 0 else 0.0)
+                    else self._busy.sum() / span if span > 0 else 0.0)
         else:
             p50 = p99 = recent = busy = 0.0
         return LoopStats(

@@ -17,10 +17,10 @@ Definitions:
 
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 from typing import Any
 
-import numpy as np
+from common.stats import RollingWindow
 
 
 def _ms(ns: float) -> float:
@@ -45,8 +45,8 @@ class LinkStats:
         self.last_valid_ns: int | None = None
         self.jitter_ns = 0.0
         self._last_transit: int | None = None
-        self._rtt: deque[int] = deque(maxlen=window)
-        self._one_way: deque[int] = deque(maxlen=window)
+        self._rtt = RollingWindow(window)  # ns
+        self._one_way = RollingWindow(window)  # ns
 
     # -- feeding -----------------------------------------------------------------
     def on_sent(self, nbytes: int) -> None:
@@ -101,15 +101,13 @@ class LinkStats:
 
     def rtt_ms(self, percentile: float = 50.0) -> float | None:
         """RTT percentile over the rolling window, in ms (None before the first sample)."""
-        if not self._rtt:
-            return None
-        return _ms(np.percentile(np.fromiter(self._rtt, float), percentile))
+        p = self._rtt.percentile(percentile)
+        return None if p is None else _ms(p)
 
     def one_way_ms(self, percentile: float = 50.0) -> float | None:
         """Receive minus send stamp percentile (exact on one host), in ms."""
-        if not self._one_way:
-            return None
-        return _ms(np.percentile(np.fromiter(self._one_way, float), percentile))
+        p = self._one_way.percentile(percentile)
+        return None if p is None else _ms(p)
 
     def since_last_valid_s(self, now_ns: int) -> float | None:
         """Seconds since the last accepted message (None if none yet)."""
@@ -134,7 +132,7 @@ class LinkStats:
             "duplicates": self.duplicates,
             "sessions": self.sessions,
             "rtt_samples": self.rtt_samples,
-            "rtt_ms_last": _ms(self._rtt[-1]) if self._rtt else None,
+            "rtt_ms_last": None if self._rtt.last is None else _ms(self._rtt.last),
             "rtt_ms_p50": rtt50,
             "rtt_ms_p99": self.rtt_ms(99),
             "one_way_ms_p50": self.one_way_ms(50),

@@ -58,6 +58,7 @@ import numpy as np
 from common.netlab.impairment import ImpairmentEngine, LinkImpairment
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
 from common.realtime import request_realtime
+from common.stats import RollingWindow
 
 __all__ = ["PRIORITIES", "DirectionStats", "Relay", "RelayPorts", "RelayStats"]
 
@@ -164,8 +165,8 @@ class _Direction:
         self.max_ns = 0
         self.late_sum = 0.0
         self.late_max = 0
-        self.delays: deque[int] = deque(maxlen=samples)
-        self.lates: deque[int] = deque(maxlen=samples)
+        self.delays = RollingWindow(samples)  # ns
+        self.lates = RollingWindow(samples)  # ns
 
     def record(self, delay_ns: int, late_ns: int, arrival_ns: int = 0, entry: int = 0) -> None:
         if self.applied is not None:
@@ -191,14 +192,14 @@ class _Direction:
                           queued=self.queued)
             n, sum_ns, sum2, max_ns = self.n, self.sum_ns, self.sum2, self.max_ns
             late_sum, late_max = self.late_sum, self.late_max
-            d = np.fromiter(self.delays, dtype=np.int64, count=len(self.delays))
-            la = np.fromiter(self.lates, dtype=np.int64, count=len(self.lates))
+            d, la = self.delays.copy(), self.lates.copy()
         kw: dict = {}
         if n:
             mean = sum_ns / n
             var = max(0.0, sum2 / n - mean * mean)
-            p50, p99 = np.percentile(d, [50, 99]) / 1e6
-            l50, l99 = np.percentile(la, [50, 99]) / 1e6
+            # n > 0: both windows hold the last ``samples`` datagrams (ns → ms)
+            p50, p99 = (x / 1e6 for x in d.percentiles([50, 99]) or [math.nan] * 2)
+            l50, l99 = (x / 1e6 for x in la.percentiles([50, 99]) or [math.nan] * 2)
             kw = dict(delay_mean_ms=mean / 1e6, delay_std_ms=math.sqrt(var) / 1e6,
                       delay_p50_ms=float(p50), delay_p99_ms=float(p99),
                       delay_max_ms=max_ns / 1e6, late_mean_ms=late_sum / n / 1e6,
