@@ -42,6 +42,7 @@ from common.link import Received, Reference, StateReport
 from common.maths.frames import vector_r_to_v, vector_v_to_r
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.state import POS, QUAT, VEL
 
 if TYPE_CHECKING:
     from master.session import MasterSession
@@ -176,7 +177,7 @@ class Compensation:
         if self.shadow is not None and session._sticks is not None and d.armed:
             roll_forward(self.shadow, d, session._sticks, h_up, self.cfg.lead_dt_s)
             s = self.shadow
-            xi, xi_dot, q, q_psi = s.x[0:3], s.x[3:6], s.x[6:10], s.yaw_quaternion
+            xi, xi_dot, q, q_psi = s.x[POS], s.x[VEL], s.x[QUAT], s.yaw_quaternion
             self.lead_s.append(h_up)
         F_u = None
         if self.ground is not None and self.latest is not None:

@@ -35,6 +35,7 @@ from common.control.stick_autopilot import (
 )
 from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
 from common.maths.quaternion import Array
+from common.models.state import POS, QUAT
 
 IDLE_STICKS = Sticks(thrust=-1.0)
 
@@ -125,7 +126,7 @@ class Pilot:
             self._go(ctx, np.array([x[0], 0.0, x[2]]), self.cfg.climb_speed_m_s)
         elif name == "hold":
             self.phase = "hold"
-            self._hold = Setpoint.at(x[0:3], yaw_angle(x[6:10]))
+            self._hold = Setpoint.at(x[POS], yaw_angle(x[QUAT]))
         elif name == "resume":
             self.phase = self.resume_phase(ctx)
         elif name == "goto" and target is not None:
@@ -146,9 +147,9 @@ class Pilot:
     def _go(self, ctx: PilotContext, target: Array, speed: float) -> None:
         x = ctx.state
         self._t0 = ctx.t_s
-        self._path = MinimumJerkPath.through([x[0:3], target], [speed],
+        self._path = MinimumJerkPath.through([x[POS], target], [speed],
                                              self.cfg.max_path_accel_m_s2,
-                                             yaw_rad=yaw_angle(x[6:10]))
+                                             yaw_rad=yaw_angle(x[QUAT]))
 
     # -- the decision ---------------------------------------------------------------
     def update(self, ctx: PilotContext) -> PilotOutput:
@@ -179,7 +180,7 @@ class Pilot:
             return PilotOutput(s if s is not None else IDLE_STICKS)
         if ph == "hold":
             if self._hold is None:
-                self._hold = Setpoint.at(ctx.state[0:3], yaw_angle(ctx.state[6:10]))
+                self._hold = Setpoint.at(ctx.state[POS], yaw_angle(ctx.state[QUAT]))
             return self._fly(ctx, self._hold)
         assert self._path is not None
         t = ctx.t_s - self._t0
@@ -239,7 +240,7 @@ class Pilot:
             return PilotOutput(IDLE_STICKS)
         # airborne with nothing to do (e.g. just switched to this pilot): hold
         self.phase = "hold"
-        self._hold = Setpoint.at(ctx.state[0:3], yaw_angle(ctx.state[6:10]))
+        self._hold = Setpoint.at(ctx.state[POS], yaw_angle(ctx.state[QUAT]))
         return self._fly(ctx, self._hold)
 
     def _autostart(self, ctx: PilotContext) -> PilotOutput:
@@ -298,7 +299,7 @@ class SquarePilot(Pilot):
 
     def update(self, ctx: PilotContext) -> PilotOutput:
         if self._mission is None:
-            self._start = ctx.state[0:3].copy()
+            self._start = ctx.state[POS].copy()
         return super().update(ctx)
 
     def command(self, name: str, ctx: PilotContext, target: ArrayLike | None = None) -> None:
@@ -309,7 +310,7 @@ class SquarePilot(Pilot):
     def start_flight(self, ctx: PilotContext) -> None:
         self.phase = "path"
         self._t0 = ctx.t_s
-        self._path = square_path(ctx.state[0:3], self.cfg, yaw_rad=yaw_angle(ctx.state[6:10]))
+        self._path = square_path(ctx.state[POS], self.cfg, yaw_rad=yaw_angle(ctx.state[QUAT]))
         self._mission = self._path
 
     def reference_path(self) -> Array | None:

@@ -47,6 +47,7 @@ from common.link import Message, Mode, Reference, StateReport
 from common.maths.frames import Q_V_FROM_R
 from common.maths.quaternion import Array, qmul, to_matrix
 from common.models.params import QuadParams
+from common.models.state import POS, QUAT, VEL
 from common.sim.emulated_drone import EmulatedDrone
 
 log = logging.getLogger(__name__)
@@ -183,11 +184,11 @@ class PhantomPredictor:
             x = x0
         elif mode in AIRBORNE_SELF:  # on-board references: extrapolate at the reported speed
             x = x0.copy()
-            x[0:3] += x0[3:6] * (horizon / 1e9)
+            x[POS] += x0[VEL] * (horizon / 1e9)
         else:
             x = self._roll(x0, report, sent_ns, horizon, up, history)
-        return PredictedPhantom(sent_ns + horizon, sent_ns, horizon / 1e9, up / 1e9, x[0:3],
-                                x[3:6], x[6:10] / np.linalg.norm(x[6:10]), mode.value)
+        return PredictedPhantom(sent_ns + horizon, sent_ns, horizon / 1e9, up / 1e9, x[POS],
+                                x[VEL], x[QUAT] / np.linalg.norm(x[QUAT]), mode.value)
 
     def _roll(self, x0: Array, report: StateReport, sent_ns: int, horizon_ns: int,
               up_ns: float, history: ReferenceHistory) -> Array:
@@ -195,7 +196,7 @@ class PhantomPredictor:
         w = np.asarray(report.rotor_speeds_rad_s, float)
         d.set_state(x0, motor_speeds=w, motor_commands=w)
         if report.mode is Mode.HOLD or not len(history):
-            d.set_reference_r(x0[0:3], np.zeros(3), _yaw_r(x0[6:10]))
+            d.set_reference_r(x0[POS], np.zeros(3), _yaw_r(x0[QUAT]))
             d.step(max(0, round(horizon_ns / self.dt_ns)))
             return d.state
         # slave time τ uses the reference sent at τ − A

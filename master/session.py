@@ -39,6 +39,7 @@ from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
+from common.models.state import OMEGA, POS, QUAT, VEL
 from common.stats import RollingWindow
 from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
@@ -511,7 +512,7 @@ class MasterSession:
         d = self.drone
         acked = self.phantom.report.command_ack if self.phantom is not None else None
         cmd, counter = self.commands.next(acked)
-        ref = Reference(d.x[0:3], d.x[3:6], d.x[6:10], d.yaw_quaternion, cmd, counter,
+        ref = Reference(d.x[POS], d.x[VEL], d.x[QUAT], d.yaw_quaternion, cmd, counter,
                         pilot=self.pilot.name)
         now_ns = self.link.now_ns() if self.link is not None else int(self.clock() * 1e9)
         return self.compensation.reference(ref, self, now_ns)
@@ -532,8 +533,8 @@ class MasterSession:
         t = self.now()
         d = self.drone
         rec.write("/virtual/state", t, {
-            "t_s": t, "position": list(d.x[0:3]), "velocity": list(d.x[3:6]),
-            "attitude": list(d.x[6:10]), "body_rate": list(d.x[10:13]),
+            "t_s": t, "position": list(d.x[POS]), "velocity": list(d.x[VEL]),
+            "attitude": list(d.x[QUAT]), "body_rate": list(d.x[OMEGA]),
             "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
             "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d,
             "limits": d.limits})
@@ -584,7 +585,7 @@ class MasterSession:
             "rms_position_error_axis_m": self.errors.rms_axis(),
             "error_samples": self.errors.n,
             "virtual_path_length_m": round(self.path_length_m, 3),
-            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
+            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[POS]],
             "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
                                          self.drone.time_at_limits_s.items()},
             "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),

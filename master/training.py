@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from common.maths.quaternion import Array
+from common.models.state import POS
 from master.pilots import PilotContext
 from master.session import MasterSession, _r
 
@@ -116,7 +117,7 @@ class TrainingSession(MasterSession):
             "virtual_max_speed_m_s": _r(self.max_speed_m_s, 3),
             "virtual_max_altitude_m": _r(self.max_altitude_m, 3),
             "virtual_max_tilt_deg": _r(self.max_tilt_deg, 2),
-            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[0:3]],
+            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[POS]],
             "virtual_armed": self.drone.armed,
             "virtual_on_ground": self.drone.on_ground,
             "flight_over": self.flight_over,

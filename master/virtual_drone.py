@@ -45,6 +45,7 @@ from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
 from common.models.rotors import Mixer
+from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim.integrators import QuaternionStepper
 
 
@@ -116,24 +117,24 @@ class VirtualDrone:
 
     @property
     def position(self) -> Array:
-        return np.array(self.x[0:3])
+        return np.array(self.x[POS])
 
     @property
     def velocity(self) -> Array:
-        return np.array(self.x[3:6])
+        return np.array(self.x[VEL])
 
     @property
     def attitude(self) -> Array:
-        return np.array(self.x[6:10])
+        return np.array(self.x[QUAT])
 
     @property
     def body_rate(self) -> Array:
-        return np.array(self.x[10:13])
+        return np.array(self.x[OMEGA])
 
     @property
     def yaw_quaternion(self) -> Array:
         """q_vψ, the twist of q_v about y_v (3.1)."""
-        return np.array(yaw_twist(self.x[6:10]))
+        return np.array(yaw_twist(self.x[QUAT]))
 
     @property
     def on_ground(self) -> bool:
@@ -217,5 +218,5 @@ class VirtualDrone:
 
     def tilt_rad(self) -> float:
         """Angle between the body y axis and y_v."""
-        t = tilt_of(self.x[6:10])
+        t = tilt_of(self.x[QUAT])
         return 2.0 * math.acos(max(-1.0, min(1.0, t[0])))

@@ -41,6 +41,7 @@ from common.control.envelope import Envelope
 from common.control.ground_loop import ControlConfig, bound_force
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.state import POS, VEL
 from slave.reference import RefR
 
 log = logging.getLogger(__name__)
@@ -101,9 +102,9 @@ class GroundForce:
             return None
         if t_s - self._cmd_t > self.cfg.ground_silence_s:
             return self._fall_back("silence", x, cmd)
-        if float(np.linalg.norm(x[0:3] - cmd.xi_ref)) > self.cfg.ground_max_error_m:
+        if float(np.linalg.norm(x[POS] - cmd.xi_ref)) > self.cfg.ground_max_error_m:
             return self._fall_back("error", x, cmd)
-        F, hit = bound_force(cmd.F_u, self.env, x[3:6])
+        F, hit = bound_force(cmd.F_u, self.env, x[VEL])
         if hit:
             self.limit_ticks += 1
             if self._limit_since is None:
@@ -113,15 +114,15 @@ class GroundForce:
         else:
             self._limit_since = None
         self.applied += 1
-        xi_ref = x[0:3] + self.K_pt_inv @ (F - self.weight)
-        return RefR(xi_ref, x[3:6].copy(), cmd.q_psi)
+        xi_ref = x[POS] + self.K_pt_inv @ (F - self.weight)
+        return RefR(xi_ref, x[VEL].copy(), cmd.q_psi)
 
     def _fall_back(self, reason: str, x: Array, cmd: ForceCommand) -> RefR:
         self.fallback = reason
         self.fallbacks[reason] = self.fallbacks.get(reason, 0) + 1
-        self._hold = RefR(x[0:3].copy(), np.zeros(3), cmd.q_psi)
+        self._hold = RefR(x[POS].copy(), np.zeros(3), cmd.q_psi)
         log.warning("slave: ground loop fallback (%s) at %s: onboard hold", reason,
-                    np.round(x[0:3], 3).tolist())
+                    np.round(x[POS], 3).tolist())
         return self._hold
 
     def summary(self) -> dict[str, object]:

@@ -27,7 +27,7 @@ from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
-from common.models.state import make_state
+from common.models.state import OMEGA, QUAT, VEL, make_state
 from common.sim.emulated_drone import EmulatedDrone
 from slave.reference import RefR, yaw_of
 
@@ -63,9 +63,9 @@ def ground_contact(x: ArrayLike, ground_z_m: float, thrust_N: float, weight_N: f
     x[2] = ground_z_m
     x[5] = max(x[5], 0.0)
     if thrust_N < weight_N:
-        x[3:6] = 0.0
-        x[6:10] = yaw_of(x[6:10])
-        x[10:13] = 0.0
+        x[VEL] = 0.0
+        x[QUAT] = yaw_of(x[QUAT])
+        x[OMEGA] = 0.0
     return x, True
 
 
@@ -73,9 +73,9 @@ def rest_on_ground(x: ArrayLike, ground_z_m: float) -> Array:
     """The vehicle at rest on the floor below ``x``: same x, y and yaw, level, still."""
     out = np.asarray(x, float).copy()
     out[2] = ground_z_m
-    out[3:6] = 0.0
-    out[6:10] = yaw_of(out[6:10])
-    out[10:13] = 0.0
+    out[VEL] = 0.0
+    out[QUAT] = yaw_of(out[QUAT])
+    out[OMEGA] = 0.0
     return out
 
 

@@ -39,6 +39,7 @@ from common.control.workspace import Workspace
 from common.link import LinkStats, Mode, Received, Reference, Rejected, StateReport
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
+from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim import kernels as kern
 from slave.force_mode import ForceCommand, GroundForce
 from slave.loop import FixedRateLoop, LoopStats
@@ -203,7 +204,7 @@ class SlaveSite:
         for rx in received or [None]:
             self._advance_modes(t_s, now_ns, rx, x)
         virtual, vflags = self._virtual_r()
-        ref = self.shaper.update(self.mode, virtual, x[0:3], t_s, dt)
+        ref = self.shaper.update(self.mode, virtual, x[POS], t_s, dt)
         mode = self.mode.mode
         gflags = 0
         if ref is not None and self.guard_low is not None and mode in GUARDED:
@@ -298,7 +299,7 @@ class SlaveSite:
                 command_counter=r.command_counter,
                 command_trusted=True,  # with a key, only confirmed messages get here
                 position_r=_xyz(x),
-                at_target=self.mode.mode is Mode.TAKEOFF and self.shaper.at_target(x[0:3]),
+                at_target=self.mode.mode is Mode.TAKEOFF and self.shaper.at_target(x[POS]),
                 on_ground=self._on_ground(x),
             )
         before = self.mode
@@ -328,7 +329,7 @@ class SlaveSite:
         x = self.vehicle.drone.state if self.vehicle.motors is Motors.FLY else None
         if x is None:
             return
-        p = x[0:3].tolist()
+        p = x[POS].tolist()
         if self.box_r is not None:
             lo, hi = self.box_r
             d2 = 0.0
@@ -411,11 +412,11 @@ class SlaveSite:
     def report(self) -> StateReport:
         """The StateReport for the current state."""
         x = self.vehicle.state
-        q = x[6:10] / np.linalg.norm(x[6:10])
+        q = x[QUAT] / np.linalg.norm(x[QUAT])
         ls = self._loop_stats() if self._loop_stats is not None else None
         st = self.link.stats
         return StateReport(
-            xi_r=x[0:3], xi_dot_r=x[3:6], q_r=q, omega_r=x[10:13],
+            xi_r=x[POS], xi_dot_r=x[VEL], q_r=q, omega_r=x[OMEGA],
             rotor_speeds_rad_s=self.vehicle.motor_commands,  # commanded (protocol doc)
             mode=self.mode.mode, failsafe=self.mode.failsafe, armed=self.mode.armed,
             loop_hz=ls.loop_hz_recent if ls else 0.0,
@@ -468,7 +469,7 @@ class SlaveSite:
             "final_mode": self.mode.mode.value,
             "final_failsafe": self.mode.failsafe,
             "armed": self.mode.armed,
-            "final_position_r": [round(float(v), 4) for v in x[0:3]],
+            "final_position_r": [round(float(v), 4) for v in x[POS]],
             "ground_contacts": self.vehicle.ground_contacts,
             "state_send_errors": dict(self.state_send_errors),
             "backend": self.vehicle.backend,

@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike
 from common.config import Section, nested, param, read_config
 from common.control.stick_autopilot import AutopilotGains, Setpoint, StickAutopilot
 from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
+from common.models.state import POS, QUAT, VEL
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ class BilateralCoupling:
         keeping the present yaw."""
         x = np.asarray(x_v, dtype=float)
         sp = Setpoint(np.asarray(xi_r_v, dtype=float), np.asarray(xi_dot_r_v, dtype=float),
-                      yaw_rad=yaw_angle(x[6:10]))
+                      yaw_rad=yaw_angle(x[QUAT]))
         return self.autopilot.sticks(x, sp)
 
     def sticks(self, pilot: Sticks, x_v: ArrayLike, xi_r_v: ArrayLike | None,
@@ -121,9 +122,9 @@ class BilateralCoupling:
         x = np.asarray(x_v, dtype=float)
         e = None
         if active and xi_r_v is not None:
-            ev = x[0:3] - np.asarray(xi_r_v, dtype=float)
+            ev = x[POS] - np.asarray(xi_r_v, dtype=float)
             if self.cfg.lead_s > 0.0 and xi_dot_r_v is not None:
-                ev = ev + self.cfg.lead_s * (x[3:6] - np.asarray(xi_dot_r_v, dtype=float))
+                ev = ev + self.cfg.lead_s * (x[VEL] - np.asarray(xi_dot_r_v, dtype=float))
             e = float(np.linalg.norm(ev))
         lam = self.step_coupling(e, dt_s)
         if lam <= 0.0 or xi_r_v is None:

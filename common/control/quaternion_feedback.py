@@ -43,6 +43,7 @@ from common.control.bounded_force import (
 )
 from common.control.envelope import Envelope
 from common.maths.quaternion import IDENTITY, Array, canonical, qconj, qlog_vec, qmul, shortest_arc
+from common.models.state import OMEGA, POS, QUAT, VEL
 
 _AXES = {"y": 1, "z": 2}
 
@@ -171,9 +172,9 @@ class QuaternionController:
         """(T, τ, flags) for state x (13,) or (N, 13): thrust ‖F_u‖ (3.16), torque (3.15)
         and the ``FLAG_*`` bits of the envelope limits that bit (0 without envelope)."""
         x = np.asarray(x, float)
-        F_u, f_force = self.force_bounded(x[..., 0:3], x[..., 3:6], xi_ref, xi_dot_ref)
+        F_u, f_force = self.force_bounded(x[..., POS], x[..., VEL], xi_ref, xi_dot_ref)
         q_d = self.desired_attitude(F_u, q_psi)
-        tau, f_rate = self.torque_and_flags(x[..., 6:10], x[..., 10:13], q_d)
+        tau, f_rate = self.torque_and_flags(x[..., QUAT], x[..., OMEGA], q_d)
         return np.linalg.norm(F_u, axis=-1), tau, f_force | f_rate
 
     def __call__(self, x: ArrayLike, xi_ref: ArrayLike, xi_dot_ref: ArrayLike,

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike
 from common.config import Section, param, read_config
 from common.control.virtual_pid import Sticks, VirtualPID, yaw_angle
 from common.maths.quaternion import Array
+from common.models.state import POS, QUAT, VEL
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,8 @@ class StickAutopilot:
         """F = m (a + g e_y) of step 1, in V, with the acceleration limits applied."""
         x = np.asarray(x, dtype=float)
         gn = self.gains
-        e_p = sp.position - x[0:3]
-        e_v = sp.velocity - x[3:6]
+        e_p = sp.position - x[POS]
+        e_v = sp.velocity - x[VEL]
         a = np.array(sp.acceleration, dtype=float, copy=True)
         a[0] += gn.kp_xz * e_p[0] + gn.kd_xz * e_v[0]
         a[2] += gn.kp_xz * e_p[2] + gn.kd_xz * e_v[2]
@@ -112,7 +113,7 @@ class StickAutopilot:
     def sticks(self, x: ArrayLike, sp: Setpoint) -> Sticks:
         """The sticks that fly the drone in state ``x`` (13-vector, V) toward ``sp``."""
         x = np.asarray(x, dtype=float)
-        q = x[6:10]
+        q = x[QUAT]
         F = self.desired_force(x, sp)
         psi = yaw_angle(q)
         c, s = math.cos(psi), math.sin(psi)

@@ -13,6 +13,7 @@ import numpy as np
 
 from common.config import Section
 from common.maths.quaternion import Array
+from common.models.state import POS, VEL
 
 #: Faces of the box (3.9) as bits of :meth:`Workspace.clamp_state`.
 FACE_X_LO, FACE_X_HI, FACE_FLOOR, FACE_CEILING, FACE_Z_LO, FACE_Z_HI = (1 << i for i in range(6))
@@ -67,10 +68,10 @@ class Workspace:
         on copies)."""
         x = [float(a) for a in position] + [float(a) for a in velocity]
         self.clamp_state(x)
-        return np.array(x[0:3]), np.array(x[3:6])
+        return np.array(x[POS]), np.array(x[VEL])
 
     def clamp_state(self, x: list[float]) -> int:
-        """The box (3.9) in place on a state list (position x[0:3], velocity x[3:6]):
+        """The box (3.9) in place on a state list (position x[POS], velocity x[VEL]):
         on each face reached, clamp the position and zero the outward velocity.
 
         Returns the faces where the state was changed, as bits

@@ -67,13 +67,13 @@ from numpy.typing import ArrayLike
 
 from common.maths.quaternion import Array, from_euler, qmul, to_euler, to_matrix
 from common.models.params import QuadParams
+from common.models.state import OMEGA, POS, QUAT, VEL
 
 EulerOrder = Literal["xyz", "zyx"]
 ORDERS: tuple[EulerOrder, ...] = ("xyz", "zyx")
 
 EL_STATE_DIM = 12
-POS = slice(0, 3)
-VEL = slice(3, 6)
+# (ξ, ξ̇) take the 13-state's slots (POS, VEL of common.models.state); η, η̇ follow
 ETA = slice(6, 9)
 ETA_DOT = slice(9, 12)
 
@@ -304,9 +304,9 @@ def from_quaternion_state(x13: ArrayLike, order: EulerOrder = "xyz") -> Array:
     Raises ValueError at gimbal lock.
     """
     x13 = _as(x13)
-    eta = euler_of(x13[..., 6:10], order)
+    eta = euler_of(x13[..., QUAT], order)
     return np.concatenate(
-        (x13[..., 0:3], x13[..., 3:6], eta, euler_rate(eta, x13[..., 10:13], order)), axis=-1
+        (x13[..., POS], x13[..., VEL], eta, euler_rate(eta, x13[..., OMEGA], order)), axis=-1
     )
 
 

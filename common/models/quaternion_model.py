@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike
 
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
+from common.models.state import OMEGA, POS, QUAT, VEL
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -67,20 +68,20 @@ class QuaternionModel:
         x = np.asarray(x, dtype=np.float64)
         T = np.asarray(thrust_N, dtype=np.float64)
         tau = np.asarray(torque_Nm, dtype=np.float64)
-        q = x[..., 6:10]
-        w = x[..., 10:13]
+        q = x[..., QUAT]
+        w = x[..., OMEGA]
         q0, qv = q[..., 0:1], q[..., 1:4]
         dx = np.empty(np.broadcast_shapes(x.shape, (*T.shape, 13)))
-        dx[..., 0:3] = x[..., 3:6]
+        dx[..., POS] = x[..., VEL]
         # L_q(T b_up) / m: the body up axis rotated to the inertial frame (a column of R(q)).
         b = _rotated_axis(q, self._up_index)
-        dx[..., 3:6] = (T / self.mass_kg)[..., None] * b + self._gravity
+        dx[..., VEL] = (T / self.mass_kg)[..., None] * b + self._gravity
         # q̇ = ½ q ⊗ (0, Ω)  (2.61)
         dx[..., 6:7] = -0.5 * np.sum(qv * w, axis=-1, keepdims=True)
         dx[..., 7:10] = 0.5 * (q0 * w + np.cross(qv, w))
         # J Ω̇ = τ − Ω × J Ω  (2.62)
         Jw = w @ self.J.T
-        dx[..., 10:13] = (tau - np.cross(w, Jw)) @ self._J_inv.T
+        dx[..., OMEGA] = (tau - np.cross(w, Jw)) @ self._J_inv.T
         return dx
 
     def hover_input(self) -> tuple[float, Array]:
@@ -90,7 +91,7 @@ class QuaternionModel:
     def energy(self, x: ArrayLike) -> Array:
         """Total mechanical energy ½ m ‖ξ̇‖² + ½ Ωᵀ J Ω − m g⃗·ξ (for conservation tests)."""
         x = np.asarray(x, dtype=np.float64)
-        v, w, p = x[..., 3:6], x[..., 10:13], x[..., 0:3]
+        v, w, p = x[..., VEL], x[..., OMEGA], x[..., POS]
         return (
             0.5 * self.mass_kg * np.sum(v * v, -1)
             + 0.5 * np.sum(w * (w @ self.J.T), -1)
@@ -102,7 +103,7 @@ class QuaternionModel:
         from common.maths.quaternion import qrotate
 
         x = np.asarray(x, dtype=np.float64)
-        return qrotate(x[..., 6:10], x[..., 10:13] @ self.J.T)
+        return qrotate(x[..., QUAT], x[..., OMEGA] @ self.J.T)
 
 
 def _rotated_axis(q: Array, k: int) -> Array:

@@ -2,12 +2,13 @@
 
 Layout of the 13-vector (last axis): ξ (0:3), ξ̇ (3:6), q (6:10, scalar first), Ω (10:13).
 Positions and velocities are in the inertial frame of the model (V or R), Ω in the
-body frame. Batched runs use arrays of shape (N, 13).
+body frame. Batched runs use arrays of shape (N, 13). Code outside the numba kernels
+indexes states with the named slices below (``x[POS]``, ``X[:, QUAT]``); the kernels
+(:mod:`common.sim.kernels`, :mod:`common.sim.virtual_kernels`) keep literal indices,
+which numba compiles to plain loads.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,31 +20,10 @@ POS = slice(0, 3)
 VEL = slice(3, 6)
 QUAT = slice(6, 10)
 OMEGA = slice(10, 13)
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """ξ, ξ̇, q, Ω of one vehicle, with the array view used by the integrators."""
-
-    position: Array
-    velocity: Array
-    attitude: Array
-    body_rate: Array
-
-    @classmethod
-    def hover_at(cls, position: ArrayLike, attitude: ArrayLike = IDENTITY) -> VehicleState:
-        return cls(np.asarray(position, float), np.zeros(3), np.asarray(attitude, float),
-                   np.zeros(3))
-
-    @classmethod
-    def from_array(cls, x: ArrayLike) -> VehicleState:
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != (STATE_DIM,):
-            raise ValueError(f"a vehicle state has shape (13,), got {x.shape}")
-        return cls(x[POS].copy(), x[VEL].copy(), x[QUAT].copy(), x[OMEGA].copy())
-
-    def to_array(self) -> Array:
-        return np.concatenate((self.position, self.velocity, self.attitude, self.body_rate))
+REFERENCE = slice(0, 10)
+"""ξ, ξ̇, q: the part of a state a reference carries. A reference vector (the kernels'
+mapped ξ_ref, ξ̇_ref, q_ψr, ``REF_SIZE`` 10) has the same layout, so POS, VEL and QUAT
+index it too."""
 
 
 def make_state(

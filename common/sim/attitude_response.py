@@ -19,7 +19,7 @@ from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
-from common.models.state import STATE_DIM
+from common.models.state import POS, STATE_DIM, VEL
 from common.sim.emulated_drone import EmulatedDrone
 
 
@@ -54,7 +54,7 @@ def force_step_response(params: QuadParams, gains: QuaternionGains,
             v0 = drone.state[3 + axis]
             for _ in range(n_sub):
                 x = drone.state
-                drone.set_reference_r(x[0:3] + K_pt_inv @ (F_u - weight), x[3:6].copy(),
+                drone.set_reference_r(x[POS] + K_pt_inv @ (F_u - weight), x[VEL].copy(),
                                       level_yaw)
                 drone.advance(sub_s)
             dv = drone.state[3 + axis] - v0

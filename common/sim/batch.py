@@ -53,7 +53,7 @@ from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
 from common.models.rotors import Mixer
-from common.models.state import STATE_DIM
+from common.models.state import POS, QUAT, STATE_DIM, VEL
 from common.sim import kernels as kern
 from common.sim.emulated_drone import control_divisor
 from common.sim.integrators import renormalise_quaternion, rk4_step
@@ -109,7 +109,7 @@ class BatchSimulator:
             raise ValueError(f"x0 must have shape (N, 13), got {np.shape(x0)}")
         if not np.all(np.isfinite(X)):
             raise ValueError("x0 must be finite")
-        X[:, 6:10] /= np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
+        X[:, QUAT] /= np.linalg.norm(X[:, QUAT], axis=1, keepdims=True)
         n = X.shape[0]
         self.dt_s = float(dt_s)
         self.substeps_per_control = control_divisor(self.dt_s, control_rate_hz)
@@ -133,7 +133,7 @@ class BatchSimulator:
         self.commands = self.speeds.copy()
         self.reference_r = np.zeros((n, kern.REF_SIZE))
         self.reference_r[:, 6] = 1.0
-        self.reference_r[:, 0:3] = X[:, 0:3]
+        self.reference_r[:, POS] = X[:, POS]
         self.motors_on = np.ones(n, dtype=np.bool_)
         self.last_command = np.zeros((n, 4))
         self.monitor = kern.new_monitor(n)
@@ -168,9 +168,9 @@ class BatchSimulator:
         """References already in R (e.g. guarded by :mod:`common.control.box_guard`),
         broadcast to N vehicles: ξ (N, 3), ξ̇ (N, 3), yaw quaternion about z_r (N, 4)."""
         n = self.n_vehicles
-        self.reference_r[:, 0:3] = np.broadcast_to(np.asarray(xi_r, float), (n, 3))
-        self.reference_r[:, 3:6] = np.broadcast_to(np.asarray(xi_dot_r, float), (n, 3))
-        self.reference_r[:, 6:10] = np.broadcast_to(np.asarray(q_psi_r, float), (n, 4))
+        self.reference_r[:, POS] = np.broadcast_to(np.asarray(xi_r, float), (n, 3))
+        self.reference_r[:, VEL] = np.broadcast_to(np.asarray(xi_dot_r, float), (n, 3))
+        self.reference_r[:, QUAT] = np.broadcast_to(np.asarray(q_psi_r, float), (n, 4))
 
     def set_reference(self, xi_v: ArrayLike, xi_dot_v: ArrayLike, q_v: ArrayLike) -> None:
         """Virtual references (V frame) broadcast to N vehicles, mapped to R (3.11)–(3.12)."""
@@ -182,9 +182,9 @@ class BatchSimulator:
             kern.map_virtual_reference_batch(xi_v, xi_dot_v, q_v, self.reference_r)
         else:
             xi, xi_dot, q_psi = self.controller.references_in_r(xi_v, xi_dot_v, q_v)
-            self.reference_r[:, 0:3] = xi
-            self.reference_r[:, 3:6] = xi_dot
-            self.reference_r[:, 6:10] = q_psi
+            self.reference_r[:, POS] = xi
+            self.reference_r[:, VEL] = xi_dot
+            self.reference_r[:, QUAT] = q_psi
 
     def step(self, n_substeps: int) -> None:
         """Advance every vehicle by ``n_substeps`` substeps (control ticks included)."""
@@ -211,7 +211,7 @@ class BatchSimulator:
         mon = self.monitor
         for _ in range(n):
             if self.phase == 0:
-                T, tau, flags = law.control(X, R[:, 0:3], R[:, 3:6], R[:, 6:10])
+                T, tau, flags = law.control(X, R[:, POS], R[:, VEL], R[:, QUAT])
                 C[:] = mixer.speeds_of(mixer.forces_for(T, tau))
                 self.last_command[:, 0] = T
                 self.last_command[:, 1:4] = tau

@@ -58,7 +58,7 @@ from common.maths.quaternion import IDENTITY, Array, twist_about
 from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
 from common.models.rotors import MotorSet
-from common.models.state import STATE_DIM, make_state
+from common.models.state import POS, QUAT, STATE_DIM, VEL, make_state
 from common.sim import kernels as kern
 from common.sim.integrators import renormalise_quaternion, rk4_step
 
@@ -206,7 +206,7 @@ class EmulatedDrone:
     @property
     def reference_r(self) -> tuple[Array, Array, Array]:
         """The mapped references ξ_ref, ξ̇_ref, q_ψr currently tracked (R frame)."""
-        return self._ref[0:3].copy(), self._ref[3:6].copy(), self._ref[6:10].copy()
+        return self._ref[POS].copy(), self._ref[VEL].copy(), self._ref[QUAT].copy()
 
     # -- commands ------------------------------------------------------------------
     def reset(self, state: ArrayLike | None = None, motors: str = "hover") -> None:
@@ -224,8 +224,8 @@ class EmulatedDrone:
         self._steps = 0
         self._debt_s = 0.0
         self._motors_on = True
-        yaw = twist_about(self._x[6:10], UP_R)
-        self.set_reference_r(self._x[0:3], np.zeros(3), yaw)
+        yaw = twist_about(self._x[QUAT], UP_R)
+        self.set_reference_r(self._x[POS], np.zeros(3), yaw)
 
     def set_state(self, state: ArrayLike, motor_speeds: ArrayLike | None = None,
                   motor_commands: ArrayLike | None = None) -> None:
@@ -245,11 +245,11 @@ class EmulatedDrone:
             raise ValueError(f"a vehicle state has shape (13,), got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise ValueError("the state must be finite")
-        nq = float(np.linalg.norm(x[6:10]))
+        nq = float(np.linalg.norm(x[QUAT]))
         if nq < 1e-12:
             raise ValueError("the attitude quaternion of the state is zero")
         self._x[:] = x
-        self._x[6:10] /= nq
+        self._x[QUAT] /= nq
 
     def set_reference(self, xi_v: ArrayLike, xi_dot_v: ArrayLike,
                       q_v: ArrayLike = IDENTITY) -> None:
@@ -267,14 +267,14 @@ class EmulatedDrone:
             kern.map_virtual_reference(xi_v, xi_dot_v, q_v, self._ref)
         else:
             xi, xi_dot, q_psi = self.controller.references_in_r(xi_v, xi_dot_v, q_v)
-            self._ref[0:3], self._ref[3:6], self._ref[6:10] = xi, xi_dot, q_psi
+            self._ref[POS], self._ref[VEL], self._ref[QUAT] = xi, xi_dot, q_psi
 
     def set_reference_r(self, xi_r: ArrayLike, xi_dot_r: ArrayLike,
                         q_psi_r: ArrayLike = IDENTITY) -> None:
         """Track references already in R (ξ, ξ̇ and a yaw quaternion about z_r)."""
-        self._ref[0:3] = xi_r
-        self._ref[3:6] = xi_dot_r
-        self._ref[6:10] = q_psi_r
+        self._ref[POS] = xi_r
+        self._ref[VEL] = xi_dot_r
+        self._ref[QUAT] = q_psi_r
 
     def set_motors_off(self, immediate: bool = False) -> None:
         """Cut the motors: zero commands from the next substep on (the rotors spin down
@@ -326,7 +326,7 @@ class EmulatedDrone:
     def _step_numpy(self, n: int) -> None:
         m = self._motors
         law = self.controller.law
-        xi_ref, xi_dot_ref, q_psi = self._ref[0:3], self._ref[3:6], self._ref[6:10]
+        xi_ref, xi_dot_ref, q_psi = self._ref[POS], self._ref[VEL], self._ref[QUAT]
         x = self._x
         mon = self._mon
         for _ in range(n):

@@ -72,6 +72,7 @@ from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.frames import Q_R_FROM_V, vector_v_to_r
 from common.maths.quaternion import Array, to_matrix
 from common.models.params import QuadParams
+from common.models.state import POS, QUAT, REFERENCE, VEL
 from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, BeginnerStyle
 
 log = logging.getLogger(__name__)
@@ -239,7 +240,7 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
 
     # the real drones: hovering at the mapped start, rotors at hover, bounded law
     x0 = np.zeros((M, 13))
-    x0[:, 0:3] = vector_v_to_r(start_v)
+    x0[:, POS] = vector_v_to_r(start_v)
     x0[:, 6] = 1.0
     slave = BatchSimulator(plant.params, plant.slave_gains, x0, dt_s=plant.integrator_dt_s,
                            control_rate_hz=plant.control_rate_hz, backend="numba",
@@ -248,7 +249,7 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
 
     def reference_v(state: Array) -> Array:
         """ξ_v, ξ̇_v, q_v of the virtual drones (B, 10), one per delay row (M, 10)."""
-        return np.repeat(state[:, 0:10], D, axis=0)
+        return np.repeat(state[:, REFERENCE], D, axis=0)
 
     line = DelayLine(np.tile(delay_steps(np.asarray(cfg.delays_s), dt_link), B),
                      reference_v(vb.state))
@@ -271,19 +272,19 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
         # which maps it to R (3.10)-(3.12) and keeps it in its own box
         delayed = line.push(reference_v(vb.state))
         kern.map_virtual_reference_batch(
-            np.ascontiguousarray(delayed[:, 0:3]), np.ascontiguousarray(delayed[:, 3:6]),
-            np.ascontiguousarray(delayed[:, 6:10]), mapped)
-        xi, xi_dot, gflags = guard_reference(plant.guard, mapped[:, 0:3], mapped[:, 3:6])
-        slave.set_reference_r(xi, xi_dot, mapped[:, 6:10])
+            np.ascontiguousarray(delayed[:, POS]), np.ascontiguousarray(delayed[:, VEL]),
+            np.ascontiguousarray(delayed[:, QUAT]), mapped)
+        xi, xi_dot, gflags = guard_reference(plant.guard, mapped[:, POS], mapped[:, VEL])
+        slave.set_reference_r(xi, xi_dot, mapped[:, QUAT])
         for name, bit in GUARD_LIMITS:
             t_guard[name] += dt_link * ((gflags & bit) != 0)
         # one link period of the slave: 500 Hz control, 1 ms RK4 (tilt and height
         # extremes at every substep in the monitor)
         slave.step(n_sub)
         X = slave.X
-        np.maximum(max_out, distance_outside(X[:, 0:3], lo_r, hi_r), out=max_out)
+        np.maximum(max_out, distance_outside(X[:, POS], lo_r, hi_r), out=max_out)
         # real vs virtual at the same instant (the end of this link period)
-        e = np.linalg.norm(X[:, 0:3] - reference_v(vb.state)[:, 0:3] @ _R_V_TO_R.T, axis=1)
+        e = np.linalg.norm(X[:, POS] - reference_v(vb.state)[:, POS] @ _R_V_TO_R.T, axis=1)
         err_sq += e * e
         np.maximum(err_max, e, out=err_max)
         if progress is not None and (k + 1) % 50 == 0:

@@ -30,6 +30,7 @@ from common.control.workspace import Workspace
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.quaternion_model import QuaternionModel
+from common.models.state import POS, VEL
 from common.sim import kernels as kern
 from common.sim import virtual_kernels as vk
 
@@ -120,7 +121,7 @@ class VirtualDroneBatch:
         psi = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (self.n,))
         X = self.state
         X[:] = 0.0
-        X[:, 0:3] = np.clip(p, self.workspace.lo, self.workspace.hi)
+        X[:, POS] = np.clip(p, self.workspace.lo, self.workspace.hi)
         X[:, 6] = np.cos(psi / 2)
         X[:, 8] = np.sin(psi / 2)
         for a in (self._Z, self._I, self._TAL, self._S, self._O):
@@ -129,11 +130,11 @@ class VirtualDroneBatch:
 
     @property
     def position(self) -> Array:
-        return self.state[:, 0:3]
+        return self.state[:, POS]
 
     @property
     def velocity(self) -> Array:
-        return self.state[:, 3:6]
+        return self.state[:, VEL]
 
     @property
     def thrust_N(self) -> Array:

@@ -41,6 +41,7 @@ from common.control.quaternion_feedback import QuaternionController, QuaternionG
 from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.quaternion import Array, canonical, from_euler, to_euler
 from common.models.quaternion_model import QuaternionModel
+from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim.experiments.euler_lagrange_path import constant, square_path
 from common.sim.experiments.metrics import MetricsRow, delay_margin, metrics_row, pd_delay_margin
 from common.sim.experiments.plotting import path_figure_3d, time_figure
@@ -121,7 +122,7 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
     n1_hat, n2_hat = delay_steps(rows.h1_hat_s, dt), delay_steps(rows.h2_hat_s, dt)
     lag_qd = np.clip(n1 - n2, 0, None)
     x = np.zeros((N, 13))
-    x[:, 6:10] = sc.q0
+    x[:, QUAT] = sc.q0
     q_ref = np.asarray(sc.q_ref, float)
     attitude_only = sc.reference is None
     # initial history (stated past state: at rest at the origin, q = 1; or hover)
@@ -131,12 +132,12 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
         F_hist = np.zeros((N, 3))
         q_d_hist = np.broadcast_to(q_ref, (N, 4))
     elif sc.history == "past_state":
-        F_hist = ctrl.force(past[:, 0:3], past[:, 3:6], *sc.reference(0.0))
+        F_hist = ctrl.force(past[:, POS], past[:, VEL], *sc.reference(0.0))
         q_d_hist = ctrl.desired_attitude(F_hist)
     else:
         F_hist = np.broadcast_to(sc.mass_kg * G * np.array([0.0, 0.0, 1.0]), (N, 3))
         q_d_hist = ctrl.desired_attitude(F_hist)
-    tau_hist = (ctrl.torque(past[:, 6:10], past[:, 10:13], q_d_hist)
+    tau_hist = (ctrl.torque(past[:, QUAT], past[:, OMEGA], q_d_hist)
                 if sc.history == "past_state" else np.zeros((N, 3)))
     cap = int(max(n1_hat.max(), n2_hat.max(), lag_qd.max()))
     line_F = DelayLine(n1, F_hist, capacity=cap)
@@ -162,12 +163,12 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
             if k % record_every == 0:
                 xs[k // record_every] = x
                 refs[k // record_every] = xi_ref
-            q_c, w_c = apred.predict(x[:, 6:10], x[:, 10:13], line_tau.recent())
+            q_c, w_c = apred.predict(x[:, QUAT], x[:, OMEGA], line_tau.recent())
             if attitude_only:
                 thrust = np.zeros(N)
                 q_d = np.broadcast_to(q_ref, (N, 4))
             else:
-                xi_c, v_c = tpred.predict(x[:, 0:3], x[:, 3:6], line_F.recent())
+                xi_c, v_c = tpred.predict(x[:, POS], x[:, VEL], line_F.recent())
                 F_u = ctrl.force(xi_c, v_c, xi_ref, xi_dot_ref)           # (2.85)–(2.86)
                 thrust = np.linalg.norm(line_F.push(F_u), axis=-1)       # (3.16), delayed h1
                 q_d = ctrl.desired_attitude(line_F.read(lag_qd))
@@ -176,8 +177,8 @@ def simulate(sc: QuaternionScenario, rows: Rows, duration_s: float | None = None
                 qds[k // record_every] = q_d
             x_new = rk4_step(model.derivative, x, dt, thrust * mass_fix, tau * inertia_fix)
             renormalise_quaternion(x_new)
-            bad = (~np.all(np.isfinite(x_new), axis=1) | (np.abs(x_new[:, :3]) > 1e4).any(1)
-                   | (np.abs(x_new[:, 10:13]) > 1e3).any(1))
+            bad = (~np.all(np.isfinite(x_new), axis=1) | (np.abs(x_new[:, POS]) > 1e4).any(1)
+                   | (np.abs(x_new[:, OMEGA]) > 1e3).any(1))
             blew_at_s = np.where(bad & ~blew, t + dt, blew_at_s)
             blew |= bad
             x = np.where(blew[:, None], x, x_new)
@@ -232,7 +233,7 @@ def _drawn(run: Run, curves: dict[str, Array]) -> dict[str, Array]:
 
 
 def _euler_deg(x: Array) -> Array:
-    psi, theta, phi = to_euler(x[:, 6:10])
+    psi, theta, phi = to_euler(x[:, QUAT])
     return np.rad2deg(np.stack((psi, theta, phi), axis=1))
 
 
@@ -242,10 +243,10 @@ def run_scenario(sc: QuaternionScenario, out: Path, quick: bool = False,
     run = simulate(sc, Rows.free_delay_pre(sc.h1_s, sc.h2_s), dt_s=dt)
     n = round(sc.delay_s / dt)
     h = sc.delay_s
-    pos = _three(run, lambda x: x[:, 0:3])
-    vel = _three(run, lambda x: x[:, 3:6])
-    quat = _three(run, lambda x: canonical(x[:, 6:10]))
-    rate = _three(run, lambda x: x[:, 10:13])
+    pos = _three(run, lambda x: x[:, POS])
+    vel = _three(run, lambda x: x[:, VEL])
+    quat = _three(run, lambda x: canonical(x[:, QUAT]))
+    rate = _three(run, lambda x: x[:, OMEGA])
     xyz, v3 = ["x [m]", "y [m]", "z [m]"], ["ẋ [m/s]", "ẏ [m/s]", "ż [m/s]"]
     qlab, wlab = ["q0", "q1", "q2", "q3"], ["ωx [rad/s]", "ωy [rad/s]", "ωz [rad/s]"]
     if sc.name == "quaternion_attitude":
