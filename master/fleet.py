@@ -57,7 +57,8 @@ from common.link import (
 from common.link.protocol import MessageType
 from common.maths.frames import vector_r_to_v
 from common.maths.quaternion import Array
-from master.session import CommandChannel, ErrorStats, Phantom, real_message
+from master.recording import real_message
+from master.session import CommandChannel, ErrorStats, Phantom
 
 log = logging.getLogger(__name__)
 

@@ -20,6 +20,11 @@ datagram never loses a command and the slave acts on each counter once.
 
 The time source is injectable (``clock``) and nothing here sleeps: :func:`run_loop`
 does the pacing, so tests can drive a session tick by tick.
+
+This module is the flight logic. What it writes to the flight recorder is built by
+:class:`master.recording.RecorderTap`, its end-of-run summary by
+:func:`master.summary.session_summary`; the operator page (:mod:`master.ui_bridge`)
+uses only the public methods and properties below.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -39,10 +44,13 @@ from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
-from common.models.state import OMEGA, POS, QUAT, VEL
+from common.models.state import POS, QUAT, VEL
 from common.stats import RollingWindow
 from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
+from master.recording import RecorderTap, Sink
+from master.summary import SLAVE_TIMING_REPORTS, session_summary
+from master.summary import rounded as _r
 from master.virtual_drone import VirtualDrone
 
 log = logging.getLogger(__name__)
@@ -154,10 +162,6 @@ class Phantom:
                    attitude_r_to_v(rep.q_r))
 
 
-class Sink(Protocol):
-    def write(self, channel: str, t_s: float, message: dict[str, Any]) -> None: ...
-
-
 @dataclass
 class Counters:
     refs_sent: int = 0
@@ -227,7 +231,7 @@ class MasterSession:
         self.pilot = build_pilot(cf, pilot, self.drone.pid) if isinstance(pilot, str) else pilot
         self.link = link
         self.clock = clock
-        self.recorder = recorder
+        self.recording = RecorderTap(recorder)
         self.on_snapshot = on_snapshot
         self.commands = CommandChannel(self.cfg.command_repeats)
         self.errors = ErrorStats()
@@ -241,8 +245,9 @@ class MasterSession:
         self.t_sim = 0.0
         self._last_pos = self.drone.position
         self._last_failsafe = "ok"
-        self._slave_loop_hz: list[float] = []
-        self._slave_p99: list[float] = []
+        # the slave's own timing as it reports it, the latest reports only
+        self.slave_loop_hz_reports = RollingWindow(SLAVE_TIMING_REPORTS)
+        self.slave_period_p99_reports = RollingWindow(SLAVE_TIMING_REPORTS)
         self.setpoint = None
         self.events: list[tuple[float, str]] = []
         self.stopped = False
@@ -292,6 +297,47 @@ class MasterSession:
     @property
     def slave_mode(self) -> str:
         return self.phantom.report.mode.value if self.phantom is not None else "unknown"
+
+    def link_snapshot(self) -> dict[str, Any]:
+        """The master endpoint's link statistics (:mod:`common.link.stats`); {} without
+        a link."""
+        return self.link.snapshot() if self.link is not None else {}
+
+    def delay_brief(self) -> dict[str, Any]:
+        """Clock offset, one-way delays and playout in brief (:mod:`common.link.clock`);
+        {} when the link has none."""
+        brief = getattr(self.link, "delay_brief", None)
+        return brief() if brief is not None else {}
+
+    def fleet_views(self) -> list[dict[str, Any]]:
+        """One view per vehicle with a fleet link (:mod:`master.fleet`), else []."""
+        views = getattr(self.link, "views", None)
+        return views() if views is not None else []
+
+    # -- what the page shows and records --------------------------------------------
+    @property
+    def pilot_name(self) -> str:
+        return self.pilot.name
+
+    def drawn_reference(self) -> tuple[Array | None, Array | None]:
+        """(path, target) the page draws besides the vehicles: the scripted square's
+        reference path and the click-to-fly target, each None when the pilot has none."""
+        name = self.pilot.name
+        return (self.pilot.reference_path() if name == "square" else None,
+                self.pilot.target() if name == "click" else None)
+
+    @property
+    def recorder(self) -> Sink | None:
+        """The flight recorder written to now (None when not recording)."""
+        return self.recording.sink
+
+    def start_recording(self, sink: Sink) -> None:
+        """Record the flight into ``sink`` from now on (the page's *Record* switch)."""
+        self.recording.attach(sink)
+
+    def stop_recording(self) -> Sink | None:
+        """Stop recording; returns the sink that was written to (the caller closes it)."""
+        return self.recording.detach()
 
     # -- commands -----------------------------------------------------------------
     def request(self, name: str) -> None:
@@ -354,6 +400,18 @@ class MasterSession:
         elif name == "pilot" and pilot:
             self.switch_pilot(pilot)
 
+    def operator_for_vehicle(self, vehicle: str, name: str) -> bool:
+        """A flight command from the page for one vehicle of a fleet only; False (and
+        nothing done) without a fleet link, where every command is for the one vehicle."""
+        command = getattr(self.link, "command", None)
+        if command is None:
+            return False
+        try:
+            command(vehicle, name)
+        except ValueError as exc:  # an unknown vehicle or command: said, not fatal
+            log.warning("%s", exc)
+        return True
+
     def switch_pilot(self, name: str) -> None:
         if name == self.pilot.name:
             return
@@ -396,10 +454,9 @@ class MasterSession:
                     log.warning("slave failsafe: %s (mode %s)", rep.failsafe, rep.mode.value)
                 self._last_failsafe = rep.failsafe
             if rep.loop_hz > 0:
-                self._slave_loop_hz.append(rep.loop_hz)
-                self._slave_p99.append(rep.period_error_p99_ms)
-            if self.recorder is not None:
-                self.recorder.write("/real/state", self.now(), real_message(self.phantom))
+                self.slave_loop_hz_reports.append(rep.loop_hz)
+                self.slave_period_p99_reports.append(rep.period_error_p99_ms)
+            self.recording.real_state(self.now(), self.phantom)
 
     def tick(self) -> None:
         """One period: link in, pilot and simulation up to now, error, reference out.
@@ -440,8 +497,7 @@ class MasterSession:
         self._hand_off_landing(pos)
         self._send_pending_disarm()
         self.send_reference()
-        if self.recorder is not None:
-            self.record()
+        self.recording.tick(self)
         if self.on_snapshot is not None:
             self.on_snapshot(self)
 
@@ -527,113 +583,7 @@ class MasterSession:
                 return
         self.counters.refs_sent += 1
 
-    def record(self) -> None:
-        rec = self.recorder
-        assert rec is not None
-        t = self.now()
-        d = self.drone
-        rec.write("/virtual/state", t, {
-            "t_s": t, "position": list(d.x[POS]), "velocity": list(d.x[VEL]),
-            "attitude": list(d.x[QUAT]), "body_rate": list(d.x[OMEGA]),
-            "thrust_N": d.thrust_N, "torque_Nm": list(d.torque_Nm), "armed": d.armed,
-            "phi_d": d.phi_d, "theta_d": d.theta_d, "yaw_rate_d": d.yaw_rate_d,
-            "limits": d.limits})
-        s = d.sticks
-        rec.write("/pilot/sticks", t, {"t_s": t, "roll": s.roll, "pitch": s.pitch,
-                                       "yaw": s.yaw, "thrust": s.thrust,
-                                       "pilot": self.pilot.name, "phase": self.pilot.phase})
-        if self.error is not None:
-            e = self.error
-            rec.write("/error/position", t, {"t_s": t, "x": e[0], "y": e[1], "z": e[2],
-                                             "norm": float(np.linalg.norm(e)),
-                                             "counted": self.flight_on})
-        # what the page draws besides the vehicles (replay: master/replay.py), on change
-        path = self.pilot.reference_path() if self.pilot.name == "square" else None
-        tgt = self.pilot.target() if self.pilot.name == "click" else None
-        key = (id(rec), None if path is None else path.tobytes(),
-               None if tgt is None else tgt.tobytes())
-        if key != getattr(self, "_recorded_reference", None):
-            self._recorded_reference = key
-            rec.write("/pilot/reference", t, {
-                "t_s": t, "path": None if path is None else path.tolist(),
-                "target": None if tgt is None else tgt.tolist()})
-        if self.link is not None and self.counters.ticks % 10 == 0:
-            snap = self.link.snapshot()
-            rec.write("/link/stats", t, {"t_s": t, **{k: v for k, v in snap.items()
-                                                      if not isinstance(v, dict)},
-                                         "state": self.link_state})
-
     # -- results --------------------------------------------------------------------
     def summary(self, duration_s: float | None = None) -> dict[str, Any]:
-        dur = self.now() if duration_s is None else duration_s
-        t_all = self.now()  # byte rates over the whole session (refs flow before link-up)
-        snap = self.link.snapshot() if self.link is not None else {}
-        ph = self.phantom
-        slave_rej = ph.report.refs_rejected if ph is not None else 0
-        out: dict[str, Any] = {
-            "duration_s": round(dur, 3),
-            "transport": self.transport_name,
-            "pilot": self.pilot.name,
-            "refs_sent": self.counters.refs_sent,
-            "states_received": self.counters.states_received,
-            "datagrams_rejected": int(snap.get("rejected", 0)) + int(slave_rej),
-            "datagrams_rejected_master": int(snap.get("rejected", 0)),
-            "datagrams_rejected_slave": int(slave_rej),
-            "rejected_by_reason": snap.get("rejected_by_reason", {}),
-            "rms_position_error_m": _r(self.errors.rms),
-            "max_position_error_m": _r(self.errors.max if self.errors.n else None),
-            "rms_position_error_axis_m": self.errors.rms_axis(),
-            "error_samples": self.errors.n,
-            "virtual_path_length_m": round(self.path_length_m, 3),
-            "final_virtual_position_m": [round(float(v), 4) for v in self.drone.x[POS]],
-            "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
-                                         self.drone.time_at_limits_s.items()},
-            "virtual_max_speed_xy_m_s": round(self.drone.max_speed_xy_m_s, 3),
-            "virtual_box_clamps": self.drone.box_clamps,
-            "slave_loop_hz": _r(float(np.median(self._slave_loop_hz[-200:]))
-                                if self._slave_loop_hz else None),
-            "slave_period_error_p99_ms": _r(float(np.median(self._slave_p99[-200:]))
-                                            if self._slave_p99 else None),
-            "link_rtt_ms_p50": _r(snap.get("rtt_ms_p50")),
-            "link_rtt_ms_p99": _r(snap.get("rtt_ms_p99")),
-            "bytes_per_s_up": round(snap.get("bytes_sent", 0) / t_all, 1) if t_all > 0 else None,
-            "bytes_per_s_down": (round(snap.get("bytes_received", 0) / t_all, 1)
-                                 if t_all > 0 else None),
-            "session_s": round(t_all, 3),
-            "failsafe_events": self.counters.failsafe_events,
-            "failsafe_kinds": self.counters.failsafe_kinds,
-            "link_lost_down": snap.get("lost"),
-            "link_loss_ratio_down": _r(snap.get("loss_ratio")),
-            "link_reordered_down": snap.get("reordered"),
-            "link_duplicates_down": snap.get("duplicates"),
-            "link_one_way_ms_p50": _r(snap.get("one_way_ms_p50")),
-            "link_one_way_ms_p99": _r(snap.get("one_way_ms_p99")),
-            "link_jitter_ms": _r(snap.get("jitter_ms")),
-            "refs_accepted_by_slave": ph.report.refs_accepted if ph is not None else 0,
-            "slave_overruns": ph.report.overruns if ph is not None else None,
-            "slave_final_mode": self.slave_mode,
-            "slave_modes_seen": self.counters.slave_modes,
-            "commands_issued": [c for _, c in self.commands.issued],
-            "mission_done": bool(self.pilot.done),
-            "pilot_rearms": self.pilot.rearms,
-            "sim_steps": self.counters.sim_steps,
-            "sim_steps_per_s": round(self.counters.sim_steps / t_all, 1) if t_all > 0 else None,
-            "late_ticks": self.counters.late_ticks,
-            "authenticated": snap.get("authenticated"),
-        }
-        out.update(self.compensation.summary())
-        return out
-
-
-def real_message(ph: Phantom) -> dict[str, Any]:
-    r = ph.report
-    return {"t_s": ph.t_s, "position_v": ph.xi_v.tolist(), "velocity_v": ph.xi_dot_v.tolist(),
-            "attitude_v": ph.q_v.tolist(), "position_r": list(r.xi_r),
-            "velocity_r": list(r.xi_dot_r), "attitude_r": list(r.q_r),
-            "body_rate_r": list(r.omega_r), "rotor_speeds_rad_s": list(r.rotor_speeds_rad_s),
-            "mode": r.mode.value, "failsafe": r.failsafe, "armed": r.armed,
-            "loop_hz": r.loop_hz, "ref_age_ms": r.ref_age_ms}
-
-
-def _r(v: float | None, nd: int = 4) -> float | None:
-    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+        """The end-of-run summary (:func:`master.summary.session_summary`)."""
+        return session_summary(self, duration_s)

@@ -7,7 +7,12 @@ only.
 :class:`UiBridge` builds a :class:`master.ui.UiSnapshot` from the session (virtual drone,
 phantom mapped into V, error, link status, slave mode) and turns the page's
 :class:`master.ui.Command` objects into session actions (arm, disarm, take off, land,
-hold, resume, pilot switch, record on/off, click-to-fly goto).
+hold, resume, pilot switch, record on/off, click-to-fly goto). It uses only the
+session's public interface: its state (drone, phantom, error, link and slave state), the
+operator entry points (:meth:`~master.session.MasterSession.operator`,
+:meth:`~master.session.MasterSession.operator_for_vehicle`), what the page draws
+(:meth:`~master.session.MasterSession.drawn_reference`) and the recording switch
+(:meth:`~master.session.MasterSession.start_recording` / ``stop_recording``).
 """
 
 from __future__ import annotations
@@ -46,9 +51,9 @@ class UiBridge:
     def stop(self) -> None:
         self.ui.stop()
         if self._owned_recorder is not None:
+            self.session.stop_recording()
             self._owned_recorder.close()
             self._owned_recorder = None
-            self.session.recorder = None
 
     def drain(self) -> None:
         s = self.session
@@ -59,13 +64,9 @@ class UiBridge:
                 s.operator("goto", target=cmd.target_v)
             elif cmd.name == "pilot":
                 s.operator("pilot", pilot=cmd.pilot)
-            elif getattr(cmd, "vehicle", None) and hasattr(s.link, "command"):
-                try:  # a fleet: this flight command for one vehicle only
-                    s.link.command(cmd.vehicle, cmd.name)  # type: ignore[union-attr]
-                except ValueError as exc:
-                    log.warning("%s", exc)
-            else:
-                s.operator(cmd.name)
+            elif not (getattr(cmd, "vehicle", None)
+                      and s.operator_for_vehicle(cmd.vehicle, cmd.name)):
+                s.operator(cmd.name)  # for the one vehicle (or every one of a fleet)
 
     def _record(self, on: bool) -> None:
         s = self.session
@@ -74,12 +75,12 @@ class UiBridge:
 
             path = Path(s.cfg.log_dir) / time.strftime("flight-%Y%m%d-%H%M%S.mcap")
             self._owned_recorder = FlightRecorder(path)
-            s.recorder = self._owned_recorder
+            s.start_recording(self._owned_recorder)
             log.info("recording to %s", path)
         elif not on and self._owned_recorder is not None:
+            s.stop_recording()
             self._owned_recorder.close()
             self._owned_recorder = None
-            s.recorder = None
 
     def publish(self) -> None:
         from master.ui import LinkStatus, UiSnapshot
@@ -88,14 +89,12 @@ class UiBridge:
         s = self.session
         d = s.drone
         ph = s.phantom
-        snap = s.link.snapshot() if s.link is not None else {}
-        brief = getattr(s.link, "delay_brief", None)
-        delay = brief() if brief is not None else {}
+        snap = s.link_snapshot()
+        delay = s.delay_brief()
         pred = None if self.display is None or ph is None else self.display.latest
         rec = s.recorder
-        target = s.pilot.target() if s.pilot.name == "click" else None
-        path = s.pilot.reference_path() if s.pilot.name == "square" else None
-        views = s.link.views() if hasattr(s.link, "views") else []  # a fleet
+        path, target = s.drawn_reference()
+        views = s.fleet_views()  # a fleet: one per vehicle
         fleet = tuple(VehicleView(v["id"], v["state"], v["mode"], v["failsafe"],
                                   v["position_v"], v["attitude_v"], v["error_m"], v["leader"])
                       for v in views)
@@ -119,7 +118,7 @@ class UiBridge:
                             None if pred is None else 1e3 * pred.horizon_s),
             slave_mode=s.slave_mode,
             failsafe="none" if ph is None else ph.report.failsafe,
-            pilot=s.pilot.name,
+            pilot=s.pilot_name,
             recording=None if rec is None else str(getattr(rec, "path", "")),
             reference_path=path,
             target=target,

@@ -1,0 +1,95 @@
+"""The master's end-of-run summary, built from a session's public state.
+
+:func:`session_summary` is what ``python -m master --summary FILE`` writes (plus the
+loop timing, the page's numbers and a fleet's per-vehicle block, which ``__main__``
+adds): counts of references and reports, the position-error statistics of the flight
+(RMS and max of e = ξ_v − ξ_r,v, V frame), the virtual drone's path and limits, the
+slave's loop rate and period error as it reported them (median of the last
+:data:`SLAVE_TIMING_REPORTS` reports), the link statistics of the master's endpoint
+(:mod:`common.link.stats`) and the predictive compensation's figures
+(:mod:`master.ground`). The tests and the README read these keys by name.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from common.models.state import POS
+
+if TYPE_CHECKING:
+    from master.session import MasterSession
+
+SLAVE_TIMING_REPORTS = 200
+"""The slave's loop rate and period error are the median of this many latest reports."""
+
+
+def rounded(v: float | None, nd: int = 4) -> float | None:
+    """``v`` rounded to ``nd`` decimals; None for None, NaN and ±inf (JSON-safe)."""
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+
+def session_summary(s: MasterSession, duration_s: float | None = None) -> dict[str, Any]:
+    """The summary of ``s`` (a :class:`master.session.MasterSession`); ``duration_s``
+    overrides the flight duration (default: the session time so far)."""
+    _r = rounded
+    dur = s.now() if duration_s is None else duration_s
+    t_all = s.now()  # byte rates over the whole session (refs flow before link-up)
+    snap = s.link_snapshot()
+    ph = s.phantom
+    slave_rej = ph.report.refs_rejected if ph is not None else 0
+    drone = s.drone
+    loop_hz, p99 = s.slave_loop_hz_reports, s.slave_period_p99_reports
+    out: dict[str, Any] = {
+        "duration_s": round(dur, 3),
+        "transport": s.transport_name,
+        "pilot": s.pilot_name,
+        "refs_sent": s.counters.refs_sent,
+        "states_received": s.counters.states_received,
+        "datagrams_rejected": int(snap.get("rejected", 0)) + int(slave_rej),
+        "datagrams_rejected_master": int(snap.get("rejected", 0)),
+        "datagrams_rejected_slave": int(slave_rej),
+        "rejected_by_reason": snap.get("rejected_by_reason", {}),
+        "rms_position_error_m": _r(s.errors.rms),
+        "max_position_error_m": _r(s.errors.max if s.errors.n else None),
+        "rms_position_error_axis_m": s.errors.rms_axis(),
+        "error_samples": s.errors.n,
+        "virtual_path_length_m": round(s.path_length_m, 3),
+        "final_virtual_position_m": [round(float(v), 4) for v in drone.x[POS]],
+        "virtual_time_at_limits_s": {k: round(v, 3) for k, v in
+                                     drone.time_at_limits_s.items()},
+        "virtual_max_speed_xy_m_s": round(drone.max_speed_xy_m_s, 3),
+        "virtual_box_clamps": drone.box_clamps,
+        "slave_loop_hz": _r(float(np.median(loop_hz.values())) if loop_hz else None),
+        "slave_period_error_p99_ms": _r(float(np.median(p99.values())) if p99 else None),
+        "link_rtt_ms_p50": _r(snap.get("rtt_ms_p50")),
+        "link_rtt_ms_p99": _r(snap.get("rtt_ms_p99")),
+        "bytes_per_s_up": round(snap.get("bytes_sent", 0) / t_all, 1) if t_all > 0 else None,
+        "bytes_per_s_down": (round(snap.get("bytes_received", 0) / t_all, 1)
+                             if t_all > 0 else None),
+        "session_s": round(t_all, 3),
+        "failsafe_events": s.counters.failsafe_events,
+        "failsafe_kinds": s.counters.failsafe_kinds,
+        "link_lost_down": snap.get("lost"),
+        "link_loss_ratio_down": _r(snap.get("loss_ratio")),
+        "link_reordered_down": snap.get("reordered"),
+        "link_duplicates_down": snap.get("duplicates"),
+        "link_one_way_ms_p50": _r(snap.get("one_way_ms_p50")),
+        "link_one_way_ms_p99": _r(snap.get("one_way_ms_p99")),
+        "link_jitter_ms": _r(snap.get("jitter_ms")),
+        "refs_accepted_by_slave": ph.report.refs_accepted if ph is not None else 0,
+        "slave_overruns": ph.report.overruns if ph is not None else None,
+        "slave_final_mode": s.slave_mode,
+        "slave_modes_seen": s.counters.slave_modes,
+        "commands_issued": [c for _, c in s.commands.issued],
+        "mission_done": bool(s.pilot.done),
+        "pilot_rearms": s.pilot.rearms,
+        "sim_steps": s.counters.sim_steps,
+        "sim_steps_per_s": round(s.counters.sim_steps / t_all, 1) if t_all > 0 else None,
+        "late_ticks": s.counters.late_ticks,
+        "authenticated": snap.get("authenticated"),
+    }
+    out.update(s.compensation.summary())
+    return out
