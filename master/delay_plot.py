@@ -24,7 +24,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from master.prediction import R_V_FROM_R, truth_in_master_clock
+from common.maths.frames import vector_r_to_v
+from master.prediction import truth_in_master_clock
 
 
 def load(summary_path: Path) -> dict[str, np.ndarray | dict]:
@@ -42,7 +43,7 @@ def load(summary_path: Path) -> dict[str, np.ndarray | dict]:
     tt = truth_in_master_clock(tt, off)
     t0 = t[0]
     return {"t": (t - t0) / 1e9, "pred": pred, "delayed": delayed,
-            "truth_t": (tt - t0) / 1e9, "truth": (R_V_FROM_R @ xr.T).T, "summary": summary}
+            "truth_t": (tt - t0) / 1e9, "truth": vector_r_to_v(xr), "summary": summary}
 
 
 def plot(data: dict, out: Path, window_s: tuple[float, float] | None = None) -> Path:

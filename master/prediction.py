@@ -44,24 +44,15 @@ import numpy as np
 from common.config import ConfigFile
 from common.control.quaternion_feedback import QuaternionGains
 from common.link import Message, Mode, Reference, StateReport
-from common.maths.frames import Q_V_FROM_R
-from common.maths.quaternion import Array, qmul, to_matrix
+from common.maths.frames import attitude_r_to_v, vector_r_to_v
+from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.state import POS, QUAT, VEL
 from common.sim.emulated_drone import EmulatedDrone
 
 log = logging.getLogger(__name__)
 
-#: ξ_v = R ξ_r, the inverse of (3.11), as a matrix (a numpy quaternion sandwich costs
-#: ~20 µs per vector; this runs 100 times a second).
-R_V_FROM_R: Array = to_matrix(Q_V_FROM_R)
-_Q_R_FROM_V = np.array([0.5, 0.5, 0.5, 0.5])
 AIRBORNE_SELF = (Mode.TAKEOFF, Mode.LANDING)
-
-
-def attitude_r_to_v_fast(q_r: Array) -> Array:
-    """q_v = q_r←v* ⊗ q_r ⊗ q_r←v (inverse of (3.12))."""
-    return qmul(qmul(Q_V_FROM_R, q_r), _Q_R_FROM_V)
 
 
 @dataclass(frozen=True)
@@ -79,15 +70,15 @@ class PredictedPhantom:
 
     @property
     def xi_v(self) -> Array:
-        return R_V_FROM_R @ self.xi_r
+        return vector_r_to_v(self.xi_r)
 
     @property
     def xi_dot_v(self) -> Array:
-        return R_V_FROM_R @ self.xi_dot_r
+        return vector_r_to_v(self.xi_dot_r)
 
     @property
     def q_v(self) -> Array:
-        return attitude_r_to_v_fast(self.q_r)
+        return attitude_r_to_v(self.q_r)
 
 
 class ReferenceHistory:
@@ -333,7 +324,7 @@ def phantom_errors(t_ns: np.ndarray, pred_v: np.ndarray, delayed_v: np.ndarray,
     tt, xr = truth_t_ns[order].astype(float), truth_xi_r[order]
     ok = (t_ns >= tt[0]) & (t_ns <= tt[-1])
     tq = t_ns[ok].astype(float)
-    truth_v = (R_V_FROM_R @ np.stack([np.interp(tq, tt, xr[:, k]) for k in range(3)])).T
+    truth_v = vector_r_to_v(np.stack([np.interp(tq, tt, xr[:, k]) for k in range(3)], axis=-1))
     e_pred = np.linalg.norm(pred_v[ok] - truth_v, axis=1)
     e_del = np.linalg.norm(delayed_v[ok] - truth_v, axis=1)
 

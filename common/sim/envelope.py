@@ -69,8 +69,8 @@ from common.control.quaternion_feedback import QuaternionGains
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import Workspace
 from common.maths.delay_line import DelayLine, delay_steps
-from common.maths.frames import Q_R_FROM_V, vector_v_to_r
-from common.maths.quaternion import Array, to_matrix
+from common.maths.frames import vector_v_to_r
+from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.state import POS, QUAT, REFERENCE, VEL
 from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, BeginnerStyle
@@ -284,7 +284,7 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
         X = slave.X
         np.maximum(max_out, distance_outside(X[:, POS], lo_r, hi_r), out=max_out)
         # real vs virtual at the same instant (the end of this link period)
-        e = np.linalg.norm(X[:, POS] - reference_v(vb.state)[:, POS] @ _R_V_TO_R.T, axis=1)
+        e = np.linalg.norm(X[:, POS] - vector_v_to_r(reference_v(vb.state)[:, POS]), axis=1)
         err_sq += e * e
         np.maximum(err_max, e, out=err_max)
         if progress is not None and (k + 1) % 50 == 0:
@@ -318,10 +318,6 @@ def fly_batch(plant: Plant, cfg: SweepConfig, seeds: Sequence[int],
             row["inside"] = not row["violations"]
             rows.append(row)
     return rows
-
-
-_R_V_TO_R = np.round(to_matrix(Q_R_FROM_V), 12)
-"""R(q_r←v): ξ_r = R ξ_v (3.11), a permutation of the axes."""
 
 
 def _r(v: float, nd: int = 4) -> float | None:
