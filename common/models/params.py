@@ -7,8 +7,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common.config import ConfigFile, Section, nested, param, read_config
-from common.maths.frames import Q_R_FROM_V
-from common.maths.quaternion import Array, to_matrix
+from common.maths.frames import R_R_FROM_V
+from common.maths.quaternion import Array
 
 MODEL_NAMES = ("quaternion", "euler_lagrange", "newton_euler")
 
@@ -54,8 +54,7 @@ class QuadParams:
         if up == "z":
             return self.J
         if up == "y":
-            R = to_matrix(Q_R_FROM_V)
-            return R.T @ self.J @ R
+            return R_R_FROM_V.T @ self.J @ R_R_FROM_V
         raise ValueError(f"up axis must be 'y' or 'z', got {up!r}")
 
     @property
