@@ -10,6 +10,8 @@ Follow one stick deflection through the package:
 * :mod:`master.session` — one 100 Hz period: link in (state reports mapped back into V
   with q_r←v*), pilot, simulation, error e = ξ_v − ξ_r, reference out;
 * :mod:`master.ui_bridge` → ``master.ui`` — the Viser page (phantom, views, errors);
-* :mod:`master.recorder` / :mod:`master.plots` — MCAP flight log, Figures 3.9–3.11;
+* :mod:`master.summary` — the end-of-run summary built from the session's state;
+* :mod:`master.recording` (what the session records) → :mod:`master.recorder` (the MCAP
+  flight log) / :mod:`master.plots` — Figures 3.9–3.11;
 * :mod:`master.spawn`, ``python -m master`` (:mod:`master.__main__`) — the CLI.
 """
