@@ -9,7 +9,8 @@ from common.config import ConfigFile
 from common.link import Command, LinkEndpoint, MessageType, Mode, StateReport
 from common.maths.frames import attitude_v_to_r, vector_v_to_r
 from common.maths.quaternion import from_axis_angle
-from master.session import SLAVE_LOOP_WINDOW, CommandChannel, MasterSession
+from master.session import CommandChannel, MasterSession
+from master.summary import SLAVE_TIMING_REPORTS as SLAVE_LOOP_WINDOW
 
 CF = ConfigFile.load("configs/default.toml")
 
@@ -140,7 +141,7 @@ def test_slave_loop_figures_keep_a_bounded_window_however_long_the_flight() -> N
         s.tick()
         slave_link.poll()
     assert s.counters.states_received == n
-    assert len(s._slave_loop_hz) == len(s._slave_p99) == SLAVE_LOOP_WINDOW
+    assert len(s.slave_loop_hz_reports) == len(s.slave_period_p99_reports) == SLAVE_LOOP_WINDOW
     last = np.arange(n - SLAVE_LOOP_WINDOW, n)
     summ = s.summary()
     assert summ["slave_loop_hz"] == pytest.approx(100.0 + np.median(last))

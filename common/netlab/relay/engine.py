@@ -58,6 +58,8 @@ import numpy as np
 
 from common.netlab.impairment import ImpairmentEngine, LinkImpairment
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule, ScheduledEngine
+from common.realtime import request_realtime
+from common.stats import RollingWindow
 
 __all__ = ["PRIORITIES", "DirectionStats", "Relay", "RelayPorts", "RelayStats"]
 
@@ -165,8 +167,8 @@ class _Direction:
         self.max_ns = 0
         self.late_sum = 0.0
         self.late_max = 0
-        self.delays: deque[int] = deque(maxlen=samples)
-        self.lates: deque[int] = deque(maxlen=samples)
+        self.delays = RollingWindow(samples)  # ns
+        self.lates = RollingWindow(samples)  # ns
 
     def record(self, delay_ns: int, late_ns: int, arrival_ns: int = 0, entry: int = 0) -> None:
         if self.applied is not None:
@@ -192,14 +194,14 @@ class _Direction:
                           queued=self.queued)
             n, sum_ns, sum2, max_ns = self.n, self.sum_ns, self.sum2, self.max_ns
             late_sum, late_max = self.late_sum, self.late_max
-            d = np.fromiter(self.delays, dtype=np.int64, count=len(self.delays))
-            la = np.fromiter(self.lates, dtype=np.int64, count=len(self.lates))
+            d, la = self.delays.copy(), self.lates.copy()
         kw: dict = {}
         if n:
             mean = sum_ns / n
             var = max(0.0, sum2 / n - mean * mean)
-            p50, p99 = np.percentile(d, [50, 99]) / 1e6
-            l50, l99 = np.percentile(la, [50, 99]) / 1e6
+            # n > 0: both windows hold the last ``samples`` datagrams (ns → ms)
+            p50, p99 = (x / 1e6 for x in d.percentiles([50, 99]) or [math.nan] * 2)
+            l50, l99 = (x / 1e6 for x in la.percentiles([50, 99]) or [math.nan] * 2)
             kw = dict(delay_mean_ms=mean / 1e6, delay_std_ms=math.sqrt(var) / 1e6,
                       delay_p50_ms=float(p50), delay_p99_ms=float(p99),
                       delay_max_ms=max_ns / 1e6, late_mean_ms=late_sum / n / 1e6,
@@ -214,22 +216,26 @@ PRIORITIES = ("normal", "high", "realtime")
 def _raise_priority(priority: str) -> str:
     """Raise the calling thread's scheduling priority; returns what was obtained.
 
-    ``high`` is nice -10 (CFS weight ≈ 10× a normal thread), ``realtime`` SCHED_FIFO 10;
+    ``high`` is nice -10 (CFS weight ≈ 10× a normal thread), ``realtime`` SCHED_FIFO 10
+    (:func:`common.realtime.request_realtime`);
     both need root or CAP_SYS_NICE, and fall back to ``normal`` with a warning. On a
     busy machine this is what keeps the p99 lateness near 0.1 ms instead of many ms.
     """
     if priority not in PRIORITIES:
         raise ValueError(f"relay priority must be one of {', '.join(PRIORITIES)}, "
                          f"got {priority!r}")
-    try:
-        if priority == "realtime":
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # this thread
-        elif priority == "high":
+    if priority == "realtime":  # the one SCHED_FIFO request of both sites, this thread
+        granted, said = request_realtime(10)
+        if not granted:
+            log.warning("relay: %s", said)
+            return "normal"
+    elif priority == "high":
+        try:
             os.setpriority(os.PRIO_PROCESS, 0, -10)  # Linux: 0 = this thread
-    except (OSError, AttributeError) as exc:
-        log.warning("relay: cannot get %s priority (%s); running at normal priority",
-                    priority, exc)
-        return "normal"
+        except (OSError, AttributeError) as exc:
+            log.warning("relay: cannot get high priority (%s); running at normal priority",
+                        exc)
+            return "normal"
     return priority
 
 
