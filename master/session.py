@@ -35,11 +35,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from common.config import ConfigFile, Section, param, read_config
+from common.control.stick_autopilot import Setpoint
 from common.control.virtual_pid import Sticks
 from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
@@ -52,6 +53,9 @@ from master.recording import RecorderTap, Sink
 from master.summary import SLAVE_TIMING_REPORTS, session_summary
 from master.summary import rounded as _r
 from master.virtual_drone import VirtualDrone
+
+if TYPE_CHECKING:
+    from master.ui.snapshot import LinkState
 
 log = logging.getLogger(__name__)
 
@@ -249,7 +253,7 @@ class MasterSession:
         # the slave's own timing as it reports it, the latest reports only
         self.slave_loop_hz_reports = RollingWindow(SLAVE_TIMING_REPORTS)
         self.slave_period_p99_reports = RollingWindow(SLAVE_TIMING_REPORTS)
-        self.setpoint = None
+        self.setpoint: Setpoint | None = None
         self.events: list[tuple[float, str]] = []
         self.stopped = False
         self._late_logged = -math.inf
@@ -286,7 +290,7 @@ class MasterSession:
                 and self.now() - self.phantom.t_s <= self.cfg.link_timeout_s)
 
     @property
-    def link_state(self) -> str:
+    def link_state(self) -> LinkState:
         if self.phantom is None:
             return "waiting"
         return "up" if self.link_up else "down"
@@ -569,8 +573,8 @@ class MasterSession:
         d = self.drone
         acked = self.phantom.report.command_ack if self.phantom is not None else None
         cmd, counter = self.commands.next(acked)
-        ref = Reference(d.x[POS], d.x[VEL], d.x[QUAT], d.yaw_quaternion, cmd, counter,
-                        pilot=self.pilot.name)
+        ref = Reference(tuple(d.x[POS]), tuple(d.x[VEL]), tuple(d.x[QUAT]),
+                        tuple(d.yaw_quaternion), cmd, counter, pilot=self.pilot.name)
         now_ns = self.link.now_ns() if self.link is not None else int(self.clock() * 1e9)
         return self.compensation.reference(ref, self, now_ns)
 

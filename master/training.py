@@ -20,7 +20,7 @@ the same page, but
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from master.session import MasterSession
 from master.summary import rounded as _r
 
 #: What the page shows in place of the link state and the slave's mode.
+if TYPE_CHECKING:
+    from master.ui.snapshot import LinkState
+
 TRAINING = "training"
 NO_SLAVE = "no slave"
 
@@ -57,8 +60,8 @@ class TrainingSession(MasterSession):
         return True
 
     @property
-    def link_state(self) -> str:
-        return TRAINING
+    def link_state(self) -> LinkState:
+        return "training"
 
     @property
     def slave_armed(self) -> bool:

@@ -20,12 +20,16 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
 from master.guidance import next_step
 from master.session import MasterSession
+
+if TYPE_CHECKING:
+    from master.recorder import FlightRecorder
+    from master.ui import UiSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +45,8 @@ class UiBridge:
         self.ui = OperatorUI(UiConfig.from_section(cf.section("ui", required=False)),
                              Workspace.from_section(cf.section("workspace")), self.queue)
         self.url = ""
-        self._owned_recorder = None
-        self.last = None
+        self._owned_recorder: FlightRecorder | None = None
+        self.last: UiSnapshot | None = None
 
     def start(self) -> str:
         self.url = self.ui.start()
@@ -64,8 +68,7 @@ class UiBridge:
                 s.operator("goto", target=cmd.target_v)
             elif cmd.name == "pilot":
                 s.operator("pilot", pilot=cmd.pilot)
-            elif not (getattr(cmd, "vehicle", None)
-                      and s.operator_for_vehicle(cmd.vehicle, cmd.name)):
+            elif not (cmd.vehicle and s.operator_for_vehicle(cmd.vehicle, cmd.name)):
                 s.operator(cmd.name)  # for the one vehicle (or every one of a fleet)
 
     def _record(self, on: bool) -> None:
@@ -74,8 +77,9 @@ class UiBridge:
             from master.recorder import FlightRecorder
 
             path = Path(s.cfg.log_dir) / time.strftime("flight-%Y%m%d-%H%M%S.mcap")
-            self._owned_recorder = FlightRecorder(path)
-            s.start_recording(self._owned_recorder)
+            recorder = FlightRecorder(path)
+            self._owned_recorder = recorder
+            s.start_recording(recorder)
             log.info("recording to %s", path)
         elif not on and self._owned_recorder is not None:
             s.stop_recording()
@@ -100,7 +104,7 @@ class UiBridge:
                       for v in views)
         # a fleet: one phantom per vehicle instead of the offset-corrected leader
         shown = None if fleet else ph
-        self.last = UiSnapshot(
+        snapshot = UiSnapshot(
             t_s=s.now(),
             virtual_position=d.position,
             virtual_attitude=d.attitude,
@@ -127,7 +131,8 @@ class UiBridge:
             predicted_position=None if pred is None else pred.xi_v,
             predicted_attitude=None if pred is None else pred.q_v,
         )
-        self.ui.publish(self.last)
+        self.last = snapshot
+        self.ui.publish(snapshot)
 
     def stats(self) -> dict[str, float | int]:
         """The page's render numbers (tick rate, work per tick, clients, …)."""

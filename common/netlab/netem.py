@@ -59,6 +59,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from common.netlab.impairment import ImpairmentError, LinkImpairment
 from common.netlab.schedule import LinkSchedule
@@ -168,7 +169,7 @@ def _preflight() -> None:
         raise NetemError("network namespaces and tc need root: run this as root (sudo)")
 
 
-def exec_in(ns: str, argv: Sequence[str], **kwargs) -> subprocess.Popen:
+def exec_in(ns: str, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen:
     """Start ``argv`` inside network namespace ``ns`` (``ip netns exec``)."""
     return subprocess.Popen(["ip", "netns", "exec", ns, *argv], **kwargs)
 
@@ -487,8 +488,8 @@ def run(topo: Topology, link: LinkImpairment, master_cmd: str, slave_cmd: str, *
             for f in (p.stdout, p.stderr):
                 if f is not None:
                     f.close()
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         teardown(topo)
     if len(procs) < 2:
         return 1

@@ -91,7 +91,9 @@ class RelayProcess:
         pump = threading.Thread(target=_pump_stderr, args=(proc, err_lines), daemon=True,
                                 name="relay-stderr")
         pump.start()
-        t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+        out = proc.stdout
+        assert out is not None  # stdout=PIPE
+        t = threading.Thread(target=lambda: box.append(out.readline()), daemon=True)
         t.start()
         t.join(timeout_s)
         if box and box[0].strip():
