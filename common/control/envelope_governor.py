@@ -264,12 +264,40 @@ def attitude_lag_s(gains: VirtualPIDGains) -> float:
 
 def braking_curve(d: float, a_b: float, c: float) -> tuple[float, float]:
     """v_b(d) = sign(d)(sqrt(2 a_b |d| + c²) − c) and its slope a_b / sqrt(2 a_b |d| + c²)
-    (step 4 of the module docstring; :func:`govern` has it inline)."""
+    (step 4 of the module docstring)."""
     if d >= 0.0:
         r = math.sqrt(2.0 * a_b * d + c * c)
         return r - c, a_b / r
     r = math.sqrt(c * c - 2.0 * a_b * d)
     return c - r, a_b / r
+
+
+def wall_bound(d: float, u: float, v_0: float, a_b: float, c: float, k_w: float) -> float:
+    """The barrier's bound on the acceleration toward a wall (step 4 of the module
+    docstring): a_toward ≤ k_w (v_b(d) + v_0 − u) − v_b'(d) u, with d the distance to
+    the wall, u the speed toward it and v_0 the speed allowed at the wall (the floor's
+    touchdown speed v_td; 0 for the side walls and the ceiling)."""
+    vb, dvb = braking_curve(d, a_b, c)
+    return k_w * (vb + v_0 - u) - dvb * u
+
+
+def clamp_between_walls(a: float, d_hi: float, d_lo: float, u: float, e: float, a_b: float,
+                        c: float, k_w: float) -> tuple[float, bool]:
+    """The horizontal demand ``a`` along one axis of V bounded by its two walls (step 4,
+    with the lag error of step 6 (c)): ``d_hi``, ``d_lo`` the distances to the wall on
+    the + and the − side, ``u`` the velocity and ``e`` the lag error along the axis (the
+    part of e toward a wall comes off that wall's bound). Returns the demand and
+    whether a wall changed it."""
+    hit = False
+    cap = wall_bound(d_hi, u, 0.0, a_b, c, k_w) - max(e, 0.0)
+    if a > cap:
+        a = cap
+        hit = True
+    cap = wall_bound(d_lo, -u, 0.0, a_b, c, k_w) - max(-e, 0.0)
+    if a < -cap:
+        a = -cap
+        hit = True
+    return a, hit
 
 
 def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: float,
@@ -283,8 +311,9 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     (φ_d, θ_d, ω_d, T, flags): desired angles and yaw rate, total thrust in N and the
     active limits as ``F_*`` bits.
 
-    Written in the subset numba compiles (one flat function, math only): the batched
-    virtual drone compiles this very function.
+    Written in the subset numba compiles (math only, calling only :func:`wall_bound`
+    and :func:`clamp_between_walls`): the batched virtual drone compiles this very
+    function (:mod:`common.sim.virtual_kernels`).
     """
     # -- 1. sticks → demand (3.2)–(3.4), exactly as VirtualPID.desired_angles ----------
     if not math.isfinite(roll):
@@ -351,14 +380,8 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     if a_v < lo:
         a_v = lo
         flags |= F_SPEED_Z
-    d = py - G[G_Y_FLOOR]                                # floor: v_down ≤ v_b(d) + v_td
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    lo = -k_w * (vb + G[G_V_TD] + vy) - (a_b / r) * vy
+    # floor: the descent speed −v_y ≤ v_b(d) + v_td
+    lo = -wall_bound(py - G[G_Y_FLOOR], -vy, G[G_V_TD], a_b, c, k_w)
     if a_v < lo:
         a_v = lo
         flags |= F_FLOOR
@@ -366,14 +389,7 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     if a_v > hi:
         a_v = hi
         flags |= F_SPEED_Z
-    d = G[G_Y_CEIL] - py                                 # ceiling: v_y ≤ v_b(d)
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    hi = k_w * (vb - vy) - (a_b / r) * vy
+    hi = wall_bound(G[G_Y_CEIL] - py, vy, 0.0, a_b, c, k_w)   # ceiling: v_y ≤ v_b(d)
     if a_v > hi:
         a_v = hi
         flags |= F_WALL
@@ -426,52 +442,11 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
             flags |= F_SPEED_XY
             hmod = True
     # -- 4. walls, per axis: a_toward ≤ k_w (v_b(d) − u) − v_b'(d) u ------------------
-    d = G[G_X_HI] - hpx
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    cap = k_w * (vb - hvx) - (a_b / r) * hvx - max(ex, 0.0)
-    if ax > cap:
-        ax = cap
-        flags |= F_WALL
-        hmod = True
-    d = hpx - G[G_X_LO]
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    cap = k_w * (vb + hvx) + (a_b / r) * hvx - max(-ex, 0.0)
-    if ax < -cap:
-        ax = -cap
-        flags |= F_WALL
-        hmod = True
-    d = G[G_Z_HI] - hpz
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    cap = k_w * (vb - hvz) - (a_b / r) * hvz - max(ez, 0.0)
-    if az > cap:
-        az = cap
-        flags |= F_WALL
-        hmod = True
-    d = hpz - G[G_Z_LO]
-    if d >= 0.0:
-        r = math.sqrt(2.0 * a_b * d + c * c)
-        vb = r - c
-    else:
-        r = math.sqrt(c * c - 2.0 * a_b * d)
-        vb = c - r
-    cap = k_w * (vb + hvz) + (a_b / r) * hvz - max(-ez, 0.0)
-    if az < -cap:
-        az = -cap
+    ax, hit_x = clamp_between_walls(ax, G[G_X_HI] - hpx, hpx - G[G_X_LO], hvx, ex, a_b, c,
+                                    k_w)
+    az, hit_z = clamp_between_walls(az, G[G_Z_HI] - hpz, hpz - G[G_Z_LO], hvz, ez, a_b, c,
+                                    k_w)
+    if hit_x or hit_z:
         flags |= F_WALL
         hmod = True
     # physical limits of the real vehicle: tilt, then the thrust's horizontal share

@@ -28,13 +28,15 @@ the weight and the box.
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from common.control import envelope_governor as _eg
 from common.control.envelope_governor import LIMITS, Z_SIZE
-from common.control.envelope_governor import govern as _govern_py
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import FACES_WALLS, Workspace
 from common.maths.quaternion import Array
@@ -54,7 +56,24 @@ S_SIZE = 2
 O_T, O_PHI, O_THETA, O_W, O_FLAGS = range(5)
 O_SIZE = 5
 
-govern = _jit()(_govern_py)
+
+
+def _jit_calling(fn: Callable[..., Any], **callees: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` compiled, its calls to the module-level functions named in ``callees``
+    going to the compiled ones given (numba calls only compiled functions, and looks a
+    callee up in the caller's module globals: here a copy of them)."""
+    if not HAVE_NUMBA:
+        return fn
+    scope = {**fn.__globals__, **callees}
+    return _jit()(types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__,
+                                     fn.__closure__))
+
+
+_wall_bound = _jit_calling(_eg.wall_bound, braking_curve=_jit()(_eg.braking_curve))
+_clamp_between_walls = _jit_calling(_eg.clamp_between_walls, wall_bound=_wall_bound)
+#: :func:`common.control.envelope_governor.govern`, compiled with the helpers it calls.
+govern = _jit_calling(_eg.govern, wall_bound=_wall_bound,
+                      clamp_between_walls=_clamp_between_walls)
 
 
 def pack_virtual(gains: VirtualPIDGains, mass_kg: float, g: float, thrust_max_N: float,
