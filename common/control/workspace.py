@@ -5,6 +5,7 @@ All coordinates are in the virtual frame V (y up), metres.
 
 from __future__ import annotations
 
+from collections.abc import MutableSequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import ClassVar
@@ -19,6 +20,27 @@ from common.models.state import POS, VEL
 FACE_X_LO, FACE_X_HI, FACE_FLOOR, FACE_CEILING, FACE_Z_LO, FACE_Z_HI = (1 << i for i in range(6))
 #: Every face but the floor: the walls and the ceiling.
 FACES_WALLS = FACE_X_LO | FACE_X_HI | FACE_CEILING | FACE_Z_LO | FACE_Z_HI
+
+
+def clamp_axis(x: MutableSequence[float], i: int, lo: float, hi: float) -> int:
+    """The box (3.9) on axis ``i`` of a state, in place: at the face lo or hi (reached
+    or passed), the position x[i] is clamped and the outward velocity x[3 + i] zeroed.
+
+    Returns the face's bit (:data:`FACE_X_LO` … :data:`FACE_Z_HI`), 0 when nothing was
+    done. Plain floats in the subset numba compiles: :meth:`Workspace.clamp_state` and
+    the batched virtual drone (:mod:`common.sim.virtual_kernels`) both call it."""
+    p = x[i]
+    if p <= lo:
+        if p < lo or x[3 + i] < 0.0:
+            x[i] = lo
+            x[3 + i] = max(x[3 + i], 0.0)
+            return 1 << (2 * i)
+    elif p >= hi:
+        if p > hi or x[3 + i] > 0.0:
+            x[i] = hi
+            x[3 + i] = min(x[3 + i], 0.0)
+            return 2 << (2 * i)
+    return 0
 
 
 @dataclass(frozen=True)
@@ -81,17 +103,7 @@ class Workspace:
         """
         faces = 0
         for i, (lo, hi) in enumerate(self._bounds):
-            p = x[i]
-            if p <= lo:
-                if p < lo or x[3 + i] < 0.0:
-                    faces |= 1 << (2 * i)
-                    x[i] = lo
-                    x[3 + i] = max(x[3 + i], 0.0)
-            elif p >= hi:
-                if p > hi or x[3 + i] > 0.0:
-                    faces |= 2 << (2 * i)
-                    x[i] = hi
-                    x[3 + i] = min(x[3 + i], 0.0)
+            faces |= clamp_axis(x, i, lo, hi)
         return faces
 
     @classmethod

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.control import envelope_governor as _eg
+from common.control import workspace as _ws
 from common.control.envelope_governor import LIMITS, Z_SIZE
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import FACES_WALLS, Workspace
@@ -69,6 +70,8 @@ def _jit_calling(fn: Callable[..., Any], **callees: Callable[..., Any]) -> Calla
                                      fn.__closure__))
 
 
+#: :func:`common.control.workspace.clamp_axis`, compiled.
+clamp_axis = _jit()(_ws.clamp_axis)
 _wall_bound = _jit_calling(_eg.wall_bound, braking_curve=_jit()(_eg.braking_curve))
 _clamp_between_walls = _jit_calling(_eg.clamp_between_walls, wall_bound=_wall_bound)
 #: :func:`common.control.envelope_governor.govern`, compiled with the helpers it calls.
@@ -216,19 +219,7 @@ def virtual_step(x: Array, z: Array, integ: Array, sticks: Array, armed: bool, G
     # box (3.9), the last resort (Workspace.clamp_state)
     faces = 0
     for i in range(3):
-        lo = K[K_LO + i]
-        hi = K[K_HI + i]
-        p = x[i]
-        if p <= lo:
-            if p < lo or x[3 + i] < 0.0:
-                faces |= 1 << (2 * i)
-                x[i] = lo
-                x[3 + i] = max(x[3 + i], 0.0)
-        elif p >= hi:
-            if p > hi or x[3 + i] > 0.0:
-                faces |= 2 << (2 * i)
-                x[i] = hi
-                x[3 + i] = min(x[3 + i], 0.0)
+        faces |= clamp_axis(x, i, K[K_LO + i], K[K_HI + i])
     if faces & FACES_WALLS:
         stats[S_BOX_CLAMPS] += 1.0
     v = math.sqrt(x[3] * x[3] + x[5] * x[5])
@@ -270,14 +261,15 @@ else:  # pragma: no cover - QUADTELE_NO_NUMBA=1
 
 def _drop_stale_cache() -> None:
     """Numba's on-disk cache of a function is keyed on its own file only: the kernels
-    above inline :func:`govern` (common/control/envelope_governor.py) and the RK4 of
+    above inline :func:`govern` (common/control/envelope_governor.py), the box's
+    :func:`clamp_axis` (common/control/workspace.py) and the RK4 of
     common/sim/kernels.py, so an edit there would leave a stale compiled step. A stamp
     of those sources next to the cache drops this module's cached kernels when they
     change (they are then compiled once more)."""
     import hashlib
     from pathlib import Path
 
-    from common.control import envelope_governor
+    from common.control import envelope_governor, workspace
     from common.sim import kernels
 
     try:
@@ -286,7 +278,7 @@ def _drop_stale_cache() -> None:
     except AttributeError:  # pragma: no cover - another numba layout: keep its cache
         return
     h = hashlib.sha256()
-    for mod in (envelope_governor, kernels):
+    for mod in (envelope_governor, workspace, kernels):
         h.update(Path(str(mod.__file__)).read_bytes())
     stamp = h.hexdigest()
     stamp_file = cache_dir / "virtual_kernels.deps"
