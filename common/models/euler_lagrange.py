@@ -112,13 +112,18 @@ def _dims(rows: list) -> tuple[int, ...]:
 # -- kinematics ------------------------------------------------------------------------
 
 
-def rotation_matrix(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
-    """R(η), body → inertial: (2.12) = R_x(φ)R_y(θ)R_z(ψ) for 'xyz'; R_z R_y R_x for 'zyx'."""
+def _sines_cosines(eta: ArrayLike, order: str) -> tuple[np.ndarray, ...]:
+    """sin and cos of the angles η = (φ, θ, ψ) (…, 3), as (sφ, sθ, sψ, cφ, cθ, cψ);
+    checks the Euler order first."""
     _check_order(order)
     eta = _as(eta)
     s, c = np.sin(eta), np.cos(eta)
-    sp, st, sf = s[..., 0], s[..., 1], s[..., 2]
-    cp, ct, cf = c[..., 0], c[..., 1], c[..., 2]
+    return s[..., 0], s[..., 1], s[..., 2], c[..., 0], c[..., 1], c[..., 2]
+
+
+def rotation_matrix(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
+    """R(η), body → inertial: (2.12) = R_x(φ)R_y(θ)R_z(ψ) for 'xyz'; R_z R_y R_x for 'zyx'."""
+    sp, st, sf, cp, ct, cf = _sines_cosines(eta, order)
     if order == "xyz":
         return _mat([
             [cp * ct, -sp * ct, st],
@@ -134,11 +139,7 @@ def rotation_matrix(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
 
 def W_eta(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
     """W_η with Ω = W_η η̇ (2.7); for 'zyx' this is (2.8). Shape (..., 3, 3)."""
-    _check_order(order)
-    eta = _as(eta)
-    s, c = np.sin(eta), np.cos(eta)
-    sp, st, sf = s[..., 0], s[..., 1], s[..., 2]
-    cp, ct, cf = c[..., 0], c[..., 1], c[..., 2]
+    sp, st, sf, cp, ct, cf = _sines_cosines(eta, order)
     z, one = np.zeros_like(sp), np.ones_like(sp)
     if order == "xyz":
         return _mat([[z, sp, cp * ct], [z, cp, -sp * ct], [one, z, st]])
@@ -147,11 +148,7 @@ def W_eta(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
 
 def W_eta_gradient(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
     """∂W_η/∂η_k stacked as shape (..., 3, 3, 3): index [..., k, i, j] = ∂W_ij/∂η_k."""
-    _check_order(order)
-    eta = _as(eta)
-    s, c = np.sin(eta), np.cos(eta)
-    sp, st, sf = s[..., 0], s[..., 1], s[..., 2]
-    cp, ct, cf = c[..., 0], c[..., 1], c[..., 2]
+    sp, st, sf, cp, ct, cf = _sines_cosines(eta, order)
     z = np.zeros_like(sp)
     if order == "xyz":
         return _mat([
@@ -262,11 +259,7 @@ def _coriolis_vector(W: np.ndarray, dW: np.ndarray, J: Array, v: np.ndarray) -> 
 
 def thrust_axis(eta: ArrayLike, order: EulerOrder = "xyz") -> np.ndarray:
     """R(η) e_z, the body thrust axis in the inertial frame (third column of R)."""
-    _check_order(order)
-    eta = _as(eta)
-    s, c = np.sin(eta), np.cos(eta)
-    sp, st, sf = s[..., 0], s[..., 1], s[..., 2]
-    cp, ct, cf = c[..., 0], c[..., 1], c[..., 2]
+    sp, st, sf, cp, ct, cf = _sines_cosines(eta, order)
     if order == "xyz":
         return np.stack((st, -ct * sf, ct * cf), axis=-1)
     return np.stack((cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf), axis=-1)
