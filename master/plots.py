@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -48,20 +49,9 @@ def make_plots(log_path: str | Path, out_dir: str | Path) -> list[Path]:
     _, qr = _series(real, "attitude_v") if real else (None, np.zeros((0, 4)))
     written = []
 
-    fig, axs = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
-    for i, ax in enumerate(axs):
-        ax.plot(tv, pv[:, i], label=f"{AXES[i][0]}_v virtual", lw=1.6)
-        if len(tr):
-            ax.plot(tr, pr[:, i], "--", label=f"{AXES[i][0]}_r real (in V)", lw=1.3)
-        ax.set_ylabel(f"{AXES[i]} [m]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    axs[0].set_title("Virtual and real drone position (cf. thesis Fig. 3.9)")
-    axs[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    written.append(out / "fig3_9_position.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(_per_component(
+        out / "fig3_9_position.png", "Virtual and real drone position (cf. thesis Fig. 3.9)",
+        tv, pv, tr, pr, [(f"{a[0]}_v", f"{a[0]}_r", f"{a} [m]") for a in AXES], (9, 7.5)))
 
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(pv[:, 0], pv[:, 2], label="virtual", lw=1.6)
@@ -73,26 +63,13 @@ def make_plots(log_path: str | Path, out_dir: str | Path) -> list[Path]:
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title("Top view (cf. thesis Fig. 3.14)")
-    fig.tight_layout()
-    written.append(out / "fig3_14_top_view.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(_save(fig, out / "fig3_14_top_view.png"))
 
-    fig, axs = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    for i, ax in enumerate(axs):
-        ax.plot(tv, qv[:, i], label=f"q{i} virtual", lw=1.6)
-        if len(tr):
-            ax.plot(tr, _hemisphere(qr, qv, tv, tr)[:, i], "--", label=f"q{i} real (in V)",
-                    lw=1.3)
-        ax.set_ylabel(f"q{i}")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    axs[0].set_title("Attitude quaternion, virtual vs real (cf. thesis Fig. 3.10)")
-    axs[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    written.append(out / "fig3_10_attitude.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(_per_component(
+        out / "fig3_10_attitude.png",
+        "Attitude quaternion, virtual vs real (cf. thesis Fig. 3.10)",
+        tv, qv, tr, _hemisphere(qr, qv, tv, tr) if len(tr) else qr,
+        [(f"q{i}", f"q{i}", f"q{i}") for i in range(4)], (9, 8)))
 
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     if err:
@@ -116,11 +93,35 @@ def make_plots(log_path: str | Path, out_dir: str | Path) -> list[Path]:
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    written.append(out / "fig3_11_error.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(_save(fig, out / "fig3_11_error.png"))
     return written
+
+
+def _per_component(path: Path, title: str, tv: np.ndarray, v: np.ndarray, tr: np.ndarray,
+                   r: np.ndarray, names: list[tuple[str, str, str]],
+                   figsize: tuple[float, float]) -> Path:
+    """One panel a component against time: the virtual drone's ``v`` (solid) and the
+    real one's ``r`` mapped into V (dashed, when there is any); ``names`` gives each
+    panel's (virtual label, real label, y label). Returns the path written."""
+    fig, axs = plt.subplots(len(names), 1, figsize=figsize, sharex=True)
+    for i, (ax, (virtual, real, ylabel)) in enumerate(zip(axs, names, strict=True)):
+        ax.plot(tv, v[:, i], label=f"{virtual} virtual", lw=1.6)
+        if len(tr):
+            ax.plot(tr, r[:, i], "--", label=f"{real} real (in V)", lw=1.3)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axs[0].set_title(title)
+    axs[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Write the figure as a PNG (120 dpi) and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _hemisphere(qr: np.ndarray, qv: np.ndarray, tv: np.ndarray, tr: np.ndarray) -> np.ndarray:
