@@ -318,6 +318,18 @@ def machine_info() -> dict[str, Any]:
     return info
 
 
+def _single_vehicle_rows(params: QuadParams, gains: QuaternionGains, backend: str,
+                         n_steps: int, repeats: int, suffix: str) -> dict[str, float]:
+    """The single-vehicle rows of one backend (:func:`bench_single`, then
+    :func:`bench_model_step`), each key ending in ``suffix``."""
+    single = bench_single(params, gains, backend, n_steps, repeats)
+    rows = {f"sim_single_steps_per_s{suffix}": single["steps_per_s"]}
+    for key in ("single_call_us", "slave_tick_us"):
+        rows[key + suffix] = single[key]
+    rows[f"model_step_us{suffix}"] = bench_model_step(params, backend, repeats)
+    return rows
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     params, gains = _load(Path(args.config))
     quick = args.quick
@@ -332,22 +344,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                            "targets": TARGETS}
 
     _log.info("numpy single vehicle ...")
-    np_single = bench_single(params, gains, "numpy", n_single_np, reps)
-    res["sim_single_steps_per_s_numpy"] = np_single["steps_per_s"]
-    res["single_call_us_numpy"] = np_single["single_call_us"]
-    res["slave_tick_us_numpy"] = np_single["slave_tick_us"]
-    res["model_step_us_numpy"] = bench_model_step(params, "numpy", reps)
+    res.update(_single_vehicle_rows(params, gains, "numpy", n_single_np, reps, "_numpy"))
     _log.info("numpy batch N=%d ...", N_BATCH)
     res["sim_batched_drone_steps_per_s_numpy"] = bench_batch(params, gains, "numpy", False,
                                                              n_batch_np, reps)
     if kern.HAVE_NUMBA:
         _log.info("numba single vehicle ...")
         kern.warm_up(batch=True, parallel=True)
-        nb_single = bench_single(params, gains, "numba", n_single, reps)
-        res["sim_single_steps_per_s"] = nb_single["steps_per_s"]
-        res["single_call_us"] = nb_single["single_call_us"]
-        res["slave_tick_us"] = nb_single["slave_tick_us"]
-        res["model_step_us"] = bench_model_step(params, "numba", reps)
+        res.update(_single_vehicle_rows(params, gains, "numba", n_single, reps, ""))
         _log.info("numba batch N=%d ...", N_BATCH)
         serial = bench_batch(params, gains, "numba", False, n_batch, reps)
         par = bench_batch(params, gains, "numba", True, n_batch, reps)
