@@ -21,6 +21,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 from common.cli import OneLineParser, existing_file, integer, number, port, writable_file
 from common.netlab.impairment import Impairment, ImpairmentError, LinkImpairment
@@ -32,22 +33,22 @@ __all__ = ["impairment_arg", "main", "schedule_arg"]
 log = logging.getLogger(__name__)
 
 
-def impairment_arg(text: str) -> str:
-    """``type=`` of an impairment flag: the string, once the relay's own parser took it."""
-    try:
-        Impairment.parse(text)
-    except ImpairmentError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+def _parsed_by(parse: Callable[[str], object]) -> Callable[[str], str]:
+    """An argparse ``type=``: the string itself, once ``parse`` took it (its
+    :class:`ImpairmentError` becomes argparse's one-line error)."""
+    def check(text: str) -> str:
+        try:
+            parse(text)
+        except ImpairmentError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+    return check
 
 
-def schedule_arg(text: str) -> str:
-    """``type=`` of a schedule flag: the string, once the relay's own parser took it."""
-    try:
-        ImpairmentSchedule.parse(text)
-    except ImpairmentError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+#: ``type=`` of an impairment flag: the string, once the relay's own parser took it.
+impairment_arg = _parsed_by(Impairment.parse)
+#: ``type=`` of a schedule flag: the string, once the relay's own parser took it.
+schedule_arg = _parsed_by(ImpairmentSchedule.parse)
 
 
 def _parser() -> OneLineParser:
