@@ -347,7 +347,8 @@ def build(setup: Setup, parts: Parts) -> None:
         parts.recorder = FlightRecorder(args.record, rate_hz=setup.recorder_rate_hz, metadata={
             "pilot": setup.pilot_name, "transport": lcfg.transport, "config": args.config,
             "overrides": json.dumps(list(setup.overrides)), "training": str(args.training)})
-    from master.prediction import PredictiveDisplay, RecordingLink
+    from common.link.recording import RecordingLink
+    from master.prediction import PredictiveDisplay
 
     try:
         parts.display = (None if link is None or fcfg is not None

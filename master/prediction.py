@@ -50,7 +50,7 @@ from common.config import ConfigFile
 from common.control.envelope import Envelope
 from common.control.ground_loop import bound_force
 from common.control.quaternion_feedback import QuaternionGains
-from common.link import Message, Mode, Reference, StateReport
+from common.link import Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
@@ -120,22 +120,6 @@ class ReferenceHistory:
         i1 = bisect.bisect_right(ts, t1_ns)
         refs = list(self._ref)
         return ts[i0:i1], refs[i0:i1]
-
-
-class RecordingLink:
-    """The master's link endpoint, keeping every reference it sends in a history."""
-
-    def __init__(self, link: Any, history: ReferenceHistory) -> None:
-        self._link = link
-        self.history = history
-
-    def send(self, payload: Reference) -> Message:
-        msg = self._link.send(payload)
-        self.history.add(msg.header.stamp_ns, payload)
-        return msg
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._link, name)
 
 
 class PhantomPredictor:

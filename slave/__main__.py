@@ -39,12 +39,13 @@ from common.config.check import check_config
 from common.control.quaternion_feedback import QuaternionGains
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
+from common.link.recording import RecordingLink
 from common.models.params import QuadParams
 from common.realtime import request_realtime
 from common.timing import FixedRateLoop
 from slave.force_mode import GroundForce, build_ground_force
 from slave.site import SlaveConfig, SlaveSite, load_parts, run
-from slave.truth import TruthLink, TruthLog
+from slave.truth import TruthLog
 
 log = logging.getLogger("slave")
 
@@ -145,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                              resync_after_periods=scfg.resync_after_periods)
         truth = TruthLog() if args.truth else None
         site = SlaveSite(scfg, params, gains,
-                         link if truth is None else TruthLink(link, truth),
+                         link if truth is None else RecordingLink(link, truth),
                          loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
                          ground=ground)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival

@@ -2,9 +2,10 @@
 
 The master shows the real drone as it was one down-link delay ago (the delayed phantom)
 and as it forecasts it is now (the predicted phantom, SPEC 8.2). Both are judged
-against the truth: the state the slave actually had at each instant. :class:`TruthLink`
-wraps the slave's link endpoint and keeps, for every state report it sends, the send
-stamp (the slave's link clock, ns) and ξ_r; :meth:`TruthLog.save` writes them with the
+against the truth: the state the slave actually had at each instant. The slave's link
+endpoint, wrapped in :class:`common.link.recording.RecordingLink`, hands every state
+report it sends to a :class:`TruthLog`, which keeps the send stamp (the slave's link
+clock, ns) and ξ_r; :meth:`TruthLog.save` writes them with the
 clock description, so the master can map them into its own clock (with its clock
 offset estimate) and compare time-aligned (``python -m master`` reads the file of the
 slave it spawned; :func:`load_truth` reads one).
@@ -56,19 +57,3 @@ def load_truth(path: str | Path) -> dict[str, np.ndarray]:
     """``t_ns``, ``xi_r``, ``mode`` from a file written by :meth:`TruthLog.save`."""
     with np.load(Path(path)) as z:
         return {k: z[k] for k in ("t_ns", "xi_r", "mode")}
-
-
-class TruthLink:
-    """The slave's link endpoint, recording every state report it sends into a log."""
-
-    def __init__(self, link: Any, log: TruthLog) -> None:
-        self._link = link
-        self.truth = log
-
-    def send(self, payload: StateReport) -> Any:
-        msg = self._link.send(payload)
-        self.truth.add(msg.header.stamp_ns, payload)
-        return msg
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._link, name)

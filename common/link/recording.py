@@ -1,0 +1,40 @@
+"""A link endpoint that also logs what it sends (the master's reference history, the
+slave's truth log).
+
+:class:`RecordingLink` wraps a :class:`~common.link.endpoint.LinkEndpoint`: every payload
+it sends goes to ``log.add(stamp_ns, payload)`` with the send stamp of its header (the
+sender's link clock, ns); everything else is the endpoint's. The master keeps the
+references it sent for the predictor (:class:`master.prediction.ReferenceHistory`), the
+slave the state reports it sent (:class:`slave.truth.TruthLog`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Generic, Protocol, TypeVar
+
+from common.link.protocol import Message
+
+P = TypeVar("P")
+P_contra = TypeVar("P_contra", contravariant=True)
+
+
+class SentLog(Protocol[P_contra]):
+    """Where :class:`RecordingLink` puts what it sent."""
+
+    def add(self, stamp_ns: int, payload: P_contra, /) -> None: ...
+
+
+class RecordingLink(Generic[P]):
+    """``link``, with each payload it sends also handed to ``log`` with its send stamp."""
+
+    def __init__(self, link: Any, log: SentLog[P]) -> None:
+        self._link = link
+        self.log = log
+
+    def send(self, payload: P) -> Message:
+        msg: Message = self._link.send(payload)
+        self.log.add(msg.header.stamp_ns, payload)
+        return msg
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._link, name)
