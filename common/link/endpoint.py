@@ -33,7 +33,6 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from types import TracebackType
 from typing import Any, Self
 
 from common.link.clock import (
@@ -58,7 +57,7 @@ from common.link.protocol import (
 )
 from common.link.sequence import SequenceFilter, Verdict
 from common.link.stats import LinkStats
-from common.link.transport import MAX_POLL, Transport
+from common.link.transport import MAX_POLL, ClosedOnExit, Transport
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +110,7 @@ def new_session_id() -> int:
     return secrets.randbits(64) or 1
 
 
-class LinkEndpoint:
+class LinkEndpoint(ClosedOnExit):
     """Send one payload type, receive the other, over any :class:`Transport`.
 
     Single-threaded by design: call ``send``/``poll`` from the control loop only.
@@ -397,13 +396,6 @@ class LinkEndpoint:
 
     def close(self) -> None:
         self.transport.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
 
 def _released_at(rx: Received, t_ns: int) -> Received:

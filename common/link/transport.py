@@ -114,7 +114,21 @@ class Transport(Protocol):
                  tb: TracebackType | None, /) -> None: ...
 
 
-class UdpTransport:
+class ClosedOnExit:
+    """``with obj:`` closes ``obj`` when the block ends (the transports and the endpoint)."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class UdpTransport(ClosedOnExit):
     """Non-blocking UDP: bind ``host:local_port``, send to ``peer_host:peer_port``.
 
     ``peer_host`` defaults to ``host`` (both 127.0.0.1: one machine). Any address beyond
@@ -229,13 +243,6 @@ class UdpTransport:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"UdpTransport({self._host}:{self.local_port} -> {self._peer[0]}:{self._peer[1]})"

@@ -34,12 +34,11 @@ import json
 import logging
 import threading
 from collections import deque
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 from common.link.addresses import check_address
 from common.link.protocol import MAX_DATAGRAM_BYTES
-from common.link.transport import MAX_POLL
+from common.link.transport import MAX_POLL, ClosedOnExit
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +105,7 @@ def open_session(*, listen: list[str], connect: list[str], mode: str = "peer",
             from None
 
 
-class ZenohTransport:
+class ZenohTransport(ClosedOnExit):
     """Zenoh session publishing ``pub_key`` and subscribed to ``sub_key``.
 
     Endpoints, either as ports on ``host`` (exactly one of ``listen_port`` /
@@ -230,13 +229,6 @@ class ZenohTransport:
                 log.debug("Zenoh undeclare failed: %s", exc)
         if self._owns_session:
             self._session.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         how = "listen" if self.listening else "connect"
