@@ -114,6 +114,21 @@ def port(*, allow_zero: bool = False) -> Callable[[str], int]:
     return check
 
 
+def parsed_by(parse: Callable[[str], object],
+              error: type[ValueError] = ValueError) -> Callable[[str], str]:
+    """The string itself, once ``parse`` took it; the ``error`` ``parse`` raises for bad
+    text becomes the flag's one-line message (an address, an impairment string)."""
+    def check(text: str) -> str:
+        try:
+            parse(text)
+        except error as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+    check.__name__ = getattr(parse, "__name__", "value")
+    return check
+
+
 def existing_file(text: str) -> str:
     """A file that exists and can be read (a config file, a key file)."""
     p = Path(text)

@@ -26,17 +26,12 @@ import argparse
 import json
 from typing import Any
 
+from common.cli import parsed_by
 from common.link.addresses import parse_ipv4
 from common.link.config import _KEY_PART, LinkConfig, Role
 
-
-def ipv4_arg(text: str) -> str:
-    """``type=`` of an address flag: an IPv4 literal (host names are not resolved)."""
-    try:
-        parse_ipv4(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+#: ``type=`` of an address flag: an IPv4 literal (host names are not resolved).
+ipv4_arg = parsed_by(parse_ipv4)
 
 
 def router_arg(text: str) -> str:

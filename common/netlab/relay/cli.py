@@ -21,9 +21,16 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 
-from common.cli import OneLineParser, existing_file, integer, number, port, writable_file
+from common.cli import (
+    OneLineParser,
+    existing_file,
+    integer,
+    number,
+    parsed_by,
+    port,
+    writable_file,
+)
 from common.netlab.impairment import Impairment, ImpairmentError, LinkImpairment
 from common.netlab.relay.engine import LOOPBACK, PRIORITIES, Relay, _raise_priority
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule
@@ -33,22 +40,10 @@ __all__ = ["impairment_arg", "main", "schedule_arg"]
 log = logging.getLogger(__name__)
 
 
-def _parsed_by(parse: Callable[[str], object]) -> Callable[[str], str]:
-    """An argparse ``type=``: the string itself, once ``parse`` took it (its
-    :class:`ImpairmentError` becomes argparse's one-line error)."""
-    def check(text: str) -> str:
-        try:
-            parse(text)
-        except ImpairmentError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-        return text
-    return check
-
-
 #: ``type=`` of an impairment flag: the string, once the relay's own parser took it.
-impairment_arg = _parsed_by(Impairment.parse)
+impairment_arg = parsed_by(Impairment.parse, ImpairmentError)
 #: ``type=`` of a schedule flag: the string, once the relay's own parser took it.
-schedule_arg = _parsed_by(ImpairmentSchedule.parse)
+schedule_arg = parsed_by(ImpairmentSchedule.parse, ImpairmentError)
 
 
 def _parser() -> OneLineParser:
