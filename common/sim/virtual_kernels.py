@@ -28,13 +28,16 @@ the weight and the box.
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from common.control import envelope_governor as _eg
+from common.control import workspace as _ws
 from common.control.envelope_governor import LIMITS, Z_SIZE
-from common.control.envelope_governor import govern as _govern_py
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import FACES_WALLS, Workspace
 from common.maths.quaternion import Array
@@ -54,7 +57,26 @@ S_SIZE = 2
 O_T, O_PHI, O_THETA, O_W, O_FLAGS = range(5)
 O_SIZE = 5
 
-govern = _jit()(_govern_py)
+
+
+def _jit_calling(fn: Callable[..., Any], **callees: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` compiled, its calls to the module-level functions named in ``callees``
+    going to the compiled ones given (numba calls only compiled functions, and looks a
+    callee up in the caller's module globals: here a copy of them)."""
+    if not HAVE_NUMBA:
+        return fn
+    scope = {**fn.__globals__, **callees}
+    return _jit()(types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__,
+                                     fn.__closure__))
+
+
+#: :func:`common.control.workspace.clamp_axis`, compiled.
+clamp_axis = _jit()(_ws.clamp_axis)
+_wall_bound = _jit_calling(_eg.wall_bound, braking_curve=_jit()(_eg.braking_curve))
+_clamp_between_walls = _jit_calling(_eg.clamp_between_walls, wall_bound=_wall_bound)
+#: :func:`common.control.envelope_governor.govern`, compiled with the helpers it calls.
+govern = _jit_calling(_eg.govern, wall_bound=_wall_bound,
+                      clamp_between_walls=_clamp_between_walls)
 
 
 def pack_virtual(gains: VirtualPIDGains, mass_kg: float, g: float, thrust_max_N: float,
@@ -197,19 +219,7 @@ def virtual_step(x: Array, z: Array, integ: Array, sticks: Array, armed: bool, G
     # box (3.9), the last resort (Workspace.clamp_state)
     faces = 0
     for i in range(3):
-        lo = K[K_LO + i]
-        hi = K[K_HI + i]
-        p = x[i]
-        if p <= lo:
-            if p < lo or x[3 + i] < 0.0:
-                faces |= 1 << (2 * i)
-                x[i] = lo
-                x[3 + i] = max(x[3 + i], 0.0)
-        elif p >= hi:
-            if p > hi or x[3 + i] > 0.0:
-                faces |= 2 << (2 * i)
-                x[i] = hi
-                x[3 + i] = min(x[3 + i], 0.0)
+        faces |= clamp_axis(x, i, K[K_LO + i], K[K_HI + i])
     if faces & FACES_WALLS:
         stats[S_BOX_CLAMPS] += 1.0
     v = math.sqrt(x[3] * x[3] + x[5] * x[5])
@@ -251,14 +261,15 @@ else:  # pragma: no cover - QUADTELE_NO_NUMBA=1
 
 def _drop_stale_cache() -> None:
     """Numba's on-disk cache of a function is keyed on its own file only: the kernels
-    above inline :func:`govern` (common/control/envelope_governor.py) and the RK4 of
+    above inline :func:`govern` (common/control/envelope_governor.py), the box's
+    :func:`clamp_axis` (common/control/workspace.py) and the RK4 of
     common/sim/kernels.py, so an edit there would leave a stale compiled step. A stamp
     of those sources next to the cache drops this module's cached kernels when they
     change (they are then compiled once more)."""
     import hashlib
     from pathlib import Path
 
-    from common.control import envelope_governor
+    from common.control import envelope_governor, workspace
     from common.sim import kernels
 
     try:
@@ -267,7 +278,7 @@ def _drop_stale_cache() -> None:
     except AttributeError:  # pragma: no cover - another numba layout: keep its cache
         return
     h = hashlib.sha256()
-    for mod in (envelope_governor, kernels):
+    for mod in (envelope_governor, workspace, kernels):
         h.update(Path(str(mod.__file__)).read_bytes())
     stamp = h.hexdigest()
     stamp_file = cache_dir / "virtual_kernels.deps"

@@ -22,7 +22,15 @@ import sys
 import threading
 import time
 
-from common.cli import OneLineParser, existing_file, integer, number, port, writable_file
+from common.cli import (
+    OneLineParser,
+    existing_file,
+    integer,
+    number,
+    parsed_by,
+    port,
+    writable_file,
+)
 from common.netlab.impairment import Impairment, ImpairmentError, LinkImpairment
 from common.netlab.relay.engine import LOOPBACK, PRIORITIES, Relay, _raise_priority
 from common.netlab.schedule import ImpairmentSchedule, LinkSchedule
@@ -32,22 +40,10 @@ __all__ = ["impairment_arg", "main", "schedule_arg"]
 log = logging.getLogger(__name__)
 
 
-def impairment_arg(text: str) -> str:
-    """``type=`` of an impairment flag: the string, once the relay's own parser took it."""
-    try:
-        Impairment.parse(text)
-    except ImpairmentError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
-
-
-def schedule_arg(text: str) -> str:
-    """``type=`` of a schedule flag: the string, once the relay's own parser took it."""
-    try:
-        ImpairmentSchedule.parse(text)
-    except ImpairmentError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+#: ``type=`` of an impairment flag: the string, once the relay's own parser took it.
+impairment_arg = parsed_by(Impairment.parse, ImpairmentError)
+#: ``type=`` of a schedule flag: the string, once the relay's own parser took it.
+schedule_arg = parsed_by(ImpairmentSchedule.parse, ImpairmentError)
 
 
 def _parser() -> OneLineParser:
