@@ -11,6 +11,7 @@ Percentiles are numpy's default (linear interpolation between closest ranks).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 
@@ -77,3 +78,23 @@ class RollingWindow:
         """One percentile (0–100), as :meth:`percentiles`; None while empty."""
         out = self.percentiles([p], of=of)
         return None if out is None else out[0]
+
+
+class RunningRms:
+    """Count, RMS and max of an error's norm over a whole run (constant memory)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sum_sq = 0.0
+        self.max = 0.0
+
+    def add(self, norm: float, norm_sq: float | None = None) -> None:
+        """One sample ‖e‖ (``norm_sq`` = ‖e‖² when the caller has it exactly)."""
+        self.n += 1
+        self.sum_sq += norm * norm if norm_sq is None else norm_sq
+        self.max = max(self.max, norm)
+
+    @property
+    def rms(self) -> float | None:
+        """sqrt(mean ‖e‖²), or None before the first sample."""
+        return math.sqrt(self.sum_sq / self.n) if self.n else None

@@ -329,7 +329,7 @@ class FleetLink:
         m = self.master
         if (m is not None and m.flight_on and v.error is not None and v.state == "up"
                 and ph is not None and ph.report.mode.value == "flying"):
-            v.errors.add(v.error)
+            v.errors.add_vector(v.error)
             rec = m.recorder
             if rec is not None:
                 e = v.error

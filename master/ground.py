@@ -44,6 +44,7 @@ from common.maths.frames import vector_r_to_v, vector_v_to_r
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.state import POS, QUAT, VEL
+from common.stats import RunningRms
 
 if TYPE_CHECKING:
     from master.session import MasterSession
@@ -56,22 +57,6 @@ AGE_WINDOW = 100
 HISTORY_S = 5.0
 #: An error above this (m) counts a flight as diverged in the summary.
 DIVERGED_M = 1.0
-
-
-class _Err:
-    def __init__(self) -> None:
-        self.n = 0
-        self.sum_sq = 0.0
-        self.max = 0.0
-
-    def add(self, e: float) -> None:
-        self.n += 1
-        self.sum_sq += e * e
-        self.max = max(self.max, e)
-
-    @property
-    def rms(self) -> float | None:
-        return math.sqrt(self.sum_sq / self.n) if self.n else None
 
 
 class Compensation:
@@ -100,8 +85,8 @@ class Compensation:
         self._ages: deque[float] = deque(maxlen=AGE_WINDOW)
         self._hist_t: deque[int] = deque()
         self._hist_x: deque[Array] = deque()
-        self.same = _Err()
-        self.shifted = _Err()
+        self.same = RunningRms()
+        self.shifted = RunningRms()
         self.loop_delays_s: deque[float] = deque(maxlen=6000)
         self.lead_s: deque[float] = deque(maxlen=6000)
         self.controls_seen: dict[str, int] = {}

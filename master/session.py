@@ -46,7 +46,7 @@ from common.link import Command, LinkEndpoint, Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
 from common.maths.quaternion import Array
 from common.models.state import POS, QUAT, VEL
-from common.stats import RollingWindow
+from common.stats import RollingWindow, RunningRms
 from master.build import build_coupling, build_drone, build_pilot
 from master.pilots import Pilot, PilotContext
 from master.recording import RecorderTap, Sink
@@ -124,27 +124,19 @@ class CommandChannel:
         return len(self._queue)
 
 
-class ErrorStats:
+class ErrorStats(RunningRms):
     """Running RMS and max of ‖e‖ (and per axis) of the position error."""
 
     def __init__(self) -> None:
-        self.n = 0
-        self.sum_sq = 0.0
+        super().__init__()
         self.sum_sq_axis = np.zeros(3)
-        self.max = 0.0
         self.max_axis = np.zeros(3)
 
-    def add(self, e: Array) -> None:
+    def add_vector(self, e: Array) -> None:
         n2 = float(e @ e)
-        self.n += 1
-        self.sum_sq += n2
+        self.add(math.sqrt(n2), n2)
         self.sum_sq_axis += e * e
-        self.max = max(self.max, math.sqrt(n2))
         self.max_axis = np.maximum(self.max_axis, np.abs(e))
-
-    @property
-    def rms(self) -> float | None:
-        return math.sqrt(self.sum_sq / self.n) if self.n else None
 
     def rms_axis(self) -> list[float] | None:
         return np.sqrt(self.sum_sq_axis / self.n).tolist() if self.n else None
@@ -567,7 +559,7 @@ class MasterSession:
         if self.flight_on and not self.drone.armed:
             self._end_flight()
         if self.flight_on and self.error is not None and self.link_up:
-            self.errors.add(self.error)
+            self.errors.add_vector(self.error)
 
     def reference(self) -> Reference:
         d = self.drone

@@ -59,3 +59,16 @@ def test_clear_empties_the_window() -> None:
 def test_a_window_needs_at_least_one_sample() -> None:
     with pytest.raises(ValueError, match="size must be >= 1"):
         RollingWindow(0)
+
+
+def test_running_rms_keeps_count_rms_and_max_in_constant_memory() -> None:
+    from common.stats import RunningRms
+
+    r = RunningRms()
+    assert r.rms is None and r.n == 0
+    for e in (3.0, 4.0, 0.0):
+        r.add(e)
+    assert r.n == 3 and r.max == 4.0
+    assert r.rms == pytest.approx(np.sqrt(25.0 / 3.0))
+    r.add(2.0, norm_sq=4.0)
+    assert r.sum_sq == 29.0
