@@ -22,8 +22,10 @@ and A are off by −e and +e, so the references line up exactly; only the horizo
 by e. In ground control (SPEC 8.2, ``report.control == "ground"``) the slave applies the
 force F_u each reference carries instead of tracking its position: the rollout then hands
 the controller, every control period, the force-mode reference of :mod:`slave.force_mode`
-(ξ_ref = ξ + K_pt⁻¹ (F_u − m g e_z), ξ̇_ref = ξ̇, F_u bounded by the envelope first), as the
-slave does; after a ground fallback the slave holds where it was. In the slave's own modes
+(ξ_ref = ξ + K_pt⁻¹ (F_u − m g e_z), ξ̇_ref = ξ̇), as the slave does, the envelope's bound
+applied by the rolled drone's own bounded law (the slave bounds F_u first with the same
+law: equal while F_u is inside, and 0.13 ms a call the master's 10 ms tick cannot afford
+90 times); after a ground fallback the slave holds where it was. In the slave's own modes
 (take-off, hold, landing) the references are made on board: hold keeps the reported
 position; take-off and landing are extrapolated at the reported velocity. On the ground
 nothing moves.
@@ -48,7 +50,6 @@ import numpy as np
 
 from common.config import ConfigFile
 from common.control.envelope import Envelope
-from common.control.ground_loop import bound_force
 from common.control.quaternion_feedback import QuaternionGains
 from common.link import Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
@@ -222,19 +223,20 @@ class PhantomPredictor:
         d = self.drone
         per = max(1, d.substeps_per_control)
         n_total = round(horizon_ns / self.dt_ns)
-        k, done = 0, 0
+        k, done, mapped = 0, 0, -1
+        q_psi_r = np.array([1.0, 0.0, 0.0, 0.0])
         while done < n_total:
             t = sent_ns + done * self.dt_ns
             while k + 1 < len(stamps) and stamps[k + 1] + shift <= t:
                 k += 1
             xi_v, xi_dot_v, q_psi_v, F_u = refs[k]
-            x = d.state
-            d.set_reference(xi_v, xi_dot_v, q_psi_v)  # maps the yaw into R
-            if F_u is not None:
-                F = F_u if self.envelope is None else bound_force(F_u, self.envelope,
-                                                                  x[3:6])[0]
+            if mapped != k:  # the yaw of this reference in R, once
+                d.set_reference(xi_v, xi_dot_v, q_psi_v)
                 q_psi_r = d.reference_r[2]
-                d.set_reference_r(x[0:3] + self.K_pt_inv @ (F - self.weight), x[3:6].copy(),
+                mapped = k
+            if F_u is not None:  # the envelope: the drone's own bounded law (3.13)
+                x = d.state
+                d.set_reference_r(x[POS] + self.K_pt_inv @ (F_u - self.weight), x[VEL],
                                   q_psi_r)
             n = min(per, n_total - done)
             d.step(n)
