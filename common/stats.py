@@ -1,7 +1,7 @@
 """A rolling window of samples and its percentiles: the one implementation behind the
 link's RTT and one-way delay (:class:`common.link.stats.LinkStats`), the master's loop
 periods (``master.session.LoopTiming``), the slave's tick intervals
-(``slave.loop.PeriodStats``) and the relay's delays and lateness
+(``common.timing.PeriodStats``) and the relay's delays and lateness
 (``common.netlab.relay.engine``).
 
 Appending is O(1) (a bounded ``deque``); a percentile copies the window into numpy
