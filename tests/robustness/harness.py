@@ -35,7 +35,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -49,16 +49,29 @@ SHORT_SQUARE = (
 BOX_LO = (-4.0, 0.0, -4.0)
 BOX_HI = (4.0, 3.0, 4.0)
 KEY_ENV = "QUADTELE_ROBUSTNESS_KEY"
+T = TypeVar("T")
+
+
+_GIVEN: set[int] = set()  # ports handed out in this process (two flights may run at once)
+_GIVEN_LOCK = threading.Lock()
 
 
 def free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct free UDP ports on 127.0.0.1, none handed out before in this process
+    (so two flights flown at once never share one)."""
     socks = []
     try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
+        with _GIVEN_LOCK:
+            while len(socks) < n:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.bind(("127.0.0.1", 0))
+                if s.getsockname()[1] in _GIVEN:
+                    s.close()
+                    continue
+                socks.append(s)
+            ports = [s.getsockname()[1] for s in socks]
+            _GIVEN.update(ports)
+        return ports
     finally:
         for s in socks:
             s.close()
@@ -196,6 +209,18 @@ class Procs:
             if _is_ours(pid, word):
                 with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.kill(pid, signal.SIGKILL)
+
+
+def with_own_procs(fly: Callable[[Procs, Path], T]) -> Callable[[Path], T]:
+    """A flight job (:mod:`tests.two_at_a_time`) that kills what it started when it ends,
+    not at the end of the module: a failed flight does not fly on beside the next one."""
+    def job(tmp: Path) -> T:
+        procs = Procs()
+        try:
+            return fly(procs, tmp)
+        finally:
+            procs.kill_all()
+    return job
 
 
 def rss_kb(pid: int) -> int:

@@ -35,10 +35,21 @@ def _kill_all() -> None:
 atexit.register(_kill_all)
 
 
+_GIVEN: set[tuple[int, int]] = set()  # (kind, port) handed out: two flights may run at once
+_GIVEN_LOCK = threading.Lock()
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A free 127.0.0.1 port of ``kind``, never one handed out before in this process (so
+    two flights flown at once never share a port)."""
+    with _GIVEN_LOCK:
+        while True:
+            with socket.socket(socket.AF_INET, kind) as s:
+                s.bind(("127.0.0.1", 0))
+                port = int(s.getsockname()[1])
+            if (kind, port) not in _GIVEN:
+                _GIVEN.add((kind, port))
+                return port
 
 
 class Ports:
