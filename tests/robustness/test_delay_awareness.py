@@ -10,6 +10,11 @@ Real ``python -m master --spawn-slave`` flights through the master's relay:
 * the predicted phantom is ≥ 3× closer to the real drone than the delayed one at 150 ms
   each way.
 
+The flights are independent: one module fixture flies four of them two at a time
+(:mod:`tests.two_at_a_time`), each test asserts on its own; the delay schedule flies
+alone (beside another flight a CPU stall can jitter its 50 ms and turn the playout
+buffer on before the first step).
+
 Run them under the flight lock: ``flock /tmp/quadtele-flight.lock python -m pytest
 tests/robustness/test_delay_awareness.py -s`` prints the figures.
 """
@@ -23,7 +28,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.robustness.harness import Flight, Proc, Procs, fly_master
+from tests.robustness.harness import Flight, Proc, Procs, fly_master, with_own_procs
+from tests.two_at_a_time import Outcomes, fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 
@@ -58,12 +64,16 @@ def _completed_without_failsafe(f: Flight) -> None:
     assert "hold" not in modes, sl["transitions"]
 
 
+def _fly_clock(procs: Procs, tmp_path: Path) -> tuple[Flight, Path]:
+    return fly_master(procs, tmp_path, impair="delay 40ms 10ms", seed=21, pilot="hover",
+                      stop_when=_hover(20.0), args=["--relay-log", str(tmp_path / "relay.csv")],
+                      sets=("link.test_clock_offset_s=1000", "link.test_clock_skew_ppm=100",
+                            'link.test_clock_role="slave"')), tmp_path
+
+
 def test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_measured(
-        procs: Procs, tmp_path: Path) -> None:
-    f = fly_master(procs, tmp_path, impair="delay 40ms 10ms", seed=21, pilot="hover",
-                   stop_when=_hover(20.0), args=["--relay-log", str(tmp_path / "relay.csv")],
-                   sets=("link.test_clock_offset_s=1000", "link.test_clock_skew_ppm=100",
-                         'link.test_clock_role="slave"'))
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    f, tmp_path = flights.take(request.node.name)
     s, sl = f.summary, f.slave
     tc = sl["delay"]["test_clock"]
     assert tc["offset_s"] == 1000.0 and tc["skew_ppm"] == pytest.approx(100.0)
@@ -91,6 +101,8 @@ SCHEDULE = "0s: delay 50ms; 10s: delay 250ms 30ms; 20s: delay 100ms"
 
 def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
         procs: Procs, tmp_path: Path) -> None:
+    # flown alone, not beside another flight: a CPU stall jitters the 50 ms estimate and
+    # turns the playout buffer on before the first step (seen once when paired)
     f = fly_master(procs, tmp_path, seed=22, pilot="hover", stop_when=_hover(28.0),
                    args=["--impair-schedule", SCHEDULE,
                          "--relay-log", str(tmp_path / "relay.csv")])
@@ -147,15 +159,16 @@ def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
 JITTER = "delay 250ms 50ms distribution pareto reorder 10%"
 
 
+def _fly_jitter(mode: str):
+    def fly(procs: Procs, d: Path) -> Flight:
+        return fly_master(procs, d, impair=JITTER, seed=23, record=False,
+                          sets=(*_short_square(), f'link.playout="{mode}"'))
+    return fly
+
+
 def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
-        procs: Procs, tmp_path: Path) -> None:
-    flights = {}
-    for mode in ("on", "off"):
-        d = tmp_path / mode
-        d.mkdir()
-        flights[mode] = fly_master(procs, d, impair=JITTER, seed=23, record=False,
-                                   sets=(*_short_square(), f'link.playout="{mode}"'))
-    on, off = flights["on"], flights["off"]
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    on, off = (flights.take(f"{request.node.name}/{mode}") for mode in ("on", "off"))
     stale_on = on.slave["rejected_by_reason"].get("stale", 0)
     stale_off = off.slave["rejected_by_reason"].get("stale", 0)
     s = on.summary
@@ -170,10 +183,13 @@ def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
     assert s["playout_active"] == {"up": True, "down": True}
 
 
+def _fly_phantom(procs: Procs, tmp_path: Path) -> Flight:
+    return fly_master(procs, tmp_path, impair="delay 150ms", seed=24, sets=_short_square())
+
+
 def test_predicted_phantom_is_three_times_closer_to_the_real_drone_than_the_delayed_one(
-        procs: Procs, tmp_path: Path) -> None:
-    f = fly_master(procs, tmp_path, impair="delay 150ms", seed=24,
-                   sets=_short_square())
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    f = flights.take(request.node.name)
     s = f.summary
     pred, delayed = s["predicted_phantom_rms_m"], s["delayed_phantom_rms_m"]
     print(f"\n150 ms each way, square: predicted phantom RMS {pred} m (max "
@@ -191,3 +207,20 @@ def _short_square() -> tuple[str, ...]:
     from tests.robustness.harness import SHORT_SQUARE
 
     return SHORT_SQUARE
+
+
+@pytest.fixture(scope="module")
+def flights(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+            ) -> Outcomes:
+    """Four of the five flights of this module, two at a time, the longest (the hover)
+    first. (The delay schedule flies alone, in its test.)"""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_measured
+            .__name__: with_own_procs(_fly_clock),
+        f"{test_playout_buffer_keeps_jittered_references_and_the_square_completes.__name__}"
+        "/off": with_own_procs(_fly_jitter("off")),
+        f"{test_playout_buffer_keeps_jittered_references_and_the_square_completes.__name__}"
+        "/on": with_own_procs(_fly_jitter("on")),
+        test_predicted_phantom_is_three_times_closer_to_the_real_drone_than_the_delayed_one
+            .__name__: with_own_procs(_fly_phantom),
+    })
