@@ -1,6 +1,7 @@
 """End to end: real master and slave processes, real sockets on 127.0.0.1.
 
 Each test uses fresh ports, its own log directory and kills every process it started.
+The UDP and the Zenoh loopback square fly at the same time (:mod:`tests.two_at_a_time`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import msgpack
@@ -31,6 +33,7 @@ from tests.system.harness import (
     stop_after_disarm,
     wait_for,
 )
+from tests.two_at_a_time import Outcomes, fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 
@@ -54,17 +57,35 @@ def _assert_clean_flight(s: dict, *, min_path_m: float, max_lost: int = 0) -> No
 LOOPBACK_RTT_P50_MS = 20.0
 
 
+def _fly_loopback_square(transport: str) -> Callable[[Path], tuple[int, str, Path]]:
+    def fly(tmp_path: Path) -> tuple[int, str, Path]:
+        ports = Ports()
+        summary = tmp_path / "loop.json"
+        rec = tmp_path / "flight.mcap"
+        with Proc(master_cmd(tmp_path, ports, "--pilot", "square", "--spawn-slave",
+                             "--transport", transport, "--duration", "20", "--summary",
+                             str(summary), "--record", str(rec), sets=SHORT_SQUARE),
+                  log=tmp_path / "master.out") as m:
+            rc = stop_after_disarm(m, 60)
+            out = m.output()
+        return rc, out, tmp_path
+    return fly
+
+
+@pytest.fixture(scope="module")
+def loopback_flights(request: pytest.FixtureRequest,
+                     tmp_path_factory: pytest.TempPathFactory) -> Outcomes:
+    """The UDP and the Zenoh loopback square, at the same time (independent ports/dirs)."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        f"test_loopback_square_flight[{t}]": _fly_loopback_square(t) for t in ("udp", "zenoh")})
+
+
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
-def test_loopback_square_flight(tmp_path: Path, transport: str) -> None:
-    ports = Ports()
+def test_loopback_square_flight(loopback_flights: Outcomes, request: pytest.FixtureRequest,
+                                transport: str) -> None:
+    rc, out, tmp_path = loopback_flights.take(request.node.name)
     summary = tmp_path / "loop.json"
     rec = tmp_path / "flight.mcap"
-    with Proc(master_cmd(tmp_path, ports, "--pilot", "square", "--spawn-slave",
-                         "--transport", transport, "--duration", "20", "--summary",
-                         str(summary), "--record", str(rec), sets=SHORT_SQUARE),
-              log=tmp_path / "master.out") as m:
-        rc = stop_after_disarm(m, 60)
-        out = m.output()
     assert rc == 0, out[-3000:]
     s = read_json(summary)
     assert s["transport"] == transport
