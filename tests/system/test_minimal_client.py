@@ -1,16 +1,19 @@
 """examples/minimal_client.py, written from PROTOCOL.md alone, flies a real slave:
-arm, take-off, a 1 m square, landing, disarm — with and without the HMAC key."""
+arm, take-off, a 1 m square, landing, disarm — with and without the HMAC key (the two
+flights at the same time: :mod:`tests.two_at_a_time`)."""
 
 from __future__ import annotations
 
 import ast
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from tests.system.harness import CONFIG, ROOT, Ports, Proc, read_json, set_args
+from tests.two_at_a_time import Outcomes, fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 CLIENT = ROOT / "examples" / "minimal_client.py"
@@ -29,24 +32,40 @@ def test_the_client_is_small_and_imports_nothing_of_the_project() -> None:
     assert tops - set(sys.stdlib_module_names) == {"numpy", "msgpack"}
 
 
+def _fly_minimal_client(keyed: bool) -> Callable[[Path], tuple[int, str, Path]]:
+    def fly(tmp_path: Path) -> tuple[int, str, Path]:
+        ports = Ports()
+        sets = [f"link.master_port={ports.master}", f"link.slave_port={ports.slave}"]
+        env = {KEY_ENV: "m" * 32} if keyed else {}
+        if keyed:
+            sets.append(f'link.hmac_key_env="{KEY_ENV}"')
+        with Proc([sys.executable, "-m", "slave", "--config", CONFIG, "--summary",
+                   str(tmp_path / "slave.json"), *set_args(sets)], env=env,
+                  log=tmp_path / "slave.out") as slave:
+            with Proc([sys.executable, str(CLIENT), "--slave", f"127.0.0.1:{ports.slave}",
+                       "--bind", f"127.0.0.1:{ports.master}",
+                       *(["--key-env", KEY_ENV] if keyed else [])],
+                      env=env, log=tmp_path / "client.out") as client:
+                rc = client.wait(120)
+                out = client.output()
+            slave.stop()
+        return rc, out, tmp_path
+    return fly
+
+
+@pytest.fixture(scope="module")
+def client_flights(request: pytest.FixtureRequest,
+                   tmp_path_factory: pytest.TempPathFactory) -> Outcomes:
+    """The keyless and the keyed flight, at the same time (independent ports/dirs)."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        f"test_minimal_client_flies_the_square_and_lands_the_slave[{i}]":
+            _fly_minimal_client(i == "hmac") for i in ("crc", "hmac")})
+
+
 @pytest.mark.parametrize("keyed", [False, True], ids=["crc", "hmac"])
-def test_minimal_client_flies_the_square_and_lands_the_slave(tmp_path: Path,
-                                                             keyed: bool) -> None:
-    ports = Ports()
-    sets = [f"link.master_port={ports.master}", f"link.slave_port={ports.slave}"]
-    env = {KEY_ENV: "m" * 32} if keyed else {}
-    if keyed:
-        sets.append(f'link.hmac_key_env="{KEY_ENV}"')
-    with Proc([sys.executable, "-m", "slave", "--config", CONFIG, "--summary",
-               str(tmp_path / "slave.json"), *set_args(sets)], env=env,
-              log=tmp_path / "slave.out") as slave:
-        with Proc([sys.executable, str(CLIENT), "--slave", f"127.0.0.1:{ports.slave}",
-                   "--bind", f"127.0.0.1:{ports.master}",
-                   *(["--key-env", KEY_ENV] if keyed else [])],
-                  env=env, log=tmp_path / "client.out") as client:
-            rc = client.wait(120)
-            out = client.output()
-        slave.stop()
+def test_minimal_client_flies_the_square_and_lands_the_slave(
+        client_flights: Outcomes, request: pytest.FixtureRequest, keyed: bool) -> None:
+    rc, out, tmp_path = client_flights.take(request.node.name)
     assert rc == 0, out[-3000:]
     result = json.loads(out.strip().splitlines()[-1])
     print(f"\nminimal client ({'hmac' if keyed else 'crc'}): {result}")
