@@ -2,7 +2,8 @@
 
 Real ``python -m master --spawn-slave --impair ...`` processes; the square is shortened
 by config (1 m side); each test prints its figures and writes its row of
-build/robustness.json.
+build/robustness.json. The three flights are independent: one module fixture flies them
+two at a time (:mod:`tests.two_at_a_time`).
 """
 
 from __future__ import annotations
@@ -11,7 +12,15 @@ import math
 
 import pytest
 
-from tests.robustness.harness import Flight, flight_row, fly_master, in_box, record_row
+from tests.robustness.harness import (
+    Flight,
+    flight_row,
+    fly_master,
+    in_box,
+    record_row,
+    with_own_procs,
+)
+from tests.two_at_a_time import fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 
@@ -30,9 +39,9 @@ def _assert_completed_without_failsafe(f: Flight) -> None:
     assert real and all(in_box(m["position_v"]) for m in real), "slave left the workspace box"
 
 
-def test_clean_link_baseline_square_flight(procs, tmp_path):
+def test_clean_link_baseline_square_flight(flights, request):
     """Not an issue-5 item: the reference row of the table (no relay, no impairment)."""
-    f = fly_master(procs, tmp_path, seed=10)
+    f = flights.take(request.node.name)
     s, sl = f.summary, f.slave
     print(f"\n(0) no impairment: RMS {s['rms_position_error_m']} m, max "
           f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}, RTT p50 "
@@ -43,10 +52,14 @@ def test_clean_link_baseline_square_flight(procs, tmp_path):
     record_row(flight_row("0_baseline", "none (no relay)", f))
 
 
-def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe(procs,
-                                                                                tmp_path):
-    impair = "delay 100ms 20ms reorder 10%"
-    f = fly_master(procs, tmp_path, impair=impair, seed=11)
+DELAY_REORDER = "delay 100ms 20ms reorder 10%"
+LOSS = "loss 20%"
+
+
+def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe(flights,
+                                                                                request):
+    impair = DELAY_REORDER
+    f = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     print(f"\n(a) {impair} both ways: RMS {s['rms_position_error_m']} m, max "
           f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}, RTT p50 "
@@ -67,9 +80,9 @@ def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe
     record_row(flight_row("a_delay_jitter_reorder", impair, f))
 
 
-def test_twenty_percent_random_loss_flight_completes_without_failsafe(procs, tmp_path):
-    impair = "loss 20%"
-    f = fly_master(procs, tmp_path, impair=impair, seed=12)
+def test_twenty_percent_random_loss_flight_completes_without_failsafe(flights, request):
+    impair = LOSS
+    f = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     print(f"\n(b) {impair} both ways: RMS {s['rms_position_error_m']} m, max "
           f"{s['max_position_error_m']} m, failsafe events {f.failsafe_events}; relay up "
@@ -85,3 +98,17 @@ def test_twenty_percent_random_loss_flight_completes_without_failsafe(procs, tmp
     rms = s["rms_position_error_m"]
     assert rms is not None and math.isfinite(rms) and rms < 0.3, rms
     record_row(flight_row("b_random_loss", impair, f))
+
+
+@pytest.fixture(scope="module")
+def flights(request, tmp_path_factory):
+    """The three squares of this module, two at a time."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        "test_clean_link_baseline_square_flight": with_own_procs(
+            lambda procs, d: fly_master(procs, d, seed=10)),
+        "test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe":
+            with_own_procs(lambda procs, d: fly_master(procs, d, impair=DELAY_REORDER,
+                                                       seed=11)),
+        "test_twenty_percent_random_loss_flight_completes_without_failsafe": with_own_procs(
+            lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12)),
+    })
