@@ -16,6 +16,9 @@ bounded in count and time): about half fail the CRC-32 check, the other half car
 valid CRC of their mutated body and reach the parser and the schema checks. It reads
 VmRSS of both processes from /proc before and after, and the kernel's receive-buffer
 drops of both sockets.
+
+(e)+(f) and (e') are independent and fly at the same time (one module fixture,
+:mod:`tests.two_at_a_time`); (g) floods alone (its kernel drops depend on the CPU).
 """
 
 from __future__ import annotations
@@ -39,7 +42,9 @@ from tests.robustness.harness import (
     rss_kb,
     udp_drops,
     wait_file,
+    with_own_procs,
 )
+from tests.two_at_a_time import fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 
@@ -98,13 +103,22 @@ def _attack(ctx: dict, out: dict) -> None:
                replayed_old=len(old), replayed_recent=len(new), attack_seq=seq)
 
 
-def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(procs,
-                                                                               tmp_path):
-    impair = "corrupt 5%"
+CORRUPT = "corrupt 5%"
+
+
+def _fly_attacked(procs, tmp_path):
+    """(e)+(f): the keyed chain with the tee, attacked mid-flight; (flight, attack)."""
     key = secrets.token_hex(32).encode()
     attack: dict = {}
-    f = fly_chain(procs, tmp_path, impair_up=impair, impair_down=impair, seed=31, key=key,
+    f = fly_chain(procs, tmp_path, impair_up=CORRUPT, impair_down=CORRUPT, seed=31, key=key,
                   tee=True, during=lambda ctx: _attack(ctx, attack))
+    return f, attack
+
+
+def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(flights,
+                                                                               request):
+    impair = CORRUPT
+    f, attack = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     up, down = r["up"], r["down"]
     rs, rm = sl["rejected_by_reason"], s["rejected_by_reason"]
@@ -151,11 +165,11 @@ def test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected(
         replayed_to_slave=n_replay))
 
 
-def test_corrupted_datagrams_without_a_key_all_rejected_by_the_crc(procs, tmp_path):
+def test_corrupted_datagrams_without_a_key_all_rejected_by_the_crc(flights, request):
     """Without a key a flipped bit used to decode as a valid (wrong) reference more often
     than not; the CRC-32 trailer now rejects each one, and nothing else is lost."""
-    impair = "corrupt 5%"
-    f = fly_chain(procs, tmp_path, impair_up=impair, impair_down=impair, seed=33)
+    impair = CORRUPT
+    f = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     up, down = r["up"], r["down"]
     rs, rm = sl["rejected_by_reason"], s["rejected_by_reason"]
@@ -241,3 +255,15 @@ def test_hundred_thousand_hostile_datagrams_per_port_no_crash_no_growth_all_reje
         flood_rejected=rej, kernel_drops=res["drops"], rss_kb_before=res["rss0"],
         rss_kb_after=res["rss1"], rss_growth_kb=growth,
         flood_wall_s=round(res["flood_wall_s"], 1)))
+
+
+@pytest.fixture(scope="module")
+def flights(request, tmp_path_factory):
+    """(e)+(f) and (e'), at the same time (separate chains, ports and directories)."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        "test_corrupted_forged_and_replayed_datagrams_all_rejected_flight_unaffected":
+            with_own_procs(_fly_attacked),
+        "test_corrupted_datagrams_without_a_key_all_rejected_by_the_crc": with_own_procs(
+            lambda procs, d: fly_chain(procs, d, impair_up=CORRUPT, impair_down=CORRUPT,
+                                       seed=33)),
+    })
