@@ -13,6 +13,8 @@ What is measured, precisely:
   (to within 10 ms + the one-way delay, ~0.1 ms). It must be ≥ the 0.5 s silence
   threshold and ≤ threshold + 0.5 s.
 * positions — every StateReport the master recorded (100 Hz), in V, against the box.
+
+The two flights are independent and fly at the same time (:mod:`tests.two_at_a_time`).
 """
 
 from __future__ import annotations
@@ -22,12 +24,23 @@ import math
 import numpy as np
 import pytest
 
-from tests.robustness.harness import BOX_HI, BOX_LO, flight_row, fly_chain, in_box, record_row
+from tests.robustness.harness import (
+    BOX_HI,
+    BOX_LO,
+    flight_row,
+    fly_chain,
+    in_box,
+    record_row,
+    with_own_procs,
+)
+from tests.two_at_a_time import fly_two_at_a_time
 
 pytestmark = pytest.mark.slow
 
 HOLD_AFTER_S = 0.5  # configs/default.toml [slave] hold_after_s
 LAND_AFTER_S = 5.0  # [slave] land_after_s
+OUTAGE_2S = "outage 5s 2s"  # up only
+OUTAGE_10S = "outage 5s 10s"  # both ways
 
 
 def _transition(sl: dict, cause: str) -> dict:
@@ -36,9 +49,9 @@ def _transition(sl: dict, cause: str) -> dict:
     return hits[0]
 
 
-def test_two_second_outage_slave_holds_then_follows_again(procs, tmp_path):
-    impair_up, out_s = "outage 5s 2s", 2.0
-    f = fly_chain(procs, tmp_path, impair_up=impair_up, seed=21)
+def test_two_second_outage_slave_holds_then_follows_again(flights, request):
+    impair_up, out_s = OUTAGE_2S, 2.0
+    f = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     real = f.record["/real/state"]
     t = np.array([m["t_s"] for m in real])
@@ -95,10 +108,9 @@ def test_two_second_outage_slave_holds_then_follows_again(procs, tmp_path):
         left_box=False))
 
 
-def test_ten_second_outage_slave_lands_and_disarms(procs, tmp_path):
-    impair, out_s = "outage 5s 10s", 10.0
-    f = fly_chain(procs, tmp_path, impair_up=impair, impair_down=impair, seed=22,
-                  min_elapsed_s=5.0 + out_s + 1.5)
+def test_ten_second_outage_slave_lands_and_disarms(flights, request):
+    impair, out_s = OUTAGE_10S, 10.0
+    f = flights.take(request.node.name)
     s, sl, r = f.summary, f.slave, f.relay
     hold = _transition(sl, "link_lost_hold")
     land = _transition(sl, "link_lost_land")
@@ -140,3 +152,15 @@ def test_ten_second_outage_slave_lands_and_disarms(procs, tmp_path):
         hold_to_landing_s=round(hold_to_land, 3),
         touchdown_after_outage_start_s=round(landed_after_outage_start, 2),
         disarmed_on_touchdown=True, left_box=False))
+
+
+@pytest.fixture(scope="module")
+def flights(request, tmp_path_factory):
+    """The two outage flights, at the same time (the 10 s one is the longer: first)."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        "test_ten_second_outage_slave_lands_and_disarms": with_own_procs(
+            lambda procs, d: fly_chain(procs, d, impair_up=OUTAGE_10S, impair_down=OUTAGE_10S,
+                                       seed=22, min_elapsed_s=5.0 + 10.0 + 1.5)),
+        "test_two_second_outage_slave_holds_then_follows_again": with_own_procs(
+            lambda procs, d: fly_chain(procs, d, impair_up=OUTAGE_2S, seed=21)),
+    })
