@@ -50,6 +50,7 @@ import numpy as np
 
 from common.config import ConfigFile
 from common.control.envelope import Envelope
+from common.control.ground_loop import ForceModeReference
 from common.control.quaternion_feedback import QuaternionGains
 from common.link import Mode, Reference, StateReport
 from common.maths.frames import attitude_r_to_v, vector_r_to_v
@@ -131,10 +132,7 @@ class PhantomPredictor:
                  max_horizon_s: float = 2.0, envelope: Envelope | None = None) -> None:
         self.drone = EmulatedDrone(params, gains, dt_s=dt_s, control_rate_hz=control_rate_hz,
                                    backend=backend, envelope=envelope)
-        self.envelope = envelope
-        self.K_pt_inv = np.linalg.inv(np.asarray(gains.K_pt, float))
-        self.weight = np.array([0.0, 0.0, params.mass_kg * params.g])
-        self.control_dt_ns = round(1e9 / control_rate_hz)
+        self.force_reference = ForceModeReference.of(gains.K_pt, params.mass_kg * params.g)
         self.dt_ns = round(dt_s * 1e9)
         self.max_horizon_ns = round(max_horizon_s * 1e9)
         self.calls = 0
@@ -236,8 +234,7 @@ class PhantomPredictor:
                 mapped = k
             if F_u is not None:  # the envelope: the drone's own bounded law (3.13)
                 x = d.state
-                d.set_reference_r(x[POS] + self.K_pt_inv @ (F_u - self.weight), x[VEL],
-                                  q_psi_r)
+                d.set_reference_r(*self.force_reference(x[POS], x[VEL], F_u), q_psi_r)
             n = min(per, n_total - done)
             d.step(n)
             done += n

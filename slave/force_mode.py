@@ -38,7 +38,7 @@ import numpy as np
 
 from common.config import ConfigFile
 from common.control.envelope import Envelope
-from common.control.ground_loop import ControlConfig, bound_force
+from common.control.ground_loop import ControlConfig, ForceModeReference, bound_force
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.state import POS, VEL
@@ -63,8 +63,7 @@ class GroundForce:
     def __init__(self, cfg: ControlConfig, env: Envelope, K_pt: Array) -> None:
         self.cfg = cfg
         self.env = env
-        self.K_pt_inv = np.linalg.inv(np.asarray(K_pt, float))
-        self.weight = np.array([0.0, 0.0, env.hover_thrust_N])
+        self.force_reference = ForceModeReference.of(K_pt, env.hover_thrust_N)
         self.command: ForceCommand | None = None
         self._cmd_t: float | None = None
         self._limit_since: float | None = None
@@ -114,8 +113,8 @@ class GroundForce:
         else:
             self._limit_since = None
         self.applied += 1
-        xi_ref = x[POS] + self.K_pt_inv @ (F - self.weight)
-        return RefR(xi_ref, x[VEL].copy(), cmd.q_psi)
+        xi_ref, xi_dot_ref = self.force_reference(x[POS], x[VEL], F)
+        return RefR(xi_ref, xi_dot_ref, cmd.q_psi)
 
     def _fall_back(self, reason: str, x: Array, cmd: ForceCommand) -> RefR:
         self.fallback = reason

@@ -99,6 +99,32 @@ def bound_force(F_u: ArrayLike, env: Envelope,
     return F, bool(flags != 0)
 
 
+@dataclass(frozen=True)
+class ForceModeReference:
+    """The position reference under which the slave law (3.13) gives exactly F_u.
+
+        ξ_ref = ξ + K_pt⁻¹ (F_u − m g e_z),   ξ̇_ref = ξ̇
+        ⇒ −K_pt (ξ − ξ_ref) − K_dt (ξ̇ − ξ̇_ref) + m g e_z = F_u
+
+    How a vehicle whose controller takes position references applies a ground command
+    (SPEC 8.2): recomputed every control period from the current state. One formula for
+    the slave (:mod:`slave.force_mode`), the predictive display's rollout
+    (:mod:`master.prediction`) and the attitude-response measurement
+    (:mod:`common.sim.attitude_response`).
+    """
+
+    K_pt_inv: Array
+    weight: Array  # m g e_z (R frame, z up)
+
+    @classmethod
+    def of(cls, K_pt: ArrayLike, weight_N: float) -> ForceModeReference:
+        return cls(np.linalg.inv(np.asarray(K_pt, float)), np.array([0.0, 0.0, weight_N]))
+
+    def __call__(self, xi: Array, xi_dot: Array, F_u: ArrayLike) -> tuple[Array, Array]:
+        """(ξ_ref, ξ̇_ref) for the state (ξ, ξ̇) and the force F_u (R frame)."""
+        return xi + self.K_pt_inv @ (np.asarray(F_u, float) - self.weight), xi_dot.copy()
+
+
 class GroundLaw:
     """(4.89)–(4.90) on the reported state, with or without the FTC predictor (4.91)–(4.92).
 
@@ -122,8 +148,8 @@ class GroundLaw:
         self.ages = max(1, round(history_s / dt_s))
         self._sent = np.zeros((self.ages, 1, 3))  # by age, newest first
         self._sent[:, 0, 2] = law.mass_kg * law.g
-        self._applied = self._sent.copy()  # the force the vehicle produces, by age
         self.taps: Array | None = None
+        self._applied: Array | None = None  # with taps: the force produced, by age
         if response is not None:
             s_k = np.asarray(response, dtype=float)
             if s_k.ndim != 2 or s_k.shape[1] != 3 or not 0 < len(s_k) <= self.ages:
@@ -131,6 +157,7 @@ class GroundLaw:
                                  f"got shape {s_k.shape}")
             s_k = s_k / s_k[-1]  # unit gain at the end: a held F_u is produced exactly
             self.taps = np.diff(np.concatenate([np.zeros((1, 3)), s_k]), axis=0)
+            self._applied = self._sent.copy()
         self._pred: dict[int, TranslationPredictor] = {}
         self.limit_hits = 0
 
@@ -148,7 +175,8 @@ class GroundLaw:
         if self.predictor == "none":
             return xi, xi_dot
         n = min(self.ages, max(1, round(h_s / self.dt_s)))
-        a, b = self._predictor(n).predict(xi[None], xi_dot[None], self._applied)
+        produced = self._sent if self._applied is None else self._applied
+        a, b = self._predictor(n).predict(xi[None], xi_dot[None], produced)
         return a[0], b[0]
 
     def force(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
@@ -159,10 +187,8 @@ class GroundLaw:
         self.limit_hits += int(hit)
         self._sent = np.roll(self._sent, 1, axis=0)
         self._sent[0, 0] = F
-        self._applied = np.roll(self._applied, 1, axis=0)
-        if self.taps is None:
-            self._applied[0, 0] = F
-        else:
+        if self.taps is not None and self._applied is not None:
+            self._applied = np.roll(self._applied, 1, axis=0)
             L = len(self.taps)
             self._applied[0, 0] = np.einsum("ld,ld->d", self.taps, self._sent[:L, 0])
         return F

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.control.envelope import Envelope
+from common.control.ground_loop import ForceModeReference
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
@@ -30,16 +31,16 @@ def force_step_response(params: QuadParams, gains: QuaternionGains,
 
     Row k is the mean force produced over the k-th period of ``dt_s`` after F_u steps
     by ``step_N`` on that axis (hover at 1 m, level), divided by the step: 0 → 1. The
-    force handed to the controller is the force-mode reference of
-    :mod:`slave.force_mode` (ξ_ref = ξ + K_pt⁻¹ (F_u − m g e_z), ξ̇_ref = ξ̇), recomputed
-    every control period; the produced force is m Δξ̇ / dt over each period.
+    force handed to the controller is the force-mode reference
+    (:class:`common.control.ground_loop.ForceModeReference`), recomputed every control
+    period; the produced force is m Δξ̇ / dt over each period.
     """
     if dt_s <= 0 or duration_s < dt_s:
         raise ValueError(f"need dt_s > 0 and duration_s >= dt_s, got {dt_s}, {duration_s}")
     sub_s = 1.0 / control_rate_hz
     n_sub = max(1, round(dt_s / sub_s))
-    K_pt_inv = np.linalg.inv(np.asarray(gains.K_pt, dtype=float))
-    weight = np.array([0.0, 0.0, params.mass_kg * params.g])
+    force_reference = ForceModeReference.of(gains.K_pt, params.mass_kg * params.g)
+    weight = force_reference.weight
     level_yaw = np.array([1.0, 0.0, 0.0, 0.0])
     L = round(duration_s / dt_s)
     out = np.empty((L, 3))
@@ -54,8 +55,7 @@ def force_step_response(params: QuadParams, gains: QuaternionGains,
             v0 = drone.state[3 + axis]
             for _ in range(n_sub):
                 x = drone.state
-                drone.set_reference_r(x[POS] + K_pt_inv @ (F_u - weight), x[VEL].copy(),
-                                      level_yaw)
+                drone.set_reference_r(*force_reference(x[POS], x[VEL], F_u), level_yaw)
                 drone.advance(sub_s)
             dv = drone.state[3 + axis] - v0
             out[k, axis] = dv / (n_sub * sub_s) * params.mass_kg / step_N
