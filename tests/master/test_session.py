@@ -81,7 +81,8 @@ def test_a_queued_command_waits_for_the_ack_of_the_current_one() -> None:
     assert ch.next(3) == (Command.DISARM, 3)  # the last one keeps riding
 
 
-def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
+def _linked_session(pilot: str) -> tuple[MasterSession, LinkEndpoint, Clock]:
+    """A session whose link ends in an in-memory slave endpoint, on a settable clock."""
     pipe = Pipe()
     clock = Clock()
     ns = lambda: int(clock.t * 1e9)  # noqa: E731
@@ -89,7 +90,11 @@ def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
                                sends=MessageType.REFERENCE, clock=ns)
     slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
                               sends=MessageType.STATE, clock=ns)
-    s = MasterSession(CF, pilot="hover", link=master_link, clock=clock)
+    return MasterSession(CF, pilot=pilot, link=master_link, clock=clock), slave_link, clock
+
+
+def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
+    s, slave_link, clock = _linked_session("hover")
     refs = []
     xi_v_real = np.array([0.3, 1.2, -0.4])
     q_v_real = from_axis_angle([0, 1, 0], 0.3)
@@ -124,14 +129,7 @@ def test_session_maps_the_phantom_back_and_measures_the_error() -> None:
 def test_slave_loop_figures_keep_a_bounded_window_however_long_the_flight() -> None:
     """At 100 Hz for hours the session must not keep every report's loop figures: it
     holds the last SLAVE_LOOP_WINDOW and the summary is their median."""
-    pipe = Pipe()
-    clock = Clock()
-    ns = lambda: int(clock.t * 1e9)  # noqa: E731
-    master_link = LinkEndpoint(pipe.end(pipe.a, pipe.b), sender_id="master",
-                               sends=MessageType.REFERENCE, clock=ns)
-    slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
-                              sends=MessageType.STATE, clock=ns)
-    s = MasterSession(CF, pilot="hover", link=master_link, clock=clock)
+    s, slave_link, clock = _linked_session("hover")
     n = 5 * SLAVE_LOOP_WINDOW
     for k in range(n):
         clock.t = k * 0.01
@@ -191,14 +189,7 @@ def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits() -
     """The square's last leg: LAND goes out once, as the virtual drone descends through
     the envelope's floor margin (the slave never follows it lower while flying); the
     flight's error window closes there; the disarm is held until the slave is down."""
-    pipe = Pipe()
-    clock = Clock()
-    ns = lambda: int(clock.t * 1e9)  # noqa: E731
-    master_link = LinkEndpoint(pipe.end(pipe.a, pipe.b), sender_id="master",
-                               sends=MessageType.REFERENCE, clock=ns)
-    slave_link = LinkEndpoint(pipe.end(pipe.b, pipe.a), sender_id="slave",
-                              sends=MessageType.STATE, clock=ns)
-    s = MasterSession(CF, pilot="square", link=master_link, clock=clock)
+    s, slave_link, clock = _linked_session("square")
     margin = s.handoff_height_m
     assert margin > 0.0
     slave = FakeSlave(margin)

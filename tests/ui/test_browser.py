@@ -47,6 +47,7 @@ import numpy as np
 import pytest
 
 from benchmarks.page_real import renice_browser
+from common.process import stop_process
 from master.ui.page import CAMERA_MODES
 from master.ui.topview import PHANTOM_RGB, PREDICTED_RGB, REFERENCE_RGB
 
@@ -167,11 +168,7 @@ def _start_master(tmp: Path) -> Master:
 
 def _stop_master(m: Master) -> None:
     """SIGINT (the master stops its slave), then SIGKILL whatever is left."""
-    if m.proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(m.proc.pid, signal.SIGINT)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            m.proc.wait(timeout=15)
+    stop_process(m.proc, grace_s=15, signals=(signal.SIGINT,), group=True, name="master")
     m.kill()
 
 
@@ -182,16 +179,18 @@ def _ensure_chromium() -> None:
         pytest.skip("no /usr/bin/chromium (make chromium failed)")
 
 
-@pytest.fixture(scope="module")
-def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
+@contextlib.contextmanager
+def chromium_context(profile: Path) -> Iterator[Any]:
+    """Headless Chromium with a persistent ``profile``, kept at a normal user's priority.
+
+    Run as root, Chromium lifts its GPU/compositor threads to nice -8, above the
+    master's and the slave's loops (a normal user's browser cannot): on two cores its
+    start-up then starves both for ~0.5 s and the slave's link failsafe trips. Keep
+    it at a normal user's priority, as the page bench does.
+    """
     _ensure_chromium()
     from playwright.sync_api import sync_playwright
 
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    # Run as root, Chromium lifts its GPU/compositor threads to nice -8, above the
-    # master's and the slave's loops (a normal user's browser cannot): on two cores its
-    # start-up then starves both for ~0.5 s and the slave's link failsafe trips. Keep
-    # it at a normal user's priority, as the page bench does.
     stop_renice = threading.Event()
 
     def renice_loop() -> None:
@@ -204,13 +203,19 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
             str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
             viewport={"width": 1400, "height": 900})
         renice_browser(str(profile))
-        pg = context.pages[0] if context.pages else context.new_page()
-        pg.set_default_timeout(20000)
         try:
-            yield pg
+            yield context
         finally:
             stop_renice.set()
             context.close()
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
+    with chromium_context(tmp_path_factory.mktemp("chromium-profile")) as context:
+        pg = context.pages[0] if context.pages else context.new_page()
+        pg.set_default_timeout(20000)
+        yield pg
 
 
 @dataclass

@@ -19,10 +19,8 @@ One Chromium for the module (Debian's, never ``playwright install``), in file or
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -34,24 +32,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.page_real import renice_browser
 from master.recorder import read_log
 from master.ui.topview import TopViewWindow
 from tests.ui.test_browser import (
     _JS_INPUT,
-    CHROMIUM,
-    CHROMIUM_ARGS,
     URL_RE,
     Master,
     _blur,
     _canvas,
-    _ensure_chromium,
     _fields,
     _free_port,
     _position,
     _screenshot,
+    _stop_master,
     _top_view_images,
     _wait,
+    chromium_context,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -91,15 +87,6 @@ def _start(cmd: list[str]) -> Master:
     return m
 
 
-def _stop(m: Master) -> None:
-    if m.proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(m.proc.pid, signal.SIGINT)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            m.proc.wait(timeout=15)
-    m.kill()
-
-
 def _session_commands(sid: int) -> list[str]:
     """Command lines of the processes in session ``sid`` (the master's own)."""
     out = []
@@ -126,33 +113,15 @@ def recorded_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     try:
         assert m.proc.wait(timeout=60) == 0, "".join(m.lines[-20:])
     finally:
-        _stop(m)
+        _stop_master(m)
     return rec
 
 
 @pytest.fixture(scope="module")
 def browser(recorded_flight: Path, tmp_path_factory: pytest.TempPathFactory
             ) -> Iterator[object]:
-    _ensure_chromium()
-    from playwright.sync_api import sync_playwright
-
-    profile = tmp_path_factory.mktemp("chromium-operator")
-    stop = threading.Event()
-
-    def renice_loop() -> None:  # a normal user's browser priority (see test_browser.py)
-        while not stop.wait(0.2):
-            renice_browser(str(profile))
-
-    with sync_playwright() as pw:
-        threading.Thread(target=renice_loop, daemon=True).start()
-        ctx = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900})
-        try:
-            yield ctx
-        finally:
-            stop.set()
-            ctx.close()
+    with chromium_context(tmp_path_factory.mktemp("chromium-operator")) as ctx:
+        yield ctx
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +140,7 @@ def training(browser: object, tmp_path_factory: pytest.TempPathFactory
         yield m, pg
         pg.close()
     finally:
-        _stop(m)
+        _stop_master(m)
 
 
 def _dismiss_notices(pg: object) -> None:
@@ -367,5 +336,5 @@ def test_replay_puts_the_phantom_where_the_log_has_it_at_a_chosen_time(
         _assert_distinct_numbers(_ticks(pg)["labels"])   # the recorded errors in (D)
     finally:
         pg.close()
-        _stop(m)
+        _stop_master(m)
     assert re.search(r"replay: .*flight\.mcap", "".join(m.lines)), m.lines[-5:]
