@@ -97,8 +97,8 @@ def _ui_host(text: str) -> str:
             ipaddress.ip_address(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"expected an IP address (e.g. 192.168.1.20, this host's own address) or localhost, "
-                f"got {text!r}") from None
+                f"expected an IP address (e.g. 192.168.1.20, this host's own address) or "
+                f"localhost, got {text!r}") from None
     return text
 
 
