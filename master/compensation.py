@@ -43,7 +43,7 @@ CONFIG = ROOT / "configs" / "default.toml"
 #: to ≈ 10× that delay, FTC with the delay estimate 20 % short and 20 % long around 3×
 #: that edge, onboard lead off and on.
 DEFAULT_CONFIGS = ("ground:none=0/10/20/30/40/50/75,ground:ftc=0/50/150/250/350/450,"
-                   "ground:ftc:0.8=150/200/250,ground:ftc:1.2=150/175/200,"
+                   "ground:ftc:0.8=150/200/225/250/275,ground:ftc:1.2=150/175/200/225/250,"
                    "onboard:off=0/100/200,onboard:on=0/100/200")
 
 

@@ -72,13 +72,17 @@ class Compensation:
         self.params = p
         law = QuaternionController(p.mass_kg, p.inertia_in("z"), gains, p.g, up="z")
         env = Envelope.from_section(p, cf.section("envelope", required=False))
-        self.response: Array | None = None
-        if self.cfg.mode == "ground" and self.cfg.predictor == "ftc" and self.cfg.ftc_attitude:
-            from common.sim.attitude_response import force_step_response
+        self.response: Array | None = None  # the attitude loop's unit step response
+        self.attitude_lag_s: Array | None = None  # its equivalent delay τ_A per axis
+        attitude = self.cfg.ftc_attitude if self.cfg.predictor == "ftc" else "off"
+        if self.cfg.mode == "ground" and attitude != "off":
+            from common.sim.attitude_response import first_moment_s, force_step_response
 
             self.response = force_step_response(p, gains, env, control_dt_s)
+            self.attitude_lag_s = first_moment_s(self.response, control_dt_s)
         self.ground = (GroundLaw(law, env, control_dt_s, self.cfg.predictor,
-                                 response=self.response)
+                                 response=self.response if attitude == "response" else None,
+                                 lag_s=self.attitude_lag_s if attitude == "delay" else None)
                        if self.cfg.mode == "ground" else None)
         self.shadow = build_drone(cf) if self.cfg.lead else None
         self.latest: Received | None = None
@@ -103,11 +107,11 @@ class Compensation:
         c = self.cfg
         m = self.delay_margins_s()
         lag = ""
-        if self.response is not None:
-            from common.sim.attitude_response import first_moment_s
-
-            m1 = first_moment_s(self.response, self.ground.dt_s if self.ground else 0.01)
-            lag = (f" (with the attitude loop's response: first moment {1e3 * m1[0]:.0f} ms"
+        if self.attitude_lag_s is not None:
+            m1 = self.attitude_lag_s
+            how = ("as its equivalent delay τ_A" if c.ftc_attitude == "delay"
+                   else "as its step response")
+            lag = (f" (the attitude loop {how}: first moment {1e3 * m1[0]:.0f} ms"
                    f" on x, y, {1e3 * m1[2]:.0f} ms on z)")
         return (f"control {c.mode}, predictor {c.predictor}{lag}, "
                 f"lead {'on' if c.lead else 'off'}"
@@ -192,7 +196,9 @@ class Compensation:
             "control": {
                 "mode": c.mode, "predictor": c.predictor, "lead": c.lead,
                 "delay_scale": c.delay_scale,
-                "ftc_attitude": self.response is not None,
+                "ftc_attitude": c.ftc_attitude if self.attitude_lag_s is not None else "off",
+                "attitude_lag_ms": None if self.attitude_lag_s is None
+                else [_r(1e3 * v, 1) for v in self.attitude_lag_s],
                 "h_up_ms": _r(1e3 * self.h_up_s),
                 "loop_delay_ms_p50": _r(1e3 * float(np.median(loop))) if loop is not None
                 else None,

@@ -15,11 +15,20 @@ which the slave applies at its playout time through its onboard attitude loop
   reused as it is: inputs by age, newest first, held for one link period each).
   (4.91)–(4.92) assume the vehicle produces F_u at once; the real one tilts first (its
   attitude loop (3.14)–(3.16): an S-shaped response with a first moment of ≈ 0.15 s on
-  x and y, as long as most of the loop's delay margin). With ``response`` (the vehicle's
-  unit step response, :func:`common.sim.attitude_response.force_step_response`) the
-  integrals are of the force it *produces*, Σ_i (s_i − s_{i−1}) F_u(k − i), and the
-  prediction stays exact for the double integrator behind that response
-  (``[control] ftc_attitude = true``, the default).
+  x and y, as long as most of the loop's delay margin). ``[control] ftc_attitude``
+  chooses how the predictor accounts for it, from the vehicle's unit step response
+  (:func:`common.sim.attitude_response.force_step_response`):
+
+  - ``"delay"`` (the default, ``lag_s``): the response as its equivalent delay τ_A (its
+    first moment, per axis). (4.91)–(4.92) predict over h + τ_A, the time at which the
+    force sent now is produced, and the law aims at the reference τ_A ahead,
+    ξ_ref + τ_A ξ̇_ref. The loop behind the predictor is then the translational design
+    itself (phase margin ≈ 76°) instead of that design with the attitude lag inside
+    (≈ 23°), so an error of the delay estimate is tolerated much further.
+  - ``"response"`` (``response``): the integrals are of the force the vehicle *produces*,
+    Σ_i (s_i − s_{i−1}) F_u(k − i): exact for the double integrator behind that response
+    (the delay-free loop shifted by h, lag included), but that loop is poorly damped.
+  - ``"off"``: (4.91)–(4.92) as written.
 
 :func:`delay_margin_s` is the analytic delay margin of the linearised loop
 m s² + (K_p + K_d s) e^{−sh}, the figure SPEC 8.2 quotes (≈ 0.19 s for the default gains).
@@ -46,6 +55,7 @@ from common.maths.quaternion import Array
 
 CONTROL_MODES = ("onboard", "ground")
 PREDICTORS = ("none", "ftc")
+FTC_ATTITUDE = ("delay", "response", "off")
 
 
 @dataclass(frozen=True)
@@ -64,8 +74,10 @@ class ControlConfig:
                                        doc="slave: F_u at the envelope limit this long -> hold")
     ground_max_error_m: float = param(1.5, gt=0,
                                       doc="slave: this far from ξ_ref in ground -> hold")
-    ftc_attitude: bool = param(True, doc="ftc: integrate the force the attitude loop "
-                                         "produces (the vehicle's step response), not F_u")
+    ftc_attitude: str = param("delay", choices=FTC_ATTITUDE,
+                              doc="ftc and the attitude loop's lag: as its equivalent delay "
+                                  "τ_A (delay), its step response (response), or ignored "
+                                  "(off)")
 
     @classmethod
     def from_section(cls, sec: Section) -> ControlConfig:
@@ -134,13 +146,23 @@ class GroundLaw:
     forces sent before this one (those act between the report and the moment this one
     arrives). ``response`` (L, 3), the vehicle's unit step response per period of
     ``dt_s``, makes the predictor integrate the produced force instead of F_u itself.
+    ``lag_s`` (3,), the attitude loop's equivalent delay τ_A per axis, makes it predict
+    over h + τ_A and aim at ξ_ref + τ_A ξ̇_ref (at most one of the two).
     """
 
     def __init__(self, law: TranslationLaw, env: Envelope, dt_s: float,
                  predictor: str = "none", history_s: float = 2.0,
-                 response: ArrayLike | None = None) -> None:
+                 response: ArrayLike | None = None, lag_s: ArrayLike | None = None) -> None:
         if predictor not in PREDICTORS:
             raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+        if response is not None and lag_s is not None:
+            raise ValueError("give the attitude loop as response or as lag_s, not both")
+        self.lag_s: Array | None = None
+        if lag_s is not None:
+            lag = np.asarray(lag_s, dtype=float)
+            if lag.shape != (3,) or not np.all((lag >= 0) & (lag < history_s)):
+                raise ValueError(f"lag_s must be 3 delays in [0, {history_s}) s, got {lag_s!r}")
+            self.lag_s = lag
         self.law = law
         self.env = env
         self.dt_s = dt_s
@@ -174,14 +196,27 @@ class GroundLaw:
         xi, xi_dot = np.asarray(xi, float), np.asarray(xi_dot, float)
         if self.predictor == "none":
             return xi, xi_dot
-        n = min(self.ages, max(1, round(h_s / self.dt_s)))
         produced = self._sent if self._applied is None else self._applied
-        a, b = self._predictor(n).predict(xi[None], xi_dot[None], produced)
-        return a[0], b[0]
+        if self.lag_s is None:
+            a, b = self._predictor(self._steps(h_s)).predict(xi[None], xi_dot[None], produced)
+            return a[0], b[0]
+        xi_hat, xi_dot_hat = np.empty(3), np.empty(3)
+        steps = [self._steps(h_s + tau) for tau in self.lag_s]
+        for n in set(steps):  # one prediction per distinct horizon (x, y share theirs)
+            a, b = self._predictor(n).predict(xi[None], xi_dot[None], produced)
+            axes = [i for i, k in enumerate(steps) if k == n]
+            xi_hat[axes], xi_dot_hat[axes] = a[0, axes], b[0, axes]
+        return xi_hat, xi_dot_hat
+
+    def _steps(self, h_s: float) -> int:
+        return min(self.ages, max(1, round(h_s / self.dt_s)))
 
     def force(self, xi: ArrayLike, xi_dot: ArrayLike, xi_ref: ArrayLike,
               xi_dot_ref: ArrayLike, h_s: float) -> Array:
         xi_hat, xi_dot_hat = self.predict(xi, xi_dot, h_s)
+        if self.lag_s is not None and self.predictor == "ftc":
+            # the force sent now is produced τ_A after it arrives: aim τ_A ahead too
+            xi_ref = np.asarray(xi_ref, float) + self.lag_s * np.asarray(xi_dot_ref, float)
         F = self.law.force(xi_hat, xi_dot_hat, xi_ref, xi_dot_ref)
         F, hit = bound_force(F, self.env, xi_dot_hat)
         self.limit_hits += int(hit)

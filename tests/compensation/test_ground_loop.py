@@ -134,6 +134,61 @@ def test_ftc_with_the_attitude_response_predicts_the_force_the_vehicle_produces(
     np.testing.assert_allclose(held._applied[0, 0], F, atol=1e-12)
 
 
+def test_ftc_with_the_attitude_lag_as_delay_predicts_over_h_plus_tau_per_axis() -> None:
+    """``lag_s``: (4.91)–(4.92) over h + τ_A on each axis (x, y one horizon, z its own):
+    exact for a double integrator whose input acts h + τ_A after it is sent."""
+    dt, n = 0.01, 30
+    lag = np.array([0.15, 0.15, 0.02])
+    gl = GroundLaw(LAW, ENV, dt, "ftc", lag_s=lag)
+    rng = np.random.default_rng(3)
+    xi, v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    for _ in range(n + 20):
+        gl.force(xi, v, xi + rng.normal(0, 0.05, 3), np.zeros(3), n * dt)
+    xi_hat, v_hat = gl.predict(xi, v, n * dt)
+    for axis, tau in enumerate(lag):
+        m = n + round(tau / dt)  # forces pending over h + τ_A on this axis
+        x, vv = xi.copy(), v.copy()
+        for a in range(m - 1, -1, -1):
+            acc = gl._sent[a, 0] / P.mass_kg - np.array([0, 0, P.g])
+            x, vv = x + vv * dt + 0.5 * acc * dt * dt, vv + acc * dt
+        assert xi_hat[axis] == pytest.approx(x[axis], abs=1e-12)
+        assert v_hat[axis] == pytest.approx(vv[axis], abs=1e-12)
+    assert abs(xi_hat[0] - GroundLaw(LAW, ENV, dt, "ftc").predict(xi, v, n * dt)[0][0]) > 0
+
+
+def test_ftc_with_the_attitude_lag_aims_at_the_reference_tau_ahead() -> None:
+    lag = np.array([0.15, 0.15, 0.02])
+    xi, v = np.array([0.1, -0.2, 1.0]), np.array([0.3, 0.0, 0.1])
+    r, r_dot = np.array([0.5, 0.5, 1.2]), np.array([0.4, -0.2, 0.1])
+    led = GroundLaw(LAW, ENV, 0.01, "ftc", lag_s=lag)
+    xi_hat, v_hat = led.predict(xi, v, 0.2)
+    F = led.force(xi, v, r, r_dot, 0.2)
+    expect, _ = bound_force(LAW.force(xi_hat, v_hat, r + lag * r_dot, r_dot), ENV, v_hat)
+    np.testing.assert_allclose(F, expect, atol=1e-12)
+    plain = GroundLaw(LAW, ENV, 0.01, "none", lag_s=lag)  # the plain loop: no lead, no lag
+    np.testing.assert_allclose(plain.force(xi, v, r, r_dot, 0.2),
+                               bound_force(LAW.force(xi, v, r, r_dot), ENV, v)[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"lag_s": [0.1, 0.1]}, "lag_s must be 3 delays"),
+    ({"lag_s": [0.1, -0.1, 0.0]}, "lag_s must be 3 delays"),
+    ({"lag_s": [0.1, 0.1, 0.0], "response": np.ones((5, 3))}, "not both"),
+])
+def test_ground_law_rejects_a_bad_attitude_model(kw: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        GroundLaw(LAW, ENV, 0.01, "ftc", **kw)
+
+
+def test_ftc_attitude_key_names_its_three_choices() -> None:
+    assert ControlConfig().ftc_attitude == "delay"
+    from common.config import ConfigError
+
+    bad = CF.with_overrides(["control.ftc_attitude=true"])
+    with pytest.raises(ConfigError, match=r"control\.ftc_attitude must be one of \"delay\""):
+        ControlConfig.from_section(bad.section("control"))
+
+
 def test_the_emulated_drones_force_response_lags_on_x_y_more_than_on_z() -> None:
     from common.sim.attitude_response import first_moment_s, force_step_response
 

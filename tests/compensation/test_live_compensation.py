@@ -57,7 +57,8 @@ def test_ground_control_needs_the_predictor_at_150ms_each_way(tmp_path: Path) ->
     assert ftc["mission_done"] is True
     assert ftc["rms_shifted_m"] <= 0.15, ftc
     assert ftc["rms_m"] <= 0.30, ftc
-    assert ftc["control"]["ftc_attitude"] is True  # the default: the attitude response in
+    assert ftc["control"]["ftc_attitude"] == "delay"  # the default: τ_A in the horizon
+    assert 80 < ftc["control"]["attitude_lag_ms"][0] < 250, ftc["control"]
     print(f"\nground none: rms {none['rms_m']} m, fallback {none['ground_fallback']}; ground ftc:"
           f" rms_m {ftc['rms_m']}, rms_shifted_m {ftc['rms_shifted_m']}, max {ftc['max_m']}")
 
