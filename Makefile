@@ -56,7 +56,7 @@ figures: $(STAMP)
 	$(VPY) -m common.sim.experiments --out figures
 
 # Live delay margin (SPEC 8.2): the square over constant delays, each control configuration
-# (real processes and relay; ~13 min, 29 flights, two at a time). Table and figure in
+# (real processes and relay; ~13 min, 30 flights, two at a time). Table and figure in
 # build/compensation.{json,png}.
 compensation: $(STAMP)
 	flock /tmp/quadtele-flight.lock $(VPY) -m master.compensation --out build/compensation.json $(ARGS)

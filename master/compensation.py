@@ -43,7 +43,7 @@ CONFIG = ROOT / "configs" / "default.toml"
 #: to ≈ 10× that delay, FTC with the delay estimate 20 % short and 20 % long around 3×
 #: that edge, onboard lead off and on.
 DEFAULT_CONFIGS = ("ground:none=0/10/20/30/40/50/75,ground:ftc=0/50/150/250/350/450,"
-                   "ground:ftc:0.8=150/200/225/250/275,ground:ftc:1.2=150/175/200/225/250,"
+                   "ground:ftc:0.8=150/200/225/250/275,ground:ftc:1.2=150/175/185/200/225/250,"
                    "onboard:off=0/100/200,onboard:on=0/100/200")
 
 
@@ -109,7 +109,7 @@ def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s
         port: int, playout_margin_ms: float, work: Path, scale: float = 1.0) -> dict[str, Any]:
     """One flight; its row."""
     args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms, scale)
-    tag = f"{control}-{option}-{scale:g}-{delay_ms:g}"
+    tag = f"{control}-{option}-{scale:g}-{delay_ms:g}-{port}"  # the port: a point flown twice
     summary = work / f"{tag}.json"
     cmd = [sys.executable, "-m", "master", "--config", str(CONFIG), "--headless",
            "--pilot", "square", "--spawn-slave", "--duration", f"{duration_s:g}",

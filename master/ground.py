@@ -103,6 +103,15 @@ class Compensation:
         return {ax: delay_margin_s(self.params.mass_kg, float(K_p[i]), float(K_d[i]))[0]
                 for i, ax in enumerate("xyz")}
 
+    def response_phase_margin_rad(self) -> float:
+        """Phase margin on x of the delay-free ground loop with the attitude response."""
+        from common.sim.attitude_response import loop_with_response
+
+        assert self.response is not None and self.ground is not None
+        K_p, K_d = np.diag(self.gains.K_pt), np.diag(self.gains.K_dt)
+        return loop_with_response(self.response[:, 0], self.ground.dt_s, self.params.mass_kg,
+                                  float(K_p[0]), float(K_d[0]))[1]
+
     def describe(self) -> str:
         c = self.cfg
         m = self.delay_margins_s()
@@ -111,8 +120,10 @@ class Compensation:
             m1 = self.attitude_lag_s
             how = ("as its equivalent delay τ_A" if c.ftc_attitude == "delay"
                    else "as its step response")
+            pm = math.degrees(self.response_phase_margin_rad())
             lag = (f" (the attitude loop {how}: first moment {1e3 * m1[0]:.0f} ms"
-                   f" on x, y, {1e3 * m1[2]:.0f} ms on z)")
+                   f" on x, y, {1e3 * m1[2]:.0f} ms on z; with it inside, the delay-free"
+                   f" loop's phase margin on x is {pm:.0f}°)")
         return (f"control {c.mode}, predictor {c.predictor}{lag}, "
                 f"lead {'on' if c.lead else 'off'}"
                 f"; analytic delay margin of the linearised ground loop m s² + (K_p + K_d s)"

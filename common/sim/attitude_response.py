@@ -14,6 +14,7 @@ the vehicle will really produce (:class:`common.control.ground_loop.GroundLaw`,
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from common.control.envelope import Envelope
 from common.control.ground_loop import ForceModeReference
@@ -65,3 +66,25 @@ def force_step_response(params: QuadParams, gains: QuaternionGains,
 def first_moment_s(response: Array, dt_s: float) -> Array:
     """Equivalent delay of a unit step response, ∫ (1 − s(t)) dt, per axis."""
     return np.sum(1.0 - np.asarray(response), axis=0) * dt_s
+
+
+def loop_with_response(response: ArrayLike, dt_s: float, mass_kg: float, K_p: float,
+                       K_d: float) -> tuple[float, float]:
+    """(ω_c, phase margin) of the delay-free translational loop with the response inside.
+
+    L(jω) = (K_p + j K_d ω) A(jω) / (m (jω)²), where A is the response's frequency
+    response, Σ_k (s_k − s_{k−1}) e^{−jω dt (k + ½)} (row k is the mean force over the
+    k-th period, hence the half period). With A = 1 this is the loop of
+    :func:`common.control.ground_loop.delay_margin_s` (76° for the default gains); with
+    the emulated drone's x/y response ≈ 23°: the loop the exact ``"response"`` predictor
+    leaves, against the design's own that the ``"delay"`` one restores.
+    """
+    s = np.asarray(response, dtype=float)
+    s = s / s[-1]
+    taps = np.diff(np.concatenate([[0.0], s]))
+    k = np.arange(len(taps)) + 0.5
+    w = np.linspace(0.05, np.pi / dt_s, 20000)
+    A = np.exp(-1j * np.outer(w, k) * dt_s) @ taps
+    L = (K_p + 1j * K_d * w) * A / (mass_kg * (1j * w) ** 2)
+    i = int(np.argmax(np.abs(L) < 1.0))  # first crossing of |L| = 1
+    return float(w[i]), float(np.pi + np.angle(L[i]))

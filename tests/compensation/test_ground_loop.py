@@ -196,3 +196,17 @@ def test_the_emulated_drones_force_response_lags_on_x_y_more_than_on_z() -> None
     m1 = first_moment_s(s, 0.01)
     assert s.shape == (100, 3) and abs(s[-1] - 1).max() < 0.05
     assert 0.08 < m1[0] < 0.25 and abs(m1[0] - m1[1]) < 1e-6 and m1[2] < 0.05
+
+
+def test_the_attitude_lag_inside_the_delay_free_loop_costs_most_of_its_phase_margin() -> None:
+    """The loop the exact ``"response"`` predictor leaves: (K_p + K_d s) A(s) / (m s²)."""
+    from common.sim.attitude_response import force_step_response, loop_with_response
+
+    instant = np.ones(50)  # produced at once: the design's own loop (half a period late)
+    w_c, pm = loop_with_response(instant, 0.01, P.mass_kg, 5.0, 2.9)
+    _, w_ref, pm_ref = delay_margin_s(P.mass_kg, 5.0, 2.9)
+    assert w_c == pytest.approx(w_ref, rel=2e-3)
+    assert math.degrees(pm) == pytest.approx(math.degrees(pm_ref - w_ref * 0.005), abs=0.1)
+    s = force_step_response(P, G, ENV, 0.01, duration_s=1.0)
+    _, pm_lag = loop_with_response(s[:, 0], 0.01, P.mass_kg, 5.0, 2.9)
+    assert 10 < math.degrees(pm_lag) < 40 < 70 < math.degrees(pm_ref)

@@ -12,7 +12,7 @@ def test_configs_carry_their_own_delays_and_delay_scale() -> None:
     assert pts == [("ground", "none", 1.0, 0.0), ("ground", "none", 1.0, 50.0),
                    ("ground", "ftc", 0.8, 150.0), ("ground", "ftc", 0.8, 250.0),
                    ("onboard", "on", 1.0, 0.0), ("onboard", "on", 1.0, 200.0)]
-    assert len(parse_configs(DEFAULT_CONFIGS, [])) == 29
+    assert len(parse_configs(DEFAULT_CONFIGS, [])) == 30
 
 
 @pytest.mark.parametrize("bad", ["ground:off", "onboard:ftc", "air:none", "ground"])
