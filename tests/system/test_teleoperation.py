@@ -1,7 +1,9 @@
 """End to end: real master and slave processes, real sockets on 127.0.0.1.
 
 Each test uses fresh ports, its own log directory and kills every process it started.
-The UDP and the Zenoh loopback square fly at the same time (:mod:`tests.two_at_a_time`).
+Independent flights fly two at a time (:mod:`tests.two_at_a_time`): the UDP and the
+Zenoh loopback square; the master restart and the garbage flood; the virtual joystick
+and the pilot who stops.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgpack
@@ -80,6 +83,21 @@ def loopback_flights(request: pytest.FixtureRequest,
         f"test_loopback_square_flight[{t}]": _fly_loopback_square(t) for t in ("udp", "zenoh")})
 
 
+@pytest.fixture(scope="module")
+def flights(request: pytest.FixtureRequest,
+            tmp_path_factory: pytest.TempPathFactory) -> Outcomes:
+    """Four independent flights of this module, two at a time, the longest first: the
+    master restart with the garbage flood, then the virtual joystick with the pilot who
+    stops (the functions are defined below, next to their tests)."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        "test_master_restart_mid_flight_slave_holds_then_follows_again":
+            _fly_with_a_master_restart,
+        "test_garbage_and_forged_datagrams_are_rejected_and_harmless": _fly_through_garbage,
+        "test_virtual_joystick_drives_the_master": _fly_the_virtual_joystick,
+        "test_pilot_stops_mid_flight_slave_holds_then_lands": _fly_until_the_pilot_stops,
+    })
+
+
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
 def test_loopback_square_flight(loopback_flights: Outcomes, request: pytest.FixtureRequest,
                                 transport: str) -> None:
@@ -126,10 +144,15 @@ GARBAGE = [
 ]
 
 
-def test_garbage_and_forged_datagrams_are_rejected_and_harmless(tmp_path: Path) -> None:
-    """With an HMAC key on both sides: garbage and forged (untagged or wrongly keyed)
-    datagrams sent to both ports mid-flight are counted as rejected; the flight is
-    unaffected (no failsafe, small error, the square completed)."""
+@dataclass
+class GarbageFlight:
+    rc: int
+    output: str
+    summary: dict
+    sent: dict[str, int]
+
+
+def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
     ports = Ports()
     summary = tmp_path / "s.json"
     env = {KEY_ENV: "k" * 32}
@@ -156,8 +179,18 @@ def test_garbage_and_forged_datagrams_are_rejected_and_harmless(tmp_path: Path) 
         rc = stop_after_disarm(m, 60)
         stop.set()
         th.join(5)
-    assert rc == 0, m.output()[-3000:]
-    s = read_json(summary)
+    out = m.output()
+    return GarbageFlight(rc, out, read_json(summary) if rc == 0 else {}, sent)
+
+
+def test_garbage_and_forged_datagrams_are_rejected_and_harmless(
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    """With an HMAC key on both sides: garbage and forged (untagged or wrongly keyed)
+    datagrams sent to both ports mid-flight are counted as rejected; the flight is
+    unaffected (no failsafe, small error, the square completed)."""
+    f: GarbageFlight = flights.take(request.node.name)
+    assert f.rc == 0, f.output[-3000:]
+    s, sent = f.summary, f.sent
     assert s["authenticated"] is True
     assert s["datagrams_rejected_master"] >= 0.9 * sent["master"]
     # the slave decodes a bounded number of datagrams per tick (flood protection) and
@@ -199,9 +232,8 @@ def _slave_transitions(ss: dict) -> list[tuple[str, str, str]]:
     return [(t["from"], t["to"], t["cause"]) for t in ss["transitions"]]
 
 
-def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
-    """The master is killed (SIGKILL) while hovering: the slave holds after 0.5 s of
-    silence, lands after 5 s, and ends landed and disarmed."""
+def _fly_until_the_pilot_stops(tmp_path: Path) -> dict:
+    """The slave's summary after its master was killed while hovering."""
     ports = Ports()
     ssum = tmp_path / "slave.json"
     msum = tmp_path / "master.json"
@@ -218,7 +250,14 @@ def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
             m.kill()
         time.sleep(9.0)  # 0.5 s → hold, 5 s → land at 0.4 m/s from 1.5 m
         sl.stop()
-    ss = read_json(ssum)
+    return read_json(ssum)
+
+
+def test_pilot_stops_mid_flight_slave_holds_then_lands(flights: Outcomes,
+                                                       request: pytest.FixtureRequest) -> None:
+    """The master is killed (SIGKILL) while hovering: the slave holds after 0.5 s of
+    silence, lands after 5 s, and ends landed and disarmed."""
+    ss = flights.take(request.node.name)
     tr = _slave_transitions(ss)
     modes = [b for _, b, _ in tr]
     assert "flying" in modes and "hold" in modes and "landing" in modes, tr
@@ -233,7 +272,16 @@ def test_pilot_stops_mid_flight_slave_holds_then_lands(tmp_path: Path) -> None:
 RESTART_FINAL_ERROR_M = 0.01
 
 
-def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path) -> None:
+@dataclass
+class RestartFlight:
+    rc: int
+    output: str
+    slave: dict
+    master: dict
+    recording: Path
+
+
+def _fly_with_a_master_restart(tmp_path: Path) -> RestartFlight:
     ports = Ports()
     ssum = tmp_path / "slave.json"
     with Proc(slave_cmd(ports, ssum), log=tmp_path / "slave.out") as sl:
@@ -254,20 +302,26 @@ def test_master_restart_mid_flight_slave_holds_then_follows_again(tmp_path: Path
                   log=tmp_path / "master2.out") as m2:
             rc = m2.wait(40)
         sl.stop()
-    assert rc == 0, m2.output()[-3000:]
-    ss = read_json(ssum)
+    return RestartFlight(rc, m2.output(), read_json(ssum),
+                         read_json(msum) if rc == 0 else {}, rec)
+
+
+def test_master_restart_mid_flight_slave_holds_then_follows_again(
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    f: RestartFlight = flights.take(request.node.name)
+    assert f.rc == 0, f.output[-3000:]
+    ss, s = f.slave, f.master
     tr = _slave_transitions(ss)
     modes = [b for _, b, _ in tr]
     i_hold = modes.index("hold")
     assert "flying" in modes[i_hold:], tr  # followed again after the re-arm
-    s = read_json(msum)
     assert s["failsafe_events"] >= 1           # the new master saw the latched hold
     assert "arm" in s["commands_issued"]
     assert s["slave_modes_seen"].get("flying", 0) > 200
     # tracking again: the error at the end is small (the hover set-point is reached)
     from master.recorder import read_log
 
-    err = [e for e in read_log(rec)["/error/position"] if e["counted"]]
+    err = [e for e in read_log(f.recording)["/error/position"] if e["counted"]]
     t_end = err[-1]["t_s"]
     last_2s = [e["norm"] for e in err if e["t_s"] >= t_end - 2.0]
     print(f"\nrestart: error over the last 2 s max {max(last_2s):.4f} m "
@@ -318,10 +372,7 @@ sys.exit(main(sys.argv[1:]))
 '''
 
 
-def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
-    """SDL's virtual joystick (SDL_JoystickAttachVirtual through pygame's bundled SDL2)
-    inside a real headless master process with a spawned slave: arm and take-off
-    buttons, a forward stick, the land button."""
+def _fly_the_virtual_joystick(tmp_path: Path) -> tuple[int, str, dict]:
     ports = Ports()
     msum = tmp_path / "master.json"
     driver = tmp_path / "driver.py"
@@ -333,9 +384,17 @@ def test_virtual_joystick_drives_the_master(tmp_path: Path) -> None:
     with Proc([sys.executable, *args[1:]], env=env, log=tmp_path / "master.out") as m:
         rc = stop_after_disarm(m, 60)
         out = m.output()
+    return rc, out, read_json(msum) if rc == 0 else {}
+
+
+def test_virtual_joystick_drives_the_master(flights: Outcomes,
+                                            request: pytest.FixtureRequest) -> None:
+    """SDL's virtual joystick (SDL_JoystickAttachVirtual through pygame's bundled SDL2)
+    inside a real headless master process with a spawned slave: arm and take-off
+    buttons, a forward stick, the land button."""
+    rc, out, s = flights.take(request.node.name)
     assert rc == 0, out[-3000:]
     assert re.search(r"master: joystick '[^']*Virtual[^']*'", out), out[-2000:]
-    s = read_json(msum)
     assert s["pilot"] == "joystick"
     assert s["commands_issued"][:2] == ["arm", "takeoff"]
     assert "land" in s["commands_issued"] and "disarm" in s["commands_issued"]
