@@ -6,8 +6,10 @@ scripted square over UDP, over Zenoh peer to peer and over Zenoh through
 ``python -m common.link.router`` in the third namespace. Meanwhile a forger in the router
 namespace sends the sites datagrams without the key and with a wrong key: each is
 rejected and counted by its reason, and the flight is unaffected. Without a key, neither
-site starts. The namespaces exist only during this module and are removed even when a
-test fails (try/finally, atexit, a per-process prefix). Run under the flight lock.
+site starts. The UDP and the peer-to-peer flights fly at the same time
+(:mod:`tests.two_at_a_time`). The namespaces exist only during this module and are
+removed even when a test fails (try/finally, atexit, a per-process prefix). Run under the
+flight lock.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from tests.system.harness import (
     set_args,
     stop_after_disarm,
 )
+from tests.two_at_a_time import Outcomes, fly_two_at_a_time
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
@@ -214,18 +217,33 @@ def _report(name: str, r: dict[str, Any]) -> None:
           f"{s['rejected_by_reason']}, slave rejected {r['slave']['rejected_by_reason']}")
 
 
+@pytest.fixture(scope="module")
+def paired(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+           bed: netns.Bed) -> Outcomes:
+    """The UDP and the Zenoh peer-to-peer squares at the same time (tests.two_at_a_time):
+    their ports (UDP 47001/47002, Zenoh TCP 47010) and forgers are apart; the router's
+    flight, on the same key expressions, flies alone."""
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        "test_square_across_namespaces_over_udp": lambda tmp: _fly(bed, tmp, "udp", "udp"),
+        "test_square_across_namespaces_over_zenoh_peer_to_peer":
+            lambda tmp: _fly(bed, tmp, "zenoh", "peer"),
+    })
+
+
 @needs_ns
-def test_square_across_namespaces_over_udp(bed: netns.Bed, tmp_path: Path) -> None:
-    r = _fly(bed, tmp_path, "udp", "udp")
+def test_square_across_namespaces_over_udp(paired: Outcomes,
+                                           request: pytest.FixtureRequest) -> None:
+    r = paired.take(request.node.name)
     _report("udp", r)
     _assert_clean_flight_across(r)
     assert "transport udp 10.77.0.1:47001 -> 10.77.0.2:47002, HMAC on" in r["master_out"]
 
 
 @needs_ns
-def test_square_across_namespaces_over_zenoh_peer_to_peer(bed: netns.Bed,
-                                                          tmp_path: Path) -> None:
-    r = _fly(bed, tmp_path, "zenoh", "peer")
+def test_square_across_namespaces_over_zenoh_peer_to_peer(paired: Outcomes,
+                                                          request: pytest.FixtureRequest
+                                                          ) -> None:
+    r = paired.take(request.node.name)
     _report("zenoh peer", r)
     # the forger dials the slave's listener; a peer does not forward to other peers, so
     # only the slave hears it (the master listens nowhere)
