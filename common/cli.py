@@ -24,7 +24,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 __all__ = ["SCHED_FIFO_PRIORITIES", "OneLineParser", "existing_file", "integer", "number",
            "port", "writable_file"]
@@ -37,8 +37,8 @@ class OneLineParser(argparse.ArgumentParser):
     """An :class:`argparse.ArgumentParser` whose errors are one line, ``NAME: message``,
     with exit status 2 (argparse prints the whole usage block instead)."""
 
-    def __init__(self, *args: object, name: str, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+    def __init__(self, *args: Any, name: str, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self.name = name
 
     def error(self, message: str) -> NoReturn:

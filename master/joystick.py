@@ -55,10 +55,11 @@ class JoystickConfig:
     @classmethod
     def from_section(cls, sec: Section) -> JoystickConfig:
         d = cls()
-        axes = tuple(sec.int(f"axis_{n}", d.axes[i], ge=0, le=63) for i, n in enumerate(AXES))
-        inv = tuple(sec.bool(f"invert_{n}", d.invert[i]) for i, n in enumerate(AXES))
+        a = [sec.int(f"axis_{n}", d.axes[i], ge=0, le=63) for i, n in enumerate(AXES)]
+        v = [sec.bool(f"invert_{n}", d.invert[i]) for i, n in enumerate(AXES)]
+        axes, inv = (a[0], a[1], a[2], a[3]), (v[0], v[1], v[2], v[3])
         buttons = {b: sec.int(f"button_{b}", d.buttons[b], ge=0, le=127) for b in BUTTONS}
-        return cls(index=sec.int("index", 0, ge=0), axes=axes, invert=inv,  # type: ignore[arg-type]
+        return cls(index=sec.int("index", 0, ge=0), axes=axes, invert=inv,
                    dead_zone=sec.float("dead_zone", d.dead_zone, ge=0, lt=1), buttons=buttons)
 
 

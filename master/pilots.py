@@ -334,7 +334,8 @@ class SquarePilot(Pilot):
         if ctx.armed and not ctx.on_ground and not self.done:
             # selected in the air (pilot switch): fly the square from here
             self.start_flight(ctx)
-            return self._fly(ctx, self._path.at(0.0))  # type: ignore[union-attr]
+            assert self._path is not None  # start_flight planned it
+            return self._fly(ctx, self._path.at(0.0))
         return super()._idle(ctx)
 
 

@@ -51,7 +51,7 @@ While a failsafe is latched, nothing resumes by itself: it takes fresh reference
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Final
+from typing import Any, Final
 
 from common.config import Section, param, read_fields
 from common.link import Command, Mode
@@ -156,10 +156,10 @@ def fresh(cfg: ModeConfig, obs: Observation) -> bool:
 
 
 def _go(state: ModeState, obs: Observation, mode: Mode, cause: str,
-        out: list[Transition], **changes: object) -> ModeState:
+        out: list[Transition], **changes: Any) -> ModeState:
     out.append(Transition(obs.t_s, state.mode, mode, cause))
     anchor = obs.position_r if mode in (Mode.HOLD, Mode.LANDING, Mode.TAKEOFF) else None
-    return replace(state, mode=mode, entered_s=obs.t_s, anchor_r=anchor, **changes)  # type: ignore[arg-type]
+    return replace(state, mode=mode, entered_s=obs.t_s, anchor_r=anchor, **changes)
 
 
 def _new_command(state: ModeState, obs: Observation) -> tuple[ModeState, Command | None]:

@@ -79,7 +79,7 @@ from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from fractions import Fraction
 from statistics import NormalDist
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 if TYPE_CHECKING:
     from common.config import Section
@@ -379,7 +379,7 @@ class _Parser:
     def parse(self) -> Impairment:
         if self.text.strip().lower() == "none":
             return Impairment()
-        kw: dict[str, object] = {}
+        kw: dict[str, Any] = {}
         seen: set[str] = set()
         outages: list[Outage] = []
         while self.i < len(self.tok):
@@ -408,7 +408,7 @@ class _Parser:
             raise ImpairmentError(f"impairment '{self.text.strip()}': distribution needs a "
                                   f"delay with jitter")
         try:
-            return Impairment(**kw)  # type: ignore[arg-type]
+            return Impairment(**kw)
         except ImpairmentError as exc:
             raise ImpairmentError(f"impairment '{self.text.strip()}': "
                                   f"{str(exc).removeprefix('impairment ')}") from None

@@ -75,9 +75,9 @@ class Bed:
             raise ValueError("hosts must be non-empty with distinct first letters")
 
     @classmethod
-    def for_this_process(cls, tag: str = "", **kw: object) -> Bed:
+    def for_this_process(cls, tag: str = "", **kw: Any) -> Bed:
         """A prefix unique to this process (``qtb<pid><tag>``)."""
-        return cls(f"qtb{os.getpid()}{tag}", **kw)  # type: ignore[arg-type]
+        return cls(f"qtb{os.getpid()}{tag}", **kw)
 
     def ns(self, host: str) -> str:
         self._known(host)

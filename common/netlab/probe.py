@@ -22,7 +22,7 @@ import sys
 import time
 
 from common.config import DEFAULT_CONFIG, ConfigError, ConfigFile
-from common.link.config import LinkConfig
+from common.link.config import LinkConfig, Role
 from common.link.endpoint import LinkEndpoint
 from common.link.protocol import Payload, Reference, StateReport
 
@@ -34,11 +34,11 @@ _HOVER_STATE = StateReport((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0
                            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
 
 
-def run(cfg: LinkConfig, role: str, seconds: float, peer_port: int | None = None) -> dict:
+def run(cfg: LinkConfig, role: Role, seconds: float, peer_port: int | None = None) -> dict:
     """Exchange messages for ``seconds`` and return the endpoint's final snapshot."""
     payload: Payload = _HOVER_REF if role == "master" else _HOVER_STATE
     period = 1.0 / cfg.rate_hz
-    with LinkEndpoint.from_config(cfg, role, peer_port=peer_port) as link:  # type: ignore[arg-type]
+    with LinkEndpoint.from_config(cfg, role, peer_port=peer_port) as link:
         t0 = time.monotonic()
         next_send = next_report = t0
         while (now := time.monotonic()) - t0 < seconds:

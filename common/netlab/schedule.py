@@ -126,6 +126,7 @@ class LinkSchedule:
     """One schedule per direction: ``up`` master→slave, ``down`` slave→master."""
 
     up: ImpairmentSchedule
+    # type: ignore: None (the default) means "as up", replaced in __post_init__
     down: ImpairmentSchedule = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:

@@ -282,8 +282,8 @@ def simulate_batch(params: QuadParams, gains: QuaternionGains, x0: ArrayLike,
     done = 0
     while done < n_total:
         n = min(chunk, n_total - done)
-        if const is None:
-            sim.set_reference(*reference(done * sim.dt_s))  # type: ignore[operator]
+        if const is None and callable(reference):  # const is None: a reference of t
+            sim.set_reference(*reference(done * sim.dt_s))
         sim.step(n)
         done += n
         if done % rec == 0 and k < n_rec:

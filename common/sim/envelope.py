@@ -40,6 +40,7 @@ the wall time. ``--fig`` draws the histograms (matplotlib, Agg).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -460,8 +461,7 @@ def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
     try:
         if pool is None:
             for i, b in enumerate(batches):
-                finished(i, fly_batch(plant, cfg, b,
-                                      lambda f, i=i: advance(i, f)))  # type: ignore[misc]
+                finished(i, fly_batch(plant, cfg, b, functools.partial(advance, i)))
         else:
             import queue as queue_mod
 

@@ -18,6 +18,7 @@ falls), as the VirtualDrone disarmed.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -102,7 +103,7 @@ class VirtualDroneBatch:
                                    + workspace.lo * [0, 1, 0], (self.n, 3)))
 
     @classmethod
-    def from_config(cls, cf: ConfigFile, n: int, **kw: object) -> VirtualDroneBatch:
+    def from_config(cls, cf: ConfigFile, n: int, **kw: Any) -> VirtualDroneBatch:
         """The master's virtual drone (``[vehicle]``, ``[virtual]``, ``[workspace]``,
         ``[envelope]``) for ``n`` vehicles."""
         p = QuadParams.from_section(cf.section("vehicle"))
@@ -111,7 +112,7 @@ class VirtualDroneBatch:
                    Envelope.from_section(p, env_sec),
                    Workspace.from_section(cf.section("workspace")), n,
                    governor_config=GovernorConfig.from_section(env_sec),
-                   **kw)  # type: ignore[arg-type]
+                   **kw)
 
     # -- state -----------------------------------------------------------------------
     def reset(self, positions: ArrayLike, yaw_rad: ArrayLike = 0.0) -> None:

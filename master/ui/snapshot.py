@@ -106,8 +106,13 @@ class LinkStatus:
 
         def num(key: str) -> float | None:
             v = d.get(key)
-            return None if v is None else float(v)  # type: ignore[arg-type]
+            if v is None:
+                return None
+            if not isinstance(v, (int, float, str)):
+                raise TypeError(f"link status {key} must be a number, got {v!r}")
+            return float(v)
 
+        # type: ignore: the state is any str here; __post_init__ checks it is a LinkState
         return cls(str(d.get("state", "waiting")), num("rtt_ms"), num("loss"),  # type: ignore[arg-type]
                    num("delay_ms"), num("ref_age_ms"), num("one_way_up_ms"),
                    num("one_way_down_ms"), num("clock_offset_ms"), num("playout_ms"),

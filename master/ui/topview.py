@@ -155,6 +155,12 @@ def draw_disc(img: Image, center: ArrayLike, radius: float, color: RGB,
     _blend(img, rows, cols, radius + 0.5 - d, color, alpha)
 
 
+def shade(color: RGB, k: float) -> RGB:
+    """``color`` darkened (k < 1) or lightened (k > 1, clipped at 255)."""
+    r, g, b = (min(255, int(k * c)) for c in color)
+    return (r, g, b)
+
+
 def draw_ring(img: Image, center: ArrayLike, radius: float, color: RGB,
               width: float = 1.5, alpha: float = 1.0) -> None:
     c, r = (float(v) for v in np.asarray(center)[:2])
@@ -352,13 +358,13 @@ def draw_vehicle(img: Image, window: TopViewWindow, position: ArrayLike,
     rad = max(radius_m * window.px_per_m, 4.0)
     draw_disc(img, c, rad, color, alpha)
     if outline:
-        draw_ring(img, c, rad, tuple(int(0.6 * v) for v in color), 1.2)  # type: ignore[arg-type]
+        draw_ring(img, c, rad, shade(color, 0.6), 1.2)
     if attitude is not None:
         h = heading_xz(attitude)
         if h is not None:
             length = max(2.4 * rad, 14.0)
-            draw_arrow(img, c, c + h * length, tuple(int(0.7 * v) for v in color),  # type: ignore[arg-type]
-                       2.0, head_px=max(6.0, 0.35 * length))
+            draw_arrow(img, c, c + h * length, shade(color, 0.7), 2.0,
+                       head_px=max(6.0, 0.35 * length))
 
 
 def draw_overlay_key(img: Image, window: TopViewWindow) -> None:
