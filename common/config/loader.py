@@ -176,12 +176,10 @@ class Section:
         self, key: str, default: Any = _MISSING, *, choices: Sequence[str] | None = None
     ) -> str:
         val = self._get(key, default)
-        if not isinstance(val, str):
-            want = ("a string" if choices is None
-                    else "one of " + ", ".join(f'"{c}"' for c in choices))
-            raise self.fail(key, f"must be {want}, got {val!r}")
-        if choices is not None and val not in choices:
+        if choices is not None and (not isinstance(val, str) or val not in choices):
             raise self.fail(key, f"must be one of {', '.join(choices)}; got {val!r}")
+        if not isinstance(val, str):
+            raise self.fail(key, f"must be a string, got {val!r}")
         return val
 
     # -- arrays ------------------------------------------------------------------

@@ -185,7 +185,8 @@ def test_ftc_attitude_key_names_its_three_choices() -> None:
     from common.config import ConfigError
 
     bad = CF.with_overrides(["control.ftc_attitude=true"])
-    with pytest.raises(ConfigError, match=r"control\.ftc_attitude must be one of \"delay\""):
+    msg = r"control\.ftc_attitude must be one of delay, response, off; got True"
+    with pytest.raises(ConfigError, match=msg):
         ControlConfig.from_section(bad.section("control"))
 
 
