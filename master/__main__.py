@@ -353,7 +353,7 @@ def build(setup: Setup, parts: Parts) -> None:
     try:
         parts.display = (None if link is None or fcfg is not None
                          else PredictiveDisplay.from_config(cf))
-        # type: ignore below: RecordingLink is a LinkEndpoint by delegation (__getattr__)
+        # the ignore[arg-type] below: RecordingLink is a LinkEndpoint by delegation
         session = parts.session = (TrainingSession if args.training else MasterSession)(
             cf, pilot=setup.pilot_name, recorder=parts.recorder,
             link=link if parts.display is None else RecordingLink(link, parts.display.history))  # type: ignore[arg-type]
