@@ -111,6 +111,16 @@ def bound_force(F_u: ArrayLike, env: Envelope,
     return F, bool(flags != 0)
 
 
+def response_taps(response: ArrayLike) -> Array:
+    """The taps s_k − s_{k−1} (s_{−1} = 0) of a unit step response s_k, along axis 0.
+
+    The response is scaled to end at 1 first, so a held F_u is produced exactly: the
+    force produced at step k is Σ_i taps_i F_u(k − i).
+    """
+    s = np.asarray(response, dtype=float)
+    return np.diff(s / s[-1], axis=0, prepend=0.0)
+
+
 @dataclass(frozen=True)
 class ForceModeReference:
     """The position reference under which the slave law (3.13) gives exactly F_u.
@@ -177,8 +187,7 @@ class GroundLaw:
             if s_k.ndim != 2 or s_k.shape[1] != 3 or not 0 < len(s_k) <= self.ages:
                 raise ValueError(f"response must be (L, 3) with 0 < L <= {self.ages}, "
                                  f"got shape {s_k.shape}")
-            s_k = s_k / s_k[-1]  # unit gain at the end: a held F_u is produced exactly
-            self.taps = np.diff(np.concatenate([np.zeros((1, 3)), s_k]), axis=0)
+            self.taps = response_taps(s_k)
             self._applied = self._sent.copy()
         self._pred: dict[int, TranslationPredictor] = {}
         self.limit_hits = 0

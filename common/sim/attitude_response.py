@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.control.envelope import Envelope
-from common.control.ground_loop import ForceModeReference
+from common.control.ground_loop import ForceModeReference, response_taps
 from common.control.quaternion_feedback import QuaternionGains
 from common.maths.quaternion import Array
 from common.models.params import QuadParams
@@ -79,9 +79,7 @@ def loop_with_response(response: ArrayLike, dt_s: float, mass_kg: float, K_p: fl
     the emulated drone's x/y response ≈ 23°: the loop the exact ``"response"`` predictor
     leaves, against the design's own that the ``"delay"`` one restores.
     """
-    s = np.asarray(response, dtype=float)
-    s = s / s[-1]
-    taps = np.diff(np.concatenate([[0.0], s]))
+    taps = response_taps(response)
     k = np.arange(len(taps)) + 0.5
     w = np.linspace(0.05, np.pi / dt_s, 20000)
     A = np.exp(-1j * np.outer(w, k) * dt_s) @ taps
