@@ -81,8 +81,14 @@ def loop_with_response(response: ArrayLike, dt_s: float, mass_kg: float, K_p: fl
     """
     taps = response_taps(response)
     k = np.arange(len(taps)) + 0.5
-    w = np.linspace(0.05, np.pi / dt_s, 20000)
-    A = np.exp(-1j * np.outer(w, k) * dt_s) @ taps
-    L = (K_p + 1j * K_d * w) * A / (mass_kg * (1j * w) ** 2)
-    i = int(np.argmax(np.abs(L) < 1.0))  # first crossing of |L| = 1
-    return float(w[i]), float(np.pi + np.angle(L[i]))
+
+    def loop(w: Array) -> Array:
+        A = np.exp(-1j * np.outer(w, k) * dt_s) @ taps
+        return (K_p + 1j * K_d * w) * A / (mass_kg * (1j * w) ** 2)
+
+    w = np.geomspace(0.05, np.pi / dt_s, 2000)
+    g = np.log(np.abs(loop(w)))
+    i = int(np.argmax(g < 0.0))  # the first crossing of |L| = 1, then log-log interpolated
+    f = g[i - 1] / (g[i - 1] - g[i])
+    w_c = float(np.exp(np.log(w[i - 1]) + f * (np.log(w[i]) - np.log(w[i - 1]))))
+    return w_c, float(np.pi + np.angle(loop(np.array([w_c]))[0]))
