@@ -20,11 +20,7 @@ from typing import Any
 import numpy as np
 
 from common.config import ConfigFile
-from common.link import LinkEndpoint, MessageType
-from master.session import MasterSession
-from slave.force_mode import build_ground_force
-from slave.site import SlaveSite, load_parts
-from tests.system.bilateral_sim import Clock, DelayedDirection, PipeEnd
+from tests.system.bilateral_sim import Clock, lockstep_sites
 from tests.system.harness import CONFIG
 
 
@@ -37,25 +33,17 @@ def fly_square(delay_ms: float, predictor: str = "ftc", scale: float = 1.0,
             f"link.playout_ms={delay_ms + playout_margin_ms:g}", *(extra or [])]
     cf = ConfigFile.load(CONFIG).with_overrides(sets)
     clock = Clock()
-    rng = np.random.default_rng(1)
-    up = DelayedDirection(clock, delay_ms / 1e3, 0.0, rng)
-    down = DelayedDirection(clock, delay_ms / 1e3, 0.0, rng)
-    m_link = LinkEndpoint(PipeEnd(up, down), sender_id="master",
-                          sends=MessageType.REFERENCE, clock=clock.ns)
-    s_link = LinkEndpoint(PipeEnd(down, up), sender_id="slave",
-                          sends=MessageType.STATE, clock=clock.ns)
-    params, gains, scfg = load_parts(cf)
-    site = SlaveSite(scfg, params, gains, s_link,
-                     ground=build_ground_force(cf, params, gains.K_pt))
-    session = MasterSession(cf, pilot="square", link=m_link, clock=clock)
-    every = round(scfg.rate_hz / 100.0)
+    session, site = lockstep_sites(cf, clock, delay_ms / 1e3, 0.0,
+                                   np.random.default_rng(1), "square")
+    rate_hz = site.cfg.rate_hz
+    every = round(rate_hz / 100.0)
     ticks = 0
     while clock.t < duration_s:
         site.tick(clock.t, clock.ns())
         if ticks % every == 0:
             session.tick()
         ticks += 1
-        clock.t = ticks / scfg.rate_hz
+        clock.t = ticks / rate_hz
     c = session.compensation.summary()
     return {"delay_ms_each_way": delay_ms, "predictor": predictor, "delay_scale": scale,
             "ftc_attitude": c["control"]["ftc_attitude"],

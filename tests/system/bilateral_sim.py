@@ -34,6 +34,7 @@ from common.sim.beginner import BeginnerPilot
 from master.build import build_pilot
 from master.pilots import Pilot, PilotContext
 from master.session import MasterSession
+from slave.force_mode import build_ground_force
 from slave.site import SlaveSite, load_parts
 from tests.system.harness import CONFIG
 
@@ -111,6 +112,23 @@ class BeginnerSticks(Pilot):
         return self.beginner.sticks_at(ctx.t_s - self.t0_s)
 
 
+def lockstep_sites(cf: ConfigFile, clock: Clock, delay_s: float, jitter_s: float,
+                   rng: np.random.Generator, pilot: str) -> tuple[MasterSession, SlaveSite]:
+    """The real master session and slave site on ``clock``, linked by two delayed
+    directions; the slave built as its process builds it (ground-force handler included:
+    inert while the references say onboard)."""
+    up = DelayedDirection(clock, delay_s, jitter_s, rng)
+    down = DelayedDirection(clock, delay_s, jitter_s, rng)
+    m_link = LinkEndpoint(PipeEnd(up, down), sender_id="master",
+                          sends=MessageType.REFERENCE, clock=clock.ns)
+    s_link = LinkEndpoint(PipeEnd(down, up), sender_id="slave",
+                          sends=MessageType.STATE, clock=clock.ns)
+    params, gains, scfg = load_parts(cf)
+    site = SlaveSite(scfg, params, gains, s_link,
+                     ground=build_ground_force(cf, params, gains.K_pt))
+    return MasterSession(cf, pilot=pilot, link=m_link, clock=clock), site
+
+
 @dataclass(frozen=True)
 class FlightFigures:
     bilateral: bool
@@ -139,18 +157,10 @@ def fly(*, bilateral: bool, delay_s: float = 0.0, jitter_s: float = 0.0, seed: i
     cf = ConfigFile.load(CONFIG).with_overrides(sets)
     clock = Clock()
     rng = np.random.default_rng([seed, 7])
-    up = DelayedDirection(clock, delay_s, jitter_s, rng)
-    down = DelayedDirection(clock, delay_s, jitter_s, rng)
-    m_link = LinkEndpoint(PipeEnd(up, down), sender_id="master",
-                          sends=MessageType.REFERENCE, clock=clock.ns)
-    s_link = LinkEndpoint(PipeEnd(down, up), sender_id="slave",
-                          sends=MessageType.STATE, clock=clock.ns)
-    params, gains, scfg = load_parts(cf)
-    site = SlaveSite(scfg, params, gains, s_link)
-    session = MasterSession(cf, pilot="hover", link=m_link, clock=clock)
+    session, site = lockstep_sites(cf, clock, delay_s, jitter_s, rng, "hover")
     hover = session.pilot
-    slave_dt = 1.0 / scfg.rate_hz
-    master_every = round(scfg.rate_hz / 100.0)
+    slave_dt = 1.0 / site.cfg.rate_hz
+    master_every = round(site.cfg.rate_hz / 100.0)
     t_flying: float | None = None
     t_start = t_end = None
     errs: list[float] = []
