@@ -212,12 +212,14 @@ class SlaveSite:
                 gflags = vflags
             else:  # take-off and hold references made here
                 ref, gflags = guarded(self.guard_low, ref)
-        # ground control: the reference that applies the master's F_u (not box-guarded:
-        # it is the current state plus K_pt^-1 (F_u - m g); the bounded law still bounds
-        # F_u, and the ground fallback holds onboard when the loop misbehaves)
+        # ground control: the reference that applies the master's F_u (the current state
+        # plus K_pt^-1 (F_u - m g)), kept in the flying box like the master's references:
+        # unchanged inside it, braking and pushing back at a wall or the floor margin
         gref = self._ground_reference(ref, received, t_s, x)
         if gref is not ref:
             ref, gflags = gref, 0
+            if gref is not None and self.guard is not None:
+                ref, gflags = guarded(self.guard, gref)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None:
             contacts = self.vehicle.ground_contacts

@@ -20,3 +20,18 @@ def test_ftc_with_the_lag_as_delay_tolerates_a_20_percent_long_estimate_at_400_m
     assert lag["max_m"] < 0.8, lag
     assert response["diverged"] or response["rms_shifted_m"] > 2 * lag["rms_shifted_m"], \
         response
+
+
+def test_a_beginner_under_ground_control_stays_in_the_box_and_off_the_floor() -> None:
+    """The seeded beginner slamming all four sticks (lockstep, clean link): F_u is applied
+    through the slave's flying box like any reference, so the vehicle keeps the floor
+    margin, the walls and its tilt, and the ground loop never falls back."""
+    from tests.system.bilateral_sim import fly
+
+    f = fly(bilateral=False, seed=21, fly_s=20.0,
+            extra=['control.mode="ground"', 'control.predictor="ftc"', 'link.playout="on"',
+                   "link.playout_ms=1"])
+    assert f.failsafe_events == 0 and f.landed, f
+    assert f.max_outside_box_m == 0.0, f
+    assert f.min_flying_altitude_m is not None and f.min_flying_altitude_m > 0.15, f
+    assert f.max_tilt_deg <= 36.0, f
