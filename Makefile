@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare
+.PHONY: setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz
 
 setup: $(STAMP)
 
@@ -131,6 +131,14 @@ betaflight-sitl-locked:
 # real processes under the flight lock, ~6 min. Table in build/betaflight_compare.json.
 betaflight-compare: betaflight-sitl
 	flock /tmp/quadtele-flight.lock $(VPY) -m tests.support.betaflight_compare --out build/betaflight_compare.json $(ARGS)
+
+# The nightly-size live fuzz (issue 22, docs/development.md#fuzzing-the-live-processes):
+# 200,000 structure-aware datagrams at a flying slave and at its master, with and without a
+# key (four campaigns, two hovers at a time, each beside an unfuzzed twin); real processes
+# on 127.0.0.1 under the flight lock, ~3 min. Counts per reason in build/fuzz.json.
+FUZZ_COUNT ?= 200000
+fuzz: $(STAMP)
+	flock /tmp/quadtele-flight.lock $(VPY) -m tests.support.fuzz_campaign --count $(FUZZ_COUNT) --out build/fuzz.json $(ARGS)
 
 netem-check: $(STAMP)
 	$(VPY) -m lab.netlab.netem check

@@ -46,6 +46,7 @@ import socket
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import msgpack
@@ -54,7 +55,8 @@ from common.link.codec import CRC_BYTES, TAG_BYTES, encode, seal
 from common.link.protocol import Command, Header, Message, Mode, Reference, StateReport
 from common.link.transport import require_loopback
 
-__all__ = ["FUZZ_SENDER", "KINDS", "RESEAL_FRACTION", "FloodResult", "Mutator", "flood", "main"]
+__all__ = ["FUZZ_SENDER", "KINDS", "RESEAL_FRACTION", "FloodResult", "Mutator", "Paced",
+           "check_bounds", "flood", "main", "send_paced"]
 
 FUZZ_SENDER = "fuzz-0000"
 KINDS = ("random", "bitflip", "bytes", "truncate", "extend", "insert", "delete", "splice",
@@ -201,50 +203,82 @@ class FloodResult:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class Paced:
+    """What :func:`send_paced` did."""
+
+    sent: int
+    send_errors: int
+    elapsed_s: float
+    stopped_by: str                  # "count" or "seconds"
+    by_kind: dict[str, int]          # datagrams sent per kind
+
+
+def check_bounds(what: str, *, host: str, port: int, count: int, seconds: float,
+                 rate: float, max_count: int = MAX_COUNT, max_seconds: float = MAX_SECONDS,
+                 max_rate: float = MAX_RATE) -> None:
+    """ValueError unless the run is loopback-only and bounded in count, time and rate."""
+    require_loopback(host)
+    if not 0 < port <= 65535:
+        raise ValueError(f"{what} port must be in 1..65535, got {port}")
+    if not 0 <= count <= max_count:
+        raise ValueError(f"{what} count must be in 0..{max_count}, got {count}")
+    if not 0 < seconds <= max_seconds:
+        raise ValueError(f"{what} seconds must be in (0, {max_seconds:g}], got {seconds}")
+    if not 0 < rate <= max_rate:
+        raise ValueError(f"{what} rate must be in (0, {max_rate:g}] per second, got {rate}")
+
+
+def send_paced(dest: tuple[str, int], make: Callable[[], tuple[str, bytes]], *, count: int,
+               seconds: float, rate: float,
+               progress: Callable[[int, float], None] | None = None,
+               progress_every_s: float = 5.0) -> Paced:
+    """Send ``make()``'s datagrams to ``dest``: at most ``count``, for at most ``seconds``,
+    at most ``rate`` per second (in batches of about a millisecond's worth); ``make``
+    returns (kind, datagram); ``progress(sent, elapsed_s)`` every ``progress_every_s``."""
+    kinds: Counter[str] = Counter()
+    sent = errors = 0
+    stopped_by = "count"
+    t0 = time.monotonic()
+    deadline, next_log = t0 + seconds, t0 + progress_every_s
+    batch = max(1, min(256, int(rate / 1000)))  # about one batch per millisecond
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        while sent + errors < count:
+            now = time.monotonic()
+            if now >= deadline:
+                stopped_by = "seconds"
+                break
+            if progress is not None and now >= next_log:
+                progress(sent, now - t0)
+                next_log += progress_every_s
+            allowed = min(count - sent - errors, int((now - t0) * rate) + 1 - sent - errors)
+            if allowed <= 0:
+                time.sleep(min(batch / rate, max(0.0, deadline - now)))
+                continue
+            for _ in range(min(batch, allowed)):
+                kind, data = make()
+                try:
+                    s.sendto(data, dest)
+                except OSError:  # ECONNREFUSED from an earlier ICMP, ENOBUFS…
+                    errors += 1
+                    continue
+                sent += 1
+                kinds[kind] += 1
+    return Paced(sent, errors, round(time.monotonic() - t0, 4), stopped_by,
+                 dict(sorted(kinds.items())))
+
+
 def flood(port: int, *, count: int, seconds: float, rate: float = 10_000.0, seed: int = 0,
           kinds: tuple[str, ...] = DEFAULT_KINDS, key: bytes | None = None,
           host: str = "127.0.0.1") -> FloodResult:
     """Send up to ``count`` hostile datagrams to ``host:port`` within ``seconds`` at most
     ``rate`` per second; returns what was sent. Loopback only; bounded in count AND time.
     """
-    require_loopback(host)
-    if not 0 < port <= 65535:
-        raise ValueError(f"flood port must be in 1..65535, got {port}")
-    if not 0 <= count <= MAX_COUNT:
-        raise ValueError(f"flood count must be in 0..{MAX_COUNT}, got {count}")
-    if not 0 < seconds <= MAX_SECONDS:
-        raise ValueError(f"flood seconds must be in (0, {MAX_SECONDS:g}], got {seconds}")
-    if not 0 < rate <= MAX_RATE:
-        raise ValueError(f"flood rate must be in (0, {MAX_RATE:g}] per second, got {rate}")
+    check_bounds("flood", host=host, port=port, count=count, seconds=seconds, rate=rate)
     gen = Mutator(seed, kinds=kinds, key=key)
-    res = FloodResult(port)
-    kinds_sent: Counter[str] = Counter()
-    dest = (host, port)
-    t0 = time.monotonic()
-    deadline = t0 + seconds
-    batch = max(1, min(256, int(rate / 1000)))  # about one batch per millisecond
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        while res.sent + res.send_errors < count:
-            now = time.monotonic()
-            if now >= deadline:
-                res.stopped_by = "seconds"
-                break
-            allowed = min(count - res.sent - res.send_errors,
-                          int((now - t0) * rate) + 1 - res.sent - res.send_errors)
-            if allowed <= 0:
-                time.sleep(min(batch / rate, max(0.0, deadline - now)))
-                continue
-            for _ in range(min(batch, allowed)):
-                kind, data = gen.next()
-                try:
-                    s.sendto(data, dest)
-                    res.sent += 1
-                    kinds_sent[kind] += 1
-                except OSError:  # ECONNREFUSED from an earlier ICMP, ENOBUFS…
-                    res.send_errors += 1
-    res.elapsed_s = round(time.monotonic() - t0, 4)
-    res.by_kind = dict(sorted(kinds_sent.items()))
-    return res
+    done = send_paced((host, port), gen.next, count=count, seconds=seconds, rate=rate)
+    return FloodResult(port, done.sent, done.send_errors, done.elapsed_s, done.stopped_by,
+                       done.by_kind)
 
 
 def main(argv: list[str] | None = None) -> int:

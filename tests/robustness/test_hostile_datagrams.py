@@ -11,20 +11,16 @@ and the reject counts can be checked exactly.
 (e') is the same corruption without a key: the CRC-32 trailer catches every flipped bit
 ("bad_checksum"), with the same exact accounting.
 
-(g) floods both ports of a hovering master/slave pair (the master's ``--spawn-slave``,
-no key) with 100,000 random and mutated datagrams each (:mod:`lab.netlab.flood`,
-bounded in count and time): about half fail the CRC-32 check, the other half carry a
-valid CRC of their mutated body and reach the parser and the schema checks. It reads
-VmRSS of both processes from /proc before and after, and the kernel's receive-buffer
-drops of both sockets.
+(g), the flood of both ports of a hovering pair, is now the structure-aware fuzz flight
+of test_fuzz_live.py (the flooder's random and byte-mutated datagrams are one of its
+families).
 
 (e)+(f) and (e') are independent and fly at the same time (one module fixture,
-:mod:`tests.support.pairs`); (g) floods alone (its kernel drops depend on the CPU).
+:mod:`tests.support.pairs`).
 """
 
 from __future__ import annotations
 
-import json
 import secrets
 import time
 
@@ -35,27 +31,13 @@ from common.link import Command, Header, Message, Mode, Reference, StateReport, 
 from common.link.codec import TAG_BYTES
 from common.maths.quaternion import IDENTITY
 from tests.support.pairs import fly_two_at_a_time
-from tests.support.robustness import (
-    PY,
-    flight_row,
-    fly_chain,
-    fly_master,
-    record_row,
-    rss_kb,
-    udp_drops,
-    wait_file,
-    with_own_procs,
-)
+from tests.support.robustness import flight_row, fly_chain, record_row, with_own_procs
 
 pytestmark = pytest.mark.slow
 
 N_FORGED = 150      # per kind (wrong key, no tag) and per end
 N_REPLAY_OLD = 150  # the first datagrams of the flight (far outside the replay window)
 N_REPLAY_NEW = 40   # captured 0.2-0.6 s before the replay (inside the 64-wide window)
-FLOOD_COUNT = 100_000
-FLOOD_RATE = 8_000.0  # per port and second -> 12.5 s
-FLOOD_MAX_S = 40.0
-RSS_LIMIT_KB = 20 * 1024
 
 
 def _send_all(port: int, datagrams: list[bytes], gap_s: float = 0.0005) -> None:
@@ -199,67 +181,6 @@ def test_corrupted_datagrams_without_a_key_all_rejected_by_the_crc(flights, requ
     assert sl["failsafe_events"] == {} and s["failsafe_events"] == 0
     assert s["mission_done"] and not sl["armed"]
     assert s["rms_position_error_m"] < 0.2, s["rms_position_error_m"]  # baseline ~0.1 m
-
-
-def test_hundred_thousand_hostile_datagrams_per_port_no_crash_no_growth_all_rejected(
-        procs, tmp_path):
-    res: dict = {}
-
-    def flood_both(master) -> None:
-        m_port, s_port = master.extra_ports
-        wait_file(tmp_path / "slave.log", r"takeoff -> flying", 30)
-        time.sleep(1.0)
-        pids = {"master": master.pid, "slave": master.slave_pid}
-        rss0 = {k: rss_kb(p) for k, p in pids.items()}
-        drops0 = {"master": udp_drops(m_port), "slave": udp_drops(s_port)}
-        t0 = time.monotonic()
-        floods = {name: procs.start(f"flood-{name}", [
-            PY, "-m", "lab.netlab.flood", "--port", str(port), "--count", str(FLOOD_COUNT),
-            "--seconds", str(FLOOD_MAX_S), "--rate", str(FLOOD_RATE), "--seed", str(seed)])
-            for name, port, seed in (("master", m_port, 41), ("slave", s_port, 42))}
-        for name, p in floods.items():
-            assert p.wait(FLOOD_MAX_S + 20) == 0, p.tail()
-            _, m = p.wait_for(r"^(\{.*\})$", 5)
-            res[name] = json.loads(m.group(1))
-        res["flood_wall_s"] = time.monotonic() - t0
-        time.sleep(1.0)  # drained
-        assert master.alive(), f"master died under the flood:\n{master.tail()}"
-        res["rss0"], res["rss1"] = rss0, {k: rss_kb(p) for k, p in pids.items()}
-        res["drops"] = {"master": udp_drops(m_port) - drops0["master"],
-                        "slave": udp_drops(s_port) - drops0["slave"]}
-
-    f = fly_master(procs, tmp_path, pilot="hover", record=False, stop_when=flood_both)
-    s, sl = f.summary, f.slave
-    growth = {k: res["rss1"][k] - res["rss0"][k] for k in ("master", "slave")}
-    rej = {"master": s["datagrams_rejected_master"], "slave": sl["refs_rejected"]}
-    reasons = {"master": s["rejected_by_reason"], "slave": sl["rejected_by_reason"]}
-    print(f"\n(g) flood: sent {res['master']['sent']} to the master and {res['slave']['sent']} "
-          f"to the slave in {res['flood_wall_s']:.1f} s; rejected master {rej['master']} "
-          f"slave {rej['slave']}; kernel drops {res['drops']}; RSS kB before {res['rss0']} "
-          f"after {res['rss1']} (growth {growth}); reasons master {reasons['master']} "
-          f"slave {reasons['slave']}; slave mode at the end {sl['final_mode']}, failsafes "
-          f"{sl['failsafe_events']}")
-    for end in ("master", "slave"):
-        sent, drops = res[end]["sent"], res["drops"][end]
-        assert sent == FLOOD_COUNT and res[end]["send_errors"] == 0, res[end]
-        # every datagram that reached the socket was counted as rejected; the kernel's
-        # receive-buffer drops (if the process was descheduled) are the only difference
-        assert sent - drops <= rej[end] <= sent, (end, rej[end], sent, drops)
-        assert drops <= sent // 10, (end, drops)  # >= 90 % reached the decoder
-        assert "internal" not in reasons[end], reasons[end]  # no decoder exception
-        # no key: the CRC-32 stops most, and the resealed share reaches the checks behind
-        assert {"bad_checksum", "not_msgpack", "schema", "non_finite", "bad_version"} <= \
-            set(reasons[end]), reasons[end]
-        assert growth[end] < RSS_LIMIT_KB, (end, growth[end])
-    # no crash, and the hover went on: no failsafe, still flying when the master stopped
-    assert sl["failsafe_events"] == {}, sl["failsafe_log"]
-    assert sl["final_mode"] == "flying" and s["slave_final_mode"] == "flying"
-    record_row(flight_row(
-        "g_flood_100k_per_port", "none (hover); 100,000 random/mutated datagrams per port",
-        f, flood_sent={k: res[k]["sent"] for k in ("master", "slave")},
-        flood_rejected=rej, kernel_drops=res["drops"], rss_kb_before=res["rss0"],
-        rss_kb_after=res["rss1"], rss_growth_kb=growth,
-        flood_wall_s=round(res["flood_wall_s"], 1)))
 
 
 @pytest.fixture(scope="module")
