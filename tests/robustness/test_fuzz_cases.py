@@ -136,3 +136,50 @@ def test_any_seed_makes_only_refused_datagrams(seed: int, target: str, keyed: bo
         reason = predict(case.datagram, rx, WIRE.max_datagram_bytes)
         assert reason is not None and reason in case.expected, (case.family, reason,
                                                                 case.datagram.hex())
+
+
+def _passing_row(keyed: bool = False) -> dict:
+    pred = {"schema": 700, "bad_version": 50, "stale": 150, "unknown_sender": 100}
+    return {"target": "slave", "keyed": keyed, "count": 1000, "sent": 1000, "send_errors": 0,
+            "surprises": {}, "kernel_drops": 0, "predicted_by_reason": pred,
+            "observed_by_reason": dict(pred), "observed_total": 1000, "slave_sessions": 1,
+            "slave_lost": 0, "refs_accepted": 3000, "refs_sent": 3050,
+            "failsafes": {}, "master_failsafes": 0, "slave_final_mode": "flying",
+            "master_saw_mode": "flying", "rss_kb_before": 160_000, "rss_kb_after": 161_000,
+            "hover_error_m": 0.0121, "twin_hover_error_m": 0.0120}
+
+
+@pytest.mark.parametrize("broken, says", [
+    ({"observed_by_reason": {"schema": 700, "bad_version": 50, "stale": 149,
+                             "unknown_sender": 100}, "observed_total": 999}, "stale counted 149"),
+    ({"observed_by_reason": {"schema": 750, "stale": 150, "unknown_sender": 100}},
+     "bad_version counted 0"),
+    ({"observed_total": 1001}, "reasons sum to 1000"),
+    ({"slave_lost": 3}, "something else was accepted"),
+    ({"slave_sessions": 2}, "something else was accepted"),
+    ({"refs_accepted": 3051}, "accepted 3051 references"),
+    ({"surprises": {"float_hostile:unknown_sender": 3}}, "surprises"),
+    ({"kernel_drops": 101}, "kernel drops"),
+    ({"failsafes": {"link_lost_hold": 1}}, "failsafes"),
+    ({"slave_final_mode": "hold"}, "not flying"),
+    ({"rss_kb_after": 160_000 + 20 * 1024}, "RSS grew"),
+    ({"hover_error_m": 0.0145}, "hover error"),
+    ({"sent": 999}, "sent 999 of 1000"),
+])
+def test_each_campaign_check_fails_when_its_invariant_breaks(broken: dict, says: str) -> None:
+    from tests.support.fuzz_campaign import check_row
+
+    assert check_row(_passing_row()) == []
+    bad = check_row({**_passing_row(), **broken})
+    assert any(says in b for b in bad), bad
+
+
+def test_a_keyed_slave_may_count_the_genuine_masters_first_references_unconfirmed() -> None:
+    from tests.support.fuzz_campaign import check_row
+
+    row = _passing_row(keyed=True)
+    row["observed_by_reason"]["unconfirmed"] = 12
+    row["observed_total"] += 12
+    row["slave_sessions"] = 0  # its first-contact message was one of them
+    assert check_row(row) == []
+    assert any("unconfirmed" in b for b in check_row({**row, "keyed": False}))

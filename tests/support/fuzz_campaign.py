@@ -25,7 +25,7 @@ own session (never echoed), and a sequence floor far below the genuine peer's ne
   receive-buffer drops of its socket; the only other reason allowed is ``unconfirmed``
   at a keyed slave (the genuine master's references sent before it had heard the slave);
   the sum over reasons is the receiver's total of rejections;
-* **nothing malformed accepted**: one genuine session at each end and no gap in its
+* **nothing malformed accepted**: at most one genuine session at each end, no gap in its
   sequence numbers beyond the kernel drops (``lost``); no more references accepted than
   the master sent, no more state reports than the slave sent;
 * **no crash, no failsafe**: both ends exit 0, the slave is still flying at the end;
@@ -79,15 +79,16 @@ HOVER_FLOOR_M = 1e-3
 RATE = 8_000.0           # per port and second
 START_AFTER_FLYING_S = 0.5
 GENUINE_REASONS = {"slave": {"unconfirmed"}, "master": set()}
-_SESSION = r"link: first session ([0-9a-f]{16}) from {peer}"
+def _session_line(peer: str) -> str:
+    return r"link: first session ([0-9a-f]{16}) from " + re.escape(peer)
 
 
 def _session_in(path: Path, peer: str, timeout_s: float) -> tuple[int, float]:
     """(the session ``peer`` has at the owner of log ``path``, when it was first heard
     in time.monotonic())."""
-    wait_file(path, _SESSION.format(peer=peer), timeout_s)
+    wait_file(path, _session_line(peer), timeout_s)
     seen = time.monotonic()
-    m = re.search(_SESSION.format(peer=peer), path.read_text(errors="replace"))
+    m = re.search(_session_line(peer), path.read_text(errors="replace"))
     assert m, path
     return int(m.group(1), 16), seen
 
@@ -258,7 +259,8 @@ def check_row(r: dict[str, Any]) -> list[str]:
     if sum(obs.values()) != r["observed_total"]:
         bad.append(f"{end}: reasons sum to {sum(obs.values())}, rejections {r['observed_total']}")
     if end == "slave":
-        if r["slave_sessions"] != 1 or r["slave_lost"] > d:
+        # one session (none counted with a key: its first message was unconfirmed)
+        if r["slave_sessions"] > 1 or r["slave_lost"] > d:
             bad.append(f"slave: {r['slave_sessions']} master sessions accepted, {r['slave_lost']}"
                        f" sequence numbers lost (drops {d}): something else was accepted")
         if r["refs_accepted"] > r["refs_sent"]:
