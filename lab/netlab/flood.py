@@ -80,14 +80,17 @@ def _base_messages(rng: random.Random, n: int) -> list[Message]:
         q = (math.cos(a / 2), 0.0, math.sin(a / 2), 0.0)
         x = tuple(rng.uniform(-5, 5) for _ in range(3))
         v = tuple(rng.uniform(-2, 2) for _ in range(3))
-        if i % 2 == 0:
+        if i % 2 == 0:  # by keyword: a field added to the wire keeps its default
             p: Reference | StateReport = Reference(
-                x, v, q, q, rng.choice(list(Command)), rng.randrange(0, 2**32), "fuzz")
+                xi_v=x, xi_dot_v=v, q_v=q, q_vpsi=q, command=rng.choice(list(Command)),
+                command_counter=rng.randrange(0, 2**32), pilot="fuzz")
         else:
-            p = StateReport(x, v, q, tuple(rng.uniform(-1, 1) for _ in range(3)),
-                            tuple(rng.uniform(0, 500) for _ in range(4)),
-                            rng.choice(list(Mode)), "ok", rng.random() < 0.5, 500.0, 0.1, 0,
-                            rng.choice([None, 1.5]), rng.randrange(10**6), 0, 0)
+            p = StateReport(
+                xi_r=x, xi_dot_r=v, q_r=q, omega_r=tuple(rng.uniform(-1, 1) for _ in range(3)),
+                rotor_speeds_rad_s=tuple(rng.uniform(0, 500) for _ in range(4)),
+                mode=rng.choice(list(Mode)), failsafe="ok", armed=rng.random() < 0.5,
+                loop_hz=500.0, period_error_p99_ms=0.1, overruns=0,
+                ref_age_ms=rng.choice([None, 1.5]), refs_accepted=rng.randrange(10**6))
         out.append(Message(h, p))
     return out
 
