@@ -331,6 +331,46 @@ def margins_lmi(data: Any, where: str) -> list[str]:
     return out
 
 
+# ---------------------------------------------------------------- live fuzz
+
+
+def fuzz(data: Any, where: str) -> list[str]:
+    rows: list[Mapping[str, Any]] = need(data, "campaigns", where)
+    out = [
+        f"{num(need(data, 'count_per_campaign', where), '.0f')} structure-aware datagrams per "
+        f"campaign at {num(data['rate_per_s'], '.0f')} per second, the slave's and the "
+        "master's port fuzzed at once during a hover, beside an unfuzzed twin hover flown at "
+        "the same time ([development.md](development.md#fuzzing-the-live-processes)). "
+        "Counted: the receiver's own `rejected_by_reason`; drops: the kernel's "
+        "receive-buffer drops of its socket; hover error: RMS distance of the real drone to "
+        "its hover point over the fuzz window (fuzzed / twin); RSS before → after (kB).",
+        "",
+    ]
+    out += table(
+        ["campaign", "sent", "unique cases", "counted", "drops", "surprises",
+         "hover error fuzzed / twin [m]", "RSS [kB]", "checks"],
+        [[str(r["campaign"]), str(r["sent"]), str(r["unique_cases"]),
+          str(sum(r["observed_by_reason"].values())), str(r["kernel_drops"]),
+          str(sum(r["surprises"].values())),
+          f"{num(r['hover_error_m'], '.2e')} / {num(r['twin_hover_error_m'], '.2e')}",
+          f"{r['rss_kb_before']} → {r['rss_kb_after']}",
+          "passed" if not r["failures"] else "FAILED: " + "; ".join(r["failures"])]
+         for r in rows])
+    reasons = sorted({k for r in rows for k in r["observed_by_reason"]})
+    out += ["", "Counts per reason (PROTOCOL.md §8), as the receiver counted them "
+            "(predicted by the fuzzer, where different):", ""]
+
+    def cell(r: Mapping[str, Any], k: str) -> str:
+        o, p = r["observed_by_reason"].get(k, 0), r["predicted_by_reason"].get(k, 0)
+        return str(o) if o == p else f"{o} ({p})"
+
+    out += table(["reason", *[str(r["campaign"]) for r in rows]],
+                 [[f"`{k}`", *[cell(r, k) for r in rows]] for k in reasons])
+    out += ["", f"Wire version {rows[0]['wire_version']}; wall time of the command "
+            f"{num(data['wall_s'], '.0f')} s."]
+    return out
+
+
 # ---------------------------------------------------------------- the page
 
 
@@ -359,6 +399,9 @@ SOURCES: tuple[Source, ...] = (
     Source("figures/margins_lmi.json", "Certified delay margins (LMI)",
            "`make margins-lmi` (`python -m lab.margins_lmi --out figures/margins_lmi.json "
            "--figures figures`)", margins_lmi, "margins_lmi_*.png"),
+    Source("figures/fuzz.json", "Live fuzz campaigns",
+           "`make fuzz ARGS=\"--out figures/fuzz.json\"` "
+           "(`python -m tests.support.fuzz_campaign`)", fuzz),
 )
 
 

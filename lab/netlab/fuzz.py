@@ -40,8 +40,11 @@ import json
 import logging
 import os
 import sys
+import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Final
 
 from common.link.codec import Rejected, decode
@@ -172,12 +175,24 @@ class FuzzResult:
 
 def fuzz(port: int, fz: Fuzzer, *, count: int, seconds: float, rate: float = 8_000.0,
          pool: int = DEFAULT_POOL, host: str = "127.0.0.1", target: str = "",
-         progress_every_s: float = 5.0) -> FuzzResult:
+         progress_every_s: float = 5.0, go: Callable[[], bool] | None = None) -> FuzzResult:
     """Send up to ``count`` cases of ``fz`` to ``host:port`` within ``seconds`` at most
-    ``rate`` per second (loopback only); what was sent, by predicted reason and family."""
+    ``rate`` per second (loopback only); what was sent, by predicted reason and family.
+
+    ``go``: once the cases are made, wait until it says True (within ``seconds``), so a
+    campaign can make them while the drone takes off and start sending on time.
+    """
     check_bounds("fuzz", host=host, port=port, count=count, seconds=seconds, rate=rate,
                  max_count=MAX_COUNT, max_seconds=MAX_SECONDS, max_rate=MAX_RATE)
+    t_start = time.monotonic()
     cases = fz.pool(max(1, min(pool, count)))
+    log.info("fuzz %s: %d cases made in %.1f s", target or port, len(cases),
+             time.monotonic() - t_start)
+    while go is not None and not go():
+        if time.monotonic() - t_start > seconds:
+            raise ValueError(f"fuzz: no go within {seconds:g} s")
+        time.sleep(0.005)
+    seconds = max(1e-3, seconds - (time.monotonic() - t_start))
     turn = iter(range(MAX_COUNT + len(cases)))
 
     def make() -> tuple[str, bytes]:  # kind: "reason family", split below
@@ -229,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="sequence numbers <= N of that session are stale at the receiver")
     ap.add_argument("--avoid-echo", metavar="HEX", help="the receiver's own session")
     ap.add_argument("--families", help="comma-separated subset of the case families")
+    ap.add_argument("--go-file", type=Path, metavar="PATH",
+                    help="make the cases, then wait for PATH to exist before sending")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s",
                         stream=sys.stderr)
@@ -247,8 +264,10 @@ def main(argv: list[str] | None = None) -> int:
                     peer_session=_hex(args.peer_session), stale_floor=args.stale_below,
                     own_session=_hex(args.avoid_echo),
                     families=tuple(args.families.split(",")) if args.families else None)
+        go_file = args.go_file
         res = fuzz(args.port, fz, count=args.count, seconds=args.seconds, rate=args.rate,
-                   pool=args.pool, target=args.target)
+                   pool=args.pool, target=args.target,
+                   go=None if go_file is None else go_file.exists)
     except ValueError as exc:
         print(f"fuzz: {exc}", file=sys.stderr)
         return 2

@@ -4,16 +4,17 @@ fuzzer, beside an unfuzzed twin flown at the same time; every datagram accounted
 One *campaign pair* is two hovers started together (:func:`tests.support.pairs.
 fly_two_at_a_time`), same configuration, same timeline, so the machine's load is shared:
 
-* the **fuzzed** hover: 0.5 s after the slave logs ``takeoff -> flying``, two
-  :mod:`lab.netlab.fuzz` processes send ``count`` datagrams each, one to the slave's port
-  (references broken one field at a time) and one to the master's (state reports);
+* the **fuzzed** hover: two :mod:`lab.netlab.fuzz` processes, started at link-up, make
+  their cases while the drone takes off, and 0.5 s after the slave logs
+  ``takeoff -> flying`` send ``count`` datagrams each, one to the slave's port (references
+  broken one thing at a time) and one to the master's (state reports);
 * the **twin**: the same hover, waiting the same time, unfuzzed.
 
 That is two campaigns per pair (slave and master); a pair with a key and one without
 make the four of ``make fuzz``. Each fuzzer is told what the receiver holds, read off the
 logs: the genuine peer's session (``link: first session … from master``), the receiver's
-own session (never echoed), and a sequence floor far below the genuine peer's newest
-(half the datagrams it has sent since first contact, less the 64-wide window), so its
+own session (never echoed), and a sequence floor (:data:`STALE_FLOOR`) that is more than
+the 64-wide window below the genuine peer's newest before the fuzzers start, so their
 ``stale`` net stays stale.
 
 :func:`check_pair` lists every violated check (empty: passed):
@@ -75,9 +76,14 @@ log = logging.getLogger("fuzz_campaign")
 
 RSS_LIMIT_KB = 20 * 1024
 HOVER_RATIO = 1.10
-HOVER_FLOOR_M = 1e-3
+HOVER_FLOOR_M = 1e-4
 RATE = 8_000.0           # per port and second
 START_AFTER_FLYING_S = 0.5
+#: The fuzzers' stale net uses sequence numbers 1 … STALE_FLOOR of the genuine session;
+#: they are more than the 64-wide window below its newest STALE_AFTER_S after first
+#: contact (at 100 Hz, with a factor 2 to spare), and the fuzzers start no earlier.
+STALE_FLOOR = 32
+STALE_AFTER_S = 2 * (STALE_FLOOR + 64) / 100
 GENUINE_REASONS = {"slave": {"unconfirmed"}, "master": set()}
 def _session_line(peer: str) -> str:
     return r"link: first session ([0-9a-f]{16}) from " + re.escape(peer)
@@ -95,9 +101,11 @@ def _session_in(path: Path, peer: str, timeout_s: float) -> tuple[int, float]:
 
 def _hover(procs: Procs, tmp: Path, *, key: bytes | None, count: int, rate: float,
            fuzz: bool, seed: int, progress: Callable[[str], None] | None,
-           fuzz_done: threading.Event) -> Flight:
+           fuzz_done: threading.Event, shared: dict[str, float], pool: int) -> Flight:
     """One hover, fuzzed or not: the fuzzed one sets ``fuzz_done`` when its fuzzers have
-    finished, the twin hovers until then (bounded), so the two windows coincide."""
+    finished and puts in ``shared`` how long after its take-off that was; the twin hovers
+    until as long after its own take-off (bounded), so the two windows are the same
+    stretch of each hover."""
     env = {KEY_ENV: key.decode()} if key else {}
     keyset = [f'link.hmac_key_env="{KEY_ENV}"'] if key else []
     res: dict[str, Any] = {}
@@ -106,35 +114,46 @@ def _hover(procs: Procs, tmp: Path, *, key: bytes | None, count: int, rate: floa
         m_port, s_port = master.extra_ports
         ref_session, t_ref = _session_in(tmp / "slave.log", "master", 30)
         state_session, t_state = _session_in(tmp / "master.log", "slave", 30)
+        runs = {}
+        if fuzz:  # the fuzzers make their cases while the drone takes off
+            for end, port, peer_session, own in (("slave", s_port, ref_session, state_session),
+                                                 ("master", m_port, state_session, ref_session)):
+                runs[end] = procs.start(f"fuzz-{end}", [
+                    PY, "-m", "lab.netlab.fuzz", "--port", str(port), "--target", end,
+                    "--count", str(count), "--seconds", str(count / rate * 2 + 120),
+                    "--rate", str(rate), "--seed", str(seed + (end == "master")),
+                    "--peer-session", f"{peer_session:016x}",
+                    "--stale-below", str(STALE_FLOOR), "--avoid-echo", f"{own:016x}",
+                    "--pool", str(pool), "--go-file", str(tmp / f"go-{end}"),
+                    *(["--key-env", KEY_ENV] if key else [])],
+                    env=env, log_path=tmp / f"fuzz-{end}.out")
         wait_file(tmp / "slave.log", r"takeoff -> flying", 60)
         res["t_flying"] = time.monotonic()
         time.sleep(START_AFTER_FLYING_S)
+        # the floor is stale once the genuine peer is 64 past it: at 100 Hz, half of it
+        while time.monotonic() < max(t_ref, t_state) + STALE_AFTER_S:
+            time.sleep(0.05)
+        for p in runs.values():
+            p.wait_for(r"cases made in", count / rate + 120)
         pids = {"master": master.pid, "slave": master.slave_pid}
         res["rss0"] = {k: rss_kb(p) for k, p in pids.items()}
         drops0 = {"master": udp_drops(m_port), "slave": udp_drops(s_port)}
         t0 = time.monotonic()
         res["t0"] = t0
         if fuzz:
-            runs = {}
-            for end, port, peer_session, own, t_first in (
-                    ("slave", s_port, ref_session, state_session, t_ref),
-                    ("master", m_port, state_session, ref_session, t_state)):
-                floor = max(1, int(50 * (time.monotonic() - t_first)) - 64)
-                runs[end] = procs.start(f"fuzz-{end}", [
-                    PY, "-m", "lab.netlab.fuzz", "--port", str(port), "--target", end,
-                    "--count", str(count), "--seconds", str(count / rate * 2 + 60),
-                    "--rate", str(rate), "--seed", str(seed + (end == "master")),
-                    "--peer-session", f"{peer_session:016x}", "--stale-below", str(floor),
-                    "--avoid-echo", f"{own:016x}", *(["--key-env", KEY_ENV] if key else [])],
-                    env=env, log_path=tmp / f"fuzz-{end}.out")
+            for end in runs:
+                (tmp / f"go-{end}").touch()
             for end, p in runs.items():
-                limit = count / rate * 2 + 120
-                assert p.wait(limit) == 0, f"fuzzer {end} failed:\n{p.tail()}"
+                assert p.wait(count / rate * 2 + 120) == 0, f"fuzzer {end} failed:\n{p.tail()}"
                 _, m = p.wait_for(r"^(\{.*\})$", 5)
                 res[end] = json.loads(m.group(1))
+            shared["window_end_after_flying_s"] = time.monotonic() - res["t_flying"]
             fuzz_done.set()
-        else:  # the twin: as long as the fuzzers run
-            assert fuzz_done.wait(count / rate * 2 + 180), "the fuzzed twin never finished"
+        else:  # the twin: as long after its own take-off as the fuzzed one was fuzzed
+            assert fuzz_done.wait(count / rate * 2 + 300), "the fuzzed twin never finished"
+            end = res["t_flying"] + shared.get("window_end_after_flying_s", 0.0) + 0.2
+            while time.monotonic() < end:
+                time.sleep(0.05)
         res["t1"] = time.monotonic()
         time.sleep(1.0)  # drained
         assert master.alive(), f"master died:\n{master.tail()}"
@@ -165,23 +184,24 @@ def hover_error_m(f: Flight, rel_window: tuple[float, float]) -> float:
     return float(np.sqrt(np.mean(np.sum((x[k] - target) ** 2, axis=1))))
 
 
-def pair_jobs(*, key: bytes | None, count: int, seed: int,
+def pair_jobs(*, key: bytes | None, count: int, seed: int, pool: int = 8_000,
               progress: Callable[[str], None] | None = None
               ) -> dict[str, Callable[[Path], Flight]]:
     """The fuzzed hover and its twin as two flight jobs ("fuzzed", "twin") to start
     together; the twin hovers until the fuzzed one's fuzzers are done."""
     done = threading.Event()
+    shared: dict[str, float] = {}
 
     def fuzzed(p: Procs, d: Path) -> Flight:
         try:
             return _hover(p, d, key=key, count=count, rate=RATE, fuzz=True, seed=seed,
-                          progress=progress, fuzz_done=done)
+                          progress=progress, fuzz_done=done, shared=shared, pool=pool)
         finally:  # whatever happens, release the twin
             done.set()
 
     def twin(p: Procs, d: Path) -> Flight:
         return _hover(p, d, key=key, count=count, rate=RATE, fuzz=False, seed=seed,
-                      progress=progress, fuzz_done=done)
+                      progress=progress, fuzz_done=done, shared=shared, pool=pool)
 
     return {"fuzzed": with_own_procs(fuzzed), "twin": with_own_procs(twin)}
 
@@ -290,7 +310,7 @@ def check_row(r: dict[str, Any]) -> list[str]:
 
 
 def _campaign_pairs(count: int, seed: int, progress: Callable[[str], None],
-                    tmp: Path) -> list[dict[str, Any]]:
+                    tmp: Path, pool: int) -> list[dict[str, Any]]:
     """make fuzz: the two pairs (no key, key), one after the other; every row."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -302,7 +322,7 @@ def _campaign_pairs(count: int, seed: int, progress: Callable[[str], None],
         for d in dirs.values():
             d.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
-        jobs = pair_jobs(key=key, count=count, seed=seed, progress=progress)
+        jobs = pair_jobs(key=key, count=count, seed=seed, pool=pool, progress=progress)
         with ThreadPoolExecutor(max_workers=2) as pool:
             futs = {part: pool.submit(job, dirs[part]) for part, job in jobs.items()}
             fz, twin = futs["fuzzed"].result(), futs["twin"].result()
@@ -321,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
                     "each beside an unfuzzed twin hover; JSON with counts per reason.")
     ap.add_argument("--count", type=int, default=200_000, help="datagrams per campaign")
     ap.add_argument("--seed", type=int, default=22)
+    ap.add_argument("--pool", type=int, default=20_000,
+                    help="unique cases per fuzzer (made while the drone takes off; the "
+                         "stream cycles through them)")
     ap.add_argument("--out", type=Path, default=Path("build/fuzz.json"))
     ap.add_argument("--work", type=Path, default=Path("build/fuzz"),
                     help="logs and summaries of the flights")
@@ -330,8 +353,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fuzz_campaign: --count must be in 1..2000000, got {args.count}", file=sys.stderr)
         return 2
     t0 = time.monotonic()
-    rows = _campaign_pairs(args.count, args.seed, log.info, args.work)
+    rows = _campaign_pairs(args.count, args.seed, log.info, args.work, args.pool)
     out = {"count_per_campaign": args.count, "rate_per_s": RATE, "seed": args.seed,
+           "unique_cases_per_fuzzer": args.pool,
            "wall_s": round(time.monotonic() - t0, 1), "campaigns": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
