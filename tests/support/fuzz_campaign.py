@@ -99,6 +99,12 @@ def _session_in(path: Path, peer: str, timeout_s: float) -> tuple[int, float]:
     return int(m.group(1), 16), seen
 
 
+def _last_progress(p: Any) -> str:
+    """The fuzzer's last progress line ("12000/200000 sent in 1.5 s")."""
+    line = p.last(r"sent in")
+    return line.split(": ", 1)[-1] if line else "making cases"
+
+
 def _hover(procs: Procs, tmp: Path, *, key: bytes | None, count: int, rate: float,
            fuzz: bool, seed: int, progress: Callable[[str], None] | None,
            fuzz_done: threading.Event, shared: dict[str, float], pool: int) -> Flight:
@@ -143,8 +149,14 @@ def _hover(procs: Procs, tmp: Path, *, key: bytes | None, count: int, rate: floa
         if fuzz:
             for end in runs:
                 (tmp / f"go-{end}").touch()
+            deadline = time.monotonic() + count / rate * 2 + 120
+            while any(p.alive() for p in runs.values()) and time.monotonic() < deadline:
+                time.sleep(0.5)
+                if progress and int(time.monotonic() - t0) % 5 == 0:
+                    progress(", ".join(f"{end} {_last_progress(p)}" for end, p in runs.items()))
+                    time.sleep(0.5)
             for end, p in runs.items():
-                assert p.wait(count / rate * 2 + 120) == 0, f"fuzzer {end} failed:\n{p.tail()}"
+                assert p.wait(5) == 0, f"fuzzer {end} failed:\n{p.tail()}"
                 _, m = p.wait_for(r"^(\{.*\})$", 5)
                 res[end] = json.loads(m.group(1))
             shared["window_end_after_flying_s"] = time.monotonic() - res["t_flying"]

@@ -117,6 +117,12 @@ class Proc:
                     return t, m
         return None
 
+    def last(self, pattern: str) -> str | None:
+        """The newest line matching ``pattern`` so far (None: none yet)."""
+        rx = re.compile(pattern)
+        with self._cond:
+            return next((line for _, _, line in reversed(self.lines) if rx.search(line)), None)
+
     def wait_for(self, pattern: str, timeout_s: float) -> tuple[float, re.Match[str]]:
         """First line matching ``pattern`` (already seen or to come), or AssertionError."""
         deadline = time.monotonic() + timeout_s
