@@ -144,6 +144,7 @@ def _passing_row(keyed: bool = False) -> dict:
             "surprises": {}, "kernel_drops": 0, "predicted_by_reason": pred,
             "observed_by_reason": dict(pred), "observed_total": 1000, "slave_sessions": 1,
             "slave_lost": 0, "refs_accepted": 3000, "refs_sent": 3050,
+            "slave_datagrams_received": 4000,
             "failsafes": {}, "master_failsafes": 0, "slave_final_mode": "flying",
             "master_saw_mode": "flying", "rss_kb_before": 160_000, "rss_kb_after": 161_000,
             "hover_error_m": 0.0121, "twin_hover_error_m": 0.0120}
@@ -165,6 +166,7 @@ def _passing_row(keyed: bool = False) -> dict:
     ({"rss_kb_after": 160_000 + 20 * 1024}, "RSS grew"),
     ({"hover_error_m": 0.0145}, "hover error"),
     ({"sent": 999}, "sent 999 of 1000"),
+    ({"slave_datagrams_received": 4001}, "not accounted for"),
 ])
 def test_each_campaign_check_fails_when_its_invariant_breaks(broken: dict, says: str) -> None:
     from tests.support.fuzz_campaign import check_row
@@ -180,6 +182,7 @@ def test_a_keyed_slave_may_count_the_genuine_masters_first_references_unconfirme
     row = _passing_row(keyed=True)
     row["observed_by_reason"]["unconfirmed"] = 12
     row["observed_total"] += 12
+    row["slave_datagrams_received"] += 12
     row["slave_sessions"] = 0  # its first-contact message was one of them
     assert check_row(row) == []
     assert any("unconfirmed" in b for b in check_row({**row, "keyed": False}))

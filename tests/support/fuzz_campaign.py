@@ -256,6 +256,7 @@ def campaign_rows(fz: Flight, twin: Flight, *, keyed: bool, count: int) -> list[
             "hover_window_s": [round(w, 2) for w in window],
             "refs_sent": s["refs_sent"], "refs_accepted": sl["refs_accepted"],
             "slave_sent": sl["link"]["sent"], "states_received": s["states_received"],
+            "slave_datagrams_received": sl["link"]["received"],
             "slave_sessions": sl["link"]["sessions"], "slave_lost": sl["link"]["lost"],
             "master_lost": s["link_lost_down"], "slave_restarts": s.get("slave_restarts"),
             "refs_unconfirmed": sl.get("refs_unconfirmed"),
@@ -295,6 +296,10 @@ def check_row(r: dict[str, Any]) -> list[str]:
         if r["slave_sessions"] > 1 or r["slave_lost"] > d:
             bad.append(f"slave: {r['slave_sessions']} master sessions accepted, {r['slave_lost']}"
                        f" sequence numbers lost (drops {d}): something else was accepted")
+        got = r.get("slave_datagrams_received")
+        if got is not None and got != r["refs_accepted"] + r["observed_total"]:
+            bad.append(f"slave: {got} datagrams reached it, {r['refs_accepted']} accepted + "
+                       f"{r['observed_total']} rejected: some were not accounted for")
         if r["refs_accepted"] > r["refs_sent"]:
             bad.append(f"slave: accepted {r['refs_accepted']} references, the master sent "
                        f"{r['refs_sent']}")
