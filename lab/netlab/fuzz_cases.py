@@ -163,8 +163,10 @@ class CaseMaker:
         m = {"v": self.w.version, "t": (mtype or self.receives).value, "id": sender,
              "ss": session, "n": seq, "ts": r.getrandbits(63), "ec": r.getrandbits(63),
              "eh": r.randrange(10**7), "es": self._echo(), "p": p}
-        # the envelope keys in the order the wire model read them (new keys: left valid)
-        return {k: m.get(k, 0) for k in self.w.envelope_keys}, net
+        # the envelope keys in the order the wire model read them (a key added to the
+        # wire keeps the encoder's value)
+        return {k: m[k] if k in m else _copy(self.w.envelope_template[k])
+                for k in self.w.envelope_keys}, net
 
     def _sealed(self, family: str, m: Any, expected: set[str] | str) -> Case:
         data = seal(_pack(m), self.key)

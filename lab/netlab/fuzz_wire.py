@@ -141,6 +141,7 @@ class WireModel:
     max_datagram_bytes: int
     limits: dict[str, int]
     envelope_keys: tuple[str, ...]
+    envelope_template: dict[str, Any]   # a valid envelope (its payload under "p")
     header_uints: tuple[str, ...]
     payloads: dict[MessageType, PayloadModel]
 
@@ -261,7 +262,8 @@ def wire_model() -> WireModel:
                          if isinstance(v, int) and not isinstance(v, bool) and k != "v")
     return WireModel(
         version=VERSION, reasons=tuple(REASONS), max_datagram_bytes=MAX_DATAGRAM_BYTES,
-        limits=dict(UNPACK_LIMITS), envelope_keys=tuple(env), header_uints=header_uints,
+        limits=dict(UNPACK_LIMITS), envelope_keys=tuple(env), envelope_template=env,
+        header_uints=header_uints,
         payloads={t: _payload_model(t) for t in (MessageType.REFERENCE, MessageType.STATE)})
 
 
