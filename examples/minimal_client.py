@@ -1,16 +1,7 @@
 """A master written from PROTOCOL.md alone (numpy, msgpack, stdlib): arm, take off, fly a
-1 m square and land a ``python -m slave``. ``--key-env VAR`` if the slave has a key."""
-import argparse
-import hashlib
-import hmac
-import itertools
-import json
-import os
-import secrets
-import select
-import socket
-import time
-import zlib
+1 m square and land a ``python -m slave``, reading each command's result (a disarm in the
+air is refused). ``--key-env VAR`` if the slave has a key."""
+import argparse, hashlib, hmac, itertools, json, os, secrets, select, socket, time, zlib  # noqa
 
 import msgpack
 import numpy as np
@@ -40,7 +31,7 @@ def tick(xi_v, xd_v=(0.0, 0.0, 0.0)) -> None:
     p = {"x": [float(v) for v in xi_v], "xd": [float(v) for v in xd_v], "q": [1.0, 0.0, 0.0, 0.0],
          "qy": [1.0, 0.0, 0.0, 0.0], "c": me["c"], "cn": me["cn"], "pl": "minimal",
          "cm": "onboard", "f": None}  # v2: the slave's own position loop, no force
-    body = msgpack.packb({"v": 2, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
+    body = msgpack.packb({"v": 3, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
                           "ts": now, "ec": ec, "eh": eh, "es": es, "p": p})
     sock.sendto(body + tail(body), addr(args.slave))
     t_end = time.monotonic() + 0.01
@@ -55,26 +46,29 @@ def tick(xi_v, xd_v=(0.0, 0.0, 0.0)) -> None:
         seen["xr"].append(peer["p"]["x"])
 
 
-def until(mode: str, xi_v, command: str | None = None, timeout_s: float = 30.0) -> None:
-    """Hold ``xi_v`` until the slave reports ``mode`` (and acknowledges ``command``)."""
+def until(mode: str, xi_v, command: str | None = None, results=("done",)) -> list:
+    """Hold ``xi_v`` until the slave is in ``mode`` with a result of ``command`` (v3 cr)."""
     if command:  # repeated in every packet; the counter makes the slave act on it once
         me["c"], me["cn"] = command, me["cn"] + 1
-    t_end = time.monotonic() + timeout_s
-    while not (peer and peer["p"]["md"] == mode and peer["p"]["ca"] == me["cn"]):
+    t_end = time.monotonic() + 30.0
+    while not (peer and (p := peer["p"])["md"] == mode and p["ca"] == me["cn"]
+               and p["cr"] in results):
         tick(xi_v)
-        assert time.monotonic() < t_end, f"slave not {mode} after {timeout_s} s: {peer.get('p')}"
+        assert time.monotonic() < t_end, f"slave not {mode}, {results}: {peer.get('p')}"
+    return [peer["p"]["cr"], peer["p"]["cw"]]  # the result, and why if refused/aborted
 
 
 corners = [np.array(c, float) for c in ((0, 1, 0), (1, 1, 0), (1, 1, 1), (0, 1, 1), (0, 1, 0))]
 until("armed", (0, 0, 0), "arm")  # with a key, acted on once our refs echo its session
 until("flying", corners[0], "takeoff")  # 1 m up (y_v), then a 1 m square at 0.5 m/s
+refused = until("flying", corners[0], "disarm", ("refused",))  # in the air: refused
 for a, b in itertools.pairwise(corners):
     for i in range(1, (n := int(np.linalg.norm(b - a) / 0.5 / 0.01)) + 1):
         tick(a + (b - a) * i / n, (b - a) / (n * 0.01))
 until("landed", corners[0], "land")
 until("idle", corners[0], "disarm")
 xr, err = np.array(seen["xr"]), np.array(seen["err"])
-print(json.dumps({"final_mode": peer["p"]["md"], "armed": peer["p"]["ar"],
+print(json.dumps({"final_mode": peer["p"]["md"], "armed": peer["p"]["ar"], "disarm_in_air": refused,
                   "max_altitude_m": round(float(xr[:, 2].max()), 3),
                   "extent_xy_m": np.ptp(xr[:, :2], 0).round(3).tolist(),
                   "rms_error_m": round(float(np.sqrt(np.mean(err**2))), 3)}))

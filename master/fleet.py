@@ -50,6 +50,7 @@ import numpy as np
 from common.config import ConfigError, Section
 from common.link import (
     Command,
+    CommandResult,
     LinkConfig,
     LinkEndpoint,
     Message,
@@ -61,6 +62,7 @@ from common.link import (
 from common.link.protocol import MessageType
 from common.maths.frames import vector_r_to_v
 from common.maths.quaternion import Array
+from master.command_results import CommandResults
 from master.commands import CommandChannel
 from master.link import VehicleRecord
 from master.state import ErrorStats, Phantom
@@ -146,6 +148,7 @@ class Vehicle:
     lost_at_s: list[float] = field(default_factory=list)
     modes_seen: list[str] = field(default_factory=list)
     error: Array | None = None
+    results: CommandResults = field(default_factory=CommandResults)  # wire v3
     _last_failsafe: str = "ok"
     _tags: list[int | None] = field(default_factory=list)  # fleet counter of each push
 
@@ -302,14 +305,22 @@ class FleetLink:
                 log.warning("fleet: %s failsafe %s (mode %s)", v.id, rep.failsafe,
                             rep.mode.value)
             v._last_failsafe = rep.failsafe
+        out = v.results.observe(t, dict(v.commands.issued), rep.command_ack,
+                                rep.command_result, rep.command_reason)
+        if out is not None and out.failed:
+            log.warning("fleet: %s %s (command #%d, mode %s)", v.id, out.sentence(),
+                        out.counter, rep.mode.value)
         self._records.append(VehicleRecord(v.id, t, phantom=v.phantom))
 
     def _as_leader(self, v: Vehicle, rx: Received) -> Received:
         """The leader's report with its offset taken off and the fleet-wide ack."""
         rep = rx.payload
         assert isinstance(rep, StateReport)
+        # the ack is the fleet's; the leader's result is of its own counter, so it stays
+        # with the vehicle (Vehicle.results) and the session sees none
         rep = dataclasses.replace(rep, xi_r=tuple(np.subtract(rep.xi_r, v.offset_r)),
-                                  command_ack=self.fleet_ack())
+                                  command_ack=self.fleet_ack(),
+                                  command_result=CommandResult.NONE, command_reason="")
         return Received(Message(rx.message.header, rep, rx.message.version), rx.recv_ns,
                         rx.confirmed)
 
@@ -459,6 +470,7 @@ class FleetLink:
                 "armed": None if ph is None else ph.report.armed,
                 "modes_seen": v.modes_seen,
                 "commands_issued": [c for _, c in v.commands.issued],
+                **v.results.summary(),
                 "link_rtt_ms_p50": snap.get("rtt_ms_p50"),
                 "datagrams_rejected": snap.get("rejected"),
             }

@@ -50,6 +50,7 @@ from common.maths.quaternion import Array
 from common.sim.loops import VirtualSimConfig
 from common.stats import RollingWindow
 from master.build import build_coupling, build_drone, build_pilot
+from master.command_results import CommandResults
 from master.commands import LINK_COMMANDS, CommandChannel
 from master.config import MasterConfig
 from master.delay_compensation import Compensation
@@ -103,6 +104,7 @@ class MasterSession:
         self.cue: TickCue | None = None  # the tactile cue (master/pilots/rumble.py)
         self.latest_rx: Received | None = None  # the last message the link accepted
         self.commands = CommandChannel(self.cfg.command_repeats)
+        self.results = CommandResults()  # what the slave made of them (wire v3)
         self.errors = ErrorStats()
         self.counters = Counters()
         self.phantom: Phantom | None = None
@@ -243,7 +245,9 @@ class MasterSession:
             self.drone.armed = True
         elif name == "disarm":
             if not self.drone.on_ground:
-                log.warning("disarm refused: the virtual drone is in the air (land first)")
+                out = self.results.refused_here(self.now(), "disarm",
+                                                "the virtual drone is in the air (land first)")
+                log.warning("%s", out.sentence())
                 return
             self.drone.armed = False
             if self.link is not None and self._reported_mode() in AIRBORNE_MODES:
@@ -334,6 +338,7 @@ class MasterSession:
             self.counters.states_received += 1
             self.pending_errors.confirm()  # the slave was alive over the held samples
             self.phantom = Phantom.of(self.now(), rep)
+            self._command_result(rep)
             if self.watch is not None:
                 for ev in self.watch.on_report(self.now(), rx.message.header.session,
                                                rep.mode.value):
@@ -353,6 +358,19 @@ class MasterSession:
                 self.slave_loop_hz_reports.append(rep.loop_hz)
                 self.slave_period_p99_reports.append(rep.period_error_p99_ms)
             self.recording.real_state(self.now(), self.phantom)
+
+    def _command_result(self, rep: StateReport) -> None:
+        """Log what the slave made of a command (a refusal or abort as a warning)."""
+        out = self.results.observe(self.now(), dict(self.commands.issued), rep.command_ack,
+                                   rep.command_result, rep.command_reason)
+        if out is None:
+            return
+        self.events.append((self.now(), f"command_{out.result.value}"))
+        if out.failed:
+            log.warning("the real drone %s (command #%d, mode %s)", out.sentence(),
+                        out.counter, rep.mode.value)
+        else:
+            log.info("the real drone: %s (command #%d)", out.sentence(), out.counter)
 
     def _slave_event(self, event: str) -> None:
         """Say what :class:`master.slave_watch.SlaveWatch` saw (log, flight record)."""
@@ -550,7 +568,8 @@ class MasterSession:
             slave_period_p99=self.slave_period_p99_reports, link=self.link_snapshot(),
             commands_issued=[c for _, c in self.commands.issued],
             compensation=self.compensation.summary(),
-            slave_watch=None if self.watch is None else self.watch.summary())
+            slave_watch=None if self.watch is None else self.watch.summary(),
+            command_results=self.results.summary())
 
     def summary(self, duration_s: float | None = None) -> dict[str, Any]:
         """The end-of-run summary (:func:`master.record.summary.session_summary`)."""

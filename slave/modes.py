@@ -33,6 +33,13 @@ counter is newer than the last one seen from the same master session. ``hold`` a
 is an ``arm`` or ``takeoff`` command while in hold. ``disarm`` in the air is refused
 (it would drop the vehicle); land first.
 
+Every consumed command has a result (``ModeState.result``/``reason``, sent back as the
+state's ``cr``/``cw``, wire v3, PROTOCOL.md §6): ``done`` when its effect is immediate
+(arm, disarm, hold), ``accepted`` while its manoeuvre runs (take-off, resume, land) and
+``done`` when it ends (flying, touchdown), ``refused`` with one of
+``common.link.REFUSAL_REASONS`` when it does not apply in the mode it met
+(:func:`refusal_reason`), ``aborted`` when a failsafe cuts a take-off short.
+
 Failsafe (design §6), from the age of the newest valid reference:
 
 * older than ``hold_after_s`` in takeoff/flying → hold, failsafe ``link_lost_hold``;
@@ -54,7 +61,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Final
 
 from common.config import Section, param, read_fields, same_as
-from common.link import Command, Mode
+from common.link import Command, CommandResult, Mode
 from common.sim.loops import SlaveSimConfig
 
 FAILSAFE_OK: Final = "ok"
@@ -142,6 +149,10 @@ class ModeState:
     anchor_r: tuple[float, float, float] | None = None
     session: int | None = None
     last_counter: int = 0
+    # What became of command ``last_counter`` (StateReport ``cr``/``cw``, wire v3).
+    result: CommandResult = CommandResult.NONE
+    reason: str = ""
+    result_command: Command = Command.NONE
     # Commands seen but not acted on because they did not apply in the mode they met.
     ignored: int = field(default=0, compare=False)
 
@@ -168,8 +179,9 @@ def _new_command(state: ModeState, obs: Observation) -> tuple[ModeState, Command
     if obs.session is None or not obs.command_trusted:
         return state, None
     if obs.session != state.session:
-        # A new master session numbers its commands from scratch.
-        state = replace(state, session=obs.session, last_counter=0)
+        # A new master session numbers its commands from scratch, and has no result yet.
+        state = replace(state, session=obs.session, last_counter=0,
+                        result=CommandResult.NONE, reason="", result_command=Command.NONE)
     if obs.command_counter <= state.last_counter:
         return state, None
     state = replace(state, last_counter=obs.command_counter)
@@ -186,7 +198,7 @@ def step(cfg: ModeConfig, state: ModeState, obs: Observation
     state = _failsafe(cfg, state, obs, restarted, out)
     if cmd is not None and restarted:
         # The packet that reveals a master restart cannot also be the re-arm.
-        state = replace(state, ignored=state.ignored + 1)
+        state = _refuse(state, cmd, MASTER_RESTART)
     elif cmd is not None:
         state = _command(cfg, state, obs, cmd, out)
     state = _progress(cfg, state, obs, out)
@@ -198,8 +210,10 @@ def _failsafe(cfg: ModeConfig, state: ModeState, obs: Observation, restarted: bo
     age = obs.ref_age_s
     lost_for = float("inf") if age is None else age
     if state.mode in TRACKING and restarted:
+        state = _abort(state, MASTER_RESTART)
         return _go(state, obs, Mode.HOLD, MASTER_RESTART, out, failsafe=MASTER_RESTART)
     if state.mode in TRACKING and lost_for >= cfg.hold_after_s:
+        state = _abort(state, LINK_LOST_HOLD)
         return _go(state, obs, Mode.HOLD, LINK_LOST_HOLD, out, failsafe=LINK_LOST_HOLD)
     if state.mode is Mode.HOLD and lost_for >= cfg.land_after_s:
         return _go(state, obs, Mode.LANDING, LINK_LOST_LAND, out, failsafe=LINK_LOST_LAND)
@@ -216,37 +230,102 @@ def _failsafe(cfg: ModeConfig, state: ModeState, obs: Observation, restarted: bo
     return state
 
 
+def _abort(state: ModeState, why: str) -> ModeState:
+    """A failsafe cuts short the take-off (or resume) an accepted command started."""
+    if state.result is CommandResult.ACCEPTED and state.mode is Mode.TAKEOFF:
+        return replace(state, result=CommandResult.ABORTED, reason=why)
+    return state
+
+
 def _command(cfg: ModeConfig, state: ModeState, obs: Observation, cmd: Command,
              out: list[Transition]) -> ModeState:
+    """Act on a new command, or refuse it; either way its result is recorded (wire v3)."""
     mode, ok = state.mode, fresh(cfg, obs)
     if cmd is Command.ARM and ok and mode in (Mode.IDLE, Mode.LANDED):
-        return _go(state, obs, Mode.ARMED, "arm", out, armed=True, failsafe=FAILSAFE_OK)
+        state = _go(state, obs, Mode.ARMED, "arm", out, armed=True, failsafe=FAILSAFE_OK)
+        return _result(state, cmd, CommandResult.DONE)
     if cmd in (Command.ARM, Command.TAKEOFF) and ok and mode in (Mode.HOLD, Mode.LANDING):
         latched = state.failsafe != FAILSAFE_OK
         if latched and cmd is not Command.ARM:
-            return replace(state, ignored=state.ignored + 1)  # a failsafe needs a re-arm
+            return _refuse(state, cmd, "failsafe_latched")  # a failsafe needs a re-arm
         if mode is Mode.LANDING and not latched:
-            return replace(state, ignored=state.ignored + 1)  # pilot landing: stays landing
-        return _go(state, obs, Mode.TAKEOFF, "resume", out, failsafe=FAILSAFE_OK)
+            return _refuse(state, cmd, "landing")  # a pilot's landing stays a landing
+        state = _go(state, obs, Mode.TAKEOFF, "resume", out, failsafe=FAILSAFE_OK)
+        return _result(state, cmd, CommandResult.ACCEPTED)
     if cmd is Command.TAKEOFF and ok and (
         mode is Mode.ARMED or (mode is Mode.LANDED and state.armed)
     ):
-        return _go(state, obs, Mode.TAKEOFF, "takeoff", out, armed=True)
+        state = _go(state, obs, Mode.TAKEOFF, "takeoff", out, armed=True)
+        return _result(state, cmd, CommandResult.ACCEPTED)
     if cmd is Command.HOLD and mode in TRACKING:
-        return _go(state, obs, Mode.HOLD, "hold", out)
+        return _result(_go(state, obs, Mode.HOLD, "hold", out), cmd, CommandResult.DONE)
     if cmd is Command.LAND and mode in (Mode.TAKEOFF, Mode.FLYING, Mode.HOLD):
-        return _go(state, obs, Mode.LANDING, "land", out)
+        return _result(_go(state, obs, Mode.LANDING, "land", out), cmd, CommandResult.ACCEPTED)
     if cmd is Command.DISARM and mode in (Mode.ARMED, Mode.LANDED):
-        return _go(state, obs, Mode.IDLE, "disarm", out, armed=False)
+        state = _go(state, obs, Mode.IDLE, "disarm", out, armed=False)
+        return _result(state, cmd, CommandResult.DONE)
+    return _refuse(state, cmd, refusal_reason(cmd, mode, state.armed, ok))
+
+
+def refusal_reason(cmd: Command, mode: Mode, armed: bool, fresh_ref: bool) -> str:
+    """Why ``cmd`` does not apply in ``mode`` (one of ``REFUSAL_REASONS``, PROTOCOL.md §6).
+
+    Called only for the (command, mode) pairs :func:`_command` does not act on, except
+    the two it refuses itself (``failsafe_latched``, ``landing``).
+    """
+    airborne = mode in AIRBORNE
+    if cmd in (Command.ARM, Command.TAKEOFF):
+        if mode in TRACKING:
+            return "flying"
+        if not fresh_ref:
+            return "no_fresh_reference"
+        if cmd is Command.ARM:
+            return "already_armed"  # armed on the ground (idle and landed are acted on)
+        return "not_armed"  # idle, or landed after a disarm
+    if cmd is Command.DISARM:
+        return "flying" if airborne else "already_disarmed"
+    if cmd is Command.HOLD:
+        return {Mode.HOLD: "already_holding", Mode.LANDING: "landing"}.get(mode, "on_ground")
+    if cmd is Command.LAND:
+        return "already_landing" if mode is Mode.LANDING else "on_ground"
+    raise ValueError(f"no refusal reason for {cmd.value} in {mode.value}")
+
+
+def _result(state: ModeState, cmd: Command, result: CommandResult,
+            reason: str = "") -> ModeState:
+    return replace(state, result=result, reason=reason, result_command=cmd)
+
+
+def _refuse(state: ModeState, cmd: Command, reason: str) -> ModeState:
+    state = _result(state, cmd, CommandResult.REFUSED, reason)
     return replace(state, ignored=state.ignored + 1)
 
 
 def _progress(cfg: ModeConfig, state: ModeState, obs: Observation,
               out: list[Transition]) -> ModeState:
     if state.mode is Mode.TAKEOFF and obs.at_target:
-        return _go(state, obs, Mode.FLYING, "at_target", out)
+        return _finished(_go(state, obs, Mode.FLYING, "at_target", out))
     if state.mode is Mode.LANDING and obs.on_ground:
         if state.failsafe != FAILSAFE_OK:
-            return _go(state, obs, Mode.LANDED, "touchdown", out, armed=False)
-        return _go(state, obs, Mode.LANDED, "touchdown", out)
+            return _finished(_go(state, obs, Mode.LANDED, "touchdown", out, armed=False))
+        return _finished(_go(state, obs, Mode.LANDED, "touchdown", out))
+    return state
+
+
+def flight_controller_refused(state: ModeState) -> ModeState:
+    """A flight controller refused the arm the last command asked for (its own checks).
+
+    The arm or take-off that asked for motors comes back ``aborted: fc_refused``; the
+    machine keeps its mode (the backend tries again; the pilot may land or disarm).
+    """
+    if state.result_command in (Command.ARM, Command.TAKEOFF) and state.result in (
+            CommandResult.DONE, CommandResult.ACCEPTED):
+        return replace(state, result=CommandResult.ABORTED, reason="fc_refused")
+    return state
+
+
+def _finished(state: ModeState) -> ModeState:
+    """The manoeuvre of an accepted command (take-off, resume, land) reached its end."""
+    if state.result is CommandResult.ACCEPTED:
+        return replace(state, result=CommandResult.DONE)
     return state

@@ -120,6 +120,11 @@ class Vehicle:
             return self.drone.motor_commands
         return self.motor_speeds
 
+    @property
+    def arm_refusals(self) -> int:
+        """Arm requests a flight controller refused: none, this model arms when told."""
+        return 0
+
     def thrust_N(self) -> float:
         w = self.motor_speeds
         return float(self.params.rotors.k_f * np.sum(w * w))

@@ -38,7 +38,15 @@ from common.control.box_guard import GUARD_BOX, GUARD_SPEED, BoxGuard, box_v_to_
 from common.control.envelope import Envelope
 from common.control.quaternion_feedback import QuaternionGains
 from common.control.workspace import Workspace
-from common.link import LinkStats, Mode, Received, Reference, Rejected, StateReport
+from common.link import (
+    CommandResult,
+    LinkStats,
+    Mode,
+    Received,
+    Reference,
+    Rejected,
+    StateReport,
+)
 from common.link.protocol import MAX_MS
 from common.models.params import QuadParams
 from common.models.state import OMEGA, POS, QUAT, VEL
@@ -46,7 +54,15 @@ from common.sim import kernels as kern
 from common.sim.loops import VEHICLE_BACKENDS, SlaveSimConfig, check_not_a_vehicle_backend
 from common.timing import FixedRateLoop, LoopStats
 from slave.force_mode import ForceCommand, GroundForce
-from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
+from slave.modes import (
+    AIRBORNE,
+    ModeConfig,
+    ModeState,
+    Observation,
+    Transition,
+    flight_controller_refused,
+    step,
+)
 from slave.plant import Motors, Vehicle
 from slave.reference import ReferenceShaper, RefR, guarded, map_reference
 
@@ -200,6 +216,9 @@ class SlaveSite:
         self.state_send_errors: Counter[str] = Counter()
         self.poll_errors = 0
         self.unconfirmed = 0
+        self.command_results: list[dict[str, Any]] = []
+        self.command_refusals: Counter[str] = Counter()
+        self._arm_refusals_seen = 0
         self.last_ref_age_ms: float | None = None
         self.control = "onboard"  # what was applied at the last tick (StateReport.control)
         # the envelope statistics of the summary
@@ -312,9 +331,33 @@ class SlaveSite:
         self.mode, moves = step(self.cfg.modes, self.mode, obs)
         for tr in moves:
             self._record(tr)
-        if self.mode.ignored != before.ignored:
-            log.info("slave: command %s (#%d) ignored in mode %s", obs.command.value,
-                     obs.command_counter, before.mode.value)
+        refusals = self.vehicle.arm_refusals
+        if refusals > self._arm_refusals_seen:
+            self._arm_refusals_seen = refusals
+            self.mode = flight_controller_refused(self.mode)
+        self._record_result(before, t_s)
+
+    def _record_result(self, before: ModeState, t_s: float) -> None:
+        """Log and keep every change of the command result (wire v3, PROTOCOL.md §6)."""
+        m = self.mode
+        if (m.last_counter, m.result, m.reason) == (
+                before.last_counter, before.result, before.reason):
+            return
+        if m.result is CommandResult.NONE:
+            return  # a new master session: nothing consumed yet
+        t_rel = t_s - (self._t0 or 0.0)
+        item = {"t_s": round(t_rel, 4), "counter": m.last_counter,
+                "command": m.result_command.value, "result": m.result.value,
+                "reason": m.reason, "mode": m.mode.value}
+        if m.result in (CommandResult.REFUSED, CommandResult.ABORTED):
+            self.command_refusals[f"{m.result.value}: {m.reason}"] += 1
+            log.warning("slave: command %s (#%d) %s: %s (mode %s)", m.result_command.value,
+                        m.last_counter, m.result.value, m.reason, m.mode.value)
+        else:
+            log.info("slave: command %s (#%d) %s", m.result_command.value, m.last_counter,
+                     m.result.value)
+        if len(self.command_results) < MAX_EVENTS_KEPT:
+            self.command_results.append(item)
 
     def _reference(self, received: list[Received], t_s: float, dt: float, x: np.ndarray
                    ) -> tuple[RefR | None, BoxGuard | None]:
@@ -479,6 +522,8 @@ class SlaveSite:
             refs_rejected=sum(st.rejected.values()),
             command_ack=self.mode.last_counter,
             control=self.control,
+            command_result=self.mode.result,
+            command_reason=self.mode.reason,
         )
 
     def _send_state(self) -> None:
@@ -516,6 +561,8 @@ class SlaveSite:
             "mode_transitions": self.transition_count,
             "transitions": self.transitions,
             "commands_ignored": self.mode.ignored,
+            "command_refusals": dict(self.command_refusals),
+            "command_results": self.command_results,
             "refs_unconfirmed": self.unconfirmed + snap["rejected_by_reason"].get(
                 "unconfirmed", 0),
             "final_mode": self.mode.mode.value,

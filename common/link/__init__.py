@@ -39,9 +39,12 @@ from common.link.codec import REASONS, TAG_BYTES, Rejected, check_key, decode, e
 from common.link.config import LinkConfig, make_transport
 from common.link.endpoint import LinkEndpoint, Received, new_session_id
 from common.link.protocol import (
+    ABORT_REASONS,
     MAX_DATAGRAM_BYTES,
+    REFUSAL_REASONS,
     VERSION,
     Command,
+    CommandResult,
     Header,
     Message,
     MessageType,
@@ -55,11 +58,14 @@ from common.link.stats import LinkStats
 from common.link.transport import Transport, UdpTransport, require_loopback
 
 __all__ = [
+    "ABORT_REASONS",
     "MAX_DATAGRAM_BYTES",
     "REASONS",
+    "REFUSAL_REASONS",
     "TAG_BYTES",
     "VERSION",
     "Command",
+    "CommandResult",
     "Header",
     "LinkConfig",
     "LinkEndpoint",

@@ -45,7 +45,9 @@ import msgpack
 from common.link.protocol import (
     MAX_DATAGRAM_BYTES,
     VERSION,
+    VERSION_ADDED,
     Command,
+    CommandResult,
     Header,
     Message,
     MessageType,
@@ -104,11 +106,13 @@ STATE_KEYS: Final = {
     "pe": "period_error_p99_ms", "ov": "overruns", "ra": "ref_age_ms",
     "na": "refs_accepted", "nr": "refs_rejected", "ca": "command_ack",
     "cm": "control",  # wire v2
+    "cr": "command_result", "cw": "command_reason",  # wire v3
 }
 _REF_SET: Final = frozenset(REFERENCE_KEYS)
 _STATE_SET: Final = frozenset(STATE_KEYS)
 _COMMANDS: Final = frozenset(c.value for c in Command)
 _MODES: Final = frozenset(m.value for m in Mode)
+_RESULTS: Final = frozenset(r.value for r in CommandResult)
 _U64: Final = 2**64 - 1
 
 # msgpack limits: far above what a valid message needs, far below what could hurt.
@@ -184,6 +188,7 @@ def _state_wire(s: StateReport) -> dict[str, Any]:
         "ar": s.armed, "lh": s.loop_hz, "pe": s.period_error_p99_ms, "ov": s.overruns,
         "ra": s.ref_age_ms, "na": s.refs_accepted, "nr": s.refs_rejected,
         "ca": s.command_ack, "cm": s.control,
+        "cr": s.command_result.value, "cw": s.command_reason,
     }
 
 
@@ -315,6 +320,9 @@ def _state(p: dict[str, Any]) -> StateReport:
         raise _schema(f"unknown mode {md[:16]!r}")
     if type(p["ar"]) is not bool:
         raise _schema("armed must be a bool")
+    cr = _str(p["cr"], "command_result")
+    if cr not in _RESULTS:
+        raise _schema(f"unknown command result {cr[:16]!r}")
     ra = p["ra"]
     return StateReport(
         xi_r=_floats(p["x"], 3, "xi_r"), xi_dot_r=_floats(p["xd"], 3, "xi_dot_r"),
@@ -328,6 +336,7 @@ def _state(p: dict[str, Any]) -> StateReport:
         refs_accepted=_uint(p["na"], "refs_accepted"),
         refs_rejected=_uint(p["nr"], "refs_rejected"),
         command_ack=_uint(p["ca"], "command_ack"), control=_str(p["cm"], "control"),
+        command_result=CommandResult(cr), command_reason=_str(p["cw"], "command_reason"),
     )
 
 
@@ -369,7 +378,7 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
     if type(v) is not int:
         raise _schema("version missing")
     if v != VERSION:
-        hint = (" (a peer from before the [control] fields of v2: update it)"
+        hint = (f" (a peer from before {VERSION_ADDED.get(v + 1, 'this version')}: update it)"
                 if v < VERSION else " (a newer peer: update this side)")
         raise Rejected("bad_version", f"got {v}, this code speaks {VERSION}{hint}")
     t = obj.get("t")

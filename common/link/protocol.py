@@ -33,7 +33,12 @@ from typing import Final
 #: Wire format version; a receiver rejects any other value ("bad_version").
 #: 2: the control split of design §9 — Reference ``cm`` (control) and ``f`` (F_u),
 #: StateReport ``cm`` (the control the slave applied). A version-1 peer predates them.
-VERSION: Final = 2
+#: 3: command results — StateReport ``cr`` (what became of command ``ca``) and ``cw``
+#: (why it was refused or aborted), like MAVLink's COMMAND_ACK and MAV_RESULT.
+VERSION: Final = 3
+
+#: What each wire version added, for the ``bad_version`` hint of an older peer.
+VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3"}
 
 #: What ``Reference.control`` may say: the slave's own position loop, or the master's
 #: force command F_u (design §9, ground control).
@@ -89,6 +94,46 @@ class Mode(StrEnum):
     HOLD = "hold"
     LANDING = "landing"
     LANDED = "landed"
+
+
+class CommandResult(StrEnum):
+    """What became of the latest command the slave consumed (StateReport ``cr``, wire v3).
+
+    ``NONE``: no command consumed from this master session yet. ``ACCEPTED``: acted on,
+    its manoeuvre under way (a take-off climbing, a landing descending). ``DONE``: its
+    effect is complete (armed, disarmed, holding, flying after a take-off, on the ground
+    after a landing). ``REFUSED``: not acted on, and nothing changed; the reason says why.
+    ``ABORTED``: acted on, then cut short before it was done (a take-off ended by a
+    failsafe hold); the reason says by what.
+    """
+
+    NONE = "none"
+    ACCEPTED = "accepted"
+    DONE = "done"
+    REFUSED = "refused"
+    ABORTED = "aborted"
+
+
+#: Why a command was refused (``cw`` with ``cr`` = refused), by the mode it met.
+REFUSAL_REASONS: Final = {
+    "flying": "disarm, arm or take-off while in the air (land first)",
+    "not_armed": "take-off while disarmed (arm first)",
+    "on_ground": "hold or land on the ground",
+    "failsafe_latched": "take-off after a failsafe (it takes a new arm)",
+    "landing": "arm or take-off during a pilot's landing",
+    "already_armed": "arm while armed on the ground",
+    "already_disarmed": "disarm while disarmed",
+    "already_holding": "hold while holding",
+    "already_landing": "land while landing",
+    "no_fresh_reference": "arm or take-off without a reference younger than hold_after_s",
+    "master_restart": "the command rode in the packet that revealed a master restart",
+}
+#: Why an accepted command was cut short (``cw`` with ``cr`` = aborted).
+ABORT_REASONS: Final = {
+    "link_lost_hold": "the link went silent: the slave holds (re-arm to resume)",
+    "master_restart": "a new master session: the slave holds (re-arm to resume)",
+    "fc_refused": "the flight controller refused to arm (its arming checks)",
+}
 
 
 class MessageType(StrEnum):
@@ -158,7 +203,9 @@ class StateReport:
     send stamp, plus the time it waited in the slave) the reference used by the last
     control step was, or ``None`` before the first reference. ``control`` (wire v2) is
     what the slave applied: "onboard", "ground", or "fallback" (its onboard hold after
-    the ground loop misbehaved).
+    the ground loop misbehaved). ``command_result`` and ``command_reason`` (wire v3) say
+    what became of command ``command_ack``: accepted, done, or refused/aborted with one
+    of :data:`REFUSAL_REASONS` / :data:`ABORT_REASONS` (empty otherwise).
     """
 
     xi_r: tuple[float, ...]
@@ -177,9 +224,13 @@ class StateReport:
     refs_rejected: int = 0
     command_ack: int = 0
     control: str = "onboard"
+    command_result: CommandResult = CommandResult.NONE
+    command_reason: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "control", str(self.control))
+        object.__setattr__(self, "command_result", CommandResult(self.command_result))
+        object.__setattr__(self, "command_reason", str(self.command_reason))
         object.__setattr__(self, "xi_r", _vec(self.xi_r, 3, "xi_r"))
         object.__setattr__(self, "xi_dot_r", _vec(self.xi_dot_r, 3, "xi_dot_r"))
         object.__setattr__(self, "q_r", _vec(self.q_r, 4, "q_r"))
@@ -332,7 +383,18 @@ def check_state(s: StateReport) -> str | None:
         return "out_of_bounds"
     if not _TOKEN.fullmatch(s.failsafe) or s.control not in APPLIED_CONTROLS:
         return "schema"
+    if not result_reason_valid(s.command_result, s.command_reason):
+        return "schema"
     return None
+
+
+def result_reason_valid(result: CommandResult, reason: str) -> bool:
+    """A reason exactly when the result needs one, and from the documented list."""
+    if result is CommandResult.REFUSED:
+        return reason in REFUSAL_REASONS
+    if result is CommandResult.ABORTED:
+        return reason in ABORT_REASONS
+    return reason == ""
 
 
 def check_payload(p: Payload) -> str | None:

@@ -49,6 +49,7 @@ class SessionFacts:
     commands_issued: list[str]
     compensation: dict[str, Any]
     slave_watch: dict[str, int] | None = None  # silences and restarts (one link only)
+    command_results: dict[str, Any] | None = None  # what the slave made of each command
 
 
 def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[str, Any]:
@@ -103,6 +104,7 @@ def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[st
         "slave_final_mode": s.slave_mode,
         "slave_modes_seen": s.counters.slave_modes,
         "commands_issued": s.commands_issued,
+        **(s.command_results or {"command_results": [], "commands_refused": {}}),
         "mission_done": bool(s.pilot.done),
         "pilot_rearms": s.pilot.rearms,
         **({} if s.slave_watch is None else {

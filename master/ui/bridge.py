@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
+from master.command_results import CommandOutcome
 from master.session import MasterSession
 from master.ui.guidance import next_step
 
@@ -34,6 +35,12 @@ if TYPE_CHECKING:
     from master.ui import UiSnapshot
 
 log = logging.getLogger(__name__)
+
+
+def _notice(out: CommandOutcome | None) -> str | None:
+    if out is None:
+        return None
+    return f"{'The master' if out.by == 'master' else 'The real drone'}: {out.sentence()}."
 
 
 def _recording_name(sink: Sink | None) -> str | None:
@@ -139,6 +146,7 @@ class UiBridge:
             hint=next_step(s.pilot, d, "ok" if ph is None else ph.report.failsafe,
                            None if s.watch is None else s.watch.state),
             pad=s.pilot.pad,
+            command_notice=_notice(s.results.notice(s.now())),
             predicted_position=None if pred is None else pred.xi_v,
             predicted_attitude=None if pred is None else pred.q_v,
         )

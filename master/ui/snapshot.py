@@ -184,6 +184,9 @@ class UiSnapshot:
     """What the operator can do next (e.g. after the scripted mission), or None."""
     pad: str | None = None
     """The joystick pilot's pad: "connected", "lost" or "none"; None for other pilots."""
+    command_notice: str | None = None
+    """A command the real drone refused or aborted, said for a few seconds
+    (master.command_results): ``disarm refused: flying (…)``; None otherwise."""
     predicted_position: Array | None = None
     """The predicted phantom: the real drone *now*, forecast from the latest report
     (master.prediction, design §9), V frame; None when there is no forecast."""

@@ -205,6 +205,11 @@ class BetaflightVehicle:
         return [frames.stick_us(roll), frames.stick_us(pitch), thr, frames.stick_us(yaw),
                 2000, 1000, 1000, 1000]
 
+    @property
+    def arm_refusals(self) -> int:
+        """Arm requests the firmware refused so far (its arming-disable flags were set)."""
+        return len(self.fc.arm_refusals)
+
     def _check_arming(self, now: float) -> None:
         """The arm switch as a pilot flips it: low until a fresh MSP_STATUS_EX shows no
         arming-disable flag, then high. Not armed ``arm_timeout_s`` after the request (or

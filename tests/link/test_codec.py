@@ -362,6 +362,44 @@ def test_largest_messages_fit_the_smallest_allowed_datagram() -> None:
         assert len(encode(Message(h, p))) == len(data) - TAG_BYTES + CRC_BYTES
 
 
+def test_version_2_peer_is_rejected_with_the_reason() -> None:
+    """A peer from before the command results (wire v2) is refused, saying why."""
+    w = _wire(message(state()))
+    w["v"] = 2
+    for k in ("cr", "cw"):
+        w["p"].pop(k)
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == "bad_version"
+    assert "got 2, this code speaks 3" in str(info.value)
+    assert "command results of v3" in str(info.value) and "update it" in str(info.value)
+
+
+@pytest.mark.parametrize(("cr", "cw"), [
+    ("done", "flying"),          # a reason where none belongs
+    ("refused", ""),             # a refusal without its reason
+    ("refused", "link_lost_hold"),  # an abort's reason on a refusal
+    ("aborted", "flying"),       # a refusal's reason on an abort
+    ("refused", "because"),      # not a documented reason
+    ("maybe", ""),               # not a result
+    ("none", "already_armed"),
+])
+def test_command_results_and_reasons_are_checked(cr: str, cw: str) -> None:
+    w = _wire(message(state()))
+    w["p"]["cr"], w["p"]["cw"] = cr, cw
+    assert _reason(_pack(w)) == "schema"
+
+
+def test_command_results_round_trip() -> None:
+    for cr, cw in (("refused", "flying"), ("aborted", "fc_refused"), ("accepted", "")):
+        m = message(state(command_result=cr, command_reason=cw))
+        back = decode(encode(m, KEY), KEY).payload
+        assert (back.command_result, back.command_reason) == (cr, cw)  # type: ignore[union-attr]
+    w = _wire(message(state()))
+    w["p"]["cr"] = 1  # a type confusion
+    assert _reason(_pack(w)) == "schema"
+
+
 def test_version_1_peer_is_rejected_with_the_reason() -> None:
     """A peer from before the [control] fields (wire v1) is refused, saying why."""
     w = _wire()

@@ -86,7 +86,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 2 and "version 2" in DOC and "exactly 2 (`VERSION`)" in DOC
+    assert protocol.VERSION == 3 and "version 3" in DOC and "exactly 3 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
@@ -114,6 +114,15 @@ def test_constants_in_the_text_are_the_codes() -> None:
         r"[A-Za-z0-9_.\-]{1,16}"
     assert "1–24 of `A-Z a-z 0-9 _ . -`" in st["fs"][-1] and protocol._TOKEN.pattern == \
         r"[A-Za-z0-9_.\-]{1,24}"
+    assert all(f"`{r.value}`" in st["cr"][-1] for r in protocol.CommandResult)
+
+
+def test_every_command_result_reason_is_documented_in_section_6() -> None:
+    sec = _section("Command results (v3)")
+    for reason in (*protocol.REFUSAL_REASONS, *protocol.ABORT_REASONS):
+        assert f"| `{reason}` |" in sec, reason
+    documented = set(re.findall(r"^\| `([a-z_]+)` \| (?:refused|aborted)", sec, re.M))
+    assert documented == set(protocol.REFUSAL_REASONS) | set(protocol.ABORT_REASONS)
 
 
 def test_sequence_rules_in_the_text_are_the_filters() -> None:
@@ -166,15 +175,21 @@ def _extremes() -> dict[tuple[str, bool], tuple[int, int]]:
                         control="ground" if fu else "onboard", F_u=fu)
         out.setdefault(("ref", k is not None), []).append(
             len(encode(Message(head("master", big), ref), k)))
-    for big, k, age, mode, fs in itertools.product(
+    from common.link.protocol import ABORT_REASONS, REFUSAL_REASONS, CommandResult
+
+    longest = max((*REFUSAL_REASONS, *ABORT_REASONS), key=len)
+    results = [(CommandResult.NONE, ""), (CommandResult.DONE, ""),
+               (CommandResult.ACCEPTED, ""), (CommandResult.REFUSED, longest)]
+    for big, k, age, mode, fs, (cr, cw) in itertools.product(
             [False, True], [None, key], [None, 12.5], [Mode.IDLE, Mode.TAKEOFF],
-            ["ok", "link_lost_land"]):
+            ["ok", "link_lost_land"], results):
         big_int = (1 << 31) if big else 0
         st = StateReport((f, f, f), (f, f, f), (1, 0, 0, 0), (f, f, f), (f, f, f, f), mode=mode,
                          failsafe=fs, armed=big, loop_hz=499.9 if big else 0.0,
                          period_error_p99_ms=f, overruns=big_int, ref_age_ms=age,
                          refs_accepted=big_int, refs_rejected=big_int, command_ack=big_int,
-                         control="fallback" if big else "onboard")
+                         control="fallback" if big else "onboard", command_result=cr,
+                         command_reason=cw)
         out.setdefault(("state", k is not None), []).append(
             len(encode(Message(head("slave", big), st), k)))
     return {kk: (min(v), max(v)) for kk, v in out.items()}

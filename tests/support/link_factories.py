@@ -8,11 +8,14 @@ import time
 from hypothesis import strategies as st
 
 from common.link.protocol import (
+    ABORT_REASONS,
     MAX_BODY_RATE_RAD_S,
     MAX_POSITION_M,
     MAX_ROTOR_SPEED_RAD_S,
     MAX_VELOCITY_M_S,
+    REFUSAL_REASONS,
     Command,
+    CommandResult,
     Header,
     Message,
     Mode,
@@ -43,7 +46,7 @@ def state(**kw: object) -> StateReport:
         omega_r=(0.01, -0.02, 0.0), rotor_speeds_rad_s=(290.0, 291.5, 289.0, 290.2),
         mode=Mode.FLYING, failsafe="ok", armed=True, loop_hz=500.0,
         period_error_p99_ms=0.08, overruns=2, ref_age_ms=1.25, refs_accepted=1234,
-        refs_rejected=5, command_ack=3,
+        refs_rejected=5, command_ack=3, command_result=CommandResult.DONE,
     )
     base.update(kw)
     return StateReport(**base)  # type: ignore[arg-type]
@@ -87,6 +90,12 @@ references = st.builds(
     .filter(str.isprintable),
 )
 
+# (cr, cw): a reason exactly with refused/aborted, from its documented list
+_results = (st.sampled_from([CommandResult.NONE, CommandResult.ACCEPTED, CommandResult.DONE])
+            .map(lambda r: (r, ""))
+            | st.sampled_from(sorted(REFUSAL_REASONS)).map(lambda w: (CommandResult.REFUSED, w))
+            | st.sampled_from(sorted(ABORT_REASONS)).map(lambda w: (CommandResult.ABORTED, w)))
+
 states = st.builds(
     StateReport, xi_r=_vec(3, MAX_POSITION_M), xi_dot_r=_vec(3, MAX_VELOCITY_M_S),
     q_r=_unit_quaternions(), omega_r=_vec(3, MAX_BODY_RATE_RAD_S),
@@ -95,6 +104,7 @@ states = st.builds(
     armed=st.booleans(), loop_hz=st.floats(0, 1e4), period_error_p99_ms=st.floats(0, 1e3),
     overruns=_u64, ref_age_ms=st.none() | st.floats(0, 1e5), refs_accepted=_u64,
     refs_rejected=_u64, command_ack=_u64,
-)
+).flatmap(lambda s: _results.map(
+    lambda rw: StateReport(**{**vars(s), "command_result": rw[0], "command_reason": rw[1]})))
 
 messages = st.builds(Message, header=headers, payload=references | states)

@@ -73,12 +73,18 @@ def test_minimal_client_flies_the_square_and_lands_the_slave(
     assert result["max_altitude_m"] >= 0.9  # took off to ~1 m
     assert min(result["extent_xy_m"]) >= 0.9  # flew the 1 m square
     assert result["rms_error_m"] <= 0.15
+    # wire v3: the client read the result of its disarm in the air, refused and why
+    assert result["disarm_in_air"] == ["refused", "flying"], result
     ss = read_json(tmp_path / "slave.json")
     assert [(t["from"], t["to"], t["cause"]) for t in ss["transitions"]] == [
         ("idle", "armed", "arm"), ("armed", "takeoff", "takeoff"),
         ("takeoff", "flying", "at_target"), ("flying", "landing", "land"),
         ("landing", "landed", "touchdown"), ("landed", "idle", "disarm")]
     assert ss["failsafe_events"] == {} and ss["final_mode"] == "idle" and not ss["armed"]
+    assert ss["command_refusals"] == {"refused: flying": 1}, ss["command_refusals"]
+    assert [(c["command"], c["result"]) for c in ss["command_results"]] == [
+        ("arm", "done"), ("takeoff", "accepted"), ("takeoff", "done"), ("disarm", "refused"),
+        ("land", "accepted"), ("land", "done"), ("disarm", "done")], ss["command_results"]
     # with a key, the references the client sent before it had heard the slave do not
     # echo the slave's session: not used, each counted as unconfirmed (PROTOCOL.md §4)
     reasons = ss["rejected_by_reason"]

@@ -312,6 +312,29 @@ def test_hold_hotkey_stops_the_virtual_drone_next_to_its_phantom(operator: Opera
     assert f["Slave mode"] == "flying", f
 
 
+def test_commands_refused_in_the_air_are_said_on_the_page_with_their_reason(
+        operator: Operator) -> None:
+    """Arm in the air reaches the slave and comes back refused (wire v3 ``cr``/``cw``);
+    Disarm in the air is refused by the master itself: each shows on the banner (for
+    NOTICE_S, tests/master/test_command_results.py)."""
+    master = operator.in_the_air()
+    page = operator.page
+    blur(page)
+    mark = len(master.lines)
+    page.get_by_role("button", name="Arm").click(force=True)  # type: ignore[attr-defined]
+    line = page.locator('[data-field="Command"]')  # type: ignore[attr-defined]
+    line.wait_for(state="visible", timeout=10000)
+    assert "The real drone: arm refused: flying" in line.inner_text()
+    assert "COMMAND REFUSED" in page.locator("text=COMMAND REFUSED").first.inner_text()  # type: ignore[attr-defined]
+    master.wait_line(re.compile(r"the real drone arm refused: flying"), 5.0, start=mark)
+    page.get_by_role("button", name="Disarm").click(force=True)  # type: ignore[attr-defined]
+    wait_for_text = time.monotonic() + 10.0
+    while "The master: disarm refused" not in line.inner_text():
+        assert time.monotonic() < wait_for_text, line.inner_text()
+        time.sleep(0.1)
+    assert status_fields(page)["Slave mode"] in ("flying", "hold")  # nothing changed
+
+
 def test_c_hotkey_cycles_the_camera_of_the_tab(operator: Operator) -> None:
     operator.camera(CAMERA_MODES["chase"])
     page = operator.page

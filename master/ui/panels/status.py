@@ -62,13 +62,24 @@ def banner_html(snap: UiSnapshot | None, flight_controller: str = "") -> str:
         f'<span style="{pill};background:{colour}">LINK {state.upper()}</span>'
         f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
         f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span>'
-        f'{pad_pill}<br>'
+        f'{pad_pill}{command_pill(None if snap is None else snap.command_notice, pill)}<br>'
         + (f'<span data-field="Flight controller">flight controller: '
            f'{html.escape(flight_controller)}</span><br>' if flight_controller else '') +
         f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
         f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; '
         f'<span style="color:#783ceb">□</span> predicted (now)&nbsp; {rec}'
         f'{hint_html(None if snap is None else snap.hint)}</div>')
+
+
+def command_pill(notice: str | None, pill: str) -> str:
+    """The refused (or aborted) command, in orange beside the mode pill, with the
+    slave's reason as its title and a line of its own (empty without a notice)."""
+    if not notice:
+        return ""
+    label = "COMMAND ABORTED" if " aborted: " in notice else "COMMAND REFUSED"
+    return (f'<span style="{pill};background:#f76707">{label}</span>'
+            '<div data-field="Command" style="margin-top:2px;color:#d9480f;font-weight:600">'
+            f'✖ {html.escape(notice)}</div>')
 
 
 def hint_html(hint: str | None) -> str:
