@@ -30,6 +30,7 @@ def _assert_completed_without_failsafe(f: Flight) -> None:
     s, sl = f.summary, f.slave
     assert s["mission_done"], "the square was not finished"
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"], s["commands_issued"]
+    assert s["commands_refused"] == {} and sl["command_refusals"] == {}, s["command_results"]
     assert s["failsafe_events"] == 0, s["failsafe_kinds"]
     assert sl["failsafe_events"] == {}, sl["failsafe_log"]
     assert sl["final_mode"] in ("idle", "landed") and not sl["armed"], sl["transitions"]

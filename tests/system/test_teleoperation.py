@@ -53,6 +53,10 @@ def _assert_clean_flight(s: dict, *, min_path_m: float, max_lost: int = 0) -> No
     assert s["link_lost_down"] <= max_lost, s["link_lost_down"]
     assert s["mission_done"] is True
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
+    # wire v3: every command came back carried out, none refused
+    assert s["commands_refused"] == {}, s["command_results"]
+    assert {(r["command"], r["result"]) for r in s["command_results"]} >= {
+        ("arm", "done"), ("takeoff", "done"), ("land", "done")}, s["command_results"]
     assert s["slave_final_mode"] in ("idle", "landed")
     assert s["slave_loop_hz"] == pytest.approx(500.0, rel=0.05)
 
