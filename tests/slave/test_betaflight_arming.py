@@ -88,3 +88,21 @@ def test_disarm_is_the_switch_low() -> None:
     fc.report(1.0, armed=True)
     v.set_motors(Motors.OFF)
     assert v._arm is None and v._rc(None, 0.01)[AUX1] == 1000
+
+
+def test_a_refusal_is_counted_for_the_slave_which_aborts_the_arm_on_the_wire() -> None:
+    """The vehicle's ``arm_refusals`` count is what the slave turns into the arm's result
+    ``aborted: fc_refused`` (slave.modes.flight_controller_refused, wire v3)."""
+    from common.link import Command, CommandResult
+    from slave.modes import ModeState, flight_controller_refused
+
+    fc = StandInFC()
+    v = _vehicle(fc)
+    assert v.arm_refusals == 0
+    for k in range(1, 12):
+        fc.report(0.1 * k, flags=1 << 7)
+        v._check_arming(0.1 * k)
+    assert v.arm_refusals == 1
+    armed = ModeState(armed=True, result=CommandResult.DONE, result_command=Command.ARM)
+    out = flight_controller_refused(armed)
+    assert (out.result, out.reason) == (CommandResult.ABORTED, "fc_refused")

@@ -53,6 +53,35 @@ class Sim:
         return next(t for t, m, _ in self.timeline if m is mode)
 
 
+def test_the_state_reports_carry_each_commands_result_and_the_summary_keeps_them() -> None:
+    s = Sim()
+    s.issue(Command.ARM)
+    st = s.run(0.1)
+    assert (st.command_ack, st.command_result, st.command_reason) == (1, "done", "")
+    s.issue(Command.TAKEOFF)
+    assert s.run(0.5).command_result == "accepted"  # climbing
+    assert s.run(7.5).command_result == "done"  # flying
+    s.issue(Command.DISARM)
+    st = s.run(0.1)
+    assert (st.mode, st.command_ack, st.command_result, st.command_reason) == (
+        Mode.FLYING, 3, "refused", "flying")
+    sm = s.site.summary()
+    assert sm["command_refusals"] == {"refused: flying": 1}
+    assert [(r["command"], r["result"]) for r in sm["command_results"]] == [
+        ("arm", "done"), ("takeoff", "accepted"), ("takeoff", "done"), ("disarm", "refused")]
+
+
+def test_a_flight_controller_that_refuses_to_arm_aborts_the_arm_on_the_wire(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    s = Sim()
+    s.issue(Command.ARM)
+    assert s.run(0.1).command_result == "done"
+    monkeypatch.setattr(type(s.site.vehicle), "arm_refusals", property(lambda self: 1))
+    st = s.run(0.1)
+    assert (st.command_result, st.command_reason) == ("aborted", "fc_refused")
+    assert s.site.summary()["command_refusals"] == {"aborted: fc_refused": 1}
+
+
 def _err(st: StateReport) -> float:
     return float(np.linalg.norm(np.asarray(st.xi_r) - TARGET_R))
 
