@@ -340,8 +340,8 @@ def _campaign_pairs(count: int, seed: int, progress: Callable[[str], None],
             d.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
         jobs = pair_jobs(key=key, count=count, seed=seed, pool=pool, progress=progress)
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            futs = {part: pool.submit(job, dirs[part]) for part, job in jobs.items()}
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            futs = {part: ex.submit(job, dirs[part]) for part, job in jobs.items()}
             fz, twin = futs["fuzzed"].result(), futs["twin"].result()
         progress(f"pair {tag}: {time.monotonic() - t0:.1f} s")
         for r in campaign_rows(fz, twin, keyed=keyed, count=count):
