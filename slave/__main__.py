@@ -6,12 +6,15 @@ Usage::
                     [--summary FILE] [--truth FILE.npz] [--duration S] [--master-host ADDR]
                     [--slave-host ADDR] [--peer-host ADDR] [--bind-host ADDR]
                     [--router ADDR[:PORT]] [--vehicle ID] [--backend emulated|betaflight-sitl]
+                    [--world FILE]
                     [--key-file PATH | --key-env VAR] [--set KEY=VALUE ...]
 
 ``--backend betaflight-sitl`` (``[slave] vehicle_backend``) flies Betaflight 4.6's SITL
 firmware instead of the emulated drone's own attitude loop, inside a network namespace
 the slave makes and removes (root; :mod:`slave.betaflight`, docs/betaflight.md); its
-summary then carries ``flight_controller``.
+summary then carries ``flight_controller``. ``--world FILE`` (``[world] file``) flies
+the emulated drone among the obstacles of a world file that only the slave knows
+(docs/world.md): touching one is a collision, counted in the summary.
 Runs the control loop at ``[slave] rate_hz`` (500 Hz) on absolute deadlines, receives
 the master's references on the ``[link]`` port and sends its state at
 ``[slave] state_rate_hz`` (100 Hz). Ctrl-C or SIGTERM stop it cleanly; it then prints one
@@ -88,6 +91,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--backend", choices=["emulated", "betaflight-sitl"],
                     help="override [slave] vehicle_backend: the emulated drone (default) or "
                          "Betaflight's SITL firmware in the loop (root; docs/betaflight.md)")
+    ap.add_argument("--world", metavar="FILE",
+                    help="override [world] file: the obstacles the drone flies among (TOML, "
+                         "R frame; e.g. configs/worlds/pillars.toml; docs/world.md)")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_link_arguments(ap, "slave")
@@ -121,10 +127,16 @@ def configure(args: argparse.Namespace
         overrides.append(f'slave.vehicle_backend="{args.backend}"')
     if args.transport:
         overrides.append(f'link.transport="{args.transport}"')
+    if args.world is not None:
+        overrides.append(f"world.file={json.dumps(args.world)}")
     overrides += link_overrides(args, "slave")
     cf = ConfigFile.load(args.config).with_overrides(overrides)
     check_config(cf, SECTIONS)  # a typo'd key fails, not flies
     params, gains, scfg = load_parts(cf)
+    if scfg.vehicle_backend != "emulated" and scfg.world and scfg.world.world.obstacles:
+        raise ConfigError(f"config key world.file needs the emulated drone ([slave] "
+                          f"vehicle_backend = \"emulated\"): the {scfg.vehicle_backend} "
+                          f"backend has no collisions ({cf.origin('world.file')})")
     ground = build_ground_force(cf, params, gains.K_pt)  # [control] against the vehicle
     lcfg = LinkConfig.from_section(cf.section("link", required=False))
     bcfg = (BetaflightConfig.from_section(cf.section("betaflight", required=False))
@@ -192,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         log.info("slave ready: %g Hz loop, state at %g Hz, %s, %s backend, HMAC %s",
                  scfg.rate_hz, scfg.state_rate_hz, where, site.vehicle.backend,
                  "on" if lcfg.authenticated else "off")
+        _announce_world(site)
         summary = run(site, loop, stop, clock_ns=link.now_ns)  # the clock of the stamps
         if truth is not None:
             clk = summary.get("delay") or {}
@@ -218,6 +231,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _announce_world(site: SlaveSite) -> None:
+    """One log line: the world flown in and the sensor."""
+    c, s = site.contacts, site.sensor
+    if c is not None:
+        w = c.world
+        log.info("slave world: %s (%d obstacles%s), drone radius %g m, on collision: %s",
+                 w.path or w.name, len(w.obstacles),
+                 "" if w.seed is None else f", seed {w.seed}", c.radius_m,
+                 "cut the motors" if c.cut_motors else "continue")
+    if s is not None:
+        log.info("slave sensor: %s, %d rays per scan at %g Hz", s.spec.name,
+                 s.rays_per_scan, s.spec.rate_hz)
+
+
 @contextlib.contextmanager
 def _closing(fc: FlightController | None) -> Iterator[None]:
     """Stop the SITL (by PID) and remove its namespace however the run ends."""
@@ -231,9 +258,11 @@ def _closing(fc: FlightController | None) -> Iterator[None]:
 def _warm_up(site: SlaveSite) -> None:
     """Compile/load the numba kernels before the loop starts, not in its first tick."""
     from common.sim import kernels
+    from common.world import geometry
 
     t0 = time.perf_counter()
     kernels.warm_up()
+    geometry.warm_up()
     d = site.vehicle.drone
     d.reset(d.state, motors="off")
     d.step(2)

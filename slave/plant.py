@@ -13,12 +13,16 @@ period) and adds what the simulator does not know about:
 
 While the motors are off or spinning the vehicle rests on the ground and the dynamics
 are not integrated (nothing moves); take-off starts the integration from that rest.
+
+Given :class:`slave.collision.Contacts`, the obstacles and walls of the world are solid
+too: checked and resolved after every step, before the ground (docs/world.md).
 """
 
 from __future__ import annotations
 
 import logging
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,6 +34,9 @@ from common.models.params import QuadParams
 from common.models.state import OMEGA, QUAT, VEL, make_state
 from common.sim.emulated_drone import EmulatedDrone
 from slave.reference import RefR, yaw_of
+
+if TYPE_CHECKING:
+    from slave.collision import Contacts
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +94,10 @@ class Vehicle:
     def __init__(self, params: QuadParams, gains: QuaternionGains, *, dt_s: float = 1e-3,
                  control_rate_hz: float = 500.0, ground_z_m: float = 0.0,
                  idle_spin_fraction: float = 0.3, backend: str = "auto",
-                 max_step_s: float = 0.02, envelope: Envelope | None = None) -> None:
+                 max_step_s: float = 0.02, envelope: Envelope | None = None,
+                 contacts: Contacts | None = None) -> None:
         self.params = params
+        self.contacts = contacts  # the world's obstacles and walls (None: none)
         self.ground_z_m = ground_z_m
         self.max_step_s = max_step_s
         self.drone = make_drone(params, gains, dt_s, control_rate_hz, backend, envelope)
@@ -131,6 +140,8 @@ class Vehicle:
             return
         if self.motors is Motors.FLY:
             self._rest = rest_on_ground(self.drone.state, self.ground_z_m)
+            if self.contacts is not None:
+                self.contacts.landed()
         elif motors is Motors.FLY:
             idle = np.full(4, self.idle_speed_rad_s)
             self.drone.reset(self._rest, motors="off")
@@ -142,7 +153,10 @@ class Vehicle:
         if self.motors is not Motors.FLY:
             return
         self.drone.set_reference_r(ref.xi, ref.xi_dot, ref.q_psi)
-        self.drone.advance(min(duration_s, self.max_step_s))
+        step_s = min(duration_s, self.max_step_s)
+        self.drone.advance(step_s)
+        if self.contacts is not None:
+            self.contacts.after_step(self.drone, step_s)
         x = self.drone.state
         if x[2] > self.ground_z_m:
             return

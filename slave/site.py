@@ -14,7 +14,9 @@ period (:meth:`SlaveSite.tick`), in this order::
                           [workspace] box minus the envelope's margins, braking for the
                           walls, within the speed limits (common.control.box_guard)
       → vehicle           slave controller (3.13)–(3.16), bounded by the [envelope]
-                          (common.control.bounded_force), motors, RK4, ground
+                          (common.control.bounded_force), motors, RK4, the world's
+                          obstacles and walls (slave.collision), ground
+      → sensor            the [sensor]'s beams due by now, cast at the new pose
       → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
 
 :func:`run` drives it from a :class:`common.timing.FixedRateLoop` until asked to stop and
@@ -45,10 +47,13 @@ from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim import kernels as kern
 from common.sim.loops import VEHICLE_BACKENDS, SlaveSimConfig, check_not_a_vehicle_backend
 from common.timing import FixedRateLoop, LoopStats
+from common.world.sensor import RangeSensor
+from slave.collision import Contacts, crash_mode, disarm_after_crash
 from slave.force_mode import ForceCommand, GroundForce
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
 from slave.plant import Motors, Vehicle
 from slave.reference import ReferenceShaper, RefR, guarded, map_reference
+from slave.world import WorldConfig, WorldParts, room_r, world_parts
 
 if TYPE_CHECKING:
     from slave.betaflight.vehicle import BetaflightVehicle
@@ -69,7 +74,9 @@ class SlaveConfig:
     ``envelope`` (``[envelope]`` with ``[vehicle]``): the bounded slave law and the
     limits of the slave's own box; None flies the thesis's unbounded law without a box.
     ``workspace`` (``[workspace]``, V frame): the box the slave keeps its references in
-    (None: no box). :func:`load_parts` fills both from the config file.
+    (None: no box). ``world`` (``[world]``, ``[sensor]``): the obstacles, what a collision
+    does and the range sensor (None: the empty world of the box, no sensor).
+    :func:`load_parts` fills all three from the config file.
     """
 
     rate_hz: float = same_as(SlaveSimConfig, "rate_hz")
@@ -89,6 +96,7 @@ class SlaveConfig:
     modes: ModeConfig = nested(ModeConfig)
     envelope: Envelope | None = derived(None)
     workspace: Workspace | None = derived(None)
+    world: WorldParts | None = derived(None)
 
     @property
     def period_s(self) -> float:
@@ -144,10 +152,12 @@ def load_parts(cf: ConfigFile) -> tuple[QuadParams, QuaternionGains, SlaveConfig
     envelope = Envelope.from_section(params, cf.section("envelope", required=False))
     workspace = (Workspace.from_section(cf.section("workspace"))
                  if cf.has("workspace") else None)
+    world = world_parts(cf, params, workspace, cfg.modes.ground_z_m,
+                        cfg.modes.takeoff_altitude_m, envelope.box_margin_m)
     return (
         params,
         QuaternionGains.from_section(cf.section("controller.slave")),
-        replace(cfg, envelope=envelope, workspace=workspace),
+        replace(cfg, envelope=envelope, workspace=workspace, world=world),
     )
 
 
@@ -162,11 +172,15 @@ class SlaveSite:
         self.cfg = cfg
         self.ground = ground  # ground control (design §9): the master's F_u, slave.force_mode
         self.link = link
+        #: the world made solid (None with a vehicle given: its own physics) and the sensor
+        self.contacts, self.sensor = _world_of(cfg, params, emulated=vehicle is None)
+        self._crash_landing = False
         #: the emulated drone, or one given (the Betaflight backend, slave.betaflight)
         self.vehicle: Vehicle | BetaflightVehicle = vehicle or Vehicle(
             params, gains, dt_s=cfg.integrator_dt_s, control_rate_hz=cfg.rate_hz,
             ground_z_m=cfg.modes.ground_z_m, idle_spin_fraction=cfg.idle_spin_fraction,
             backend=cfg.backend, max_step_s=5 * cfg.period_s, envelope=cfg.envelope,
+            contacts=self.contacts,
         )
         ground_z_m = cfg.modes.ground_z_m
         ws, env = cfg.workspace, cfg.envelope
@@ -221,6 +235,7 @@ class SlaveSite:
         pending: list[Received | None] = [*received] if received else [None]
         for rx in pending:
             self._advance_modes(t_s, now_ns, rx, x)
+        self._after_collision(t_s, x)
         mode = self.mode.mode
         ref, guard = self._reference(received, t_s, dt, x)
         ref, gflags = self._keep_in_box(ref, guard)  # the one place the reference is guarded
@@ -237,6 +252,7 @@ class SlaveSite:
                 self.time_speed_s += step_s
             if mode is Mode.FLYING:
                 self.ground_contacts_flying += self.vehicle.ground_contacts - contacts
+        self._sense(t_s)
         self._track(mode)
         self._ref_age(now_ns)
         if self._ticks % self.cfg.state_every == 0:
@@ -356,6 +372,26 @@ class SlaveSite:
         out, flags = guarded(guard, ref)
         self._boxed = (ref, guard, out, flags)
         return out, flags
+
+    def _after_collision(self, t_s: float, x: np.ndarray) -> None:
+        """A collision that cut the motors takes the mode along (slave.collision): the
+        drone falls as in landing, and is landed and disarmed once on the ground."""
+        c = self.contacts
+        if c is None:
+            return
+        if c.crashed:
+            self._crash_landing = True
+            self.mode, tr = crash_mode(self.mode, t_s, _xyz(x))
+            if tr is not None:
+                self._record(tr)
+        elif self._crash_landing and self.mode.mode is not Mode.LANDING:
+            self.mode = disarm_after_crash(self.mode)
+            self._crash_landing = False
+
+    def _sense(self, t_s: float) -> None:
+        """The sensor's beams due by ``t_s`` at the drone's pose (scans stay here)."""
+        if self.sensor is not None:
+            self.sensor.advance(t_s, self.vehicle.state)
 
     def _virtual_r(self) -> RefR | None:
         """The newest master reference mapped to R (once per message)."""
@@ -528,7 +564,22 @@ class SlaveSite:
             "vehicle_backend": self.cfg.vehicle_backend,
             "ground": self.ground.summary() if self.ground is not None else None,
             **self.envelope_summary(),
+            **self.world_summary(),
         }
+
+    def world_summary(self) -> dict[str, Any]:
+        """The world and the sensor (docs/world.md): ``collisions``,
+        ``min_obstacle_distance_m``, ``min_wall_distance_m``, ``time_within_safety_s``,
+        ``world`` (None with a vehicle of its own physics: the Betaflight backend) and
+        ``sensor`` (scans, rays, compute time per scan; None when off)."""
+        out: dict[str, Any] = (self.contacts.summary() if self.contacts is not None else {
+            "collisions": None, "min_obstacle_distance_m": None, "min_wall_distance_m": None,
+            "time_within_safety_s": None, "world": None})
+        s = self.sensor
+        out["sensor"] = None if s is None else {
+            "preset": s.spec.name, "rate_hz": s.spec.rate_hz, "rays_per_scan": s.rays_per_scan,
+            **s.stats.as_dict()}
+        return out
 
     def envelope_summary(self) -> dict[str, Any]:
         """How hard the real drone met its envelope (design §8), JSON-ready.
@@ -564,6 +615,24 @@ class SlaveSite:
             "max_outside_box_m": round(self.max_outside_box_m, 4),
             "ground_contacts_flying": self.ground_contacts_flying,
         }
+
+
+def _world_of(cfg: SlaveConfig, params: QuadParams, emulated: bool
+              ) -> tuple[Contacts | None, RangeSensor | None]:
+    """The contacts of the emulated drone and the sensor from ``cfg.world`` (without
+    one: the empty world of the box, on the defaults of [world], no sensor)."""
+    parts = cfg.world
+    if parts is None:
+        from common.world.world import World
+
+        lo, hi = room_r(cfg.workspace, cfg.modes.ground_z_m)
+        parts = WorldParts(World.empty(lo, hi), WorldConfig(), None)
+    wc = parts.cfg
+    contacts = (Contacts(parts.world, params.radius_m, cut_motors=wc.on_collision == "cut",
+                         safety_distance_m=wc.safety_distance_m) if emulated else None)
+    sensor = (RangeSensor(parts.sensor, parts.world, parts.sensor_seed)
+              if parts.sensor is not None else None)
+    return contacts, sensor
 
 
 def _xyz(x: np.ndarray) -> tuple[float, float, float]:

@@ -83,6 +83,8 @@ COMMON_SECTIONS: Final[Registry] = {
 SITE_SECTIONS: Final[Mapping[str, str]] = {
     "slave": "slave",
     "betaflight": "slave",
+    "world": "slave",
+    "sensor": "slave",
     "impair": "master",
     "ui": "master",
     "fleet": "master",

@@ -78,7 +78,7 @@ class Envelope:
     accel_max_xy_m_s2: float = param(4.0, gt=0)
     accel_max_z_m_s2: float = param(3.0, gt=0)
     brake_accel_m_s2: float = param(2.5, gt=0)
-    box_margin_m: float = param(0.3, ge=0)
+    box_margin_m: float = param(0.5, ge=0)
     floor_margin_m: float = param(0.3, ge=0)
 
     def __post_init__(self) -> None:

@@ -44,6 +44,8 @@ class QuadParams:
     g: float = param(key="g_m_s2", optional=9.81, gt=0, unit="m/s²")
     rotors: RotorParams = nested()
     model: str = param("quaternion", choices=MODEL_NAMES)
+    radius_m: float = param(0.26, gt=0, unit="m",
+                            doc="the airframe as a sphere: what touches an obstacle")
 
     def inertia_in(self, up: str) -> Array:
         """J in a body frame whose thrust axis is ``up`` ('z' real, 'y' virtual).

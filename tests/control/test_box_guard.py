@@ -39,8 +39,8 @@ def test_the_workspace_box_maps_to_r_and_shrinks_by_the_margins(guard) -> None:
     np.testing.assert_array_equal(hi, [4.0, 4.0, 3.0])
     corner = vector_v_to_r([4.0, 3.0, -4.0])  # a corner of V is a corner of the R box
     assert np.all((corner >= lo - 1e-12) & (corner <= hi + 1e-12))
-    np.testing.assert_allclose(guard.lo_m, [-3.7, -3.7, 0.3])
-    np.testing.assert_allclose(guard.hi_m, [3.7, 3.7, 2.7])
+    np.testing.assert_allclose(guard.lo_m, [-3.5, -3.5, 0.3])
+    np.testing.assert_allclose(guard.hi_m, [3.5, 3.5, 2.5])
     assert guard.with_floor(0.0).lo_m[2] == 0.0 and guard.lo_m[2] == pytest.approx(0.3)
 
 
@@ -60,11 +60,11 @@ def test_a_reference_inside_and_slow_passes_through_as_the_same_floats(guard) ->
 
 def test_an_outside_reference_is_clamped_and_cannot_move_outward(guard) -> None:
     p, v, flags = guard_reference(guard, [20.0, -30.0, -5.0], [10.0, -10.0, -10.0])
-    np.testing.assert_allclose(p, [3.7, -3.7, 0.3])
+    np.testing.assert_allclose(p, [3.5, -3.5, 0.3])
     np.testing.assert_array_equal(v, [0.0, 0.0, 0.0])  # at each wall: no speed toward it
     assert flags == GUARD_BOX
     p, v, flags = guard_reference(guard, [20.0, 0.0, 1.0], [-10.0, 0.0, 0.0])
-    assert p[0] == pytest.approx(3.7) and v[0] == -3.0  # inward is allowed, speed limited
+    assert p[0] == pytest.approx(3.5) and v[0] == -3.0  # inward is allowed, speed limited
     assert flags == GUARD_BOX | GUARD_SPEED
 
 

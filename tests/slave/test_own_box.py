@@ -31,8 +31,10 @@ Target = Callable[[float], tuple[np.ndarray, np.ndarray]]
 class HostileSim:
     """A slave site fed at 100 Hz by ``target(t)`` (R frame, mapped to V on the wire)."""
 
-    def __init__(self) -> None:
-        params, gains, cfg = load_parts(ConfigFile.load(ROOT / "configs" / "default.toml"))
+    def __init__(self, *sets: str) -> None:
+        """``sets``: ``--set`` overrides of configs/default.toml."""
+        cf = ConfigFile.load(ROOT / "configs" / "default.toml").with_overrides(list(sets))
+        params, gains, cfg = load_parts(cf)
         self.cfg = cfg
         self.link = FakeLink()
         self.site = SlaveSite(cfg, params, gains, self.link)

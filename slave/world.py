@@ -1,0 +1,98 @@
+"""The slave's world and sensor from its configuration: ``[world]`` and ``[sensor]``.
+
+The slave alone knows its world (docs/world.md): ``python -m slave --world FILE`` (or
+``[world] file``) loads the obstacles of a TOML file in R, checked against the room (the
+``[workspace]`` box in R) and the take-off column above the start; ``[sensor]`` puts an
+emulated range sensor on the drone (:mod:`common.world.sensor`). :func:`world_parts`
+builds both; :class:`slave.collision.Contacts` makes the obstacles solid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.config import ConfigFile, Section, param, read_config
+from common.config.paths import config_dir
+from common.control.box_guard import box_v_to_r
+from common.control.workspace import Workspace
+from common.models.params import QuadParams
+from common.world.sensor import SensorConfig, SensorSpec
+from common.world.world import World, resolve_world_path
+
+NO_ROOM_M = 1e6
+"""Half the side of the room without a ``[workspace]``: no walls within reach."""
+
+ON_COLLISION = ("cut", "continue")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """``[world]``: the obstacles the slave's drone flies among, and what a collision does."""
+
+    file: str = param("", doc='a world file (TOML, R frame, docs/world.md); "" = the '
+                              '[workspace] box alone (relative: to the current directory, '
+                              'else to the shipped configs/)')
+    seed: int = param(-1, ge=-1, doc="the seed of the world file's [random] obstacles "
+                                     "(-1: the file's own)")
+    on_collision: str = param("cut", choices=ON_COLLISION,
+                              doc='"cut": the motors stop and the drone falls; "continue": '
+                                  'the contact is resolved and the flight goes on')
+    safety_distance_m: float = param(0.5, gt=0, unit="m",
+                                     doc="the summary's time within this distance of an "
+                                         "obstacle (PX4's CP_DIST)")
+
+    @classmethod
+    def from_section(cls, sec: Section) -> WorldConfig:
+        return read_config(cls, sec)
+
+
+@dataclass(frozen=True)
+class WorldParts:
+    """What the slave flies in: the world, its ``[world]`` and the sensor (or None)."""
+
+    world: World
+    cfg: WorldConfig
+    sensor: SensorSpec | None
+    sensor_seed: int = 0
+
+
+def room_r(workspace: Workspace | None, ground_z_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The room in R: the ``[workspace]`` box mapped by (3.11), or a huge room on the
+    floor without one."""
+    if workspace is None:
+        return (np.array([-NO_ROOM_M, -NO_ROOM_M, ground_z_m]),
+                np.array([NO_ROOM_M, NO_ROOM_M, NO_ROOM_M]))
+    return box_v_to_r(workspace.lo, workspace.hi)
+
+
+def world_parts(cf: ConfigFile, params: QuadParams, workspace: Workspace | None,
+                ground_z_m: float, climb_to_m: float,
+                box_margin_m: float | None = None) -> WorldParts:
+    """``[world]`` and ``[sensor]`` of ``cf``, the world file loaded and checked
+    (:class:`common.world.world.WorldError` names the file and the entry). With the
+    slave's own box (``box_margin_m``), the margin must exceed the airframe's radius:
+    else the box itself would put the airframe against the wall."""
+    if workspace is not None and box_margin_m is not None and box_margin_m <= params.radius_m:
+        raise cf.section("envelope", required=False).fail(
+            "box_margin_m", f"must be > [vehicle] radius_m ({params.radius_m:g} m): the "
+                            f"slave's box would let the airframe touch the walls, got "
+                            f"{box_margin_m:g}")
+    sec = cf.section("world", required=False)
+    wcfg = WorldConfig.from_section(sec)
+    lo, hi = room_r(workspace, ground_z_m)
+    if wcfg.file:
+        path = resolve_world_path(wcfg.file, config_dir())
+        world = World.load(path, lo, hi, start=(0.0, 0.0, ground_z_m), climb_to_m=climb_to_m,
+                           radius_m=params.radius_m,
+                           seed=None if wcfg.seed < 0 else wcfg.seed)
+    else:
+        world = World.empty(lo, hi)
+    ssec = cf.section("sensor", required=False)
+    scfg = SensorConfig.from_section(ssec)
+    try:
+        spec = scfg.spec()
+    except ValueError as exc:
+        raise ssec.fail("range_min_m", str(exc).partition(": ")[2]) from None
+    return WorldParts(world, wcfg, spec, scfg.seed)
