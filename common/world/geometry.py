@@ -33,10 +33,10 @@ from common.sim.kernels import HAVE_NUMBA
 KIND_BOX = 0.0
 KIND_CYLINDER = 1.0
 
-O_KIND, O_CX, O_CY, O_CZ, O_A, O_B, O_C, O_COS, O_SIN = range(9)
+O_KIND, O_CX, O_CY, O_CZ, O_A, O_B, O_C, O_COS, O_SIN, O_BOUND = range(10)
 """Row layout: kind, centre (3), box half extents (a, b, c) or cylinder (radius, half
-height, unused), cos ψ, sin ψ."""
-O_SIZE = 9
+height, unused), cos ψ, sin ψ, the radius of its bounding sphere."""
+O_SIZE = 10
 
 NO_HIT = math.inf
 """The range of a ray that meets nothing (never happens from inside the room)."""
@@ -58,6 +58,7 @@ def pack_box(center: Array, size: Array, yaw_rad: float) -> Array:
     row[O_CX:O_CZ + 1] = center
     row[O_A:O_C + 1] = 0.5 * np.asarray(size, float)
     row[O_COS], row[O_SIN] = math.cos(yaw_rad), math.sin(yaw_rad)
+    row[O_BOUND] = float(np.linalg.norm(row[O_A:O_C + 1]))
     return row
 
 
@@ -68,6 +69,7 @@ def pack_cylinder(center: Array, radius_m: float, height_m: float) -> Array:
     row[O_CX:O_CZ + 1] = center
     row[O_A], row[O_B] = radius_m, 0.5 * height_m
     row[O_COS] = 1.0
+    row[O_BOUND] = math.hypot(radius_m, 0.5 * height_m)
     return row
 
 
@@ -208,6 +210,27 @@ def ray_room(lo: Array, hi: Array, ox: float, oy: float, oz: float, ux: float, u
 
 
 @_jit
+def first_hit(obs: Array, ox: float, oy: float, oz: float, ux: float, uy: float, uz: float,
+              best: float) -> float:
+    """The nearest obstacle along the unit ray, if nearer than ``best``: an obstacle whose
+    bounding sphere the ray misses, or meets only beyond ``best``, is skipped (the
+    slab and quadratic tests run only where they can matter)."""
+    for k in range(obs.shape[0]):
+        vx, vy, vz = obs[k, O_CX] - ox, obs[k, O_CY] - oy, obs[k, O_CZ] - oz
+        br = obs[k, O_BOUND]
+        tca = vx * ux + vy * uy + vz * uz
+        if tca - br > best:
+            continue
+        d2 = vx * vx + vy * vy + vz * vz - tca * tca
+        if d2 > br * br:
+            continue
+        t = ray_obstacle(obs, k, ox, oy, oz, ux, uy, uz)
+        if t < best:
+            best = t
+    return best
+
+
+@_jit
 def cast_rays(obs: Array, lo: Array, hi: Array, room: bool, origins: Array, dirs: Array,
               out: Array) -> None:
     """For each ray i (origin ``origins[i]``, unit direction ``dirs[i]``) the distance to
@@ -216,11 +239,7 @@ def cast_rays(obs: Array, lo: Array, hi: Array, room: bool, origins: Array, dirs
         ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
         ux, uy, uz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
         best = ray_room(lo, hi, ox, oy, oz, ux, uy, uz) if room else NO_HIT
-        for k in range(obs.shape[0]):
-            t = ray_obstacle(obs, k, ox, oy, oz, ux, uy, uz)
-            if t < best:
-                best = t
-        out[i] = best
+        out[i] = first_hit(obs, ox, oy, oz, ux, uy, uz, best)
 
 
 def warm_up() -> None:
@@ -259,11 +278,7 @@ def sense_beams(obs: Array, lo: Array, hi: Array, beams: Array, limits: Array, i
         ux = r00 * bx + r01 * by + r02 * bz
         uy = r10 * bx + r11 * by + r12 * bz
         uz = r20 * bx + r21 * by + r22 * bz
-        best = ray_room(lo, hi, ox, oy, oz, ux, uy, uz)
-        for k in range(obs.shape[0]):
-            t = ray_obstacle(obs, k, ox, oy, oz, ux, uy, uz)
-            if t < best:
-                best = t
+        best = first_hit(obs, ox, oy, oz, ux, uy, uz, ray_room(lo, hi, ox, oy, oz, ux, uy, uz))
         if lost[i] or best < range_min_m:
             r = math.nan
         elif best > limits[i]:

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike
 from common.config.loader import ConfigError
 from common.maths.quaternion import Array
 from common.world.geometry import (
+    O_SIZE,
     cast_rays,
     nearest_obstacle,
     nearest_wall,
@@ -124,7 +125,7 @@ class World:
     room_hi: tuple[float, float, float]
     path: str = ""
     seed: int | None = None
-    _packed: Array = field(default_factory=lambda: np.zeros((0, 9)), compare=False,
+    _packed: Array = field(default_factory=lambda: np.zeros((0, O_SIZE)), compare=False,
                            repr=False)
 
     @classmethod
@@ -137,7 +138,7 @@ class World:
            room_hi: ArrayLike,
            path: str = "", seed: int | None = None) -> World:
         packed = (np.stack([o.packed() for o in obstacles]) if obstacles
-                  else np.zeros((0, 9)))
+                  else np.zeros((0, O_SIZE)))
         return cls(name, obstacles, _vec3(room_lo), _vec3(room_hi), path, seed, packed)
 
     @classmethod
@@ -151,7 +152,7 @@ class World:
 
     @cached_property
     def packed(self) -> Array:
-        """The obstacle rows (n, 9) for the kernels."""
+        """The obstacle rows (n, O_SIZE) for the kernels."""
         return self._packed
 
     @cached_property

@@ -15,6 +15,7 @@ import pytest
 
 from tests.support.pairs import fly_two_at_a_time
 from tests.support.robustness import (
+    SHORT_SQUARE,
     Flight,
     flight_row,
     fly_master,
@@ -55,6 +56,8 @@ def test_clean_link_baseline_square_flight(flights, request):
 
 DELAY_REORDER = "delay 100ms 20ms reorder 10%"
 LOSS = "loss 20%"
+PILLARS_AND_SCANNER = ('world.file="worlds/pillars.toml"', 'sensor.preset="scan2d"')
+"""The loss flight flies among the pillars with a scanner (docs/world.md): no new flight."""
 
 
 def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe(flights,
@@ -98,6 +101,20 @@ def test_twenty_percent_random_loss_flight_completes_without_failsafe(flights, r
     assert sl["refs_accepted"] > 0.6 * (s["duration_s"] - 2.0) * 100, sl["refs_accepted"]
     rms = s["rms_position_error_m"]
     assert rms is not None and math.isfinite(rms) and rms < 0.3, rms
+    # flown in the pillars world with the 2D scanner on: the master passed world.file and
+    # sensor.preset on to the slave it spawned (it never reads the world itself), and its
+    # summary carries the slave's world figures. The 1 m square passes 1 m from the
+    # pillar at (2, 0): 0.59 m between the drone's surface and the pillar's.
+    print(f"    pillars world: collisions {sl['collisions']}, min obstacle distance "
+          f"{sl['min_obstacle_distance_m']} m, within the safety distance "
+          f"{sl['time_within_safety_s']} s; sensor {sl['sensor']}; loop p99 "
+          f"{sl['period_error_p99_ms']} ms")
+    assert sl["world"]["name"] == "pillars" and sl["world"]["obstacles"] == 8, sl["world"]
+    assert sl["collisions"] == 0 and 0.45 < sl["min_obstacle_distance_m"] < 0.75, sl
+    sensor = sl["sensor"]
+    assert sensor["preset"] == "scan2d" and sensor["rays_per_scan"] == 362, sensor
+    assert sensor["scans"] >= 0.9 * 10 * (s["duration_s"] - 2.0), sensor
+    assert sensor["returns"] > 0.95 * sensor["rays"], sensor  # a closed room: every beam ends
     record_row(flight_row("b_random_loss", impair, f))
 
 
@@ -111,5 +128,6 @@ def flights(request, tmp_path_factory):
             with_own_procs(lambda procs, d: fly_master(procs, d, impair=DELAY_REORDER,
                                                        seed=11)),
         "test_twenty_percent_random_loss_flight_completes_without_failsafe": with_own_procs(
-            lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12)),
+            lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12,
+                                        sets=(*SHORT_SQUARE, *PILLARS_AND_SCANNER))),
     })

@@ -148,3 +148,21 @@ def test_the_empty_default_world_is_the_box_and_counts_nothing() -> None:
     s = site.summary()
     assert s["collisions"] == 0 and s["world"]["name"] == "empty" and s["sensor"] is None
     assert s["min_obstacle_distance_m"] is None and math.isclose(s["time_within_safety_s"], 0)
+
+
+def test_a_flight_that_collided_fails_the_flight_harnesses() -> None:
+    from tests.support.collisions import assert_no_collision
+    from tests.support.robustness import Flight
+
+    sl = {"collisions": 1, "world": {"collision_log": [{"with": "obstacle 1 (cylinder)"}]}}
+    with pytest.raises(AssertionError, match=r"1 collision\(s\): .*obstacle 1"):
+        assert_no_collision(sl)
+    with pytest.raises(AssertionError, match="1 collision"):
+        Flight({"stopped_by": "SIGINT"}, sl, None)
+    assert Flight({}, sl, None, collisions_expected=True).slave is sl  # a declared one
+    with pytest.raises(AssertionError, match="no collisions count"):
+        assert_no_collision({"failsafe_events": {}})  # a slave that does not report them
+    assert_no_collision({"collisions": 0})
+    assert_no_collision({"collisions": None, "vehicle_backend": "betaflight-sitl"})
+    with pytest.raises(AssertionError):
+        assert_no_collision({"collisions": None, "vehicle_backend": "emulated"})

@@ -28,6 +28,7 @@ from common.control.envelope import Envelope
 from common.control.workspace import Workspace
 from common.models.params import QuadParams
 from lab.envelope import tilt_deg, workspace_box_r
+from tests.support.collisions import assert_no_collision
 from tests.support.processes import (
     BEGINNER_DRIVER,
     CONFIG,
@@ -143,6 +144,9 @@ def record_figures(f: Flight, env: Envelope, ws: Workspace) -> dict[str, Any]:
         "max_error_m": s.get("max_position_error_m"),
         "failsafe_events": s.get("failsafe_events"),
         "slave_failsafe_events": sl.get("failsafe_events"),
+        "slave_collisions": sl.get("collisions"),
+        "slave_min_obstacle_distance_m": sl.get("min_obstacle_distance_m"),
+        "slave_min_wall_distance_m": sl.get("min_wall_distance_m"),
         "commands_issued": s.get("commands_issued"),
         "virtual_time_at_limits_s": s.get("virtual_time_at_limits_s"),
         "slave_time_at_limits_s": sl.get("time_at_limits_s"),
@@ -180,6 +184,7 @@ def check_flight(f: Flight, fig: dict[str, Any], env: Envelope) -> None:
     # an unexpected failsafe fails the flight
     assert fig["failsafe_events"] == 0, where
     assert not fig["slave_failsafe_events"], where
+    assert_no_collision(read_json(f.dir / "master.json").get("slave"), where)
     # the envelope, from the flight record (the slave's reports at 100 Hz) ...
     tilt_bound = math.degrees(env.tilt_max_rad) + TILT_MARGIN_DEG
     # (the recorder keeps at most one report per 10 ms of master time: over a jittery

@@ -36,6 +36,7 @@ from master.pilots.pilot import Pilot, PilotContext
 from master.session import MasterSession
 from slave.force_mode import build_ground_force
 from slave.site import SlaveSite, load_parts
+from tests.support.collisions import assert_no_collision
 from tests.support.processes import CONFIG
 
 
@@ -200,6 +201,8 @@ def fly(*, bilateral: bool, delay_s: float = 0.0, jitter_s: float = 0.0, seed: i
         ticks += 1
         clock.t = ticks * slave_dt
     s = site.summary()
+    assert_no_collision(s, f"(lockstep {'bilateral' if bilateral else 'unilateral'}, "
+                           f"seed {seed})")
     e = np.array(errs) if errs else np.zeros(1)
     cs = None if session.coupling is None else session.coupling.stats()["coupled_fraction"]
     return FlightFigures(

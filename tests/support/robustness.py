@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from tests.support.collisions import assert_no_collision
+
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 RESULTS = ROOT / "build" / "robustness.json"
@@ -263,6 +265,11 @@ class Flight:
     master: Proc | None = None
     wall_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    collisions_expected: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.collisions_expected:  # an unexpected collision fails the flight
+            assert_no_collision(self.slave, f"(stopped by {self.summary.get('stopped_by')})")
 
     @property
     def failsafe_events(self) -> int:

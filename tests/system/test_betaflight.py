@@ -32,6 +32,7 @@ from slave.plant import Motors
 from slave.reference import RefR
 from slave.site import load_parts
 from tests.support.betaflight import ensure_sitl, our_namespaces
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import (
     SHORT_SQUARE,
@@ -113,6 +114,7 @@ def test_square_over_udp_through_betaflight(flights: Outcomes,
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
     sl = s["slave"]
     assert sl["vehicle_backend"] == "betaflight-sitl"
+    assert_no_collision(sl)  # None: the firmware's physics has no world
     fc = sl["flight_controller"]
     assert fc["firmware"] == "Betaflight 4.6.0 (SITL)" and fc["msp_api"]
     assert fc["armed_seen"] is True and fc["armed"] is False  # armed, then disarmed

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.collisions import assert_no_collision
 from tests.support.processes import (
     SHORT_SQUARE,
     Ports,
@@ -83,6 +84,7 @@ def test_fleet_of_three_one_killed_the_others_fly_on(tmp_path: Path) -> None:
         assert v["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
         ss = v["slave"]  # the summary the spawned slave wrote
         assert ss["failsafe_events"] == {} and ss["final_mode"] == "idle"
+        assert_no_collision(ss)
         assert [t["cause"] for t in ss["transitions"]] == [
             "arm", "takeoff", "at_target", "land", "touchdown", "disarm"]
     # one phantom per vehicle in the flight log

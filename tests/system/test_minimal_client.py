@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import CONFIG, ROOT, Ports, Proc, read_json, set_args
 
@@ -79,6 +80,7 @@ def test_minimal_client_flies_the_square_and_lands_the_slave(
         ("takeoff", "flying", "at_target"), ("flying", "landing", "land"),
         ("landing", "landed", "touchdown"), ("landed", "idle", "disarm")]
     assert ss["failsafe_events"] == {} and ss["final_mode"] == "idle" and not ss["armed"]
+    assert_no_collision(ss)
     # with a key, the references the client sent before it had heard the slave do not
     # echo the slave's session: not used, each counted as unconfirmed (PROTOCOL.md §4)
     reasons = ss["rejected_by_reason"]

@@ -43,6 +43,7 @@ import numpy as np
 import pytest
 
 from master.record.recorder import read_log
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import (
     CONFIG,
@@ -195,6 +196,7 @@ def _pad_loss(tmp_path: Path) -> dict:
     slave = summary["slave"]
     assert slave["final_mode"] == "idle" and slave["armed"] is False, slave["final_mode"]
     assert summary["failsafe_events"] == 0 and not slave["failsafe_events"], slave["failsafe_log"]
+    assert_no_collision(slave)
     return summary
 
 

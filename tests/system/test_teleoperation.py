@@ -25,6 +25,7 @@ import pytest
 from common.link import Command, Reference, StateReport
 from common.link.codec import encode, seal
 from common.link.protocol import Header, Message
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import (
     ROOT,
@@ -50,6 +51,7 @@ def _assert_clean_flight(s: dict, *, min_path_m: float, max_lost: int = 0) -> No
     assert s["rms_position_error_m"] is not None and s["rms_position_error_m"] <= 0.15, s
     assert s["max_position_error_m"] <= 0.40, s
     assert s["failsafe_events"] == 0, s
+    assert_no_collision(s.get("slave"))
     assert s["link_lost_down"] <= max_lost, s["link_lost_down"]
     assert s["mission_done"] is True
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]

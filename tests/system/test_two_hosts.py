@@ -28,6 +28,7 @@ import pytest
 
 from lab.netlab import netns
 from lab.netlab.netem import NetemError, require_tools
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import (
     CONFIG,
@@ -194,6 +195,7 @@ def _assert_clean_flight_across(r: dict[str, Any],
     assert s["commands_issued"] == ["arm", "takeoff", "land", "disarm"]
     assert ss["final_mode"] in ("idle", "landed") and not ss["armed"]
     assert sum(ss["failsafe_events"].values()) == 0, ss["failsafe_events"]
+    assert_no_collision(ss)
     assert s["virtual_path_length_m"] >= 8.0
     assert s["states_received"] > 0.9 * 100 * s["duration_s"] * 0.9
     # every forged datagram that reached a site was rejected there, with its reason

@@ -1,0 +1,26 @@
+"""The master never reads the world (docs/world.md): a spawned slave gets ``world.file``
+(and ``[sensor]``) as it gets every other ``--set`` override, and no module of the
+master imports the world."""
+
+from __future__ import annotations
+
+from master.cli import configure, parse_args
+from master.spawn import SlaveProcess
+from tests.support.import_scan import imports_of, tree_modules, within
+
+
+def test_a_spawned_slave_gets_the_world_file_the_master_never_opens() -> None:
+    sets = ['world.file="no/such/world.toml"', 'sensor.preset="multiranger"']
+    setup = configure(parse_args(["--headless", *(a for s in sets for a in ("--set", s))]))
+    assert all(s in setup.overrides for s in sets)  # checked by name only: the slave's keys
+    cmd = SlaveProcess("configs/default.toml", "udp", overrides=list(setup.overrides)).cmd
+    for s in sets:
+        i = cmd.index(s)
+        assert cmd[i - 1] == "--set"
+
+
+def test_no_module_of_the_master_imports_the_world() -> None:
+    found = [f"{m} imports {i.module}"
+             for m, (path, pkg) in tree_modules(("master",)).items()
+             for i in imports_of(m, path.read_text(), pkg) if within(i.module, "common.world")]
+    assert not found, found
