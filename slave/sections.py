@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from common.config.sections import SectionSpec, site_registry
 from common.world.sensor import SensorConfig
+from slave.avoidance import AvoidanceConfig
 from slave.betaflight.config import BetaflightConfig
 from slave.site import SlaveConfig
 from slave.world import WorldConfig
@@ -19,6 +20,7 @@ SECTIONS = site_registry("slave", {
     "betaflight": SectionSpec("slave", (BetaflightConfig,)),
     "world": SectionSpec("slave", (WorldConfig,)),
     "sensor": SectionSpec("slave", (SensorConfig,)),
+    "avoidance": SectionSpec("slave", (AvoidanceConfig,)),
 })
 """Section name → spec, for ``check_config(cf, SECTIONS)``."""
 

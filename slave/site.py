@@ -9,10 +9,12 @@ period (:meth:`SlaveSite.tick`), in this order::
       → reference         per mode (flying: the master's, mapped V → R, or under ground
                           control the one that applies its F_u; hold, landing, take-off:
                           made here)
-      → own box           in one place, once per tick (SlaveSite._keep_in_box): in every
+      → own box, then     in one place, once per tick (SlaveSite._keep_in_box): in every
                           airborne mode but landing, the reference is kept in the
                           [workspace] box minus the envelope's margins, braking for the
-                          walls, within the speed limits (common.control.box_guard)
+                          walls, within the speed limits (common.control.box_guard);
+      → avoidance         then bounded by the obstacles its own sensor saw, braking to
+                          stop at [avoidance] distance_m (slave.avoidance; when enabled)
       → vehicle           slave controller (3.13)–(3.16), bounded by the [envelope]
                           (common.control.bounded_force), motors, RK4, the world's
                           obstacles and walls (slave.collision), ground
@@ -48,6 +50,7 @@ from common.sim import kernels as kern
 from common.sim.loops import VEHICLE_BACKENDS, SlaveSimConfig, check_not_a_vehicle_backend
 from common.timing import FixedRateLoop, LoopStats
 from common.world.sensor import RangeSensor
+from slave.avoidance import Avoidance
 from slave.collision import Contacts, crash_mode, disarm_after_crash
 from slave.force_mode import ForceCommand, GroundForce
 from slave.modes import AIRBORNE, ModeConfig, ModeState, Observation, Transition, step
@@ -174,6 +177,9 @@ class SlaveSite:
         self.link = link
         #: the world made solid (None with a vehicle given: its own physics) and the sensor
         self.contacts, self.sensor = _world_of(cfg, params, emulated=vehicle is None)
+        self.avoidance = (Avoidance(cfg.world.avoidance, params.radius_m)
+                          if cfg.world is not None and cfg.world.avoidance is not None
+                          else None)
         self._crash_landing = False
         #: the emulated drone, or one given (the Betaflight backend, slave.betaflight)
         self.vehicle: Vehicle | BetaflightVehicle = vehicle or Vehicle(
@@ -239,6 +245,8 @@ class SlaveSite:
         mode = self.mode.mode
         ref, guard = self._reference(received, t_s, dt, x)
         ref, gflags = self._keep_in_box(ref, guard)  # the one place the reference is guarded
+        if guard is not None:
+            ref = self._avoid(ref, x, t_s, dt)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None or self.vehicle.streams:  # a firmware wants sensors always
             contacts = self.vehicle.ground_contacts
@@ -389,9 +397,20 @@ class SlaveSite:
             self._crash_landing = False
 
     def _sense(self, t_s: float) -> None:
-        """The sensor's beams due by ``t_s`` at the drone's pose (scans stay here)."""
-        if self.sensor is not None:
-            self.sensor.advance(t_s, self.vehicle.state)
+        """The sensor's beams due by ``t_s`` at the drone's pose (scans stay here); a
+        completed scan feeds the avoidance."""
+        if self.sensor is None:
+            return
+        x = self.vehicle.state
+        scan = self.sensor.advance(t_s, x)
+        if scan is not None and self.avoidance is not None:
+            self.avoidance.sensed(scan, t_s, x)
+
+    def _avoid(self, ref: RefR | None, x: np.ndarray, t_s: float, dt: float) -> RefR | None:
+        """The guarded reference bounded by the sensed obstacles (slave.avoidance)."""
+        if ref is None or self.avoidance is None:
+            return ref
+        return self.avoidance.limit(ref, x, t_s, min(dt, self.vehicle.max_step_s))
 
     def _virtual_r(self) -> RefR | None:
         """The newest master reference mapped to R (once per message)."""
@@ -576,6 +595,8 @@ class SlaveSite:
             "collisions": None, "min_obstacle_distance_m": None, "min_wall_distance_m": None,
             "time_within_safety_s": None, "world": None})
         s = self.sensor
+        out["avoidance"] = (self.avoidance.summary() if self.avoidance is not None
+                            else {"enabled": False})
         out["sensor"] = None if s is None else {
             "preset": s.spec.name, "rate_hz": s.spec.rate_hz, "rays_per_scan": s.rays_per_scan,
             **s.stats.as_dict()}

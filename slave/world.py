@@ -20,6 +20,7 @@ from common.control.workspace import Workspace
 from common.models.params import QuadParams
 from common.world.sensor import SensorConfig, SensorSpec
 from common.world.world import World, resolve_world_path
+from slave.avoidance import AvoidanceConfig
 
 NO_ROOM_M = 1e6
 """Half the side of the room without a ``[workspace]``: no walls within reach."""
@@ -50,12 +51,14 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class WorldParts:
-    """What the slave flies in: the world, its ``[world]`` and the sensor (or None)."""
+    """What the slave flies in: the world, its ``[world]``, the sensor and the avoidance
+    (``[avoidance]`` when enabled; None otherwise)."""
 
     world: World
     cfg: WorldConfig
     sensor: SensorSpec | None
     sensor_seed: int = 0
+    avoidance: AvoidanceConfig | None = None
 
 
 def room_r(workspace: Workspace | None, ground_z_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -95,4 +98,8 @@ def world_parts(cf: ConfigFile, params: QuadParams, workspace: Workspace | None,
         spec = scfg.spec()
     except ValueError as exc:
         raise ssec.fail("range_min_m", str(exc).partition(": ")[2]) from None
-    return WorldParts(world, wcfg, spec, scfg.seed)
+    asec = cf.section("avoidance", required=False)
+    acfg = AvoidanceConfig.from_section(asec)
+    if acfg.enabled and spec is None:
+        raise asec.fail("enabled", 'needs a range sensor: set [sensor] preset (e.g. "scan2d")')
+    return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled else None)

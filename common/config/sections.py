@@ -85,6 +85,7 @@ SITE_SECTIONS: Final[Mapping[str, str]] = {
     "betaflight": "slave",
     "world": "slave",
     "sensor": "slave",
+    "avoidance": "slave",
     "impair": "master",
     "ui": "master",
     "fleet": "master",

@@ -3,8 +3,9 @@
 
 Real ``python -m master --spawn-slave --impair ...`` processes; the square is shortened
 by config (1 m side); each test prints its figures and writes its row of
-build/robustness.json. The three flights are independent: one module fixture flies them
-two at a time (:mod:`tests.support.pairs`).
+build/robustness.json. The four flights are independent: one module fixture flies them
+two at a time (:mod:`tests.support.pairs`); the last two fly among the pillars of
+configs/worlds/pillars.toml (docs/world.md).
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ import math
 
 import pytest
 
+from common.world.world import World
 from tests.support.pairs import fly_two_at_a_time
 from tests.support.robustness import (
+    ROOT,
     SHORT_SQUARE,
     Flight,
     flight_row,
@@ -103,14 +106,18 @@ def test_twenty_percent_random_loss_flight_completes_without_failsafe(flights, r
     assert rms is not None and math.isfinite(rms) and rms < 0.3, rms
     # flown in the pillars world with the 2D scanner on: the master passed world.file and
     # sensor.preset on to the slave it spawned (it never reads the world itself), and its
-    # summary carries the slave's world figures. The 1 m square passes 1 m from the
-    # pillar at (2, 0): 0.59 m between the drone's surface and the pillar's.
+    # summary carries the slave's world figures: its closest approach is the one of the
+    # drone's recorded positions (100 Hz of the slave's 500) to the pillars.
     print(f"    pillars world: collisions {sl['collisions']}, min obstacle distance "
           f"{sl['min_obstacle_distance_m']} m, within the safety distance "
           f"{sl['time_within_safety_s']} s; sensor {sl['sensor']}; loop p99 "
           f"{sl['period_error_p99_ms']} ms")
     assert sl["world"]["name"] == "pillars" and sl["world"]["obstacles"] == 8, sl["world"]
-    assert sl["collisions"] == 0 and 0.45 < sl["min_obstacle_distance_m"] < 0.75, sl
+    pillars = World.load(ROOT / "configs" / "worlds" / "pillars.toml", [-4, -4, 0], [4, 4, 3])
+    rec_min = min(pillars.distances(m["position_r"])[0] for m in f.record["/real/state"]
+                  if m["mode"] in ("takeoff", "flying", "hold", "landing")) - 0.26
+    assert sl["collisions"] == 0 and 0.2 < sl["min_obstacle_distance_m"] < 1.0, sl
+    assert rec_min - 0.05 <= sl["min_obstacle_distance_m"] <= rec_min + 1e-3, (rec_min, sl)
     sensor = sl["sensor"]
     assert sensor["preset"] == "scan2d" and sensor["rays_per_scan"] == 362, sensor
     assert sensor["scans"] >= 0.9 * 10 * (s["duration_s"] - 2.0), sensor
@@ -118,9 +125,33 @@ def test_twenty_percent_random_loss_flight_completes_without_failsafe(flights, r
     record_row(flight_row("b_random_loss", impair, f))
 
 
+AVOIDING = (*SHORT_SQUARE, "pilot.square_side_m=2.0", *PILLARS_AND_SCANNER,
+            'avoidance.enabled="on"')
+"""A 2 m square whose three far corners are pillars of the pillars world: the slave's
+own avoidance must hold the real drone off them (docs/world.md)."""
+
+
+def test_the_slave_avoids_the_pillars_the_square_flies_through(flights, request):
+    """The scripted square through three pillars, the slave's avoidance on: no collision
+    (the harness fails a flight that collided), the drone kept beyond half the safety
+    distance, and the avoidance acting. Without it the same reference collides
+    (tests/slave/test_avoidance.py, in-process)."""
+    f = flights.take(request.node.name)
+    s, sl = f.summary, f.slave
+    av = sl["avoidance"]
+    print(f"\n(avoidance) 2 m square through the pillars: collisions {sl['collisions']}, min "
+          f"obstacle distance {sl['min_obstacle_distance_m']} m, at the limit "
+          f"{av['time_at_limit_s']} s, RMS {s['rms_position_error_m']} m, max "
+          f"{s['max_position_error_m']} m; loop p99 {sl['period_error_p99_ms']} ms")
+    assert s["mission_done"] and s["failsafe_events"] == 0 and sl["failsafe_events"] == {}
+    assert sl["collisions"] == 0 and sl["min_obstacle_distance_m"] >= 0.25, sl
+    assert av["enabled"] and av["time_at_limit_s"] > 1.0 and av["scans_used"] > 100, av
+    assert sl["final_mode"] in ("idle", "landed") and not sl["armed"], sl["transitions"]
+
+
 @pytest.fixture(scope="module")
 def flights(request, tmp_path_factory):
-    """The three squares of this module, two at a time."""
+    """The four squares of this module, two at a time."""
     return fly_two_at_a_time(request, tmp_path_factory, {
         "test_clean_link_baseline_square_flight": with_own_procs(
             lambda procs, d: fly_master(procs, d, seed=10)),
@@ -130,4 +161,6 @@ def flights(request, tmp_path_factory):
         "test_twenty_percent_random_loss_flight_completes_without_failsafe": with_own_procs(
             lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12,
                                         sets=(*SHORT_SQUARE, *PILLARS_AND_SCANNER))),
+        "test_the_slave_avoids_the_pillars_the_square_flies_through": with_own_procs(
+            lambda procs, d: fly_master(procs, d, seed=13, sets=AVOIDING)),
     })
