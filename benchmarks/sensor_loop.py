@@ -5,7 +5,8 @@ flies ``python -m master --spawn-slave --pilot hover --headless`` for ``--second
 run, once per sensor preset (``off`` first) per run, in the given world, and reports
 from the slave's own summary the period error p50/p99 (median over the runs), the
 overruns, and the sensor's scans, rays and compute time per scan. Writes
-``build/sensor_loop.json``. Run it alone: ``flock /tmp/quadtele-flight.lock python -m
+``build/sensor_loop.json``. ``--realtime`` asks for SCHED_FIFO for both loops (as
+``python -m master --realtime`` does). Run it alone: ``flock /tmp/quadtele-flight.lock python -m
 benchmarks.sensor_loop``.
 """
 
@@ -33,8 +34,8 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def fly(seconds: float, world: str, preset: str, tmp: Path, ports: tuple[int, int]
-        ) -> dict[str, Any]:
+def fly(seconds: float, world: str, preset: str, tmp: Path, ports: tuple[int, int],
+        realtime: bool = False) -> dict[str, Any]:
     """One hover flight; the master's summary."""
     summary = tmp / f"{preset}.json"
     sets = [f'world.file="worlds/{world}.toml"', f'sensor.preset="{preset}"',
@@ -42,6 +43,7 @@ def fly(seconds: float, world: str, preset: str, tmp: Path, ports: tuple[int, in
             f'master.log_dir="{tmp}"']
     cmd = [sys.executable, "-m", "master", "--headless", "--spawn-slave", "--pilot", "hover",
            "--duration", str(seconds), "--summary", str(summary),
+           *(["--realtime"] if realtime else []),
            *(a for s in sets for a in ("--set", s))]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    timeout=seconds + 120)
@@ -54,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--world", default="warehouse")
     ap.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
+    ap.add_argument("--realtime", action="store_true",
+                    help="SCHED_FIFO for both loops (the master passes it to its slave)")
     ap.add_argument("--out", default="build/sensor_loop.json")
     a = ap.parse_args(argv)
     rows: dict[str, list[dict[str, Any]]] = {p: [] for p in a.presets}
@@ -61,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as d:
         for run in range(a.runs):
             for preset in a.presets:
-                s = fly(a.seconds, a.world, preset, Path(d), (free_udp_port(), free_udp_port()))
+                s = fly(a.seconds, a.world, preset, Path(d), (free_udp_port(), free_udp_port()),
+                        a.realtime)
                 sl = s.get("slave") or {}
                 fig = slave_figures(sl) or {}
                 fig.update(collisions=sl.get("collisions"), sensor=sl.get("sensor"),
@@ -72,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{fig.get('overruns_percent')} %, slave CPU {fig['cpu_percent']} %, "
                       f"sensor {fig['sensor']}", flush=True)
     out = {"world": a.world, "seconds": a.seconds, "runs": a.runs, "presets": {},
+           "realtime": a.realtime,
            "cpus": os.cpu_count(), "load_avg_1min_start": load0,
            "load_avg_1min_end": os.getloadavg()[0]}
     for preset, rs in rows.items():
