@@ -153,6 +153,9 @@ def test_the_slave_avoids_the_pillars_the_square_flies_through(flights, request)
 def flights(request, tmp_path_factory):
     """The four squares of this module, two at a time."""
     return fly_two_at_a_time(request, tmp_path_factory, {
+        # the longest first (a 2 m square, held off three pillars)
+        "test_the_slave_avoids_the_pillars_the_square_flies_through": with_own_procs(
+            lambda procs, d: fly_master(procs, d, seed=13, sets=AVOIDING)),
         "test_clean_link_baseline_square_flight": with_own_procs(
             lambda procs, d: fly_master(procs, d, seed=10)),
         "test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe":
@@ -161,6 +164,4 @@ def flights(request, tmp_path_factory):
         "test_twenty_percent_random_loss_flight_completes_without_failsafe": with_own_procs(
             lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12,
                                         sets=(*SHORT_SQUARE, *PILLARS_AND_SCANNER))),
-        "test_the_slave_avoids_the_pillars_the_square_flies_through": with_own_procs(
-            lambda procs, d: fly_master(procs, d, seed=13, sets=AVOIDING)),
     })
