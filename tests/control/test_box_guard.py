@@ -46,7 +46,8 @@ def test_the_workspace_box_maps_to_r_and_shrinks_by_the_margins(guard) -> None:
 
 def test_a_reference_inside_and_slow_passes_through_as_the_same_floats(guard) -> None:
     rng = np.random.default_rng(1)
-    xi = rng.uniform(-1.0, 1.0, (500, 3)) + np.array([0.0, 0.0, 1.5])
+    # inside the box less its margins (floor 0.3 m, ceiling 2.5 m), clear of the braking
+    xi = rng.uniform(-1.0, 1.0, (500, 3)) * np.array([1.0, 1.0, 0.8]) + np.array([0, 0, 1.4])
     v = rng.uniform(-0.5, 0.5, (500, 3))
     p, vel, flags = guard_reference(guard, xi, v)
     np.testing.assert_array_equal(p, xi)

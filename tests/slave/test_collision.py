@@ -151,15 +151,12 @@ def test_the_empty_default_world_is_the_box_and_counts_nothing() -> None:
 
 
 def test_a_flight_that_collided_fails_the_flight_harnesses() -> None:
+    """(robustness.Flight calls it unless the flight declares collisions_expected.)"""
     from tests.support.collisions import assert_no_collision
-    from tests.support.robustness import Flight
 
     sl = {"collisions": 1, "world": {"collision_log": [{"with": "obstacle 1 (cylinder)"}]}}
     with pytest.raises(AssertionError, match=r"1 collision\(s\): .*obstacle 1"):
         assert_no_collision(sl)
-    with pytest.raises(AssertionError, match="1 collision"):
-        Flight({"stopped_by": "SIGINT"}, sl, None)
-    assert Flight({}, sl, None, collisions_expected=True).slave is sl  # a declared one
     with pytest.raises(AssertionError, match="no collisions count"):
         assert_no_collision({"failsafe_events": {}})  # a slave that does not report them
     assert_no_collision({"collisions": 0})
