@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.collisions import assert_no_collision
 from tests.support.pairs import Outcomes, fly_two_at_a_time
 from tests.support.processes import CONFIG, ROOT, Ports, Proc, read_json, set_args
 
@@ -81,6 +82,7 @@ def test_minimal_client_flies_the_square_and_lands_the_slave(
         ("takeoff", "flying", "at_target"), ("flying", "landing", "land"),
         ("landing", "landed", "touchdown"), ("landed", "idle", "disarm")]
     assert ss["failsafe_events"] == {} and ss["final_mode"] == "idle" and not ss["armed"]
+    assert_no_collision(ss)
     assert ss["command_refusals"] == {"refused: flying": 1}, ss["command_refusals"]
     assert [(c["command"], c["result"]) for c in ss["command_results"]] == [
         ("arm", "done"), ("takeoff", "accepted"), ("takeoff", "done"), ("disarm", "refused"),
