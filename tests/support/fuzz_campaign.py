@@ -51,6 +51,7 @@ import json
 import logging
 import re
 import secrets
+import shutil
 import sys
 import threading
 import time
@@ -336,8 +337,9 @@ def _campaign_pairs(count: int, seed: int, progress: Callable[[str], None],
         key = secrets.token_hex(32).encode() if keyed else None
         tag = "key" if keyed else "crc"
         dirs = {part: tmp / f"{tag}-{part}" for part in ("fuzzed", "twin")}
-        for d in dirs.values():
-            d.mkdir(parents=True, exist_ok=True)
+        for d in dirs.values():  # fresh: the slave appends to its log, and an old
+            shutil.rmtree(d, ignore_errors=True)  # session line would be read first
+            d.mkdir(parents=True)
         t0 = time.monotonic()
         jobs = pair_jobs(key=key, count=count, seed=seed, pool=pool, progress=progress)
         with ThreadPoolExecutor(max_workers=2) as ex:
