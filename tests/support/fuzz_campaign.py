@@ -184,14 +184,27 @@ def _hover(procs: Procs, tmp: Path, *, key: bytes | None, count: int, rate: floa
     return f
 
 
-def hover_error_m(f: Flight, rel_window: tuple[float, float]) -> float:
-    """RMS of ‖ξ_r − ξ_r*‖ over [t_flying + a, t_flying + b] of flight ``f`` (truth log)."""
+def _truth(f: Flight) -> tuple[np.ndarray, np.ndarray, float]:
+    """(t_s, ξ_r, the first time in mode flying) of the slave's truth log (100 Hz)."""
     z = np.load(f.extra["truth"])
     t = z["t_ns"] / 1e9
-    x = z["xi_r"]
+    flying = np.flatnonzero(z["mode"] == "flying")
+    assert flying.size, "the truth log never says flying"
+    return t, z["xi_r"], float(t[flying[0]])
+
+
+def fuzz_window(f: Flight) -> tuple[float, float]:
+    """The fuzz window of flight ``f``, in seconds after its first flying sample."""
+    _, _, t_fly = _truth(f)
+    return f.extra["t0"] - t_fly, f.extra["t1"] - t_fly
+
+
+def hover_error_m(f: Flight, rel_window: tuple[float, float]) -> float:
+    """RMS of ‖ξ_r − ξ_r*‖ over [a, b] after the first flying sample of ``f``'s truth
+    log (the same stretch of the settling for two flights, to 10 ms)."""
+    t, x, t_fly = _truth(f)
     v = f.summary["final_virtual_position_m"]
     target = np.array([v[2], v[0], v[1]])  # ξ_r = (z_v, x_v, y_v) (3.11)
-    t_fly = f.extra["t_flying"]
     k = (t >= t_fly + rel_window[0]) & (t <= t_fly + rel_window[1])
     assert k.sum() > 10, f"the truth log has {k.sum()} samples in the window {rel_window}"
     return float(np.sqrt(np.mean(np.sum((x[k] - target) ** 2, axis=1))))
@@ -233,7 +246,7 @@ def fly_pair(request: Any, tmp_factory: Any, name: str, *, key: bytes | None, co
 def campaign_rows(fz: Flight, twin: Flight, *, keyed: bool, count: int) -> list[dict[str, Any]]:
     """One row per fuzzed end: what was sent, what the receiver counted, the checks' inputs."""
     x = fz.extra
-    window = (x["t0"] - x["t_flying"], x["t1"] - x["t_flying"])
+    window = fuzz_window(fz)
     e_f, e_t = hover_error_m(fz, window), hover_error_m(twin, window)
     s, sl = fz.summary, fz.slave
     rows = []
