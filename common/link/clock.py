@@ -68,6 +68,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
+from common.stats import Ring
+
 ClockMode = Literal["estimate", "shared", "synced"]
 CLOCK_MODES: tuple[ClockMode, ...] = ("estimate", "shared", "synced")
 
@@ -360,10 +364,12 @@ class DelayWindow:
                  refresh_s: float = 1.0) -> None:
         self.recent_ns = round(recent_s * _NS)
         self.refresh_ns = round(refresh_s * _NS)
-        self._t: deque[int] = deque(maxlen=max_samples)
-        self._d: deque[int] = deque(maxlen=max_samples)
+        # int64 rings, 8 bytes a sample (a deque of ints cost ~40: 2.4 MB a window at
+        # 60 000 samples, grown over the first ten minutes of every run)
+        self._t = Ring(max_samples, np.int64)
+        self._d = Ring(max_samples, np.int64)
         self.count = 0
-        self._sorted: list[int] | None = None
+        self._sorted: np.ndarray | None = None
         self._sorted_at = -(1 << 62)
 
     def add(self, t_ns: int, d_ns: int) -> None:
@@ -375,28 +381,34 @@ class DelayWindow:
         return len(self._d)
 
     def last_ms(self) -> float | None:
-        return self._d[-1] / 1e6 if self._d else None
+        return self._d.last() / 1e6 if len(self._d) else None
 
     def recent_ms(self, now_ns: int | None = None) -> float | None:
-        """Median of the samples of the last ``recent_s`` (None if none)."""
-        if not self._d:
+        """Median of the samples of the last ``recent_s`` (None if none): the newest ones,
+        back to the first older than that."""
+        if not len(self._d):
             return None
-        end = self._t[-1] if now_ns is None else now_ns
-        vals: list[float] = []
-        for t, d in zip(reversed(self._t), reversed(self._d), strict=True):
-            if t < end - self.recent_ns:
+        end = self._t.last() if now_ns is None else now_ns
+        k = 64
+        while True:  # the newest k samples, more until one is older than the cut
+            ts = self._t.tail(k)
+            old = np.flatnonzero(ts < end - self.recent_ns)
+            if old.size or k >= len(self._t):
                 break
-            vals.append(d)
+            k *= 4
+        first = int(old[-1]) + 1 if old.size else 0
+        vals: list[float] = self._d.tail(k)[first:].tolist()
         return _median(vals) / 1e6 if vals else None
 
     def percentile_ms(self, p: float, *, fresh: bool = False) -> float | None:
         """Percentile over everything kept; the sorted copy is refreshed at most once per
         ``refresh_s`` of samples (cheap enough for a page at 50 Hz) unless ``fresh``."""
-        if not self._d:
+        if not len(self._d):
             return None
-        if fresh or self._sorted is None or self._t[-1] - self._sorted_at >= self.refresh_ns:
-            self._sorted = sorted(self._d)
-            self._sorted_at = self._t[-1]
+        t_last = int(self._t.last())
+        if fresh or self._sorted is None or t_last - self._sorted_at >= self.refresh_ns:
+            self._sorted = np.sort(self._d.ordered())
+            self._sorted_at = t_last
         s = self._sorted
         k = min(len(s) - 1, max(0, math.ceil(p / 100.0 * len(s)) - 1))
-        return s[k] / 1e6
+        return int(s[k]) / 1e6

@@ -1,0 +1,59 @@
+"""A short real soak (``python -m lab.soak``, 1.5 min): the real master, its page open in
+headless Chromium, its slave, the relay and the recorder, sampled every 10 s. Its checks
+do not depend on timing (it runs in the ``untimed`` lane, at idle priority, where the
+loops' timing verdicts mean nothing): every process is sampled alive at every sample, the
+page answers, the flight log grows, no file descriptor leaks, the verdicts and the figure
+are written, and nothing the soak started is left running."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.support.browser import alive, ensure_chromium
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+@pytest.mark.untimed  # processes alive, files, exit codes; no timing is judged
+@pytest.mark.timeout(420)
+def test_a_short_soak_samples_every_process_and_cleans_up(tmp_path: Path) -> None:
+    ensure_chromium()
+    out, fig = tmp_path / "soak.json", tmp_path / "soak.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "lab.soak", "--minutes", "1.5", "--sample-s", "10",
+         "--warmup-min", "0.25", "--dir", str(tmp_path / "run"), "--out", str(out),
+         "--figure", str(fig)], cwd=ROOT, capture_output=True, text=True, timeout=400,
+        env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"})
+    text = proc.stdout + proc.stderr
+    assert proc.returncode in (0, 1), text  # 1: a criterion failed (timing, at idle)
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
+    assert len(rows) == 9, text
+    assert text.count("soak ") >= len(rows)  # a progress line per sample
+    for r in rows:
+        for p in ("master", "page", "slave"):
+            assert r[p] is not None and r[p]["rss_mb"] > 10, (p, r)
+        assert r["page_fields"], r  # the page in Chromium answered
+        assert r["status_t_s"] is not None, r  # the master's --status lines come
+    mcap = [r["files"]["mcap"] for r in rows]
+    assert all(b >= a for a, b in itertools.pairwise(mcap)) and mcap[-1] > mcap[0], mcap
+    for p in ("master", "slave"):
+        fds = [r[p]["fds"] for r in rows]
+        assert max(fds) - min(fds) <= 2, (p, fds)
+    assert rows[-1]["slave_mode"] == "flying", rows[-1]
+    v = doc["verdicts"]
+    assert {p: v["rss"][p]["samples"] for p in ("master", "page", "slave")} == \
+        {"master": 8, "page": 8, "slave": 8}, v["rss"]
+    assert v["mcap"]["rate_bytes_per_min"], v["mcap"]
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert doc["summary"]["failsafe_events"] == 0, doc["summary"]
+    assert doc["master_exit"] == 0, text
+    assert not [p for p in doc["pids"].values() if alive(p)], doc["pids"]
