@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare
+.PHONY: setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare soak
 
 setup: $(STAMP)
 
@@ -131,6 +131,15 @@ betaflight-sitl-locked:
 # real processes under the flight lock, ~6 min. Table in build/betaflight_compare.json.
 betaflight-compare: betaflight-sitl
 	flock /tmp/quadtele-flight.lock $(VPY) -m tests.support.betaflight_compare --out build/betaflight_compare.json $(ARGS)
+
+# The soak (docs/soak.md): make run's configuration with the page open in headless Chromium,
+# recording, through the relay (delay 40ms 10ms loss 2%), the hover pilot, for SOAK_MIN
+# minutes (default 60), sampled every minute; judged by lab/soak/judge.py. Not under the
+# flight lock (an hour of it would stall everyone else): the processes run --realtime.
+# build/soak.json, build/soak.png; the run's logs in build/soak/.
+SOAK_MIN ?= 60
+soak: $(STAMP) chromium
+	$(HEADLESS) $(VPY) -m lab.soak --minutes $(SOAK_MIN) --out build/soak.json --figure build/soak.png $(ARGS)
 
 netem-check: $(STAMP)
 	$(VPY) -m lab.netlab.netem check

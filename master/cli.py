@@ -78,6 +78,11 @@ def build_parser() -> OneLineParser:
                     help="stop after S > 0 seconds of link time (default: until Ctrl-C)")
     ap.add_argument("--summary", metavar="FILE", type=writable_file,
                     help="write the run summary JSON here")
+    ap.add_argument("--status", metavar="FILE", type=writable_file,
+                    help="append a JSON line of the live numbers (loop timing, error, slave "
+                         "timing, link) every --status-every s (master/status.py)")
+    ap.add_argument("--status-every", type=number(gt=0, unit="s"), default=10.0,
+                    metavar="S", help="seconds between --status lines (default 10)")
     ap.add_argument("--spawn-slave", action="store_true", help="start python -m slave too")
     ap.add_argument("--record", metavar="FILE.mcap", type=writable_file,
                     help="flight recorder (MCAP, JSON)")

@@ -17,6 +17,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from common.control.ground_loop import ControlMode
+from common.link import StateReport
 from common.link.cli import describe
 from common.realtime import request_realtime
 from common.rounding import rounded
@@ -24,6 +25,7 @@ from common.stats import RollingWindow
 from common.timing import FixedRateLoop
 from master.cli import Setup
 from master.session import MasterSession
+from master.status import StatusLog
 from master.ui.config import UiConfig
 from master.wiring import Parts
 
@@ -70,6 +72,10 @@ class LoopTiming:
         if late > self.period_s:
             self.overruns += 1
         self.max_late_s = max(self.max_late_s, late)
+
+    def recent_periods_s(self) -> list[float]:
+        """The tick periods in the window, oldest first (s)."""
+        return list(self._periods)
 
     def summary(self) -> dict[str, Any]:
         p50, p99, p100 = self._periods.percentiles([50, 99, 100], of=lambda v: v * 1e3) \
@@ -163,6 +169,7 @@ def run(setup: Setup, parts: Parts, flight: Flight, stop: StopFlag) -> None:
     t_start = time.monotonic()
     ui_every = max(1, round(setup.lcfg.rate_hz / mcfg.ui_rate_hz))
     timing = flight.timing = LoopTiming(loop.period_s)
+    status = StatusLog(args.status, args.status_every) if args.status else None
     while stop.signal is None:
         t = loop.wait()
         assert loop.deadline is not None
@@ -176,6 +183,8 @@ def run(setup: Setup, parts: Parts, flight: Flight, stop: StopFlag) -> None:
                          session.slave_mode)
         if ui is not None:
             _ui_step(ui, session, ui_every)
+        if status is not None and status.due(now):
+            _status_line(status, now, timing, session)
         if args.duration is not None and flight.t_link_up is not None \
                 and now - flight.t_link_up >= args.duration:
             break
@@ -189,8 +198,28 @@ def run(setup: Setup, parts: Parts, flight: Flight, stop: StopFlag) -> None:
             log.error("the slave exited (code %s)", parts.slave.exit_code())
             flight.exit_code = 1
             break
+    if status is not None:
+        status.close()
     if stop.signal is not None:
         log.info("stopping (%s)", stop.signal)
+
+
+def _status_line(status: StatusLog, now: float, timing: LoopTiming,
+                 session: MasterSession) -> None:
+    """One ``--status`` line from the loop's timing and the session's public numbers."""
+    rx = session.latest_rx
+    rep = rx.payload if rx is not None else None
+    slave = None if not isinstance(rep, StateReport) else {
+        "mode": rep.mode.value, "loop_hz": rounded(rep.loop_hz, 2),
+        "period_error_p99_ms": rounded(rep.period_error_p99_ms, 4),
+        "overruns": rep.overruns}
+    ls = session.link_snapshot()
+    link = {k: ls.get(k) for k in ("rtt_ms_p50", "rtt_ms_p99", "accepted", "lost",
+                                   "loss_ratio")} if ls else None
+    e = session.errors
+    status.write(now, ticks=timing.ticks, overruns=timing.overruns,
+                 recent_periods_s=timing.recent_periods_s(), err_n=e.n,
+                 err_sum_sq=e.sum_sq, err_max=e.max, slave=slave, link=link)
 
 
 def _wait_until(session: MasterSession, deadline: float) -> None:
