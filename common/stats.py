@@ -26,7 +26,7 @@ class Ring:
 
     8 bytes a sample whatever their count: a ``deque`` of Python numbers costs ~40 (the
     object and its slot), so a window of 60 000 samples filled over ten minutes grew the
-    process by ~2.4 MB (issue 22's soak); this one is 480 kB, allocated and resident at once.
+    process by ~2.4 MB (docs/soak.md); this one is 480 kB, allocated and resident at once.
     """
 
     def __init__(self, size: int, dtype: type[np.generic] = np.float64) -> None:

@@ -331,6 +331,63 @@ def margins_lmi(data: Any, where: str) -> list[str]:
     return out
 
 
+# ---------------------------------------------------------------- the soak
+
+
+def soak(data: Any, where: str) -> list[str]:
+    v: Mapping[str, Any] = need(data, "verdicts", where)
+    rows: list[Mapping[str, Any]] = need(data, "rows", where)
+    loads = sorted(float(r["loadavg_1m"]) for r in rows)
+    summ: Mapping[str, Any] = data.get("summary") or {}
+    out = [
+        f"{num(data.get('minutes'), '.0f')} min of the {data.get('pilot')} pilot with "
+        f"`make run`'s configuration (spawned slave, `--realtime`, recording), the page "
+        f"open in headless Chromium: {num(data.get('browser'))}, through the relay "
+        f"`{data.get('impair')}`; a sample every {num(data.get('sample_s'), '.0f')} s, the "
+        f"first {num(data.get('warmup_min'), '.0f')} min left out of the verdicts "
+        f"([docs/soak.md](soak.md)). The machine's {data.get('cpus')} cores were shared "
+        f"with other runs: load average (1 min) median {num(loads[len(loads) // 2], '.1f')},"
+        f" from {num(loads[0], '.1f')} to {num(loads[-1], '.1f')}. All criteria passed: "
+        f"{num(v.get('passed'))}.",
+        "",
+    ]
+    out += table(["process", "RSS after warm-up [MB]", "at the end [MB]", "growth [MB]",
+                  "max above start [MB]", "slope [MB/h]", "limit [MB]", "passed"],
+                 [[p, num(g["start_mb"], ".1f"), num(g["end_mb"], ".1f"),
+                   num(g["growth_mb"], ".1f"), num(g["max_above_start_mb"], ".1f"),
+                   num(g["slope_mb_per_h"], ".2f"), num(g["limit_mb"], ".0f"),
+                   num(g["passed"])] for p, g in v["rss"].items()])
+    out += ["", "Loop timing, per sample (median of the second and of the last third of "
+            "the samples after the warm-up; growth fails when last > second × (1 + rel) + "
+            "abs):", ""]
+    out += table(["series", "second third", "last third", "bound", "passed"],
+                 [[k, num(t["second_third"], ".4g"), num(t["last_third"], ".4g"),
+                   num(t["bound"], ".4g"), num(t["passed"])]
+                  for k, t in v["timing"].items()])
+    m = v["mcap"]
+    out += ["", "Files after the warm-up (least-squares rate; linear: R² ≥ 0.99 and the "
+            "last third's rate within 20 % of the second third's; text logs: at most "
+            "their bound):", ""]
+    files = [["flight log (MCAP)", num(m["rate_bytes_per_min"] / 1e3
+                                       if m["rate_bytes_per_min"] is not None else None, ".1f"),
+              num(m["r2"], ".5f"), num(m["passed"])]]
+    files += [[k.replace("_", " "), num(t["rate_bytes_per_min"] / 1e3
+                                         if t["rate_bytes_per_min"] is not None else None,
+                                         ".2f"), num(t["r2"], ".5f"), num(t["passed"])]
+              for k, t in v["text_logs"].items()]
+    out += table(["file", "rate [kB/min]", "R²", "passed"], files)
+    out += ["", "The flight (the master's summary): "
+            f"error RMS {num(summ.get('rms_position_error_m'), '.3g')} m, max "
+            f"{metres(summ.get('max_position_error_m'))} m; failsafe events "
+            f"{num(summ.get('failsafe_events'))}; slave restarts "
+            f"{num(summ.get('slave_restarts'))}; master loop overruns "
+            f"{num(summ.get('loop_overruns'))}, p99 period "
+            f"{ms(summ.get('loop_period_ms_p99'))} ms; slave overruns "
+            f"{num(summ.get('slave_overruns'))}; down-link loss "
+            f"{num(summ.get('link_loss_ratio_down'), '.3f')}."]
+    return out
+
+
 # ---------------------------------------------------------------- the page
 
 
@@ -359,6 +416,9 @@ SOURCES: tuple[Source, ...] = (
     Source("figures/margins_lmi.json", "Certified delay margins (LMI)",
            "`make margins-lmi` (`python -m lab.margins_lmi --out figures/margins_lmi.json "
            "--figures figures`)", margins_lmi, "margins_lmi_*.png"),
+    Source("figures/soak.json", "The soak: an hour of flight",
+           "`make soak` (`python -m lab.soak --minutes 60 --out build/soak.json`, copied "
+           "with its figure into `figures/`)", soak, "soak.png"),
 )
 
 

@@ -4,7 +4,8 @@ Usage::
 
     python -m master [--config FILE] [--pilot joystick|square|hover|auto]
                      [--transport udp|zenoh] [--headless] [--duration S]
-                     [--summary FILE] [--spawn-slave] [--record FILE.mcap]
+                     [--summary FILE] [--status FILE] [--status-every S]
+                     [--spawn-slave] [--record FILE.mcap]
                      [--impair "delay 100ms 20ms loss 10%"] [--realtime [PRIO]]
                      [--impair-schedule "0s: delay 50ms; 20s: delay 250ms"]
                      [--relay-log FILE.csv]

@@ -1,6 +1,6 @@
 """The soak's verdicts, from the per-minute samples: pure functions, no I/O.
 
-Three criteria (issue 22, "Soak"), each on the samples taken after the warm-up
+Three criteria (docs/soak.md), each on the samples taken after the warm-up
 (``warmup_min``, 5 min: imports, JIT compilation, the first allocations of every buffer
 and the allocator's arenas settle there):
 

@@ -3,7 +3,7 @@
 What flies: ``make run``'s configuration — ``python -m master --spawn-slave --realtime
 --record`` with the operator page served — plus ``--summary``, the user-space relay
 (:mod:`lab.netlab.relay`, through ``--impair``; default ``delay 40ms 10ms loss 2%``,
-the issue's mildly impaired link) and the scripted **hover** pilot, which takes off and
+a mildly impaired link) and the scripted **hover** pilot, which takes off and
 holds its spot for as long as the run lasts. Hover, not a repeated square: the square
 pilot lands and disarms after one lap, and at one sample a minute the phases of a 40 s
 lap would alias into the per-minute samples of error and timing, where a drift is what
