@@ -43,13 +43,18 @@ def test_ground_control_needs_the_predictor_at_150ms_each_way(tmp_path: Path) ->
     """delay 150ms 20ms each way (h ≈ 0.37 s, about 2x the analytic margin 0.19 s): the
     plain delayed ground loop is caught unstable; with FTC (4.91)–(4.92) it flies."""
     imp = "delay 150ms 20ms"
+    # the unstable plain loop swings into a wall of the box before its fallback engages
+    # (seen since collisions are real: 1 collision, motors cut); it flies on after the
+    # contact so that the fallback, which this test is about, is exercised
     none, ftc = _both(tmp_path,
                       _fly(tmp_path, "none", imp, "square", 40, "--control", "ground",
-                           "--predictor", "none", sets=GROUND),
+                           "--predictor", "none",
+                           sets=[*GROUND, 'world.on_collision="continue"']),
                       _fly(tmp_path, "ftc", imp, "square", 40, "--control", "ground",
                            "--predictor", "ftc", sets=GROUND))
     assert none["control"]["slave_control_seen"].get("ground", 0) > 0, none["control"]
     assert none["diverged"] is True and none["ground_fallback"] is True, none["control"]
+    assert ftc["slave"]["collisions"] == 0, ftc["slave"]  # the FTC flight touches nothing
     assert ftc["control"]["mode"] == "ground" and ftc["control"]["predictor"] == "ftc"
     assert ftc["control"]["loop_delay_ms_p50"] > 1.5 * 1e3 * ftc["control"]["delay_margin_s"]["x"]
     assert ftc["control"]["slave_control_seen"].get("ground", 0) > 1500, ftc["control"]

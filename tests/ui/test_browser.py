@@ -321,13 +321,13 @@ def test_commands_refused_in_the_air_are_said_on_the_page_with_their_reason(
     page = operator.page
     blur(page)
     mark = len(master.lines)
-    page.get_by_role("button", name="Arm").click(force=True)  # type: ignore[attr-defined]
+    page.get_by_role("button", name="Arm", exact=True).click(force=True)  # type: ignore[attr-defined]
     line = page.locator('[data-field="Command"]')  # type: ignore[attr-defined]
     line.wait_for(state="visible", timeout=10000)
     assert "The real drone: arm refused: flying" in line.inner_text()
     assert "COMMAND REFUSED" in page.locator("text=COMMAND REFUSED").first.inner_text()  # type: ignore[attr-defined]
     master.wait_line(re.compile(r"the real drone arm refused: flying"), 5.0, start=mark)
-    page.get_by_role("button", name="Disarm").click(force=True)  # type: ignore[attr-defined]
+    page.get_by_role("button", name="Disarm", exact=True).click(force=True)  # type: ignore[attr-defined]
     wait_for_text = time.monotonic() + 10.0
     while "The master: disarm refused" not in line.inner_text():
         assert time.monotonic() < wait_for_text, line.inner_text()
