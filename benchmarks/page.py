@@ -38,16 +38,13 @@ import numpy as np
 from common.config import DEFAULT_CONFIG, ConfigFile
 from common.control.workspace import Workspace
 from common.maths.quaternion import from_axis_angle
+from lab.browser import CHROMIUM, CHROMIUM_ARGS
 from master.ui.app import OperatorUI
 from master.ui.config import UiConfig
 from master.ui.snapshot import UiSnapshot
 
 log = logging.getLogger("benchmarks.page")
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 
 
 def _loop(ui: OperatorUI | None, seconds: float, hz: float) -> dict[str, float]:

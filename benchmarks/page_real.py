@@ -44,13 +44,10 @@ from typing import Any
 import numpy as np
 
 from common.process import stop_process
+from lab.browser import CHROMIUM, CHROMIUM_ARGS, renice_browser
 
 log = logging.getLogger("benchmarks.page_real")
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 _URL_RE = re.compile(r"^UI: (http://127\.0\.0\.1:\d+)")
 _SUMMARY_KEYS = ("duration_s", "loop_hz", "loop_period_ms_p50", "loop_period_ms_p99",
                  "loop_period_ms_max", "loop_overruns", "loop_max_late_ms", "late_ticks",
@@ -74,30 +71,6 @@ def _decode_window(payload: bytes) -> list[dict[str, Any]]:
     inner = zstandard.ZstdDecompressor().decompress(payload[16:16 + n_comp],
                                                     max_output_size=n_inner)
     return list(msgpack.unpackb(inner, raw=False, strict_map_key=False).get("messages", ()))
-
-
-def renice_browser(marker: str, nice: int = 0) -> int:
-    """Give every thread of the Chromium started with ``marker`` (its user-data-dir) in
-    its command line the niceness ``nice`` when it has raised itself above it.
-
-    Run as root, Chromium lifts its GPU/compositor threads to nice −8 (its "display"
-    priority), above the master's loop; a browser of a normal user cannot. Returns the
-    number of threads changed."""
-    changed = 0
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            if marker not in (proc / "cmdline").read_bytes().decode(errors="replace"):
-                continue
-            for task in (proc / "task").iterdir():
-                tid = int(task.name)
-                if os.getpriority(os.PRIO_PROCESS, tid) < nice:
-                    os.setpriority(os.PRIO_PROCESS, tid, nice)
-                    changed += 1
-        except (OSError, ValueError):
-            continue
-    return changed
 
 
 class _PageProbe:

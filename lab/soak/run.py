@@ -46,6 +46,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from lab.browser import CHROMIUM, chromium_context
 from lab.soak import judge
 from lab.soak.probe import file_size, proc_sample, rss_by_kind
 
@@ -53,10 +54,6 @@ log = logging.getLogger("lab.soak")
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "default.toml"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 URL_RE = re.compile(r"^UI: (http://127\.0\.0\.1:\d+)", re.M)
 SLAVE_RE = re.compile(r"slave started, pid (\d+)")
 PAGE_RE = re.compile(r"operator page at \S+ \(pid (\d+)\)")
@@ -139,47 +136,15 @@ def last_status(path: Path) -> dict[str, Any] | None:
     return None
 
 
-def renice_browser(marker: str) -> None:
-    """Chromium run as root lifts its compositor threads to nice −8, above the loops of
-    the master and the slave; put every thread of the browser started with ``marker``
-    (its profile directory) back at nice 0 (as benchmarks.page_real does)."""
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        with contextlib.suppress(OSError, ValueError):
-            if marker not in (proc / "cmdline").read_bytes().decode(errors="replace"):
-                continue
-            for task in (proc / "task").iterdir():
-                if os.getpriority(os.PRIO_PROCESS, int(task.name)) < 0:
-                    os.setpriority(os.PRIO_PROCESS, int(task.name), 0)
-
-
 @contextlib.contextmanager
 def browser_page(url: str, profile: Path) -> Iterator[Any]:
     """The operator page in Debian's headless Chromium (Playwright), kept at nice 0."""
     if not os.access(CHROMIUM, os.X_OK):
         raise RuntimeError(f"no {CHROMIUM}: run `make chromium` (or pass --no-browser)")
-    from playwright.sync_api import sync_playwright
-
-    done = threading.Event()
-
-    def renice_loop() -> None:
-        while not done.wait(1.0):
-            renice_browser(str(profile))
-
-    with sync_playwright() as pw:
-        threading.Thread(target=renice_loop, daemon=True).start()
-        ctx = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900})
-        renice_browser(str(profile))
-        try:
-            page = ctx.pages[0] if ctx.pages else ctx.new_page()
-            page.goto(url, timeout=60_000)
-            yield page
-        finally:
-            done.set()
-            ctx.close()
+    with chromium_context(profile, 1.0) as ctx:
+        page = ctx.pages[0] if ctx.pages else ctx.new_page()
+        page.goto(url, timeout=60_000)
+        yield page
 
 
 def page_fields(page: Any) -> dict[str, str] | None:

@@ -19,7 +19,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -29,14 +28,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from benchmarks.page_real import renice_browser
 from common.process import stop_process
+from lab.browser import CHROMIUM
+from lab.browser import chromium_context as lab_chromium_context
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 URL_RE = re.compile(r"^UI: (http://127\.0\.0\.1:\d+)")
 
 
@@ -123,33 +119,11 @@ def ensure_chromium() -> None:
 
 @contextlib.contextmanager
 def chromium_context(profile: Path) -> Iterator[Any]:
-    """Headless Chromium with a persistent ``profile``, kept at a normal user's priority.
-
-    Run as root, Chromium lifts its GPU/compositor threads to nice -8, above the
-    master's and the slave's loops (a normal user's browser cannot): on two cores its
-    start-up then starves both for ~0.5 s and the slave's link failsafe trips. Keep
-    it at a normal user's priority, as the page bench does.
-    """
+    """Headless Chromium with a persistent ``profile``, kept at a normal user's priority
+    (:func:`lab.browser.chromium_context`; skipped without /usr/bin/chromium)."""
     ensure_chromium()
-    from playwright.sync_api import sync_playwright
-
-    stop_renice = threading.Event()
-
-    def renice_loop() -> None:
-        while not stop_renice.wait(0.2):
-            renice_browser(str(profile))
-
-    with sync_playwright() as pw:
-        threading.Thread(target=renice_loop, daemon=True).start()
-        context = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900})
-        renice_browser(str(profile))
-        try:
-            yield context
-        finally:
-            stop_renice.set()
-            context.close()
+    with lab_chromium_context(profile, 0.2) as context:
+        yield context
 
 
 # Software WebGL keeps the page's main thread busy, so Playwright's actionability
