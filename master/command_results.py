@@ -6,13 +6,13 @@ watches the triple (``ca``, ``cr``, ``cw``) and turns each change into a
 :class:`CommandOutcome`: the master logs it (a refusal as a warning), the page shows a
 refusal for :data:`NOTICE_S` seconds next to the mode pill, and the summary lists them.
 It keeps no reference to the session: the caller passes what it knows (time, the
-counter → command names it issued, the report's fields).
+command name of a counter, the report's fields).
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -68,16 +68,17 @@ class CommandResults:
         self.outcomes: list[CommandOutcome] = []
         self.failures: Counter[str] = Counter()
 
-    def observe(self, t_s: float, issued: Mapping[int, str], ack: int,
+    def observe(self, t_s: float, name_of: Callable[[int], str], ack: int,
                 result: CommandResult, reason: str) -> CommandOutcome | None:
-        """The report's (``ca``, ``cr``, ``cw``); a new outcome when it changed."""
+        """The report's (``ca``, ``cr``, ``cw``); a new outcome when it changed
+        (``name_of``: the command issued with a counter, looked up only then)."""
         key = (ack, result, reason)
         if key == self._last:
             return None
         self._last = key
         if ack == 0 or result is CommandResult.NONE:
             return None  # nothing consumed yet (a slave that restarted starts here)
-        out = CommandOutcome(t_s, ack, issued.get(ack, f"command #{ack}"), result, reason)
+        out = CommandOutcome(t_s, ack, name_of(ack), result, reason)
         if len(self.outcomes) < MAX_KEPT:
             self.outcomes.append(out)
         if out.failed:

@@ -52,6 +52,13 @@ class CommandChannel:
         self._sent += 1
         return self.command, self.counter
 
+    def name_of(self, counter: int) -> str:
+        """The command issued with ``counter`` (``command #n`` if not from here)."""
+        for n, name in reversed(self.issued):
+            if n == counter:
+                return name
+        return f"command #{counter}"
+
     @property
     def pending(self) -> int:
         return len(self._queue)

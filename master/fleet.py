@@ -305,7 +305,7 @@ class FleetLink:
                 log.warning("fleet: %s failsafe %s (mode %s)", v.id, rep.failsafe,
                             rep.mode.value)
             v._last_failsafe = rep.failsafe
-        out = v.results.observe(t, dict(v.commands.issued), rep.command_ack,
+        out = v.results.observe(t, v.commands.name_of, rep.command_ack,
                                 rep.command_result, rep.command_reason)
         if out is not None and out.failed:
             log.warning("fleet: %s %s (command #%d, mode %s)", v.id, out.sentence(),

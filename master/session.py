@@ -361,7 +361,7 @@ class MasterSession:
 
     def _command_result(self, rep: StateReport) -> None:
         """Log what the slave made of a command (a refusal or abort as a warning)."""
-        out = self.results.observe(self.now(), dict(self.commands.issued), rep.command_ack,
+        out = self.results.observe(self.now(), self.commands.name_of, rep.command_ack,
                                    rep.command_result, rep.command_reason)
         if out is None:
             return

@@ -15,7 +15,8 @@ ISSUED = {1: "arm", 2: "takeoff", 3: "disarm", 4: "land"}
 
 
 def _feed(res: CommandResults, reports: list[tuple[float, int, CommandResult, str]]) -> list:
-    outs = [res.observe(t, ISSUED, ca, cr, cw) for t, ca, cr, cw in reports]
+    outs = [res.observe(t, lambda n: ISSUED.get(n, f"command #{n}"), ca, cr, cw)
+            for t, ca, cr, cw in reports]
     return [o for o in outs if o is not None]
 
 
@@ -79,3 +80,16 @@ def test_the_banner_shows_a_notice_beside_the_pills_and_nothing_without_one() ->
                                      command_notice="The real drone: takeoff aborted: fc_refused."))
     assert "COMMAND ABORTED" in aborted
     assert "COMMAND" not in banner_html(UiSnapshot(**base))
+
+
+def test_the_channel_names_the_command_of_a_counter() -> None:
+    from common.link import Command
+    from master.commands import CommandChannel
+
+    ch = CommandChannel(repeats=1)
+    ch.push(Command.ARM)
+    ch.push(Command.TAKEOFF)
+    ch.next(None)
+    ch.next(None)
+    ch.next(None)
+    assert [ch.name_of(1), ch.name_of(2), ch.name_of(9)] == ["arm", "takeoff", "command #9"]
