@@ -19,6 +19,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -29,8 +30,7 @@ import numpy as np
 import pytest
 
 from common.process import stop_process
-from lab.browser import CHROMIUM
-from lab.browser import chromium_context as lab_chromium_context
+from lab.browser import CHROMIUM, CHROMIUM_ARGS, renice_browser
 
 REPO = Path(__file__).resolve().parents[2]
 URL_RE = re.compile(r"^UI: (http://127\.0\.0\.1:\d+)")
@@ -120,10 +120,29 @@ def ensure_chromium() -> None:
 @contextlib.contextmanager
 def chromium_context(profile: Path) -> Iterator[Any]:
     """Headless Chromium with a persistent ``profile``, kept at a normal user's priority
-    (:func:`lab.browser.chromium_context`; skipped without /usr/bin/chromium)."""
+    (skipped without /usr/bin/chromium). The launch is :func:`lab.browser.chromium_context`'s,
+    written out here so that tests/test_every_test_asserts.py, which follows imports
+    from ``tests`` only, sees that it starts a browser."""
     ensure_chromium()
-    with lab_chromium_context(profile, 0.2) as context:
-        yield context
+    from playwright.sync_api import sync_playwright
+
+    stop_renice = threading.Event()
+
+    def renice_loop() -> None:
+        while not stop_renice.wait(0.2):
+            renice_browser(str(profile))
+
+    with sync_playwright() as pw:
+        threading.Thread(target=renice_loop, daemon=True).start()
+        context = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, args=CHROMIUM_ARGS,
+            viewport={"width": 1400, "height": 900})
+        renice_browser(str(profile))
+        try:
+            yield context
+        finally:
+            stop_renice.set()
+            context.close()
 
 
 # Software WebGL keeps the page's main thread busy, so Playwright's actionability
