@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
+.PHONY: warm setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
 
 setup: $(STAMP)
 
@@ -19,22 +19,36 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# Everything: the pure tests as test-fast runs them, then the slow ones (real processes,
-# the browser, the flights) one at a time, since two flights on two cores disturb each
-# other's measurements. Alongside the flights, at idle priority (SCHED_IDLE, and as root
-# without CAP_SYS_NICE, so nothing in it can take a real-time priority), run the slow
-# tests marked `untimed`: their checks do not depend on timing (exit codes, files), so
-# they take only the CPU the flights leave. Their output follows the flights'.
+# Everything. The slow tests that fly (real processes, the browser) run one module at a
+# time at normal priority, since two flights on two cores disturb each other's
+# measurements. Alongside them, at idle priority (SCHED_IDLE, and as root without
+# CAP_SYS_NICE, so nothing in it can take a real-time priority), the tests whose checks
+# do not depend on timing take only the CPU the flights leave: first the fast tests
+# (test-fast's, on both cores, less the few marked `realtime`, which measure in a
+# SCHED_FIFO thread and run with the flights), then the slow ones marked `untimed`.
+# Their output follows the flights' (build/test-idle.log).
 UNTIMED_PRIO := chrt --idle 0 $(if $(filter 0,$(shell id -u)),setpriv --inh-caps=-sys_nice --bounding-set=-sys_nice)
 HEADLESS := SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
-test: test-fast
+test: warm
 	@mkdir -p build
-	@$(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "slow and untimed" -p no:cacheprovider \
-	    > build/test-untimed.log 2>&1 & untimed=$$!; \
-	$(HEADLESS) $(VPY) -m pytest -m "slow and not untimed"; flights=$$?; \
-	echo "== the untimed slow tests, run alongside at idle priority (build/test-untimed.log):"; \
-	wait $$untimed; untimed=$$?; cat build/test-untimed.log; \
-	test $$flights -eq 0 && test $$untimed -eq 0
+	@( $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "not slow and not realtime" -n 2 \
+	     -p no:cacheprovider; \
+	   fast=$$?; \
+	   $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "slow and untimed" -p no:cacheprovider; \
+	   untimed=$$?; test $$fast -eq 0 && test $$untimed -eq 0 ) > build/test-idle.log 2>&1 & \
+	idle=$$!; \
+	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed) or realtime"; flights=$$?; \
+	echo "== the fast and the untimed slow tests, run alongside at idle priority" \
+	     "(build/test-idle.log):"; \
+	wait $$idle; idle=$$?; cat build/test-idle.log; \
+	test $$flights -eq 0 && test $$idle -eq 0
+
+# numba's on-disk cache (cache=True, next to the sources) filled once: every kernel a
+# flight or a test compiles, so the lanes of make test do not each compile them.
+warm: $(STAMP)
+	@$(VPY) -c "from common.sim import kernels, virtual_batch; from common.world import \
+	    geometry; kernels.warm_up(batch=True, parallel=True); virtual_batch.warm_up(); \
+	    geometry.warm_up()"
 
 # The fast loop: everything not marked slow (no real processes, no browser, no flights),
 # spread over every core (pytest-xdist).

@@ -33,6 +33,10 @@ from tests.support.robustness import Flight, Proc, Procs, fly_master, with_own_p
 
 pytestmark = pytest.mark.slow
 
+#: what a loaded host may add to a measured one-way delay on top of the relay's: the
+#: receiving process's scheduling latency (ms)
+HOST_LATENCY_MS = 4.0
+
 
 def _hover(seconds: float):
     def stop(_m: Proc) -> None:
@@ -89,8 +93,13 @@ def test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_mea
           f"relay applied p50 up {up50:.3f} / down {down50:.3f} ms; playout "
           f"{s['playout_ms_up']} / {s['playout_ms_down']} ms, late {s['late_fraction']}")
     assert abs(err) <= 1.0, err
-    assert abs(s["one_way_ms_up_p50"] - up50) <= 2.0, (s["one_way_ms_up_p50"], up50)
-    assert abs(s["one_way_ms_down_p50"] - down50) <= 2.0, (s["one_way_ms_down_p50"], down50)
+    # A one-way delay is the relay's applied delay plus the receiving host's latency
+    # (scheduling, the relay's own forwarding): never below the relay's delay, and above
+    # it by at most HOST_LATENCY_MS (a loaded 2-core host added 3.5 ms once, in the
+    # suite). A wrong clock offset makes one direction too low and the other too high.
+    for d, applied_p50 in (("up", up50), ("down", down50)):
+        excess = s[f"one_way_ms_{d}_p50"] - applied_p50
+        assert -2.0 <= excess <= 2.0 + HOST_LATENCY_MS, (d, s[f"one_way_ms_{d}_p50"], applied_p50)
     # the slave's own view of the offset is the mirror image
     assert abs(s["clock_offset_ms_at_slave"] + true_ms) <= 1.0
     assert 30.0 <= s["clock_skew_ppm"] <= 170.0  # found (±20 ppm is one σ over 20 s)
@@ -137,9 +146,11 @@ def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
                          f"from 1 s on: median estimate {np.nanmedian(follow):.1f} ms, "
                          f"{100 * share:.0f} % within 30 ms, max deviation "
                          f"{np.nanmax(np.abs(follow - new)):.1f} ms")
-            assert abs(np.nanmedian(before) - old) <= 5.0, (d, k, before, old)
+            # (one-sided host slack: see the clock test)
+            assert -5.0 <= np.nanmedian(before) - old <= 5.0 + HOST_LATENCY_MS, (d, k, before, old)
             assert follow.size >= 20 and share >= 0.95, lines[-1]
-            assert abs(np.nanmedian(follow) - new) <= 5.0, (d, k, np.nanmedian(follow), new)
+            assert -5.0 <= np.nanmedian(follow) - new <= 5.0 + HOST_LATENCY_MS, (
+                d, k, np.nanmedian(follow), new)
             assert lag_s is not None and lag_s <= 1.0, lines[-1]
     down = sched["down"]
     t1, t2 = down[1]["first_arrival_ns"], down[2]["first_arrival_ns"]

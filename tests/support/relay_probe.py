@@ -153,7 +153,9 @@ def timed(fn: Callable[..., None]) -> Callable[..., None]:
         th.join()
         if failed:
             raise failed[0]
-    return wrapper
+    # make test runs the fast tests at idle priority beside the flights, where SCHED_FIFO
+    # is refused: a `realtime` test runs with the flights instead
+    return pytest.mark.realtime(wrapper)
 
 
 def send_up(master: Endpoint, relay: Relay, n: int, interval: float, size: int = 32) -> None:
