@@ -238,6 +238,14 @@ class MasterSession:
         twice, and a disarm waits until the slave reports it is down (the slave ignores
         a disarm while it is still landing, so sending it early would leave it armed).
         """
+        if name in ("arm", "takeoff") and self.link is not None and self.phantom is None:
+            # a command pressed before any slave answered would wait in the one command
+            # slot and be overwritten by the next (an Arm lost under a Take off): refuse
+            # it here, where the pilot sees why
+            out = self.results.refused_here(self.now(), name, "no link to the real drone "
+                                            "yet (wait for Link: up, then press it again)")
+            log.warning("%s", out.sentence())
+            return
         if name in ("arm", "takeoff", "hold"):
             self.landing_handed_off = False
             self.disarm_pending = False

@@ -223,3 +223,25 @@ def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits() -
     # error window's start (error_after_takeoff_m) up through the margin does
     assert summ["max_position_error_m"] <= margin - s.cfg.error_after_takeoff_m + 0.01
     assert slave.mode is Mode.IDLE
+
+
+def test_arm_before_any_slave_answered_is_refused_by_the_master_and_said() -> None:
+    """An Arm pressed before the link is up would wait in the command slot and be lost
+    under the next command (the slave takes no command from before it heard the master):
+    the master refuses it, the pilot reads why, and the same Arm once a state has come
+    goes out."""
+    s, slave_link, clock = _linked_session("hover")
+    s.request("arm")
+    assert not s.drone.armed
+    notice = s.results.notice(s.now())
+    assert notice is not None and notice.by == "master"
+    assert notice.sentence().startswith("arm refused: no link to the real drone yet")
+    assert s.summary()["commands_refused"] == {"refused by the master: arm": 1}
+    slave_link.send(StateReport((0, 0, 0), (0, 0, 0), (1, 0, 0, 0), (0, 0, 0),
+                                (0, 0, 0, 0), loop_hz=500.0))
+    clock.t = 0.01
+    s.tick()
+    s.request("arm")
+    assert s.drone.armed
+    s.tick()
+    assert any(rx.payload.command is Command.ARM for rx in slave_link.poll())

@@ -353,8 +353,19 @@ def press(b):
     sdl.SDL_JoystickSetVirtualButton(ptr, b, 1); time.sleep(0.3)
     sdl.SDL_JoystickSetVirtualButton(ptr, b, 0)
 
+import logging
+link_up = threading.Event()
+
+class _LinkUp(logging.Handler):
+    def emit(self, record):
+        if "link up after" in record.getMessage():
+            link_up.set()
+
+logging.getLogger("master").addHandler(_LinkUp())
+
 def script():
-    time.sleep(3.0); press(B_ARM)
+    # a pilot arms once the page says Link: up (before it the master refuses, and says so)
+    link_up.wait(30.0); time.sleep(0.5); press(B_ARM)
     time.sleep(0.5); press(B_TAKEOFF)            # assisted climb to the altitude
     time.sleep(5.0)
     sdl.SDL_JoystickSetVirtualAxis(ptr, AX_PITCH, -8000)   # stick forward: fly +x
