@@ -62,6 +62,7 @@ from common.link import (
 from common.link.protocol import MessageType
 from common.maths.frames import vector_r_to_v
 from common.maths.quaternion import Array
+from common.world.sensor import Scan
 from master.command_results import CommandResults
 from master.commands import CommandChannel
 from master.link import VehicleRecord
@@ -393,6 +394,10 @@ class FleetLink:
         w.event.wait(max(0.0, timeout_s))
         w.event.clear()
         return any(q.pending for q in w.queues)
+
+    def drain_scans(self) -> list[Scan]:
+        """The leader's scans (each vehicle's scans are in its own slave's frame R)."""
+        return self.leader.endpoint.drain_scans()
 
     def snapshot(self) -> dict[str, Any]:
         """The leader's link statistics, with the rejections of every vehicle summed."""

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from common.link import LinkEndpoint, Message, Received, Reference
 from common.maths.quaternion import Array
+from common.world.sensor import Scan
 from master.state import Phantom
 
 if TYPE_CHECKING:
@@ -49,6 +50,11 @@ class MasterLink(Protocol):
 
     def poll(self, t_s: float | None = None) -> list[Received]:
         """The accepted state reports since the last poll (``t_s``: the session time)."""
+        ...
+
+    def drain_scans(self) -> list[Scan]:
+        """The range scans rebuilt from the slave's scan chunks (wire v4) since the last
+        call, oldest first; bounded (undrained, the oldest are dropped and counted)."""
         ...
 
     def send(self, ref: Reference, *, t_s: float | None = None,
@@ -114,6 +120,9 @@ class EndpointLink:
 
     def poll(self, t_s: float | None = None) -> list[Received]:
         return self.endpoint.poll()
+
+    def drain_scans(self) -> list[Scan]:
+        return self.endpoint.drain_scans()
 
     def send(self, ref: Reference, *, t_s: float | None = None,
              flight_on: bool = False) -> Message:

@@ -20,6 +20,8 @@ period (:meth:`SlaveSite.tick`), in this order::
                           obstacles and walls (slave.collision), ground
       → sensor            the [sensor]'s beams due by now, cast at the new pose
       → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
+      → link.send_scan()  then, within the scan budget, one chunk of a completed scan
+                          (slave.scan_sender: scans always after the state, wire v4)
 
 :func:`run` drives it from a :class:`common.timing.FixedRateLoop` until asked to stop and
 returns the summary. Time enters only as the tick time handed to :meth:`tick`.
@@ -51,7 +53,7 @@ from common.link import (
     Rejected,
     StateReport,
 )
-from common.link.protocol import MAX_MS
+from common.link.protocol import MAX_MS, ScanChunk
 from common.models.params import QuadParams
 from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim import kernels as kern
@@ -72,6 +74,7 @@ from slave.modes import (
 )
 from slave.plant import Motors, Vehicle
 from slave.reference import ReferenceShaper, RefR, guarded, map_reference
+from slave.scan_sender import ScanSender
 from slave.world import WorldConfig, WorldParts, room_r, world_parts
 
 if TYPE_CHECKING:
@@ -159,6 +162,13 @@ class Link(Protocol):
 
     def send(self, payload: StateReport) -> object: ...
 
+    @property
+    def sender_id(self) -> str: ...
+
+    def now_ns(self) -> int: ...
+
+    def send_scan(self, chunk: ScanChunk) -> int: ...
+
     def snapshot(self) -> dict[str, Any]: ...
 
 
@@ -196,6 +206,11 @@ class SlaveSite:
         self.avoidance = (Avoidance(cfg.world.avoidance, params.radius_m)
                           if cfg.world is not None and cfg.world.avoidance is not None
                           else None)
+        budget = cfg.world.scan_budget_bytes_per_s if cfg.world is not None else 0.0
+        #: the scans down the link (wire v4), within [sensor] budget_bytes_per_s
+        self.scan_sender = (ScanSender(self.sensor.spec, budget_bytes_per_s=budget,
+                                       sender_id=link.sender_id, key=link.key)
+                            if self.sensor is not None and budget > 0 else None)
         self._crash_landing = False
         #: the emulated drone, or one given (the Betaflight backend, slave.betaflight)
         self.vehicle: Vehicle | BetaflightVehicle = vehicle or Vehicle(
@@ -234,6 +249,7 @@ class SlaveSite:
         self.transition_count = 0
         self.failsafe_count: Counter[str] = Counter()
         self.state_send_errors: Counter[str] = Counter()
+        self.scan_send_errors: Counter[str] = Counter()
         self.poll_errors = 0
         self.unconfirmed = 0
         self.command_results: list[dict[str, Any]] = []
@@ -283,7 +299,9 @@ class SlaveSite:
         self._track(mode)
         self._ref_age(now_ns)
         if self._ticks % self.cfg.state_every == 0:
-            self._send_state()
+            self._send_state(t_s)
+        if self.scan_sender is not None:  # after the state: a scan never delays one
+            self._send_scans(t_s)
         self._ticks += 1
 
     def idle(self, timeout_s: float, clock: Callable[[], float] = time.perf_counter) -> None:
@@ -446,8 +464,22 @@ class SlaveSite:
             return
         x = self.vehicle.state
         scan = self.sensor.advance(t_s, x)
-        if scan is not None and self.avoidance is not None:
+        if scan is None:
+            return
+        if self.avoidance is not None:
             self.avoidance.sensed(scan, t_s, x)
+        if self.scan_sender is not None:
+            offset_ns = self.link.now_ns() - round(t_s * 1e9)  # sensor clock → link clock
+            self.scan_sender.offer(scan, t_s, lambda t: round(t * 1e9) + offset_ns)
+
+    def _send_scans(self, t_s: float) -> None:
+        assert self.scan_sender is not None
+        try:
+            self.scan_sender.send_due(t_s, self.link.send_scan)
+        except (Rejected, ValueError, OSError) as exc:  # never stop flying for a scan
+            self.scan_send_errors[type(exc).__name__] += 1
+            if self.scan_send_errors[type(exc).__name__] == 1:
+                log.error("slave: scan chunk not sendable (%s)", exc)
 
     def _avoid(self, ref: RefR | None, x: np.ndarray, t_s: float, dt: float) -> RefR | None:
         """The guarded reference bounded by the sensed obstacles (slave.avoidance)."""
@@ -581,10 +613,13 @@ class SlaveSite:
             command_reason=self.mode.reason,
         )
 
-    def _send_state(self) -> None:
+    def _send_state(self, t_s: float) -> None:
         try:
             rep = self.report()
+            errors = self.link.stats.send_errors
             self.link.send(rep)
+            if self.link.stats.send_errors > errors and self.scan_sender is not None:
+                self.scan_sender.state_send_failed(t_s)  # congested: scans give way
         except Rejected as exc:  # a diverged simulation: report it, keep the loop alive
             self.state_send_errors[exc.reason] += 1
             if self.state_send_errors[exc.reason] == 1:
@@ -646,7 +681,9 @@ class SlaveSite:
                             else {"enabled": False})
         out["sensor"] = None if s is None else {
             "preset": s.spec.name, "rate_hz": s.spec.rate_hz, "rays_per_scan": s.rays_per_scan,
-            **s.stats.as_dict()}
+            **s.stats.as_dict(),
+            "wire": None if self.scan_sender is None else {
+                **self.scan_sender.summary(), "errors": dict(self.scan_send_errors)}}
         return out
 
     def envelope_summary(self) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from common.config import ConfigFile, Section, param, read_config
 from common.config.paths import config_dir
 from common.control.box_guard import box_v_to_r
 from common.control.workspace import Workspace
+from common.link.protocol import MAX_SCAN_RANGE_M
 from common.models.params import QuadParams
 from common.world.sensor import SensorConfig, SensorSpec
 from common.world.world import World, resolve_world_path
@@ -59,6 +60,7 @@ class WorldParts:
     sensor: SensorSpec | None
     sensor_seed: int = 0
     avoidance: AvoidanceConfig | None = None
+    scan_budget_bytes_per_s: float = 0.0
 
 
 def room_r(workspace: Workspace | None, ground_z_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -102,4 +104,9 @@ def world_parts(cf: ConfigFile, params: QuadParams, workspace: Workspace | None,
     acfg = AvoidanceConfig.from_section(asec)
     if acfg.enabled and spec is None:
         raise asec.fail("enabled", 'needs a range sensor: set [sensor] preset (e.g. "scan2d")')
-    return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled else None)
+    if spec is not None and scfg.budget_bytes_per_s > 0 and spec.range_max_m > MAX_SCAN_RANGE_M:
+        raise ssec.fail("range_max_m", f"must be <= {MAX_SCAN_RANGE_M:g} m for the scans on the "
+                                       f"wire (or budget_bytes_per_s = 0), got "
+                                       f"{spec.range_max_m:g}")
+    return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled else None,
+                      scfg.budget_bytes_per_s)

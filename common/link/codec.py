@@ -53,6 +53,8 @@ from common.link.protocol import (
     MessageType,
     Mode,
     Reference,
+    ScanChunk,
+    SensorDescription,
     StateReport,
     check_header,
     check_payload,
@@ -89,6 +91,7 @@ REASONS: Final = (
     "unconfirmed_session",  # a new session that does not echo ours (replay/forgery/restart)
     "unconfirmed",          # (key, slave) the current session, but it does not echo ours
     "unknown_sender",       # sender id other than the one this endpoint accepts
+    "unknown_sensor",       # (v4) a scan chunk naming a sensor description not received
     "internal",             # decode raised something else (a bug; never seen in tests)
 )
 
@@ -108,18 +111,34 @@ STATE_KEYS: Final = {
     "cm": "control",  # wire v2
     "cr": "command_result", "cw": "command_reason",  # wire v3
 }
+#: Wire keys of a ScanChunk payload → dataclass field (wire v4).
+SCAN_KEYS: Final = {
+    "k": "scan_index", "b": "first_beam", "r": "codes", "ta": "t_first_ns",
+    "tb": "t_last_ns", "xa": "x_first", "qa": "q_first", "xb": "x_last", "qb": "q_last",
+    "sd": "description_id", "d": "description",
+}
+#: Wire keys of a scan's sensor description (``d``) → SensorDescription field.
+DESCRIPTION_KEYS: Final = {
+    "nm": "name", "hz": "rate_hz", "r0": "range_min_m", "r1": "range_max_m",
+    "ns": "noise_std_m", "dp": "dropout", "sc": "scanning", "ch": "channels_deg",
+    "az": "azimuth_step_deg", "rg": "rangers", "rr": "ranger_max_m",
+}
 _REF_SET: Final = frozenset(REFERENCE_KEYS)
 _STATE_SET: Final = frozenset(STATE_KEYS)
+_SCAN_SET: Final = frozenset(SCAN_KEYS)
+_DESC_SET: Final = frozenset(DESCRIPTION_KEYS)
+_TYPES: Final = {t.value: t for t in MessageType}
 _COMMANDS: Final = frozenset(c.value for c in Command)
 _MODES: Final = frozenset(m.value for m in Mode)
 _RESULTS: Final = frozenset(r.value for r in CommandResult)
 _U64: Final = 2**64 - 1
 
-# msgpack limits: far above what a valid message needs, far below what could hurt.
+# msgpack limits: far above what a valid message needs, far below what could hurt. A
+# bin is only valid as a scan's ranges (v4), an array of 32 only as a sensor's channels.
 _UNPACK_LIMITS: Final = {
     "max_str_len": 128,
-    "max_bin_len": 0,
-    "max_array_len": 8,
+    "max_bin_len": MAX_DATAGRAM_BYTES,
+    "max_array_len": 32,
     "max_map_len": 24,
     "max_ext_len": 0,
 }
@@ -128,13 +147,16 @@ _UNPACK_LIMITS: Final = {
 class Rejected(ValueError):  # noqa: N818 - the name says what happened to the datagram
     """A datagram (or a message about to be sent) failed validation.
 
-    ``reason`` is one of :data:`REASONS` (count it); ``detail`` is a human hint for logs.
+    ``reason`` is one of :data:`REASONS` (count it); ``detail`` is a human hint for logs;
+    ``mtype`` the datagram's message type when the decoder got as far as reading it.
     """
 
-    def __init__(self, reason: str, detail: str = "") -> None:
+    def __init__(self, reason: str, detail: str = "",
+                 mtype: MessageType | None = None) -> None:
         super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
         self.detail = detail
+        self.mtype = mtype
 
 
 def check_key(key: bytes | None) -> bytes | None:
@@ -192,6 +214,31 @@ def _state_wire(s: StateReport) -> dict[str, Any]:
     }
 
 
+def _description_wire(d: SensorDescription) -> dict[str, Any]:
+    return {
+        "nm": d.name, "hz": d.rate_hz, "r0": d.range_min_m, "r1": d.range_max_m,
+        "ns": d.noise_std_m, "dp": d.dropout, "sc": d.scanning, "ch": list(d.channels_deg),
+        "az": d.azimuth_step_deg, "rg": [list(r) for r in d.rangers], "rr": d.ranger_max_m,
+    }
+
+
+def _scan_wire(c: ScanChunk) -> dict[str, Any]:
+    return {
+        "k": c.scan_index, "b": c.first_beam, "r": c.codes, "ta": c.t_first_ns,
+        "tb": c.t_last_ns, "xa": list(c.x_first), "qa": list(c.q_first),
+        "xb": list(c.x_last), "qb": list(c.q_last), "sd": c.description_id,
+        "d": None if c.description is None else _description_wire(c.description),
+    }
+
+
+def _payload_wire(p: Reference | StateReport | ScanChunk) -> dict[str, Any]:
+    if isinstance(p, Reference):
+        return _reference_wire(p)
+    if isinstance(p, ScanChunk):
+        return _scan_wire(p)
+    return _state_wire(p)
+
+
 def encode(msg: Message, key: bytes | None = None, *,
            max_bytes: int = MAX_DATAGRAM_BYTES) -> bytes:
     """Pack ``msg`` into one datagram (with a tag if ``key``); :class:`Rejected` if invalid."""
@@ -202,8 +249,7 @@ def encode(msg: Message, key: bytes | None = None, *,
         raise Rejected(reason, f"refusing to send an invalid {type(msg.payload).__name__}")
     h = msg.header
     mtype = message_type(msg.payload)
-    payload = (_reference_wire(msg.payload) if isinstance(msg.payload, Reference)
-               else _state_wire(msg.payload))
+    payload = _payload_wire(msg.payload)
     wire = {
         "v": VERSION, "t": mtype.value, "id": h.sender, "ss": h.session, "n": h.seq,
         "ts": h.stamp_ns, "ec": h.echo_stamp_ns, "eh": h.echo_hold_ns, "es": h.echo_session,
@@ -213,6 +259,21 @@ def encode(msg: Message, key: bytes | None = None, *,
     if len(data) > max_bytes:
         raise Rejected("too_large", f"{len(data)} bytes > max {max_bytes}")
     return data
+
+
+def packed_payload_bytes(payload: Reference | StateReport | ScanChunk) -> int:
+    """Bytes of ``payload``'s wire map, packed (the scan chunker sizes its chunks by it)."""
+    return len(msgpack.packb(_payload_wire(payload), use_bin_type=True))
+
+
+def envelope_bytes(sender: str, mtype: MessageType, key: bytes | None) -> int:
+    """The most bytes a datagram of type ``mtype`` from ``sender`` adds to its payload
+    map: the envelope with every integer at its widest, and the trailer."""
+    wide = 2**64 - 1
+    wire: dict[str, Any] = {"v": VERSION, "t": mtype.value, "id": sender, "ss": wide,
+                            "n": wide, "ts": wide, "ec": wide, "eh": wide, "es": wide, "p": {}}
+    return (len(msgpack.packb(wire, use_bin_type=True)) - 1
+            + (TAG_BYTES if key is not None else CRC_BYTES))
 
 
 # ---------------------------------------------------------------------------------------
@@ -238,7 +299,7 @@ def _is_envelope(data: bytes) -> bool:
     except (ValueError, TypeError, msgpack.UnpackException):
         return False
     return (type(obj) is dict and obj.keys() == _HEADER_KEYS and type(obj["p"]) is dict
-            and obj["p"].keys() in (_REF_SET, _STATE_SET))
+            and obj["p"].keys() in (_REF_SET, _STATE_SET, _SCAN_SET))
 
 
 def _crc_ok(data: bytes) -> bool:
@@ -297,6 +358,49 @@ def _str(v: Any, name: str) -> str:
     return v
 
 
+def _bool(v: Any, name: str) -> bool:
+    if type(v) is not bool:
+        raise _schema(f"{name} must be a bool")
+    return v
+
+
+def _description(d: Any) -> SensorDescription:
+    if type(d) is not dict or d.keys() != _DESC_SET:
+        raise _schema("sensor description keys differ from the schema")
+    ch, rg = d["ch"], d["rg"]
+    if type(ch) is not list or any(type(x) is not float for x in ch):
+        raise _schema("channels must be a list of floats")
+    if type(rg) is not list:
+        raise _schema("rangers must be a list of 3-float lists")
+    return SensorDescription(
+        name=_str(d["nm"], "sensor name"), rate_hz=_float(d["hz"], "rate"),
+        range_min_m=_float(d["r0"], "range_min"), range_max_m=_float(d["r1"], "range_max"),
+        noise_std_m=_float(d["ns"], "noise"), dropout=_float(d["dp"], "dropout"),
+        scanning=_bool(d["sc"], "scanning"), channels_deg=tuple(ch),
+        azimuth_step_deg=_float(d["az"], "azimuth step"),
+        rangers=tuple(_floats(r, 3, "ranger") for r in rg),
+        ranger_max_m=_float(d["rr"], "ranger_max"),
+    )
+
+
+def _scan(p: dict[str, Any]) -> ScanChunk:
+    if p.keys() != _SCAN_SET:
+        raise _schema("scan payload keys differ from the schema")
+    if type(p["r"]) is not bytes:
+        raise _schema("ranges must be a bin")
+    return ScanChunk(
+        scan_index=_uint(p["k"], "scan index"), first_beam=_uint(p["b"], "first beam"),
+        codes=p["r"], t_first_ns=_uint(p["ta"], "first beam time"),
+        t_last_ns=_uint(p["tb"], "last beam time"),
+        x_first=_floats(p["xa"], 3, "first position"),
+        q_first=_floats(p["qa"], 4, "first attitude"),
+        x_last=_floats(p["xb"], 3, "last position"),
+        q_last=_floats(p["qb"], 4, "last attitude"),
+        description_id=_uint(p["sd"], "description id"),
+        description=None if p["d"] is None else _description(p["d"]),
+    )
+
+
 def _reference(p: dict[str, Any]) -> Reference:
     if p.keys() != _REF_SET:
         raise _schema("reference payload keys differ from the schema")
@@ -341,14 +445,15 @@ def _state(p: dict[str, Any]) -> StateReport:
 
 
 def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGRAM_BYTES,
-           expect: MessageType | None = None) -> Message:
+           expect: MessageType | frozenset[MessageType] | None = None) -> Message:
     """Validate one datagram and return its :class:`Message`, or raise :class:`Rejected`.
 
     ``key``: the shared HMAC key; when given, a datagram without a valid tag is rejected
     ("missing_mac" if it is a keyless sender's ``body || crc``, else "bad_mac"); without
     it, a datagram without a valid CRC-32 trailer is ("unexpected_mac" if it is a keyed
     sender's ``body || tag``, else "bad_checksum").
-    ``expect``: the only message type this receiver takes ("unexpected_type" otherwise).
+    ``expect``: the message type (or types) this receiver takes ("unexpected_type"
+    otherwise).
     """
     if not isinstance(data, bytes):
         data = bytes(data)
@@ -382,14 +487,22 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
                 if v < VERSION else " (a newer peer: update this side)")
         raise Rejected("bad_version", f"got {v}, this code speaks {VERSION}{hint}")
     t = obj.get("t")
-    if t == MessageType.REFERENCE.value:
-        mtype = MessageType.REFERENCE
-    elif t == MessageType.STATE.value:
-        mtype = MessageType.STATE
-    else:
+    mtype = _TYPES.get(t) if type(t) is str else None
+    if mtype is None:
         raise Rejected("bad_type", repr(t)[:24])
-    if expect is not None and mtype is not expect:
-        raise Rejected("unexpected_type", f"got {mtype.value}, want {expect.value}")
+    wanted = (expect,) if isinstance(expect, MessageType) else expect
+    if wanted is not None and mtype not in wanted:
+        raise Rejected("unexpected_type", f"got {mtype.value}, want "
+                       f"{' or '.join(sorted(w.value for w in wanted))}", mtype)
+    try:
+        return _message(obj, mtype)
+    except Rejected as exc:
+        exc.mtype = mtype
+        raise
+
+
+def _message(obj: dict[str, Any], mtype: MessageType) -> Message:
+    """The envelope and payload of a parsed body of known type ``mtype``."""
     if obj.keys() != _HEADER_KEYS:
         raise _schema("envelope keys differ from the schema")
     header = Header(
@@ -401,7 +514,8 @@ def decode(data: bytes, key: bytes | None = None, *, max_bytes: int = MAX_DATAGR
     p = obj["p"]
     if type(p) is not dict:
         raise _schema("payload is not a map")
-    payload = _reference(p) if mtype is MessageType.REFERENCE else _state(p)
+    payload = (_reference(p) if mtype is MessageType.REFERENCE
+               else _state(p) if mtype is MessageType.STATE else _scan(p))
     reason = check_header(header) or check_payload(payload)
     if reason is not None:
         raise Rejected(reason)

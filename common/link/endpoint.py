@@ -52,12 +52,15 @@ from common.link.protocol import (
     Message,
     MessageType,
     Payload,
+    ScanChunk,
     check_header,
     message_type,
 )
+from common.link.scan_assembly import ScanAssembler
 from common.link.sequence import SequenceFilter, Verdict
 from common.link.stats import LinkStats
 from common.link.transport import MAX_POLL, ClosedOnExit, Transport
+from common.world.sensor import Scan
 
 log = logging.getLogger(__name__)
 
@@ -136,14 +139,27 @@ class LinkEndpoint(ClosedOnExit):
         self.confirmed_only = confirmed_only
         self.sender_id = sender_id
         self.sends = MessageType(sends)
-        self.expects = (MessageType.STATE if self.sends is MessageType.REFERENCE
-                        else MessageType.REFERENCE)
+        # the master takes state reports and scans (v4), the slave references
+        self.expects = (frozenset({MessageType.STATE, MessageType.SCAN})
+                        if self.sends is MessageType.REFERENCE
+                        else frozenset({MessageType.REFERENCE}))
         self.key = check_key(key)
         self.max_datagram_bytes = max_datagram_bytes
         self.accept_from = accept_from
         self.session = new_session_id() if session is None else session
         self.stats = LinkStats(window=rtt_window)
         self.filter = SequenceFilter()
+        # scans (v4): their own sequence stream, in the session of the sender's state
+        # (PROTOCOL.md §5), rebuilt into Scan objects for drain_scans()
+        self.scan_filter = SequenceFilter()
+        self.scans = ScanAssembler()
+        self.scan_bytes_received = 0
+        self.scan_chunks_received = 0  # datagrams decoded as far as their type: scan
+        self.scan_chunks_rejected = 0
+        self.scan_bytes_sent = 0
+        self.scan_chunks_sent = 0
+        self.scan_send_errors = 0
+        self._scan_seq = 0
         self._clock = clock
         self.timesync = ClockEstimator(clock_mode, window_s=clock_window_s, bin_s=clock_bin_s)
         # recent = median of the last 0.25 s: follows a step of the delay within 0.5 s
@@ -214,6 +230,23 @@ class LinkEndpoint(ClosedOnExit):
             self.stats.on_send_error()
         return msg
 
+    def send_scan(self, chunk: ScanChunk) -> int:
+        """Send one scan chunk (v4) in the scans' own sequence stream, with the same
+        envelope, echo and trailer as a state; the bytes handed to the network (0 if the
+        transport dropped it). :class:`Rejected` for an invalid chunk, as :meth:`send`."""
+        now = self._clock()
+        hold = now - self._peer_recv_ns if self._peer_stamp else 0
+        msg = Message(Header(self.sender_id, self.session, self._scan_seq + 1, now,
+                             self._peer_stamp, max(0, hold), self._peer_session), chunk)
+        data = encode(msg, self.key, max_bytes=self.max_datagram_bytes)
+        self._scan_seq += 1
+        if not self.transport.send(data):
+            self.scan_send_errors += 1
+            return 0
+        self.scan_chunks_sent += 1
+        self.scan_bytes_sent += len(data)
+        return len(data)
+
     # -- receiving -----------------------------------------------------------------------
     def poll(self, max_items: int = MAX_POLL) -> list[Received]:
         """Drain the transport; the accepted messages in arrival order (maybe none)."""
@@ -230,6 +263,8 @@ class LinkEndpoint(ClosedOnExit):
             msg = decode(data, self.key, max_bytes=self.max_datagram_bytes,
                          expect=self.expects)
         except Rejected as exc:
+            if exc.mtype is MessageType.SCAN:
+                self._count_scan(len(data), rejected=True)
             self._reject(exc.reason, exc.detail, now)
             return None
         except Exception as exc:  # a codec bug must not stop the control loop
@@ -241,6 +276,9 @@ class LinkEndpoint(ClosedOnExit):
         h = msg.header
         if self.accept_from is not None and h.sender != self.accept_from:
             self._reject("unknown_sender", h.sender, now)
+            return None
+        if isinstance(msg.payload, ScanChunk):
+            self._receive_scan(h, msg.payload, len(data), now)
             return None
         res = self.filter.check(h.sender, h.session, h.seq,
                                 may_switch=h.echo_session == self.session)
@@ -299,6 +337,55 @@ class LinkEndpoint(ClosedOnExit):
         self.playout.offer(rx, h.seq, sent, now)
         return rx
 
+    def _receive_scan(self, h: Header, chunk: ScanChunk, nbytes: int, now: int) -> None:
+        """A scan chunk (PROTOCOL.md §5): used only in the sender's current session (its
+        state opened it: a scan never opens or switches one), once, in the order of its
+        own sequence stream; it feeds no RTT, clock, playout or failsafe timer."""
+        current = self.filter.session_of(h.sender)
+        if h.session != current:
+            retired = self.filter.was_replaced(h.sender, h.session)
+            self._reject_scan("old_session" if retired else "unconfirmed_session",
+                              f"scan from {h.sender} session {h.session:016x}", nbytes, now)
+            return
+        v = self.scan_filter.check(h.sender, h.session, h.seq).verdict
+        if not v.accepted:
+            self._reject_scan(v.value, f"scan from {h.sender} seq {h.seq}", nbytes, now)
+            return
+        try:
+            self.scans.add(chunk, now, self._local_s)
+        except Rejected as exc:
+            self._reject_scan(exc.reason, exc.detail, nbytes, now)
+            return
+        self._count_scan(nbytes, rejected=False)
+
+    def _count_scan(self, nbytes: int, *, rejected: bool) -> None:
+        self.scan_chunks_received += 1
+        self.scan_bytes_received += nbytes
+        self.scan_chunks_rejected += rejected
+
+    def _reject_scan(self, reason: str, detail: str, nbytes: int, now: int) -> None:
+        self._count_scan(nbytes, rejected=True)
+        self._reject(reason, detail, now)
+
+    def _local_s(self, stamp_ns: int) -> float:
+        """A peer stamp on this endpoint's clock (s), or as it is while the offset is
+        unknown."""
+        local = self.timesync.to_local(stamp_ns)
+        return (stamp_ns if local is None else local) / 1e9
+
+    def drain_scans(self) -> list[Scan]:
+        """The scans rebuilt from the peer's chunks since the last call, oldest first
+        (bounded: when nobody drains, the oldest are dropped and counted)."""
+        return self.scans.drain(self._clock())
+
+    def scan_snapshot(self) -> dict[str, Any]:
+        """Scan chunks and bytes received and sent, the assembler's counts (JSON-ready)."""
+        return {"chunks_received": self.scan_chunks_received,
+                "chunks_rejected": self.scan_chunks_rejected,
+                "bytes_received": self.scan_bytes_received,
+                "chunks_sent": self.scan_chunks_sent, "bytes_sent": self.scan_bytes_sent,
+                "send_errors": self.scan_send_errors, **self.scans.counts.as_dict()}
+
     def _echo(self, h: Header, now: int) -> None:
         """Echo the most recently *arrived* genuine datagram (not the newest by sequence
         number): under jitter the newest is mostly one that came early, so its echoes
@@ -353,6 +440,7 @@ class LinkEndpoint(ClosedOnExit):
         snap["session"] = f"{self.session:016x}"
         snap["authenticated"] = self.key is not None
         snap["delay"] = self.delay_snapshot()
+        snap["scan"] = self.scan_snapshot()
         return snap
 
     def delay_brief(self) -> dict[str, Any]:

@@ -35,10 +35,13 @@ from typing import Final
 #: StateReport ``cm`` (the control the slave applied). A version-1 peer predates them.
 #: 3: command results — StateReport ``cr`` (what became of command ``ca``) and ``cw``
 #: (why it was refused or aborted), like MAVLink's COMMAND_ACK and MAV_RESULT.
-VERSION: Final = 3
+#: 4: scans — :class:`ScanChunk` (``t`` = ``scan``, slave → master), the range sensor's
+#: scans in datagram-sized chunks with their poses, times and sensor description.
+VERSION: Final = 4
 
 #: What each wire version added, for the ``bad_version`` hint of an older peer.
-VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3"}
+VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3",
+                        4: "the scans of v4"}
 
 #: What ``Reference.control`` may say: the slave's own position loop, or the master's
 #: force command F_u (design §9, ground control).
@@ -141,6 +144,7 @@ class MessageType(StrEnum):
 
     REFERENCE = "ref"
     STATE = "state"
+    SCAN = "scan"  # wire v4
 
 
 # ---------------------------------------------------------------------------------------
@@ -249,7 +253,105 @@ class StateReport:
             object.__setattr__(self, name, operator.index(getattr(self, name)))
 
 
-Payload = Reference | StateReport
+# ---------------------------------------------------------------------------------------
+# Scans (wire v4): the range sensor's scans, slave → master, in datagram-sized chunks
+# ---------------------------------------------------------------------------------------
+#: A range on the wire is a big-endian uint16 code: 0 invalid (below the minimum range,
+#: or a dropout: NaN), 65535 no return (nothing within the range: inf), otherwise the
+#: range in steps of RANGE_STEP_M, rounded (error ≤ RANGE_STEP_M / 2).
+RANGE_STEP_M: Final = 0.001
+RANGE_CODE_INVALID: Final = 0
+RANGE_CODE_NO_RETURN: Final = 0xFFFF
+#: The longest range a code can carry (65.534 m); a sensor's ranges must stay within.
+MAX_SCAN_RANGE_M: Final = (RANGE_CODE_NO_RETURN - 1) * RANGE_STEP_M
+#: Most beams a sensor description may have (a scan's beams are numbered 0 … n−1).
+MAX_SCAN_BEAMS: Final = 32768
+MAX_CHANNELS: Final = 32
+MAX_RANGERS: Final = 8
+MAX_SENSOR_RATE_HZ: Final = 500.0
+MIN_AZIMUTH_STEP_DEG: Final = 0.1
+MAX_AZIMUTH_STEP_DEG: Final = 90.0
+MAX_NOISE_M: Final = 10.0
+MAX_DESCRIPTION_ID: Final = 2**32 - 1
+
+
+@dataclass(frozen=True)
+class SensorDescription:
+    """What a receiver needs to rebuild a sensor's beams: the fields of
+    :class:`common.world.sensor.SensorSpec`, from which ``SensorSpec.beams()`` is
+    deterministic (PROTOCOL.md §3 gives the construction). Carried by the first chunk of
+    every scan; the other chunks name it by its id."""
+
+    name: str
+    rate_hz: float
+    range_min_m: float
+    range_max_m: float
+    noise_std_m: float
+    dropout: float
+    scanning: bool
+    channels_deg: tuple[float, ...]
+    azimuth_step_deg: float
+    rangers: tuple[tuple[float, ...], ...]
+    ranger_max_m: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "scanning", bool(self.scanning))
+        for name in ("rate_hz", "range_min_m", "range_max_m", "noise_std_m", "dropout",
+                     "azimuth_step_deg", "ranger_max_m"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        object.__setattr__(self, "channels_deg", tuple(float(c) for c in self.channels_deg))
+        object.__setattr__(self, "rangers", tuple(_vec(r, 3, "ranger") for r in self.rangers))
+
+    @property
+    def azimuths(self) -> int:
+        """Azimuth steps of a scan: round(360° / step), at least 1 (0 without channels)."""
+        if not self.channels_deg:
+            return 0
+        return max(1, round(360.0 / self.azimuth_step_deg))
+
+    @property
+    def beam_count(self) -> int:
+        """Beams of one scan: azimuths × channels + rangers."""
+        return self.azimuths * len(self.channels_deg) + len(self.rangers)
+
+
+@dataclass(frozen=True)
+class ScanChunk:
+    """Slave → master (wire v4): beams ``first_beam`` … ``first_beam + beam_count − 1`` of
+    scan ``scan_index``, their ranges quantised (``codes``: 2 bytes per beam, big-endian,
+    see :data:`RANGE_STEP_M`), and the vehicle's pose at the sample times of the first
+    and of the last of them (position ξ_r, attitude q_r body → R, stamps on the sender's
+    link clock, the envelope's ``ts`` clock), so the receiver interpolates each beam's
+    pose. ``description_id`` names the sensor description; ``description`` is that
+    description (the first chunk of each scan) or None."""
+
+    scan_index: int
+    first_beam: int
+    codes: bytes
+    t_first_ns: int
+    t_last_ns: int
+    x_first: tuple[float, ...]
+    q_first: tuple[float, ...]
+    x_last: tuple[float, ...]
+    q_last: tuple[float, ...]
+    description_id: int
+    description: SensorDescription | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("scan_index", "first_beam", "t_first_ns", "t_last_ns", "description_id"):
+            object.__setattr__(self, name, operator.index(getattr(self, name)))
+        object.__setattr__(self, "codes", bytes(self.codes))
+        for name, n in (("x_first", 3), ("q_first", 4), ("x_last", 3), ("q_last", 4)):
+            object.__setattr__(self, name, _vec(getattr(self, name), n, name))
+
+    @property
+    def beam_count(self) -> int:
+        """Beams this chunk carries."""
+        return len(self.codes) // 2
+
+
+Payload = Reference | StateReport | ScanChunk
 
 
 @dataclass(frozen=True)
@@ -301,7 +403,10 @@ def message_type(payload: Payload) -> MessageType:
         return MessageType.REFERENCE
     if isinstance(payload, StateReport):
         return MessageType.STATE
-    raise TypeError(f"not a link payload: {type(payload).__name__}; use Reference or StateReport")
+    if isinstance(payload, ScanChunk):
+        return MessageType.SCAN
+    raise TypeError(f"not a link payload: {type(payload).__name__}; use Reference, "
+                    "StateReport or ScanChunk")
 
 
 # ---------------------------------------------------------------------------------------
@@ -397,8 +502,55 @@ def result_reason_valid(result: CommandResult, reason: str) -> bool:
     return reason == ""
 
 
+def check_description(d: SensorDescription) -> str | None:
+    """Reason code if a sensor description is not finite or out of bounds, else None."""
+    floats = (d.rate_hz, d.range_min_m, d.range_max_m, d.noise_std_m, d.dropout,
+              d.azimuth_step_deg, d.ranger_max_m, *d.channels_deg,
+              *(v for r in d.rangers for v in r))
+    if not _finite(floats):
+        return "non_finite"
+    if not _TOKEN.fullmatch(d.name):
+        return "schema"
+    if len(d.channels_deg) > MAX_CHANNELS or len(d.rangers) > MAX_RANGERS:
+        return "schema"
+    ok = (0.0 < d.rate_hz <= MAX_SENSOR_RATE_HZ
+          and 0.0 <= d.range_min_m < d.range_max_m <= MAX_SCAN_RANGE_M
+          and 0.0 < d.ranger_max_m <= MAX_SCAN_RANGE_M
+          and 0.0 <= d.noise_std_m <= MAX_NOISE_M and 0.0 <= d.dropout < 1.0
+          and MIN_AZIMUTH_STEP_DEG <= d.azimuth_step_deg <= MAX_AZIMUTH_STEP_DEG
+          and _within(d.channels_deg, 90.0)
+          and all(_is_unit(r) for r in d.rangers)
+          and 1 <= d.beam_count <= MAX_SCAN_BEAMS)
+    return None if ok else "out_of_bounds"
+
+
+def check_scan(c: ScanChunk) -> str | None:
+    """Reason code if a scan chunk is malformed, not finite, not unit or out of bounds
+    (its beams beyond its own description's, or beyond MAX_SCAN_BEAMS), else None."""
+    if len(c.codes) % 2 or not c.codes:
+        return "schema"
+    floats = (*c.x_first, *c.q_first, *c.x_last, *c.q_last)
+    if not _finite(floats):
+        return "non_finite"
+    if not (_is_unit(c.q_first) and _is_unit(c.q_last)):
+        return "not_unit_quaternion"
+    if c.description is not None:
+        reason = check_description(c.description)
+        if reason is not None:
+            return reason
+    beams = MAX_SCAN_BEAMS if c.description is None else c.description.beam_count
+    ok = (_within(c.x_first, MAX_POSITION_M) and _within(c.x_last, MAX_POSITION_M)
+          and all(0 <= v <= MAX_COUNTER for v in (c.scan_index, c.t_first_ns, c.t_last_ns))
+          and c.t_first_ns <= c.t_last_ns
+          and 0 <= c.description_id <= MAX_DESCRIPTION_ID
+          and 0 <= c.first_beam and c.first_beam + c.beam_count <= beams)
+    return None if ok else "out_of_bounds"
+
+
 def check_payload(p: Payload) -> str | None:
     """Reason code for the payload's semantic checks, else None."""
     if isinstance(p, Reference):
         return check_reference(p)
+    if isinstance(p, ScanChunk):
+        return check_scan(p)
     return check_state(p)

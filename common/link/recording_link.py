@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
-from common.link.protocol import Message, Payload
+from common.link.protocol import Message, Payload, ScanChunk
 from common.link.transport import MAX_POLL
 
 if TYPE_CHECKING:
@@ -33,8 +33,9 @@ class RecordingLink(Generic[P]):
     """``link``, with each payload it sends also handed to ``log`` with its send stamp.
 
     It has what the slave's site takes from an endpoint (:class:`slave.site.Link`): the
-    key, the statistics, ``poll``, ``wait``, ``send`` and ``snapshot``, each the
-    endpoint's except ``send``; nothing else is passed through."""
+    key, the sender id, the statistics, ``poll``, ``wait``, ``send``, ``now_ns``,
+    ``send_scan`` (scans are not logged) and ``snapshot``, each the endpoint's except
+    ``send``; nothing else is passed through."""
 
     def __init__(self, link: LinkEndpoint, log: SentLog[P]) -> None:
         self._link = link
@@ -45,8 +46,18 @@ class RecordingLink(Generic[P]):
         return self._link.key
 
     @property
+    def sender_id(self) -> str:
+        return self._link.sender_id
+
+    @property
     def stats(self) -> LinkStats:
         return self._link.stats
+
+    def now_ns(self) -> int:
+        return self._link.now_ns()
+
+    def send_scan(self, chunk: ScanChunk) -> int:
+        return self._link.send_scan(chunk)
 
     def poll(self, max_items: int = MAX_POLL) -> list[Received]:
         return self._link.poll(max_items)

@@ -124,6 +124,11 @@ class SequenceFilter:
         tr = self._tracks.get(sender)
         return None if tr is None else tr.session
 
+    def was_replaced(self, sender: str, session: int) -> bool:
+        """``session`` is one of ``sender``'s retired sessions (replaced by a newer one)."""
+        tr = self._tracks.get(sender)
+        return tr is not None and session in tr.retired
+
     def highest(self, sender: str) -> int | None:
         """Newest accepted sequence number of ``sender`` (None if never heard)."""
         tr = self._tracks.get(sender)

@@ -130,6 +130,9 @@ class SensorConfig:
     azimuth_step_deg: float = param(-1.0, le=90.0,
                                     doc="a scanner's azimuth resolution (< 0: the preset's)")
     seed: int = param(0, ge=0, doc="seed of the noise and the dropouts")
+    budget_bytes_per_s: float = param(
+        40000.0, ge=0.0, doc="scan bytes per second the slave may send down the link "
+                             "(whole scans are left out beyond it; 0: scans stay in the slave)")
 
     @classmethod
     def from_section(cls, sec: Section) -> SensorConfig:
@@ -157,7 +160,9 @@ class SensorConfig:
 @dataclass(frozen=True)
 class Scan:
     """One completed scan: per beam its sample time (s), origin and unit direction in R,
-    its body-frame beam and its range (m; inf: no return, NaN: invalid or dropped)."""
+    its body-frame beam and its range (m; inf: no return, NaN: invalid or dropped);
+    ``attitudes_r``: the vehicle's attitude q_r (body → R) at each beam's sample (n, 4),
+    what the link sends with the scan (None where unknown)."""
 
     index: int
     t_s: Array
@@ -166,6 +171,7 @@ class Scan:
     beams_body: Array
     ranges_m: Array
     compute_s: float = 0.0
+    attitudes_r: Array | None = None
 
     @property
     def valid(self) -> Array:
@@ -215,6 +221,7 @@ class RangeSensor:
         self._o = np.zeros((n, 3))
         self._d = np.zeros((n, 3))
         self._r = np.full(n, np.nan)
+        self._q = np.zeros((n, 4))
         self._noise, self._lost = self._draw()
         self._cost_s = 0.0
         self._t0: float | None = None
@@ -262,10 +269,11 @@ class RangeSensor:
                     np.ascontiguousarray(x[QUAT], float), np.ascontiguousarray(x[POS], float),
                     float(t_s), self._noise, self._lost, self.spec.range_min_m,
                     self._t, self._o, self._d, self._r)
+        self._q[i0:i1] = x[QUAT]
 
     def _complete(self, cost_s: float) -> Scan:
         out = Scan(self.stats.scans, self._t.copy(), self._o.copy(), self._d.copy(),
-                   self.beams, self._r.copy(), cost_s)
+                   self.beams, self._r.copy(), cost_s, self._q.copy())
         st = self.stats
         st.scans += 1
         st.rays += len(out.ranges_m)

@@ -52,6 +52,21 @@ class SessionFacts:
     command_results: dict[str, Any] | None = None  # what the slave made of each command
 
 
+def scan_rates(snap: dict[str, Any], t_all: float) -> dict[str, Any]:
+    """The scans down the link (wire v4) beside ``bytes_per_s_down``: their bytes per
+    second, the down-link's without them, and what became of the chunks and scans."""
+    scan = snap.get("scan") or {}
+    sb = int(scan.get("bytes_received", 0))
+    per_s = (lambda b: round(b / t_all, 1) if t_all > 0 else None)  # noqa: E731
+    return {
+        "scan_bytes_per_s": per_s(sb),
+        "bytes_per_s_down_without_scans": per_s(snap.get("bytes_received", 0) - sb),
+        "scans": {k: scan.get(k, 0) for k in (
+            "chunks_received", "chunks_rejected", "chunks", "scans_complete",
+            "scans_partial", "scans_dropped", "beams")},
+    }
+
+
 def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[str, Any]:
     """The summary of the facts ``s``; ``duration_s`` overrides the flight duration
     (default: the session time so far)."""
@@ -89,6 +104,7 @@ def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[st
         "bytes_per_s_up": round(snap.get("bytes_sent", 0) / t_all, 1) if t_all > 0 else None,
         "bytes_per_s_down": (round(snap.get("bytes_received", 0) / t_all, 1)
                              if t_all > 0 else None),
+        **scan_rates(snap, t_all),
         "session_s": round(t_all, 3),
         "failsafe_events": s.counters.failsafe_events,
         "failsafe_kinds": s.counters.failsafe_kinds,

@@ -124,7 +124,7 @@ def test_garbage_variants_exact() -> None:
     body = msgpack.packb(_wire())
     assert _reason(seal(body + b"x")) == "not_msgpack"  # a byte after the map, under the CRC
     assert _reason(_pack("a" * 200)) == "not_msgpack"  # string over the limit
-    assert _reason(_pack(list(range(20)))) == "not_msgpack"  # array over the limit
+    assert _reason(_pack(list(range(40)))) == "not_msgpack"  # array over the limit (32)
 
 
 def test_bad_checksum_examples() -> None:
@@ -371,8 +371,24 @@ def test_version_2_peer_is_rejected_with_the_reason() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert "got 2, this code speaks 3" in str(info.value)
+    assert "got 2, this code speaks 4" in str(info.value)
     assert "command results of v3" in str(info.value) and "update it" in str(info.value)
+
+
+def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
+    """A v3 peer (no scans) is refused as bad_version with the v4 hint, and a newer one
+    is told apart."""
+    w = _wire(message(state()))
+    w["v"] = 3
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == "bad_version"
+    assert str(info.value).endswith("got 3, this code speaks 4 (a peer from before the "
+                                    "scans of v4: update it)")
+    w["v"] = 5
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert "(a newer peer: update this side)" in str(info.value)
 
 
 @pytest.mark.parametrize(("cr", "cw"), [

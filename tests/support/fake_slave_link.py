@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from common.link import LinkStats, Received, Reference, StateReport
-from common.link.protocol import Header, Message
+from common.link import LinkStats, Received, Reference, StateReport, encode
+from common.link.protocol import Header, Message, ScanChunk
 
 PERIOD_NS = 2_000_000
 
@@ -18,12 +18,15 @@ class FakeLink:
     """Just enough of LinkEndpoint: queued references in, reports out."""
 
     key: bytes | None = None
+    sender_id = "slave"
 
     def __init__(self) -> None:
         self.stats = LinkStats()
         self.inbox: list[Received] = []
         self.sent: list[StateReport] = []
+        self.scans: list[ScanChunk] = []
         self.seq = 0
+        self.clock_ns = 0
 
     def deliver(self, ref: Reference, now_ns: int, *, session: int = 7) -> None:
         self.seq += 1
@@ -37,6 +40,14 @@ class FakeLink:
 
     def send(self, payload: StateReport) -> None:
         self.sent.append(payload)
+
+    def now_ns(self) -> int:
+        return self.clock_ns
+
+    def send_scan(self, chunk: ScanChunk) -> int:
+        """Keeps the chunk; its bytes as the real link would send them (no key)."""
+        self.scans.append(chunk)
+        return len(encode(Message(Header("slave", 1, len(self.scans), self.clock_ns), chunk)))
 
     def snapshot(self) -> dict[str, Any]:
         return {"accepted": self.stats.accepted, "rejected": 0, "rejected_by_reason": {},
