@@ -37,6 +37,11 @@ def _rows(title: str) -> dict[str, list[str]]:
 
 
 def _type_ok(doc_type: str, value: object) -> bool:
+    m = re.fullmatch(r"float(\[3\])?\[(\d+)–(\d+)\]", doc_type)
+    if m:  # a list of lo–hi floats (or of 3-float lists)
+        inner = "float[3]" if m.group(1) else "float"
+        return (type(value) is list and int(m.group(2)) <= len(value) <= int(m.group(3))
+                and all(_type_ok(inner, v) for v in value))
     if doc_type.endswith(" or nil") and doc_type.startswith("float["):
         return value is None or _type_ok(doc_type.removesuffix(" or nil"), value)
     if doc_type.startswith("float["):
@@ -51,18 +56,39 @@ def _type_ok(doc_type: str, value: object) -> bool:
         "float": lambda v: type(v) is float,
         "float or nil": lambda v: v is None or type(v) is float,
         "map": lambda v: type(v) is dict,
+        "map or nil": lambda v: v is None or type(v) is dict,
+        "bin": lambda v: type(v) is bytes,
     }[doc_type](value)
+
+
+SCAN_TITLE = "Scan payload (`t` = `scan`, slave → master, v4)"
+
+
+def _scan_chunk() -> object:
+    """A chunk of a real lidar16 scan, the first one (it carries the description)."""
+    from tests.support.scan_factories import lidar_chunks
+
+    return lidar_chunks()[0]
 
 
 @pytest.mark.parametrize(("title", "payload"), [
     ("Reference payload (`t` = `ref`, master → slave)", reference()),
     ("State payload (`t` = `state`, slave → master)", state(ref_age_ms=3.5)),
+    (SCAN_TITLE, None),
 ])
 def test_every_field_is_documented_with_its_type(title: str, payload: object) -> None:
+    payload = _scan_chunk() if payload is None else payload
     wire = msgpack.unpackb(encode(Message(header(), payload))[:-codec.CRC_BYTES])  # type: ignore[arg-type]
-    env, p = _rows("Envelope (both types)"), _rows(title)
+    env, p = _rows("Envelope (every type)"), _rows(title)
     assert set(env) == set(wire) == codec._HEADER_KEYS
-    keys = codec.REFERENCE_KEYS if isinstance(payload, Reference) else codec.STATE_KEYS
+    keys = (codec.REFERENCE_KEYS if isinstance(payload, Reference) else
+            codec.STATE_KEYS if title.startswith("State") else codec.SCAN_KEYS)
+    if keys is codec.SCAN_KEYS:  # the description's own table, every key with its type
+        desc = {k: cells for k, cells in p.items() if k in codec.DESCRIPTION_KEYS}
+        p = {k: cells for k, cells in p.items() if k not in codec.DESCRIPTION_KEYS}
+        assert set(desc) == set(wire["p"]["d"]) == set(codec.DESCRIPTION_KEYS)
+        for k, cells in desc.items():
+            assert _type_ok(cells[1], wire["p"]["d"][k]), (k, cells[1], wire["p"]["d"][k])
     assert set(p) == set(wire["p"]) == set(keys)
     for k, cells in env.items():
         assert _type_ok(cells[1], wire[k]), (k, cells[1], wire[k])
@@ -86,7 +112,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 3 and "version 3" in DOC and "exactly 3 (`VERSION`)" in DOC
+    assert protocol.VERSION == 4 and "version 4" in DOC and "exactly 4 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
@@ -94,8 +120,9 @@ def test_constants_in_the_text_are_the_codes() -> None:
     assert zlib.crc32(b"123456789") == 0xCBF43926 and "0xCBF43926" in DOC
     lim = codec._UNPACK_LIMITS
     assert (f"strings ≤ {lim['max_str_len']} bytes, arrays ≤ {lim['max_array_len']} items, "
-            f"maps ≤ {lim['max_map_len']} entries") in DOC
-    assert lim["max_bin_len"] == lim["max_ext_len"] == 0 and "`bin` and `ext` are refused" in DOC
+            f"maps ≤ {lim['max_map_len']} entries,\n  `bin` ≤ {lim['max_bin_len']} bytes") in DOC
+    assert lim["max_ext_len"] == 0 and "`ext` is refused by the parser" in DOC
+    assert lim["max_array_len"] == protocol.MAX_CHANNELS
     ref = _rows("Reference payload (`t` = `ref`, master → slave)")
     st = _rows("State payload (`t` = `state`, slave → master)")
     assert f"≤ {protocol.MAX_POSITION_M:g}" in ref["x"][-1] == st["x"][-1]
@@ -203,3 +230,33 @@ def test_the_sizes_in_the_text_are_what_the_encoder_sends() -> None:
     assert (ref_lo, ref_hi) == (ext[("ref", False)][0], ext[("ref", True)][1]), ext
     assert (st_lo, st_hi) == (ext[("state", False)][0], ext[("state", True)][1]), ext
     assert ext[("ref", True)][1] - ext[("ref", False)][1] == 12  # tag 16 B against CRC 4 B
+
+
+def test_the_scan_bounds_in_the_text_are_the_codes() -> None:
+    sc = _rows(SCAN_TITLE)
+    assert protocol.RANGE_STEP_M == 1e-3 and "c × 1 mm (`RANGE_STEP_M`)" in sc["r"][-1]
+    assert (protocol.RANGE_CODE_INVALID, protocol.RANGE_CODE_NO_RETURN) == (0, 65535)
+    assert "0 invalid" in sc["r"][-1] and "65535 no return" in sc["r"][-1]
+    assert f"≤ {protocol.MAX_SCAN_RANGE_M:g}" in sc["r1"][-1]
+    assert f"0 < · ≤ {protocol.MAX_SCAN_RANGE_M:g}" in sc["rr"][-1]
+    assert f"0 < · ≤ {protocol.MAX_SENSOR_RATE_HZ:g}" in sc["hz"][-1]
+    assert f"0 … {protocol.MAX_NOISE_M:g}" in sc["ns"][-1]
+    assert (f"{protocol.MIN_AZIMUTH_STEP_DEG:g} … {protocol.MAX_AZIMUTH_STEP_DEG:g}"
+            in sc["az"][-1])
+    assert sc["ch"][1] == f"float[0–{protocol.MAX_CHANNELS}]"
+    assert sc["rg"][1] == f"float[3][0–{protocol.MAX_RANGERS}]"
+    assert f"0 … {protocol.MAX_DESCRIPTION_ID}" in sc["sd"][-1]
+    assert f"1 … {protocol.MAX_SCAN_BEAMS}\n(`MAX_SCAN_BEAMS`)" in DOC
+    assert f"≤ {protocol.MAX_POSITION_M:g}" in sc["xa"][-1] == sc["xb"][-1]
+
+
+def test_the_scan_chunk_size_in_the_text_is_what_the_chunker_makes() -> None:
+    """Every chunk of a lidar16 scan, with the widest envelope and a key, stays within
+    the SCAN_DATAGRAM_BYTES of section 1, and the chunker fills them up to it."""
+    from common.link.scans import SCAN_DATAGRAM_BYTES
+    from tests.support.scan_factories import lidar_chunks
+
+    assert f"chunk is at most **{SCAN_DATAGRAM_BYTES} bytes** with a key" in DOC
+    wide = Header("slave", 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1, 2**64 - 1)
+    sizes = [len(encode(Message(wide, c), b"k" * 32)) for c in lidar_chunks()]
+    assert max(sizes) <= SCAN_DATAGRAM_BYTES and max(sizes) > SCAN_DATAGRAM_BYTES - 20, sizes
