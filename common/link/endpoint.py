@@ -48,6 +48,7 @@ from common.link.config import ROLES, LinkConfig, Role, make_transport
 from common.link.playout import PlayoutBuffer, PlayoutConfig
 from common.link.protocol import (
     MAX_DATAGRAM_BYTES,
+    RECEIVED_TYPES,
     Header,
     Message,
     MessageType,
@@ -140,9 +141,8 @@ class LinkEndpoint(ClosedOnExit):
         self.sender_id = sender_id
         self.sends = MessageType(sends)
         # the master takes state reports and scans (v4), the slave references
-        self.expects = (frozenset({MessageType.STATE, MessageType.SCAN})
-                        if self.sends is MessageType.REFERENCE
-                        else frozenset({MessageType.REFERENCE}))
+        self.expects = RECEIVED_TYPES[MessageType.STATE if self.sends is MessageType.REFERENCE
+                                      else MessageType.REFERENCE]
         self.key = check_key(key)
         self.max_datagram_bytes = max_datagram_bytes
         self.accept_from = accept_from

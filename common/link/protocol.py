@@ -147,6 +147,14 @@ class MessageType(StrEnum):
     SCAN = "scan"  # wire v4
 
 
+#: The types a side decodes, by the one it mainly receives: the master takes state
+#: reports and (v4) scans, the slave references ("unexpected_type" for any other).
+RECEIVED_TYPES: Final = {
+    MessageType.STATE: frozenset({MessageType.STATE, MessageType.SCAN}),
+    MessageType.REFERENCE: frozenset({MessageType.REFERENCE}),
+}
+
+
 # ---------------------------------------------------------------------------------------
 # Payloads
 # ---------------------------------------------------------------------------------------

@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from common.link.codec import Rejected, decode
-from common.link.protocol import MessageType
+from common.link.protocol import RECEIVED_TYPES, MessageType
 from lab.netlab.flood import check_bounds, send_paced
 from lab.netlab.fuzz_cases import Case, CaseMaker
 from lab.netlab.fuzz_wire import WireModel, wire_model
@@ -92,12 +92,15 @@ def predict(data: bytes, rx: ReceiverModel, max_bytes: int) -> str | None:
     session is ``stale``).
     """
     try:
-        msg = decode(data, rx.key, max_bytes=max_bytes, expect=rx.receives)
+        msg = decode(data, rx.key, max_bytes=max_bytes, expect=RECEIVED_TYPES[rx.receives])
     except Rejected as exc:
         return exc.reason
     h = msg.header
     if h.sender != rx.peer_id:
         return "unknown_sender"
+    if msg.type is MessageType.SCAN:  # a scan never switches sessions (PROTOCOL.md §5)
+        # in the genuine session its own stream would take it: never made (None: used)
+        return "unconfirmed_session" if h.session != rx.peer_session else None
     if rx.own_session is not None and h.echo_session == rx.own_session:
         return None  # it may switch sessions: used
     if h.session != rx.peer_session:  # (peer_session None: it holds some other one)

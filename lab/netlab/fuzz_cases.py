@@ -19,6 +19,13 @@ through still refuses the datagram, and the campaign sees the count move from
   with a sequence number at most ``stale_floor``, far below the newest accepted
   (more than the 64-wide window), so ``stale`` however long the campaign runs.
 
+At the master the ``scan`` family (wire v4) breaks a valid scan chunk of the encoder's
+(ranges, poses, stamps, ids, its sensor description), under the unknown-sender or the
+other-session net only: in the genuine session the scans' own sequence stream would
+take it. So ``unknown_sensor`` (a well-formed chunk of the genuine session naming no
+description) is not made either. At the slave, a valid scan is one of the
+``unexpected_type`` cases.
+
 ``old_session`` and ``unconfirmed`` are not made: the first needs the receiver to have
 replaced a session (only a message that echoes its session does that, and that one would
 be used), the second needs a message of the current session ahead of the genuine peer's
@@ -33,6 +40,7 @@ which is what the unit tests of these mutators use it for (tests/robustness).
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,7 +49,7 @@ from typing import Any, Final
 import msgpack
 
 from common.link.codec import CRC_BYTES, TAG_BYTES, crc_trailer, mac_tag, seal
-from common.link.protocol import MessageType
+from common.link.protocol import RECEIVED_TYPES, MessageType
 from lab.netlab.flood import DEFAULT_KINDS as FLOOD_KINDS
 from lab.netlab.flood import Mutator as FloodMutator
 from lab.netlab.fuzz_wire import PayloadModel, WireModel
@@ -95,8 +103,13 @@ class CaseMaker:
                  families: tuple[str, ...] | None = None) -> None:
         self.w = model
         self.receives = receives
-        self.other = (MessageType.STATE if receives is MessageType.REFERENCE
-                      else MessageType.REFERENCE)
+        #: the types this receiver does not take (unexpected_type): a state or a scan
+        #: at the slave, a reference at the master
+        self.others = tuple(t for t in MessageType if t not in RECEIVED_TYPES[receives])
+        self.takes_scans = MessageType.SCAN in RECEIVED_TYPES[receives] and bool(model.scans)
+        # a bin is the parser's refusal while no bin is valid, else a type error (v4: a
+        # scan's ranges are a bin)
+        self._bin = "not_msgpack" if model.limits["max_bin_len"] == 0 else "schema"
         self.peer_id = peer_id
         self.key = key
         self.rng = random.Random(seed)
@@ -119,7 +132,10 @@ class CaseMaker:
             "body": self._body, "truncate_body": self._truncate_body,
             "truncate_datagram": self._truncate_datagram, "bitflip": self._bitflip,
             "trailer": self._trailer, "too_large": self._too_large, "flood": self._flood_case,
+            "scan": self._scan,
         }
+        if not self.takes_scans:  # (the slave takes no scans: they are its type family's)
+            del self.families["scan"]
         if not model.payloads[receives].bools:  # (a reference has no bool field)
             del self.families["bool"]
         if families is not None:
@@ -143,9 +159,14 @@ class CaseMaker:
         net (random if None); (map, net)."""
         r = self.rng
         net = net or r.choice(self.nets)
-        pm = self.w.payloads[mtype or self.receives]
-        p = _copy(r.choice((pm.base_wire, pm.present_wire)))
-        for slot in pm.floats:  # vary the valid values (within the bounds, unit quats)
+        if mtype is MessageType.SCAN:  # (no float model: the encoder's two scans as they are)
+            p = _copy(r.choice(self.w.scans))
+            pm = None
+        else:
+            pm = self.w.payloads[mtype or self.receives]
+            p = _copy(r.choice((pm.base_wire, pm.present_wire)))
+        # vary the valid values (within the bounds, unit quaternions)
+        for slot in pm.floats if pm is not None else ():
             if not slot.quaternion and slot.upper is not None and slot.lower is not None \
                     and isinstance(p[slot.key], list):
                 p[slot.key][slot.index] = r.uniform(max(slot.lower, -2.0), min(slot.upper, 2.0))
@@ -209,7 +230,7 @@ class CaseMaker:
             if not isinstance(m["p"][slot.key], list):
                 m["p"][slot.key] = list(pm.present_wire[slot.key])
             m["p"][slot.key][slot.index] = value
-        return self._sealed("float_type", m, "not_msgpack" if isinstance(value, bytes)
+        return self._sealed("float_type", m, self._bin if isinstance(value, bytes)
                             else "schema")
 
     def _arrays(self, pm: PayloadModel) -> list[str]:
@@ -259,7 +280,7 @@ class CaseMaker:
         elif r < 0.6:
             value, reason = "x" * (self.w.limits["max_str_len"] + 1), "not_msgpack"
         elif r < 0.7:
-            value, reason = b"ok", "not_msgpack"  # bin is refused by the parser
+            value, reason = b"ok", self._bin  # bin: the parser's refusal, or a type error
         else:
             value, reason = self.rng.choice((1, None, True, [], 1.5, {"s": "ok"})), "schema"
         m["p"][key] = value
@@ -331,7 +352,7 @@ class CaseMaker:
 
     def _type(self) -> Case:
         if self.rng.random() < 0.4:  # a valid message of the type this side sends
-            m, _ = self.envelope(mtype=self.other)
+            m, _ = self.envelope(mtype=self.rng.choice(self.others))
             return self._sealed("type", m, "unexpected_type")
         m, _ = self._payload()
         m["t"] = self.rng.choice(("", "REF", "States", "cmd", 1, None, 1.5, ["ref"], "x" * 40))
@@ -347,8 +368,8 @@ class CaseMaker:
             m["id"] = self.rng.choice((*_BAD_IDS, 7, None, True, ["master"], 1.5))
             reason = "schema"
         else:
-            m["id"] = self.peer_id.encode()  # bin: refused by the parser
-            reason = "not_msgpack"
+            m["id"] = self.peer_id.encode()  # bin: the parser's refusal, or a type error
+            reason = self._bin
         return self._sealed("sender", m, reason)
 
     def _sequence(self) -> Case:
@@ -458,7 +479,47 @@ class CaseMaker:
         _, data = self._flood.next()
         return Case("flood", data, frozenset(r for r in self.w.reasons if r not in (
             "stale", "duplicate", "old_session", "unconfirmed_session", "unconfirmed",
-            "internal")))
+            "unknown_sensor", "internal")))
+
+    def _scan(self) -> Case:
+        """A scan chunk (v4) with one thing broken, or none: under the unknown-sender or
+        other-session net only (in the genuine session the scans' own sequence stream
+        would take it, PROTOCOL.md §5)."""
+        m, net = self.envelope(self.rng.choice(("unknown_sender", "other_session")),
+                               mtype=MessageType.SCAN)
+        p, r = m["p"], self.rng
+        nan_or_inf = r.choice((math.nan, math.inf, -math.inf))
+        broken: list[tuple[Callable[[], None], str]] = [
+            (lambda: None, NET_REASON[net]),
+            (lambda: p.__setitem__("r", p["r"][:-1]), "schema"),            # odd length
+            (lambda: p.__setitem__("r", b""), "schema"),                    # no beam
+            (lambda: p.__setitem__("r", list(p["r"][:4])), "schema"),       # not a bin
+            (lambda: p["xa"].__setitem__(r.randrange(3), nan_or_inf), "non_finite"),
+            (lambda: p.__setitem__("qb", [1.01 * x for x in p["qb"]]), "not_unit_quaternion"),
+            (lambda: p["xb"].__setitem__(r.randrange(3), 1e308), "out_of_bounds"),
+            (lambda: p.__setitem__("ta", p["tb"] + 1), "out_of_bounds"),
+            (lambda: p.__setitem__("sd", 2**32), "out_of_bounds"),
+            (lambda: p.__setitem__("b", 40_000), "out_of_bounds"),
+            (lambda: p.__setitem__("k", r.choice((-1, 1.0, "7", None))), "schema"),
+            (lambda: p.pop(r.choice(sorted(p))), "schema"),
+        ]
+        if isinstance(p["d"], dict):
+            d = p["d"]
+            broken += [
+                (lambda: d.__setitem__("az", r.choice((0.0, 1e-3, 91.0))), "out_of_bounds"),
+                (lambda: d.__setitem__("r1", 70.0), "out_of_bounds"),
+                (lambda: d.__setitem__("hz", nan_or_inf), "non_finite"),
+                (lambda: d.__setitem__("nm", r.choice(("", "bad name", "x" * 25))), "schema"),
+                (lambda: d.__setitem__("sc", r.choice((1, None, "true"))), "schema"),
+                (lambda: d.__setitem__("rg", [[2.0, 0.0, 0.0]]), "out_of_bounds"),
+                (lambda: p.__setitem__("b", 5), "out_of_bounds"),  # beyond its 5 beams
+                (lambda: d.pop(r.choice(sorted(d))), "schema"),
+            ]
+        else:
+            broken.append((lambda: p.__setitem__("d", r.choice(([], 1, "d", {}))), "schema"))
+        mutate, reason = r.choice(broken)
+        mutate()
+        return self._sealed("scan", m, reason)
 
     # -- the stream ----------------------------------------------------------------------
     def next(self) -> Case:

@@ -42,6 +42,7 @@ from common.link.protocol import (
     Message,
     MessageType,
     Reference,
+    ScanChunk,
     StateReport,
 )
 
@@ -144,6 +145,8 @@ class WireModel:
     envelope_template: dict[str, Any]   # a valid envelope (its payload under "p")
     header_uints: tuple[str, ...]
     payloads: dict[MessageType, PayloadModel]
+    #: valid scan payload maps (v4): a first chunk with its description, a later one
+    scans: tuple[dict[str, Any], ...] = ()
 
     def unbounded(self) -> list[str]:
         """Float slots the encoder takes at 1e308 or -1e308 (against PROTOCOL.md §3)."""
@@ -152,7 +155,7 @@ class WireModel:
                 if s.upper is None or s.lower is None]
 
 
-def _wire(payload: Reference | StateReport) -> dict[str, Any]:
+def _wire(payload: Reference | StateReport | ScanChunk) -> dict[str, Any]:
     data = encode(Message(Header("fuzz", 1, 1, 0), payload))
     return msgpack.unpackb(data[:-codec.CRC_BYTES], raw=False)
 
@@ -264,7 +267,22 @@ def wire_model() -> WireModel:
         version=VERSION, reasons=tuple(REASONS), max_datagram_bytes=MAX_DATAGRAM_BYTES,
         limits=dict(UNPACK_LIMITS), envelope_keys=tuple(env), envelope_template=env,
         header_uints=header_uints,
-        payloads={t: _payload_model(t) for t in (MessageType.REFERENCE, MessageType.STATE)})
+        payloads={t: _payload_model(t) for t in (MessageType.REFERENCE, MessageType.STATE)},
+        scans=_scan_wires())
+
+
+def _scan_wires() -> tuple[dict[str, Any], ...]:
+    """Two valid scan payload maps made by the encoder: a chunk of a 5-ranger sensor
+    with its description, and the same without (a later chunk names it by id)."""
+    from common.link.scans import description_id, description_of
+    from common.world.sensor import PRESETS
+
+    d = description_of(PRESETS["multiranger"])
+    first = ScanChunk(7, 0, bytes(range(10)), 10**9, 10**9 + 2 * 10**6, (0.5, 0.2, 1.0),
+                      (1.0, 0.0, 0.0, 0.0), (0.5, 0.2, 1.0), (1.0, 0.0, 0.0, 0.0),
+                      description_id(d), d)
+    later = dataclasses.replace(first, first_beam=2, codes=bytes(range(6)), description=None)
+    return tuple(_wire(c)["p"] for c in (first, later))
 
 
 __all__ = ["UNPACK_LIMITS", "FloatSlot", "PayloadModel", "WireModel", "encoder_verdict",

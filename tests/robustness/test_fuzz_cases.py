@@ -78,7 +78,7 @@ def test_every_family_is_refused_for_the_reasons_it_was_designed_for(target: str
     for c in got.values():
         reasons.update(c)
     # the reasons the fuzzer reaches: all of §8 but the ones it cannot make (module doc)
-    unreachable = {"old_session", "unconfirmed", "duplicate", "internal"}
+    unreachable = {"old_session", "unconfirmed", "duplicate", "internal", "unknown_sensor"}
     unreachable |= {"bad_checksum", "unexpected_mac"} if key else {"bad_mac", "missing_mac"}
     assert set(reasons) == set(REASONS) - unreachable, sorted(reasons)
 
