@@ -4,20 +4,25 @@
 chunks (:func:`common.link.scans.chunk_scan`), within two rules:
 
 * **the budget** ``[sensor] budget_bytes_per_s`` (40 kB/s): a token bucket filled at
-  that rate, empty at the start and holding at most one scan or a quarter second of the
-  budget, whichever is more. A scan goes only when the bucket holds an upper bound of
+  that rate, empty at the start and holding at most two scans or a quarter second of
+  the budget, whichever is more. A scan goes only when the bucket holds an upper bound of
   its bytes (each chunk's payload, packed, and its envelope at its widest); otherwise the
   *whole scan* is left out and counted (``over_budget``). So over any interval from the
   start the bytes sent stay under the budget times the interval, and what is decimated
   is whole scans, in time: the map gets fewer scans, each complete, never a scan with
   holes in it. The ``scan2d`` and ``multiranger`` presets fit whole; ``lidar16``
   (about 89 kB/s) sends about 4 of its 10 scans a second;
-* **priority**: chunks leave only after the tick's state report, at most
-  ``chunks_per_tick`` a tick (1: 500 chunks/s at 500 Hz, well above any budget), so a
-  scan never delays a state send; a chunk the transport refuses (its buffer full: the
-  host is congested) drops the rest of its scan and pauses the scans for ``pause_s``,
-  as does a state report the transport refused; a newer scan replaces the unsent
-  chunks of an older one. Every dropped chunk is counted by cause.
+* **priority**: chunks leave only right after a state report, ``chunks_per_state`` (1)
+  of them: a chunk never stands between two states, so a state always meets a link
+  that had a whole state period (10 ms) to drain whatever went before it, and a scan
+  never delays a state send (at 100 states/s that is up to 100 chunks/s, ~90 kB/s:
+  above any budget). A chunk the transport refuses (its buffer full: the link is
+  congested) drops the rest of its scan and pauses the scans for ``pause_s``, as does
+  a state report the transport refused; a scan completed while the previous one is
+  still being sent is left out (``skipped_busy``: scans stay whole). Every dropped
+  chunk is counted by cause. On a link that carries at least one state a period, the
+  scans take what is left and the states keep their rate
+  (tests/slave/test_scan_sender.py).
 """
 
 from __future__ import annotations
@@ -35,26 +40,26 @@ from common.world.sensor import Scan, SensorSpec
 
 log = logging.getLogger(__name__)
 
-#: Seconds of the budget the bucket holds at most (or one scan, if more).
+#: Seconds of the budget the bucket holds at most (or two scans, if more).
 BURST_S: Final = 0.25
 
 
 @dataclass
 class ScanSendCounts:
     """What became of the scans: offered by the sensor, sent whole, left out by the
-    budget or during a pause, cut short (their remaining chunks dropped) by a refused
-    send or a newer scan; pauses; chunks and bytes sent."""
+    budget, during a pause or while the previous one was being sent, cut short (their
+    remaining chunks dropped) by a refused send; pauses; chunks and bytes sent."""
 
     offered: int = 0
     sent: int = 0
     over_budget: int = 0
     cut_by_send: int = 0
-    cut_by_newer: int = 0
     skipped_paused: int = 0
+    skipped_busy: int = 0
     paused: int = 0
     chunks_sent: int = 0
     chunks_dropped: dict[str, int] = field(default_factory=lambda: {
-        "send_refused": 0, "newer_scan": 0, "paused": 0})
+        "send_refused": 0, "paused": 0})
     bytes_sent: int = 0
 
 
@@ -65,7 +70,7 @@ class ScanSender:
 
     def __init__(self, spec: SensorSpec, *, budget_bytes_per_s: float, sender_id: str,
                  key: bytes | None, max_datagram_bytes: int = SCAN_DATAGRAM_BYTES,
-                 chunks_per_tick: int = 1, pause_s: float = 0.2) -> None:
+                 chunks_per_state: int = 1, pause_s: float = 0.2) -> None:
         if budget_bytes_per_s <= 0:
             raise ValueError(f"scan budget must be > 0 bytes/s, got {budget_bytes_per_s:g}")
         self.description = description_of(spec)
@@ -73,7 +78,7 @@ class ScanSender:
         self.budget_bytes_per_s = float(budget_bytes_per_s)
         self.envelope_bytes = envelope_bytes(sender_id, MessageType.SCAN, key)
         self.payload_room = max_datagram_bytes - self.envelope_bytes
-        self.chunks_per_tick = chunks_per_tick
+        self.chunks_per_state = chunks_per_state
         self.pause_s = pause_s
         self.counts = ScanSendCounts()
         self._tokens = 0.0
@@ -91,32 +96,31 @@ class ScanSender:
                             payload_room=self.payload_room)
         cost = float(sum(self.envelope_bytes + packed_payload_bytes(c) for c in chunks))
         if self._capacity is None:
-            self._capacity = max(cost, BURST_S * self.budget_bytes_per_s)
+            self._capacity = max(2.0 * cost, BURST_S * self.budget_bytes_per_s)
         if t_s < self._paused_until:
             self.counts.skipped_paused += 1
+            return False
+        if self._queue:
+            self.counts.skipped_busy += 1
             return False
         if cost > self._tokens:
             self.counts.over_budget += 1
             return False
         self._tokens -= cost
-        if self._queue:
-            self.counts.cut_by_newer += 1
-            self.counts.chunks_dropped["newer_scan"] += len(self._queue)
-            self._queue.clear()
         self._queue.extend(chunks)
         return True
 
     def send_due(self, t_s: float, send: Callable[[ScanChunk], int]) -> int:
-        """Send up to ``chunks_per_tick`` queued chunks through ``send`` (the link's
-        ``send_scan``: bytes handed to the network, 0 if refused); call it after the
-        tick's state. Returns the chunks sent."""
+        """Send up to ``chunks_per_state`` queued chunks through ``send`` (the link's
+        ``send_scan``: bytes handed to the network, 0 if refused); call it right after
+        each state report. Returns the chunks sent."""
         if not self._queue:
             return 0
         if t_s < self._paused_until:
             self._drop("paused")
             return 0
         n = 0
-        while self._queue and n < self.chunks_per_tick:
+        while self._queue and n < self.chunks_per_state:
             nbytes = send(self._queue[0])
             if nbytes == 0:
                 self.counts.cut_by_send += 1
@@ -154,7 +158,8 @@ class ScanSender:
         return {"budget_bytes_per_s": self.budget_bytes_per_s,
                 "description_id": f"{self.description_id:08x}", "scans_offered": c.offered,
                 "scans_sent": c.sent, "scans_over_budget": c.over_budget,
-                "scans_cut_by_send": c.cut_by_send, "scans_cut_by_newer": c.cut_by_newer,
-                "scans_skipped_paused": c.skipped_paused, "pauses": c.paused,
+                "scans_cut_by_send": c.cut_by_send,
+                "scans_skipped_paused": c.skipped_paused,
+                "scans_skipped_busy": c.skipped_busy, "pauses": c.paused,
                 "chunks_sent": c.chunks_sent,
                 "chunks_dropped": dict(c.chunks_dropped), "bytes_sent": c.bytes_sent}

@@ -20,8 +20,8 @@ period (:meth:`SlaveSite.tick`), in this order::
                           obstacles and walls (slave.collision), ground
       → sensor            the [sensor]'s beams due by now, cast at the new pose
       → link.send()       a StateReport every rate_hz/state_rate_hz ticks (100 Hz)
-      → link.send_scan()  then, within the scan budget, one chunk of a completed scan
-                          (slave.scan_sender: scans always after the state, wire v4)
+      → link.send_scan()  right after each state, within the scan budget, one chunk of
+                          a completed scan (slave.scan_sender: scans after the state, v4)
 
 :func:`run` drives it from a :class:`common.timing.FixedRateLoop` until asked to stop and
 returns the summary. Time enters only as the tick time handed to :meth:`tick`.
@@ -300,8 +300,8 @@ class SlaveSite:
         self._ref_age(now_ns)
         if self._ticks % self.cfg.state_every == 0:
             self._send_state(t_s)
-        if self.scan_sender is not None:  # after the state: a scan never delays one
-            self._send_scans(t_s)
+            if self.scan_sender is not None:  # right after it: a scan never delays one
+                self._send_scans(t_s)
         self._ticks += 1
 
     def idle(self, timeout_s: float, clock: Callable[[], float] = time.perf_counter) -> None:
