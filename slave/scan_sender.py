@@ -33,9 +33,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Final
 
-from common.link.codec import envelope_bytes, packed_payload_bytes
+from common.link.codec import envelope_bytes
 from common.link.protocol import MessageType, ScanChunk
-from common.link.scans import SCAN_DATAGRAM_BYTES, chunk_scan, description_id, description_of
+from common.link.scans import (
+    SCAN_DATAGRAM_BYTES,
+    chunk_layout,
+    chunk_of,
+    description_id,
+    description_of,
+)
 from common.world.sensor import Scan, SensorSpec
 
 log = logging.getLogger(__name__)
@@ -78,6 +84,10 @@ class ScanSender:
         self.budget_bytes_per_s = float(budget_bytes_per_s)
         self.envelope_bytes = envelope_bytes(sender_id, MessageType.SCAN, key)
         self.payload_room = max_datagram_bytes - self.envelope_bytes
+        #: how each scan is cut (fixed per sensor), and the bytes of a scan at most
+        self.layout = chunk_layout(self.description, self.description_id, self.payload_room)
+        self.spans = self.layout.spans()
+        self.scan_bytes = len(self.spans) * self.envelope_bytes + self.layout.payload_bytes()
         self.chunks_per_state = chunks_per_state
         self.pause_s = pause_s
         self.counts = ScanSendCounts()
@@ -85,16 +95,17 @@ class ScanSender:
         self._capacity: float | None = None
         self._t_fill: float | None = None
         self._paused_until = -1.0
-        self._queue: deque[ScanChunk] = deque()
+        # the scan being sent, its stamp map and the spans of its chunks still to go
+        self._scan: Scan | None = None
+        self._stamp: Callable[[float], int] = round
+        self._queue: deque[tuple[int, int]] = deque()
 
     def offer(self, scan: Scan, t_s: float, stamp_ns: Callable[[float], int]) -> bool:
         """A completed scan at tick time ``t_s`` (the sensor's clock); ``stamp_ns`` maps
         that clock to the link's. True if it was queued to be sent."""
         self.counts.offered += 1
         self._fill(t_s)
-        chunks = chunk_scan(scan, self.description, self.description_id, stamp_ns=stamp_ns,
-                            payload_room=self.payload_room)
-        cost = float(sum(self.envelope_bytes + packed_payload_bytes(c) for c in chunks))
+        cost = float(self.scan_bytes)  # (chunks are made as they leave: no long tick)
         if self._capacity is None:
             self._capacity = max(2.0 * cost, BURST_S * self.budget_bytes_per_s)
         if t_s < self._paused_until:
@@ -107,7 +118,8 @@ class ScanSender:
             self.counts.over_budget += 1
             return False
         self._tokens -= cost
-        self._queue.extend(chunks)
+        self._scan, self._stamp = scan, stamp_ns
+        self._queue.extend(self.spans)
         return True
 
     def send_due(self, t_s: float, send: Callable[[ScanChunk], int]) -> int:
@@ -121,7 +133,10 @@ class ScanSender:
             return 0
         n = 0
         while self._queue and n < self.chunks_per_state:
-            nbytes = send(self._queue[0])
+            b0, b1 = self._queue[0]
+            assert self._scan is not None
+            nbytes = send(chunk_of(self._scan, b0, b1, self.description if b0 == 0 else None,
+                                   self.description_id, self._stamp))
             if nbytes == 0:
                 self.counts.cut_by_send += 1
                 self._drop("send_refused")

@@ -34,6 +34,7 @@ import numpy as np
 
 from common.link.codec import _description_wire, packed_payload_bytes
 from common.link.protocol import (
+    MAX_SCAN_BEAMS,
     MAX_SCAN_RANGE_M,
     RANGE_CODE_INVALID,
     RANGE_CODE_NO_RETURN,
@@ -89,37 +90,75 @@ def description_id(d: SensorDescription) -> int:
     return zlib.crc32(msgpack.packb({k: wire[k] for k in sorted(wire)}, use_bin_type=True))
 
 
+@dataclasses.dataclass(frozen=True)
+class ChunkLayout:
+    """How a sensor's scans are cut: ``first`` beams in the first chunk (it carries the
+    description), ``later`` in each other, so that every chunk's payload map packs to at
+    most ``payload_room`` bytes whatever its index, stamps and beams (each bound is taken
+    at the widest integers); ``first_bytes`` and ``later_bytes`` bound a chunk's payload
+    besides its ranges."""
+
+    beam_count: int
+    first: int
+    later: int
+    first_bytes: int
+    later_bytes: int
+
+    def spans(self) -> list[tuple[int, int]]:
+        """(first beam, end) of each chunk of a scan."""
+        out, b0 = [], 0
+        while b0 < self.beam_count:
+            b1 = min(self.beam_count, b0 + (self.first if b0 == 0 else self.later))
+            out.append((b0, b1))
+            b0 = b1
+        return out
+
+    def payload_bytes(self) -> int:
+        """An upper bound of a whole scan's payload bytes (ranges included)."""
+        return sum((self.first_bytes if b0 == 0 else self.later_bytes) + 2 * (b1 - b0)
+                   for b0, b1 in self.spans())
+
+
+def chunk_layout(desc: SensorDescription, desc_id: int, payload_room: int) -> ChunkLayout:
+    """The :class:`ChunkLayout` of ``desc`` for chunks of at most ``payload_room`` bytes."""
+    wide, unit, far = 2**64 - 1, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+    def overhead(d: SensorDescription | None) -> int:  # the payload without its ranges
+        c = ScanChunk(wide, MAX_SCAN_BEAMS, b"\x00\x00", wide, wide, far, unit, far, unit,
+                      desc_id, d)
+        return packed_payload_bytes(c) - 2 - 2 + _BIN16_HEADER  # bin 8 of 2 → bin 16
+
+    first, later = overhead(desc), overhead(None)
+    n_first, n_later = ((payload_room - o) // 2 for o in (first, later))
+    if n_first < 1 or n_later < 1:
+        raise ValueError(f"a scan datagram of {payload_room} payload bytes cannot carry a "
+                         f"beam of sensor {desc.name} (its description takes {first})")
+    return ChunkLayout(desc.beam_count, n_first, n_later, first, later)
+
+
+def chunk_of(scan: Scan, b0: int, b1: int, desc: SensorDescription | None, desc_id: int,
+             stamp_ns: Callable[[float], int]) -> ScanChunk:
+    """Beams ``b0`` … ``b1`` − 1 of ``scan`` as one chunk; ``stamp_ns`` maps a sample time
+    (the sensor's clock, s) to the sender's link clock (ns); the scan needs its per-beam
+    attitudes."""
+    if scan.attitudes_r is None:
+        raise ValueError("a scan chunk needs the scan's per-beam attitudes (Scan.attitudes_r)")
+    o, q, t = scan.origins_r, scan.attitudes_r, scan.t_s
+    qa, qb = (q[i] / np.linalg.norm(q[i]) for i in (b0, b1 - 1))
+    return ScanChunk(scan.index, b0, quantise_ranges(scan.ranges_m[b0:b1]),
+                     max(0, stamp_ns(float(t[b0]))), max(0, stamp_ns(float(t[b1 - 1]))),
+                     tuple(o[b0]), tuple(qa), tuple(o[b1 - 1]), tuple(qb), desc_id, desc)
+
+
 def chunk_scan(scan: Scan, desc: SensorDescription, desc_id: int, *,
                stamp_ns: Callable[[float], int], payload_room: int) -> list[ScanChunk]:
-    """``scan`` as chunks whose payload maps pack to at most ``payload_room`` bytes each;
-    ``stamp_ns`` maps a beam's sample time (the sensor's clock, s) to the sender's link
-    clock (ns). The first chunk carries ``desc``; the scan needs per-beam attitudes."""
-    if scan.attitudes_r is None:
-        raise ValueError("chunk_scan needs the scan's per-beam attitudes (Scan.attitudes_r)")
-    codes = quantise_ranges(scan.ranges_m)
-    n = len(scan.ranges_m)
-    q = scan.attitudes_r / np.linalg.norm(scan.attitudes_r, axis=1, keepdims=True)
-    stamps = [max(0, stamp_ns(float(t))) for t in scan.t_s]
-    out: list[ScanChunk] = []
-    b0 = 0
-    while b0 < n:
-        head = _chunk(scan, q, stamps, codes, b0, b0 + 1, desc if b0 == 0 else None, desc_id)
-        # the payload grows by 2 bytes a beam, its bin header to 3 bytes, an integer
-        # stamp by up to 8 (the first chunk's stamps are both the first beam's)
-        room = payload_room - packed_payload_bytes(head) - _BIN16_HEADER - 8
-        count = max(1, min(n - b0, room // 2))
-        out.append(_chunk(scan, q, stamps, codes, b0, b0 + count,
-                          desc if b0 == 0 else None, desc_id))
-        b0 += count
-    return out
-
-
-def _chunk(scan: Scan, q: Array, stamps: list[int], codes: bytes, b0: int, b1: int,
-           desc: SensorDescription | None, desc_id: int) -> ScanChunk:
-    o = scan.origins_r
-    return ScanChunk(scan.index, b0, codes[2 * b0:2 * b1], stamps[b0], stamps[b1 - 1],
-                     tuple(o[b0]), tuple(q[b0]), tuple(o[b1 - 1]), tuple(q[b1 - 1]),
-                     desc_id, desc)
+    """``scan`` as the chunks of :func:`chunk_layout` (the first carries ``desc``)."""
+    layout = chunk_layout(desc, desc_id, payload_room)
+    if len(scan.ranges_m) != layout.beam_count:
+        raise ValueError(f"scan has {len(scan.ranges_m)} beams, its sensor "
+                         f"{layout.beam_count}")
+    return [chunk_of(scan, b0, b1, desc if b0 == 0 else None, desc_id, stamp_ns)
+            for b0, b1 in layout.spans()]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -148,6 +148,19 @@ def test_the_slave_avoids_the_pillars_the_square_flies_through(flights, request)
     assert sl["collisions"] == 0 and sl["min_obstacle_distance_m"] >= 0.25, sl
     assert av["enabled"] and av["time_at_limit_s"] > 1.0 and av["scans_used"] > 100, av
     assert sl["final_mode"] in ("idle", "landed") and not sl["armed"], sl["transitions"]
+    # the scans went down the link (wire v4) within the budget, and reached the master
+    # rebuilt; nothing of them was refused. The session's byte rate counts the seconds
+    # before the sensor started too, so the budget is checked on the scanning time.
+    wire, scans = sl["sensor"]["wire"], s["scans"]
+    scanning_s = sl["sensor"]["scans"] / sl["sensor"]["rate_hz"]
+    print(f"    scans: {s['scan_bytes_per_s']} B/s of {s['bytes_per_s_down']} down "
+          f"({s['bytes_per_s_down_without_scans']} without), "
+          f"{wire['bytes_sent'] / scanning_s:.0f} B/s while scanning; {scans}; slave {wire}")
+    assert wire["scans_sent"] >= 0.9 * sl["sensor"]["scans"], wire  # scan2d fits whole
+    assert scans["scans_complete"] >= wire["scans_sent"] - 2 and scans["chunks_rejected"] == 0
+    assert s["scan_bytes_per_s"] <= wire["bytes_sent"] / scanning_s <= 40_000, wire
+    assert s["bytes_per_s_down"] == pytest.approx(
+        s["scan_bytes_per_s"] + s["bytes_per_s_down_without_scans"], abs=0.2)
 
 
 @pytest.fixture(scope="module")
