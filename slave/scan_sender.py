@@ -122,11 +122,13 @@ class ScanSender:
         self._queue.extend(self.spans)
         return True
 
-    def send_due(self, t_s: float, send: Callable[[ScanChunk], int]) -> int:
-        """Send up to ``chunks_per_state`` queued chunks through ``send`` (the link's
-        ``send_scan``: bytes handed to the network, 0 if refused); call it right after
-        each state report. Returns the chunks sent."""
-        if not self._queue:
+    def send_due(self, t_s: float, send: Callable[[ScanChunk], int], *,
+                 after_state: bool) -> int:
+        """Every tick: on a tick whose state report was just sent (``after_state``), up
+        to ``chunks_per_state`` queued chunks through ``send`` (the link's
+        ``send_scan``: bytes handed to the network, 0 if refused); on any other tick
+        nothing. Returns the chunks sent."""
+        if not self._queue or not after_state:
             return 0
         if t_s < self._paused_until:
             self._drop("paused")

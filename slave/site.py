@@ -298,10 +298,11 @@ class SlaveSite:
         self._sense(t_s)
         self._track(mode)
         self._ref_age(now_ns)
-        if self._ticks % self.cfg.state_every == 0:
+        state_tick = self._ticks % self.cfg.state_every == 0
+        if state_tick:
             self._send_state(t_s)
-            if self.scan_sender is not None:  # right after it: a scan never delays one
-                self._send_scans(t_s)
+        if self.scan_sender is not None:  # only right after a state: never delays one
+            self._send_scans(t_s, after_state=state_tick)
         self._ticks += 1
 
     def idle(self, timeout_s: float, clock: Callable[[], float] = time.perf_counter) -> None:
@@ -472,10 +473,10 @@ class SlaveSite:
             offset_ns = self.link.now_ns() - round(t_s * 1e9)  # sensor clock → link clock
             self.scan_sender.offer(scan, t_s, lambda t: round(t * 1e9) + offset_ns)
 
-    def _send_scans(self, t_s: float) -> None:
+    def _send_scans(self, t_s: float, *, after_state: bool) -> None:
         assert self.scan_sender is not None
         try:
-            self.scan_sender.send_due(t_s, self.link.send_scan)
+            self.scan_sender.send_due(t_s, self.link.send_scan, after_state=after_state)
         except (Rejected, ValueError, OSError) as exc:  # never stop flying for a scan
             self.scan_send_errors[type(exc).__name__] += 1
             if self.scan_send_errors[type(exc).__name__] == 1:

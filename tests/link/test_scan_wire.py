@@ -287,3 +287,21 @@ def test_scans_cross_real_udp_and_zenoh_transports(kind: str) -> None:
     finally:
         master.close()
         slave.close()
+
+
+def test_a_chunk_naming_another_description_or_beyond_its_beams_is_not_placed() -> None:
+    """The assembler places a chunk by the description its id names, and only there."""
+    scan2d, lidar = PRESETS["scan2d"], PRESETS["lidar16"]
+    first, later = chunks_of(moving_scan(scan2d), scan2d)
+    asm = ScanAssembler()
+    asm.add(first, 0, lambda ns: ns / 1e9)  # stores the scan2d description
+    alien = lidar_chunks()[1]               # a lidar16 chunk: its id was never described
+    with pytest.raises(Rejected) as info:
+        asm.add(alien, 0, lambda ns: ns / 1e9)
+    assert info.value.reason == "unknown_sensor"
+    beyond = dataclasses.replace(later, first_beam=362 - later.beam_count + 1)
+    with pytest.raises(Rejected) as info:
+        asm.add(beyond, 0, lambda ns: ns / 1e9)
+    assert info.value.reason == "out_of_bounds"
+    asm.add(later, 0, lambda ns: ns / 1e9)
+    assert [len(s.ranges_m) for s in asm.drain(0)] == [362] and lidar.name == "lidar16"

@@ -23,25 +23,31 @@ BUDGET = 40_000.0
 
 
 class Bottleneck:
-    """A transport with a token bucket of ``rate`` bytes/s and ``depth`` bytes: what
-    does not fit is refused (a full socket buffer), as UdpTransport.send returns False."""
+    """A transport in front of a drop-tail queue of ``depth`` datagrams drained at
+    ``rate`` bytes/s (netem's ``rate`` with its ``limit``): a datagram that finds the
+    queue full is refused, as UdpTransport.send returns False on a full buffer."""
 
-    def __init__(self, rate: float, depth: float) -> None:
-        self.rate, self.depth, self.tokens, self.t = rate, depth, depth, 0.0
+    def __init__(self, rate: float, depth: int) -> None:
+        self.rate, self.depth, self.t, self.credit = rate, depth, 0.0, 0.0
+        self.queue: list[int] = []
         self.sent: list[tuple[float, bytes]] = []
         self.refused = 0
 
     def send(self, data: bytes) -> bool:
-        if len(data) > self.tokens:
+        if len(self.queue) >= self.depth:
             self.refused += 1
             return False
-        self.tokens -= len(data)
+        self.queue.append(len(data))
         self.sent.append((self.t, data))
         return True
 
     def advance(self, t: float) -> None:
-        self.tokens = min(self.depth, self.tokens + (t - self.t) * self.rate)
+        self.credit += (t - self.t) * self.rate
         self.t = t
+        while self.queue and self.credit >= self.queue[0]:
+            self.credit -= self.queue.pop(0)
+        if not self.queue:
+            self.credit = 0.0
 
     def poll(self, max_items: int = 256) -> list[bytes]:
         return []
@@ -74,19 +80,20 @@ def _fly(preset: str, seconds: float, wire: Bottleneck, budget: float = BUDGET
         if tick % period_ticks == period_ticks - 1:
             sender.offer(dataclasses.replace(scan, index=tick // period_ticks), t,
                          lambda s: round(s * 1e9))
-        if tick % 5 == 0:
+        state_tick = tick % 5 == 0
+        if state_tick:
             errors = link.stats.send_errors
             link.send(rep)
             if link.stats.send_errors > errors:
                 sender.state_send_failed(t)
-            sender.send_due(t, link.send_scan)
+        sender.send_due(t, link.send_scan, after_state=state_tick)  # every tick, as the site
     return link, sender
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_every_preset_keeps_the_scan_budget_and_sends_whole_scans(preset: str) -> None:
     seconds = 6.0
-    wire = Bottleneck(rate=1e9, depth=1e9)  # no squeeze: only the budget
+    wire = Bottleneck(rate=1e9, depth=10**6)  # no squeeze: only the budget
     link, sender = _fly(preset, seconds, wire)
     c = sender.counts
     scan_bytes = [(t, len(d)) for t, d in wire.sent if b"\xa1t\xa4scan" in d]
@@ -112,11 +119,12 @@ def test_every_preset_keeps_the_scan_budget_and_sends_whole_scans(preset: str) -
 
 
 def test_squeezed_scans_give_way_and_the_state_keeps_its_rate() -> None:
-    """A 60 kB/s bottleneck with a 4 kB buffer under 33 kB/s of state and 40 kB/s of
-    lidar16 scans: every state report goes (100 Hz), the scans get what is left, their
-    drops counted by cause."""
+    """A 60 kB/s bottleneck with a 10-datagram queue under 33 kB/s of state and 40 kB/s
+    of lidar16 scans: every state report goes (100 Hz), the scans get what is left,
+    their drops counted by cause. (Chunks sent on every tick instead of right after a
+    state lose 56 of the 600 states here.)"""
     seconds = 6.0
-    wire = Bottleneck(rate=60_000.0, depth=4_000.0)
+    wire = Bottleneck(rate=60_000.0, depth=10)
     link, sender = _fly("lidar16", seconds, wire)
     c = sender.counts
     states = link.stats.sent
