@@ -18,7 +18,7 @@ sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 sock.bind(addr(args.bind))
 me = {"ss": secrets.randbits(64) | 1, "n": 0, "c": "none", "cn": 0}  # session, seq, command
 peer: dict = {}  # the slave's newest state datagram, plus "rx": when it arrived (ns)
-seen: dict = {"err": [], "xr": []}
+seen: dict = {"err": [], "xr": [], "early": 0}  # early: refs sent before any state came
 
 def tail(b: bytes) -> bytes:  # HMAC-SHA256 truncated to 16 bytes, else CRC-32 big-endian
     return hmac.digest(KEY, b, hashlib.sha256)[:16] if KEY else zlib.crc32(b).to_bytes(4, "big")
@@ -26,7 +26,7 @@ def tail(b: bytes) -> bytes:  # HMAC-SHA256 truncated to 16 bytes, else CRC-32 b
 
 def tick(xi_v, xd_v=(0.0, 0.0, 0.0)) -> None:
     """Send one reference (frame V, y up), then read state reports for 10 ms (100 Hz)."""
-    me["n"], now = me["n"] + 1, time.monotonic_ns()
+    me["n"], now, seen["early"] = me["n"] + 1, time.monotonic_ns(), seen["early"] + (not peer)
     ec, eh, es = (peer["ts"], now - peer["rx"], peer["ss"]) if peer else (0, 0, 0)
     p = {"x": [float(v) for v in xi_v], "xd": [float(v) for v in xd_v], "q": [1.0, 0.0, 0.0, 0.0],
          "qy": [1.0, 0.0, 0.0, 0.0], "c": me["c"], "cn": me["cn"], "pl": "minimal",
@@ -71,4 +71,5 @@ xr, err = np.array(seen["xr"]), np.array(seen["err"])
 print(json.dumps({"final_mode": peer["p"]["md"], "armed": peer["p"]["ar"], "disarm_in_air": refused,
                   "max_altitude_m": round(float(xr[:, 2].max()), 3),
                   "extent_xy_m": np.ptp(xr[:, :2], 0).round(3).tolist(),
-                  "rms_error_m": round(float(np.sqrt(np.mean(err**2))), 3)}))
+                  "rms_error_m": round(float(np.sqrt(np.mean(err**2))), 3),
+                  "refs_before_first_state": seen["early"]}))

@@ -91,6 +91,9 @@ def test_minimal_client_flies_the_square_and_lands_the_slave(
     # echo the slave's session: not used, each counted as unconfirmed (PROTOCOL.md §4)
     reasons = ss["rejected_by_reason"]
     assert set(reasons) <= ({"unconfirmed"} if keyed else set()), reasons
-    assert ss["refs_rejected"] == reasons.get("unconfirmed", 0) == ss["refs_unconfirmed"] <= 20
+    # (those are the client's references from before it heard the slave: ~20 on a quiet
+    # host, more when the processes start slowly)
+    assert (ss["refs_rejected"] == reasons.get("unconfirmed", 0) == ss["refs_unconfirmed"]
+            <= result["refs_before_first_state"]), (ss["refs_unconfirmed"], result)
     assert ss["refs_accepted"] > 1000
     assert ss["link"]["authenticated"] is keyed

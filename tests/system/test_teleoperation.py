@@ -38,6 +38,7 @@ from tests.support.processes import (
     stop_after_disarm,
     wait_for,
 )
+from tests.support.robustness import udp_drops
 from tests.support.virtual_pad import ATTACH_VIRTUAL_PAD
 
 pytestmark = pytest.mark.slow
@@ -157,6 +158,8 @@ class GarbageFlight:
     output: str
     summary: dict
     sent: dict[str, int]
+    #: the kernel's receive-buffer drops on each port while the flood ran
+    dropped: dict[str, int]
 
 
 def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
@@ -169,10 +172,13 @@ def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
               env=env, log=tmp_path / "master.out") as m:
         stop = threading.Event()
         sent = {"master": 0, "slave": 0}
+        dropped = {"master": 0, "slave": 0}
 
         def flood() -> None:
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
                 time.sleep(4.0)
+                at = {name: udp_drops(port) for port, name in ((ports.master, "master"),
+                                                                (ports.slave, "slave"))}
                 while not stop.is_set() and sent["master"] < 600:
                     for port, name in ((ports.master, "master"), (ports.slave, "slave")):
                         for g in (*GARBAGE, _forged_reference("master"),
@@ -180,6 +186,9 @@ def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
                             s.sendto(g, ("127.0.0.1", port))
                             sent[name] += 1
                     time.sleep(0.05)
+                time.sleep(0.5)  # what is queued is read (or was dropped) by now
+                for port, name in ((ports.master, "master"), (ports.slave, "slave")):
+                    dropped[name] = udp_drops(port) - at[name]
 
         th = threading.Thread(target=flood, daemon=True)
         th.start()
@@ -187,7 +196,7 @@ def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
         stop.set()
         th.join(5)
     out = m.output()
-    return GarbageFlight(rc, out, read_json(summary) if rc == 0 else {}, sent)
+    return GarbageFlight(rc, out, read_json(summary) if rc == 0 else {}, sent, dropped)
 
 
 def test_garbage_and_forged_datagrams_are_rejected_and_harmless(
@@ -199,10 +208,13 @@ def test_garbage_and_forged_datagrams_are_rejected_and_harmless(
     assert f.rc == 0, f.output[-3000:]
     s, sent = f.summary, f.sent
     assert s["authenticated"] is True
-    assert s["datagrams_rejected_master"] >= 0.9 * sent["master"]
+    assert s["datagrams_rejected_master"] >= 0.9 * (sent["master"] - f.dropped["master"])
     # the slave decodes a bounded number of datagrams per tick (flood protection) and
-    # the kernel drops what overflows its socket buffer: most, not all, are counted
-    assert s["slave"]["refs_rejected"] >= 0.5 * sent["slave"]
+    # the kernel drops what overflows its socket buffer (2 kB datagrams fill the default
+    # one in ~50: a CPU stall of a loaded host drops many): most of the rest are counted
+    print(f"\ngarbage: sent {sent}, kernel drops {f.dropped}, rejected by the slave "
+          f"{s['slave']['refs_rejected']}, by the master {s['datagrams_rejected_master']}")
+    assert s["slave"]["refs_rejected"] >= 0.5 * (sent["slave"] - f.dropped["slave"])
     assert s["datagrams_rejected_slave"] > 0
     assert {"bad_mac", "missing_mac", "too_large"} <= set(s["rejected_by_reason"]), \
         s["rejected_by_reason"]
