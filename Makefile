@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: warm setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
+.PHONY: warm avoidance-flights setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
 
 setup: $(STAMP)
 
@@ -34,10 +34,10 @@ test: warm
 	@( $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "not slow and not realtime" -n 2 \
 	     -p no:cacheprovider; \
 	   fast=$$?; \
-	   $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "slow and untimed" -p no:cacheprovider; \
+	   $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "slow and untimed and not sweep" -p no:cacheprovider; \
 	   untimed=$$?; test $$fast -eq 0 && test $$untimed -eq 0 ) > build/test-idle.log 2>&1 & \
 	idle=$$!; \
-	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed) or realtime"; flights=$$?; \
+	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep) or realtime"; flights=$$?; \
 	echo "== the fast and the untimed slow tests, run alongside at idle priority" \
 	     "(build/test-idle.log):"; \
 	wait $$idle; idle=$$?; cat build/test-idle.log; \
@@ -108,6 +108,13 @@ margins-lmi: $(STAMP)
 # Offline flight-envelope sweep (design §8): 1000 seeded beginner pilots x delays 0 / 250 ms.
 envelope: $(STAMP)
 	$(VPY) -m lab.envelope --pilots 1000 --out build/envelope.json --fig figures/envelope.png
+
+# Aggressive beginners in rooms the master does not know (docs/world.md): 8 real-process
+# flights of 60 s (pillars, warehouse x UDP, Zenoh x clean, delay 250ms 50ms), two at a
+# time, and the control without avoidance that must collide; ~6 min, under the flight lock.
+avoidance-flights: $(STAMP)
+	flock /tmp/quadtele-flight.lock env $(HEADLESS) $(VPY) -m pytest -m sweep -s \
+	    tests/system/test_obstacle_flights.py $(ARGS)
 
 # Debian chromium for the headless browser tests (never `playwright install`).
 # Under a lock: the browser tests and the docs test may ask for it at the same time.

@@ -114,6 +114,26 @@ class Flight:
                 self.proxy.__exit__(None, None, None)
 
 
+#: the range sensor of the flights in a world: a 360° scanner with rangers up and down
+WORLD_SENSOR = "scan2d"
+
+
+def world_sets(world: str, avoidance: bool = True) -> tuple[str, ...]:
+    """The overrides that put the spawned slave in ``configs/worlds/<world>.toml`` with
+    its sensor (and its avoidance, unless ``avoidance`` is False); the master passes them
+    on and never reads the world."""
+    return (f'world.file="worlds/{world}.toml"', f'sensor.preset="{WORLD_SENSOR}"',
+            f'avoidance.enabled="{"on" if avoidance else "off"}"')
+
+
+def check_obstacles(fig: dict[str, Any], where: str) -> None:
+    """Nothing touched, and never nearer than half ``[world] safety_distance_m``."""
+    safety_m = ConfigFile.load(CONFIG).section("world").float("safety_distance_m")
+    assert fig["slave_collisions"] == 0, where
+    d = fig["slave_min_obstacle_distance_m"]
+    assert d is not None and d >= 0.5 * safety_m, where
+
+
 def record_figures(f: Flight, env: Envelope, ws: Workspace) -> dict[str, Any]:
     """What the flight record and the summaries say about the real drone."""
     from master.record.recorder import read_log

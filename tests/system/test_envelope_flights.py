@@ -20,13 +20,14 @@ flight are printed (``pytest -s``) and written to ``<tmp>/<flight>/figures.json`
 
 from __future__ import annotations
 
+import json
 import socket
 from pathlib import Path
 
 import pytest
 
 from common.config import ConfigFile
-from tests.support.envelope_flights import Flight, fly
+from tests.support.envelope_flights import Flight, check_obstacles, fly, world_sets
 from tests.support.processes import CONFIG, TcpDelayProxy, free_port
 
 pytestmark = pytest.mark.slow
@@ -36,10 +37,21 @@ pytestmark = pytest.mark.slow
 def test_beginner_pilots_stay_inside_the_envelope_on_udp_and_zenoh(tmp_path: Path,
                                                                    delayed: bool) -> None:
     base = 20 if delayed else 10
-    fly(tmp_path, [Flight(f"udp-{'delay' if delayed else 'clean'}", "udp", delayed,
-                           base + 1, tmp_path),
-                    Flight(f"zenoh-{'delay' if delayed else 'clean'}", "zenoh", delayed,
-                           base + 2, tmp_path)])
+    if not delayed:
+        fly(tmp_path, [Flight("udp-clean", "udp", False, base + 1, tmp_path),
+                       Flight("zenoh-clean", "zenoh", False, base + 2, tmp_path)])
+        return
+    # the delayed pair flies in rooms the master does not know, the slave with its sensor
+    # and its avoidance (tests/system/test_obstacle_flights.py; all eight combinations
+    # and the control without avoidance: make avoidance-flights)
+    flights = [Flight("udp-delay-pillars", "udp", True, base + 1, tmp_path,
+                      sets=world_sets("pillars")),
+               Flight("zenoh-delay-warehouse", "zenoh", True, base + 2, tmp_path,
+                      sets=world_sets("warehouse"))]
+    fly(tmp_path, flights)
+    for f in flights:
+        fig = json.loads((f.dir / "figures.json").read_text())
+        check_obstacles(fig, f"{f.name}: {json.dumps(fig, default=str)}")
 
 
 def test_joystick_axis_values_invert_the_master_mapping() -> None:
