@@ -20,6 +20,7 @@ from common.control.virtual_pid import VirtualPIDGains
 from common.sim.loops import VirtualSimConfig
 from master.config import MasterConfig
 from master.fleet import FleetConfig
+from master.map import MapConfig
 from master.pilots.joystick import JoystickConfig
 from master.pilots.pilot import PilotConfig
 from master.pilots.rumble import RumbleConfig
@@ -55,6 +56,7 @@ SECTIONS = site_registry("master", {
     "joystick": SectionSpec("master", (JoystickConfig, RumbleConfig)),
     "bilateral": SectionSpec("master", (BilateralConfig,)),
     "recorder": SectionSpec("master", (RecorderConfig,)),
+    "map": SectionSpec("master", (MapConfig,)),
 })
 """Section name → spec, for ``check_config(cf, SECTIONS)``."""
 

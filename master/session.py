@@ -63,6 +63,7 @@ from master.state import Counters, ErrorStats, PendingErrors, Phantom
 from master.virtual_drone import VirtualDrone
 
 if TYPE_CHECKING:
+    from master.map import MapOwner
     from master.prediction import PredictedPhantom, PredictiveDisplay
     from master.ui.snapshot import LinkState, VehicleView
 
@@ -139,6 +140,9 @@ class MasterSession:
         self.watch = (SlaveWatch(self.cfg.slave_silence_s)
                       if self.link is not None and not self.link.vehicle_ids() else None)
         self.pending_errors = PendingErrors(self.errors)  # confirmed by the next report
+        # the occupancy map from the slave's scans (master/map.py), set by the wiring
+        # when the link brings scans; ticked with the period, drawn by the page
+        self.map: MapOwner | None = None
 
     # -- time ---------------------------------------------------------------------
     def restart_clock(self) -> None:
@@ -224,6 +228,8 @@ class MasterSession:
     def start_recording(self, sink: Sink) -> None:
         """Record the flight into ``sink`` from now on (the page's *Record* switch)."""
         self.recording.attach(sink)
+        if self.map is not None:
+            self.map.restart_recording()  # the new record's map starts with a keyframe
 
     def stop_recording(self) -> Sink | None:
         """Stop recording; returns the sink that was written to (the caller closes it)."""
@@ -454,6 +460,10 @@ class MasterSession:
                 rec.predicted(self.now(), pred, now_ns)
         records = link.take_vehicle_records() if link is not None else []
         rec.vehicles_heard(records)
+        if self.map is not None:
+            self.map.tick(t)  # the scans received: one call when there are none
+            if rec.sink is not None:
+                rec.map_delta(t, self.map.record(t))
         rec.tick(t, self.drone, pilot=self.pilot_name, phase=self.pilot.phase,
                  error=self.error, counted=self.flight_on, drawn=self.drawn_reference(),
                  link=(self.link_snapshot(), self.link_state)

@@ -112,6 +112,12 @@ def build(setup: Setup, parts: Parts) -> None:
         raise StartError(str(exc)) from None
     if link is not None:
         session.transport_name = lcfg.transport
+        from master.map import build_map_owner
+
+        try:  # the occupancy map, when the link brings the slave's scans
+            session.map = build_map_owner(cf, link)
+        except (RuntimeError, ValueError) as exc:  # a bad [map], a room too big for it
+            raise StartError(str(exc)) from None
     if setup.pilot_name == "joystick":
         try:
             _attach_joystick(session, cf)

@@ -16,6 +16,9 @@ Studio shows the fields and plots them:
   (:mod:`master.prediction`), with its horizon and the up-link delay it used;
 * ``/link/delay`` — clock offset, one-way delays (recent medians) both ways, the
   master's playout delay and late fraction, 10 Hz (:mod:`common.link.clock`);
+* ``/map/delta`` — the occupancy map built from the slave's scans (:mod:`master.map`):
+  a keyframe of every voxel's state, then the voxels that changed, at the map's draw
+  rate (:mod:`master.record.map_log`);
 * ``/events`` — commands and other discrete events;
 * with a fleet, per vehicle ``/fleet/<id>/real/state`` and ``/fleet/<id>/error/position``
   (its phantom, and its error from the virtual drone plus its formation offset).
@@ -85,12 +88,22 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         "up_delay_ms": {"type": ["number", "null"]},
         "late_fraction_down": _NUM, "horizon_ms": {"type": ["number", "null"]},
         "link_ns": {"type": "integer"}})),
+    "/map/delta": ("quadtele.MapDelta", _schema(
+        "occupancy map in R: keyframe (every voxel's state) or the voxels that changed", {
+            "kind": {"enum": ["key", "delta"]},
+            "lo_r": _VEC3, "resolution_m": _NUM,
+            "shape": {"type": "array", "items": {"type": "integer"}},
+            "floor_z_m": _NUM, "ceiling_z_m": _NUM,
+            "states": {"type": "string", "description":
+                       "base64 zlib uint8 per voxel, 0 unknown 1 free 2 occupied, x-y-z order"},
+            "occupied": {"type": "string", "description": "base64 zlib int32 voxel indices"},
+            "free": {"type": "string", "description": "base64 zlib int32 voxel indices"}})),
     "/events": ("quadtele.Event", _schema("discrete event", {
         "event": {"type": "string"}, "detail": {"type": "string"}})),
 }
 
 
-UNTHROTTLED = ("/events", "/pilot/reference")
+UNTHROTTLED = ("/events", "/pilot/reference", "/map/delta")
 """Channels written on change, never dropped by the rate limit."""
 
 

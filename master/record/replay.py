@@ -20,6 +20,11 @@ controls are hidden: a recording cannot be commanded.
 
 The workspace and the vehicle come from the config the flight used (file path and
 ``--set`` overrides are in the log's metadata; ``--config`` replaces the file).
+
+The occupancy map (``/map/delta``, :mod:`master.record.map_log`) is shown as it was at t:
+its newest keyframe before t and the changes after it; a seek sends the page only the
+tiles that differ from what it shows (the colouring of the flight's ``[map]``; by age,
+counted from when each voxel became occupied in the log).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +51,8 @@ from common.maths.quaternion import Array
 from common.models.params import QuadParams
 from common.models.protocols import RotorMixer
 from common.models.rotors import Mixer
+from master.map import MapConfig, MapPainter
+from master.record.map_log import MapTrack
 from master.record.recorder import read_log
 from master.ui.config import UiConfig
 from master.ui.snapshot import LinkState, LinkStatus, UiSnapshot
@@ -102,6 +109,7 @@ class ReplaySettings:
     workspace: Workspace
     mixer: Mixer
     ui: UiConfig
+    map: MapConfig = field(default_factory=MapConfig)
 
 
 def settings_for(path: str | Path, config: str | None = None) -> ReplaySettings:
@@ -120,7 +128,8 @@ def settings_for(path: str | Path, config: str | None = None) -> ReplaySettings:
     params = QuadParams.from_section(cf.section("vehicle"))
     return ReplaySettings(Workspace.from_section(cf.section("workspace")),
                           Mixer(params.rotors),
-                          UiConfig.from_section(cf.section("ui", required=False)))
+                          UiConfig.from_section(cf.section("ui", required=False)),
+                          MapConfig.from_file(cf))
 
 
 class FlightLog:
@@ -139,6 +148,7 @@ class FlightLog:
         self.link = Track(topics.get("/link/stats", []))
         self.reference = Track(topics.get("/pilot/reference", []))
         self.events = Track(topics.get("/events", []))
+        self.map = MapTrack(topics.get("/map/delta", []))
         self.training = not len(self.real) and not len(self.link)
         self.mixer = mixer
         self.t0 = float(self.virtual.t[0])
@@ -237,8 +247,15 @@ class ReplayPlayer:
     when playing and publishes the snapshot; a seek rebuilds the page's histories."""
 
     def __init__(self, flight: FlightLog, page: Any, *, speed: float = 1.0,
-                 start_s: float | None = None, playing: bool = True) -> None:
+                 start_s: float | None = None, playing: bool = True,
+                 map_config: MapConfig | None = None) -> None:
         self.flight = flight
+        mc = map_config or MapConfig()
+        g = flight.map.geometry
+        self._painter = (None if g is None else
+                         MapPainter(g, mc.color_by, mc.age_full_s, mc.draw_floor_and_ceiling))
+        self._map_version: int | None = None
+        self._map_shown = False
         self.page = page
         self.speed = speed
         self.t = flight.t0 if start_s is None else min(max(start_s, flight.t0), flight.t1)
@@ -325,8 +342,30 @@ class ReplayPlayer:
             self.page.replace_history(PageHistory(snap, ts, pv, pp, err))
         else:
             self.page.publish(snap)
+        self._step_map()
         self._sync_gui()
         return snap
+
+    def _step_map(self) -> None:
+        """The map at the replay time, sent as the tiles that changed."""
+        p = self._painter
+        if p is None:
+            return
+        at = self.flight.map.states_at(self.t)
+        if at is None:
+            if self._map_shown:
+                self.page.publish_map(None)
+                p.forget()
+                self._map_shown, self._map_version = False, None
+            return
+        version = self.flight.map.version
+        if version == self._map_version and p.color_by != "age":
+            return
+        self._map_version = version
+        update = p.paint(self.t, *at)
+        if update is not None:
+            self.page.publish_map(update)
+            self._map_shown = True
 
     def _sync_gui(self) -> None:
         if self._slider is not None:
@@ -395,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
         "replay: %s ignored (a recording cannot be commanded)", cmd.name))
     url = page.start()
     player = ReplayPlayer(flight, page, speed=args.speed, start_s=flight.t0 + args.start,
-                          playing=not args.paused)
+                          playing=not args.paused, map_config=st.map)
     player.build_gui()
     print(f"replay: {flight.path} ({flight.duration_s:.1f} s"
           f"{', training' if flight.training else ''})", flush=True)

@@ -143,6 +143,12 @@ class RecorderTap:
                 "playout_down_ms": b["playout_ms"], "late_fraction_down": b["late_fraction"],
                 "up_delay_ms": up_delay_ms, "horizon_ms": horizon_ms, "link_ns": b["now_ns"]})
 
+    def map_delta(self, t: float, message: dict[str, Any] | None) -> None:
+        """``/map/delta``: the occupancy map's keyframe or changes
+        (:mod:`master.record.map_log`), when there is one."""
+        if self.sink is not None and message is not None:
+            self.sink.write("/map/delta", t, message)
+
     def vehicles_heard(self, records: Iterable[VehicleRecord]) -> None:
         """A fleet's per-vehicle state reports and counted formation errors."""
         if self.sink is None:

@@ -44,6 +44,7 @@ from typing import Any
 
 from common.control.workspace import Workspace
 from master.ui.config import UiConfig
+from master.ui.map_view import MapDraw
 from master.ui.page import CAMERA_MODES, HOTKEYS, OperatorPage
 from master.ui.render_stats import RenderStats
 from master.ui.snapshot import Command, UiSnapshot
@@ -84,6 +85,8 @@ class OperatorUI:
         self.workspace = workspace
         self._on_command = on_command
         self._latest: UiSnapshot | None = None
+        self._map: MapDraw | None = None  # map updates not sent yet, merged
+        self._map_lock = threading.Lock()
         self._page: OperatorPage | None = None
         self._proc: Any = None
         self._conn: Connection | None = None
@@ -151,6 +154,15 @@ class OperatorUI:
         else:
             self._latest = snapshot
 
+    def publish_map(self, update: MapDraw) -> None:
+        """Offer an update of the occupancy map (:mod:`master.ui.map_view`); never blocks.
+        Updates carry only what changed: none is dropped, those not sent yet merge."""
+        if self._page is not None:
+            self._page.publish_map(update)
+            return
+        with self._map_lock:
+            self._map = update if self._map is None else self._map.merged(update)
+
     def stats(self) -> RenderStats:
         """The render thread's numbers (from the child once a second in process mode)."""
         return self._page.stats() if self._page is not None else self._stats
@@ -198,6 +210,10 @@ class OperatorUI:
                     if snap is not None and snap is not sent:
                         conn.send(("snap", snap))
                         sent = snap
+                    with self._map_lock:
+                        upd, self._map = self._map, None
+                    if upd is not None:
+                        conn.send(("map", upd))
                     next_send = max(next_send + period, now)
                 if conn.poll(max(next_send - time.perf_counter(), 0.0)):
                     kind, payload = conn.recv()
@@ -259,6 +275,8 @@ def _page_process(config: UiConfig, workspace: Workspace, conn: Connection,
                 kind, payload = conn.recv()
                 if kind == "snap":
                     page.publish(payload)
+                elif kind == "map":
+                    page.publish_map(payload)
                 elif kind == "stop":
                     break
             if time.monotonic() - last_stats >= 1.0:

@@ -152,6 +152,10 @@ class UiBridge:
         )
         self.last = snapshot
         self.ui.publish(snapshot)
+        if s.map is not None:  # at most [map] draw_hz, only what changed
+            update = s.map.draw(s.now())
+            if update is not None:
+                self.ui.publish_map(update)
 
     def stats(self) -> dict[str, float | int]:
         """The page's render numbers (tick rate, work per tick, clients, …)."""

@@ -38,6 +38,7 @@ from common.control.workspace import Workspace
 from common.maths.quaternion import Array
 from master.ui.config import UiConfig
 from master.ui.history import Tracks
+from master.ui.map_view import MapDraw
 from master.ui.panels.cameras import (
     CAMERA_MODES,
     CameraMode,
@@ -118,6 +119,10 @@ class OperatorPage:
         self._meter = RenderMeter()
         self._history: PageHistory | None = None
         self._history_lock = threading.Lock()
+        self._map_pending: MapDraw | None = None  # merged updates not drawn yet
+        self._map_shown: MapDraw | None = None    # the latest drawn (its raster: top views)
+        self._map_clear = False
+        self._map_lock = threading.Lock()
 
     # -- public API ----------------------------------------------------------------
     @property
@@ -165,6 +170,22 @@ class OperatorPage:
         """Offer the newest snapshot. O(1), lock-free, never blocks: the render thread
         picks up whatever is newest when it next ticks; older ones are simply dropped."""
         self._latest = snapshot
+
+    def publish_map(self, update: MapDraw | None) -> None:
+        """Offer an update of the occupancy map (never blocks). Updates carry only what
+        changed, so none is dropped: those not drawn yet are merged. None: no map any
+        more (a replay before the map's first keyframe)."""
+        with self._map_lock:
+            if update is None:
+                self._map_pending, self._map_clear = None, True
+            else:
+                p = self._map_pending
+                self._map_pending = update if p is None else p.merged(update)
+
+    @property
+    def map_shown(self) -> MapDraw | None:
+        """The latest map update drawn (tests, the top views)."""
+        return self._map_shown
 
     @property
     def latest(self) -> UiSnapshot | None:
@@ -256,6 +277,7 @@ class OperatorPage:
             dt, last = now - last, now
             meter.tick_started(now)
             try:
+                self._draw_map(panels)
                 snap = self._take_history() or self._latest
                 if snap is not None:
                     if snap is not drawn:
@@ -277,6 +299,18 @@ class OperatorPage:
             meter.tick_done(time.perf_counter() - now)
             next_tick = max(next_tick + period, time.perf_counter() - period)
             self._stop.wait(max(next_tick - time.perf_counter(), 0.0))
+
+    def _draw_map(self, panels: PagePanels) -> None:
+        with self._map_lock:
+            upd, self._map_pending = self._map_pending, None
+            clear, self._map_clear = self._map_clear, False
+        if clear:
+            panels.view3d.clear_map()
+            self._map_shown = None
+        if upd is not None:
+            with self.server.atomic():
+                panels.view3d.draw_map(upd)
+            self._map_shown = upd
 
     def _take_history(self) -> UiSnapshot | None:
         """Apply a pending :meth:`replace_history`; its snapshot or None."""
@@ -308,7 +342,7 @@ class OperatorPage:
     def _draw_images(self, panels: PagePanels, snap: UiSnapshot) -> None:
         trails = self._tracks.trails if panels.options.show_trails else None
         panels.images.draw(snap, trails, self._target(panels, snap),
-                           panels.options.show_predicted)
+                           panels.options.show_predicted, self._map_shown)
         panels.tracking_error.draw_plot(self._tracks.errors)
 
     def _draw_status(self, panels: PagePanels, snap: UiSnapshot) -> None:

@@ -44,6 +44,11 @@ FLOOR_RGB: RGB = (250, 250, 248)
 OUTSIDE_RGB: RGB = (214, 218, 224)
 GRID_RGB: RGB = (222, 224, 228)
 TEXT_RGB: RGB = (30, 30, 35)
+MAP_UNKNOWN_RGB: RGB = (172, 178, 190)
+"""The map's unknown space (hatched, over the floor): the beams never reached it."""
+MAP_OCCUPIED_RGB: RGB = (40, 44, 60)
+"""The map's occupied columns. Known-free space is the plain floor."""
+MAP_HATCH_PX = 6
 
 BODY_FORWARD: Array = np.array([1.0, 0.0, 0.0])
 """Body axis drawn as the heading (pitch θ about k tilts it; (3.3))."""
@@ -350,6 +355,36 @@ def render_background(window: TopViewWindow, workspace: Workspace) -> Image:
     return img
 
 
+def draw_map_layer(img: Image, window: TopViewWindow, raster: NDArray[np.uint8],
+                   lo_r: tuple[float, float, float], resolution_m: float) -> None:
+    """The occupancy map's floor plan (``raster`` (nx, ny) over R x, y: 0 unknown, 1 free,
+    2 occupied; :func:`master.ui.map_view.top_raster`) over the floor: unknown hatched
+    grey, free left as the floor, occupied dark. In V a top view's columns are x_v = y_r
+    and its rows z_v = x_r (q_r←v, (3.11))."""
+    n = window.size_px
+    s = window.px_per_m
+    px = (np.arange(n) + 0.5 - 0.5 * n) / s
+    j = np.floor((px + window.center_xz[0] - lo_r[1]) / resolution_m).astype(int)  # y_r
+    i = np.floor((px + window.center_xz[1] - lo_r[0]) / resolution_m).astype(int)  # x_r
+    ok_i = (i >= 0) & (i < raster.shape[0])
+    ok_j = (j >= 0) & (j < raster.shape[1])
+    if not ok_i.any() or not ok_j.any():
+        return
+    rows, cols = np.flatnonzero(ok_i), np.flatnonzero(ok_j)
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    cells = raster[i[r0:r1, None], j[None, c0:c1]]
+    region = img[r0:r1, c0:c1].astype(np.float32)
+    rr, cc = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+    hatch = ((rr + cc) % MAP_HATCH_PX) < 2
+    unknown = cells == 0
+    alpha = np.where(unknown, np.where(hatch, 0.75, 0.45), 0.0)
+    alpha = np.where(cells == 2, 0.9, alpha).astype(np.float32)[..., None]
+    color = np.where((cells == 2)[..., None], np.asarray(MAP_OCCUPIED_RGB, np.float32),
+                     np.asarray(MAP_UNKNOWN_RGB, np.float32))
+    region += (color - region) * alpha
+    img[r0:r1, c0:c1] = (region + 0.5).astype(np.uint8)
+
+
 def draw_vehicle(img: Image, window: TopViewWindow, position: ArrayLike,
                  attitude: ArrayLike | None, color: RGB, radius_m: float, alpha: float = 1.0,
                  outline: bool = True) -> None:
@@ -399,6 +434,11 @@ class TopViewScene:
     reference_path: Array | None = None
     target: Array | None = None
     predicted_position: Array | None = None
+    map_raster: NDArray[np.uint8] | None = None
+    """The occupancy map's floor plan (:func:`draw_map_layer`), with its corner in R and
+    voxel side; None: no map (the room is drawn as before)."""
+    map_lo_r: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    map_resolution_m: float = 0.1
 
 
 def render_top_view(window: TopViewWindow, workspace: Workspace, scene: TopViewScene,
@@ -406,6 +446,8 @@ def render_top_view(window: TopViewWindow, workspace: Workspace, scene: TopViewS
     """Draw one top view; pass a cached :func:`render_background` for a fixed window."""
     img = (render_background(window, workspace) if background is None
            else background.copy())
+    if scene.map_raster is not None:
+        draw_map_layer(img, window, scene.map_raster, scene.map_lo_r, scene.map_resolution_m)
     if scene.reference_path is not None and len(scene.reference_path) > 1:
         draw_polyline(img, window.to_pixel(scene.reference_path), REFERENCE_RGB, 2.0, 0.9)
     for trail, color in ((scene.phantom_trail, PHANTOM_RGB), (scene.virtual_trail, VIRTUAL_RGB)):

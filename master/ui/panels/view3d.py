@@ -14,6 +14,7 @@ from common.control.workspace import Workspace
 from common.maths.quaternion import IDENTITY, Array
 from master.ui.config import UiConfig
 from master.ui.history import Trail
+from master.ui.map_view import MapDraw, TileKey
 from master.ui.scene import (
     add_ground_marks,
     add_phantom,
@@ -61,6 +62,7 @@ class View3D:
         self._ground = add_ground_marks(scene)
         self._ref_shown: Array | None = None
         self._target_shown: Array | None = None
+        self._map_tiles: dict[TileKey, viser.PointCloudHandle] = {}
         room = workspace.room
         c = room.center
         initial_camera.position = (float(c[0] - 0.8 * room.size[0]),
@@ -110,6 +112,31 @@ class View3D:
         self._draw_trails(trails, show_trails)
         self._draw_reference(reference)
         self._draw_target(target)
+
+    def draw_map(self, update: MapDraw) -> None:
+        """The occupied voxels of the tiles in ``update`` (:mod:`master.ui.map_view`): one
+        point cloud per tile, ``/map/tile_<a>_<b>``, square points one voxel wide; a tile
+        left empty is removed. The first-person camera sees the same nodes."""
+        res = update.geometry.resolution_m
+        for key, (points, colors) in update.tiles.items():
+            old = self._map_tiles.pop(key, None)
+            if old is not None:
+                old.remove()
+            if len(points):
+                self._map_tiles[key] = self.scene.add_point_cloud(
+                    f"/map/tile_{key[0]}_{key[1]}", points, colors, point_size=res,
+                    point_shape="square", precision="float32", point_shading="flat")
+
+    def clear_map(self) -> None:
+        """Remove every tile (a replay seeking before the map's first keyframe)."""
+        for h in self._map_tiles.values():
+            h.remove()
+        self._map_tiles.clear()
+
+    @property
+    def map_tiles(self) -> dict[TileKey, viser.PointCloudHandle]:
+        """The drawn tiles (read-only use: tests)."""
+        return self._map_tiles
 
     def forget_trails(self) -> None:
         """Redraw the trails next time even if their versions look unchanged (the
