@@ -311,6 +311,8 @@ class OperatorPage:
             with self.server.atomic():
                 panels.view3d.draw_map(upd)
             self._map_shown = upd
+            self._meter.map_updates += 1
+        self._meter.map_tiles = len(panels.view3d.map_tiles)
 
     def _take_history(self) -> UiSnapshot | None:
         """Apply a pending :meth:`replace_history`; its snapshot or None."""

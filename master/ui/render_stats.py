@@ -26,6 +26,10 @@ class RenderStats:
     clients: int
     snapshots_seen: int
     """Distinct snapshots the render thread has drawn."""
+    map_updates: int = 0
+    """Occupancy map updates drawn (each: the tiles that changed)."""
+    map_tiles: int = 0
+    """Map tiles (point clouds) in the scene now."""
 
 
 class RenderMeter:
@@ -38,6 +42,8 @@ class RenderMeter:
         self.frames = 0
         self.image_frames = 0
         self.snapshots_seen = 0
+        self.map_updates = 0
+        self.map_tiles = 0
 
     def tick_started(self, now: float) -> None:
         self._tick_starts.append(now)
@@ -58,4 +64,5 @@ class RenderMeter:
         imgs = list(self._image_costs) or [0.0]
         return RenderStats(self.frames, rate, 1e3 * float(np.mean(ticks)),
                            1e3 * float(np.max(ticks)), self.image_frames,
-                           1e3 * float(np.mean(imgs)), clients, self.snapshots_seen)
+                           1e3 * float(np.mean(imgs)), clients, self.snapshots_seen,
+                           self.map_updates, self.map_tiles)

@@ -169,6 +169,18 @@ def test_separate_process_mode_serves_and_draws() -> None:
             time.sleep(0.05)
         s = front.stats()
         assert s.snapshots_seen >= 3 and s.frames > 0, s
+        # the occupancy map's updates cross the pipe too (master/ui/map_view.py)
+        from tests.ui.test_map_drawing import owner_with
+
+        update = owner_with((0.0, 0.0)).draw(0.0)
+        assert update is not None
+        front.publish_map(update)
+        tiles = sum(1 for p, _ in update.tiles.values() if len(p))
+        while front.stats().map_tiles < tiles and time.monotonic() < deadline + 10.0:
+            front.publish(snap(time.monotonic()))
+            time.sleep(0.05)
+        s = front.stats()
+        assert s.map_updates == 1 and s.map_tiles == tiles > 0, s
         with pytest.raises(RuntimeError):
             _ = front.page  # not in this process
     finally:
