@@ -15,7 +15,12 @@ inserts the same scans into each candidate that imports here:
   ``updateInnerOccupancy`` per scan.
 
 Reported per preset and candidate: the median and p90 insert time per scan (ms), and the
-occupied voxels at the end. Run it alone (``flock /tmp/quadtele-flight.lock``): the
+occupied voxels at the end. Then the flight log's cost: a minute of scans of each preset
+recorded as the master records the map (``/map/delta``, :mod:`master.record.map_log`,
+at ``[map] draw_hz``) and, for comparison, as the scans themselves (every beam's time,
+origin, direction and range as JSON, as received), each in an MCAP file of its own
+(zstd, as :class:`master.record.recorder.FlightRecorder` writes): bytes per minute.
+Run it alone (``flock /tmp/quadtele-flight.lock``): the
 numbers of docs/world.md were measured so.
 """
 
@@ -133,6 +138,44 @@ def measure(name: str, make: Callable[[], Inserter], scans: list[Scan]) -> dict[
             "occupied_voxels": occupied}
 
 
+def record_bytes_per_minute(preset: str, tmp: Path) -> dict[str, Any]:
+    """One minute of ``preset`` scans logged as map deltas and as raw scans (MCAP bytes)."""
+    from common.config import ConfigFile
+    from common.config.paths import DEFAULT_CONFIG
+    from common.control.workspace import Workspace
+    from master.map import MapConfig, MapOwner
+    from master.record.recorder import FlightRecorder
+
+    cf = ConfigFile.load(DEFAULT_CONFIG)
+    cfg = MapConfig.from_file(cf)
+    scans = flown_scans(preset, round(60.0 * PRESETS[preset].rate_hz))
+    pending: list[Scan] = []
+    owner = MapOwner(cfg, Workspace.from_section(cf.section("workspace")),
+                     lambda: [pending.pop(0)] if pending else [])
+    deltas = FlightRecorder(tmp / f"{preset}-map.mcap")
+    raw = FlightRecorder(tmp / f"{preset}-scans.mcap")
+    raw.add_channel("/scans", like="/events")
+    messages = 0
+    for s in scans:
+        t = float(s.t_s.max())
+        pending.append(s)
+        owner.tick(t)
+        msg = owner.record(t)
+        if msg is not None:
+            deltas.write("/map/delta", t, msg)
+            messages += 1
+        raw.write("/scans", t, {"t_s": t, "t": np.round(s.t_s, 4).tolist(),
+                                "origins": np.round(s.origins_r, 4).tolist(),
+                                "directions": np.round(s.directions_r, 5).tolist(),
+                                "ranges": np.round(s.ranges_m, 4).tolist()})
+    deltas.close()
+    raw.close()
+    span_min = (float(scans[-1].t_s.max()) - float(scans[0].t_s.min())) / 60.0
+    return {"preset": preset, "scans": len(scans), "map_messages": messages,
+            "map_delta_kB_per_min": round(deltas.path.stat().st_size / 1e3 / span_min, 1),
+            "raw_scans_kB_per_min": round(raw.path.stat().st_size / 1e3 / span_min, 1)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.occupancy", description=__doc__)
     ap.add_argument("--scans", type=int, default=40)
@@ -150,8 +193,15 @@ def main(argv: list[str] | None = None) -> int:
                    "origins_per_scan": n_origins, **measure(name, make, scans)}
             rows.append(row)
             print(json.dumps(row), flush=True)
+    import tempfile
+
+    logs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in ("lidar16", "scan2d"):
+            logs.append(record_bytes_per_minute(preset, Path(tmp)))
+            print(json.dumps(logs[-1]), flush=True)
     load = os.getloadavg()[0]
-    out = {"rows": rows, "load_avg_1min": round(load, 2), "cpus": os.cpu_count(),
+    out = {"rows": rows, "log": logs, "load_avg_1min": round(load, 2), "cpus": os.cpu_count(),
            "python": sys.version.split()[0]}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")

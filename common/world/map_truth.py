@@ -38,15 +38,20 @@ def surface_distance(world: World, points_r: Array) -> Array:
     return out
 
 
-def true_ends(world: World, scans: list[Scan], max_range_m: float) -> Array:
+def true_ends(world: World, scans: list[Scan], max_range_m: float,
+              obstacles_only: bool = False) -> Array:
     """The noise-free end points (n, 3) of the beams of ``scans`` that return within
-    ``max_range_m``."""
+    ``max_range_m`` (``obstacles_only``: those on an obstacle, not the room's walls,
+    floor or ceiling)."""
     ends = []
     for s in scans:
         ok = ~np.isnan(s.ranges_m)
-        t = world.cast(s.origins_r[ok], s.directions_r[ok])
+        o, d = s.origins_r[ok], s.directions_r[ok]
+        t = world.cast(o, d)
         keep = np.isfinite(t) & (t <= max_range_m)
-        ends.append(s.origins_r[ok][keep] + s.directions_r[ok][keep] * t[keep, None])
+        if obstacles_only:
+            keep &= world.cast(o, d, room=False) <= t + 1e-9
+        ends.append(o[keep] + d[keep] * t[keep, None])
     return np.concatenate(ends) if ends else np.zeros((0, 3))
 
 
@@ -88,12 +93,13 @@ class MapAccuracy:
 
 
 def map_accuracy(m: OccupancyMap, world: World, scans: list[Scan],
-                 tol_m: float | None = None) -> MapAccuracy:
-    """The map ``m`` built from ``scans`` against ``world`` (module docstring)."""
+                 tol_m: float | None = None, obstacles_only: bool = False) -> MapAccuracy:
+    """The map ``m`` built from ``scans`` against ``world`` (module docstring); the
+    coverage of the obstacles' surface alone with ``obstacles_only``."""
     tol = m.resolution_m if tol_m is None else tol_m
     occ = m.occupied_centers()
     on = int(np.count_nonzero(surface_distance(world, occ) <= tol)) if len(occ) else 0
-    ends = true_ends(world, scans, m.config.max_range_m)
+    ends = true_ends(world, scans, m.config.max_range_m, obstacles_only)
     ijk, inside = m.index_of(ends)
     cells = np.unique(ijk[inside], axis=0)
     occupied = m.state_grid() == OCCUPIED
