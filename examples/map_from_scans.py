@@ -14,6 +14,7 @@ page (http://127.0.0.1:8080) until Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import time
@@ -40,7 +41,7 @@ SPEED_M_S, HEIGHT_M, DT_S = 1.0, 1.2, 0.002
 def fly(sensor: RangeSensor) -> list[Scan]:
     """The scans of one flight along PATH_R, the nose along the path."""
     scans, t = [], 0.0
-    for (x0, y0), (x1, y1) in zip(PATH_R, PATH_R[1:], strict=False):
+    for (x0, y0), (x1, y1) in itertools.pairwise(PATH_R):
         length = math.hypot(x1 - x0, y1 - y0)
         yaw = math.atan2(y1 - y0, x1 - x0)
         q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
@@ -70,7 +71,7 @@ def main() -> None:
     acc = map_accuracy(owner.map, world, scans)
     obs = map_accuracy(owner.map, world, scans, obstacles_only=True)
     print(json.dumps({"preset": args.preset, "path_m": round(sum(
-        math.dist(a, b) for a, b in zip(PATH_R, PATH_R[1:], strict=False)), 1),
+        math.dist(a, b) for a, b in itertools.pairwise(PATH_R)), 1),
         "map": owner.summary(), "accuracy": acc.as_dict(),
         "obstacles": {k: v for k, v in obs.as_dict().items() if k.startswith(("surface",
                                                                              "coverage"))}},
