@@ -86,7 +86,7 @@ def serve(owner: MapOwner, ws: Workspace) -> None:
 
     ui = OperatorUI(UiConfig(separate_process=False), ws, CommandQueue())
     print(f"operator page: {ui.start()}  (Ctrl-C to stop)", flush=True)
-    update = owner.draw(0.0)
+    update = owner.draw(0.0, HEIGHT_M)  # the top views: the map around the flying height
     if update is not None:
         ui.publish_map(update)
     ui.publish(UiSnapshot(t_s=0.0, virtual_position=vector_r_to_v(

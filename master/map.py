@@ -42,6 +42,7 @@ from master.ui.map_view import (
     MapDraw,
     MapGeometry,
     age_step,
+    band_layers,
     drawn_layers,
     tile_cloud,
     top_raster,
@@ -64,6 +65,8 @@ class MapConfig:
     color_by: str = param("height", choices=COLOR_MODES, doc='"height" or "age"')
     age_full_s: float = param(30.0, gt=0.0, doc="age colour: fresh to old over this")
     draw_floor_and_ceiling: bool = param(False, doc="draw the room's floor and ceiling voxels")
+    top_band_m: float = param(0.5, gt=0.0,
+                              doc="the top views show the map within this of the drone's height")
 
     @classmethod
     def from_section(cls, sec: Section) -> MapConfig:
@@ -87,10 +90,12 @@ class MapPainter:
     top-view raster. Used by the master and by the replay."""
 
     def __init__(self, geometry: MapGeometry, color_by: str = "height",
-                 age_full_s: float = 30.0, floor_and_ceiling: bool = False) -> None:
+                 age_full_s: float = 30.0, floor_and_ceiling: bool = False,
+                 top_band_m: float = 0.5) -> None:
         self.geometry = geometry
         self.color_by = color_by
         self.age_full_s = age_full_s
+        self.top_band_m = top_band_m
         self.layers = drawn_layers(geometry, floor_and_ceiling)
         self._sig: NDArray[np.int8] = np.full(geometry.shape, -1, np.int8)
         self._raster: NDArray[np.uint8] | None = None
@@ -100,9 +105,15 @@ class MapPainter:
         self._sig[:] = -2
         self._raster = None
 
+    def band(self, height_m: float | None) -> slice:
+        """The z layers the top views show for a drone at ``height_m`` (R z)."""
+        return band_layers(self.geometry, self.layers, height_m, self.top_band_m)
+
     def paint(self, t_s: float, states: NDArray[np.uint8], hit_times: NDArray[np.float32],
-              counts: dict[str, int] | None = None) -> MapDraw | None:
-        """The update from the last paint to ``states`` (None: nothing to send)."""
+              counts: dict[str, int] | None = None,
+              height_m: float | None = None) -> MapDraw | None:
+        """The update from the last paint to ``states`` (None: nothing to send); the top
+        views' raster over the band around ``height_m`` (None: every layer drawn)."""
         occ = states == 2
         sig = np.full(states.shape, -1, np.int8)
         lay = self.layers
@@ -112,7 +123,7 @@ class MapPainter:
             sig[:, :, lay] = np.where(occ[:, :, lay], steps[:, :, lay], -1)
         else:
             sig[:, :, lay] = np.where(occ[:, :, lay], 0, -1)
-        raster = top_raster(states, lay)
+        raster = top_raster(states, self.band(height_m))
         cols = (sig != self._sig).any(axis=2)
         raster_new = self._raster is None or not np.array_equal(raster, self._raster)
         if not cols.any() and not raster_new:
@@ -139,7 +150,8 @@ class MapOwner:
             self.map.resolution_m, (int(self.map.shape[0]), int(self.map.shape[1]),
                                     int(self.map.shape[2])), float(lo[2]), float(hi[2]))
         self.painter = MapPainter(self.geometry, cfg.color_by, cfg.age_full_s,
-                                  cfg.draw_floor_and_ceiling)
+                                  cfg.draw_floor_and_ceiling, cfg.top_band_m)
+        self._band: slice | None = None
         self.recording = MapRecording(self.geometry)
         self.scans = 0
         self.beams = 0
@@ -166,17 +178,20 @@ class MapOwner:
         self._new_since_draw = self._new_since_record = True
         return len(scans)
 
-    def draw(self, t_s: float) -> MapDraw | None:
+    def draw(self, t_s: float, height_m: float | None = None) -> MapDraw | None:
         """The page's update, at most ``draw_hz`` a second and only when something (a
-        voxel, or by age a colour step) changed; None otherwise."""
+        voxel, by age a colour step, the top views' band around the drone's height
+        ``height_m`` in R) changed; None otherwise."""
         if t_s < self._next_draw_s or self.scans == 0:
             return None
-        if not self._new_since_draw and self.cfg.color_by != "age":
+        band = self.painter.band(height_m)
+        if not self._new_since_draw and self.cfg.color_by != "age" and band == self._band:
             return None
         self._next_draw_s = _next_time(self._next_draw_s, t_s, self._period_s)
         self._new_since_draw = False
+        self._band = band
         out = self.painter.paint(t_s, self.map.state_grid(), self.map.hit_times(),
-                                 self.map.counts())
+                                 self.map.counts(), height_m)
         if out is not None:
             self.draws += 1
         return out

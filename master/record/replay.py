@@ -253,8 +253,9 @@ class ReplayPlayer:
         mc = map_config or MapConfig()
         g = flight.map.geometry
         self._painter = (None if g is None else
-                         MapPainter(g, mc.color_by, mc.age_full_s, mc.draw_floor_and_ceiling))
-        self._map_version: int | None = None
+                         MapPainter(g, mc.color_by, mc.age_full_s, mc.draw_floor_and_ceiling,
+                                    mc.top_band_m))
+        self._map_version: tuple[int, slice] | None = None
         self._map_shown = False
         self.page = page
         self.speed = speed
@@ -342,12 +343,13 @@ class ReplayPlayer:
             self.page.replace_history(PageHistory(snap, ts, pv, pp, err))
         else:
             self.page.publish(snap)
-        self._step_map()
+        self._step_map(float(snap.virtual_position[1]))
         self._sync_gui()
         return snap
 
-    def _step_map(self) -> None:
-        """The map at the replay time, sent as the tiles that changed."""
+    def _step_map(self, height_m: float) -> None:
+        """The map at the replay time, sent as the tiles that changed; the top views'
+        band around the virtual drone's height ``height_m`` (V y = R z)."""
         p = self._painter
         if p is None:
             return
@@ -358,11 +360,11 @@ class ReplayPlayer:
                 p.forget()
                 self._map_shown, self._map_version = False, None
             return
-        version = self.flight.map.version
+        version = (self.flight.map.version, p.band(height_m))
         if version == self._map_version and p.color_by != "age":
             return
         self._map_version = version
-        update = p.paint(self.t, *at)
+        update = p.paint(self.t, *at, height_m=height_m)
         if update is not None:
             self.page.publish_map(update)
             self._map_shown = True

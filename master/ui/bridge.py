@@ -153,7 +153,7 @@ class UiBridge:
         self.last = snapshot
         self.ui.publish(snapshot)
         if s.map is not None:  # at most [map] draw_hz, only what changed
-            update = s.map.draw(s.now())
+            update = s.map.draw(s.now(), float(d.position[1]))  # its height: V y = R z
             if update is not None:
                 self.ui.publish_map(update)
 

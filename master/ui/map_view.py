@@ -12,10 +12,13 @@ master sends the page a :class:`MapDraw`: only what changed since the last one, 
   :data:`AGE_FRESH_RGB` to :data:`AGE_OLD_RGB` in :data:`AGE_STEPS` steps over
   ``[map] age_full_s``). Free and unknown space are not drawn in 3D.
 * **Top views**: a raster of the floor plan, one cell per voxel column, with three
-  states: *occupied* when a voxel of the column (between the floor and the ceiling
-  layers) is occupied, *free* when none is and one is free, *unknown* when the beams
-  never reached it (:func:`top_raster`); :func:`master.ui.topview.draw_map_layer` draws
-  unknown hatched grey, free as the plain floor and occupied dark.
+  states, over the voxels within ``[map] top_band_m`` of the drone's height (the slice
+  of the room the pilot flies in; between the floor and ceiling layers): *occupied*
+  when one of them is occupied, *free* when none is and one is free, *unknown* when the
+  beams reached none (:func:`top_raster`). So the inside of a shelf is unknown, not
+  free, though the beams crossed the air above it.
+  :func:`master.ui.topview.draw_map_layer` draws unknown hatched grey, free as the
+  plain floor and occupied dark.
 
 Pure functions (numpy): the master makes the draws, the replay too, the page shows them.
 """
@@ -136,6 +139,17 @@ def tile_cloud(key: TileKey, occupied: NDArray[np.bool_], g: MapGeometry, layers
     else:
         colors = height_colors(centres_r[:, 2], g)
     return vector_r_to_v(centres_r).astype(np.float32), colors
+
+
+def band_layers(g: MapGeometry, layers: slice, height_m: float | None,
+                band_m: float) -> slice:
+    """The z layers of ``layers`` within ``band_m`` of ``height_m`` (R z; None: all)."""
+    if height_m is None or not math.isfinite(height_m):
+        return layers
+    k0 = math.floor((height_m - band_m - g.lo_r[2]) / g.resolution_m)
+    k1 = math.floor((height_m + band_m - g.lo_r[2]) / g.resolution_m) + 1
+    lo, hi = max(k0, layers.start), min(k1, layers.stop)
+    return slice(lo, max(hi, lo))
 
 
 def top_raster(states: NDArray[np.uint8], layers: slice) -> NDArray[np.uint8]:

@@ -144,3 +144,28 @@ def g_index(g: object, x_r: float, y_r: float) -> tuple[int, int]:
 def _pixels_around(window: TopViewWindow, x_r: float, y_r: float) -> tuple[slice, slice]:
     r, c = window.pixel_index([y_r, 0.0, x_r])
     return slice(r - 2, r + 3), slice(c - 2, c + 3)
+
+
+def test_the_top_views_show_the_map_around_the_drones_height() -> None:
+    """A column free only above a shelf (the beams crossed the air over it) is unknown at
+    the flying height, and occupied where the shelf's face was seen at that height."""
+    from master.map import MapPainter
+    from master.ui.map_view import MapGeometry
+
+    g = MapGeometry((0.0, 0.0, -0.1), 0.1, (4, 1, 32), 0.0, 3.0)
+    states = np.zeros(g.shape, np.uint8)
+    states[0, 0, 24:30] = 1   # column 0: free above 2.3 m only
+    states[1, 0, 11:14] = 2   # column 1: a face seen at 1.0-1.3 m
+    states[1, 0, 24:30] = 1
+    states[2, 0, 5:30] = 1    # column 2: free at every height
+    p = MapPainter(g, top_band_m=0.5)
+    at_1_2 = p.paint(0.0, states, np.zeros(g.shape, np.float32), height_m=1.2)
+    assert at_1_2 is not None and at_1_2.raster is not None
+    assert at_1_2.raster[:, 0].tolist() == [0, 2, 1, 0]
+    at_2_6 = p.paint(1.0, states, np.zeros(g.shape, np.float32), height_m=2.6)
+    assert at_2_6 is not None and at_2_6.raster is not None  # the band moved: sent again
+    assert at_2_6.raster[:, 0].tolist() == [1, 1, 1, 0]
+    assert at_2_6.tiles == {}  # no voxel changed: no tile re-sent
+    everything = MapPainter(g).paint(0.0, states, np.zeros(g.shape, np.float32))
+    assert everything is not None and everything.raster is not None
+    assert everything.raster[:, 0].tolist() == [1, 2, 1, 0]  # no height: every layer
