@@ -66,7 +66,7 @@ def main() -> None:
     scans = fly(RangeSensor(PRESETS[args.preset], world, seed=1))
     pending = list(scans)
     owner = MapOwner(MapConfig.from_file(cf), ws, lambda: [pending.pop(0)] if pending else [])
-    while owner.tick(0.0):
+    while owner.tick(0.0):  # one scan a tick, as the master does
         pass
     acc = map_accuracy(owner.map, world, scans)
     obs = map_accuracy(owner.map, world, scans, obstacles_only=True)

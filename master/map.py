@@ -5,7 +5,8 @@ OccupancyMap`, a grid over the ``[workspace]`` room in R with a voxel of margin)
 tick of the master it takes what a :data:`ScanSource` has (``link.drain_scans``: the
 scans received since the last call, each beam with its own time, origin and direction,
 so the delay does not smear the map) and inserts them; with nothing received the tick
-costs one call and a length check. It keeps the counts (scans, beams, voxels free and
+costs one call and a length check, and it inserts one scan at most (the oldest waiting),
+so the 100 Hz loop never pays for a burst. It keeps the counts (scans, beams, voxels free and
 occupied, the insert time per scan) and produces:
 
 * the page's draws (:meth:`MapOwner.draw`): at most ``[map] draw_hz`` a second, and only
@@ -20,6 +21,7 @@ what a beam without a return carves, the drawing rate and the colouring.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -53,6 +55,8 @@ log = logging.getLogger(__name__)
 ScanSource = Callable[[], list[Scan]]
 """The scans received since the last call (the link's ``drain_scans``)."""
 INSERT_TIMES_KEPT = 10_000
+BACKLOG_SCANS = 50
+"""Scans waiting for their insert at most (5 s of a 10 Hz sensor); older ones are dropped."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +162,8 @@ class MapOwner:
         self.draws = 0
         self.insert_s = RollingWindow(INSERT_TIMES_KEPT)
         self.insert_s_max = 0.0
+        self.scans_dropped = 0
+        self._backlog: deque[Scan] = deque()
         self._period_s = 1.0 / cfg.draw_hz
         self._next_draw_s = -np.inf
         self._next_record_s = -np.inf
@@ -165,18 +171,32 @@ class MapOwner:
         self._new_since_record = False
 
     def tick(self, t_s: float) -> int:
-        """Insert the scans the source has; how many."""
-        scans = self.source()
-        if not scans:
+        """Take the scans the source has and insert the oldest waiting, one a tick (a
+        ``lidar16`` scan costs ~3 ms of the master's 10 ms period; scans come at 10 Hz,
+        ticks at 100 Hz, so a backlog only builds behind a stall). Beyond
+        :data:`BACKLOG_SCANS` waiting the oldest are dropped and counted. Returns the
+        scans inserted (0 or 1)."""
+        new = self.source()
+        if new:
+            self._backlog.extend(new)
+            over = len(self._backlog) - BACKLOG_SCANS
+            for _ in range(max(over, 0)):
+                self._backlog.popleft()
+                self.scans_dropped += 1
+        if not self._backlog:
             return 0
-        for s in scans:
-            r = self.map.insert(s)
-            self.scans += 1
-            self.beams += r.beams
-            self.insert_s.append(r.compute_s)
-            self.insert_s_max = max(self.insert_s_max, r.compute_s)
+        r = self.map.insert(self._backlog.popleft())
+        self.scans += 1
+        self.beams += r.beams
+        self.insert_s.append(r.compute_s)
+        self.insert_s_max = max(self.insert_s_max, r.compute_s)
         self._new_since_draw = self._new_since_record = True
-        return len(scans)
+        return 1
+
+    @property
+    def waiting(self) -> int:
+        """Scans received and not inserted yet."""
+        return len(self._backlog)
 
     def draw(self, t_s: float, height_m: float | None = None) -> MapDraw | None:
         """The page's update, at most ``draw_hz`` a second and only when something (a
@@ -214,7 +234,8 @@ class MapOwner:
     def summary(self) -> dict[str, Any]:
         """Counts and costs, for the master's summary."""
         p = self.insert_s.percentiles([50], of=lambda v: v * 1e3)
-        return {"scans": self.scans, "beams": self.beams, **self.map.counts(),
+        return {"scans": self.scans, "scans_dropped": self.scans_dropped,
+                "beams": self.beams, **self.map.counts(),
                 "draws": self.draws, "resolution_m": self.map.resolution_m,
                 "voxels": self.map.voxels, "memory_mb": rounded(self.map.memory_bytes / 1e6, 2),
                 "insert_ms_p50": None if p is None else rounded(p[0], 3),

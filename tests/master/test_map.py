@@ -60,10 +60,25 @@ def test_the_owner_inserts_what_the_source_has_and_nothing_else() -> None:
     assert src.calls == 100 and owner.scans == 0 and owner.map.counts()["occupied"] == 0
     assert owner.draw(1.0) is None and owner.record(1.0) is None  # no map yet
     src.pending = [scan_at(0.0, 0.0), scan_at(0.5, 0.0)]
-    assert owner.tick(1.01) == 2
+    assert owner.tick(1.01) == 1 and owner.waiting == 1  # one insert a tick
+    assert owner.tick(1.02) == 1 and owner.waiting == 0 and owner.tick(1.03) == 0
     s = owner.summary()
     assert s["scans"] == 2 and s["beams"] == 2 * 362 and s["occupied"] > 100
     assert s["insert_ms_p50"] > 0 and s["insert_ms_max"] >= s["insert_ms_p50"]
+
+
+def test_a_burst_waits_its_turn_and_a_backlog_beyond_its_bound_drops_the_oldest() -> None:
+    from master.map import BACKLOG_SCANS
+
+    src = Source()
+    owner = MapOwner(MapConfig(), WS, src)
+    first = scan_at(0.0, 0.0)
+    src.pending = [first] * (BACKLOG_SCANS + 5)
+    owner.tick(0.0)
+    assert owner.scans_dropped == 5 and owner.waiting == BACKLOG_SCANS - 1
+    while owner.tick(0.0):
+        pass
+    assert owner.scans == BACKLOG_SCANS and owner.summary()["scans_dropped"] == 5
 
 
 def test_the_page_gets_at_most_draw_hz_and_only_the_tiles_that_changed() -> None:
