@@ -185,7 +185,9 @@ class MapOwner:
                 self.scans_dropped += 1
         if not self._backlog:
             return 0
-        r = self.map.insert(self._backlog.popleft())
+        # ages count on the session's clock, from this insert (the scan's own times are
+        # the link's receive clock)
+        r = self.map.insert(self._backlog.popleft(), stamp_s=t_s)
         self.scans += 1
         self.beams += r.beams
         self.insert_s.append(r.compute_s)

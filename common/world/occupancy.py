@@ -319,9 +319,12 @@ class OccupancyMap:
         return cls(np.asarray(lo, float) - m, np.asarray(hi, float) + m, c)
 
     # -- integration --------------------------------------------------------------------
-    def insert(self, scan: Scan, no_return_m: float | ArrayLike | None = None) -> InsertResult:
+    def insert(self, scan: Scan, no_return_m: float | ArrayLike | None = None,
+               stamp_s: float | None = None) -> InsertResult:
         """Integrate one scan, each beam at its own origin; ``no_return_m``: how far each
-        beam without a return carves (a number or one per beam; default the config's)."""
+        beam without a return carves (a number or one per beam; default the config's).
+        The voxels hit keep the beams' sample times (:meth:`hit_times`), or ``stamp_s``
+        when given (a caller whose clock is not the scan's: the master's session time)."""
         t0 = time.perf_counter()
         c = self.config
         n = len(scan.ranges_m)
@@ -332,7 +335,8 @@ class OccupancyMap:
             np.ascontiguousarray(scan.origins_r, float),
             np.ascontiguousarray(scan.directions_r, float),
             np.ascontiguousarray(scan.ranges_m, float), np.ascontiguousarray(carve),
-            np.ascontiguousarray(scan.t_s, float), c.max_range_m, c.no_return == "carve",
+            np.ascontiguousarray(scan.t_s, float) if stamp_s is None
+            else np.full(n, float(stamp_s)), c.max_range_m, c.no_return == "carve",
             self.lo, self.hi, self.resolution_m, self.shape, self._logodds, self._t_hit,
             self._mark, l_hit, l_miss, l_min, l_max, l_occ, self._touched, self._changed,
             self._counts)

@@ -125,8 +125,8 @@ def _floor_and_ceiling(owner: MapOwner) -> int:
 def test_by_age_a_tile_is_sent_again_only_when_a_colour_step_changes() -> None:
     src = Source()
     owner = MapOwner(MapConfig(draw_hz=2.0, color_by="age", age_full_s=30.0), WS, src)
-    src.pending = [scan_at(0.0, 0.0)]
-    owner.tick(0.0)
+    src.pending = [replace(scan_at(0.0, 0.0), t_s=np.full(362, 35_000.0))]  # another clock
+    owner.tick(0.0)  # the age counts on the session's clock, from this insert
     first = owner.draw(0.0)
     assert first is not None
     fresh = np.concatenate([c for _, c in first.tiles.values()])
