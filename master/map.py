@@ -24,7 +24,7 @@ import logging
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,9 @@ from master.ui.map_view import (
     tile_cloud,
     top_raster,
 )
+
+if TYPE_CHECKING:
+    from master.link import MasterLink
 
 log = logging.getLogger(__name__)
 
@@ -250,16 +253,8 @@ def _next_time(due_s: float, now_s: float, period_s: float) -> float:
     return due_s + period_s if now_s < due_s + period_s else now_s + period_s
 
 
-def scan_source_of(link: object) -> ScanSource | None:
-    """The link's ``drain_scans`` (wire v4), or None for a link without scans."""
-    drain = getattr(link, "drain_scans", None)
-    return drain if callable(drain) else None
-
-
-def build_map_owner(cf: ConfigFile, link: object) -> MapOwner | None:
-    """The map of a run whose link brings scans; None otherwise."""
-    source = scan_source_of(link)
-    if source is None:
-        return None
+def build_map_owner(cf: ConfigFile, link: MasterLink) -> MapOwner:
+    """The map of a run with a link: scans from its ``drain_scans`` (wire v4). Without a
+    sensor on the slave nothing comes, and the map costs its grid and one call a tick."""
     return MapOwner(MapConfig.from_file(cf), Workspace.from_section(cf.section("workspace")),
-                    source)
+                    link.drain_scans)

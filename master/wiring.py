@@ -114,7 +114,7 @@ def build(setup: Setup, parts: Parts) -> None:
         session.transport_name = lcfg.transport
         from master.map import build_map_owner
 
-        try:  # the occupancy map, when the link brings the slave's scans
+        try:  # the occupancy map, from the scans the link brings (wire v4)
             session.map = build_map_owner(cf, link)
         except (RuntimeError, ValueError) as exc:  # a bad [map], a room too big for it
             raise StartError(str(exc)) from None

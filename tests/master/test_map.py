@@ -211,10 +211,12 @@ def _tiles_of(states: np.ndarray, owner: MapOwner) -> dict[tuple[int, int], int]
     return out
 
 
-def test_a_link_without_scans_has_no_map_and_a_bad_map_section_is_refused() -> None:
-    assert build_map_owner(CF, object()) is None
-    owner = build_map_owner(CF, type("L", (), {"drain_scans": lambda self: []})())
-    assert owner is not None and owner.tick(0.0) == 0
+def test_the_map_drains_the_links_scans_and_a_bad_map_section_is_refused() -> None:
+    src = Source()
+    owner = build_map_owner(CF, type("L", (), {"drain_scans": lambda self: src()})())
+    assert owner.tick(0.0) == 0 and src.calls == 1
+    src.pending = [scan_at(0.0, 0.0)]
+    assert owner.tick(0.01) == 1 and owner.scans == 1
     with pytest.raises(ValueError, match="max_voxels"):
         MapOwner(MapConfig(occupancy=replace(MapConfig().occupancy, max_voxels=1000)), WS,
                  Source())
