@@ -587,7 +587,8 @@ class MasterSession:
             commands_issued=[c for _, c in self.commands.issued],
             compensation=self.compensation.summary(),
             slave_watch=None if self.watch is None else self.watch.summary(),
-            command_results=self.results.summary())
+            command_results=self.results.summary(),
+            occupancy_map=None if self.map is None else self.map.summary())
 
     def summary(self, duration_s: float | None = None) -> dict[str, Any]:
         """The end-of-run summary (:func:`master.record.summary.session_summary`)."""

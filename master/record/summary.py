@@ -50,6 +50,7 @@ class SessionFacts:
     compensation: dict[str, Any]
     slave_watch: dict[str, int] | None = None  # silences and restarts (one link only)
     command_results: dict[str, Any] | None = None  # what the slave made of each command
+    occupancy_map: dict[str, Any] | None = None  # the map built from the scans (master/map.py)
 
 
 def scan_rates(snap: dict[str, Any], t_all: float) -> dict[str, Any]:
@@ -105,6 +106,7 @@ def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[st
         "bytes_per_s_down": (round(snap.get("bytes_received", 0) / t_all, 1)
                              if t_all > 0 else None),
         **scan_rates(snap, t_all),
+        "map": s.occupancy_map,
         "session_s": round(t_all, 3),
         "failsafe_events": s.counters.failsafe_events,
         "failsafe_kinds": s.counters.failsafe_kinds,

@@ -15,6 +15,7 @@ import math
 import pytest
 
 from common.world.world import World
+from tests.support.map_check import logged_map_precision
 from tests.support.pairs import fly_two_at_a_time
 from tests.support.robustness import (
     ROOT,
@@ -161,6 +162,13 @@ def test_the_slave_avoids_the_pillars_the_square_flies_through(flights, request)
     assert s["scan_bytes_per_s"] <= wire["bytes_sent"] / scanning_s <= 40_000, wire
     assert s["bytes_per_s_down"] == pytest.approx(
         s["scan_bytes_per_s"] + s["bytes_per_s_down_without_scans"], abs=0.2)
+    # the master built its map from them (it does not know the world; the test does): it
+    # took every scan, and at most 2 % of its occupied voxels are free in the truth
+    mp = s["map"]
+    acc = logged_map_precision(f.record, "worlds/pillars.toml")
+    print(f"    map: {mp}; from the flight log: {acc}")
+    assert mp["scans"] >= scans["scans_complete"] - 2 and mp["scans_dropped"] == 0, mp
+    assert acc["occupied"] > 200 and acc["precision"] >= 0.98, acc
 
 
 @pytest.fixture(scope="module")
