@@ -43,6 +43,7 @@ from common.link.scans import (
     description_of,
 )
 from common.world.sensor import Scan, SensorSpec
+from slave.scan_congestion import ScanCongestionConfig, ScanRate, one_way_raw_ns
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +64,8 @@ class ScanSendCounts:
     skipped_paused: int = 0
     skipped_busy: int = 0
     paused: int = 0
+    held: dict[str, int] = field(default_factory=lambda: {
+        "queueing": 0, "window": 0, "paced": 0})
     chunks_sent: int = 0
     chunks_dropped: dict[str, int] = field(default_factory=lambda: {
         "send_refused": 0, "paused": 0})
@@ -76,7 +79,8 @@ class ScanSender:
 
     def __init__(self, spec: SensorSpec, *, budget_bytes_per_s: float, sender_id: str,
                  key: bytes | None, max_datagram_bytes: int = SCAN_DATAGRAM_BYTES,
-                 chunks_per_state: int = 1, pause_s: float = 0.2) -> None:
+                 chunks_per_state: int = 1, pause_s: float = 0.2,
+                 congestion: ScanCongestionConfig | None = None) -> None:
         if budget_bytes_per_s <= 0:
             raise ValueError(f"scan budget must be > 0 bytes/s, got {budget_bytes_per_s:g}")
         self.description = description_of(spec)
@@ -91,6 +95,12 @@ class ScanSender:
         self.chunks_per_state = chunks_per_state
         self.pause_s = pause_s
         self.counts = ScanSendCounts()
+        #: the delay-based congestion response (slave.scan_congestion); None: off
+        #: a chunk's datagram at most (what the window and the gate budget per chunk)
+        self.max_chunk_bytes = min(max_datagram_bytes, self.scan_bytes)
+        self.rate = (ScanRate(self.budget_bytes_per_s, congestion, self.max_chunk_bytes)
+                     if congestion is not None and congestion.congestion else None)
+        self._t_next_chunk = -1.0
         self._tokens = 0.0
         self._capacity: float | None = None
         self._t_fill: float | None = None
@@ -133,6 +143,14 @@ class ScanSender:
         if t_s < self._paused_until:
             self._drop("paused")
             return 0
+        if self.rate is not None:
+            why = self.rate.holds(self.max_chunk_bytes)
+            if why is not None:  # the states are queueing, or enough is in flight: wait
+                self.counts.held[why] += 1
+                return 0
+            if t_s < self._t_next_chunk:  # paced at the rate r
+                self.counts.held["paced"] += 1
+                return 0
         n = 0
         while self._queue and n < self.chunks_per_state:
             b0, b1 = self._queue[0]
@@ -143,8 +161,13 @@ class ScanSender:
                 self.counts.cut_by_send += 1
                 self._drop("send_refused")
                 self._paused_until = t_s + self.pause_s
+                if self.rate is not None:
+                    self.rate.lost()
                 return n
             self._queue.popleft()
+            if self.rate is not None:
+                self.rate.chunk_sent(nbytes)
+                self._t_next_chunk = t_s + nbytes / self.rate.rate_bytes_per_s
             n += 1
             self.counts.chunks_sent += 1
             self.counts.bytes_sent += nbytes
@@ -158,6 +181,23 @@ class ScanSender:
             self._drop("paused")
         self._paused_until = t_s + self.pause_s
         self.counts.paused += 1
+        if self.rate is not None:
+            self.rate.lost()
+
+    def echoed(self, now_ns: int, echo_stamp_ns: int, stamp_ns: int,
+               echo_hold_ns: int) -> None:
+        """A reference that echoes one of this session's states (``ec``, ``ts``, ``eh``
+        of its header, ``now_ns`` its arrival, the link's clock): one delay sample for
+        the congestion response (slave.scan_congestion (1))."""
+        raw = one_way_raw_ns(echo_stamp_ns, stamp_ns, echo_hold_ns)
+        if self.rate is not None and raw is not None:
+            self.rate.observe(now_ns, echo_stamp_ns, raw, now_ns - echo_stamp_ns - echo_hold_ns)
+
+    def state_sent(self, stamp_ns: int) -> None:
+        """A state report left with this stamp (the link's clock): the chunks after it
+        are in flight until the master echoes a later one."""
+        if self.rate is not None:
+            self.rate.state_sent(stamp_ns)
 
     def _drop(self, why: str) -> None:
         self.counts.chunks_dropped[why] += len(self._queue)
@@ -178,5 +218,6 @@ class ScanSender:
                 "scans_cut_by_send": c.cut_by_send,
                 "scans_skipped_paused": c.skipped_paused,
                 "scans_skipped_busy": c.skipped_busy, "pauses": c.paused,
-                "chunks_sent": c.chunks_sent,
-                "chunks_dropped": dict(c.chunks_dropped), "bytes_sent": c.bytes_sent}
+                "chunks_sent": c.chunks_sent, "chunk_waits": dict(c.held),
+                "chunks_dropped": dict(c.chunks_dropped), "bytes_sent": c.bytes_sent,
+                "congestion": None if self.rate is None else self.rate.summary()}

@@ -12,6 +12,7 @@ from common.config.sections import SectionSpec, site_registry
 from common.world.sensor import SensorConfig
 from slave.avoidance import AvoidanceConfig
 from slave.betaflight.config import BetaflightConfig
+from slave.scan_congestion import ScanCongestionConfig
 from slave.site import SlaveConfig
 from slave.world import WorldConfig
 
@@ -19,7 +20,7 @@ SECTIONS = site_registry("slave", {
     "slave": SectionSpec("slave", (SlaveConfig,)),
     "betaflight": SectionSpec("slave", (BetaflightConfig,)),
     "world": SectionSpec("slave", (WorldConfig,)),
-    "sensor": SectionSpec("slave", (SensorConfig,)),
+    "sensor": SectionSpec("slave", (SensorConfig, ScanCongestionConfig)),
     "avoidance": SectionSpec("slave", (AvoidanceConfig,)),
 })
 """Section name → spec, for ``check_config(cf, SECTIONS)``."""

@@ -53,7 +53,7 @@ from common.link import (
     Rejected,
     StateReport,
 )
-from common.link.protocol import MAX_MS, ScanChunk
+from common.link.protocol import MAX_MS, Message, ScanChunk
 from common.models.params import QuadParams
 from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim import kernels as kern
@@ -209,7 +209,9 @@ class SlaveSite:
         budget = cfg.world.scan_budget_bytes_per_s if cfg.world is not None else 0.0
         #: the scans down the link (wire v4), within [sensor] budget_bytes_per_s
         self.scan_sender = (ScanSender(self.sensor.spec, budget_bytes_per_s=budget,
-                                       sender_id=link.sender_id, key=link.key)
+                                       sender_id=link.sender_id, key=link.key,
+                                       congestion=cfg.world.scan_congestion
+                                       if cfg.world is not None else None)
                             if self.sensor is not None and budget > 0 else None)
         self._crash_landing = False
         #: the emulated drone, or one given (the Betaflight backend, slave.betaflight)
@@ -339,6 +341,12 @@ class SlaveSite:
         finally:
             self._arrived = []
         refs = [rx for rx in out if isinstance(rx.payload, Reference)]
+        if self.scan_sender is not None:  # each echo of a state: the scans' delay signal
+            for rx in refs:
+                if rx.confirmed:
+                    h = rx.header
+                    self.scan_sender.echoed(rx.arrival_ns or rx.recv_ns, h.echo_stamp_ns,
+                                            h.stamp_ns, h.echo_hold_ns)
         if self.link.key is not None:
             # Authenticated link: use only messages that echo this process's session, so
             # genuine datagrams recorded before it started (replays) cannot steer it.
@@ -618,9 +626,12 @@ class SlaveSite:
         try:
             rep = self.report()
             errors = self.link.stats.send_errors
-            self.link.send(rep)
-            if self.link.stats.send_errors > errors and self.scan_sender is not None:
-                self.scan_sender.state_send_failed(t_s)  # congested: scans give way
+            msg = self.link.send(rep)
+            if self.scan_sender is not None:
+                if isinstance(msg, Message):  # its stamp: the chunks after it in flight
+                    self.scan_sender.state_sent(msg.header.stamp_ns)
+                if self.link.stats.send_errors > errors:
+                    self.scan_sender.state_send_failed(t_s)  # congested: scans give way
         except Rejected as exc:  # a diverged simulation: report it, keep the loop alive
             self.state_send_errors[exc.reason] += 1
             if self.state_send_errors[exc.reason] == 1:

@@ -9,7 +9,7 @@ builds both; :class:`slave.collision.Contacts` makes the obstacles solid.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from common.models.params import QuadParams
 from common.world.sensor import SensorConfig, SensorSpec
 from common.world.world import World, resolve_world_path
 from slave.avoidance import AvoidanceConfig
+from slave.scan_congestion import ScanCongestionConfig
 
 NO_ROOM_M = 1e6
 """Half the side of the room without a ``[workspace]``: no walls within reach."""
@@ -61,6 +62,7 @@ class WorldParts:
     sensor_seed: int = 0
     avoidance: AvoidanceConfig | None = None
     scan_budget_bytes_per_s: float = 0.0
+    scan_congestion: ScanCongestionConfig = field(default_factory=ScanCongestionConfig)
 
 
 def room_r(workspace: Workspace | None, ground_z_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -109,4 +111,4 @@ def world_parts(cf: ConfigFile, params: QuadParams, workspace: Workspace | None,
                                        f"wire (or budget_bytes_per_s = 0), got "
                                        f"{spec.range_max_m:g}")
     return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled else None,
-                      scfg.budget_bytes_per_s)
+                      scfg.budget_bytes_per_s, ScanCongestionConfig.from_section(ssec))

@@ -17,6 +17,7 @@ from common.world.sensor import PRESETS
 from slave.scan_sender import ScanSender
 from tests.support.link_factories import KEY, state
 from tests.support.scan_factories import moving_scan
+from tests.support.scan_squeeze import DropTail, fly_squeeze
 
 TICK_S = 0.002
 BUDGET = 40_000.0
@@ -136,3 +137,69 @@ def test_squeezed_scans_give_way_and_the_state_keeps_its_rate() -> None:
     assert link.stats.send_errors == 0 and states == seconds / TICK_S / 5
     assert c.cut_by_send > 0 and c.chunks_dropped["send_refused"] > 0
     assert link.scan_send_errors == c.cut_by_send == wire.refused
+
+
+# -- the congestion response (slave.scan_congestion): the master's echo as the signal ----
+# tests/support/scan_squeeze.py: real endpoints both ways, the master's clock offset by
+# 3.7 s, a drop-tail queue beyond the slave's host (it never refuses: a full queue drops
+# silently, as the relay's netem ``rate`` and ``limit`` do), 5 ms each way.
+
+NARROW = {  # rate bytes/s, queue datagrams, the bottleneck appears at (s)
+    "45kB/s-queue10": (45_000.0, 10, 0.0),
+    "60kB/s-queue3": (60_000.0, 3, 0.0),
+    "60kB/s-queue4": (60_000.0, 4, 0.0),
+    "60kB/s-queue5": (60_000.0, 5, 0.0),
+    "45kB/s-queue3": (45_000.0, 3, 0.0),
+    "45kB/s-queue5-from-2s": (45_000.0, 5, 2.0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(NARROW))
+def test_through_a_narrow_link_the_states_keep_their_rate_and_scans_still_flow(case: str
+                                                                               ) -> None:
+    """lidar16 (~89 kB/s of scans, budget 40 kB/s) beside 37 kB/s of state reports: the
+    scans yield to the queue they see in the echoed states' one-way delay, so at least
+    599 of the 600 states arrive, and whole scans still reach the master. Without the
+    rule, 48-75 of the 600 are lost on these links (test below)."""
+    rate, depth, t_on = NARROW[case]
+    r = fly_squeeze("lidar16", 6.0, DropTail(rate, depth, 0.005, refuse=False, t_on_s=t_on))
+    print("\n" + r.line(case))
+    assert r.states_sent == 600 and r.states_kept >= 599, r.line(case)
+    assert r.scan_bytes_per_s > 2_000, r.line(case)
+    if depth > 3 or rate < 50_000:  # (60 kB/s, 3: the chunks, not the states, find the
+        assert r.scans_complete >= 1, r.line(case)  # queue full: scans arrive partial)
+    cc = r.sender.summary()["congestion"]
+    assert cc["samples"] > 400 and r.sender.counts.held["queueing"] > 0, cc
+
+
+def test_without_the_congestion_response_the_narrow_link_loses_states() -> None:
+    """The same 45 kB/s link with a 3-datagram queue, the rule off: the states the scans
+    push out of the queue are lost (the test above can fail)."""
+    r = fly_squeeze("lidar16", 6.0, DropTail(45_000.0, 3, 0.005, refuse=False),
+                    congestion=None)
+    print("\n" + r.line("off, 45kB/s-queue3"))
+    assert r.states_lost >= 20, r.line("off")
+
+
+def test_on_a_free_link_the_scans_go_as_without_the_rule() -> None:
+    """No bottleneck: the rule never holds a chunk for a queue and the scans deliver what
+    they did without it (scan2d ~14 kB/s)."""
+    preset = "scan2d"
+    on = fly_squeeze(preset, 6.0, DropTail(None, 10, 0.005, refuse=False))
+    off = fly_squeeze(preset, 6.0, DropTail(None, 10, 0.005, refuse=False), congestion=None)
+    print(f"\n{preset}: {on.scan_bytes_per_s:.0f} B/s with the rule, "
+          f"{off.scan_bytes_per_s:.0f} without; {on.sender.counts.held}")
+    assert on.scan_bytes_per_s == pytest.approx(off.scan_bytes_per_s, rel=0.01)
+    assert on.scans_complete >= off.scans_complete - 1
+    assert on.sender.counts.held["queueing"] == 0 and on.states_kept == 600
+
+
+def test_a_jittery_path_is_not_taken_for_a_queue() -> None:
+    """delay 250 ms ± 50 ms (normal, reordering, no rate): the raw delays jitter by
+    ~30 ms (RFC 3550), more than twice the target, so the signal is set aside and scan2d
+    keeps its rate instead of starving."""
+    up = DropTail(None, 10, 0.25, refuse=False, jitter_s=0.05, seed=3)
+    r = fly_squeeze("scan2d", 6.0, up)
+    cc = r.sender.summary()["congestion"]
+    print(f"\njitter: {r.scan_bytes_per_s:.0f} B/s; {cc}")
+    assert r.scan_bytes_per_s > 12_000 and cc["time_noisy_s"] > 4.0, cc

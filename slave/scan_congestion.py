@@ -1,0 +1,264 @@
+"""The scans' congestion response: a delay-based scavenger (LEDBAT, RFC 6817; TCP Vegas).
+
+The scans are the one flow of the link that may give way, so they yield to a queue the
+slave *sees building* instead of waiting for a refused send (which comes only from the
+slave's own socket, and a queue beyond the host never refuses: it drops a state).
+
+**The signal.** Every reference from the master echoes the stamp ``ec`` of the last
+state report it received and how long it held it, ``eh`` (PROTOCOL.md §2), so each one
+brings the master's arrival time of that state, t2 = ts − eh (master clock), and its send
+time t1 = ec (slave clock). Their difference is the one-way delay slave → master plus the
+unknown clock offset θ:
+
+    d_raw = (ts − eh) − ec = d_out + θ                                          (1)
+
+θ (and the path's propagation) cancel in the queueing delay, as in LEDBAT §2.4.1:
+
+    q = min_{last filter_ms} d_raw − min_{last base_window_s} d_raw            (2)
+
+the *current* delay as the minimum over the last ``filter_ms`` (100 ms: ~10 states; a
+single chunk's own serialisation at the head of a narrow link, 15-20 ms at 45-60 kB/s,
+drains within it, so ``q`` reads the *standing* queue, not the transient of one
+datagram), and the *base* delay as the minimum over ``base_window_s`` (10 s, in ten
+buckets: long enough to see the queue empty, short enough that a clock skew of
+100 ppm moves it by 1 ms, and that a path that became slower is learnt within it). The
+queue measured is the queue in front of the *states* (the master echoes states only),
+which is what must stay short; the master → slave path does not enter (1).
+
+**The rule** (AIMD on the scans' rate r, bytes/s, starting at the budget):
+
+* ``q > target_ms``: the path is queueing. No chunk is sent (the scan waits); r ← β r
+  (``decrease``, ½), at most once per round trip: only for a sample of a state sent
+  after the last cut, so one queue is answered once (the samples lag by one RTT);
+* ``q < target_ms / 2``: the queue is (nearly) empty: r grows by the budget every
+  ``ramp_s`` (4 s) of samples, back up to the budget;
+* between: r holds;
+* a datagram the transport refuses (its buffer full) is a loss: r ← β r as well;
+* no samples (no master yet, or it went silent): r holds and no chunk is blocked,
+  since nothing says the path is queueing.
+
+r never falls below ``MIN_FRACTION`` of the budget: a scan still trickles out while the
+queue is empty, and every chunk is paced at r (the next waits nbytes / r), so a scan
+never leaves as a burst. **The target** (5 ms) sits between what a drop-tail queue of a
+few datagrams holds and the noise of the signal. Above: on a 45 kB/s link a queue of 3
+datagrams overflows when it holds about one state report (7 ms) beyond its usual
+content, so the standing queue must be answered before it reaches that. Below: the
+states' delays move 1-3 ms with the hosts' scheduling (both loops poll on arrival), and
+the base drifts under 1 ms with the clock skew. LEDBAT's 100 ms target is for bulk
+transfers beside other bulk transfers; here the flow to protect is a 100 Hz control
+stream. Reported numbers: tests/slave/test_scan_sender.py, docs/world.md.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Final
+
+from common.config import Section, param, read_config
+
+#: The scans' rate never falls below this fraction of the budget.
+MIN_FRACTION: Final = 1.0 / 40.0
+#: Buckets of the base window (LEDBAT's BASE_HISTORY).
+BASE_BUCKETS: Final = 10
+#: What an echo lags behind the chunk it acknowledges beyond the round trip (s): the
+#: next state (10 ms), the master's hold until its next reference (up to 10 ms), and 10 ms.
+ECHO_LAG_S: Final = 0.05
+#: Above this many targets of RFC 3550 jitter in the raw delays, they are not used.
+NOISY_FACTOR: Final = 2.0
+#: Additive growth is accounted over at most this gap between samples (s).
+MAX_GROWTH_STEP_S: Final = 0.1
+
+_NS: Final = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class ScanCongestionConfig:
+    """``[sensor]`` congestion keys: the scans' delay-based congestion response."""
+
+    congestion: bool = param(True, onoff=True, doc='"on": scans yield to a queue seen in '
+                                                   "the states' one-way delay")
+    congestion_target_ms: float = param(5.0, gt=0, le=1000, doc="queueing delay above "
+                                        "which no chunk is sent and the scan rate is cut")
+    congestion_filter_ms: float = param(40.0, gt=0, le=10_000, doc="current delay: the "
+                                        "minimum over this")
+    congestion_base_window_s: float = param(10.0, gt=0, le=3600, doc="base delay: the "
+                                            "minimum over this")
+    congestion_decrease: float = param(0.5, gt=0, lt=1, doc="the scan rate's cut factor")
+    congestion_ramp_s: float = param(4.0, gt=0, le=3600, doc="an empty queue grows the "
+                                     "scan rate by the budget in this many seconds")
+
+    @classmethod
+    def from_section(cls, sec: Section) -> ScanCongestionConfig:
+        return read_config(cls, sec)
+
+
+def one_way_raw_ns(echo_stamp_ns: int, stamp_ns: int, echo_hold_ns: int) -> int | None:
+    """(1): the peer's arrival time of our echoed datagram (its clock) minus our send
+    time of it (ours); None when nothing is echoed (``ec`` = 0)."""
+    if echo_stamp_ns <= 0:
+        return None
+    return (stamp_ns - echo_hold_ns) - echo_stamp_ns
+
+
+class QueueingDelay:
+    """(2): the current minus the base one-way delay, from raw samples of (1)."""
+
+    def __init__(self, filter_s: float, base_window_s: float) -> None:
+        self.filter_ns = round(filter_s * _NS)
+        self.bucket_ns = max(1, round(base_window_s * _NS / BASE_BUCKETS))
+        self._recent: deque[tuple[int, int]] = deque()  # (arrival ns, d_raw)
+        self._base: deque[tuple[int, int]] = deque()    # (bucket index, its minimum)
+        self.samples = 0
+
+    def add(self, now_ns: int, raw_ns: int) -> None:
+        self.samples += 1
+        self._recent.append((now_ns, raw_ns))
+        while self._recent[0][0] < now_ns - self.filter_ns:
+            self._recent.popleft()
+        b = now_ns // self.bucket_ns
+        if self._base and self._base[-1][0] == b:
+            self._base[-1] = (b, min(self._base[-1][1], raw_ns))
+        else:
+            self._base.append((b, raw_ns))
+        while self._base[0][0] <= b - BASE_BUCKETS:
+            self._base.popleft()
+
+    def base_ns(self) -> int | None:
+        return min(m for _, m in self._base) if self._base else None
+
+    def queueing_ns(self) -> int | None:
+        """q of (2), None before the first sample."""
+        base = self.base_ns()
+        if base is None:
+            return None
+        return min(d for _, d in self._recent) - base
+
+
+class ScanRate:
+    """The scans' rate r, their window and their gate under the rule of the module
+    docstring (AIMD on the standing queue)."""
+
+    def __init__(self, budget_bytes_per_s: float, cfg: ScanCongestionConfig,
+                 chunk_bytes: int) -> None:
+        self.cfg = cfg
+        self.budget_bytes_per_s = budget_bytes_per_s
+        self.min_bytes_per_s = MIN_FRACTION * budget_bytes_per_s
+        self.rate_bytes_per_s = budget_bytes_per_s
+        self.chunk_bytes = chunk_bytes
+        self.delay = QueueingDelay(cfg.congestion_filter_ms / 1e3, cfg.congestion_base_window_s)
+        self.rtt = QueueingDelay(cfg.congestion_filter_ms / 1e3, cfg.congestion_base_window_s)
+        self.target_ns = round(cfg.congestion_target_ms * 1e6)
+        self.q_now_ns: int | None = None  # the last sample's queueing delay: the gate
+        self.q_ns: int | None = None      # the standing queue (2): the rate
+        self.cuts = 0
+        self.loss_cuts = 0
+        self.q_max_ns = 0
+        self.time_queueing_s = 0.0
+        self._t_cut_ns: int | None = None  # the local clock at the last cut
+        self._t_prev_ns: int | None = None
+        self._rate_min_seen = budget_bytes_per_s
+        self._last_state_ns = 0   # stamp of the last state sent
+        self._echoed_ns = 0       # the newest state stamp the master echoed
+        self._flight: deque[tuple[int, int]] = deque()  # (state stamp before it, bytes)
+        self.jitter_ns = 0.0
+        self.time_noisy_s = 0.0
+        self._raw_prev: int | None = None
+
+    @property
+    def noisy(self) -> bool:
+        """The delays jitter more than twice the target: a queue cannot be told from the
+        path's own jitter, so the delay signal is not used (refusals still cut)."""
+        return self.jitter_ns > NOISY_FACTOR * self.target_ns
+
+    # -- what the slave did -----------------------------------------------------------
+    def state_sent(self, stamp_ns: int) -> None:
+        """A state report left with this stamp (the link's clock)."""
+        self._last_state_ns = stamp_ns
+
+    def chunk_sent(self, nbytes: int) -> None:
+        """A chunk left, behind the last state: in flight until a later state is echoed."""
+        self._flight.append((self._last_state_ns, nbytes))
+
+    def lost(self) -> None:
+        """A send the transport refused: cut, as for a queue (guarding the samples of the
+        states sent before the last sample arrived)."""
+        self._cut(self._t_prev_ns)
+        self.loss_cuts += 1
+
+    # -- what came back ---------------------------------------------------------------
+    def observe(self, now_ns: int, sent_ns: int, raw_ns: int, rtt_ns: int) -> None:
+        """One sample of (1): ``sent_ns`` our send stamp of the echoed state, ``now_ns``
+        the arrival of the echo (both the link's clock), ``rtt_ns`` its round trip."""
+        self.delay.add(now_ns, raw_ns)
+        self.rtt.add(now_ns, rtt_ns)
+        if sent_ns > self._echoed_ns:
+            self._echoed_ns = sent_ns
+            while self._flight and self._flight[0][0] < sent_ns:
+                self._flight.popleft()  # ahead of that state in the queue: gone
+        base = self.delay.base_ns()
+        q = self.delay.queueing_ns()
+        assert q is not None and base is not None
+        self.q_now_ns, self.q_ns = raw_ns - base, q
+        self.q_max_ns = max(self.q_max_ns, self.q_now_ns)
+        if self._raw_prev is not None:  # RFC 3550 §6.4.1 jitter of the raw delays
+            self.jitter_ns += (abs(raw_ns - self._raw_prev) - self.jitter_ns) / 16.0
+        self._raw_prev = raw_ns
+        dt_s = 0.0 if self._t_prev_ns is None else min(
+            MAX_GROWTH_STEP_S, max(0.0, (now_ns - self._t_prev_ns) / _NS))
+        self._t_prev_ns = now_ns
+        if self.noisy:  # no usable signal: back to the budget, as without the rule
+            self.time_noisy_s += dt_s
+            self._grow(dt_s)
+        elif q > self.target_ns:
+            self.time_queueing_s += dt_s
+            if self._t_cut_ns is None or sent_ns > self._t_cut_ns:
+                self._cut(now_ns)
+                self.cuts += 1
+        elif 2 * q < self.target_ns:
+            self._grow(dt_s)
+
+    def _grow(self, dt_s: float) -> None:
+        self.rate_bytes_per_s = min(
+            self.budget_bytes_per_s,
+            self.rate_bytes_per_s + self.budget_bytes_per_s * dt_s / self.cfg.congestion_ramp_s)
+
+    # -- the decision -----------------------------------------------------------------
+    def window_bytes(self) -> float:
+        """What may be in flight: r over the base round trip and the echo's own lag (a
+        later state, the master's hold), at least one chunk."""
+        rtt = self.rtt.base_ns()
+        lag_s = (0.0 if rtt is None else rtt / _NS) + ECHO_LAG_S
+        return max(float(self.chunk_bytes), self.rate_bytes_per_s * lag_s)
+
+    def in_flight_bytes(self) -> int:
+        return sum(n for _, n in self._flight)
+
+    def holds(self, nbytes: int) -> str | None:
+        """Why a chunk of ``nbytes`` may not go now ("queueing", "window"), or None."""
+        if self.q_now_ns is not None and self.q_now_ns > self.target_ns and not self.noisy:
+            return "queueing"
+        if self._flight and self.in_flight_bytes() + nbytes > self.window_bytes():
+            return "window"
+        return None
+
+    def _cut(self, now_ns: int | None) -> None:
+        self.rate_bytes_per_s = max(self.min_bytes_per_s,
+                                    self.rate_bytes_per_s * self.cfg.congestion_decrease)
+        self._rate_min_seen = min(self._rate_min_seen, self.rate_bytes_per_s)
+        self._t_cut_ns = now_ns
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready: the rule's state and what it did."""
+        base, rtt = self.delay.base_ns(), self.rtt.base_ns()
+        return {"rate_bytes_per_s": round(self.rate_bytes_per_s),
+                "rate_min_bytes_per_s": round(self._rate_min_seen),
+                "target_ms": self.cfg.congestion_target_ms,
+                "samples": self.delay.samples, "cuts": self.cuts, "loss_cuts": self.loss_cuts,
+                "queueing_ms": None if self.q_ns is None else self.q_ns / 1e6,
+                "queueing_max_ms": self.q_max_ns / 1e6,
+                "time_queueing_s": round(self.time_queueing_s, 3),
+                "jitter_ms": round(self.jitter_ns / 1e6, 3),
+                "time_noisy_s": round(self.time_noisy_s, 3),
+                "base_ms": None if base is None else base / 1e6,
+                "rtt_base_ms": None if rtt is None else rtt / 1e6}
