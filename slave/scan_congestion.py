@@ -16,37 +16,44 @@ unknown clock offset θ:
 
     q = min_{last filter_ms} d_raw − min_{last base_window_s} d_raw            (2)
 
-the *current* delay as the minimum over the last ``filter_ms`` (100 ms: ~10 states; a
-single chunk's own serialisation at the head of a narrow link, 15-20 ms at 45-60 kB/s,
-drains within it, so ``q`` reads the *standing* queue, not the transient of one
-datagram), and the *base* delay as the minimum over ``base_window_s`` (10 s, in ten
-buckets: long enough to see the queue empty, short enough that a clock skew of
-100 ppm moves it by 1 ms, and that a path that became slower is learnt within it). The
-queue measured is the queue in front of the *states* (the master echoes states only),
-which is what must stay short; the master → slave path does not enter (1).
+the *current* delay as the minimum over the last ``filter_ms`` (40 ms: ~4 states, as
+LEDBAT's CURRENT_FILTER; a single chunk's own serialisation at the head of a 60 kB/s
+link, 15 ms, drains within it, so ``q`` reads a *standing* queue), and the *base* delay
+as the minimum over ``base_window_s`` (10 s, in ten buckets: long enough to see the
+queue empty, short enough that a clock skew of 100 ppm moves it by 1 ms and that a path
+that became slower is learnt within it). The queue measured is the one in front of the
+*states* (the master echoes states only, never scans), which is what must stay short;
+the master → slave path does not enter (1).
 
 **The rule** (AIMD on the scans' rate r, bytes/s, starting at the budget):
 
-* ``q > target_ms``: the path is queueing. No chunk is sent (the scan waits); r ← β r
-  (``decrease``, ½), at most once per round trip: only for a sample of a state sent
-  after the last cut, so one queue is answered once (the samples lag by one RTT);
+* **the gate**: no chunk leaves while the *last* sample queues (d_raw − base >
+  ``target_ms``): a chunk's backlog must have drained before the next one;
+* **the window**: no chunk leaves while the chunks not yet passed by an echoed state
+  (each chunk is in flight until the master echoes a state sent after it: FIFO, so
+  the chunk has left the queue) exceed r × (base RTT + ``ECHO_LAG_S``), at least one
+  chunk: the samples lag by a round trip, and this bounds what is sent blind;
+* **the pace**: a chunk of n bytes makes the next wait n / r;
+* ``q > target_ms`` (a standing queue): r ← β r (``decrease``, ½), at most once per
+  round trip (only for a sample of a state sent after the last cut: one queue is
+  answered once); a datagram the transport refuses is a loss: r ← β r as well;
 * ``q < target_ms / 2``: the queue is (nearly) empty: r grows by the budget every
-  ``ramp_s`` (4 s) of samples, back up to the budget;
-* between: r holds;
-* a datagram the transport refuses (its buffer full) is a loss: r ← β r as well;
-* no samples (no master yet, or it went silent): r holds and no chunk is blocked,
-  since nothing says the path is queueing.
+  ``ramp_s`` (4 s) of samples, back up to the budget; between, r holds;
+* no samples (no master yet, or it went silent): r holds and nothing is gated;
+* delays whose RFC 3550 jitter exceeds ``NOISY_FACTOR`` targets (a path that jitters,
+  netem's ``delay 250ms 50ms``): a queue cannot be told from the jitter, the signal is
+  set aside (gate open, no delay cuts, r back to the budget; refusals still cut) and
+  the time is reported (``time_noisy_s``).
 
-r never falls below ``MIN_FRACTION`` of the budget: a scan still trickles out while the
-queue is empty, and every chunk is paced at r (the next waits nbytes / r), so a scan
-never leaves as a burst. **The target** (5 ms) sits between what a drop-tail queue of a
-few datagrams holds and the noise of the signal. Above: on a 45 kB/s link a queue of 3
-datagrams overflows when it holds about one state report (7 ms) beyond its usual
-content, so the standing queue must be answered before it reaches that. Below: the
+r never falls below ``MIN_FRACTION`` of the budget. **The target** (5 ms) sits between
+what a drop-tail queue of a few datagrams holds and the noise of the signal. Above: on
+a 45 kB/s link a queue of 3 datagrams overflows when it holds about one state report
+(8 ms) beyond its usual content, so the queue must be answered before that. Below: the
 states' delays move 1-3 ms with the hosts' scheduling (both loops poll on arrival), and
 the base drifts under 1 ms with the clock skew. LEDBAT's 100 ms target is for bulk
 transfers beside other bulk transfers; here the flow to protect is a 100 Hz control
-stream. Reported numbers: tests/slave/test_scan_sender.py, docs/world.md.
+stream. Numbers: tests/slave/test_scan_sender.py, docs/world.md "Scans go first under
+congestion".
 """
 
 from __future__ import annotations

@@ -20,9 +20,16 @@ chunks (:func:`common.link.scans.chunk_scan`), within two rules:
   congested) drops the rest of its scan and pauses the scans for ``pause_s``, as does
   a state report the transport refused; a scan completed while the previous one is
   still being sent is left out (``skipped_busy``: scans stay whole). Every dropped
-  chunk is counted by cause. On a link that carries at least one state a period, the
-  scans take what is left and the states keep their rate
-  (tests/slave/test_scan_sender.py).
+  chunk is counted by cause;
+* **the congestion response** (``[sensor] congestion``, on by default;
+  :mod:`slave.scan_congestion`): each reference's echo of a state (:meth:`echoed`)
+  measures the queue in front of the states; a chunk waits while it queues or while
+  enough is in flight (:meth:`state_sent` marks what a later echo passes), chunks are
+  paced at the scans' rate r, and r is cut on a standing queue and grown back on an
+  empty one. So a queue beyond the host (a relay, a router: it drops, it never
+  refuses) is seen before it overflows. Waits are counted by cause (``chunk_waits``).
+  On a link that carries the states with room to spare, the scans take what is left
+  and the states keep their rate (tests/slave/test_scan_sender.py).
 """
 
 from __future__ import annotations

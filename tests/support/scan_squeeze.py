@@ -19,6 +19,7 @@ queue drops silently, the slave never knows). ``t_on_s``: the bottleneck appears
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 from collections import deque
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy as np
 
 from common.link.endpoint import LinkEndpoint
 from common.link.protocol import Command, MessageType, StateReport
-from common.world.sensor import PRESETS
+from common.world.sensor import PRESETS, Scan
 from slave.scan_congestion import ScanCongestionConfig
 from slave.scan_sender import ScanSender
 from tests.support.fake_wire import Wire
@@ -41,6 +42,12 @@ REF_EVERY_STEPS = 10
 OFFSET_NS = 3_700_000_123  # the master's clock minus the slave's: unknown to both
 _SCAN_MARK = b"\xa1t\xa4scan"
 DEFAULT_CONGESTION = ScanCongestionConfig()
+
+
+@functools.cache
+def _scan_of(preset: str) -> Scan:
+    """One moving scan of ``preset`` (made once: lidar16's takes 0.3 s)."""
+    return moving_scan(PRESETS[preset])
 
 
 class DropTail:
@@ -152,7 +159,7 @@ def fly_squeeze(preset: str, seconds: float, up: DropTail, *, down_delay_s: floa
                           clock=lambda: round(now[0] * 1e9) + OFFSET_NS)
     sender = ScanSender(spec, budget_bytes_per_s=budget, sender_id="slave", key=KEY,
                         congestion=congestion)
-    scan = moving_scan(spec)
+    scan = _scan_of(preset)
     period_ticks = round(1.0 / spec.rate_hz / TICK_S)
     rep, ref = state(), reference(command=Command.NONE, command_counter=0)
     extra_ms: list[float] = []
@@ -166,7 +173,7 @@ def fly_squeeze(preset: str, seconds: float, up: DropTail, *, down_delay_s: floa
         arrived = up.due(t)
         states_arrived += sum(_SCAN_MARK not in d for d in arrived)
         master.transport.inbox += arrived
-        for rx in master.poll():
+        for rx in master.poll() if arrived else ():
             if isinstance(rx.payload, StateReport):
                 one_way_ns = rx.recv_ns - OFFSET_NS - rx.header.stamp_ns
                 extra_ms.append(one_way_ns / 1e6 - up.delay_s * 1e3)
