@@ -66,9 +66,9 @@ def test_the_chunks_after_a_state_are_in_flight_until_a_later_state_is_echoed() 
     for i in range(5):
         _feed(r, 10.0 * i, 5.0, 0.0)
     r.state_sent(1100 * MS)
-    for _ in range(3):  # r over (25 ms base RTT + 50 ms of echo lag) = 3 kB: 3 chunks
-        r.chunk_sent(900)
-    assert abs(r.window_bytes() - BUDGET * 0.075) < 1e-6
+    for _ in range(3):  # r over (25 ms base RTT + 50 ms of echo lag + 5 ms target) =
+        r.chunk_sent(900)  # 3.2 kB: 3 chunks
+    assert abs(r.window_bytes() - BUDGET * 0.080) < 1e-6
     assert r.in_flight_bytes() == 2700 and r.holds(900) == "window"
     _feed(r, 100.0, 5.0, 0.0)  # the echo of the state the chunks followed: still behind
     assert r.in_flight_bytes() == 2700
@@ -76,8 +76,27 @@ def test_the_chunks_after_a_state_are_in_flight_until_a_later_state_is_echoed() 
     assert r.in_flight_bytes() == 0 and r.holds(900) is None
 
 
-def test_delays_that_jitter_more_than_twice_the_target_are_not_used() -> None:
-    r = _rate()
+def test_the_target_grows_with_the_paths_own_jitter_not_with_our_queue() -> None:
+    """(3): delays that jitter ±15 ms with no chunk of ours raise the target above them
+    and leave the gate open; the same delays behind our chunks do not."""
+    jitter = [0.0, 30.0, 10.0, 25.0, 5.0, 20.0, 0.0, 15.0]
+    clean = _rate()
     for i in range(200):
-        _feed(r, 10.0 * i, 5.0 + (30.0 if i % 2 else 0.0), 0.0)
-    assert r.noisy and r.holds(900) is None and r.rate_bytes_per_s == BUDGET
+        _feed(clean, 10.0 * i, 5.0 + jitter[i % 8], 0.0)
+    assert clean.target_now_ns > 30 * MS and clean.holds(900) is None
+    assert clean.rate_bytes_per_s == BUDGET
+    ours = _rate()
+    for i in range(200):
+        ours.state_sent(round((1000.0 + 10.0 * i) * MS))
+        ours.chunk_sent(300)  # a chunk after every state: these delays may be our queue
+        _feed(ours, 10.0 * i, 5.0 + jitter[i % 8], 0.0)
+    assert ours.noise_ns == 0 and ours.target_now_ns == 5 * MS and ours.cuts > 0
+
+
+def test_a_queue_draining_steadily_is_not_taken_for_jitter() -> None:
+    """Second differences: a delay falling 2 ms a state (a backlog draining at the link's
+    spare rate), with no chunk sent, leaves σ̂ at 0 and the target at its floor."""
+    r = _rate()
+    for i in range(30):
+        _feed(r, 10.0 * i, 5.0 + max(0.0, 60.0 - 2.0 * i), 0.0)
+    assert r.noise_ns == 0 and r.target_now_ns == 5 * MS

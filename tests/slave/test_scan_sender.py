@@ -194,12 +194,28 @@ def test_on_a_free_link_the_scans_go_as_without_the_rule() -> None:
     assert on.sender.counts.held["queueing"] == 0 and on.states_kept == 600
 
 
-def test_a_jittery_path_is_not_taken_for_a_queue() -> None:
-    """delay 250 ms ± 50 ms (normal, reordering, no rate): the raw delays jitter by
-    ~30 ms (RFC 3550), more than twice the target, so the signal is set aside and scan2d
-    keeps its rate instead of starving."""
-    up = DropTail(None, 10, 0.25, refuse=False, jitter_s=0.05, seed=3)
-    r = fly_squeeze("scan2d", 6.0, up)
-    cc = r.sender.summary()["congestion"]
-    print(f"\njitter: {r.scan_bytes_per_s:.0f} B/s; {cc}")
-    assert r.scan_bytes_per_s > 12_000 and cc["time_noisy_s"] > 4.0, cc
+JITTERY = {  # netem ``delay`` (mean, jitter, both s), normal, no rate: no queue at all
+    "50ms-5ms": (0.05, 0.005),
+    "50ms-10ms": (0.05, 0.010),
+    "100ms-20ms": (0.10, 0.020),
+    "250ms-50ms": (0.25, 0.050),
+}
+
+
+@pytest.mark.parametrize("case", sorted(JITTERY))
+def test_a_path_that_jitters_keeps_nine_tenths_of_the_scans(case: str) -> None:
+    """A path that only jitters (no bottleneck, no queue): scan2d delivers at least 90 %
+    of what it delivers through the same path without the rule. (The rule of the 40 ms
+    minimum against a 10 s base, with a fixed 5 ms target, delivered 968 and 726 B/s of
+    14 042 through 50 ms ± 5 and ± 10 ms.)"""
+    delay_s, jitter_s = JITTERY[case]
+    on = fly_squeeze("scan2d", 6.0, DropTail(None, 10, delay_s, refuse=False,
+                                             jitter_s=jitter_s, seed=3))
+    off = fly_squeeze("scan2d", 6.0, DropTail(None, 10, delay_s, refuse=False,
+                                              jitter_s=jitter_s, seed=3), congestion=None)
+    cc = on.sender.summary()["congestion"]
+    print(f"\n{case}: {on.scan_bytes_per_s:.0f} B/s with the rule, "
+          f"{off.scan_bytes_per_s:.0f} without ({on.scan_bytes_per_s / off.scan_bytes_per_s:.1%}"
+          f"); waits {on.sender.counts.held}; {cc}")
+    assert on.scan_bytes_per_s >= 0.9 * off.scan_bytes_per_s, cc
+    assert on.states_kept == off.states_kept

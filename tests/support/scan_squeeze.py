@@ -131,7 +131,7 @@ class Squeeze:
         c = self.sender.counts
         cc = self.sender.summary()["congestion"]
         keys = ("cuts", "loss_cuts", "rate_min_bytes_per_s", "time_queueing_s", "rtt_base_ms",
-                "jitter_ms", "time_noisy_s")
+                "jitter_ms", "noise_ms", "target_now_ms")
         return (f"{label}: states kept {self.states_kept} of {self.states_sent} (refused "
                 f"{self.states_refused}, dropped beyond {self.states_dropped_beyond}); state "
                 f"queueing p50 {np.median(d):.1f} p99 {np.percentile(d, 99):.1f} max "
