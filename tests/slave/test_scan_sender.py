@@ -154,6 +154,9 @@ NARROW = {  # rate bytes/s, queue datagrams, the bottleneck appears at (s)
 }
 
 
+# simulated time and deterministic, but ~0.5 s each: make test runs them in its idle lane
+@pytest.mark.slow
+@pytest.mark.untimed
 @pytest.mark.parametrize("case", sorted(NARROW))
 def test_through_a_narrow_link_the_states_keep_their_rate_and_scans_still_flow(case: str
                                                                                ) -> None:
@@ -202,6 +205,9 @@ JITTERY = {  # netem ``delay`` (mean, jitter, both s), normal, no rate: no queue
 }
 
 
+# (simulated, as above: the idle lane of make test)
+@pytest.mark.slow
+@pytest.mark.untimed
 @pytest.mark.parametrize("case", sorted(JITTERY))
 def test_a_path_that_jitters_keeps_nine_tenths_of_the_scans(case: str) -> None:
     """A path that only jitters (no bottleneck, no queue): scan2d delivers at least 90 %
