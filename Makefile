@@ -31,10 +31,12 @@ UNTIMED_PRIO := chrt --idle 0 $(if $(filter 0,$(shell id -u)),setpriv --inh-caps
 HEADLESS := SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 test: warm
 	@mkdir -p build
-	@( $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "not slow and not realtime" -n 2 \
+	@( $(HEADLESS) HYPOTHESIS_PROFILE=idle $(UNTIMED_PRIO) $(VPY) -m pytest \
+	     -m "not slow and not realtime" -n 2 \
 	     -p no:cacheprovider; \
 	   fast=$$?; \
-	   $(HEADLESS) $(UNTIMED_PRIO) $(VPY) -m pytest -m "slow and untimed and not sweep" -p no:cacheprovider; \
+	   $(HEADLESS) HYPOTHESIS_PROFILE=idle $(UNTIMED_PRIO) $(VPY) -m pytest \
+	     -m "slow and untimed and not sweep" -p no:cacheprovider; \
 	   untimed=$$?; test $$fast -eq 0 && test $$untimed -eq 0 ) > build/test-idle.log 2>&1 & \
 	idle=$$!; \
 	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep) or realtime"; flights=$$?; \

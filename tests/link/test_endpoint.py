@@ -192,6 +192,7 @@ def test_udp_garbage_is_counted_and_link_keeps_working(
         assert len(at_slave) == 10 and len(at_master) == 10
 
 
+@pytest.mark.realtime  # a wall-clock bound: not in make test's idle lane
 def test_zenoh_close_is_quick_and_idempotent() -> None:
     master, slave = _pair("zenoh")
     _connect(master, slave)

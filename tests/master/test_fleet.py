@@ -80,6 +80,7 @@ class Queue:
         self.pending = 0
 
 
+@pytest.mark.realtime  # a wall-clock bound: not in make test's idle lane
 def test_wait_sleeps_on_the_shared_wakeup_and_looks_at_every_vehicles_queue() -> None:
     """Over Zenoh every vehicle's transport sets one event: ``wait`` returns at once when
     any queue holds a datagram, else sleeps on the event; without it, on the leader."""

@@ -44,6 +44,7 @@ def test_flood_stops_at_its_count(sink):
     assert _drain(sink) == 500
 
 
+@pytest.mark.realtime  # its wall-clock bound: not in make test's idle lane
 def test_flood_stops_at_its_time_limit_and_keeps_its_rate(sink):
     t0 = time.monotonic()
     res = flood(sink.getsockname()[1], count=1_000_000, seconds=0.5, rate=2_000, seed=2)

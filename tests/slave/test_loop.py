@@ -77,6 +77,7 @@ def test_stats_snapshot_and_errors() -> None:
         FixedRateLoop(0)
 
 
+@pytest.mark.realtime  # a wall-clock bound: not in make test's idle lane
 def test_real_loop_rate_in_process() -> None:
     """2 s at 500 Hz with normal priority, no work: measurement printed, mean rate bounded."""
     loop = FixedRateLoop(500)
