@@ -8,6 +8,7 @@ from common.config import ConfigError, ConfigFile
 from common.control.bilateral import BilateralConfig, BilateralCoupling
 from common.control.envelope import Envelope
 from common.control.envelope_governor import GovernorConfig
+from common.control.obstacle_avoidance import ObstacleAvoidance, ObstacleAvoidanceConfig
 from common.control.virtual_pid import VirtualPID, VirtualPIDGains
 from common.control.workspace import Workspace
 from common.models.params import QuadParams
@@ -43,12 +44,25 @@ def build_drone(cf: ConfigFile) -> VirtualDrone:
                                              f"{start.tolist()}")
     yaw = vsim.initial_yaw_rad
     envelope, gcfg = build_envelope(cf)
+    avoidance = build_avoidance(cf, ws, p)
     try:
         return VirtualDrone(p, build_pid(cf), ws, np.array(start), yaw, envelope=envelope,
-                            governor_config=gcfg)
+                            governor_config=gcfg, avoidance=avoidance)
     except ValueError as exc:  # the pieces do not fit (margin too large, ...)
         raise ConfigError(f"config sections [envelope]/[virtual]/[workspace]: {exc} "
                           f"({cf.path})") from None
+
+
+def build_avoidance(cf: ConfigFile, ws: Workspace, p: QuadParams) -> ObstacleAvoidance | None:
+    """``[master_avoidance]`` (docs/world.md, Master-side avoidance): the virtual drone's
+    braking for the obstacles the master knows; None when ``enabled = "off"``. With
+    ``"auto"`` (the default) it brakes for the ``[workspace]`` obstacles and, once the
+    map's occupied points are plugged in (:meth:`ObstacleAvoidance.set_source`), for
+    those; with nothing known it does nothing (the sticks pass as the same floats)."""
+    cfg = ObstacleAvoidanceConfig.from_section(cf.section("master_avoidance", required=False))
+    if cfg.enabled == "off":
+        return None
+    return ObstacleAvoidance(cfg, p.radius_m, ws)
 
 
 def build_pilot(cf: ConfigFile, name: str, pid: VirtualPID) -> Pilot:

@@ -16,6 +16,7 @@ from common.config import Section, param, read_config
 from common.config.impair import ImpairConfig
 from common.config.sections import SectionSpec, site_registry
 from common.control.bilateral import BilateralConfig
+from common.control.obstacle_avoidance import ObstacleAvoidanceConfig
 from common.control.virtual_pid import VirtualPIDGains
 from common.sim.loops import VirtualSimConfig
 from master.config import MasterConfig
@@ -55,6 +56,7 @@ SECTIONS = site_registry("master", {
     "joystick": SectionSpec("master", (JoystickConfig, RumbleConfig)),
     "bilateral": SectionSpec("master", (BilateralConfig,)),
     "recorder": SectionSpec("master", (RecorderConfig,)),
+    "master_avoidance": SectionSpec("master", (ObstacleAvoidanceConfig,)),
 })
 """Section name → spec, for ``check_config(cf, SECTIONS)``."""
 

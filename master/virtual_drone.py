@@ -33,10 +33,12 @@ from numpy.typing import ArrayLike
 
 from common.control.envelope import Envelope
 from common.control.envelope_governor import (
+    F_OBSTACLE,
     LIMITS,
     EnvelopeGovernor,
     GovernorConfig,
 )
+from common.control.obstacle_avoidance import NO_POINTS, ObstacleAvoidance
 from common.control.virtual_pid import Sticks, VirtualPID, tilt_of, yaw_twist
 from common.control.workspace import FACES_WALLS, Workspace
 from common.maths.frames import vector_v_to_r
@@ -61,7 +63,8 @@ class VirtualDrone:
     def __init__(self, params: QuadParams, pid: VirtualPID, workspace: Workspace,
                  initial_position: ArrayLike = (0.0, 0.0, 0.0), initial_yaw_rad: float = 0.0,
                  envelope: Envelope | None = None,
-                 governor_config: GovernorConfig | None = None) -> None:
+                 governor_config: GovernorConfig | None = None,
+                 avoidance: ObstacleAvoidance | None = None) -> None:
         self.params = params
         self.model = QuaternionModel.from_params(params, up="y")
         self._stepper = QuaternionStepper(self.model)
@@ -72,9 +75,26 @@ class VirtualDrone:
         self._floor_y = float(workspace.lo[1]) + 1e-6
         self._weight_N = params.mass_kg * params.g
         self.envelope = envelope
+        #: the known obstacles braked for (common/control/obstacle_avoidance.py): only
+        #: with an envelope (the governor is what brakes)
+        self.avoidance = avoidance if envelope is not None else None
+        av = self.avoidance
         self.governor = (None if envelope is None else
                          EnvelopeGovernor(envelope, workspace, pid.gains, pid.thrust_max_N,
-                                          governor_config))
+                                          governor_config,
+                                          **({} if av is None else
+                                             {"obstacles": av.governor_terms()})))
+        self._compiled_govern = None
+        if self.governor is not None and av is not None:
+            from common.sim.kernels import HAVE_NUMBA
+
+            if HAVE_NUMBA:
+                from common.sim.virtual_kernels import govern as compiled
+
+                self._compiled_govern = compiled
+            self._Gg = np.array(self.governor.params)
+            self._xg = np.empty(13)
+            self._zg = np.empty(len(self.governor.z))
         self.armed = False
         self.thrust_N = 0.0
         self.torque_Nm = (0.0, 0.0, 0.0)
@@ -99,6 +119,8 @@ class VirtualDrone:
         self.pid.reset()
         if self.governor is not None:
             self.governor.reset()
+        if self.avoidance is not None:
+            self.avoidance.reset_stats()
 
     @property
     def state(self) -> Array:
@@ -146,13 +168,20 @@ class VirtualDrone:
         x = self.x
         q = (x[6], x[7], x[8], x[9])
         grounded = x[1] <= self._floor_y
+        av = self.avoidance
+        near = NO_POINTS
+        if av is not None and av.enabled:
+            p = (x[0], x[1], x[2])
+            av.refresh(self.t_s, p)
+            near = av.points(p)
         if self.armed:
             gov = self.governor
             if gov is None:
                 phi, theta, wd = self.pid.desired_angles(sticks)
                 T_gov, flags = None, 0
             else:
-                phi, theta, wd, T_gov, flags = gov(sticks, x, dt_s)
+                phi, theta, wd, T_gov, flags = (gov(sticks, x, dt_s) if len(near) == 0
+                                                else self._govern_near(sticks, x, dt_s, near))
             T, tx, ty, tz, _ = self.pid.wrench(phi, theta, wd, sticks.thrust, q,
                                                (x[10], x[11], x[12]), dt_s,
                                                integrate=not grounded, thrust_N=T_gov)
@@ -177,10 +206,14 @@ class VirtualDrone:
                 z[0] = max(z[0], 0.0)
                 T = min(T, self.pid.thrust_for(sticks.thrust, q))
             self.limits = 0
+            if av is not None:
+                av.record(False, dt_s)
             self.thrust_N, self.torque_Nm = T, (0.0, 0.0, 0.0)
             self.t_s += dt_s
             return
         self.limits = flags
+        if av is not None:
+            av.record(bool(flags & F_OBSTACLE), dt_s)
         if flags:  # time at each limit, in flight
             tal = self.time_at_limits_s
             for bit, name in self._limit_bits:
@@ -198,6 +231,24 @@ class VirtualDrone:
         if v > self.max_speed_xy_m_s:
             self.max_speed_xy_m_s = v
         self.t_s += dt_s
+
+    def _govern_near(self, sticks: Sticks, x: list[float], dt_s: float, q: Array
+                     ) -> tuple[float, float, float, float, int]:
+        """The governor with known obstacle points ``q`` near: the compiled
+        :func:`~common.control.envelope_governor.govern` (the same function; its loop
+        over up to 74 points costs ~0.1 ms a step in CPython) when numba is there."""
+        gov = self.governor
+        assert gov is not None
+        if self._compiled_govern is None:
+            return gov(sticks, x, dt_s, q)
+        xa = self._xg
+        xa[:] = x
+        z = self._zg
+        z[:] = gov.z
+        out = self._compiled_govern(self._Gg, sticks.roll, sticks.pitch, sticks.yaw,
+                                    sticks.thrust, xa, z, dt_s, q)
+        gov.z[:] = z.tolist()
+        return out
 
     def advance(self, sticks: Sticks, duration_s: float, dt_s: float) -> int:
         """``round(duration/dt)`` steps with the sticks held; returns the step count."""

@@ -95,6 +95,7 @@ SITE_SECTIONS: Final[Mapping[str, str]] = {
     "joystick": "master",
     "bilateral": "master",
     "recorder": "master",
+    "master_avoidance": "master",
 }
 """The sections one site alone reads: name → the site (its readers are the site's)."""
 

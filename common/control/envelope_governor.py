@@ -89,7 +89,7 @@ loop of the master) and :mod:`common.sim.virtual_kernels` compiles the very same
 function for the batched virtual drone. Its parameters travel as one flat tuple
 (layout ``G_*``, :func:`pack_governor`), its state (jerk-limited a_v, low-passed lag
 error, last horizontal demand) as one list of ``Z_SIZE`` floats updated in place.
-Pure: no clock, no I/O, no numpy.
+Pure: no clock, no I/O (numpy only for the obstacle points' array).
 """
 
 from __future__ import annotations
@@ -97,6 +97,9 @@ from __future__ import annotations
 import math
 from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from common.config import Section, param, read_config
 from common.control.envelope import Envelope
@@ -105,7 +108,7 @@ from common.control.workspace import Workspace
 
 #: The limits whose active time is recorded, in the order of the flag bits.
 LIMITS: tuple[str, ...] = ("accel_xy", "speed_xy", "wall", "floor", "accel_z", "jerk_z",
-                           "speed_z", "thrust", "tilt")
+                           "speed_z", "thrust", "tilt", "obstacle")
 F_ACCEL_XY = 1 << 0   # |a_h| clamped to a_xy,max
 F_SPEED_XY = 1 << 1   # horizontal speed limit
 F_WALL = 1 << 2       # braking for a side wall or the ceiling
@@ -115,6 +118,7 @@ F_JERK_Z = 1 << 5     # the pilot's vertical demand ramped (jerk limit)
 F_SPEED_Z = 1 << 6    # vertical speed limit
 F_THRUST = 1 << 7     # total thrust at the usable limit
 F_TILT = 1 << 8       # tilt at the envelope's limit
+F_OBSTACLE = 1 << 9   # braking for a known obstacle (common/control/obstacle_avoidance.py)
 
 
 @dataclass(frozen=True)
@@ -180,7 +184,15 @@ G_G, G_M, G_HOVER, G_AUTH, G_LIM, G_WMAX, G_COS_COMP, G_T_PID, G_T_USE = range(9
 G_TAN_TILT, G_A_XY, G_V_XY, G_A_Z, G_V_UP, G_V_DN, G_A_B, G_C, G_V_TD, G_J_Z = range(9, 19)
 G_K_S, G_K_Z, G_K_W = range(19, 22)
 G_X_LO, G_X_HI, G_Y_FLOOR, G_Y_CEIL, G_Z_LO, G_Z_HI, G_TU2, G_TAU, G_K_E = range(22, 31)
-G_SIZE = 31
+G_OB_DELAY, G_OB_FADE, G_OB_R, G_OB_C = 31, 32, 33, 34
+"""Known obstacles: CP_DELAY-like τ_d, the h beyond which a point's bound fades out, the
+radius R = r + d_safe of the drone's safety sphere, the braking curve's blend speed."""
+G_SIZE = 35
+NO_POINTS = np.zeros((0, 3))
+"""No known obstacle (:func:`govern`'s default)."""
+#: the obstacles' bound gains this much (m/s² per m of h) beyond G_OB_FADE: it is gone
+#: (inactive) a metre later, continuously
+OB_FADE_GAIN = 20.0
 
 # -- the governor's state (one vehicle): jerk-limited a_v, lag error, last demand in V
 Z_A_F, Z_E_X, Z_E_Z, Z_A_X, Z_A_Z = range(5)
@@ -219,9 +231,13 @@ class Walls:
 
 
 def pack_governor(envelope: Envelope, walls: Walls, gains: VirtualPIDGains,
-                  thrust_max_N: float, config: GovernorConfig) -> tuple[float, ...]:
+                  thrust_max_N: float, config: GovernorConfig,
+                  obstacles: tuple[float, float, float, float] = (0.0, math.inf, 0.0, 1.0),
+                  ) -> tuple[float, ...]:
     """The flat parameter tuple of :func:`govern` (layout ``G_*``); checks that the
-    pieces fit together."""
+    pieces fit together. ``obstacles``: the known obstacles' τ_d (``CP_DELAY``), the h
+    beyond which a point's bound fades out, the safety radius R and the braking curve's
+    blend speed c (:meth:`common.control.obstacle_avoidance.ObstacleAvoidance.governor_terms`)."""
     if not gains.tilt_compensation:
         raise ValueError("the envelope governor reads the thrust stick as a vertical "
                          "acceleration, which needs [virtual] tilt_compensation = true")
@@ -251,6 +267,7 @@ def pack_governor(envelope: Envelope, walls: Walls, gains: VirtualPIDGains,
     G[G_TU2] = (envelope.thrust_usable_N / m) ** 2
     G[G_TAU] = attitude_lag_s(gains) * config.lag_scale
     G[G_K_E] = 1.0 / config.lag_error_time_s if config.lag_error_time_s > 0 else 0.0
+    G[G_OB_DELAY], G[G_OB_FADE], G[G_OB_R], G[G_OB_C] = obstacles
     return tuple(G)
 
 
@@ -300,20 +317,36 @@ def clamp_between_walls(a: float, d_hi: float, d_lo: float, u: float, e: float, 
     return a, hit
 
 
+def obstacle_cap(h: float, u: float, vt2_over_r: float, e_toward: float, delay_s: float,
+                 fade_m: float, a_b: float, c: float, k_w: float) -> float:
+    """The bound on the acceleration toward one known obstacle point (step 4b; the module
+    docstring of :mod:`common.control.obstacle_avoidance`): the walls' barrier at the
+    distance h less the ``CP_DELAY``-like τ_d max(u, 0), plus the centripetal v_t²/r of
+    the motion past the point, the lag error toward it taken off, and beyond ``fade_m``
+    raised by :data:`OB_FADE_GAIN` per metre (gone, continuously)."""
+    cap = (wall_bound(h - delay_s * max(u, 0.0), u, 0.0, a_b, c, k_w) + vt2_over_r
+           - max(e_toward, 0.0))
+    if h > fade_m:
+        cap += OB_FADE_GAIN * (h - fade_m)
+    return cap
+
+
 def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: float,
            x: Sequence[float], z: MutableSequence[float], dt_s: float,
-           ) -> tuple[float, float, float, float, int]:
+           Q: Any = NO_POINTS) -> tuple[float, float, float, float, int]:
     """One step of the governor (module docstring, steps 1–6).
 
     ``G`` from :func:`pack_governor`; the raw sticks (clipped here to [−1, 1], non-finite
     → 0, as :meth:`Sticks.clipped`); ``x`` the 13-state of the virtual drone (V, y up);
-    ``z`` the governor's state (layout ``Z_*``), updated in place. Returns
-    (φ_d, θ_d, ω_d, T, flags): desired angles and yaw rate, total thrust in N and the
-    active limits as ``F_*`` bits.
+    ``z`` the governor's state (layout ``Z_*``), updated in place; ``Q`` the known
+    obstacles' points in V, an (m, 3) array (the bins of
+    :class:`common.control.obstacle_avoidance.ObstacleAvoidance`; none by default).
+    Returns (φ_d, θ_d, ω_d, T, flags): desired angles and yaw rate, total thrust
+    in N and the active limits as ``F_*`` bits.
 
-    Written in the subset numba compiles (math only, calling only :func:`wall_bound`
-    and :func:`clamp_between_walls`): the batched virtual drone compiles this very
-    function (:mod:`common.sim.virtual_kernels`).
+    Written in the subset numba compiles (math only, calling only :func:`wall_bound`,
+    :func:`clamp_between_walls` and :func:`obstacle_cap`): the batched virtual drone
+    compiles this very function (:mod:`common.sim.virtual_kernels`).
     """
     # -- 1. sticks → demand (3.2)–(3.4), exactly as VirtualPID.desired_angles ----------
     if not math.isfinite(roll):
@@ -393,6 +426,29 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     if a_v > hi:
         a_v = hi
         flags |= F_WALL
+    # known obstacles (step 4b), the vertical first: toward a point above (below) its
+    # bound caps (floors) a_v, all of it when it leaves room, its share m_y² when it brakes
+    R_ob, c_ob, tau_d, fade = G[G_OB_R], G[G_OB_C], G[G_OB_DELAY], G[G_OB_FADE]
+    n_q = Q.shape[0]
+    for j in range(n_q):
+        dx, dy, dz = px - Q[j, 0], py - Q[j, 1], pz - Q[j, 2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if r < 1e-9:
+            continue
+        my = dy / r                                      # −m_y: toward the point, up
+        if my * my < 0.25:                               # within 60° of the horizontal
+            continue
+        mv = (dx * vx + dy * vy + dz * vz) / r
+        cap = obstacle_cap(r - R_ob, -mv, (vx * vx + vy * vy + vz * vz - mv * mv) / r, 0.0,
+                           tau_d, fade, a_b, c_ob, k_w)
+        if cap < 0.0:
+            cap *= my * my
+        if my < 0.0 and a_v > -cap / my:                 # point above: a ceiling
+            a_v = -cap / my
+            flags |= F_OBSTACLE
+        elif my > 0.0 and a_v < -cap / my:               # point below: a floor
+            a_v = -cap / my
+            flags |= F_OBSTACLE
     hi = G[G_T_USE] * c_eff / G[G_M] - g                 # usable thrust
     if a_v > hi:
         a_v = hi
@@ -449,6 +505,27 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     if hit_x or hit_z:
         flags |= F_WALL
         hmod = True
+    # -- 4b. known obstacles, per point: −m_h·a_h ≤ cap + m_y a_v, by projection -------
+    for _ in range(2 if n_q > 0 else 0):
+        for j in range(n_q):
+            dx, dy, dz = hpx - Q[j, 0], py - Q[j, 1], hpz - Q[j, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if r < 1e-9:
+                continue
+            mx, my, mz = dx / r, dy / r, dz / r          # away from the point
+            mh2 = mx * mx + mz * mz
+            if mh2 < 1e-9:
+                continue
+            mv = mx * hvx + my * vy + mz * hvz
+            cap = obstacle_cap(r - R_ob, -mv,
+                               (hvx * hvx + vy * vy + hvz * hvz - mv * mv) / r,
+                               -(mx * ex + mz * ez), tau_d, fade, a_b, c_ob, k_w) + my * a_v
+            over = -(mx * ax + mz * az) - cap
+            if over > 1e-12:
+                ax += over * mx / mh2
+                az += over * mz / mh2
+                flags |= F_OBSTACLE
+                hmod = True
     # physical limits of the real vehicle: tilt, then the thrust's horizontal share
     n = math.sqrt(ax * ax + az * az)
     cap = f * G[G_TAN_TILT]
@@ -497,11 +574,14 @@ class EnvelopeGovernor:
 
     def __init__(self, envelope: Envelope, workspace: Workspace, gains: VirtualPIDGains,
                  thrust_max_N: float = math.inf,
-                 config: GovernorConfig | None = None) -> None:
+                 config: GovernorConfig | None = None,
+                 obstacles: tuple[float, float, float, float] = (0.0, math.inf, 0.0, 1.0),
+                 ) -> None:
         self.envelope = envelope
         self.config = config or GovernorConfig()
         self.walls = Walls.of(workspace, envelope.box_margin_m)
-        self.params = pack_governor(envelope, self.walls, gains, thrust_max_N, self.config)
+        self.params = pack_governor(envelope, self.walls, gains, thrust_max_N, self.config,
+                                    obstacles)
         self.z = [0.0] * Z_SIZE
 
     def reset(self) -> None:
@@ -510,9 +590,11 @@ class EnvelopeGovernor:
         z[0] = z[1] = z[2] = z[3] = z[4] = 0.0
 
     def __call__(self, sticks: Sticks, x: Sequence[float], dt_s: float,
-                 ) -> tuple[float, float, float, float, int]:
+                 points: Any = NO_POINTS) -> tuple[float, float, float, float, int]:
+        """One step; ``points`` the known obstacles' points in V ((m, 3), none by
+        default)."""
         return govern(self.params, sticks.roll, sticks.pitch, sticks.yaw, sticks.thrust, x,
-                      self.z, dt_s)
+                      self.z, dt_s, points)
 
 
 def active_limits(flags: int) -> list[str]:

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from common.control import envelope_governor as _eg
 from common.control import workspace as _ws
-from common.control.envelope_governor import LIMITS, Z_SIZE
+from common.control.envelope_governor import LIMITS, NO_POINTS, Z_SIZE
 from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import FACES_WALLS, Workspace
 from common.maths.quaternion import Array
@@ -75,8 +75,9 @@ clamp_axis = _jit()(_ws.clamp_axis)
 _wall_bound = _jit_calling(_eg.wall_bound, braking_curve=_jit()(_eg.braking_curve))
 _clamp_between_walls = _jit_calling(_eg.clamp_between_walls, wall_bound=_wall_bound)
 #: :func:`common.control.envelope_governor.govern`, compiled with the helpers it calls.
+_obstacle_cap = _jit_calling(_eg.obstacle_cap, wall_bound=_wall_bound)
 govern = _jit_calling(_eg.govern, wall_bound=_wall_bound,
-                      clamp_between_walls=_clamp_between_walls)
+                      clamp_between_walls=_clamp_between_walls, obstacle_cap=_obstacle_cap)
 
 
 def pack_virtual(gains: VirtualPIDGains, mass_kg: float, g: float, thrust_max_N: float,
@@ -183,7 +184,7 @@ def virtual_step(x: Array, z: Array, integ: Array, sticks: Array, armed: bool, G
     tx = ty = tz = 0.0
     if armed:
         phi, theta, wd, T, flags = govern(G, sticks[0], sticks[1], sticks[2], sticks[3], x,
-                                          z, dt)
+                                          z, dt, NO_POINTS)
         tx, ty, tz = pid_wrench(phi, theta, wd, x, integ, K, dt, not grounded)
         out[O_PHI], out[O_THETA], out[O_W] = phi, theta, wd
     else:

@@ -97,6 +97,8 @@ def session_summary(s: SessionFacts, duration_s: float | None = None) -> dict[st
                                      drone.time_at_limits_s.items()},
         "virtual_max_speed_xy_m_s": round(drone.max_speed_xy_m_s, 3),
         "virtual_box_clamps": drone.box_clamps,
+        "virtual_avoidance": (None if drone.avoidance is None
+                              else drone.avoidance.summary()),
         "slave_loop_hz": rounded(float(np.median(loop_hz.values())) if loop_hz else None),
         "slave_period_error_p99_ms": rounded(float(np.median(p99.values())) if p99 else None),
         "link_rtt_ms_p50": rounded(snap.get("rtt_ms_p50")),
