@@ -426,8 +426,9 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     if a_v > hi:
         a_v = hi
         flags |= F_WALL
-    # known obstacles (step 4b), the vertical first: toward a point above (below) its
-    # bound caps (floors) a_v, all of it when it leaves room, its share m_y² when it brakes
+    # known obstacles (step 4b), the vertical first: for a point above (below) its bound
+    # caps (floors) a_v: all of it when it leaves room, its share m_y² when it brakes
+    # (continuous at 0; a point level with the drone leaves a_v free)
     R_ob, c_ob, tau_d, fade = G[G_OB_R], G[G_OB_C], G[G_OB_DELAY], G[G_OB_FADE]
     n_q = Q.shape[0]
     for j in range(n_q):
@@ -435,8 +436,8 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         if r < 1e-9:
             continue
-        my = dy / r                                      # −m_y: toward the point, up
-        if my * my < 0.25:                               # within 60° of the horizontal
+        my = dy / r                                      # the point below: > 0
+        if my * my < 1e-12:
             continue
         mv = (dx * vx + dy * vy + dz * vz) / r
         cap = obstacle_cap(r - R_ob, -mv, (vx * vx + vy * vy + vz * vz - mv * mv) / r, 0.0,
