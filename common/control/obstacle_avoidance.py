@@ -13,43 +13,36 @@ the virtual frame V (y up); a map's points are turned into V once, with q_r←v*
    distance), so a wall, a pillar or a shelf top is represented by at most 74 points
    whatever the map's size. The bins are refreshed every ``bins_period_s`` of the
    drone's time; between refreshes the q_k stay where they are in space (they are
-   obstacle points, not distances), so the bound below is exact in the drone's motion.
+   obstacle points, not distances), so the bound below follows the drone's motion
+   exactly and is continuous in its state and the sticks.
 
-2. **The distance** to the known obstacles is a soft minimum over the bins' points,
+2. **The bound** (in :func:`common.control.envelope_governor.govern`, step 4b), one
+   barrier per bin point q_k, with the walls' braking curve v_b and gain k_w (the
+   envelope's a_b; the blend speed c = ``blend_speed_m_s``). With Δ = p − q_k,
+   m = Δ/‖Δ‖ (away from the point), h = ‖Δ‖ − R (R = r + d_safe: r the airframe's
+   radius ``[vehicle] radius_m``, d_safe = ``distance_m``, surface to surface like
+   ``CP_DIST``), u = −m·ξ̇ the approach speed and h_d = h − τ_d max(u, 0) (τ_d =
+   ``delay_s``, ``CP_DELAY``), the exact second derivative of ‖Δ‖ gives
 
-       h(p) = −λ ln Σ_k exp(−(‖p − q_k‖ − R)/λ),      R = r + d_safe,
+       −m·a ≤ k_w (v_b(h_d) − u) − v_b'(h_d) u + v_t²/‖Δ‖ − max(−m·e, 0),
 
-   (λ = ``softness_m``, r the airframe's radius ``[vehicle] radius_m``, d_safe =
-   ``distance_m``, surface to surface like ``CP_DIST``): h ≤ min_k ‖p − q_k‖ − R (never
-   more optimistic than the nearest point, at most λ ln N lower), and smooth in p. Its
-   gradient ∇h = Σ_k w_k (p − q_k)/‖p − q_k‖, the softmax weights w_k, is the direction
-   away from the obstacles, |∇h| ≤ 1. n = −∇h points toward them.
+   v_t²/‖Δ‖ the centripetal term of the motion past the point (v_t the speed across m)
+   and e the tilt loop's lag error (the position and velocity are taken a lag ahead,
+   as for the walls). So the drone stops at h = 0, ``distance_m`` from the surface,
+   with a continuous deceleration. For a point above or below, the bound caps (floors)
+   the vertical demand first (all of it while it leaves room, its share m_y² while it
+   brakes); the horizontal demand is then projected along m_h, two passes over the
+   points in a fixed order. Far from everything (h beyond ``range_m`` − R − 1 m) a
+   point's bound fades out continuously, and with no point near the sticks pass
+   unchanged (the same floats).
 
-   **Why a soft minimum (the guide angle).** A bound per bin direction cannot let the
-   pilot slide along a wall at the safety distance: every bin between the wall's normal
-   and its tangent points a little toward the wall, and its braking curve is zero there.
-   PX4 answers this with ``CP_GUIDE_ANG`` (turning the setpoint up to that angle toward
-   the freer bins). Here the bins near the wall's normal are folded into one normal:
-   along a straight wall h stays constant, so motion along it is never braked, motion
-   into it is, and motion away from it raises h. For one pillar n is the direction to
-   it; between two, the sum of both.
-
-3. **The bound** (in :func:`common.control.envelope_governor.govern`, step 4b): with
-   u = n·ξ̇ the rate at which h falls (the horizontal velocity taken a tilt-loop lag
-   ahead, as for the walls) and the delay term of ``CP_DELAY``,
-   h_d = h − τ_d max(u, 0) (τ_d = ``delay_s``), the governor keeps u ≤ v_b(h_d) with
-   the walls' braking curve and barrier (the same a_b, c, k_w):
-
-       n·a ≤ k_w (v_b(h_d) − u) − v_b'(h_d) u − max(n_h·e, 0),
-
-   the vertical share n_y² / |n|² of the bound applied to the vertical demand first
-   (an obstacle above is a ceiling, below a floor), the rest to the horizontal one, by
-   projection along n. So the drone stops at h = 0, i.e. ``distance_m`` from the
-   obstacle's surface, with a continuous deceleration; the components of the sticks
-   along the obstacle pass unchanged (sliding) and those away from it are never cut
-   (n·a < 0 satisfies the bound whenever the drone is not already inside the margin).
-   Far from everything (h beyond ``range_m``) the bound fades out continuously and the
-   sticks pass through unchanged (the same floats).
+   **Sliding and backing away** (the part ``CP_GUIDE_ANG`` plays in PX4, which turns
+   the setpoint toward freer bins). Only components toward a point are cut: a demand
+   away from every point (at rest or moving away, beyond the distance) is never changed.
+   Along a wall the centripetal term lets the cells beside the wall's normal be passed
+   at speed; at the exact distance they still brake a little and push the drone off by
+   a few cm/s (measured: 93 % of the free speed along a wall with the stick along it,
+   73 % with the stick also pushing into it).
 
 **No data.** The master's map knows occupied, free and unknown space; only what it has
 seen occupied is an obstacle here: unknown space is free (as PX4 with
@@ -67,7 +60,7 @@ A plain object, usable from a notebook::
     av = ObstacleAvoidance(ObstacleAvoidanceConfig(), radius_m=0.26, workspace=ws,
                            points_r=lambda: occupancy_map.occupied_centers())
     av.refresh(t_s, position_v)          # the bins around the drone
-    h, nx, ny, nz = av.field(position_v) # what the governor brakes with
+    q = av.points(position_v)            # what the governor brakes for (m ≤ 74, 3)
 """
 
 from __future__ import annotations
