@@ -16,6 +16,7 @@ from common.config import Section, param, read_config
 from common.config.impair import ImpairConfig
 from common.config.sections import SectionSpec, site_registry
 from common.control.bilateral import BilateralConfig
+from common.control.obstacle_avoidance import ObstacleAvoidanceConfig
 from common.control.virtual_pid import VirtualPIDGains
 from common.sim.loops import VirtualSimConfig
 from master.config import MasterConfig
@@ -57,6 +58,7 @@ SECTIONS = site_registry("master", {
     "bilateral": SectionSpec("master", (BilateralConfig,)),
     "recorder": SectionSpec("master", (RecorderConfig,)),
     "map": SectionSpec("master", (MapConfig,)),
+    "master_avoidance": SectionSpec("master", (ObstacleAvoidanceConfig,)),
 })
 """Section name → spec, for ``check_config(cf, SECTIONS)``."""
 

@@ -118,6 +118,8 @@ def build(setup: Setup, parts: Parts) -> None:
             session.map = build_map_owner(cf, link)
         except (RuntimeError, ValueError) as exc:  # a bad [map], a room too big for it
             raise StartError(str(exc)) from None
+        if session.drone.avoidance is not None:  # the virtual drone brakes for the map
+            session.drone.avoidance.set_source(session.map.map.occupied_centers)
     if setup.pilot_name == "joystick":
         try:
             _attach_joystick(session, cf)

@@ -96,6 +96,7 @@ SITE_SECTIONS: Final[Mapping[str, str]] = {
     "bilateral": "master",
     "recorder": "master",
     "map": "master",
+    "master_avoidance": "master",
 }
 """The sections one site alone reads: name → the site (its readers are the site's)."""
 
