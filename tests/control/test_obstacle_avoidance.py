@@ -88,6 +88,10 @@ def plane_r(phi: float, distance_m: float, half_width_m: float = 3.0, cell_m: fl
     return vector_v_to_r(np.stack([xz[:, 0], Y.ravel(), xz[:, 1]], axis=1))
 
 
+# ~2 s an example (a compiled governor stepping a wall of 0.1 m cells): make test runs it
+# in its idle lane; test-fast keeps the pillar's stop below
+@pytest.mark.slow
+@pytest.mark.untimed
 @settings(max_examples=5, deadline=None, derandomize=True)
 @given(phi=st.floats(0.0, 2 * math.pi), s=st.floats(0.3, 1.0), start_m=st.floats(1.0, 3.0))
 def test_a_stick_held_toward_a_wall_stops_the_drone_at_the_safety_distance(
