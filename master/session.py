@@ -79,7 +79,7 @@ class TickCue(Protocol):
     """An operator cue that follows every period (the joystick's rumble)."""
 
     def on_tick(self, t_s: float, pilot: str, error: Array | None, failsafe: str,
-                link_state: str) -> None: ...
+                link_state: str, obstacle_m: float | None = None) -> None: ...
 
 
 class MasterSession:
@@ -451,8 +451,10 @@ class MasterSession:
         self._predict_and_record()
         if self.cue is not None:
             ph = self.phantom
+            av = self.drone.avoidance
             self.cue.on_tick(self.now(), self.pilot.name, self.error,
-                             "ok" if ph is None else ph.report.failsafe, self.link_state)
+                             "ok" if ph is None else ph.report.failsafe, self.link_state,
+                             None if av is None else av.nearest_m)
 
     def _predict_and_record(self) -> None:
         """The predictive display's forecast, then every message of this period."""

@@ -48,6 +48,7 @@ class RumbleConfig:
     min_strength: float = param(0.2, key="rumble_min_strength", ge=0, le=1)
     high_ratio: float = param(0.5, key="rumble_high_ratio", ge=0, le=1)
     refresh_s: float = param(0.1, key="rumble_refresh_s", gt=0, le=1)
+    obstacle_m: float = param(1.0, key="rumble_obstacle_m", ge=0)
 
     @classmethod
     def from_section(cls, sec: Section) -> RumbleConfig:
@@ -95,6 +96,20 @@ def failsafe_pulse(kind: str, t_s: float) -> tuple[float, float]:
     return (0.0, 1.0) if on else (0.0, 0.0)
 
 
+def obstacle_pulse(d_m: float | None, t_s: float, cfg: RumbleConfig) -> float:
+    """The low motor's strength of the proximity pattern at ``t_s``: nothing beyond
+    ``obstacle_m`` of the nearest known obstacle; nearer, pulses like a parking sensor,
+    faster and stronger as the gap closes (2 Hz at obstacle_m, 8 Hz and full strength at
+    contact; half of each period on)."""
+    if d_m is None or cfg.obstacle_m <= 0 or d_m >= cfg.obstacle_m:
+        return 0.0
+    c = min(1.0, max(0.0, 1.0 - d_m / cfg.obstacle_m))  # closeness, 0 → 1
+    rate_hz = 2.0 + 6.0 * c
+    if (t_s * rate_hz) % 1.0 >= 0.5:
+        return 0.0
+    return cfg.min_strength + (1.0 - cfg.min_strength) * c
+
+
 @runtime_checkable
 class RumbleDevice(Protocol):
     """A joystick with rumble motors' interface (pygame's ``Joystick`` from 2.0.2 on)."""
@@ -124,22 +139,26 @@ class TactileCue:
         self.device = None
 
     def wanted(self, t_s: float, e_norm_m: float | None, failsafe: str = "ok",
-               link_state: str = "up") -> Rumble:
-        """The request for this instant (pure apart from the config)."""
+               link_state: str = "up", obstacle_m: float | None = None) -> Rumble:
+        """The request for this instant (pure apart from the config): the failsafe
+        pattern, else the stronger of the error level and the obstacle pulse."""
         dur = round(3e3 * self.cfg.refresh_s)
         kind = failsafe_kind(failsafe, link_state)
         if kind is not None:
             lo, hi = failsafe_pulse(kind, t_s)
             return Rumble(lo, hi, dur, kind)
         s = error_strength(e_norm_m, self.cfg)
+        near = obstacle_pulse(obstacle_m, t_s, self.cfg)
+        if near > s:
+            return Rumble(near, 0.0, dur, "obstacle")
         return Rumble(s, self.cfg.high_ratio * s, dur, "error" if s > 0 else "off")
 
     def update(self, t_s: float, e_norm_m: float | None, failsafe: str = "ok",
-               link_state: str = "up") -> Rumble | None:
+               link_state: str = "up", obstacle_m: float | None = None) -> Rumble | None:
         """Send the request when it changed or is due for renewal; returns what was sent."""
         if not self.active or self.device is None:
             return None
-        r = self.wanted(t_s, e_norm_m, failsafe, link_state)
+        r = self.wanted(t_s, e_norm_m, failsafe, link_state, obstacle_m)
         last = self._last
         if last is None and r.cause == "off":
             return None  # quiet from the start: nothing to stop
@@ -163,15 +182,16 @@ class TactileCue:
         return r
 
     def on_tick(self, t_s: float, pilot: str, error: Array | None, failsafe: str,
-                link_state: str) -> None:
+                link_state: str, obstacle_m: float | None = None) -> None:
         """Once per master period: the session time, the pilot flying, the position
-        error (None without a phantom), the slave's failsafe and the link state."""
+        error (None without a phantom), the slave's failsafe, the link state and the
+        virtual drone's distance to the nearest obstacle it knows (None: none known)."""
         if pilot != "joystick":
             if self._last is not None and (self._last.low or self._last.high):
                 self.update(t_s, None)
             return
         self.update(t_s, None if error is None else float(np.linalg.norm(error)),
-                    failsafe, link_state)
+                    failsafe, link_state, obstacle_m)
 
     def stop(self) -> None:
         if self.device is not None:

@@ -147,6 +147,8 @@ class UiBridge:
                            None if s.watch is None else s.watch.state),
             pad=s.pilot.pad,
             command_notice=_notice(s.results.notice(s.now())),
+            obstacle_m=None if d.avoidance is None else d.avoidance.nearest_m,
+            avoiding=d.avoidance is not None and d.avoidance.acting,
             predicted_position=None if pred is None else pred.xi_v,
             predicted_attitude=None if pred is None else pred.q_v,
         )

@@ -185,6 +185,10 @@ class UiSnapshot:
     pad: str | None = None
     """The joystick pilot's pad: "connected", "lost" or "none"; None for other pilots."""
     command_notice: str | None = None
+    #: the virtual drone's distance (m, surface to surface) to the nearest obstacle the
+    #: master knows (its map, the [workspace] obstacles); None: none known
+    obstacle_m: float | None = None
+    avoiding: bool = False  # the master's avoidance bounded the sticks this tick
     """A command the real drone refused or aborted, said for a few seconds
     (master.command_results): ``disarm refused: flying (…)``; None otherwise."""
     predicted_position: Array | None = None

@@ -7,6 +7,7 @@ asks the "motors" for is observed exactly."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import os
@@ -25,6 +26,7 @@ from master.pilots.rumble import (
     build_tactile_cue,
     error_strength,
     failsafe_kind,
+    obstacle_pulse,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,6 +64,29 @@ class FakeJoystick:
 
     def stop_rumble(self) -> None:
         self.stops += 1
+
+
+def test_near_a_known_obstacle_the_cue_pulses_faster_and_stronger_as_the_gap_closes(
+        ) -> None:
+    """Like a parking sensor: nothing beyond rumble_obstacle_m (1 m), then pulses of half
+    a period, 2 Hz at 1 m to 8 Hz at contact, stronger when nearer; the failsafe pattern
+    still wins, and a larger position error's level wins over a weak pulse."""
+    def pulses(d_m: float) -> tuple[int, float]:
+        on = [obstacle_pulse(d_m, k * 1e-3, CFG) for k in range(1000)]  # 1 s
+        starts = sum(1 for a, b in itertools.pairwise(on) if a == 0 < b) + (on[0] > 0)
+        return starts, max(on)
+    assert pulses(1.2) == (0, 0.0) and obstacle_pulse(None, 0.0, CFG) == 0.0
+    far, mid, near = pulses(0.9), pulses(0.5), pulses(0.05)
+    assert far[0] == 3 and mid[0] == 5 and near[0] == 8  # 2.6, 5 and 7.7 Hz
+    assert far[1] < mid[1] < near[1] <= 1.0
+    cue = TactileCue(CFG, FakeJoystick())
+    assert cue.wanted(0.0, None, obstacle_m=0.3).cause == "obstacle"
+    assert cue.wanted(0.0, None, "link_lost_hold", "down", obstacle_m=0.3).cause != "obstacle"
+    assert cue.wanted(0.0, 0.6, obstacle_m=0.9).cause == "error"  # full error > weak pulse
+    js = FakeJoystick()
+    cue = TactileCue(CFG, js)
+    cue.on_tick(0.0, "joystick", None, "ok", "up", 0.2)
+    assert js.calls and js.calls[-1][0] == pytest.approx(obstacle_pulse(0.2, 0.0, CFG))
 
 
 def test_cue_follows_the_session_and_stops_when_the_error_is_small() -> None:

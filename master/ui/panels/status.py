@@ -62,13 +62,30 @@ def banner_html(snap: UiSnapshot | None, flight_controller: str = "") -> str:
         f'<span style="{pill};background:{colour}">LINK {state.upper()}</span>'
         f'<span style="{pill};background:#495057">MODE {mode.upper()}</span>'
         f'<span style="{pill};background:{fs_colour}">FAILSAFE {fs.upper()}</span>'
-        f'{pad_pill}{command_pill(None if snap is None else snap.command_notice, pill)}<br>'
+        f'{pad_pill}{avoid_pill(snap, pill)}'
+        f'{command_pill(None if snap is None else snap.command_notice, pill)}<br>'
         + (f'<span data-field="Flight controller">flight controller: '
            f'{html.escape(flight_controller)}</span><br>' if flight_controller else '') +
         f'<span style="color:#1c64dc">■</span> virtual drone&nbsp; '
         f'<span style="color:#ff8000">■</span> phantom (real drone)&nbsp; '
         f'<span style="color:#783ceb">□</span> predicted (now)&nbsp; {rec}'
         f'{hint_html(None if snap is None else snap.hint)}</div>')
+
+
+def avoid_pill(snap: UiSnapshot | None, pill: str) -> str:
+    """The amber AVOIDING pill while the master's avoidance bounds the sticks."""
+    if snap is None or not snap.avoiding:
+        return ""
+    return f'<span data-field="Avoidance" style="{pill};background:#f59f00">AVOIDING</span>'
+
+
+def obstacle_text(snap: UiSnapshot) -> str:
+    """The Obstacle row: the nearest known obstacle's distance, and whether the
+    avoidance is acting ("—" while the master knows no obstacle)."""
+    if snap.obstacle_m is None:
+        return "—"
+    d = f"{snap.obstacle_m:.2f} m"
+    return f'<b style="color:#e67700">{d} · avoiding</b>' if snap.avoiding else d
 
 
 def command_pill(notice: str | None, pill: str) -> str:
@@ -98,7 +115,7 @@ def status_html(snap: UiSnapshot | None) -> str:
                 ("One-way up / down", "—"), ("Clock offset", "—"), ("Playout H / late", "—"),
                 ("Prediction horizon", "—"),
                 ("Slave mode", "unknown"), ("Failsafe", "none"), ("Pilot", "—"),
-                ("Recording", "off"), ("Position ξ_v", "—")]
+                ("Recording", "off"), ("Position ξ_v", "—"), ("Obstacle", "—")]
     else:
         link = snap.link
         colour = LINK_COLOURS.get(link.state, UNKNOWN_COLOUR)
@@ -119,6 +136,7 @@ def status_html(snap: UiSnapshot | None) -> str:
             ("Recording", "off" if snap.recording is None
              else f'<span style="color:#e03131">● {html.escape(snap.recording)}</span>'),
             ("Position ξ_v", " ".join(f"{v:+.2f}" for v in snap.virtual_position) + " m"),
+            ("Obstacle", obstacle_text(snap)),
         ]
         for v in snap.fleet:  # a fleet: one row per vehicle
             c = LINK_COLOURS.get("down" if v.state == "lost" else v.state, UNKNOWN_COLOUR)
