@@ -172,6 +172,24 @@ def test_sliding_along_a_wall_keeps_the_tangential_speed() -> None:
     assert d.x[5] < 0.05                                       # no speed into the wall
 
 
+@pytest.mark.parametrize("thrust", [-0.6, 0.6], ids=["down", "up"])
+def test_a_drone_just_inside_the_safety_distance_of_a_wall_still_climbs_and_descends(
+        thrust: float) -> None:
+    """2 cm nearer a wall than the safety distance (a landing beside a wall): the thrust
+    stick moves it along the wall, down or up, as in the open, and no nearer. (Shown
+    failing with the barrier of every cell moved in to the current distance: the cells
+    5 cm above and below, then at the distance, forbade both.)"""
+    wall = wall_r(1.5)
+    start = (3.0, 1.5, 1.5 - R + 0.02)
+    d, free = drone_with(wall, start), drone_with(None, start)
+    dmin = fly(d, Sticks(0.0, 0.0, 0.0, thrust), 1000, vector_r_to_v(wall))
+    fly(free, Sticks(0.0, 0.0, 0.0, thrust), 1000)
+    moved, moved_free = d.position[1] - start[1], free.position[1] - start[1]
+    assert abs(moved_free) > 0.4
+    assert moved == pytest.approx(moved_free, rel=0.25), (moved, moved_free)
+    assert dmin >= D_SAFE - 0.02 - 0.01
+
+
 def test_along_a_wall_only_the_sticks_pass_unchanged() -> None:
     wall = wall_r(1.5)
     start = (3.0, 1.5, 1.5 - R - 0.02)

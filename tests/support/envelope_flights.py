@@ -120,10 +120,12 @@ WORLD_SENSOR = "scan2d"
 
 def world_sets(world: str, avoidance: bool = True) -> tuple[str, ...]:
     """The overrides that put the spawned slave in ``configs/worlds/<world>.toml`` with
-    its sensor (and its avoidance, unless ``avoidance`` is False); the master passes them
+    its sensor, and the avoidance on both sides (the slave's, and the master's from the
+    map its scans build), unless ``avoidance`` is False; the master passes the slave's
     on and never reads the world."""
     return (f'world.file="worlds/{world}.toml"', f'sensor.preset="{WORLD_SENSOR}"',
-            f'avoidance.enabled="{"on" if avoidance else "off"}"')
+            f'avoidance.enabled="{"on" if avoidance else "off"}"',
+            f'master_avoidance.enabled="{"auto" if avoidance else "off"}"')
 
 
 def check_obstacles(fig: dict[str, Any], where: str) -> None:
