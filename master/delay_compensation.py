@@ -198,7 +198,13 @@ class Compensation:
         while self._hist_t and now_ns - self._hist_t[0] > HISTORY_S * 1e9:
             self._hist_t.popleft()
             self._hist_x.popleft()
+        # an up-link age beyond lead_max_s is not a delay to lead over but a fault (a
+        # peer's clock estimate before it settles reported ~1000 s under the test clock,
+        # and the rollout of 1000 s at 2 ms steps stalled the master's loop for 11 s):
+        # no lead then
         h_up = self.h_up_s * self.cfg.delay_scale
+        if h_up > self.cfg.lead_max_s:
+            h_up = 0.0
         xi, xi_dot = tuple(d.x[POS]), tuple(d.x[VEL])
         q, q_psi = tuple(d.x[QUAT]), tuple(d.yaw_quaternion)
         if self.shadow is not None and sticks is not None and d.armed:

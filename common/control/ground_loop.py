@@ -77,6 +77,9 @@ class ControlConfig:
     lead: bool = param(False, onoff=True, doc="roll the virtual drone forward over ĥ_up")
     delay_scale: float = param(1.0, gt=0, le=5, doc="ĥ = scale × measured (0.8 … 1.2)")
     lead_dt_s: float = param(0.002, gt=0, le=0.05, doc="step of the reference-lead rollout")
+    lead_max_s: float = param(1.0, gt=0, le=5.0,
+                              doc="an up-link age beyond this is a fault, not a delay: no "
+                                  "lead then (the link's failsafe holds sooner)")
     ground_silence_s: float = param(0.3, gt=0, le=5,
                                     doc="slave: no fresh F_u this long -> onboard hold")
     ground_limit_hold_s: float = param(0.5, gt=0, le=60,

@@ -211,3 +211,28 @@ def test_the_attitude_lag_inside_the_delay_free_loop_costs_most_of_its_phase_mar
     s = force_step_response(P, G, ENV, 0.01, duration_s=1.0)
     _, pm_lag = loop_with_response(s[:, 0], 0.01, P.mass_kg, 5.0, 2.9)
     assert 10 < math.degrees(pm_lag) < 40 < 70 < math.degrees(pm_ref)
+
+
+@pytest.mark.parametrize(("age_s", "led"), [(0.2, True), (999.9, False)])
+def test_the_lead_rolls_over_the_measured_age_but_never_beyond_lead_max_s(
+        age_s: float, led: bool) -> None:
+    """The reference led over ĥ_up = 0.2 s is the drone 0.2 s ahead; an age beyond
+    [control] lead_max_s (1 s) is a fault (a peer's unsettled clock reported ~1000 s and
+    the 1000 s rollout stalled the master's loop): the reference is then the drone as it
+    is, and no rollout runs."""
+    from master.delay_compensation import Compensation
+
+    comp = Compensation(CF.with_overrides(["control.lead=\"on\""]), 0.002)
+    assert comp.cfg.lead and comp.shadow is not None and comp.cfg.lead_max_s == 1.0
+    comp._ages.append(1e3 * age_s)
+    d = build_drone(CF)
+    d.armed = True
+    s = Sticks(roll=0.0, pitch=-0.5, yaw=0.0, thrust=0.2)
+    for _ in range(300):
+        d.step(s, 0.001)
+    shaped = comp.shape(d, s, 1_000_000_000)
+    ahead = float(np.linalg.norm(np.subtract(shaped.xi, d.x[0:3])))
+    if led:
+        assert ahead > 0.05 and list(comp.lead_s)[-1] == pytest.approx(0.2)
+    else:
+        assert ahead == 0.0 and list(comp.lead_s)[-1] == 0.0
