@@ -224,6 +224,8 @@ def _outputs(gov: EnvelopeGovernor, s: Sticks, x: list[float], z: list[float]) -
     return np.array([phi, theta, wd, T])
 
 
+@pytest.mark.slow
+@pytest.mark.untimed  # seconds of CPU, no timing: make test's idle lane, not test-fast
 def test_the_output_is_continuous_in_the_sticks_and_the_state() -> None:
     """Sweeps of each stick and of the position/velocity across the onsets of the limits
     (walls, speed, acceleration, ceiling, floor): no step between neighbouring inputs."""

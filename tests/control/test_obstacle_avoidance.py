@@ -253,6 +253,8 @@ def _outputs(G: tuple[float, ...], u: Sticks, x: list[float], q: np.ndarray) -> 
     return np.array([phi, theta, w, T])
 
 
+@pytest.mark.slow
+@pytest.mark.untimed  # seconds of CPU, no timing: make test's idle lane, not test-fast
 def test_the_output_is_continuous_in_the_sticks_and_the_state_near_obstacles() -> None:
     """Sweeps of each stick and of the position and velocity across the onset of the
     obstacles' bound (a pillar, a wall): no step between neighbouring inputs."""

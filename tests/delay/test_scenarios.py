@@ -31,6 +31,8 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
+@pytest.mark.untimed  # seconds of CPU, no timing: make test's idle lane, not test-fast
 @pytest.mark.parametrize(("module", "sc"), CASES, ids=[c[1].name for c in CASES])
 def test_predictor_is_five_times_closer_and_margin_agrees(module, sc, tmp_path, monkeypatch):
     if module is elp:   # figures are not what is tested here

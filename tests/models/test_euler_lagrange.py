@@ -303,6 +303,8 @@ def wrench_history(t: float, m: float, g: float) -> tuple[float, np.ndarray]:
     return T, tau
 
 
+@pytest.mark.slow
+@pytest.mark.untimed  # seconds of CPU, no timing: make test's idle lane, not test-fast
 @pytest.mark.parametrize(("order", "dt"), [("xyz", 1e-3), ("zyx", 5e-3)])
 def test_euler_lagrange_and_quaternion_models_fly_the_same_trajectory(order, dt):
     m, g = 0.42, 9.81
