@@ -29,6 +29,7 @@ from common.control.workspace import Box, Workspace
 from common.models.params import QuadParams
 from master.build import build_drone, build_envelope
 from master.virtual_drone import VirtualDrone
+from tests.support.continuity import assert_continuous
 
 CF = ConfigFile.load("configs/default.toml")
 P = QuadParams.from_section(CF.section("vehicle"))
@@ -240,26 +241,11 @@ def test_the_output_is_continuous_in_the_sticks_and_the_state() -> None:
         state(p=(0.0, 0.15, 0.0), v=(0.0, -0.7, 0.0)),                  # floor
         state(p=(1.0, 1.0, 1.0), v=(0.1, 0.1, 0.1), tilt=(0.4, -0.3), omega=(1, 2, -1)),
     ]
-    grid = np.linspace(-1.0, 1.0, 4001)   # stick step 5e-4
-    for x in cases:
-        for k in range(4):
-            prev = None
-            for u in grid:
-                s = [0.3, -0.6, 0.2, 0.5]
-                s[k] = float(u)
-                out = _outputs(gov, Sticks(*s), x, z0)
-                if prev is not None:
-                    assert np.abs(out - prev).max() < 0.02, (x[:6], k, u, out, prev)
-                prev = out
-        for j in range(6):        # position and velocity components
-            prev = None
-            for e in np.linspace(-0.3, 0.3, 3001):
-                xx = list(x)
-                xx[j] += float(e)
-                out = _outputs(gov, Sticks(1.0, -1.0, 0.5, 1.0), xx, z0)
-                if prev is not None:
-                    assert np.abs(out - prev).max() < 0.02, (j, e, out, prev)
-                prev = out
+    for x in cases:   # stick step 5e-4
+        assert_continuous(lambda s, xx: _outputs(gov, s, xx, z0), x,
+                          base_sticks=(0.3, -0.6, 0.2, 0.5), stick_points=4001,
+                          stick_tol=0.02, state_sticks=Sticks(1.0, -1.0, 0.5, 1.0),
+                          state_tol=0.02)
 
 
 def test_random_perturbations_move_the_output_by_a_bounded_amount() -> None:

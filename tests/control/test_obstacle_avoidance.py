@@ -27,6 +27,7 @@ from common.maths.frames import vector_r_to_v, vector_v_to_r
 from common.sim.virtual_kernels import govern as compiled_govern
 from master.build import build_drone
 from master.virtual_drone import VirtualDrone
+from tests.support.continuity import assert_continuous
 
 CF = ConfigFile.load("configs/default.toml")
 DT = 1e-3
@@ -263,28 +264,13 @@ def test_the_output_is_continuous_in_the_sticks_and_the_state_near_obstacles() -
         cases = [state((0.0, 1.5, 0.0), (1.2, 0.0, 0.3)),
                  state((-0.2, 1.5, 0.1), (0.4, 0.1, 0.9)),
                  state((0.1, 1.2, -0.1), (2.0, -0.2, 1.5))]
-        grid = np.linspace(-1.0, 1.0, 2001)
         for x in cases:
-            for k in range(4):
-                prev = None
-                for v in grid:
-                    s = [0.7, -0.6, 0.2, 0.3]
-                    s[k] = float(v)
-                    out = _outputs(G, Sticks(*s), x, q)
-                    if prev is not None:
-                        assert np.abs(out - prev).max() < 0.02, (x[:6], k, v, out, prev)
-                    prev = out
-            for j in range(6):
-                prev = None
-                for e in np.linspace(-0.3, 0.3, 3001):
-                    xx = list(x)
-                    xx[j] += float(e)
-                    out = _outputs(G, Sticks(0.7, -1.0, 0.5, 0.3), xx, q)
-                    if prev is not None:
-                        # 0.03: near the thrust limit the horizontal share sqrt(T² − f²)
-                        # is steep (the governor's own; 0.023 measured here)
-                        assert np.abs(out - prev).max() < 0.03, (j, e, out, prev)
-                    prev = out
+            # state 0.03: near the thrust limit the horizontal share sqrt(T² − f²) is
+            # steep (the governor's own; 0.023 measured here)
+            assert_continuous(lambda u, xx, G=G, q=q: _outputs(G, u, xx, q), x,
+                              base_sticks=(0.7, -0.6, 0.2, 0.3), stick_points=2001,
+                              stick_tol=0.02, state_sticks=Sticks(0.7, -1.0, 0.5, 0.3),
+                              state_tol=0.03)
 
 
 # -- the pieces ------------------------------------------------------------------------
