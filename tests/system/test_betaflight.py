@@ -9,6 +9,8 @@ Betaflight's RX-loss failsafe on the backend itself (~20 s); MSP over a pseudo-t
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import math
 import os
@@ -146,16 +148,20 @@ def test_master_cut_slave_holds_then_lands_and_betaflight_disarms(
 
 
 def _stream(fc: object, vehicle: object, seconds: float, rc: list[int] | None = None,
-            ref: RefR | None = None) -> None:
-    """Run the backend's loop at 500 Hz for ``seconds`` (a fixed RC at 100 Hz if given)."""
+            ref: RefR | None = None) -> float:
+    """Run the backend's loop at 500 Hz for ``seconds`` (a fixed RC at 100 Hz if given);
+    returns the longest gap between two iterations, in s (Betaflight calls 150 ms without
+    RC a loss: a longer gap here is the test process's, not the firmware's)."""
     from slave.betaflight.fc import FlightController
     from slave.betaflight.vehicle import BetaflightVehicle
 
     assert isinstance(fc, FlightController) and isinstance(vehicle, BetaflightVehicle)
     end = time.monotonic() + seconds
     nxt = time.monotonic()
-    tick = 0
+    tick, last, gap = 0, time.monotonic(), 0.0
     while time.monotonic() < end:
+        now = time.monotonic()
+        gap, last = max(gap, now - last), now
         tick += 1
         if rc is None:
             vehicle.step(ref, 0.002)
@@ -167,6 +173,22 @@ def _stream(fc: object, vehicle: object, seconds: float, rc: list[int] | None = 
             vehicle._substep()
         nxt += 0.002
         time.sleep(max(0.0, nxt - time.monotonic()))
+    return gap
+
+
+@contextlib.contextmanager
+def _no_collector_pauses() -> Iterator[None]:
+    """The garbage collector off while the loop runs in this (long-lived pytest) process,
+    as the slave freezes its start-up objects: a full collection late in the flights
+    lane can pause the RC stream past Betaflight's 150 ms."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
 
 
 def test_refused_arm_has_its_reason_and_rc_loss_is_betaflights_failsafe() -> None:
@@ -181,27 +203,29 @@ def test_refused_arm_has_its_reason_and_rc_loss_is_betaflights_failsafe() -> Non
     # that a loaded machine does not pause the RC stream before the test stops it
     ok, _msg = request_realtime(scfg.realtime_priority)
     fc, v = start_betaflight(BetaflightConfig(), params, gains, scfg)
-    try:
-        _stream(fc, v, 1.2, rc=idle_rc(armed=True, throttle_us=1500))
-        assert fc.status is not None and not fc.status.armed
-        assert "THROTTLE" in fc.status.arming_disable_names, fc.status
-        _stream(fc, v, 0.6, rc=idle_rc(armed=False))  # switch and throttle back down
-        v.set_motors(Motors.FLY)
-        hover = RefR(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0, 0, 0]))
-        _stream(fc, v, 4.0, ref=hover)
-        assert fc.status is not None and fc.status.armed, fc.status
-        assert abs(v.x[2] - 1.0) < 0.2, v.x[:3]
-        assert not fc.summary()["rx_failsafe_in_flight"]
-        fc.rc_stopped = True  # the companion computer stops sending RC
-        _stream(fc, v, 1.5, ref=hover)
-        sm = fc.summary()
-        print("\nRC stopped:", sm["rx_failsafe"], "flags", sm["arming_disable_flags"])
-        assert sm["rx_failsafe_in_flight"] is True
-        assert "RXLOSS" in sm["rx_failsafe"]
-    finally:
-        fc.close()
-        if ok:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with _no_collector_pauses():
+        try:
+            _stream(fc, v, 1.2, rc=idle_rc(armed=True, throttle_us=1500))
+            assert fc.status is not None and not fc.status.armed
+            assert "THROTTLE" in fc.status.arming_disable_names, fc.status
+            _stream(fc, v, 0.6, rc=idle_rc(armed=False))  # switch and throttle back down
+            v.set_motors(Motors.FLY)
+            hover = RefR(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0, 0, 0]))
+            gap_s = _stream(fc, v, 4.0, ref=hover)
+            assert fc.status is not None and fc.status.armed, fc.status
+            assert abs(v.x[2] - 1.0) < 0.2, v.x[:3]
+            assert not fc.summary()["rx_failsafe_in_flight"], \
+                f"RX loss with RC still sent (longest loop gap {gap_s * 1e3:.0f} ms)"
+            fc.rc_stopped = True  # the companion computer stops sending RC
+            _stream(fc, v, 1.5, ref=hover)
+            sm = fc.summary()
+            print("\nRC stopped:", sm["rx_failsafe"], "flags", sm["arming_disable_flags"])
+            assert sm["rx_failsafe_in_flight"] is True
+            assert "RXLOSS" in sm["rx_failsafe"]
+        finally:
+            fc.close()
+            if ok:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     assert our_namespaces() <= before
     assert msp.ARMING_DISABLE_FLAG_NAMES[7] == "THROTTLE"
     assert math.isfinite(float(v.x[2]))
