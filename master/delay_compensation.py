@@ -208,7 +208,8 @@ class Compensation:
         xi, xi_dot = tuple(d.x[POS]), tuple(d.x[VEL])
         q, q_psi = tuple(d.x[QUAT]), tuple(d.yaw_quaternion)
         if self.shadow is not None and sticks is not None and d.armed:
-            roll_forward(self.shadow, d, sticks, h_up, self.cfg.lead_dt_s)
+            roll_forward(self.shadow, d, sticks, h_up, self.cfg.lead_dt_s,
+                         self.cfg.lead_max_steps)
             s = self.shadow
             xi, xi_dot, q, q_psi = s.x[POS], s.x[VEL], s.x[QUAT], s.yaw_quaternion
             self.lead_s.append(h_up)

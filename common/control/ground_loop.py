@@ -80,6 +80,9 @@ class ControlConfig:
     lead_max_s: float = param(1.0, gt=0, le=5.0,
                               doc="an up-link age beyond this is a fault, not a delay: no "
                                   "lead then (the link's failsafe holds sooner)")
+    lead_max_steps: int = param(125, ge=1, le=10_000,
+                                doc="steps of one lead rollout at most: a longer ĥ_up takes "
+                                    "longer steps (a bounded cost per reference)")
     ground_silence_s: float = param(0.3, gt=0, le=5,
                                     doc="slave: no fresh F_u this long -> onboard hold")
     ground_limit_hold_s: float = param(0.5, gt=0, le=60,

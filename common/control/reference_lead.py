@@ -26,8 +26,13 @@ from common.control.virtual_pid import Sticks
 
 
 def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
-                 dt_s: float) -> int:
+                 dt_s: float, max_steps: int | None = None) -> int:
     """Put ``shadow`` in ``drone``'s state and step it ``horizon_s`` ahead with ``sticks``.
+
+    Steps of ``dt_s``, or of ``horizon_s / max_steps`` when that is longer: the cost of
+    one rollout is bounded (each step is the virtual drone's, ~16 µs here, and one
+    rollout runs per reference sent, at 100 Hz: 1 s at 2 ms steps was ~80 % of a core).
+    At 8 ms steps a 1 s rollout lands within 1 cm of the 1 ms one (stick corners).
 
     Copies the 13-state, the arming, the PID's integrators (the whole state of
     (3.5)–(3.8)) and, with an envelope, the governor's state (its jerk-limited vertical
@@ -41,6 +46,8 @@ def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
         sgov.z[:] = gov.z
     if horizon_s <= 0.0:
         return 0
+    if max_steps is not None:
+        dt_s = max(dt_s, horizon_s / max_steps)
     n = math.ceil(horizon_s / dt_s - 1e-9)
     last = horizon_s - (n - 1) * dt_s
     for i in range(n):

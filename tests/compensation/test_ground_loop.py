@@ -236,3 +236,22 @@ def test_the_lead_rolls_over_the_measured_age_but_never_beyond_lead_max_s(
         assert ahead > 0.05 and list(comp.lead_s)[-1] == pytest.approx(0.2)
     else:
         assert ahead == 0.0 and list(comp.lead_s)[-1] == 0.0
+
+
+def test_a_long_lead_takes_at_most_lead_max_steps_and_stays_within_a_centimetre() -> None:
+    """ĥ_up = 1 s (lead_max_s) at 2 ms steps would be 500 steps of the virtual drone per
+    reference sent (~80 % of a core at 100 Hz here); [control] lead_max_steps (125) makes
+    the steps 8 ms instead, and the led position stays within 1 cm of the 1 ms rollout
+    with the sticks in a corner."""
+    cfg = ControlConfig.from_section(CF.section("control"))
+    assert cfg.lead_max_steps == 125
+    d, shadow = build_drone(CF), build_drone(CF)
+    d.armed = True
+    s = Sticks(roll=1.0, pitch=-1.0, yaw=1.0, thrust=-0.5)
+    for _ in range(300):
+        d.step(s, 0.001)
+    assert roll_forward(shadow, d, s, 1.0, 0.001) == 1000
+    fine = np.array(shadow.x[0:3])
+    assert roll_forward(shadow, d, s, 1.0, cfg.lead_dt_s, cfg.lead_max_steps) == 125
+    assert float(np.linalg.norm(np.array(shadow.x[0:3]) - fine)) < 0.01
+    assert roll_forward(shadow, d, s, 0.2, cfg.lead_dt_s, cfg.lead_max_steps) == 100
