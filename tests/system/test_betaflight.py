@@ -250,12 +250,14 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
     with Namespace(f"qtbf{os.getpid()}-2") as ns:
         sitl = Sitl(ensure_sitl(), tmp_path / "run", ns)
         sitl.start()
+        t: threading.Thread | None = None
+        line_fd = -1
+        running = True
         try:
             tcp = sitl.connect_msp()  # the board's side of the wire
             board_fd = tcp.fd
             line_fd, term_fd = pty.openpty()
             raw_8n1(term_fd, 115200)
-            running = True
 
             def bridge() -> None:  # bytes both ways, as a USB-UART adapter moves them
                 while running:
@@ -275,21 +277,27 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
             st = msp.parse_status_ex(port.ask(msp.MSP_STATUS_EX).payload)
             assert not st.armed
             channels = [1400, 1600, 1000, 1500, 1000, 1000, 1000, 1000]
-            for _ in range(5):
+            # sent AETR (roll, pitch, throttle, yaw, AUX...), read back in Betaflight's
+            # own order (roll, pitch, yaw, throttle, AUX...): the channel map applied.
+            # RC at 50 Hz until Betaflight's receiver link is up: it shows its failsafe
+            # values (sticks centred) until valid frames have come for its recovery
+            # period (>= 100 ms), as a board does after its receiver binds
+            roll, pitch, thr, yaw, *aux = channels
+            want, got, t_end = [roll, pitch, yaw, thr, *aux], None, time.monotonic() + 3.0
+            while got != want and time.monotonic() < t_end:
                 port.write(msp.set_raw_rc(channels))
                 time.sleep(0.02)
                 port.pump()
-            rc = port.ask(msp.MSP_RC).payload
-            # sent AETR (roll, pitch, throttle, yaw, AUX...), read back in Betaflight's
-            # own order (roll, pitch, yaw, throttle, AUX...): the channel map applied
-            roll, pitch, thr, yaw, *aux = channels
-            assert list(struct.unpack("<8H", rc[:16])) == [roll, pitch, yaw, thr, *aux]
+                got = list(struct.unpack("<8H", port.ask(msp.MSP_RC).payload[:16]))
+            assert got == want
             assert port.parser.bad_checksums == 0
-            running = False
-            t.join(1)
-            os.close(line_fd)
             port.close()
         finally:
+            running = False  # the bridge stops before the descriptors close
+            if t is not None:
+                t.join(1)
+            if line_fd >= 0:
+                os.close(line_fd)
             sitl.close()
     assert our_namespaces() <= before
 
