@@ -180,12 +180,16 @@ def wait_for(pred: Any, timeout_s: float, step_s: float = 0.05) -> bool:
 
 def stop_after_disarm(m: Proc, timeout_s: float, after_s: float = 1.0) -> int:
     """Wait until the master sent the disarm (the square is flown and the slave is down),
-    ``after_s`` more for the slave's last reports, then SIGINT it (it stops its slave and
+    then 0.2 s after its result (at most ``after_s`` after it) for the slave's last
+    reports, then SIGINT it (it stops its slave and
     writes the summaries); its exit code. A master that stops by itself first (its
     ``--duration``) ends the wait."""
     ok = wait_for(lambda: "command disarm" in m.output() or not m.alive(), timeout_s, 0.1)
     assert ok, f"no disarm within {timeout_s} s\n{m.output()[-3000:]}"
-    time.sleep(after_s)
+    # a moment after the disarm's result (the slave's last reports), or after_s if none
+    if wait_for(lambda: "the real drone: disarm done" in m.output() or not m.alive(),
+                after_s, 0.02):
+        time.sleep(0.2)
     m.signal(signal.SIGINT)
     return m.wait(30)
 
@@ -281,7 +285,7 @@ def script():
     try:
         if not wait_log(os.environ["QUADTELE_MASTER_LOG"], "link up after", 60):
             mark("no_link"); return
-        mark("link_up"); time.sleep(1.0)
+        mark("link_up"); time.sleep(0.5)
         press(B["arm"]); mark("arm"); time.sleep(0.5)
         press(B["takeoff"]); mark("takeoff")
         if not wait_log(os.environ["QUADTELE_SLAVE_LOG"], "-> flying", 30):
@@ -296,7 +300,7 @@ def script():
         time.sleep(2.0)
         press(B["land"]); mark("land")
         if wait_log(os.environ["QUADTELE_SLAVE_LOG"], "-> landed", 40):
-            mark("landed"); time.sleep(1.5)
+            mark("landed"); time.sleep(0.7)
     finally:
         mark("stop")
         os.kill(os.getpid(), signal.SIGINT)

@@ -14,7 +14,7 @@ Two ways to fly:
   replayed). Starting the relay last makes ``outage AT`` independent of start-up time.
 
 The scripted square is shortened by config (:data:`SHORT_SQUARE`: 1 m side, 1 m high,
-~13 s) and the master is stopped by SIGINT 1 s after it logged ``command disarm`` (the
+~13 s) and the master is stopped by SIGINT 0.2 s after it logged the disarm's result (the
 master has no "stop when the mission is over" option).
 """
 
@@ -287,6 +287,9 @@ def _sets(items: Sequence[str]) -> list[str]:
     return [a for s in items for a in ("--set", s)]
 
 
+DISARM_SETTLE_S = 0.2  # after the disarm's result: the slave's reports of its last ticks
+
+
 def _stop_after_mission(master: Proc, *, min_elapsed_s: float, after_disarm_s: float,
                         timeout_s: float, during: Callable[[], None] | None = None) -> None:
     """Wait for ``command disarm`` (end of the square) and ``min_elapsed_s`` since start."""
@@ -294,7 +297,16 @@ def _stop_after_mission(master: Proc, *, min_elapsed_s: float, after_disarm_s: f
     if during is not None:
         during()
     t_disarm, _ = master.wait_for(r"command disarm", timeout_s)
-    stop_at = max(t_disarm + after_disarm_s, master.t_start + min_elapsed_s)
+    # the disarm's result is the slave's last word on the mission: a moment after it
+    # (its final reports) or, when no result comes, after_disarm_s after the command
+    t_done = t_disarm + after_disarm_s
+    while time.monotonic() < t_done:
+        hit = master.find(r"the real drone: disarm done")
+        if hit is not None:
+            t_done = min(t_done, hit[0] + DISARM_SETTLE_S)
+            break
+        time.sleep(0.02)
+    stop_at = max(t_done, master.t_start + min_elapsed_s)
     while time.monotonic() < stop_at:
         assert master.alive(), f"master died:\n{master.tail()}"
         time.sleep(0.05)
