@@ -3,7 +3,8 @@ headless Chromium, its slave, the relay and the recorder, sampled every 10 s. It
 do not depend on timing (it runs in the ``untimed`` lane, at idle priority, where the
 loops' timing verdicts mean nothing): every process is sampled alive at every sample, the
 page answers, the flight log grows, no file descriptor leaks, the verdicts and the figure
-are written, and nothing the soak started is left running."""
+are written, and nothing the soak started is left running. At normal priority (run
+alone) its flight also has no failsafe."""
 
 from __future__ import annotations
 
@@ -54,6 +55,12 @@ def test_a_short_soak_samples_every_process_and_cleans_up(tmp_path: Path) -> Non
         {"master": 8, "page": 8, "slave": 8}, v["rss"]
     assert v["mcap"]["rate_bytes_per_min"], v["mcap"]
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert doc["summary"]["failsafe_events"] == 0, doc["summary"]
+    # a link-loss failsafe is a timing verdict: at idle priority (make test's untimed
+    # lane) the flights beside it starve the soak's slave and its master for longer than
+    # the 0.5 s hold (5 failsafes were seen there); at normal priority there must be none
+    if os.sched_getscheduler(0) != os.SCHED_IDLE:
+        assert doc["summary"]["failsafe_events"] == 0, doc["summary"]
+    else:
+        print(f"\nat idle priority: {doc['summary']['failsafe_events']} link-loss failsafes")
     assert doc["master_exit"] == 0, text
     assert not [p for p in doc["pids"].values() if alive(p)], doc["pids"]

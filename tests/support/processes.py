@@ -300,7 +300,7 @@ def script():
         time.sleep(2.0)
         press(B["land"]); mark("land")
         if wait_log(os.environ["QUADTELE_SLAVE_LOG"], "-> landed", 40):
-            mark("landed"); time.sleep(0.7)
+            mark("landed"); time.sleep(1.5)
     finally:
         mark("stop")
         os.kill(os.getpid(), signal.SIGINT)
