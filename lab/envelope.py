@@ -399,35 +399,36 @@ def summarise(rows: list[dict[str, Any]], cfg: SweepConfig, plant: Plant,
 
 _QUEUE: Any = None  # a worker process's progress queue (set by _init_worker)
 
+FlyBatch = Callable[[Any, Any, Sequence[int], "Callable[[float], None] | None"],
+                    list[dict[str, Any]]]
+"""``fly(plant, cfg, seeds, progress)``: one batch of pilots, one row per (pilot, delay)."""
+
 
 def _init_worker(q: Any) -> None:
     global _QUEUE
     _QUEUE = q
 
 
-def _worker_batch(plant: Plant, cfg: SweepConfig, seeds: list[int], index: int
+def _worker_batch(fly: FlyBatch, plant: Any, cfg: Any, seeds: list[int], index: int
                   ) -> list[dict[str, Any]]:
     def progress(frac: float) -> None:
         _QUEUE.put((index, frac))
 
-    return fly_batch(plant, cfg, seeds, progress)
+    return fly(plant, cfg, seeds, progress)
 
 
-def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
-              workers: int = 1) -> dict[str, Any]:
-    """Every batch of pilots; returns ``{"flights": [...], "summary": {...}}``.
+def fly_batches(fly: FlyBatch, plant: Any, cfg: Any, *, show_progress: bool = True,
+                workers: int = 1, desc: str = "envelope sweep", ok_key: str = "inside"
+                ) -> list[dict[str, Any]]:
+    """Every batch of ``cfg.batch`` pilots of ``cfg.seeds`` flown by ``fly`` (a
+    module-level function, so that a worker process can be handed it), with a progress
+    bar in flights (``ok_key``: the row's flag counted in the bar); the rows in seed order.
 
     ``workers`` > 1 flies the batches in that many processes (forked), each on the
     serial kernels: on a 2-core machine shared with other work this is several times
     faster than numba's threads (measured: the prange kernels spend most of their time
     waiting for each other when the cores are busy).
     """
-    from common.sim import kernels as kern
-
-    if not kern.HAVE_NUMBA:
-        raise RuntimeError("the envelope sweep needs the numba kernels (pip install numba; "
-                           "unset QUADTELE_NO_NUMBA)")
-    t0 = time.perf_counter()
     seeds = cfg.seeds
     batches = [seeds[i:i + cfg.batch] for i in range(0, len(seeds), cfg.batch)]
     sizes = [len(b) * len(cfg.delays_s) for b in batches]
@@ -441,7 +442,7 @@ def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
         ctx = mp.get_context("fork")
         queue = ctx.Queue()
         pool = ctx.Pool(workers, initializer=_init_worker, initargs=(queue,))
-    bar = _progress_bar(sum(sizes), show_progress)
+    bar = _progress_bar(sum(sizes), show_progress, desc)
 
     def advance(i: int, frac: float) -> None:
         step = frac * sizes[i] - done[i]
@@ -453,16 +454,16 @@ def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
         advance(i, 1.0)
         results[i] = out
         flown = [r for res in results if res is not None for r in res]
-        bar.set_postfix(inside=f"{sum(r['inside'] for r in flown)}/{len(flown)}")
+        bar.set_postfix({ok_key: f"{sum(r[ok_key] for r in flown)}/{len(flown)}"})
 
     try:
         if pool is None:
             for i, b in enumerate(batches):
-                finished(i, fly_batch(plant, cfg, b, functools.partial(advance, i)))
+                finished(i, fly(plant, cfg, b, functools.partial(advance, i)))
         else:
             import queue as queue_mod
 
-            pending = {i: pool.apply_async(_worker_batch, (plant, cfg, b, i))
+            pending = {i: pool.apply_async(_worker_batch, (fly, plant, cfg, b, i))
                        for i, b in enumerate(batches)}
             while pending:
                 try:
@@ -477,15 +478,29 @@ def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
         if pool is not None:
             pool.terminate()
             pool.join()
-    rows = [r for res in results if res is not None for r in res]
+    return [r for res in results if res is not None for r in res]
+
+
+def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
+              workers: int = 1) -> dict[str, Any]:
+    """Every batch of pilots; returns ``{"flights": [...], "summary": {...}}``
+    (:func:`fly_batches`, ``workers`` processes)."""
+    from common.sim import kernels as kern
+
+    if not kern.HAVE_NUMBA:
+        raise RuntimeError("the envelope sweep needs the numba kernels (pip install numba; "
+                           "unset QUADTELE_NO_NUMBA)")
+    t0 = time.perf_counter()
+    workers = max(1, min(int(workers), -(-cfg.pilots // cfg.batch)))
+    rows = fly_batches(fly_batch, plant, cfg, show_progress=show_progress, workers=workers)
     return {"flights": rows, "summary": summarise(rows, cfg, plant,
                                                   time.perf_counter() - t0, workers)}
 
 
-def _progress_bar(total: int, show: bool) -> Any:
+def _progress_bar(total: int, show: bool, desc: str = "envelope sweep") -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="flight", desc="envelope sweep", disable=not show,
+    return tqdm(total=total, unit="flight", desc=desc, disable=not show,
                 dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.0f}/{total} "
                 "[{elapsed}<{remaining}{postfix}]")
 
@@ -493,6 +508,26 @@ def _progress_bar(total: int, show: bool) -> Any:
 # --------------------------------------------------------------------------------------
 # Figure
 # --------------------------------------------------------------------------------------
+def histogram_panels(axes: Any, panels: Sequence[tuple[str, str, float | None]],
+                     values: Callable[[str, float], list[float]],
+                     delays: Sequence[float]) -> None:
+    """One histogram per (metric key, label, bound or None) of ``panels`` on ``axes``,
+    a series per delay (``values(key, delay)``), the bound drawn dashed."""
+    for ax, (key, label, bound) in zip(axes, panels, strict=True):
+        every = [v for d in delays for v in values(key, d)] + ([bound] if bound is not None
+                                                              else [])
+        lo, hi = (min(every), max(every)) if every else (0.0, 1.0)
+        pad = 0.05 * (hi - lo) if hi > lo else 0.05 * max(abs(hi), 1.0)
+        bins = np.linspace(lo - pad, hi + pad, 41)
+        for d in delays:
+            ax.hist(values(key, d), bins=bins, alpha=0.55, label=f"delay {1e3 * d:.0f} ms")
+        if bound is not None:
+            ax.axvline(bound, color="k", ls="--", lw=1, label="bound")
+        ax.set_xlabel(label)
+        ax.set_ylabel("flights")
+        ax.legend(fontsize=8)
+
+
 def plot_histograms(result: dict[str, Any], path: str | Path) -> Path:
     """Histograms of the flight metrics per delay, with the bounds drawn (PNG)."""
     import matplotlib
@@ -517,19 +552,7 @@ def plot_histograms(result: dict[str, Any], path: str | Path) -> Path:
                     for r in sel]
         return [r[key] for r in sel if r[key] is not None]
 
-    for ax, (key, label, bound) in zip(axes.ravel(), panels, strict=True):
-        every = [v for d in delays for v in values(key, d)] + ([bound] if bound is not None
-                                                              else [])
-        lo, hi = (min(every), max(every)) if every else (0.0, 1.0)
-        pad = 0.05 * (hi - lo) if hi > lo else 0.05 * max(abs(hi), 1.0)
-        bins = np.linspace(lo - pad, hi + pad, 41)
-        for d in delays:
-            ax.hist(values(key, d), bins=bins, alpha=0.55, label=f"delay {1e3 * d:.0f} ms")
-        if bound is not None:
-            ax.axvline(bound, color="k", ls="--", lw=1, label="bound")
-        ax.set_xlabel(label)
-        ax.set_ylabel("flights")
-        ax.legend(fontsize=8)
+    histogram_panels(axes.ravel(), panels, values, delays)
     a = s["all"]
     fig.suptitle(f"{s['pilots']} beginner pilots x {len(delays)} delays, "
                  f"{s['duration_s']:g} s each ({'+'.join(s['sticks'])}): "
