@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 
 from common.config import ConfigError, ConfigFile
-from common.config.paths import DEFAULT_CONFIG, config_dir
+from common.config.paths import config_dir
 from common.control.box_guard import GUARD_BOX, GUARD_SPEED, distance_outside, guard_reference
 from common.control.envelope_governor import LIMITS, Walls, pack_governor
 from common.control.obstacle_avoidance import ObstacleAvoidance, ObstacleAvoidanceConfig
@@ -87,9 +87,12 @@ from lab.envelope import (
     Plant,
     _percentiles,
     _whole,
+    add_sweep_arguments,
     fly_batches,
     histogram_panels,
+    save_figure,
     workspace_box_r,
+    worst_flights,
 )
 from slave.avoidance import AvoidanceConfig, ObstacleBins
 from slave.world import WorldConfig
@@ -567,16 +570,7 @@ def summarise(rows: list[dict[str, Any]], cfg: AvoidanceSweepConfig, plant: Plan
             out[m] = _percentiles(vals, low=m in LOW)
         return out
 
-    worst: dict[str, Any] = {}
-    for m in METRICS:
-        low = m in LOW
-
-        def key(r: dict[str, Any], m: str = m, low: bool = low) -> float:
-            return r[m] if r[m] is not None else (math.inf if low else -math.inf)
-
-        pick = min(rows, key=key) if low else max(rows, key=key)
-        worst[m] = {"seed": pick["seed"], "world_seed": pick["world_seed"],
-                    "delay_s": pick["delay_s"], m: pick[m]}
+    worst = worst_flights(rows, METRICS, LOW, ("seed", "world_seed", "delay_s"))
     return {
         "pilots": cfg.pilots,
         "seeds": [cfg.seed, cfg.seed + cfg.pilots - 1],
@@ -657,11 +651,7 @@ def plot_histograms(result: dict[str, Any], path: str | Path) -> Path:
     fig.suptitle(f"{s['pilots']} beginner pilots x {len(delays)} delays in random "
                  f"{Path(s['world']).stem} worlds, {s['duration_s']:g} s each, avoidance "
                  f"{s['avoidance']}: {a['collision_free']}/{a['flights']} collision-free")
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------
@@ -675,28 +665,12 @@ def _parser() -> argparse.ArgumentParser:
                     "the delay line, the slave's box guard and avoidance (its own range "
                     "sensor), the bounded slave law and the emulator's collisions, batched "
                     "on the kernels.")
-    ap.add_argument("--pilots", type=int, default=1000, help="number of pilots (seeds)")
-    ap.add_argument("--out", default="build/avoidance.json", help="result JSON")
-    ap.add_argument("--fig", default=None, help="histogram figure (PNG)")
-    ap.add_argument("--delays", default="0,0.25", help="link delays in s, comma-separated")
-    ap.add_argument("--duration-s", type=float, default=60.0, help="pilot flight time")
-    ap.add_argument("--settle-s", type=float, default=3.0,
-                    help="sticks centred at the end, the real drone catching up")
-    ap.add_argument("--seed", type=int, default=0, help="first pilot seed")
-    ap.add_argument("--batch", type=int, default=25, help="pilots per batch")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                    help="processes flying batches in parallel (default: one per core)")
+    add_sweep_arguments(ap, out="build/avoidance.json", duration_s=60.0, batch=25)
     ap.add_argument("--avoidance", choices=SIDES, default="both",
                     help="which side's avoidance flies (default both, as the live system)")
     ap.add_argument("--world", default=None,
                     help=f"world file with a [random] table (default [world] file, else "
                          f"{DEFAULT_WORLD})")
-    ap.add_argument("--sticks", choices=["all", "roll-pitch"], default="all",
-                    help="all four sticks, or roll and pitch only")
-    ap.add_argument("--config", default=str(DEFAULT_CONFIG))
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value (TOML syntax)")
-    ap.add_argument("--no-progress", action="store_true")
     return ap
 
 

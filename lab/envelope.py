@@ -338,6 +338,34 @@ def _percentiles(v: Array, low: bool = False) -> dict[str, float | None]:
             "mean": rounded(v.mean())}
 
 
+def worst_flights(rows: list[dict[str, Any]], metrics: Sequence[str], low: set[str] |
+                  frozenset[str], keys: Sequence[str] = ("seed", "delay_s")
+                  ) -> dict[str, Any]:
+    """Per metric the flight with its worst value (the least for those in ``low``, else
+    the largest; a None, not finite, is passed over): its ``keys`` and the value."""
+    worst: dict[str, Any] = {}
+    for m in metrics:
+        is_low = m in low
+
+        def key(r: dict[str, Any], m: str = m, is_low: bool = is_low) -> float:
+            return r[m] if r[m] is not None else (math.inf if is_low else -math.inf)
+
+        pick = min(rows, key=key) if is_low else max(rows, key=key)
+        worst[m] = {**{k: pick[k] for k in keys}, m: pick[m]}
+    return worst
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """``fig`` written to ``path`` (PNG, its folder made) and closed."""
+    import matplotlib.pyplot as plt
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def summarise(rows: list[dict[str, Any]], cfg: SweepConfig, plant: Plant,
               wall_s: float, workers: int = 1) -> dict[str, Any]:
     """Counts, the fraction inside the bounds, percentiles and the worst flights."""
@@ -361,15 +389,7 @@ def summarise(rows: list[dict[str, Any]], cfg: SweepConfig, plant: Plant,
         out["time_at_limits_s"] = lim
         return out
 
-    worst: dict[str, Any] = {}
-    for m in METRICS:
-        low = m == "min_flying_altitude_m"
-
-        def key(r: dict[str, Any], m: str = m, low: bool = low) -> float:
-            return r[m] if r[m] is not None else (math.inf if low else -math.inf)
-
-        pick = min(rows, key=key) if low else max(rows, key=key)
-        worst[m] = {"seed": pick["seed"], "delay_s": pick["delay_s"], m: pick[m]}
+    worst = worst_flights(rows, METRICS, {"min_flying_altitude_m"})
     return {
         "pilots": cfg.pilots,
         "seeds": [cfg.seed, cfg.seed + cfg.pilots - 1],
@@ -557,31 +577,25 @@ def plot_histograms(result: dict[str, Any], path: str | Path) -> Path:
     fig.suptitle(f"{s['pilots']} beginner pilots x {len(delays)} delays, "
                  f"{s['duration_s']:g} s each ({'+'.join(s['sticks'])}): "
                  f"{a['inside']}/{a['flights']} inside the bounds")
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="python -m lab.envelope",
-        description="Offline flight-envelope sweep: seeded beginner pilots through the "
-                    "virtual drone, the delay line, the slave's box guard and the bounded "
-                    "slave law, batched on the kernels.")
+def add_sweep_arguments(ap: argparse.ArgumentParser, *, out: str, duration_s: float,
+                        batch: int) -> None:
+    """The arguments every beginner sweep takes (pilots, delays, durations, seeds,
+    batches, workers, sticks, config, figure, progress), with its own defaults."""
     ap.add_argument("--pilots", type=int, default=1000, help="number of pilots (seeds)")
-    ap.add_argument("--out", default="build/envelope.json", help="result JSON")
+    ap.add_argument("--out", default=out, help="result JSON")
     ap.add_argument("--fig", default=None, help="histogram figure (PNG)")
     ap.add_argument("--delays", default="0,0.25", help="link delays in s, comma-separated")
-    ap.add_argument("--duration-s", type=float, default=40.0, help="pilot flight time")
+    ap.add_argument("--duration-s", type=float, default=duration_s, help="pilot flight time")
     ap.add_argument("--settle-s", type=float, default=3.0,
                     help="sticks centred at the end, the real drone catching up")
     ap.add_argument("--seed", type=int, default=0, help="first pilot seed")
-    ap.add_argument("--batch", type=int, default=125, help="pilots per batch")
+    ap.add_argument("--batch", type=int, default=batch, help="pilots per batch")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="processes flying batches in parallel (default: one per core)")
     ap.add_argument("--sticks", choices=["all", "roll-pitch"], default="all",
@@ -590,6 +604,15 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value (TOML syntax)")
     ap.add_argument("--no-progress", action="store_true")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m lab.envelope",
+        description="Offline flight-envelope sweep: seeded beginner pilots through the "
+                    "virtual drone, the delay line, the slave's box guard and the bounded "
+                    "slave law, batched on the kernels.")
+    add_sweep_arguments(ap, out="build/envelope.json", duration_s=40.0, batch=125)
     return ap
 
 
