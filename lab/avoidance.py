@@ -342,7 +342,8 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
     sp[ak.SP_CUT] = 1.0 if remote.world.on_collision == "cut" else 0.0
     sp[ak.SP_GROUND], sp[ak.SP_PERIOD] = plant.ground_z_m, 1.0 / spec.rate_hz
     sp[ak.SP_RANGE_MIN], sp[ak.SP_DT_SUB] = spec.range_min_m, plant.integrator_dt_s
-    sp[ak.SP_SUB_PER_CTRL] = sub_per_c
+    sp[ak.SP_SUB_PER_CTRL], sp[ak.SP_MEMORY] = sub_per_c, sa.memory_s
+    sp[ak.SP_BOX_LO_Z], sp[ak.SP_BOX_HI_Z] = plant.guard.lo_m[2], plant.guard.hi_m[2]
     u = np.ascontiguousarray(ObstacleBins(sa.bins, sa.band_m).u)
     BD = np.full((M, sa.bins), np.nan)
     BT = np.full(M, -math.inf)
@@ -369,6 +370,13 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
     SBT, SBO = np.full((M, n_b), np.nan), np.zeros((M, n_b, 3))
     SBD, SBR = np.zeros((M, n_b, 3)), np.full((M, n_b), np.nan)
     OUT = np.full((M, n_b, 3), np.nan)
+    # the vertical gaps and their memory: every scan of the last memory_s (a completion
+    # may come one tick late, so two slots spare)
+    n_mem = math.floor(sa.memory_s * spec.rate_hz + 1e-9) + 2
+    VG = np.full((M, 3), math.inf)
+    MEMP = np.full((M, n_mem, n_b, 3), np.nan)
+    MEMT = np.full((M, n_mem), -math.inf)
+    MEMI = np.zeros(M, np.int64)
     REF = np.zeros((M, kern.REF_SIZE))
     scans_taken = np.zeros(M)
     pending: list[tuple[float, np.ndarray, np.ndarray]] = []   # (arrival, rows, points)
@@ -439,7 +447,7 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
         ak.slave_ticks_batch(c_per_link, k * c_per_link, dt_c, Xs, Ss, Cs, REF, Ps, on, last,
                              mon, OBS, N_OBS, lo_r, hi_r, sp, u, BD, BT, BO, ST, beams,
                              limits, phases, SS, NOISE, LOST, NOISE_NEXT, LOST_NEXT, SBT, SBO,
-                             SBD, SBR, OUT)
+                             SBD, SBR, OUT, VG, MEMP, MEMT, MEMI)
         done_rows = np.flatnonzero(SS[:, ak.SS_COMPLETED] > scans_taken)
         if len(done_rows):  # scans completed: down the link (the same delay), next noise
             scans_taken[done_rows] = SS[done_rows, ak.SS_COMPLETED]

@@ -23,7 +23,9 @@ test_avoidance_sweep.py checks each against the object it re-states on the same 
   :mod:`common.world.geometry`), and the range sensor's beams due
   (:meth:`common.world.sensor.RangeSensor.advance`, casting with the compiled
   :func:`~common.world.geometry.sense_beams`), a completed scan folded into the bins
-  (:meth:`~slave.avoidance.ObstacleBins.update`).
+  (:meth:`~slave.avoidance.ObstacleBins.update`, free space carved along the rays in the
+  band) and into the vertical gaps (:meth:`~slave.avoidance.VerticalGaps.update`, the
+  last scans' obstacle returns above and below).
 
 ``QUADTELE_NO_NUMBA=1`` leaves them plain Python (far too slow for a sweep; the tests
 still compare them).
@@ -42,6 +44,7 @@ from common.maths.quaternion import Array
 from common.sim import virtual_kernels as vk
 from common.sim.kernels import HAVE_NUMBA, _jit, emulated_run, rk4_quat_step
 from common.world.geometry import nearest_obstacle, nearest_wall, sense_beams
+from slave.avoidance import ROOM_TOLERANCE_M
 
 # -- the master's avoidance parameters (AV) -------------------------------------------
 AV_ON, AV_BINS_PERIOD, AV_POINTS_PERIOD, AV_BINS, AV_RANGE = range(5)
@@ -50,8 +53,8 @@ AV_SIZE = 5
 # -- the slave's parameters (SP) -------------------------------------------------------
 SP_AVOID, SP_DISTANCE, SP_DELAY, SP_BRAKE, SP_BAND, SP_GO_NO_DATA, SP_TIMEOUT = range(7)
 SP_RADIUS, SP_SAFETY, SP_CUT, SP_GROUND, SP_PERIOD, SP_RANGE_MIN, SP_DT_SUB = range(7, 14)
-SP_SUB_PER_CTRL = 14
-SP_SIZE = 15
+SP_SUB_PER_CTRL, SP_MEMORY, SP_BOX_LO_Z, SP_BOX_HI_Z = 14, 15, 16, 17
+SP_SIZE = 18
 
 # -- per-vehicle slave statistics (ST) -------------------------------------------------
 ST_COLLISIONS, ST_MIN_OBS, ST_MIN_WALL, ST_SAFETY_S, ST_AVOID_S, ST_SCANS = range(6)
@@ -198,10 +201,11 @@ def virtual_known_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: Arra
 # --------------------------------------------------------------------------------------
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array) -> None:
+              band_m: float, u: Array, out: Array, go_no_data: bool = False) -> None:
     """:meth:`slave.avoidance.ObstacleBins.update`: the nearest horizontal distance per
-    sector (NaN: no beam covered it, inf: free) of the scan (origins ``o``, directions
-    ``d``, ranges ``r``) from (px, py, pz), into ``out`` (n_bins,)."""
+    sector (NaN: no beam crossed the band in it, inf: free) of the scan (origins ``o``,
+    directions ``d``, ranges ``r``) from (px, py, pz), free space carved along each ray
+    inside the band, into ``out`` (n_bins,)."""
     for k in range(n_bins):
         out[k] = math.nan
     two_pi = 2.0 * math.pi
@@ -213,18 +217,69 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
             continue
         hit = math.isfinite(ri)
         rr = ri if hit else 0.0
-        if hit and not abs(o[i, 2] + rr * dz - pz) <= band_m:
+        in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
+        h0 = o[i, 2] - pz
+        if dz > 0.0:
+            s_out = (band_m - h0) / dz
+        elif dz < 0.0:
+            s_out = (-band_m - h0) / dz
+        else:
+            s_out = math.inf
+        carved = (not in_band) and abs(h0) <= band_m
+        if not (in_band or carved):
             continue
+        exits = math.isfinite(s_out)
+        s = rr if in_band else (s_out if exits else 0.0)
         k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
-        if hit:
+        if in_band or (exits and not go_no_data):
             h = max(horiz, 1e-9)
-            rx = o[i, 0] + rr * horiz * (dx / h) - px
-            ry = o[i, 1] + rr * horiz * (dy / h) - py
+            rx = o[i, 0] + s * horiz * (dx / h) - px
+            ry = o[i, 1] + s * horiz * (dy / h) - py
             dist = rx * u[k, 0] + ry * u[k, 1]
         else:
             dist = math.inf
         if math.isnan(out[k]) or dist < out[k]:
             out[k] = dist
+
+
+@_jit()
+def fold_vertical(o: Array, d: Array, r: Array, t: float, px: float, py: float, pz: float,
+                  lo: Array, hi: Array, reach_m: float, memory_s: float, mem_p: Array,
+                  mem_t: Array, slot: int, out: Array) -> None:
+    """:meth:`slave.avoidance.VerticalGaps.update`: the scan's obstacle returns (those
+    on the room's faces left out, :func:`slave.avoidance.obstacle_returns`) into the
+    memory slot ``slot`` of ``mem_p`` (K, beams, 3; NaN: none) at time ``t`` in
+    ``mem_t`` (K,), then (d_up, d_down) over the slots of the last ``memory_s`` into
+    ``out[0:2]`` (inf: none) and the height pz in ``out[2]``."""
+    tol = ROOM_TOLERANCE_M
+    mem_t[slot] = t
+    for i in range(r.shape[0]):
+        ri = r[i]
+        ok = math.isfinite(ri)
+        for a in range(3):
+            c = o[i, a] + d[i, a] * ri if ok else math.nan
+            if ok and not (c > lo[a] + tol and c < hi[a] - tol):
+                ok = False
+            mem_p[slot, i, a] = c
+        if not ok:
+            mem_p[slot, i, 0] = math.nan
+    up, down = math.inf, math.inf
+    for s in range(mem_t.shape[0]):
+        if not (t - mem_t[s] <= memory_s):
+            continue
+        for i in range(mem_p.shape[1]):
+            qx = mem_p[s, i, 0]
+            if math.isnan(qx):
+                continue
+            rho = math.hypot(qx - px, mem_p[s, i, 1] - py)
+            if not rho <= reach_m:
+                continue
+            dz = mem_p[s, i, 2] - pz
+            if dz > rho and dz < up:
+                up = dz
+            if -dz > rho and -dz < down:
+                down = -dz
+    out[0], out[1], out[2] = up, down, pz
 
 
 @_jit()
@@ -246,11 +301,33 @@ def cut_toward(w: Array, u: Array, allowed: Array, passes: int) -> bool:
 
 
 @_jit()
-def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: Array
-                    ) -> bool:
+def vertical_cut(sign: float, d_z: float, edge: float, z: float, lead_z: float,
+                 vel_z: float, vz: float, sp: Array) -> tuple[float, float, bool]:
+    """The vertical of :func:`slave.avoidance.limit_reference` toward ``sign`` (+1 up,
+    −1 down), the obstacle ``d_z`` away (inf: none), the box's height ``edge`` winning,
+    from the drone's height ``z``: (lead, speed, cut)."""
+    if d_z == math.inf:
+        return lead_z, vel_z, False
+    g = d_z - sp[SP_RADIUS] - sp[SP_DISTANCE]
+    lead_ok = max(g - max(sign * vz, 0.0) * sp[SP_DELAY], 0.0)
+    lead_ok = max(lead_ok, sign * (edge - z))
+    speed_ok = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0))
+    cut = False
+    if sign * lead_z > lead_ok:
+        lead_z, cut = sign * lead_ok, True
+    if sign * vel_z > speed_ok:
+        vel_z, cut = sign * speed_ok, True
+    return lead_z, vel_z, cut
+
+
+@_jit()
+def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: Array,
+                    d_up: float = math.inf, d_down: float = math.inf) -> bool:
     """:func:`slave.avoidance.limit_reference` on the reference row ``ref`` (ξ, ξ̇, q_ψ;
-    REF_SIZE) in place, with the sector distances ``d`` from the drone at ``x``; True if
-    it was cut. ``work`` (4, n_bins ≥ 4) scratch."""
+    REF_SIZE) in place, with the sector distances ``d`` and the vertical ones ``d_up``,
+    ``d_down`` from the drone at ``x`` (the box's heights ``sp[SP_BOX_LO_Z]``,
+    ``sp[SP_BOX_HI_Z]`` winning); True if it was cut. ``work`` (4, n_bins ≥ 4)
+    scratch."""
     n = u.shape[0]
     al, asp = work[0], work[1]
     for k in range(n):
@@ -265,10 +342,19 @@ def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: A
     vel[0], vel[1] = ref[3], ref[4]
     cut_lead = cut_toward(lead, u, al, 3)
     cut_vel = cut_toward(vel, u, asp, 3)
-    if not (cut_lead or cut_vel):
+    lead_z, vel_z = ref[2] - x[2], ref[5]
+    lead_z, vel_z, cut_up = vertical_cut(1.0, d_up, sp[SP_BOX_LO_Z], x[2], lead_z, vel_z,
+                                         x[5], sp)
+    lead_z, vel_z, cut_down = vertical_cut(-1.0, d_down, sp[SP_BOX_HI_Z], x[2], lead_z,
+                                           vel_z, x[5], sp)
+    cut_z = cut_up or cut_down
+    if not (cut_lead or cut_vel or cut_z):
         return False
     ref[0], ref[1] = x[0] + lead[0], x[1] + lead[1]
     ref[3], ref[4] = vel[0], vel[1]
+    if cut_z:
+        ref[2] = x[2] + lead_z
+        ref[5] = vel_z
     return True
 
 
@@ -357,7 +443,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                       u: Array, BD: Array, BT: Array, BO: Array, ST: Array,
                       beams: Array, limits: Array, phases: Array, SS: Array,
                       NOISE: Array, LOST: Array, NOISE_NEXT: Array, LOST_NEXT: Array,
-                      SBT: Array, SBO: Array, SBD: Array, SBR: Array, OUT: Array) -> None:
+                      SBT: Array, SBO: Array, SBD: Array, SBR: Array, OUT: Array,
+                      VG: Array, MEMP: Array, MEMT: Array, MEMI: NDArray[np.int64]) -> None:
     """``n_ticks`` slave ticks (each ``dt``, at times (tick0 + j)·dt) of N flying
     drones in series, from the guarded reference REF (N, REF_SIZE) held: the avoidance's
     limit on it (when ``sp[SP_AVOID]``; the bins BD (N, n_bins) measured at BT (N,)
@@ -366,7 +453,10 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
     statistics ST (N, ST_SIZE)), and the sensor's beams (buffers SBT, SBO, SBD, SBR per
     vehicle; NOISE/LOST the current scan's draws, *_NEXT the next one's, copied in at a
     completion; a completed scan's returns as points in R in OUT (N, beams, 3), NaN
-    where none). A collision with ``sp[SP_CUT]`` stops the motors; a crashed drone that
+    where none). The vertical gaps (:class:`slave.avoidance.VerticalGaps`): VG (N, 3)
+    (d_up, d_down, the height they were measured at, at BT), from the memory MEMP (N, K,
+    beams, 3) of the last scans' obstacle returns at times MEMT (N, K), MEMI (N,) the
+    next slot. A collision with ``sp[SP_CUT]`` stops the motors; a crashed drone that
     reaches the floor rests there (landed: no more ticks)."""
     n_sub = int(sp[SP_SUB_PER_CTRL])
     dt_sub = sp[SP_DT_SUB]
@@ -394,7 +484,11 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                     sx, sy = x[0] - BO[i, 0], x[1] - BO[i, 1]
                     for k in range(d.shape[0]):
                         dist[k] = d[k] - (u[k, 0] * sx + u[k, 1] * sy)
-                if limit_reference(ref, x, dist, u, sp, lim_work):
+                d_up, d_down = math.inf, math.inf
+                if not t - BT[i] > sp[SP_TIMEOUT]:
+                    rise = x[2] - VG[i, 2]
+                    d_up, d_down = VG[i, 0] - rise, VG[i, 1] + rise
+                if limit_reference(ref, x, dist, u, sp, lim_work, d_up, d_down):
                     st[ST_AVOID_S] += dt
             if st[ST_CRASHED] != 0.0:
                 on[i] = False
@@ -411,7 +505,11 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
                 fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
-                          sp[SP_BAND], u, BD[i])
+                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0)
+                fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
+                              sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
+                              MEMT[i], MEMI[i], VG[i])
+                MEMI[i] = (MEMI[i] + 1) % MEMT.shape[1]
                 BT[i] = t
                 BO[i, 0], BO[i, 1] = x[0], x[1]
                 st[ST_SCANS] += 1.0

@@ -5,36 +5,62 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
 
 * **Bins.** Each completed scan is folded into ``n_bins`` horizontal sectors around the
   drone (72 of 5°, as MAVLink ``OBSTACLE_DISTANCE``): for each sector the nearest
-  horizontal distance of a return within ``band_m`` of the drone's height, where the
-  drone was when the beam was cast. A beam that returned nothing within its range marks
-  its sector free up to that range; a sector no beam covered has *no data*. Between
-  scans the distances follow the drone's own motion, d_i ← d_i − Δξ·u_i.
+  horizontal distance of a return within ``band_m`` of the drone's height z, where the
+  drone was when the beam was cast. Free space is carved along each ray inside the band
+  (OctoMap's idea): a beam cast from within the band whose return lies outside it, or
+  that returned nothing, proves its sector free up to where it leaves the band,
+  s_out = (±``band_m`` − (o_z − z))/d_z along the ray (o its origin, d its direction;
+  never, for a level beam): that point's horizontal distance bounds the sector as a
+  return would (a tilted drone's beams meet the floor or the ceiling beyond it; past it
+  the band is unseen). A level beam without a return marks its sector free; a sector no
+  beam crossed inside the band has *no data*. Between scans the distances follow the
+  drone's own motion, d_i ← d_i − Δξ·u_i.
+* **The vertical.** The returns of every beam (the up and down rangers, a scanner's
+  beams when the drone tilts) of the scans of the last ``memory_s`` — all of them, the
+  horizontal scan's too, as the drone moves through the room they paint the obstacles'
+  sides at the heights it flew — that lie within ρ ≤ r + ``distance_m`` horizontally of
+  the drone's vertical and farther below (above) its centre than ρ (the master's up and
+  down bins: more than 45° from the horizontal) bound the motion down (up): d_down
+  (d_up) the nearest such height difference, followed between scans by the drone's
+  own vertical motion. The room is not an obstacle: a return within
+  :data:`ROOM_TOLERANCE_M` of the room's floor, ceiling or walls is the room's (an
+  obstacle lower than that above the floor counts as floor: the box's floor margin
+  is far above it); the box's floor and ceiling margins bound the vertical as before.
+  Nothing seen below or above is no bound (the box's). The box wins: the bound never
+  holds the reference above the box's top nor below its floor margin (held there, the
+  drone would drift on into the ceiling or the floor with nothing pulling it back).
 * **The limit** (PX4's ``CP_DIST``, ``CP_DELAY``). With u_i the unit vector of sector i
-  and g_i = d_i − r − ``distance_m`` the room left before the safety distance (r the
-  airframe's radius), the reference is limited so that the drone stops at the safety
-  distance: its lead over the drone toward each sector, (ξ_ref − ξ)·u_i, at most
-  max(g_i − v_i τ, 0) with v_i = ξ̇·u_i and τ = ``delay_s``, and its speed toward the
-  sector, ξ̇_ref·u_i, at most sqrt(2 a_b max(g_i, 0)) (a_b = ``brake_accel_m_s2``).
-  Only the components *toward* a sector are cut: the pilot slides along an obstacle and
-  can always back away; nothing jumps where nothing is near (the reference passes as
-  the same floats).
+  (and of up, down) and g_i = d_i − r − ``distance_m`` the room left before the safety
+  distance (r the airframe's radius), the reference is limited so that the drone stops
+  at the safety distance: its lead over the drone toward each sector, (ξ_ref − ξ)·u_i,
+  at most max(g_i − v_i τ, 0) with v_i = ξ̇·u_i and τ = ``delay_s``, and its speed
+  toward the sector, ξ̇_ref·u_i, at most sqrt(2 a_b max(g_i, 0)) (a_b =
+  ``brake_accel_m_s2``). Only the components *toward* a sector are cut: the pilot
+  slides along an obstacle and can always back away; nothing jumps where nothing is
+  near (the reference passes as the same floats).
 * **No data.** Like PX4 with ``CP_GO_NO_DATA = 0``: no motion into a sector without
-  data (``go_no_data = true`` allows it); data older than ``data_timeout_s`` is none.
-
-The vertical is left to the box's floor and ceiling margins.
+  data (``go_no_data = true`` allows it, and then a beam leaving the band proves its
+  sector free beyond too); data older than ``data_timeout_s`` is none (vertically: no
+  bound).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from common.config import Section, param, read_config
 from common.maths.quaternion import Array
 from common.world.sensor import Scan
 from slave.reference import RefR
+
+#: Returns this close to the room's faces are the room's (floor, ceiling, walls), not an
+#: obstacle's: 3σ of the noisiest preset's range noise (lidar16, 3 cm) and some.
+ROOM_TOLERANCE_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -54,6 +80,8 @@ class AvoidanceConfig:
     go_no_data: bool = param(False, onoff=True, doc='"on": motion into a sector without '
                                                     'data is allowed (PX4 CP_GO_NO_DATA)')
     data_timeout_s: float = param(0.5, gt=0, unit="s", doc="older bins are no data")
+    memory_s: float = param(1.0, ge=0, unit="s", doc="the returns of the scans this recent "
+                                                     "bound the vertical")
 
     @classmethod
     def from_section(cls, sec: Section) -> AvoidanceConfig:
@@ -61,11 +89,13 @@ class AvoidanceConfig:
 
 
 class ObstacleBins:
-    """The nearest obstacle per horizontal sector (module docstring)."""
+    """The nearest obstacle per horizontal sector, free space carved along the rays
+    inside the band (module docstring)."""
 
-    def __init__(self, n_bins: int, band_m: float) -> None:
+    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False) -> None:
         self.n = n_bins
         self.band_m = band_m
+        self.go_no_data = go_no_data
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
         self.u = np.stack([np.cos(a), np.sin(a)], axis=1)
         self.d = np.full(n_bins, np.nan)  # NaN: no data
@@ -76,18 +106,29 @@ class ObstacleBins:
         """Fold a completed scan in (replacing the previous one)."""
         r = scan.ranges_m
         dirs = scan.directions_r
+        o = scan.origins_r
+        b = self.band_m
         horiz = np.hypot(dirs[:, 0], dirs[:, 1])
         ok = (horiz > 0.5) & ~np.isnan(r)  # beams within 60° of the horizontal
         hit = ok & np.isfinite(r)
-        z = scan.origins_r[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
-        ok &= ~hit | (np.abs(z - position[2]) <= self.band_m)
+        z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
+        in_band = hit & (np.abs(z - position[2]) <= b)
+        # the others prove their sector free up to where they leave the band, when they
+        # start in it: s_out along the ray (inf: a level beam never leaves it)
+        h0 = o[:, 2] - position[2]
+        dz = dirs[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_out = np.where(dz > 0, (b - h0) / dz, np.where(dz < 0, (-b - h0) / dz, np.inf))
+        carved = ok & ~in_band & (np.abs(h0) <= b)
+        ok = in_band | carved
+        s = np.where(in_band, r, np.where(carved & np.isfinite(s_out), s_out, 0.0))
         az = np.arctan2(dirs[:, 1], dirs[:, 0]) % (2 * math.pi)
         k = np.minimum((az * self.n / (2 * math.pi)).astype(int), self.n - 1)
-        # a return's horizontal distance from the drone's position now
-        pts = scan.origins_r[:, :2] + (np.where(hit, r, 0.0) * horiz)[:, None] * (
-            dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
+        # a return's (or a band exit's) horizontal distance from the drone's position now
+        pts = o[:, :2] + (s * horiz)[:, None] * (dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
         rel = pts - position[:2]
-        dist = np.where(hit, np.einsum("ij,ij->i", rel, self.u[k]), np.inf)
+        bounded = in_band | (carved & np.isfinite(s_out) & (not self.go_no_data))
+        dist = np.where(bounded, np.einsum("ij,ij->i", rel, self.u[k]), np.inf)
         d = np.full(self.n, np.nan)
         for kk in np.unique(k[ok]):
             d[kk] = float(np.min(dist[ok & (k == kk)]))
@@ -104,6 +145,55 @@ class ObstacleBins:
         return self.d - shift
 
 
+def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:
+    """The scan's returns as points in R (m, 3) less those on the room's faces (within
+    :data:`ROOM_TOLERANCE_M` of its floor, ceiling or walls: the room, not obstacles)."""
+    p = scan.points_r()
+    keep = np.all((p > np.asarray(room_lo) + ROOM_TOLERANCE_M)
+                  & (p < np.asarray(room_hi) - ROOM_TOLERANCE_M), axis=1)
+    return np.asarray(p[keep])
+
+
+class VerticalGaps:
+    """The nearest sensed obstacle straight above and below the drone (module
+    docstring): from the obstacle returns of the scans of the last ``memory_s`` within
+    ``reach_m`` (r + ``distance_m``) of the drone's vertical."""
+
+    def __init__(self, reach_m: float, room_lo: ArrayLike, room_hi: ArrayLike,
+                 memory_s: float) -> None:
+        self.reach_m = reach_m
+        self.room_lo = np.asarray(room_lo, float)
+        self.room_hi = np.asarray(room_hi, float)
+        self.memory_s = memory_s
+        self.memory: deque[tuple[float, Array]] = deque()  # (scan time, its points)
+        self.up = math.inf
+        self.down = math.inf
+        self.t_s = -math.inf
+        self.z0 = 0.0  # the height they are measured from
+
+    def update(self, scan: Scan, t_s: float, position: Array) -> None:
+        """Remember a completed scan's obstacle returns; the gaps from ``position``."""
+        self.memory.append((t_s, obstacle_returns(scan, self.room_lo, self.room_hi)))
+        while t_s - self.memory[0][0] > self.memory_s:
+            self.memory.popleft()
+        p = np.concatenate([pts for _, pts in self.memory])
+        rho = np.hypot(p[:, 0] - position[0], p[:, 1] - position[1])
+        dz = p[:, 2] - position[2]
+        near = rho <= self.reach_m
+        above, below = near & (dz > rho), near & (-dz > rho)
+        self.up = float(dz[above].min()) if above.any() else math.inf
+        self.down = float(-dz[below].max()) if below.any() else math.inf
+        self.t_s = t_s
+        self.z0 = float(position[2])
+
+    def distances(self, t_s: float, position: Array, timeout_s: float) -> tuple[float, float]:
+        """(d_up, d_down) from ``position`` (inf: nothing seen, or data too old)."""
+        if t_s - self.t_s > timeout_s:
+            return math.inf, math.inf
+        rise = float(position[2]) - self.z0
+        return self.up - rise, self.down + rise
+
+
 def cut_toward(w: Array, u: Array, allowed: Array, passes: int = 3) -> bool:
     """Cut the 2D vector ``w`` in place so that w·u_i ≤ allowed_i, the worst sector
     first, a few passes (cutting one component can raise another); True if cut."""
@@ -118,10 +208,23 @@ def cut_toward(w: Array, u: Array, allowed: Array, passes: int = 3) -> bool:
     return cut
 
 
+def vertical_bound(gap_m: float, v_toward: float, cfg: AvoidanceConfig
+                   ) -> tuple[float, float]:
+    """(allowed lead, allowed speed) toward an obstacle ``gap_m`` beyond the safety
+    distance approached at ``v_toward``: max(g − v τ, 0) and sqrt(2 a_b max(g, 0))."""
+    return (max(gap_m - max(v_toward, 0.0) * cfg.delay_s, 0.0),
+            math.sqrt(2.0 * cfg.brake_accel_m_s2 * max(gap_m, 0.0)))
+
+
 def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfig,
-                    radius_m: float) -> tuple[RefR, bool]:
-    """``ref`` bounded toward every sector (module docstring); ``ref`` itself and False
-    when nothing was near."""
+                    radius_m: float, up_down: tuple[float, float] = (math.inf, math.inf),
+                    box_z: tuple[float, float] = (-math.inf, math.inf)
+                    ) -> tuple[RefR, bool]:
+    """``ref`` bounded toward every sector and up and down (``up_down``: the distances
+    (d_up, d_down) of :class:`VerticalGaps`) (module docstring); ``ref`` itself and
+    False when nothing was near. ``box_z``: the heights (lo, hi) of the slave's box,
+    which win over the vertical bound: it never holds the reference above the box's top
+    nor below its floor."""
     gap = d - radius_m - cfg.distance_m
     if cfg.go_no_data:
         gap = np.where(np.isnan(gap), np.inf, gap)
@@ -135,33 +238,60 @@ def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfi
     allowed_speed = np.sqrt(2.0 * cfg.brake_accel_m_s2 * np.maximum(gap, 0.0))
     cut_lead = cut_toward(lead, u, allowed_lead)
     cut_vel = cut_toward(vel, u, allowed_speed)
-    if not (cut_lead or cut_vel):
+    # the vertical: up (+z) and down (−z) alike
+    lead_z = float(ref.xi[2]) - float(x[2])
+    vel_z = float(ref.xi_dot[2])
+    cut_z = False
+    for sign, d_z, edge in ((1.0, up_down[0], box_z[0]), (-1.0, up_down[1], box_z[1])):
+        if d_z == math.inf:
+            continue
+        lead_ok, speed_ok = vertical_bound(d_z - radius_m - cfg.distance_m,
+                                           sign * float(x[5]), cfg)
+        lead_ok = max(lead_ok, sign * (edge - float(x[2])))  # the box wins
+        if sign * lead_z > lead_ok:
+            lead_z, cut_z = sign * lead_ok, True
+        if sign * vel_z > speed_ok:
+            vel_z, cut_z = sign * speed_ok, True
+    if not (cut_lead or cut_vel or cut_z):
         return ref, False
     xi = np.array(ref.xi, float)
     xi_dot = np.array(ref.xi_dot, float)
     xi[0:2] = p + lead
     xi_dot[0:2] = vel
+    if cut_z:
+        xi[2] = float(x[2]) + lead_z
+        xi_dot[2] = vel_z
     return RefR(xi, xi_dot, ref.q_psi), True
 
 
 class Avoidance:
-    """The slave's collision prevention: bins from the sensor, the limit on the tick's
-    reference, the time spent at the limit."""
+    """The slave's collision prevention: bins and vertical gaps from the sensor, the
+    limit on the tick's reference, the time spent at the limit. ``room_lo``/``room_hi``:
+    the room in R (its floor, ceiling and walls are not obstacles)."""
 
-    def __init__(self, cfg: AvoidanceConfig, radius_m: float) -> None:
+    def __init__(self, cfg: AvoidanceConfig, radius_m: float, room_lo: ArrayLike,
+                 room_hi: ArrayLike) -> None:
         self.cfg = cfg
         self.radius_m = radius_m
-        self.bins = ObstacleBins(cfg.bins, cfg.band_m)
+        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data)
+        self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
+                                     cfg.memory_s)
         self.time_at_limit_s = 0.0
         self.scans = 0
 
     def sensed(self, scan: Scan, t_s: float, x: Array) -> None:
         self.bins.update(scan, t_s, x[0:3])
+        self.vertical.update(scan, t_s, x[0:3])
         self.scans += 1
 
-    def limit(self, ref: RefR, x: Array, t_s: float, dt_s: float) -> RefR:
+    def limit(self, ref: RefR, x: Array, t_s: float, dt_s: float,
+              box_z: tuple[float, float] = (-math.inf, math.inf)) -> RefR:
+        """The tick's reference bounded (``box_z``: the heights of the box it was kept
+        in, see :func:`limit_reference`)."""
         d = self.bins.distances(t_s, x[0:3], self.cfg.data_timeout_s)
-        out, changed = limit_reference(ref, x, d, self.bins.u, self.cfg, self.radius_m)
+        up_down = self.vertical.distances(t_s, x[0:3], self.cfg.data_timeout_s)
+        out, changed = limit_reference(ref, x, d, self.bins.u, self.cfg, self.radius_m,
+                                       up_down, box_z)
         if changed:
             self.time_at_limit_s += dt_s
         return out

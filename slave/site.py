@@ -203,7 +203,8 @@ class SlaveSite:
         self.link = link
         #: the world made solid (None with a vehicle given: its own physics) and the sensor
         self.contacts, self.sensor = _world_of(cfg, params, emulated=vehicle is None)
-        self.avoidance = (Avoidance(cfg.world.avoidance, params.radius_m)
+        self.avoidance = (Avoidance(cfg.world.avoidance, params.radius_m,
+                                    cfg.world.world.room_lo, cfg.world.world.room_hi)
                           if cfg.world is not None and cfg.world.avoidance is not None
                           else None)
         budget = cfg.world.scan_budget_bytes_per_s if cfg.world is not None else 0.0
@@ -283,7 +284,7 @@ class SlaveSite:
         ref, guard = self._reference(received, t_s, dt, x)
         ref, gflags = self._keep_in_box(ref, guard)  # the one place the reference is guarded
         if guard is not None:
-            ref = self._avoid(ref, x, t_s, dt)
+            ref = self._avoid(ref, x, t_s, dt, guard)
         self.vehicle.set_motors(self._motors_for(self.mode))
         if ref is not None or self.vehicle.streams:  # a firmware wants sensors always
             contacts = self.vehicle.ground_contacts
@@ -490,11 +491,14 @@ class SlaveSite:
             if self.scan_send_errors[type(exc).__name__] == 1:
                 log.error("slave: scan chunk not sendable (%s)", exc)
 
-    def _avoid(self, ref: RefR | None, x: np.ndarray, t_s: float, dt: float) -> RefR | None:
-        """The guarded reference bounded by the sensed obstacles (slave.avoidance)."""
+    def _avoid(self, ref: RefR | None, x: np.ndarray, t_s: float, dt: float,
+               guard: BoxGuard) -> RefR | None:
+        """The reference kept in ``guard``'s box bounded by the sensed obstacles
+        (slave.avoidance; the box's heights win over its vertical bound)."""
         if ref is None or self.avoidance is None:
             return ref
-        return self.avoidance.limit(ref, x, t_s, min(dt, self.vehicle.max_step_s))
+        return self.avoidance.limit(ref, x, t_s, min(dt, self.vehicle.max_step_s),
+                                    (float(guard.lo_m[2]), float(guard.hi_m[2])))
 
     def _virtual_r(self) -> RefR | None:
         """The newest master reference mapped to R (once per message)."""

@@ -239,14 +239,45 @@ def test_the_scan_folds_into_the_bins_as_the_slaves_obstacle_bins() -> None:
         c, s = math.cos(tilt / 2), math.sin(tilt / 2)
         x[6:10] = [cy * c, cy * s, sy * s, sy * c]   # q_yaw ⊗ q_roll
         scan = sensor.scan(x)
-        bins = ObstacleBins(72, 0.5)
         p = np.add(pos, [0.05, -0.02, 0.03])
-        bins.update(scan, 0.0, p)
-        out = np.empty(72)
-        ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, p[0], p[1], p[2], 72,
-                     0.5, bins.u, out)
-        np.testing.assert_allclose(out, bins.d, rtol=0, atol=1e-12, equal_nan=True)
-        assert np.isfinite(out).sum() > 5
+        for go in (False, True):
+            bins = ObstacleBins(72, 0.5, go)
+            bins.update(scan, 0.0, p)
+            out = np.empty(72)
+            ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, p[0], p[1], p[2],
+                         72, 0.5, bins.u, out, go)
+            np.testing.assert_allclose(out, bins.d, rtol=0, atol=1e-12, equal_nan=True)
+            assert np.isfinite(out).sum() > 5
+
+
+def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
+    """A drone flying over and beside the pillars, tilted, scan after scan (ring slots
+    reused, older scans forgotten after memory_s): the same (d_up, d_down)."""
+    from lab import avoidance_kernels as ak
+    from slave.avoidance import VerticalGaps
+
+    world = _scan_world()
+    sensor = RangeSensor(PRESETS["scan2d"], world, seed=2)
+    live = VerticalGaps(0.76, world.room_lo, world.room_hi, 0.25)
+    n_b = sensor.rays_per_scan
+    mem_p, mem_t = np.full((4, n_b, 3), np.nan), np.full(4, -math.inf)
+    out = np.empty(3)
+    rng = np.random.default_rng(3)
+    seen = 0
+    for k in range(12):
+        x = make_state((1.6 + 0.05 * k, 0.5, 0.3 + (0.3 * k) % 2.4))
+        c, s = math.cos(0.3 * rng.uniform(-1, 1)), math.sin(0.3 * rng.uniform(-1, 1))
+        x[6:10] = [c, s, 0.0, 0.0] if k % 2 else [c, 0.0, s, 0.0]
+        x[6:10] /= np.linalg.norm(x[6:10])
+        scan = sensor.scan(x)
+        t = 0.1 * k
+        live.update(scan, t, x[:3])
+        ak.fold_vertical(scan.origins_r, scan.directions_r, scan.ranges_m, t, x[0], x[1], x[2],
+                         np.asarray(world.room_lo), np.asarray(world.room_hi), 0.76, 0.25,
+                         mem_p, mem_t, k % 4, out)
+        assert (out[0], out[1]) == (live.up, live.down), k
+        seen += math.isfinite(out[0]) + math.isfinite(out[1])
+    assert seen > 3, seen
 
 
 def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
@@ -267,6 +298,8 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
         sp[ak.SP_DISTANCE], sp[ak.SP_DELAY], sp[ak.SP_BRAKE] = (cfg.distance_m, cfg.delay_s,
                                                               cfg.brake_accel_m_s2)
         sp[ak.SP_GO_NO_DATA], sp[ak.SP_RADIUS] = float(go), 0.26
+        box_z = (0.3, 2.5)
+        sp[ak.SP_BOX_LO_Z], sp[ak.SP_BOX_HI_Z] = box_z
         for _ in range(200):
             x = make_state(rng.uniform(-2, 2, 3))
             x[3:6] = rng.normal(0, 0.3, 3)
@@ -278,9 +311,10 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
                 d[rng.integers(72)] = np.nan
             ref = RefR(x[:3] + rng.normal(0, 2, 3), rng.normal(0, 3, 3),
                        np.array([1.0, 0, 0, 0]))
-            want, changed = limit_reference(ref, x, d, u, cfg, 0.26)
+            up_down = tuple(rng.choice([math.inf, rng.uniform(0.3, 2.5)]) for _ in range(2))
+            want, changed = limit_reference(ref, x, d, u, cfg, 0.26, up_down, box_z)
             row = np.concatenate([ref.xi, ref.xi_dot, ref.q_psi])
-            got = ak.limit_reference(row, x, d, u, sp, np.empty((4, 72)))
+            got = ak.limit_reference(row, x, d, u, sp, np.empty((4, 72)), *up_down)
             assert got == changed
             np.testing.assert_allclose(row[:3], want.xi, atol=1e-12)
             np.testing.assert_allclose(row[3:6], want.xi_dot, atol=1e-12)

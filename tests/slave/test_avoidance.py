@@ -3,16 +3,24 @@
 In-process: the master's reference runs straight through a pillar of the pillars world.
 With the 2D scanner and [avoidance] on, the drone stops at the safety distance and never
 touches it; without, it collides (the same run as tests/slave/test_collision.py). The
-limit cuts only the motion toward an obstacle: sliding along and backing away pass."""
+limit cuts only the motion toward an obstacle: sliding along and backing away pass. A
+tilted drone's beams that leave the vertical band still prove their sectors free up to
+there; the descent onto an obstacle below is bounded as the horizontal, the floor is not
+an obstacle."""
 
 from __future__ import annotations
+
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from common.config import ConfigError, ConfigFile
 from common.models.state import make_state
-from slave.avoidance import AvoidanceConfig, ObstacleBins, limit_reference
+from common.world.sensor import PRESETS, RangeSensor, Scan
+from common.world.world import World
+from slave.avoidance import Avoidance, AvoidanceConfig, ObstacleBins, limit_reference
 from slave.reference import RefR
 from slave.site import load_parts
 from tests.slave.test_collision import DEFAULT, PILLAR, R_DRONE, R_PILLAR, WorldSim
@@ -75,3 +83,122 @@ def test_avoidance_without_a_sensor_is_refused() -> None:
     cf = ConfigFile.load(DEFAULT).with_overrides(['avoidance.enabled="on"'])
     with pytest.raises(ConfigError, match=r"avoidance\.enabled needs a range sensor"):
         load_parts(cf)
+
+
+# --------------------------------------------------------------------------------------
+# Free space carved along the rays in the band; the vertical from what is seen below
+# --------------------------------------------------------------------------------------
+ROOM_LO, ROOM_HI = np.array([-4.0, -4.0, 0.0]), np.array([4.0, 4.0, 3.0])
+#: a low box (top at 0.8 m) at x = 2, on the floor
+LOW_BOX = """name = "low box"
+[[obstacle]]
+kind = "box"
+center = [2.0, 0.0, 0.4]
+size = [0.8, 0.8, 0.8]
+"""
+
+
+def _tilted(pos: tuple[float, float, float], pitch_rad: float) -> np.ndarray:
+    """A hovering state at ``pos`` pitched nose down by ``pitch_rad`` (about y_r)."""
+    x = make_state(pos)
+    x[6:10] = [np.cos(pitch_rad / 2), 0.0, np.sin(pitch_rad / 2), 0.0]
+    return x
+
+
+def _scan(world_toml: str | None, x: np.ndarray, tmp_path: Path) -> Scan:
+    world = World.empty(ROOM_LO, ROOM_HI)
+    if world_toml is not None:
+        f = tmp_path / "w.toml"
+        f.write_text(world_toml)
+        world = World.load(f, ROOM_LO, ROOM_HI)
+    return RangeSensor(PRESETS["scan2d"], world, seed=0).scan(x)
+
+
+def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_there(
+        tmp_path: Path) -> None:
+    """Pitched 20° in the empty room at 1.5 m, the scanner's front beams meet the floor
+    ~4 m out, far below the band: no return in it, yet each proves its sector free to
+    where it leaves the band, band_m / tan 20° ≈ 1.37 m (behind: rising toward the
+    ceiling alike; the level side beams see the walls). No sector is without data, and
+    the pilot may still fly forward (before the carving: forward was refused)."""
+    cfg = AvoidanceConfig(enabled=True)
+    pitch = np.radians(20.0)
+    x = _tilted((0.0, 0.0, 1.5), pitch)
+    bins = ObstacleBins(72, 0.5)
+    bins.update(_scan(None, x, tmp_path), 0.0, x[:3])
+    assert not np.isnan(bins.d).any()
+    ahead = bins.d[[0, 71]]                        # the sectors either side of +x
+    assert ahead == pytest.approx(0.5 / np.tan(pitch), rel=0.02)
+    assert bins.d[[35, 36]] == pytest.approx(0.5 / np.tan(pitch), rel=0.02)  # behind: up
+    assert bins.d[[17, 18, 53, 54]] == pytest.approx(4.0, abs=0.1)   # the sides: level, walls
+    fwd = RefR(np.array([0.3, 0.0, 1.5]), np.array([0.5, 0.0, 0.0]), np.array([1.0, 0, 0, 0]))
+    assert limit_reference(fwd, x, bins.d, bins.u, cfg, R_DRONE) == (fwd, False)
+    far = RefR(np.array([1.0, 0.0, 1.5]), np.array([3.0, 0.0, 0.0]), fwd.q_psi)
+    out, changed = limit_reference(far, x, bins.d, bins.u, cfg, R_DRONE)
+    room = 0.5 / np.tan(pitch) - R_DRONE - cfg.distance_m
+    assert changed and out.xi[0] == pytest.approx(room, abs=0.02)  # stops short of it
+    assert out.xi_dot[0] == pytest.approx(np.sqrt(2 * 2.5 * room), abs=0.05)
+
+
+def test_the_drone_is_kept_from_coming_down_onto_an_obstacle_below_not_onto_the_floor(
+        tmp_path: Path) -> None:
+    """Level at 1.5 m over a box whose top is at 0.8 m: the scanner passes over it and
+    the down ranger sees its top 0.7 m below, within the 0.76 m of radius + distance:
+    no further descent (climbing passes). Over the floor, the floor is not an obstacle:
+    the same descent passes. Moved on beside the box, its top, remembered, still bounds
+    the descent while it lies within radius + distance of the drone's vertical."""
+    cfg = AvoidanceConfig(enabled=True)
+    av = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
+    x = make_state((2.0, 0.0, 1.5))
+    av.sensed(_scan(LOW_BOX, x, tmp_path), 0.0, x)
+    assert av.vertical.down == pytest.approx(0.7, abs=0.03)
+    assert av.vertical.up == math.inf                          # the ceiling is the room's
+    down = RefR(np.array([2.0, 0.0, 1.2]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0, 0, 0]))
+    out = av.limit(down, x, 0.01, 0.002)
+    assert out.xi[2] == pytest.approx(1.5) and out.xi_dot[2] == 0.0
+    up = RefR(np.array([2.0, 0.0, 1.8]), np.array([0.0, 0.0, 1.0]), down.q_psi)
+    assert av.limit(up, x, 0.01, 0.002) is up
+    # beside the box (its edge 0.3 m away): the down ranger sees the floor, the top stays
+    x2 = make_state((2.7, 0.0, 1.5))
+    av.sensed(_scan(LOW_BOX, x2, tmp_path), 0.1, x2)
+    assert av.vertical.down == pytest.approx(0.7, abs=0.03)
+    assert av.limit(down, x2, 0.11, 0.002) is not down
+    # over the floor alone: the floor return does not bound the landing-like descent
+    fresh = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
+    x0 = make_state((-2.0, 0.0, 1.5))
+    fresh.sensed(_scan(LOW_BOX, x0, tmp_path), 0.0, x0)
+    assert fresh.vertical.down == math.inf
+    assert fresh.limit(down, x0, 0.01, 0.002) is down
+
+
+def test_the_descent_brakes_to_stop_at_the_safety_distance_above_an_obstacle() -> None:
+    """The vertical law is the horizontal one: lead ≤ max(g − v τ, 0), speed ≤
+    sqrt(2 a_b g), g = d_down − r − distance_m, only toward the obstacle."""
+    cfg = AvoidanceConfig(enabled=True)
+    u = ObstacleBins(72, 0.5).u
+    x = make_state((0.0, 0.0, 2.0))
+    x[5] = -0.5                                      # coming down at 0.5 m/s
+    free = np.full(72, np.inf)
+    d_down = R_DRONE + cfg.distance_m + 0.6          # 0.6 m of room left
+    ref = RefR(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -2.0]), np.array([1.0, 0, 0, 0]))
+    out, changed = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, d_down))
+    assert changed
+    assert out.xi[2] == pytest.approx(2.0 - (0.6 - 0.5 * cfg.delay_s))
+    assert out.xi_dot[2] == pytest.approx(-np.sqrt(2 * cfg.brake_accel_m_s2 * 0.6))
+    assert np.array_equal(out.xi[:2], ref.xi[:2])
+    assert limit_reference(ref, x, free, u, cfg, R_DRONE, (d_down, math.inf)) == (ref, False)
+
+
+def test_the_box_wins_over_the_vertical_bound() -> None:
+    """Above the box's top with an obstacle just below (no room left), the reference may
+    still come down to the box's top: held at the drone, it would drift on into the
+    ceiling (as the sweep's drones did before this)."""
+    cfg = AvoidanceConfig(enabled=True)
+    u = ObstacleBins(72, 0.5).u
+    x = make_state((0.0, 0.0, 2.7))
+    free = np.full(72, np.inf)
+    ref = RefR(np.array([0.0, 0.0, 2.3]), np.array([0.0, 0.0, -0.5]), np.array([1.0, 0, 0, 0]))
+    out, changed = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, 0.5), (0.3, 2.5))
+    assert changed and out.xi[2] == pytest.approx(2.5) and out.xi_dot[2] == 0.0
+    held, _ = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, 0.5))
+    assert held.xi[2] == pytest.approx(2.7)                   # without the box: held
