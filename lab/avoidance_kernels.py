@@ -201,13 +201,16 @@ def virtual_known_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: Arra
 # --------------------------------------------------------------------------------------
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool = False) -> None:
+              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array) -> None:
     """:meth:`slave.avoidance.ObstacleBins.update`: the nearest horizontal distance per
     sector (NaN: no beam crossed the band in it, inf: free) of the scan (origins ``o``,
     directions ``d``, ranges ``r``) from (px, py, pz), free space carved along each ray
-    inside the band, into ``out`` (n_bins,)."""
+    inside the band, into ``out`` (n_bins,); ``w`` (2, n_bins) scratch: per sector the
+    nearest return in the band and the farthest any beam proved free."""
     for k in range(n_bins):
         out[k] = math.nan
+        w[0, k] = math.inf
+        w[1, k] = -math.inf
     two_pi = 2.0 * math.pi
     for i in range(r.shape[0]):
         dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
@@ -238,8 +241,14 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
             dist = rx * u[k, 0] + ry * u[k, 1]
         else:
             dist = math.inf
-        if math.isnan(out[k]) or dist < out[k]:
-            out[k] = dist
+        out[k] = 0.0                                   # covered
+        if in_band and dist < w[0, k]:
+            w[0, k] = dist
+        if dist > w[1, k]:
+            w[1, k] = dist
+    for k in range(n_bins):
+        if not math.isnan(out[k]):
+            out[k] = min(w[0, k], w[1, k])
 
 
 @_jit()
@@ -462,6 +471,7 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
     dt_sub = sp[SP_DT_SUB]
     work = np.empty((5, 13))
     lim_work = np.empty((4, u.shape[0]))
+    fold_work = np.empty((2, u.shape[0]))
     dist = np.empty(u.shape[0])
     ref = np.empty(REF.shape[1])
     nrm = np.empty(3)
@@ -505,7 +515,7 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
                 fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
-                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0)
+                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work)
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
                               sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
                               MEMT[i], MEMI[i], VG[i])

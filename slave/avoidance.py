@@ -13,7 +13,9 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   never, for a level beam): that point's horizontal distance bounds the sector as a
   return would (a tilted drone's beams meet the floor or the ceiling beyond it; past it
   the band is unseen). A level beam without a return marks its sector free; a sector no
-  beam crossed inside the band has *no data*. Between scans the distances follow the
+  beam crossed inside the band has *no data*. A sector's distance is its nearest
+  return in the band, within the farthest its beams proved free (a steep beam leaving
+  the band early does not hide a level one's). Between scans the distances follow the
   drone's own motion, d_i ← d_i − Δξ·u_i.
 * **The vertical.** The returns of every beam (the up and down rangers, a scanner's
   beams when the drone tilts) of the scans of the last ``memory_s`` — all of them, the
@@ -129,9 +131,13 @@ class ObstacleBins:
         rel = pts - position[:2]
         bounded = in_band | (carved & np.isfinite(s_out) & (not self.go_no_data))
         dist = np.where(bounded, np.einsum("ij,ij->i", rel, self.u[k]), np.inf)
+        # per sector: the nearest return in the band, within the farthest any beam
+        # proved free (a steep beam leaving the band early does not hide a level one's)
         d = np.full(self.n, np.nan)
         for kk in np.unique(k[ok]):
-            d[kk] = float(np.min(dist[ok & (k == kk)]))
+            sel = ok & (k == kk)
+            d[kk] = min(float(np.min(dist[sel & in_band], initial=np.inf)),
+                        float(np.max(dist[sel])))
         self.d = d
         self.t_s = t_s
         self.origin = np.asarray(position[:2], float).copy()

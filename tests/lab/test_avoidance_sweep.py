@@ -245,7 +245,7 @@ def test_the_scan_folds_into_the_bins_as_the_slaves_obstacle_bins() -> None:
             bins.update(scan, 0.0, p)
             out = np.empty(72)
             ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, p[0], p[1], p[2],
-                         72, 0.5, bins.u, out, go)
+                         72, 0.5, bins.u, out, go, np.empty((2, 72)))
             np.testing.assert_allclose(out, bins.d, rtol=0, atol=1e-12, equal_nan=True)
             assert np.isfinite(out).sum() > 5
 

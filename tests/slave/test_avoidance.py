@@ -202,3 +202,15 @@ def test_the_box_wins_over_the_vertical_bound() -> None:
     assert changed and out.xi[2] == pytest.approx(2.5) and out.xi_dot[2] == 0.0
     held, _ = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, 0.5))
     assert held.xi[2] == pytest.approx(2.7)                   # without the box: held
+
+
+def test_a_steep_beam_leaving_the_band_early_does_not_hide_a_level_ones_free_space(
+        tmp_path: Path) -> None:
+    """Pitched 35°, the up ranger leans 35° forward: it counts as a horizontal beam (within
+    60°) and leaves the band 0.35 m out; the scanner's beams of the same sector prove it
+    free to band_m / tan 35° ≈ 0.71 m: the sector's distance is the farthest proof."""
+    pitch = np.radians(35.0)
+    x = _tilted((0.0, 0.0, 1.5), pitch)
+    bins = ObstacleBins(72, 0.5)
+    bins.update(_scan(None, x, tmp_path), 0.0, x[:3])
+    assert bins.d[0] == pytest.approx(0.5 / np.tan(pitch), rel=0.02)
