@@ -9,7 +9,9 @@ delay (0 and 250 ms by default), with the avoidance of the live system on both s
     beginner sticks ──► virtual drone (1 kHz, envelope governor braking for the box and
         for the master's map: 72 bins + up/down, common/control/obstacle_avoidance.py)
         ──► reference at 100 Hz ──► delay line ──► V→R mapping ──► the slave's box guard
-        ──► the slave's avoidance (its own scan2d sensor, slave/avoidance.py)
+        ──► the slave's avoidance (its own scan2d sensor, slave/avoidance.py: 72
+            sectors, free space carved along the rays in the band, up and down from
+            the last memory_s of returns)
         ──► bounded slave law + motors + quaternion model (500 Hz, 1 ms RK4)
         ──► contacts (slave/collision.py) ──► the sensor's beams (common/world/sensor.py)
         ──► scans ──► (the same delay) ──► the master's map ──► back to the virtual drone
