@@ -247,11 +247,12 @@ def test_a_long_lead_takes_at_most_lead_max_steps_and_stays_within_a_centimetre(
     assert cfg.lead_max_steps == 125
     d, shadow = build_drone(CF), build_drone(CF)
     d.armed = True
-    s = Sticks(roll=1.0, pitch=-1.0, yaw=1.0, thrust=-0.5)
+    s = Sticks(roll=1.0, pitch=-1.0, yaw=1.0, thrust=0.5)  # climbing: in the air
     for _ in range(300):
         d.step(s, 0.001)
     assert roll_forward(shadow, d, s, 1.0, 0.001) == 1000
     fine = np.array(shadow.x[0:3])
+    assert float(np.linalg.norm(fine - np.array(d.x[0:3]))) > 1.0  # the lead moves it
     assert roll_forward(shadow, d, s, 1.0, cfg.lead_dt_s, cfg.lead_max_steps) == 125
     assert float(np.linalg.norm(np.array(shadow.x[0:3]) - fine)) < 0.01
     assert roll_forward(shadow, d, s, 0.2, cfg.lead_dt_s, cfg.lead_max_steps) == 100
