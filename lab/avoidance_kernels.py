@@ -43,6 +43,7 @@ from common.control.workspace import FACES_WALLS
 from common.maths.quaternion import Array
 from common.sim import virtual_kernels as vk
 from common.sim.kernels import HAVE_NUMBA, _jit, emulated_run, rk4_quat_step
+from common.sim.numba_cache import drop_stale_cache
 from common.world.geometry import nearest_obstacle, nearest_wall, sense_beams
 from slave.avoidance import ROOM_TOLERANCE_M
 
@@ -551,37 +552,14 @@ def _drop_stale_cache() -> None:
     """Numba keys a function's on-disk cache on its own file only: the kernels here
     inline the governor, the virtual and emulated drones' kernels, the geometry and the
     bins, so an edit there would leave a stale compiled sweep. A stamp of those sources
-    next to the cache drops this module's cached kernels when they change (as
-    :func:`common.sim.virtual_kernels._drop_stale_cache` does for its own)."""
-    import hashlib
-    from pathlib import Path
-
+    next to the cache drops this module's cached kernels when they change
+    (:mod:`common.sim.numba_cache`, as for common/sim/virtual_kernels.py)."""
     from common.control import envelope_governor, obstacle_avoidance, workspace
     from common.sim import kernels
     from common.world import geometry
 
-    try:
-        # type: ignore: _jit types the kernel as a plain callable; numba's has a _cache
-        cache_dir = Path(virtual_known_step._cache._cache_path)  # type: ignore[attr-defined]
-    except AttributeError:  # pragma: no cover - another numba layout: keep its cache
-        return
-    h = hashlib.sha256()
-    for mod in (envelope_governor, obstacle_avoidance, workspace, kernels, vk, geometry):
-        h.update(Path(str(mod.__file__)).read_bytes())
-    stamp = h.hexdigest()
-    stamp_file = cache_dir / "avoidance_kernels.deps"
-    try:
-        if stamp_file.read_text() == stamp:
-            return
-    except OSError:
-        pass
-    try:
-        for f in cache_dir.glob("avoidance_kernels.*.nb[ic]"):
-            f.unlink(missing_ok=True)
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        stamp_file.write_text(stamp)
-    except OSError:  # pragma: no cover - read-only tree: numba then caches nowhere
-        pass
+    drop_stale_cache(virtual_known_step, "avoidance_kernels",
+                     (envelope_governor, obstacle_avoidance, workspace, kernels, vk, geometry))
 
 
 if HAVE_NUMBA:

@@ -42,6 +42,7 @@ from common.control.virtual_pid import VirtualPIDGains
 from common.control.workspace import FACES_WALLS, Workspace
 from common.maths.quaternion import Array
 from common.sim.kernels import HAVE_NUMBA, _jit, _numba, qmul4, rk4_quat_step
+from common.sim.numba_cache import drop_stale_cache
 
 # -- layout of K ----------------------------------------------------------------------
 K_KP0, K_KP1, K_KD0, K_KD1, K_KI0, K_KI1, K_KWP, K_KWI, K_ILIM = range(9)
@@ -266,35 +267,11 @@ def _drop_stale_cache() -> None:
     :func:`clamp_axis` (common/control/workspace.py) and the RK4 of
     common/sim/kernels.py, so an edit there would leave a stale compiled step. A stamp
     of those sources next to the cache drops this module's cached kernels when they
-    change (they are then compiled once more)."""
-    import hashlib
-    from pathlib import Path
-
+    change (they are then compiled once more: :mod:`common.sim.numba_cache`)."""
     from common.control import envelope_governor, workspace
     from common.sim import kernels
 
-    try:
-        # type: ignore: _jit types the kernel as a plain callable; numba's has a _cache
-        cache_dir = Path(virtual_step._cache._cache_path)  # type: ignore[attr-defined]
-    except AttributeError:  # pragma: no cover - another numba layout: keep its cache
-        return
-    h = hashlib.sha256()
-    for mod in (envelope_governor, workspace, kernels):
-        h.update(Path(str(mod.__file__)).read_bytes())
-    stamp = h.hexdigest()
-    stamp_file = cache_dir / "virtual_kernels.deps"
-    try:
-        if stamp_file.read_text() == stamp:
-            return
-    except OSError:
-        pass
-    try:
-        for f in cache_dir.glob("virtual_kernels.*.nb[ic]"):
-            f.unlink(missing_ok=True)
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        stamp_file.write_text(stamp)
-    except OSError:  # pragma: no cover - read-only tree: numba then caches nowhere
-        pass
+    drop_stale_cache(virtual_step, "virtual_kernels", (envelope_governor, workspace, kernels))
 
 
 if HAVE_NUMBA:
