@@ -178,17 +178,14 @@ def _stream(fc: object, vehicle: object, seconds: float, rc: list[int] | None = 
 
 @contextlib.contextmanager
 def _no_collector_pauses() -> Iterator[None]:
-    """The garbage collector off while the loop runs in this (long-lived pytest) process,
-    as the slave freezes its start-up objects: a full collection late in the flights
-    lane can pause the RC stream past Betaflight's 150 ms."""
-    gc.collect()
-    gc.freeze()
+    """The garbage collector off while the loop runs in this (long-lived pytest) process
+    (tests/conftest.py has collected and frozen what was alive before this test): a
+    collection late in the flights lane can pause the RC stream past Betaflight's 150 ms."""
     gc.disable()
     try:
         yield
     finally:
         gc.enable()
-        gc.unfreeze()
 
 
 def test_refused_arm_has_its_reason_and_rc_loss_is_betaflights_failsafe() -> None:
