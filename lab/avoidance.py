@@ -84,13 +84,13 @@ from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, Beginn
 from common.world.occupancy import OccupancyConfig
 from common.world.sensor import SensorConfig, SensorSpec
 from common.world.world import World, resolve_world_path
+from lab.batches import fly_batches
 from lab.envelope import (
     Bounds,
     Plant,
     _percentiles,
     _whole,
     add_sweep_arguments,
-    fly_batches,
     histogram_panels,
     save_figure,
     workspace_box_r,
@@ -615,7 +615,7 @@ def summarise(rows: list[dict[str, Any]], cfg: AvoidanceSweepConfig, plant: Plan
 
 def run_sweep(cfg: AvoidanceSweepConfig, plant: Plant, remote: Remote, *,
               show_progress: bool = True, workers: int = 1) -> dict[str, Any]:
-    """Every batch of pilots (:func:`lab.envelope.fly_batches`); returns
+    """Every batch of pilots (:func:`lab.batches.fly_batches`); returns
     ``{"flights": [...], "summary": {...}}``."""
     from common.sim import kernels as kern
 

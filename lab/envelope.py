@@ -40,7 +40,6 @@ the wall time. ``--fig`` draws the histograms (matplotlib, Agg).
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import logging
 import math
@@ -77,6 +76,7 @@ from common.models.params import QuadParams
 from common.models.state import POS, QUAT, REFERENCE, VEL
 from common.rounding import rounded
 from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, BeginnerStyle
+from lab.batches import fly_batches
 
 log = logging.getLogger(__name__)
 
@@ -417,90 +417,6 @@ def summarise(rows: list[dict[str, Any]], cfg: SweepConfig, plant: Plant,
     }
 
 
-_QUEUE: Any = None  # a worker process's progress queue (set by _init_worker)
-
-FlyBatch = Callable[[Any, Any, Sequence[int], "Callable[[float], None] | None"],
-                    list[dict[str, Any]]]
-"""``fly(plant, cfg, seeds, progress)``: one batch of pilots, one row per (pilot, delay)."""
-
-
-def _init_worker(q: Any) -> None:
-    global _QUEUE
-    _QUEUE = q
-
-
-def _worker_batch(fly: FlyBatch, plant: Any, cfg: Any, seeds: list[int], index: int
-                  ) -> list[dict[str, Any]]:
-    def progress(frac: float) -> None:
-        _QUEUE.put((index, frac))
-
-    return fly(plant, cfg, seeds, progress)
-
-
-def fly_batches(fly: FlyBatch, plant: Any, cfg: Any, *, show_progress: bool = True,
-                workers: int = 1, desc: str = "envelope sweep", ok_key: str = "inside"
-                ) -> list[dict[str, Any]]:
-    """Every batch of ``cfg.batch`` pilots of ``cfg.seeds`` flown by ``fly`` (a
-    module-level function, so that a worker process can be handed it), with a progress
-    bar in flights (``ok_key``: the row's flag counted in the bar); the rows in seed order.
-
-    ``workers`` > 1 flies the batches in that many processes (forked), each on the
-    serial kernels: on a 2-core machine shared with other work this is several times
-    faster than numba's threads (measured: the prange kernels spend most of their time
-    waiting for each other when the cores are busy).
-    """
-    seeds = cfg.seeds
-    batches = [seeds[i:i + cfg.batch] for i in range(0, len(seeds), cfg.batch)]
-    sizes = [len(b) * len(cfg.delays_s) for b in batches]
-    done = [0.0] * len(batches)
-    results: list[list[dict[str, Any]] | None] = [None] * len(batches)
-    workers = max(1, min(int(workers), len(batches)))
-    pool = None
-    if workers > 1:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork")
-        queue = ctx.Queue()
-        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(queue,))
-    bar = _progress_bar(sum(sizes), show_progress, desc)
-
-    def advance(i: int, frac: float) -> None:
-        step = frac * sizes[i] - done[i]
-        if step > 0:
-            done[i] += step
-            bar.update(step)
-
-    def finished(i: int, out: list[dict[str, Any]]) -> None:
-        advance(i, 1.0)
-        results[i] = out
-        flown = [r for res in results if res is not None for r in res]
-        bar.set_postfix({ok_key: f"{sum(r[ok_key] for r in flown)}/{len(flown)}"})
-
-    try:
-        if pool is None:
-            for i, b in enumerate(batches):
-                finished(i, fly(plant, cfg, b, functools.partial(advance, i)))
-        else:
-            import queue as queue_mod
-
-            pending = {i: pool.apply_async(_worker_batch, (fly, plant, cfg, b, i))
-                       for i, b in enumerate(batches)}
-            while pending:
-                try:
-                    i, frac = queue.get(timeout=0.2)
-                    advance(i, frac)
-                except queue_mod.Empty:
-                    pass
-                for i in [i for i, a in pending.items() if a.ready()]:
-                    finished(i, pending.pop(i).get())
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-    return [r for res in results if res is not None for r in res]
-
-
 def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
               workers: int = 1) -> dict[str, Any]:
     """Every batch of pilots; returns ``{"flights": [...], "summary": {...}}``
@@ -515,14 +431,6 @@ def run_sweep(cfg: SweepConfig, plant: Plant, *, show_progress: bool = True,
     rows = fly_batches(fly_batch, plant, cfg, show_progress=show_progress, workers=workers)
     return {"flights": rows, "summary": summarise(rows, cfg, plant,
                                                   time.perf_counter() - t0, workers)}
-
-
-def _progress_bar(total: int, show: bool, desc: str = "envelope sweep") -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="flight", desc=desc, disable=not show,
-                dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.0f}/{total} "
-                "[{elapsed}<{remaining}{postfix}]")
 
 
 # --------------------------------------------------------------------------------------
