@@ -202,12 +202,14 @@ def virtual_known_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: Arra
 # --------------------------------------------------------------------------------------
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array) -> None:
+              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
+              lo: Array, hi: Array) -> None:
     """:meth:`slave.avoidance.ObstacleBins.update`: the nearest horizontal distance per
     sector (NaN: no beam crossed the band in it, inf: free) of the scan (origins ``o``,
     directions ``d``, ranges ``r``) from (px, py, pz), free space carved along each ray
-    inside the band, into ``out`` (n_bins,); ``w`` (2, n_bins) scratch: per sector the
-    nearest return in the band and the farthest any beam proved free."""
+    inside the band, a return on the faces of the room ``lo``..``hi`` bounding nothing,
+    into ``out`` (n_bins,); ``w`` (2, n_bins) scratch: per sector the nearest return in
+    the band and the farthest any beam proved free."""
     for k in range(n_bins):
         out[k] = math.nan
         w[0, k] = math.inf
@@ -222,6 +224,13 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         hit = math.isfinite(ri)
         rr = ri if hit else 0.0
         in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
+        wall = False
+        if in_band:
+            for m in range(3):
+                pm = o[i, m] + rr * d[i, m]
+                if not (lo[m] + ROOM_TOLERANCE_M < pm < hi[m] - ROOM_TOLERANCE_M):
+                    wall = True
+        obstacle = in_band and not wall
         h0 = o[i, 2] - pz
         if dz > 0.0:
             s_out = (band_m - h0) / dz
@@ -235,7 +244,7 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         exits = math.isfinite(s_out)
         s = rr if in_band else (s_out if exits else 0.0)
         k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
-        if in_band or (exits and not go_no_data):
+        if obstacle or (carved and exits and not go_no_data):
             h = max(horiz, 1e-9)
             rx = o[i, 0] + s * horiz * (dx / h) - px
             ry = o[i, 1] + s * horiz * (dy / h) - py
@@ -243,7 +252,7 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         else:
             dist = math.inf
         out[k] = 0.0                                   # covered
-        if in_band and dist < w[0, k]:
+        if obstacle and dist < w[0, k]:
             w[0, k] = dist
         if dist > w[1, k]:
             w[1, k] = dist
@@ -516,7 +525,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
                 fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
-                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work)
+                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work,
+                          lo, hi)
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
                               sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
                               MEMT[i], MEMI[i], VG[i])

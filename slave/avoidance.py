@@ -15,7 +15,10 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   the band is unseen). A level beam without a return marks its sector free; a sector no
   beam crossed inside the band has *no data*. A sector's distance is its nearest
   return in the band, within the farthest its beams proved free (a steep beam leaving
-  the band early does not hide a level one's). Between scans the distances follow the
+  the band early does not hide a level one's). A return on the room's walls, floor or
+  ceiling (within :data:`ROOM_TOLERANCE_M`) proves its sector free up to there and
+  bounds nothing: the walls are the box's, which keeps the reference its margin inside
+  them (design §8); as obstacles they stopped the drone r + ``distance_m`` from them. Between scans the distances follow the
   drone's own motion, d_i ← d_i − Δξ·u_i.
 * **The vertical.** The returns of every beam (the up and down rangers, a scanner's
   beams when the drone tilts) of the scans of the last ``memory_s`` — all of them, the
@@ -94,10 +97,17 @@ class ObstacleBins:
     """The nearest obstacle per horizontal sector, free space carved along the rays
     inside the band (module docstring)."""
 
-    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False) -> None:
+    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False,
+                 room_lo: ArrayLike | None = None, room_hi: ArrayLike | None = None
+                 ) -> None:
         self.n = n_bins
         self.band_m = band_m
         self.go_no_data = go_no_data
+        # the room (None: none): a return on its faces proves its sector free up to
+        # there, and bounds nothing (its walls are the box's, which keeps its margin)
+        self.room = None if room_lo is None or room_hi is None else \
+            (np.asarray(room_lo, float) + ROOM_TOLERANCE_M,
+             np.asarray(room_hi, float) - ROOM_TOLERANCE_M)
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
         self.u = np.stack([np.cos(a), np.sin(a)], axis=1)
         self.d = np.full(n_bins, np.nan)  # NaN: no data
@@ -115,6 +125,11 @@ class ObstacleBins:
         hit = ok & np.isfinite(r)
         z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
         in_band = hit & (np.abs(z - position[2]) <= b)
+        if self.room is None:
+            wall = np.zeros_like(in_band)
+        else:
+            p = o + np.where(hit, r, 0.0)[:, None] * dirs
+            wall = in_band & ~np.all((p > self.room[0]) & (p < self.room[1]), axis=1)
         # the others prove their sector free up to where they leave the band, when they
         # start in it: s_out along the ray (inf: a level beam never leaves it)
         h0 = o[:, 2] - position[2]
@@ -129,14 +144,15 @@ class ObstacleBins:
         # a return's (or a band exit's) horizontal distance from the drone's position now
         pts = o[:, :2] + (s * horiz)[:, None] * (dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
         rel = pts - position[:2]
-        bounded = in_band | (carved & np.isfinite(s_out) & (not self.go_no_data))
+        obstacle = in_band & ~wall
+        bounded = obstacle | (carved & np.isfinite(s_out) & (not self.go_no_data))
         dist = np.where(bounded, np.einsum("ij,ij->i", rel, self.u[k]), np.inf)
         # per sector: the nearest return in the band, within the farthest any beam
         # proved free (a steep beam leaving the band early does not hide a level one's)
         d = np.full(self.n, np.nan)
         for kk in np.unique(k[ok]):
             sel = ok & (k == kk)
-            d[kk] = min(float(np.min(dist[sel & in_band], initial=np.inf)),
+            d[kk] = min(float(np.min(dist[sel & obstacle], initial=np.inf)),
                         float(np.max(dist[sel])))
         self.d = d
         self.t_s = t_s
@@ -279,7 +295,7 @@ class Avoidance:
                  room_hi: ArrayLike) -> None:
         self.cfg = cfg
         self.radius_m = radius_m
-        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data)
+        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data, room_lo, room_hi)
         self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
                                      cfg.memory_s)
         self.time_at_limit_s = 0.0

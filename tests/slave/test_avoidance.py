@@ -214,3 +214,38 @@ def test_a_steep_beam_leaving_the_band_early_does_not_hide_a_level_ones_free_spa
     bins = ObstacleBins(72, 0.5)
     bins.update(_scan(None, x, tmp_path), 0.0, x[:3])
     assert bins.d[0] == pytest.approx(0.5 / np.tan(pitch), rel=0.02)
+
+
+@pytest.mark.parametrize("avoidance", ["on", "off"])
+def test_the_rooms_walls_are_the_boxs_the_drone_reaches_its_margin_beside_them(
+        avoidance: str) -> None:
+    """A reference run at 1 m/s out through a wall of the empty room: the box (its
+    margin) stops the drone, with the avoidance on as off. Its returns on the walls prove
+    their sectors free up to there and bound nothing (before, the walls were obstacles
+    too: the drone stopped r + distance_m = 0.76 m from them, the reference let to 0.5 m,
+    and in a beginner's flight the avoidance was at its limit most of the time)."""
+    from tests.slave.test_own_box import HostileSim
+
+    sim = HostileSim('world.file="worlds/empty.toml"', 'sensor.preset="scan2d"',
+                     f'avoidance.enabled="{avoidance}"')
+    goal, speed = np.array([0.0, 1.0, 1.0]), np.zeros(3)
+    sim.target = lambda _t: (goal, speed)
+    sim.fly()
+    before = sim.site.summary().get("avoidance", {}).get("time_at_limit_s", 0.0)
+    wall_x = sim.hi_r[0]
+    for k in range(1, 601):  # x from 0 to 6 m: through the wall at 4 m
+        goal = np.array([0.01 * k, 1.0, 1.0])
+        speed = np.array([1.0, 0.0, 0.0])
+        sim.run(0.01)
+    speed = np.zeros(3)
+    sim.run(2.0)
+    s = sim.site.summary()
+    gap = wall_x - sim.site.vehicle.state[0]
+    at_limit = s.get("avoidance", {}).get("time_at_limit_s", 0.0) - before
+    print(f"\navoidance {avoidance}: the drone's centre {gap:.3f} m from the wall, at the "
+          f"limit {at_limit:.3f} s of the 8 s run ({before} s before it)")
+    assert s["collisions"] == 0 and s["final_mode"] == "flying"
+    assert 0.40 < gap < 0.60, gap  # the box's margin (0.5 m), not r + distance_m (0.76 m)
+    # (braking tilts the beams out of the band for a moment; with the walls as obstacles
+    # the limit held 5.4 s of the 8)
+    assert at_limit < 1.0, s["avoidance"]
