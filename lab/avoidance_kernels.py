@@ -302,6 +302,32 @@ def fold_vertical(o: Array, d: Array, r: Array, t: float, px: float, py: float, 
 
 
 @_jit()
+def fold_remembered(mem_p: Array, mem_t: Array, t: float, memory_s: float, px: float,
+                    py: float, pz: float, band_m: float, u: Array, out: Array) -> None:
+    """:func:`slave.avoidance.fold_remembered`: the remembered obstacle returns of the
+    slots of the last ``memory_s`` (those :func:`fold_vertical` keeps) bound the sectors
+    ``out`` (n_bins,) in place, NaN staying NaN."""
+    n = u.shape[0]
+    two_pi = 2.0 * math.pi
+    for s in range(mem_t.shape[0]):
+        if not (t - mem_t[s] <= memory_s):
+            continue
+        for i in range(mem_p.shape[1]):
+            qx = mem_p[s, i, 0]
+            if math.isnan(qx):
+                continue
+            rx, ry = qx - px, mem_p[s, i, 1] - py
+            dz = abs(mem_p[s, i, 2] - pz)
+            rho = math.hypot(rx, ry)
+            if not (dz <= band_m and dz <= rho and rho > 0.0):
+                continue
+            k = min(int((math.atan2(ry, rx) % two_pi) * n / two_pi), n - 1)
+            dist = rx * u[k, 0] + ry * u[k, 1]
+            if dist < out[k]:   # False for NaN: no data stays none
+                out[k] = dist
+
+
+@_jit()
 def cut_toward(w: Array, u: Array, allowed: Array, passes: int) -> bool:
     """:func:`slave.avoidance.cut_toward` on the 2-vector ``w`` in place."""
     cut = False
@@ -530,6 +556,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
                               sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
                               MEMT[i], MEMI[i], VG[i])
+                fold_remembered(MEMP[i], MEMT[i], t, sp[SP_MEMORY], x[0], x[1], x[2],
+                                sp[SP_BAND], u, BD[i])
                 MEMI[i] = (MEMI[i] + 1) % MEMT.shape[1]
                 BT[i] = t
                 BO[i, 0], BO[i, 1] = x[0], x[1]

@@ -18,8 +18,11 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   the band early does not hide a level one's). A return on the room's walls, floor or
   ceiling (within :data:`ROOM_TOLERANCE_M`) proves its sector free up to there and
   bounds nothing: the walls are the box's, which keeps the reference its margin inside
-  them (design §8); as obstacles they stopped the drone r + ``distance_m`` from them. Between scans the distances follow the
-  drone's own motion, d_i ← d_i − Δξ·u_i.
+  them (design §8); as obstacles they stopped the drone r + ``distance_m`` from them.
+  The obstacle returns the vertical remembers (below) bound their sectors too, those
+  within the band and within 45° of the horizontal (:func:`fold_remembered`): a level
+  scan passes over a top just below the drone, which a tilted beam had shown. Between
+  scans the distances follow the drone's own motion, d_i ← d_i − Δξ·u_i.
 * **The vertical.** The returns of every beam (the up and down rangers, a scanner's
   beams when the drone tilts) of the scans of the last ``memory_s`` — all of them, the
   horizontal scan's too, as the drone moves through the room they paint the obstacles'
@@ -114,8 +117,11 @@ class ObstacleBins:
         self.t_s = -math.inf
         self.origin = np.zeros(2)  # where the distances are measured from
 
-    def update(self, scan: Scan, t_s: float, position: Array) -> None:
-        """Fold a completed scan in (replacing the previous one)."""
+    def update(self, scan: Scan, t_s: float, position: Array,
+               remembered: Array | None = None) -> None:
+        """Fold a completed scan in (replacing the previous one); ``remembered``: the
+        obstacle returns of the last scans (m, 3), those within the band and within 45°
+        of the horizontal from ``position`` bounding their sectors too."""
         r = scan.ranges_m
         dirs = scan.directions_r
         o = scan.origins_r
@@ -154,6 +160,8 @@ class ObstacleBins:
             sel = ok & (k == kk)
             d[kk] = min(float(np.min(dist[sel & obstacle], initial=np.inf)),
                         float(np.max(dist[sel])))
+        if remembered is not None and len(remembered):
+            fold_remembered(d, remembered, position, b, self.u)
         self.d = d
         self.t_s = t_s
         self.origin = np.asarray(position[:2], float).copy()
@@ -165,6 +173,29 @@ class ObstacleBins:
             return np.full(self.n, np.nan)
         shift = self.u @ (np.asarray(position[:2], float) - self.origin)
         return self.d - shift
+
+
+def fold_remembered(d: Array, points: Array, position: Array, band_m: float, u: Array
+                    ) -> None:
+    """Bound the sectors ``d`` (in place; NaN, no data, stays) by remembered obstacle
+    returns ``points`` (m, 3): those within ``band_m`` of the drone's height and within
+    45° of the horizontal from ``position`` (the steeper ones are the vertical's), each
+    in the sector of its azimuth from the drone, at its horizontal distance along the
+    sector's direction. A 2D scanner's level beams pass over an obstacle's top just below
+    the drone; the returns that showed it (a tilted beam, a ranger, the sides painted
+    lower down) keep bounding the way over it for ``memory_s``, as ArduPilot's
+    proximity boundary keeps its layers."""
+    rel = points[:, :2] - np.asarray(position[:2], float)
+    dz = points[:, 2] - float(position[2])
+    rho = np.hypot(rel[:, 0], rel[:, 1])
+    near = (np.abs(dz) <= band_m) & (np.abs(dz) <= rho) & (rho > 0.0)
+    if not near.any():
+        return
+    rel = rel[near]
+    n = len(d)
+    az = np.arctan2(rel[:, 1], rel[:, 0]) % (2 * math.pi)
+    k = np.minimum((az * n / (2 * math.pi)).astype(int), n - 1)
+    np.minimum.at(d, k, np.einsum("ij,ij->i", rel, u[k]))
 
 
 def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:
@@ -188,6 +219,7 @@ class VerticalGaps:
         self.room_hi = np.asarray(room_hi, float)
         self.memory_s = memory_s
         self.memory: deque[tuple[float, Array]] = deque()  # (scan time, its points)
+        self.points: Array = np.zeros((0, 3))  # all of them, at the last update
         self.up = math.inf
         self.down = math.inf
         self.t_s = -math.inf
@@ -199,6 +231,7 @@ class VerticalGaps:
         while t_s - self.memory[0][0] > self.memory_s:
             self.memory.popleft()
         p = np.concatenate([pts for _, pts in self.memory])
+        self.points = p
         rho = np.hypot(p[:, 0] - position[0], p[:, 1] - position[1])
         dz = p[:, 2] - position[2]
         near = rho <= self.reach_m
@@ -302,8 +335,8 @@ class Avoidance:
         self.scans = 0
 
     def sensed(self, scan: Scan, t_s: float, x: Array) -> None:
-        self.bins.update(scan, t_s, x[0:3])
         self.vertical.update(scan, t_s, x[0:3])
+        self.bins.update(scan, t_s, x[0:3], self.vertical.points)
         self.scans += 1
 
     def limit(self, ref: RefR, x: Array, t_s: float, dt_s: float,

@@ -256,9 +256,10 @@ def test_the_scan_folds_into_the_bins_as_the_slaves_obstacle_bins() -> None:
 
 def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
     """A drone flying over and beside the pillars, tilted, scan after scan (ring slots
-    reused, older scans forgotten after memory_s): the same (d_up, d_down)."""
+    reused, older scans forgotten after memory_s): the same (d_up, d_down), and the same
+    sectors with the remembered returns folded in."""
     from lab import avoidance_kernels as ak
-    from slave.avoidance import VerticalGaps
+    from slave.avoidance import ObstacleBins, VerticalGaps
 
     world = _scan_world()
     sensor = RangeSensor(PRESETS["scan2d"], world, seed=2)
@@ -267,7 +268,7 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
     mem_p, mem_t = np.full((4, n_b, 3), np.nan), np.full(4, -math.inf)
     out = np.empty(3)
     rng = np.random.default_rng(3)
-    seen = 0
+    seen = tightened = 0
     for k in range(12):
         x = make_state((1.6 + 0.05 * k, 0.5, 0.3 + (0.3 * k) % 2.4))
         c, s = math.cos(0.3 * rng.uniform(-1, 1)), math.sin(0.3 * rng.uniform(-1, 1))
@@ -281,7 +282,20 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
                          mem_p, mem_t, k % 4, out)
         assert (out[0], out[1]) == (live.up, live.down), k
         seen += math.isfinite(out[0]) + math.isfinite(out[1])
+        # the sectors with the remembered returns folded in, as Avoidance.sensed does
+        bins = ObstacleBins(72, 0.5, False, world.room_lo, world.room_hi)
+        bins.update(scan, t, x[:3], live.points)
+        bd = np.empty(72)
+        lo, hi = np.asarray(world.room_lo, float), np.asarray(world.room_hi, float)
+        ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, x[0], x[1], x[2], 72,
+                     0.5, bins.u, bd, False, np.empty((2, 72)), lo, hi)
+        alone = bd.copy()
+        ak.fold_remembered(mem_p, mem_t, t, 0.25, x[0], x[1], x[2], 0.5, bins.u, bd)
+        np.testing.assert_allclose(bd, bins.d, rtol=0, atol=1e-12, equal_nan=True,
+                                   err_msg=f"scan {k}")
+        tightened += int(np.sum(bd < alone))
     assert seen > 3, seen
+    assert tightened > 5, tightened  # the memory bounded sectors the scan alone did not
 
 
 def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:

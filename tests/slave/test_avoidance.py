@@ -249,3 +249,40 @@ def test_the_rooms_walls_are_the_boxs_the_drone_reaches_its_margin_beside_them(
     # (braking tilts the beams out of the band for a moment; with the walls as obstacles
     # the limit held 5.4 s of the 8)
     assert at_limit < 1.0, s["avoidance"]
+
+
+BOX_BELOW = """
+[[obstacle]]
+kind = "box"
+center = [2.0, 0.0, 0.8]
+size = [1.0, 1.0, 1.6]
+"""
+
+
+def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_way_over(
+        tmp_path: Path) -> None:
+    """At 1.8 m, 0.9 m from a box whose top is at 1.6 m (the 0.26 m sphere would strike
+    its edge): pitched 20° toward it, the scanner's front beams meet its face at ~1.47 m,
+    in the band, and bound the sector. Level again, the beams pass over the top; the
+    remembered returns keep that sector bounded (before, it was free to the far wall and
+    a reference over the box passed)."""
+    cfg = AvoidanceConfig(enabled=True)
+    av = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
+    tilted = _tilted((0.6, 0.0, 1.8), np.radians(20.0))
+    av.sensed(_scan(BOX_BELOW, tilted, tmp_path), 0.0, tilted)
+    assert av.bins.d[[0, 71]] == pytest.approx(0.9, abs=0.05)
+    level = make_state((0.6, 0.0, 1.8))
+    scan = _scan(BOX_BELOW, level, tmp_path)
+    alone = ObstacleBins(72, 0.5, False, ROOM_LO, ROOM_HI)
+    alone.update(scan, 0.1, level[:3])
+    assert (alone.d[[0, 71]] > 2.0).all(), alone.d[[0, 71]]  # the level beams: over it
+    av.sensed(scan, 0.1, level)
+    ahead = av.bins.d[[0, 71]]
+    assert ahead == pytest.approx(0.9, abs=0.05), ahead
+    over = RefR(np.array([2.0, 0.0, 1.8]), np.array([1.0, 0.0, 0.0]), np.array([1.0, 0, 0, 0]))
+    out = av.limit(over, level, 0.1, 0.002)
+    assert out.xi[0] - 0.6 <= 0.9 - R_DRONE - cfg.distance_m + 1e-9, out.xi
+    # a second later the memory has let it go: the level scan alone (free over the top)
+    later = _scan(BOX_BELOW, level, tmp_path)
+    av.sensed(later, 1.2, level)
+    assert (av.bins.d[[0, 71]] > 2.0).all(), av.bins.d[[0, 71]]

@@ -279,14 +279,31 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
             # RC at 50 Hz until Betaflight's receiver link is up: it shows its failsafe
             # values (sticks centred) until valid frames have come for its recovery
             # period (>= 100 ms), as a board does after its receiver binds
+            # (RC every 20 ms as a transmitter sends it, read back every fifth frame:
+            # Betaflight calls a gap of more than 100 ms a loss and starts its recovery
+            # period again, so the loop's longest gap is in the failure message)
             roll, pitch, thr, yaw, *aux = channels
-            want, got, t_end = [roll, pitch, yaw, thr, *aux], None, time.monotonic() + 3.0
-            while got != want and time.monotonic() < t_end:
+            want, got = [roll, pitch, yaw, thr, *aux], None
+            t0 = last = time.monotonic()
+            frames, longest = 0, 0.0
+            while got != want and time.monotonic() < t0 + 5.0:
+                now = time.monotonic()
+                longest, last = max(longest, now - last), now
                 port.write(msp.set_raw_rc(channels))
-                time.sleep(0.02)
-                port.pump()
-                got = list(struct.unpack("<8H", port.ask(msp.MSP_RC).payload[:16]))
-            assert got == want
+                frames += 1
+                if frames % 5 == 0:
+                    got = list(struct.unpack("<8H", port.ask(msp.MSP_RC).payload[:16]))
+                else:
+                    port.pump()
+                time.sleep(max(0.0, last + 0.02 - time.monotonic()))
+            if got != want:
+                st = msp.parse_status_ex(port.ask(msp.MSP_STATUS_EX).payload)
+                pytest.fail(f"RC read back {got}, not {want}, after {frames} frames in "
+                            f"{time.monotonic() - t0:.1f} s (longest gap "
+                            f"{longest * 1e3:.0f} ms, {port.write_errors} not written); "
+                            f"arming disabled by {st.arming_disable_names}")
+            print(f"\nRC read back after {frames} frames, {time.monotonic() - t0:.2f} s "
+                  f"(longest gap {longest * 1e3:.0f} ms)")
             assert port.parser.bad_checksums == 0
             port.close()
         finally:
