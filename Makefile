@@ -50,7 +50,7 @@ test: warm
 warm: $(STAMP)
 	@$(VPY) -c "from common.sim import kernels, virtual_batch; from common.world import \
 	    geometry; kernels.warm_up(batch=True, parallel=True); virtual_batch.warm_up(); \
-	    geometry.warm_up()"
+	    geometry.warm_up(); from slave import avoidance; avoidance.warm_up()"
 
 # The fast loop: everything not marked slow (no real processes, no browser, no flights),
 # spread over every core (pytest-xdist).

@@ -45,7 +45,7 @@ from common.sim import virtual_kernels as vk
 from common.sim.kernels import HAVE_NUMBA, _jit, emulated_run, rk4_quat_step
 from common.sim.numba_cache import drop_stale_cache
 from common.world.geometry import nearest_obstacle, nearest_wall, sense_beams
-from slave.avoidance import ROOM_TOLERANCE_M
+from slave.avoidance import ROOM_TOLERANCE_M, fold_points
 
 # -- the master's avoidance parameters (AV) -------------------------------------------
 AV_ON, AV_BINS_PERIOD, AV_POINTS_PERIOD, AV_BINS, AV_RANGE = range(5)
@@ -306,25 +306,10 @@ def fold_remembered(mem_p: Array, mem_t: Array, t: float, memory_s: float, px: f
                     py: float, pz: float, band_m: float, u: Array, out: Array) -> None:
     """:func:`slave.avoidance.fold_remembered`: the remembered obstacle returns of the
     slots of the last ``memory_s`` (those :func:`fold_vertical` keeps) bound the sectors
-    ``out`` (n_bins,) in place, NaN staying NaN."""
-    n = u.shape[0]
-    two_pi = 2.0 * math.pi
+    ``out`` (n_bins,) in place, NaN staying NaN (the slave's own compiled loop)."""
     for s in range(mem_t.shape[0]):
-        if not (t - mem_t[s] <= memory_s):
-            continue
-        for i in range(mem_p.shape[1]):
-            qx = mem_p[s, i, 0]
-            if math.isnan(qx):
-                continue
-            rx, ry = qx - px, mem_p[s, i, 1] - py
-            dz = abs(mem_p[s, i, 2] - pz)
-            rho = math.hypot(rx, ry)
-            if not (dz <= band_m and dz <= rho and rho > 0.0):
-                continue
-            k = min(int((math.atan2(ry, rx) % two_pi) * n / two_pi), n - 1)
-            dist = rx * u[k, 0] + ry * u[k, 1]
-            if dist < out[k]:   # False for NaN: no data stays none
-                out[k] = dist
+        if t - mem_t[s] <= memory_s:
+            fold_points(out, mem_p[s], px, py, pz, band_m, u)
 
 
 @_jit()
@@ -592,12 +577,14 @@ def _drop_stale_cache() -> None:
     bins, so an edit there would leave a stale compiled sweep. A stamp of those sources
     next to the cache drops this module's cached kernels when they change
     (:mod:`common.sim.numba_cache`, as for common/sim/virtual_kernels.py)."""
+    import slave.avoidance
     from common.control import envelope_governor, obstacle_avoidance, workspace
     from common.sim import kernels
     from common.world import geometry
 
     drop_stale_cache(virtual_known_step, "avoidance_kernels",
-                     (envelope_governor, obstacle_avoidance, workspace, kernels, vk, geometry))
+                     (envelope_governor, obstacle_avoidance, workspace, kernels, vk, geometry,
+                      slave.avoidance))
 
 
 if HAVE_NUMBA:

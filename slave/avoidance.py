@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike
 
 from common.config import Section, param, read_config
 from common.maths.quaternion import Array
+from common.sim.kernels import _jit
 from common.world.sensor import Scan
 from slave.reference import RefR
 
@@ -175,6 +176,31 @@ class ObstacleBins:
         return self.d - shift
 
 
+@_jit()
+def fold_points(d: Array, points: Array, px: float, py: float, pz: float, band_m: float,
+                u: Array) -> None:
+    """:func:`fold_remembered`'s loop (compiled: the memory holds ~2700 returns with the
+    default scanner, ~20 000 with ``lidar16``, folded at every scan inside the 500 Hz
+    tick); rows with x NaN are skipped (the sweep's ring of scans)."""
+    n = u.shape[0]
+    two_pi = 2.0 * math.pi
+    for i in range(points.shape[0]):
+        qx = points[i, 0]
+        if math.isnan(qx):
+            continue
+        dz = abs(points[i, 2] - pz)
+        if not dz <= band_m:
+            continue
+        rx, ry = qx - px, points[i, 1] - py
+        rho = math.hypot(rx, ry)
+        if not (dz <= rho and rho > 0.0):
+            continue
+        k = min(int((math.atan2(ry, rx) % two_pi) * n / two_pi), n - 1)
+        dist = rx * u[k, 0] + ry * u[k, 1]
+        if dist < d[k]:  # False for NaN: no data stays none
+            d[k] = dist
+
+
 def fold_remembered(d: Array, points: Array, position: Array, band_m: float, u: Array
                     ) -> None:
     """Bound the sectors ``d`` (in place; NaN, no data, stays) by remembered obstacle
@@ -185,17 +211,16 @@ def fold_remembered(d: Array, points: Array, position: Array, band_m: float, u: 
     the drone; the returns that showed it (a tilted beam, a ranger, the sides painted
     lower down) keep bounding the way over it for ``memory_s``, as ArduPilot's
     proximity boundary keeps its layers."""
-    rel = points[:, :2] - np.asarray(position[:2], float)
-    dz = points[:, 2] - float(position[2])
-    rho = np.hypot(rel[:, 0], rel[:, 1])
-    near = (np.abs(dz) <= band_m) & (np.abs(dz) <= rho) & (rho > 0.0)
-    if not near.any():
-        return
-    rel = rel[near]
-    n = len(d)
-    az = np.arctan2(rel[:, 1], rel[:, 0]) % (2 * math.pi)
-    k = np.minimum((az * n / (2 * math.pi)).astype(int), n - 1)
-    np.minimum.at(d, k, np.einsum("ij,ij->i", rel, u[k]))
+    fold_points(d, np.ascontiguousarray(points, dtype=float), float(position[0]),
+                float(position[1]), float(position[2]), float(band_m),
+                np.ascontiguousarray(u, dtype=float))
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) :func:`fold_points` before a loop needs it."""
+    d = np.full(2, np.inf)
+    fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5,
+                np.array([[1.0, 0.0], [-1.0, 0.0]]))
 
 
 def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:
@@ -329,6 +354,7 @@ class Avoidance:
         self.cfg = cfg
         self.radius_m = radius_m
         self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data, room_lo, room_hi)
+        warm_up()  # not at the first scan, inside the loop
         self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
                                      cfg.memory_s)
         self.time_at_limit_s = 0.0
