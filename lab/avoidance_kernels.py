@@ -45,7 +45,7 @@ from common.sim import virtual_kernels as vk
 from common.sim.kernels import HAVE_NUMBA, _jit, emulated_run, rk4_quat_step
 from common.sim.numba_cache import drop_stale_cache
 from common.world.geometry import nearest_obstacle, nearest_wall, sense_beams
-from slave.avoidance import ROOM_TOLERANCE_M, fold_points
+from slave.avoidance import ROOM_TOLERANCE_M, fold_points, fold_scan
 
 # -- the master's avoidance parameters (AV) -------------------------------------------
 AV_ON, AV_BINS_PERIOD, AV_POINTS_PERIOD, AV_BINS, AV_RANGE = range(5)
@@ -200,67 +200,6 @@ def virtual_known_step_batch(X: Array, Z: Array, I: Array, U: Array, armed: Arra
 # --------------------------------------------------------------------------------------
 # The slave side
 # --------------------------------------------------------------------------------------
-@_jit()
-def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
-              lo: Array, hi: Array) -> None:
-    """:meth:`slave.avoidance.ObstacleBins.update`: the nearest horizontal distance per
-    sector (NaN: no beam crossed the band in it, inf: free) of the scan (origins ``o``,
-    directions ``d``, ranges ``r``) from (px, py, pz), free space carved along each ray
-    inside the band, a return on the faces of the room ``lo``..``hi`` bounding nothing,
-    into ``out`` (n_bins,); ``w`` (2, n_bins) scratch: per sector the nearest return in
-    the band and the farthest any beam proved free."""
-    for k in range(n_bins):
-        out[k] = math.nan
-        w[0, k] = math.inf
-        w[1, k] = -math.inf
-    two_pi = 2.0 * math.pi
-    for i in range(r.shape[0]):
-        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-        horiz = math.hypot(dx, dy)
-        ri = r[i]
-        if not (horiz > 0.5) or math.isnan(ri):
-            continue
-        hit = math.isfinite(ri)
-        rr = ri if hit else 0.0
-        in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
-        wall = False
-        if in_band:
-            for m in range(3):
-                pm = o[i, m] + rr * d[i, m]
-                if not (lo[m] + ROOM_TOLERANCE_M < pm < hi[m] - ROOM_TOLERANCE_M):
-                    wall = True
-        obstacle = in_band and not wall
-        h0 = o[i, 2] - pz
-        if dz > 0.0:
-            s_out = (band_m - h0) / dz
-        elif dz < 0.0:
-            s_out = (-band_m - h0) / dz
-        else:
-            s_out = math.inf
-        carved = (not in_band) and abs(h0) <= band_m
-        if not (in_band or carved):
-            continue
-        exits = math.isfinite(s_out)
-        s = rr if in_band else (s_out if exits else 0.0)
-        k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
-        if obstacle or (carved and exits and not go_no_data):
-            h = max(horiz, 1e-9)
-            rx = o[i, 0] + s * horiz * (dx / h) - px
-            ry = o[i, 1] + s * horiz * (dy / h) - py
-            dist = rx * u[k, 0] + ry * u[k, 1]
-        else:
-            dist = math.inf
-        out[k] = 0.0                                   # covered
-        if obstacle and dist < w[0, k]:
-            w[0, k] = dist
-        if dist > w[1, k]:
-            w[1, k] = dist
-    for k in range(n_bins):
-        if not math.isnan(out[k]):
-            out[k] = min(w[0, k], w[1, k])
-
-
 @_jit()
 def fold_vertical(o: Array, d: Array, r: Array, t: float, px: float, py: float, pz: float,
                   lo: Array, hi: Array, reach_m: float, memory_s: float, mem_p: Array,

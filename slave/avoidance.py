@@ -107,11 +107,12 @@ class ObstacleBins:
         self.n = n_bins
         self.band_m = band_m
         self.go_no_data = go_no_data
-        # the room (None: none): a return on its faces proves its sector free up to
-        # there, and bounds nothing (its walls are the box's, which keeps its margin)
-        self.room = None if room_lo is None or room_hi is None else \
-            (np.asarray(room_lo, float) + ROOM_TOLERANCE_M,
-             np.asarray(room_hi, float) - ROOM_TOLERANCE_M)
+        # the room (none: unbounded): a return on its faces proves its sector free up
+        # to there, and bounds nothing (its walls are the box's, which keeps its margin)
+        self.room = (np.full(3, -math.inf) if room_lo is None else np.asarray(room_lo, float),
+                     np.full(3, math.inf) if room_hi is None else np.asarray(room_hi, float))
+        self._d = np.empty(n_bins)
+        self._w = np.empty((2, n_bins))
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
         self.u = np.stack([np.cos(a), np.sin(a)], axis=1)
         self.d = np.full(n_bins, np.nan)  # NaN: no data
@@ -123,44 +124,14 @@ class ObstacleBins:
         """Fold a completed scan in (replacing the previous one); ``remembered``: the
         obstacle returns of the last scans (m, 3), those within the band and within 45°
         of the horizontal from ``position`` bounding their sectors too."""
-        r = scan.ranges_m
-        dirs = scan.directions_r
-        o = scan.origins_r
+        fold_scan(np.ascontiguousarray(scan.origins_r, dtype=float),
+                  np.ascontiguousarray(scan.directions_r, dtype=float),
+                  np.ascontiguousarray(scan.ranges_m, dtype=float),
+                  float(position[0]), float(position[1]), float(position[2]), self.n,
+                  self.band_m, self.u, self._d, self.go_no_data, self._w, self.room[0],
+                  self.room[1])
+        d = self._d.copy()
         b = self.band_m
-        horiz = np.hypot(dirs[:, 0], dirs[:, 1])
-        ok = (horiz > 0.5) & ~np.isnan(r)  # beams within 60° of the horizontal
-        hit = ok & np.isfinite(r)
-        z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
-        in_band = hit & (np.abs(z - position[2]) <= b)
-        if self.room is None:
-            wall = np.zeros_like(in_band)
-        else:
-            p = o + np.where(hit, r, 0.0)[:, None] * dirs
-            wall = in_band & ~np.all((p > self.room[0]) & (p < self.room[1]), axis=1)
-        # the others prove their sector free up to where they leave the band, when they
-        # start in it: s_out along the ray (inf: a level beam never leaves it)
-        h0 = o[:, 2] - position[2]
-        dz = dirs[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_out = np.where(dz > 0, (b - h0) / dz, np.where(dz < 0, (-b - h0) / dz, np.inf))
-        carved = ok & ~in_band & (np.abs(h0) <= b)
-        ok = in_band | carved
-        s = np.where(in_band, r, np.where(carved & np.isfinite(s_out), s_out, 0.0))
-        az = np.arctan2(dirs[:, 1], dirs[:, 0]) % (2 * math.pi)
-        k = np.minimum((az * self.n / (2 * math.pi)).astype(int), self.n - 1)
-        # a return's (or a band exit's) horizontal distance from the drone's position now
-        pts = o[:, :2] + (s * horiz)[:, None] * (dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
-        rel = pts - position[:2]
-        obstacle = in_band & ~wall
-        bounded = obstacle | (carved & np.isfinite(s_out) & (not self.go_no_data))
-        dist = np.where(bounded, np.einsum("ij,ij->i", rel, self.u[k]), np.inf)
-        # per sector: the nearest return in the band, within the farthest any beam
-        # proved free (a steep beam leaving the band early does not hide a level one's)
-        d = np.full(self.n, np.nan)
-        for kk in np.unique(k[ok]):
-            sel = ok & (k == kk)
-            d[kk] = min(float(np.min(dist[sel & obstacle], initial=np.inf)),
-                        float(np.max(dist[sel])))
         if remembered is not None and len(remembered):
             fold_remembered(d, remembered, position, b, self.u)
         self.d = d
@@ -174,6 +145,68 @@ class ObstacleBins:
             return np.full(self.n, np.nan)
         shift = self.u @ (np.asarray(position[:2], float) - self.origin)
         return self.d - shift
+
+
+@_jit()
+def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
+              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
+              lo: Array, hi: Array) -> None:
+    """The fold of :meth:`ObstacleBins.update` (compiled; the sweep's kernel flies it
+    too): the nearest horizontal distance per sector (NaN: no beam crossed the band in
+    it, inf: free) of the scan (origins ``o``, directions ``d``, ranges ``r``) from
+    (px, py, pz), free space carved along each ray inside the band, a return on the
+    faces of the room ``lo``..``hi`` bounding nothing, into ``out`` (n_bins,); ``w``
+    (2, n_bins) scratch: per sector the nearest return in the band and the farthest any
+    beam proved free. A beam more than 60° off the horizontal is not folded here."""
+    for k in range(n_bins):
+        out[k] = math.nan
+        w[0, k] = math.inf
+        w[1, k] = -math.inf
+    two_pi = 2.0 * math.pi
+    for i in range(r.shape[0]):
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        horiz = math.hypot(dx, dy)
+        ri = r[i]
+        if not (horiz > 0.5) or math.isnan(ri):
+            continue
+        hit = math.isfinite(ri)
+        rr = ri if hit else 0.0
+        in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
+        wall = False
+        if in_band:
+            for m in range(3):
+                pm = o[i, m] + rr * d[i, m]
+                if not (lo[m] + ROOM_TOLERANCE_M < pm < hi[m] - ROOM_TOLERANCE_M):
+                    wall = True
+        obstacle = in_band and not wall
+        h0 = o[i, 2] - pz
+        if dz > 0.0:
+            s_out = (band_m - h0) / dz
+        elif dz < 0.0:
+            s_out = (-band_m - h0) / dz
+        else:
+            s_out = math.inf
+        carved = (not in_band) and abs(h0) <= band_m
+        if not (in_band or carved):
+            continue
+        exits = math.isfinite(s_out)
+        s = rr if in_band else (s_out if exits else 0.0)
+        k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
+        if obstacle or (carved and exits and not go_no_data):
+            h = max(horiz, 1e-9)
+            rx = o[i, 0] + s * horiz * (dx / h) - px
+            ry = o[i, 1] + s * horiz * (dy / h) - py
+            dist = rx * u[k, 0] + ry * u[k, 1]
+        else:
+            dist = math.inf
+        out[k] = 0.0                                   # covered
+        if obstacle and dist < w[0, k]:
+            w[0, k] = dist
+        if dist > w[1, k]:
+            w[1, k] = dist
+    for k in range(n_bins):
+        if not math.isnan(out[k]):
+            out[k] = min(w[0, k], w[1, k])
 
 
 @_jit()
@@ -217,10 +250,12 @@ def fold_remembered(d: Array, points: Array, position: Array, band_m: float, u: 
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) :func:`fold_points` before a loop needs it."""
-    d = np.full(2, np.inf)
-    fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5,
-                np.array([[1.0, 0.0], [-1.0, 0.0]]))
+    """Compile (or load from numba's cache) the folds before a loop needs them."""
+    d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
+    fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
+    fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]), 0.0, 0.0,
+              0.0, 2, 0.5, u, d, False, np.empty((2, 2)), np.full(3, -math.inf),
+              np.full(3, math.inf))
 
 
 def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:

@@ -225,35 +225,6 @@ def _scan_world() -> World:
     return World.load("configs/worlds/pillars.toml", ROOM_LO_R, ROOM_HI_R)
 
 
-def test_the_scan_folds_into_the_bins_as_the_slaves_obstacle_bins() -> None:
-    from lab import avoidance_kernels as ak
-    from slave.avoidance import ObstacleBins
-
-    world = _scan_world()
-    sensor = RangeSensor(PRESETS["scan2d"], world, seed=1)
-    # a yaw of 0.3°: no beam on a sector's edge (there numpy's arctan2 and libm's may
-    # differ by an ulp and put the beam in either sector)
-    cy, sy = math.cos(math.radians(0.15)), math.sin(math.radians(0.15))
-    walls = 0
-    for pos, tilt in (((1.5, 0.5, 1.0), 0.0), ((0.3, -1.6, 1.4), 0.2), ((2.9, 2.5, 0.6), -0.3)):
-        x = make_state(pos)
-        c, s = math.cos(tilt / 2), math.sin(tilt / 2)
-        x[6:10] = [cy * c, cy * s, sy * s, sy * c]   # q_yaw ⊗ q_roll
-        scan = sensor.scan(x)
-        p = np.add(pos, [0.05, -0.02, 0.03])
-        for go in (False, True):
-            bins = ObstacleBins(72, 0.5, go, ROOM_LO_R, ROOM_HI_R)
-            bins.update(scan, 0.0, p)
-            out = np.empty(72)
-            ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, p[0], p[1], p[2],
-                         72, 0.5, bins.u, out, go, np.empty((2, 72)), np.asarray(ROOM_LO_R,
-                         float), np.asarray(ROOM_HI_R, float))
-            np.testing.assert_allclose(out, bins.d, rtol=0, atol=1e-12, equal_nan=True)
-            assert np.isfinite(out).sum() > 5
-            walls += int(np.sum(np.isinf(out)))  # sectors whose beams met only the room
-    assert walls > 50, walls  # the room's walls bound nothing, here and there
-
-
 def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
     """A drone flying over and beside the pillars, tilted, scan after scan (ring slots
     reused, older scans forgotten after memory_s): the same (d_up, d_down), and the same

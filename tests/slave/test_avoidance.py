@@ -20,7 +20,13 @@ from common.config import ConfigError, ConfigFile
 from common.models.state import make_state
 from common.world.sensor import PRESETS, RangeSensor, Scan
 from common.world.world import World
-from slave.avoidance import Avoidance, AvoidanceConfig, ObstacleBins, limit_reference
+from slave.avoidance import (
+    ROOM_TOLERANCE_M,
+    Avoidance,
+    AvoidanceConfig,
+    ObstacleBins,
+    limit_reference,
+)
 from slave.reference import RefR
 from slave.site import load_parts
 from tests.slave.test_collision import DEFAULT, PILLAR, R_DRONE, R_PILLAR, WorldSim
@@ -286,3 +292,79 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     later = _scan(BOX_BELOW, level, tmp_path)
     av.sensed(later, 1.2, level)
     assert (av.bins.d[[0, 71]] > 2.0).all(), av.bins.d[[0, 71]]
+
+
+def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_data: bool,
+               u: np.ndarray, room: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """The scan's fold of ObstacleBins.update stated in numpy, beam arrays at once (the
+    compiled slave.avoidance.fold_scan is checked against it): per sector the nearest
+    return in the band within the farthest any beam proved free, NaN without data."""
+    r = scan.ranges_m
+    dirs = scan.directions_r
+    o = scan.origins_r
+    b = band_m
+    horiz = np.hypot(dirs[:, 0], dirs[:, 1])
+    ok = (horiz > 0.5) & ~np.isnan(r)  # beams within 60° of the horizontal
+    hit = ok & np.isfinite(r)
+    z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
+    in_band = hit & (np.abs(z - position[2]) <= b)
+    if room is None:
+        wall = np.zeros_like(in_band)
+    else:
+        p = o + np.where(hit, r, 0.0)[:, None] * dirs
+        wall = in_band & ~np.all((p > room[0]) & (p < room[1]), axis=1)
+    # the others prove their sector free up to where they leave the band, when they
+    # start in it: s_out along the ray (inf: a level beam never leaves it)
+    h0 = o[:, 2] - position[2]
+    dz = dirs[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_out = np.where(dz > 0, (b - h0) / dz, np.where(dz < 0, (-b - h0) / dz, np.inf))
+    carved = ok & ~in_band & (np.abs(h0) <= b)
+    ok = in_band | carved
+    s = np.where(in_band, r, np.where(carved & np.isfinite(s_out), s_out, 0.0))
+    az = np.arctan2(dirs[:, 1], dirs[:, 0]) % (2 * math.pi)
+    k = np.minimum((az * n / (2 * math.pi)).astype(int), n - 1)
+    # a return's (or a band exit's) horizontal distance from the drone's position now
+    pts = o[:, :2] + (s * horiz)[:, None] * (dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
+    rel = pts - position[:2]
+    obstacle = in_band & ~wall
+    bounded = obstacle | (carved & np.isfinite(s_out) & (not go_no_data))
+    dist = np.where(bounded, np.einsum("ij,ij->i", rel, u[k]), np.inf)
+    # per sector: the nearest return in the band, within the farthest any beam
+    # proved free (a steep beam leaving the band early does not hide a level one's)
+    d = np.full(n, np.nan)
+    for kk in np.unique(k[ok]):
+        sel = ok & (k == kk)
+        d[kk] = min(float(np.min(dist[sel & obstacle], initial=np.inf)),
+                    float(np.max(dist[sel])))
+    return d
+
+
+def test_the_compiled_fold_is_the_numpy_statement_on_real_scans() -> None:
+    """Scanner and lidar scans in the pillars world, level and tilted (the band exits),
+    with and without the room and go_no_data: the same sectors to the last bit (a yaw of
+    0.3°: no beam on a sector's edge, where numpy's arctan2 and libm's may differ by an
+    ulp)."""
+    world = World.load(Path(__file__).resolve().parents[2] / "configs" / "worlds" /
+                       "pillars.toml", ROOM_LO, ROOM_HI)
+    cy, sy = math.cos(math.radians(0.15)), math.sin(math.radians(0.15))
+    walls = 0
+    for preset in ("scan2d", "lidar16"):
+        sensor = RangeSensor(PRESETS[preset], world, seed=1)
+        for pos, tilt in (((1.5, 0.5, 1.0), 0.0), ((0.3, -1.6, 1.4), 0.2),
+                          ((2.9, 2.5, 0.6), -0.3), ((3.5, 0.2, 2.7), 0.1)):
+            x = make_state(pos)
+            c, s = math.cos(tilt / 2), math.sin(tilt / 2)
+            x[6:10] = [cy * c, cy * s, sy * s, sy * c]   # q_yaw ⊗ q_roll
+            scan = sensor.scan(x)
+            p = np.add(pos, [0.05, -0.02, 0.03])
+            for go in (False, True):
+                for room in (None, (ROOM_LO, ROOM_HI)):
+                    bins = ObstacleBins(72, 0.5, go, *(room or (None, None)))
+                    bins.update(scan, 0.0, p)
+                    want = numpy_fold(scan, p, 72, 0.5, go, bins.u, None if room is None else
+                                      (room[0] + ROOM_TOLERANCE_M, room[1] - ROOM_TOLERANCE_M))
+                    np.testing.assert_array_equal(bins.d, want, err_msg=f"{preset} {pos}")
+                    assert np.isfinite(want).sum() > 5
+                    walls += room is not None and int(np.sum(np.isinf(want)))
+    assert walls > 50, walls  # the room's walls bound nothing
