@@ -240,7 +240,9 @@ class LinkEndpoint(ClosedOnExit):
                              self._peer_stamp, max(0, hold), self._peer_session), chunk)
         data = encode(msg, self.key, max_bytes=self.max_datagram_bytes)
         self._scan_seq += 1
-        if not self.transport.send(data):
+        # a transport with priorities sends the scans behind everything else
+        send = getattr(self.transport, "send_bulk", self.transport.send)
+        if not send(data):
             self.scan_send_errors += 1
             return 0
         self.scan_chunks_sent += 1

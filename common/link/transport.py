@@ -96,6 +96,9 @@ class Transport(Protocol):
         (full buffer, refused, no peer yet…; the reason is in :meth:`counters`).
         """
 
+    # A transport with priorities may also have ``send_bulk(data) -> bool``: the same
+    # as send, behind every other datagram (the scans; ZenohTransport has it).
+
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
         """Every datagram received so far (up to ``max_items``), without blocking."""
 

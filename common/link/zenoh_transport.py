@@ -25,7 +25,8 @@ The subscriber callback runs on a Zenoh thread: it only appends the payload byte
 bounded deque (oldest dropped and counted when full); :meth:`ZenohTransport.poll` drains
 it from the control loop. The publisher drops rather than blocks under congestion and
 sends express (unbatched) at real-time priority: the newest reference matters, a late
-one does not.
+one does not. Scans go by :meth:`ZenohTransport.send_bulk`, a second publisher on the
+same key at the lowest data priority, batched: behind every reference and state.
 """
 
 from __future__ import annotations
@@ -167,6 +168,11 @@ class ZenohTransport(ClosedOnExit):
         self._pub = self._session.declare_publisher(
             pub_key, congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME, express=True)
+        # the bulk (scans): the same key at Zenoh's lowest data priority, batched, so
+        # that references and states go first wherever a link or router queues
+        self._bulk_pub = self._session.declare_publisher(
+            pub_key, congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.DATA_LOW, express=False)
         self._sub = self._session.declare_subscriber(sub_key, self._on_sample)
         log.debug("Zenoh %s: listen %s, connect %s; pub %s, sub %s", mode, list(listen),
                   list(connect), pub_key, sub_key)
@@ -188,6 +194,18 @@ class ZenohTransport(ClosedOnExit):
             raise RuntimeError("ZenohTransport.send after close()")
         try:
             self._pub.put(data)
+        except Exception as exc:  # zenoh.ZError; never let the link kill the loop
+            self._counts["send_failed"] += 1
+            log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
+            return False
+        return True
+
+    def send_bulk(self, data: bytes) -> bool:
+        """:meth:`send` at the bulk priority (``DATA_LOW``, batched): the scans."""
+        if self._closed:
+            raise RuntimeError("ZenohTransport.send_bulk after close()")
+        try:
+            self._bulk_pub.put(data)
         except Exception as exc:  # zenoh.ZError; never let the link kill the loop
             self._counts["send_failed"] += 1
             log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
@@ -222,7 +240,7 @@ class ZenohTransport(ClosedOnExit):
         if self._closed:
             return
         self._closed = True
-        for obj in (self._sub, self._pub):
+        for obj in (self._sub, self._pub, self._bulk_pub):
             try:
                 obj.undeclare()
             except Exception as exc:  # already gone with the session

@@ -584,3 +584,42 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sk:
         sk.bind(("127.0.0.1", 0))
         return int(sk.getsockname()[1])
+
+
+def test_over_zenoh_scans_go_at_the_lowest_data_priority_and_the_rest_at_real_time() -> None:
+    """Scans are the first thing to wait under congestion: over Zenoh the endpoint sends
+    them on a second publisher of the same key at ``DATA_LOW`` (batched), references and
+    states on the express ``REAL_TIME`` one; both reach the other side."""
+    import zenoh
+
+    from tests.support.scan_factories import lidar_chunks
+
+    master, slave = _pair("zenoh")
+    try:
+        _connect(master, slave)
+        ts = slave.transport
+        assert isinstance(ts, ZenohTransport)
+        assert ts._pub.priority == zenoh.Priority.REAL_TIME
+        assert ts._bulk_pub.priority == zenoh.Priority.DATA_LOW
+        bulk: list[int] = []
+        real_bulk = ts.send_bulk
+
+        def counting(data: bytes) -> bool:
+            bulk.append(len(data))
+            return real_bulk(data)
+
+        ts.send_bulk = counting  # type: ignore[method-assign]
+        chunks = lidar_chunks()
+        for c in chunks:
+            assert slave.send_scan(c) > 0
+        slave.send(state())
+        assert len(bulk) == len(chunks)  # the state did not go the bulk way
+        deadline = time.monotonic() + 5.0
+        while master.scan_snapshot()["chunks_received"] < len(chunks):
+            assert time.monotonic() < deadline, master.scan_snapshot()
+            master.wait(0.05)
+            master.poll()
+        assert [len(s.ranges_m) for s in master.drain_scans()] == [2880]
+    finally:
+        master.close()
+        slave.close()
