@@ -65,7 +65,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -80,14 +80,14 @@ from common.maths.delay_line import DelayLine, delay_steps
 from common.maths.frames import vector_r_to_v, vector_v_to_r
 from common.models.state import POS, QUAT, REFERENCE, VEL
 from common.rounding import rounded
-from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch, BeginnerStyle
+from common.sim.beginner import ALL_FOUR, ROLL_PITCH_ONLY, BeginnerBatch
 from common.world.occupancy import OccupancyConfig
 from common.world.sensor import SensorConfig, SensorSpec
 from common.world.world import World, resolve_world_path
 from lab.batches import fly_batches
 from lab.envelope import (
-    Bounds,
     Plant,
+    SweepConfig,
     _percentiles,
     _whole,
     add_sweep_arguments,
@@ -134,42 +134,19 @@ def sensor_seed_of(seed: int) -> int:
 
 
 @dataclass(frozen=True)
-class AvoidanceSweepConfig:
-    """One sweep: which pilots, delays, durations, world file and avoidance sides."""
+class AvoidanceSweepConfig(SweepConfig):
+    """One sweep (:class:`lab.envelope.SweepConfig`, its checks) with its world file's
+    avoidance sides, 60 s flights and batches of 25 by default."""
 
-    pilots: int = 1000
-    delays_s: tuple[float, ...] = (0.0, 0.25)
     duration_s: float = 60.0
-    settle_s: float = 3.0
-    seed: int = 0
     batch: int = 25
-    style: BeginnerStyle = ALL_FOUR
-    start_altitude_m: float = 1.0
-    link_rate_hz: float = 100.0
     sides: str = "both"
-    bounds: Bounds = field(default_factory=Bounds)
 
     def __post_init__(self) -> None:
-        if self.pilots < 1 or self.batch < 1:
-            raise ValueError(f"--pilots and --batch must be >= 1, got {self.pilots}, "
-                             f"{self.batch}")
-        if self.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {self.seed}")
-        if not self.delays_s or any(not math.isfinite(d) or d < 0 for d in self.delays_s):
-            raise ValueError(f"--delays must be finite and >= 0 s, got {self.delays_s}")
-        if len(set(self.delays_s)) != len(self.delays_s):
-            raise ValueError(f"--delays must not repeat a delay, got {self.delays_s}")
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"--duration-s must be > 0, got {self.duration_s}")
-        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
-            raise ValueError(f"--settle-s must be >= 0, got {self.settle_s}")
+        super().__post_init__()
         if self.sides not in SIDES:
             raise ValueError(f"--avoidance must be one of {', '.join(SIDES)}, got "
                              f"{self.sides!r}")
-
-    @property
-    def seeds(self) -> list[int]:
-        return list(range(self.seed, self.seed + self.pilots))
 
     @property
     def master_on(self) -> bool:

@@ -150,12 +150,20 @@ class SweepConfig:
     bounds: Bounds = field(default_factory=Bounds)
 
     def __post_init__(self) -> None:
+        """Refuse a sweep that cannot be flown, naming the command-line flag."""
         if self.pilots < 1 or self.batch < 1:
-            raise ValueError(f"pilots and batch must be >= 1, got {self.pilots}, {self.batch}")
-        if not self.delays_s or any(d < 0 or not math.isfinite(d) for d in self.delays_s):
-            raise ValueError(f"delays_s must be finite and >= 0, got {self.delays_s}")
-        if not (self.duration_s > 0 and self.settle_s >= 0):
-            raise ValueError("duration_s must be > 0 and settle_s >= 0")
+            raise ValueError(f"--pilots and --batch must be >= 1, got {self.pilots}, "
+                             f"{self.batch}")
+        if self.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        if not self.delays_s or any(not math.isfinite(d) or d < 0 for d in self.delays_s):
+            raise ValueError(f"--delays must be finite and >= 0 s, got {self.delays_s}")
+        if len(set(self.delays_s)) != len(self.delays_s):
+            raise ValueError(f"--delays must not repeat a delay, got {self.delays_s}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"--duration-s must be > 0, got {self.duration_s}")
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise ValueError(f"--settle-s must be >= 0, got {self.settle_s}")
 
     @property
     def seeds(self) -> list[int]:

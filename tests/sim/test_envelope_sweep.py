@@ -123,3 +123,18 @@ def test_tilt_is_the_angle_of_the_body_up_axis_from_z_r() -> None:
     q = np.array([about([1, 0, 0], 0), about([1, 0, 0], 30), about([0, 1, 0], 90),
                   about([0, 0, 1], 170), about([1, 1, 0] / np.sqrt(2), 179)])
     assert tilt_deg(q) == pytest.approx([0, 30, 90, 0, 179], abs=1e-6)
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--delays", "0,0"], "--delays must not repeat"),
+    (["--duration-s", "inf"], "--duration-s must be > 0"),
+])
+def test_a_sweep_that_cannot_be_flown_is_refused_in_one_line(
+        args: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
+    """The checks the avoidance sweep shares (lab.envelope.SweepConfig)."""
+    from lab.envelope import main
+
+    assert main([*args, "--pilots", "1", "--no-progress", "--out", "/nonexistent/x.json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
