@@ -6,7 +6,8 @@ run, once per sensor preset (``off`` first) per run, in the given world, and rep
 from the slave's own summary the period error p50/p99 (median over the runs), the
 overruns, and the sensor's scans, rays and compute time per scan. Writes
 ``build/sensor_loop.json``. ``--realtime`` asks for SCHED_FIFO for both loops (as
-``python -m master --realtime`` does). Run it alone: ``flock /tmp/quadtele-flight.lock python -m
+``python -m master --realtime`` does); ``--avoidance`` turns the slave's avoidance on
+with each sensor. Run it alone: ``flock /tmp/quadtele-flight.lock python -m
 benchmarks.sensor_loop``.
 """
 
@@ -35,12 +36,14 @@ def free_udp_port() -> int:
 
 
 def fly(seconds: float, world: str, preset: str, tmp: Path, ports: tuple[int, int],
-        realtime: bool = False) -> dict[str, Any]:
-    """One hover flight; the master's summary."""
+        realtime: bool = False, avoidance: bool = False) -> dict[str, Any]:
+    """One hover flight; the master's summary. ``avoidance``: the slave's avoidance on
+    (it folds every scan into its sectors and its memory) with a sensor."""
     summary = tmp / f"{preset}.json"
     sets = [f'world.file="worlds/{world}.toml"', f'sensor.preset="{preset}"',
             f"link.master_port={ports[0]}", f"link.slave_port={ports[1]}",
-            f'master.log_dir="{tmp}"']
+            f'master.log_dir="{tmp}"',
+            *(['avoidance.enabled="on"'] if avoidance and preset != "off" else [])]
     cmd = [sys.executable, "-m", "master", "--headless", "--spawn-slave", "--pilot", "hover",
            "--duration", str(seconds), "--summary", str(summary),
            *(["--realtime"] if realtime else []),
@@ -58,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
     ap.add_argument("--realtime", action="store_true",
                     help="SCHED_FIFO for both loops (the master passes it to its slave)")
+    ap.add_argument("--avoidance", action="store_true",
+                    help="the slave's avoidance on with each sensor (off: the sensor alone)")
     ap.add_argument("--out", default="build/sensor_loop.json")
     a = ap.parse_args(argv)
     rows: dict[str, list[dict[str, Any]]] = {p: [] for p in a.presets}
@@ -66,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         for run in range(a.runs):
             for preset in a.presets:
                 s = fly(a.seconds, a.world, preset, Path(d), (free_udp_port(), free_udp_port()),
-                        a.realtime)
+                        a.realtime, a.avoidance)
                 sl = s.get("slave") or {}
                 fig = slave_figures(sl) or {}
                 fig.update(collisions=sl.get("collisions"), sensor=sl.get("sensor"),
@@ -77,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{fig.get('overruns_percent')} %, slave CPU {fig['cpu_percent']} %, "
                       f"sensor {fig['sensor']}", flush=True)
     out = {"world": a.world, "seconds": a.seconds, "runs": a.runs, "presets": {},
-           "realtime": a.realtime,
+           "realtime": a.realtime, "avoidance": a.avoidance,
            "cpus": os.cpu_count(), "load_avg_1min_start": load0,
            "load_avg_1min_end": os.getloadavg()[0]}
     for preset, rs in rows.items():
