@@ -475,8 +475,7 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
                 fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
-                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work,
-                          lo, hi)
+                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work)
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
                               sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
                               MEMT[i], MEMI[i], VG[i])

@@ -15,10 +15,11 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   the band is unseen). A level beam without a return marks its sector free; a sector no
   beam crossed inside the band has *no data*. A sector's distance is its nearest
   return in the band, within the farthest its beams proved free (a steep beam leaving
-  the band early does not hide a level one's). A return on the room's walls, floor or
-  ceiling (within :data:`ROOM_TOLERANCE_M`) proves its sector free up to there and
-  bounds nothing: the walls are the box's, which keeps the reference its margin inside
-  them (design §8); as obstacles they stopped the drone r + ``distance_m`` from them.
+  the band early does not hide a level one's). The room's walls are obstacles here
+  like any other: the box keeps the reference its margin (0.5 m) inside them, but a
+  beginner's drone overshoots that margin, and the walls' braking is what kept it off
+  them (the offline sweep with the walls' returns left out: 471 of 2000 flights touched a
+  wall, against 3).
   The obstacle returns the vertical remembers (below) bound their sectors too, those
   within the band and within 45° of the horizontal (:func:`fold_remembered`): a level
   scan passes over a top just below the drone, which a tilted beam had shown. Between
@@ -101,16 +102,10 @@ class ObstacleBins:
     """The nearest obstacle per horizontal sector, free space carved along the rays
     inside the band (module docstring)."""
 
-    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False,
-                 room_lo: ArrayLike | None = None, room_hi: ArrayLike | None = None
-                 ) -> None:
+    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False) -> None:
         self.n = n_bins
         self.band_m = band_m
         self.go_no_data = go_no_data
-        # the room (none: unbounded): a return on its faces proves its sector free up
-        # to there, and bounds nothing (its walls are the box's, which keeps its margin)
-        self.room = (np.full(3, -math.inf) if room_lo is None else np.asarray(room_lo, float),
-                     np.full(3, math.inf) if room_hi is None else np.asarray(room_hi, float))
         self._d = np.empty(n_bins)
         self._w = np.empty((2, n_bins))
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
@@ -128,8 +123,7 @@ class ObstacleBins:
                   np.ascontiguousarray(scan.directions_r, dtype=float),
                   np.ascontiguousarray(scan.ranges_m, dtype=float),
                   float(position[0]), float(position[1]), float(position[2]), self.n,
-                  self.band_m, self.u, self._d, self.go_no_data, self._w, self.room[0],
-                  self.room[1])
+                  self.band_m, self.u, self._d, self.go_no_data, self._w)
         d = self._d.copy()
         b = self.band_m
         if remembered is not None and len(remembered):
@@ -149,13 +143,12 @@ class ObstacleBins:
 
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
-              lo: Array, hi: Array) -> None:
+              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array) -> None:
     """The fold of :meth:`ObstacleBins.update` (compiled; the sweep's kernel flies it
     too): the nearest horizontal distance per sector (NaN: no beam crossed the band in
     it, inf: free) of the scan (origins ``o``, directions ``d``, ranges ``r``) from
-    (px, py, pz), free space carved along each ray inside the band, a return on the
-    faces of the room ``lo``..``hi`` bounding nothing, into ``out`` (n_bins,); ``w``
+    (px, py, pz), free space carved along each ray inside the band, into ``out``
+    (n_bins,); ``w``
     (2, n_bins) scratch: per sector the nearest return in the band and the farthest any
     beam proved free. A beam more than 60° off the horizontal is not folded here."""
     for k in range(n_bins):
@@ -172,13 +165,6 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         hit = math.isfinite(ri)
         rr = ri if hit else 0.0
         in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
-        wall = False
-        if in_band:
-            for m in range(3):
-                pm = o[i, m] + rr * d[i, m]
-                if not (lo[m] + ROOM_TOLERANCE_M < pm < hi[m] - ROOM_TOLERANCE_M):
-                    wall = True
-        obstacle = in_band and not wall
         h0 = o[i, 2] - pz
         if dz > 0.0:
             s_out = (band_m - h0) / dz
@@ -192,7 +178,7 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         exits = math.isfinite(s_out)
         s = rr if in_band else (s_out if exits else 0.0)
         k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
-        if obstacle or (carved and exits and not go_no_data):
+        if in_band or (exits and not go_no_data):
             h = max(horiz, 1e-9)
             rx = o[i, 0] + s * horiz * (dx / h) - px
             ry = o[i, 1] + s * horiz * (dy / h) - py
@@ -200,7 +186,7 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         else:
             dist = math.inf
         out[k] = 0.0                                   # covered
-        if obstacle and dist < w[0, k]:
+        if in_band and dist < w[0, k]:
             w[0, k] = dist
         if dist > w[1, k]:
             w[1, k] = dist
@@ -254,8 +240,7 @@ def warm_up() -> None:
     d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
     fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
     fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]), 0.0, 0.0,
-              0.0, 2, 0.5, u, d, False, np.empty((2, 2)), np.full(3, -math.inf),
-              np.full(3, math.inf))
+              0.0, 2, 0.5, u, d, False, np.empty((2, 2)))
 
 
 def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:
@@ -388,7 +373,7 @@ class Avoidance:
                  room_hi: ArrayLike) -> None:
         self.cfg = cfg
         self.radius_m = radius_m
-        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data, room_lo, room_hi)
+        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data)
         warm_up()  # not at the first scan, inside the loop
         self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
                                      cfg.memory_s)

@@ -21,7 +21,6 @@ from common.models.state import make_state
 from common.world.sensor import PRESETS, RangeSensor, Scan
 from common.world.world import World
 from slave.avoidance import (
-    ROOM_TOLERANCE_M,
     Avoidance,
     AvoidanceConfig,
     ObstacleBins,
@@ -223,13 +222,12 @@ def test_a_steep_beam_leaving_the_band_early_does_not_hide_a_level_ones_free_spa
 
 
 @pytest.mark.parametrize("avoidance", ["on", "off"])
-def test_the_rooms_walls_are_the_boxs_the_drone_reaches_its_margin_beside_them(
-        avoidance: str) -> None:
-    """A reference run at 1 m/s out through a wall of the empty room: the box (its
-    margin) stops the drone, with the avoidance on as off. Its returns on the walls prove
-    their sectors free up to there and bound nothing (before, the walls were obstacles
-    too: the drone stopped r + distance_m = 0.76 m from them, the reference let to 0.5 m,
-    and in a beginner's flight the avoidance was at its limit most of the time)."""
+def test_the_walls_brake_the_drone_before_the_boxs_margin(avoidance: str) -> None:
+    """A reference run at 1 m/s out through a wall of the empty room: with the avoidance
+    the walls' returns stop the drone r + distance_m (0.76 m) from the wall, before the
+    box's margin (0.5 m), which stops it without. Leaving the walls to the box alone was
+    tried: a beginner's drone overshoots that margin, and 471 of the 2000 flights of the
+    offline sweep touched a wall (3 with the walls braking)."""
     from tests.slave.test_own_box import HostileSim
 
     sim = HostileSim('world.file="worlds/empty.toml"', 'sensor.preset="scan2d"',
@@ -237,7 +235,6 @@ def test_the_rooms_walls_are_the_boxs_the_drone_reaches_its_margin_beside_them(
     goal, speed = np.array([0.0, 1.0, 1.0]), np.zeros(3)
     sim.target = lambda _t: (goal, speed)
     sim.fly()
-    before = sim.site.summary().get("avoidance", {}).get("time_at_limit_s", 0.0)
     wall_x = sim.hi_r[0]
     for k in range(1, 601):  # x from 0 to 6 m: through the wall at 4 m
         goal = np.array([0.01 * k, 1.0, 1.0])
@@ -247,14 +244,12 @@ def test_the_rooms_walls_are_the_boxs_the_drone_reaches_its_margin_beside_them(
     sim.run(2.0)
     s = sim.site.summary()
     gap = wall_x - sim.site.vehicle.state[0]
-    at_limit = s.get("avoidance", {}).get("time_at_limit_s", 0.0) - before
-    print(f"\navoidance {avoidance}: the drone's centre {gap:.3f} m from the wall, at the "
-          f"limit {at_limit:.3f} s of the 8 s run ({before} s before it)")
+    print(f"\navoidance {avoidance}: the drone's centre {gap:.3f} m from the wall")
     assert s["collisions"] == 0 and s["final_mode"] == "flying"
-    assert 0.40 < gap < 0.60, gap  # the box's margin (0.5 m), not r + distance_m (0.76 m)
-    # (braking tilts the beams out of the band for a moment; with the walls as obstacles
-    # the limit held 5.4 s of the 8)
-    assert at_limit < 1.0, s["avoidance"]
+    if avoidance == "on":
+        assert 0.65 < gap < 0.80, gap  # r + distance_m, less the bins' 2.5° tilt
+    else:
+        assert 0.45 < gap < 0.55, gap  # the box's margin
 
 
 BOX_BELOW = """
@@ -279,7 +274,7 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     assert av.bins.d[[0, 71]] == pytest.approx(0.9, abs=0.05)
     level = make_state((0.6, 0.0, 1.8))
     scan = _scan(BOX_BELOW, level, tmp_path)
-    alone = ObstacleBins(72, 0.5, False, ROOM_LO, ROOM_HI)
+    alone = ObstacleBins(72, 0.5, False)
     alone.update(scan, 0.1, level[:3])
     assert (alone.d[[0, 71]] > 2.0).all(), alone.d[[0, 71]]  # the level beams: over it
     av.sensed(scan, 0.1, level)
@@ -295,7 +290,7 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
 
 
 def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_data: bool,
-               u: np.ndarray, room: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+               u: np.ndarray) -> np.ndarray:
     """The scan's fold of ObstacleBins.update stated in numpy, beam arrays at once (the
     compiled slave.avoidance.fold_scan is checked against it): per sector the nearest
     return in the band within the farthest any beam proved free, NaN without data."""
@@ -308,11 +303,6 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
     hit = ok & np.isfinite(r)
     z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
     in_band = hit & (np.abs(z - position[2]) <= b)
-    if room is None:
-        wall = np.zeros_like(in_band)
-    else:
-        p = o + np.where(hit, r, 0.0)[:, None] * dirs
-        wall = in_band & ~np.all((p > room[0]) & (p < room[1]), axis=1)
     # the others prove their sector free up to where they leave the band, when they
     # start in it: s_out along the ray (inf: a level beam never leaves it)
     h0 = o[:, 2] - position[2]
@@ -327,28 +317,25 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
     # a return's (or a band exit's) horizontal distance from the drone's position now
     pts = o[:, :2] + (s * horiz)[:, None] * (dirs[:, :2] / np.maximum(horiz, 1e-9)[:, None])
     rel = pts - position[:2]
-    obstacle = in_band & ~wall
-    bounded = obstacle | (carved & np.isfinite(s_out) & (not go_no_data))
+    bounded = in_band | (carved & np.isfinite(s_out) & (not go_no_data))
     dist = np.where(bounded, np.einsum("ij,ij->i", rel, u[k]), np.inf)
     # per sector: the nearest return in the band, within the farthest any beam
     # proved free (a steep beam leaving the band early does not hide a level one's)
     d = np.full(n, np.nan)
     for kk in np.unique(k[ok]):
         sel = ok & (k == kk)
-        d[kk] = min(float(np.min(dist[sel & obstacle], initial=np.inf)),
+        d[kk] = min(float(np.min(dist[sel & in_band], initial=np.inf)),
                     float(np.max(dist[sel])))
     return d
 
 
 def test_the_compiled_fold_is_the_numpy_statement_on_real_scans() -> None:
     """Scanner and lidar scans in the pillars world, level and tilted (the band exits),
-    with and without the room and go_no_data: the same sectors to the last bit (a yaw of
-    0.3°: no beam on a sector's edge, where numpy's arctan2 and libm's may differ by an
-    ulp)."""
+    with and without go_no_data: the same sectors to the last bit (a yaw of 0.3°: no beam
+    on a sector's edge, where numpy's arctan2 and libm's may differ by an ulp)."""
     world = World.load(Path(__file__).resolve().parents[2] / "configs" / "worlds" /
                        "pillars.toml", ROOM_LO, ROOM_HI)
     cy, sy = math.cos(math.radians(0.15)), math.sin(math.radians(0.15))
-    walls = 0
     for preset in ("scan2d", "lidar16"):
         sensor = RangeSensor(PRESETS[preset], world, seed=1)
         for pos, tilt in (((1.5, 0.5, 1.0), 0.0), ((0.3, -1.6, 1.4), 0.2),
@@ -359,12 +346,8 @@ def test_the_compiled_fold_is_the_numpy_statement_on_real_scans() -> None:
             scan = sensor.scan(x)
             p = np.add(pos, [0.05, -0.02, 0.03])
             for go in (False, True):
-                for room in (None, (ROOM_LO, ROOM_HI)):
-                    bins = ObstacleBins(72, 0.5, go, *(room or (None, None)))
-                    bins.update(scan, 0.0, p)
-                    want = numpy_fold(scan, p, 72, 0.5, go, bins.u, None if room is None else
-                                      (room[0] + ROOM_TOLERANCE_M, room[1] - ROOM_TOLERANCE_M))
-                    np.testing.assert_array_equal(bins.d, want, err_msg=f"{preset} {pos}")
-                    assert np.isfinite(want).sum() > 5
-                    walls += room is not None and int(np.sum(np.isinf(want)))
-    assert walls > 50, walls  # the room's walls bound nothing
+                bins = ObstacleBins(72, 0.5, go)
+                bins.update(scan, 0.0, p)
+                want = numpy_fold(scan, p, 72, 0.5, go, bins.u)
+                np.testing.assert_array_equal(bins.d, want, err_msg=f"{preset} {pos}")
+                assert np.isfinite(want).sum() > 5, (preset, pos)
