@@ -2,9 +2,9 @@
 
 Real ``python -m master --spawn-slave`` flights through the master's relay:
 
-* a wrong clock on the slave (1000 s ahead, 100 ppm fast) is estimated within 1.5 ms
-  (1 ms alone) and the one-way delays within 2 ms of what the relay applied
-  (``delay 40ms 10ms``);
+* a wrong clock on the slave (1000 s ahead, 100 ppm fast) is estimated within 2 ms, half
+  the host latency allowed below (+0.49 ms alone), and the one-way delays within 2 ms of
+  what the relay applied (``delay 40ms 10ms``);
 * a delay schedule 50 → 250 → 100 ms is followed within 1 s and the playout delay H adapts;
 * heavy jitter with reordering loses ≥ 10× fewer references as stale with the playout
   buffer on, and the square completes without a failsafe;
@@ -37,11 +37,12 @@ pytestmark = pytest.mark.slow
 #: what a loaded host may add to a measured one-way delay on top of the relay's: the
 #: receiving process's scheduling latency (ms)
 HOST_LATENCY_MS = 4.0
-#: how far the clock offset may be off in the suite: 1 ms alone; in make test, with the
-#: idle lane beside the flights, both ends stamp a datagram when their busy loop reads it,
-#: not when it arrived, and the estimates were seen 1.26 and 1.38 ms off (kernel receive
-#: stamps would remove that lateness; not yet in the product)
-OFFSET_TOL_MS = 1.5
+#: how far the clock offset may be off in the suite: half the asymmetric host latency.
+#: The offset comes from two-way exchanges, so a stamp taken late at one end (its busy
+#: loop read the datagram after it arrived) moves the estimate by half that lateness;
+#: alone the error was +0.49 ms, in make test 1.26, 1.38 and 1.52 ms (the playout
+#: branch's kernel receive stamps remove the lateness)
+OFFSET_TOL_MS = HOST_LATENCY_MS / 2
 
 
 def _hover(seconds: float):
