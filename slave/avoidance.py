@@ -106,8 +106,7 @@ class ObstacleBins:
         self.n = n_bins
         self.band_m = band_m
         self.go_no_data = go_no_data
-        self._d = np.empty(n_bins)
-        self._w = np.empty((2, n_bins))
+        self._w = np.empty((2, n_bins))  # fold_scan's scratch
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
         self.u = np.stack([np.cos(a), np.sin(a)], axis=1)
         self.d = np.full(n_bins, np.nan)  # NaN: no data
@@ -119,15 +118,14 @@ class ObstacleBins:
         """Fold a completed scan in (replacing the previous one); ``remembered``: the
         obstacle returns of the last scans (m, 3), those within the band and within 45°
         of the horizontal from ``position`` bounding their sectors too."""
+        d = np.empty(self.n)
         fold_scan(np.ascontiguousarray(scan.origins_r, dtype=float),
                   np.ascontiguousarray(scan.directions_r, dtype=float),
                   np.ascontiguousarray(scan.ranges_m, dtype=float),
                   float(position[0]), float(position[1]), float(position[2]), self.n,
-                  self.band_m, self.u, self._d, self.go_no_data, self._w)
-        d = self._d.copy()
-        b = self.band_m
+                  self.band_m, self.u, d, self.go_no_data, self._w)
         if remembered is not None and len(remembered):
-            fold_remembered(d, remembered, position, b, self.u)
+            fold_remembered(d, remembered, position, self.band_m, self.u)
         self.d = d
         self.t_s = t_s
         self.origin = np.asarray(position[:2], float).copy()
@@ -148,9 +146,9 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
     too): the nearest horizontal distance per sector (NaN: no beam crossed the band in
     it, inf: free) of the scan (origins ``o``, directions ``d``, ranges ``r``) from
     (px, py, pz), free space carved along each ray inside the band, into ``out``
-    (n_bins,); ``w``
-    (2, n_bins) scratch: per sector the nearest return in the band and the farthest any
-    beam proved free. A beam more than 60° off the horizontal is not folded here."""
+    (n_bins,); ``w`` (2, n_bins) scratch: per sector the nearest return in the band and
+    the farthest any beam proved free. A beam more than 60° off the horizontal is not
+    folded here."""
     for k in range(n_bins):
         out[k] = math.nan
         w[0, k] = math.inf

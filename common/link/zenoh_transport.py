@@ -190,22 +190,17 @@ class ZenohTransport(ClosedOnExit):
         self._ready.set()
 
     def send(self, data: bytes) -> bool:
-        if self._closed:
-            raise RuntimeError("ZenohTransport.send after close()")
-        try:
-            self._pub.put(data)
-        except Exception as exc:  # zenoh.ZError; never let the link kill the loop
-            self._counts["send_failed"] += 1
-            log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
-            return False
-        return True
+        return self._put(self._pub, data, "send")
 
     def send_bulk(self, data: bytes) -> bool:
         """:meth:`send` at the bulk priority (``DATA_LOW``, batched): the scans."""
+        return self._put(self._bulk_pub, data, "send_bulk")
+
+    def _put(self, pub: Any, data: bytes, what: str) -> bool:
         if self._closed:
-            raise RuntimeError("ZenohTransport.send_bulk after close()")
+            raise RuntimeError(f"ZenohTransport.{what} after close()")
         try:
-            self._bulk_pub.put(data)
+            pub.put(data)
         except Exception as exc:  # zenoh.ZError; never let the link kill the loop
             self._counts["send_failed"] += 1
             log.debug("Zenoh put on %s failed: %s", self.pub_key, exc)
