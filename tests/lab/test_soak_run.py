@@ -49,7 +49,6 @@ def test_a_short_soak_samples_every_process_and_cleans_up(tmp_path: Path) -> Non
     for p in ("master", "slave"):
         fds = [r[p]["fds"] for r in rows]
         assert max(fds) - min(fds) <= 2, (p, fds)
-    assert rows[-1]["slave_mode"] == "flying", rows[-1]
     v = doc["verdicts"]
     assert {p: v["rss"][p]["samples"] for p in ("master", "page", "slave")} == \
         {"master": 8, "page": 8, "slave": 8}, v["rss"]
@@ -58,9 +57,16 @@ def test_a_short_soak_samples_every_process_and_cleans_up(tmp_path: Path) -> Non
     # a link-loss failsafe is a timing verdict: at idle priority (make test's untimed
     # lane) the flights beside it starve the soak's slave and its master for longer than
     # the 0.5 s hold (5 failsafes were seen there); at normal priority there must be none
+    # and a link-loss hold latches until the pilot re-arms (the soak's hover pilot does
+    # not), so the slave ends in "hold" after one (CI saw that once, at load 6.6)
+    failsafes = doc["summary"]["failsafe_events"]
     if os.sched_getscheduler(0) != os.SCHED_IDLE:
-        assert doc["summary"]["failsafe_events"] == 0, doc["summary"]
+        assert failsafes == 0, doc["summary"]
+        assert rows[-1]["slave_mode"] == "flying", rows[-1]
     else:
-        print(f"\nat idle priority: {doc['summary']['failsafe_events']} link-loss failsafes")
+        print(f"\nat idle priority: {failsafes} link-loss failsafes")
+        # (a failsafe after the last sample leaves it "flying" there)
+        assert rows[-1]["slave_mode"] in (("flying", "hold") if failsafes else ("flying",)), (
+            failsafes, rows[-1])
     assert doc["master_exit"] == 0, text
     assert not [p for p in doc["pids"].values() if alive(p)], doc["pids"]
