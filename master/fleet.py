@@ -65,7 +65,7 @@ from common.maths.quaternion import Array
 from common.world.sensor import Scan
 from master.command_results import CommandResults
 from master.commands import CommandChannel
-from master.link import VehicleRecord
+from master.link import MASTER_POLL_MAX, VehicleRecord
 from master.state import ErrorStats, Phantom
 
 if TYPE_CHECKING:
@@ -283,7 +283,7 @@ class FleetLink:
         t = self._now(t_s)
         leader = self.leader
         for v in self.vehicles:
-            for rx in v.endpoint.poll():
+            for rx in v.endpoint.poll(MASTER_POLL_MAX):
                 rep = rx.payload
                 if not isinstance(rep, StateReport):
                     continue

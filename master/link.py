@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from master.ui.snapshot import VehicleView
 
 
-#: Datagrams the master drains per tick (the slave's 500 Hz loop keeps MAX_POLL). A
+#: Datagrams the master drains per tick, from each vehicle (the slave keeps MAX_POLL). A
 #: flood of 8,000 a second (the live fuzz test) outruns MAX_POLL = 256 a tick once a
 #: loaded master ticks below 31 Hz, and the kernel then drops the genuine slave's
 #: reports with the flood's (12,239 of 100,000 dropped, seen beside two CPU hogs).
