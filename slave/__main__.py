@@ -50,6 +50,7 @@ from common.control.quaternion_feedback import QuaternionGains
 from common.link import LinkConfig, LinkEndpoint
 from common.link.cli import add_link_arguments, describe, link_overrides
 from common.link.recording_link import RecordingLink
+from common.link.timeline import ReferenceTimeline
 from common.models.params import QuadParams
 from common.realtime import request_realtime
 from common.timing import FixedRateLoop
@@ -197,7 +198,10 @@ def main(argv: list[str] | None = None) -> int:
         site = SlaveSite(scfg, params, gains,
                          link if truth is None else RecordingLink(link, truth),
                          loop_stats=loop.stats.recent, final_stats=loop.stats.snapshot,
-                         ground=ground, vehicle=vehicle)
+                         ground=ground, vehicle=vehicle,
+                         timeline=(ReferenceTimeline(lcfg.timeline, lcfg.playout)
+                                   if link.arrivals is not None else None),
+                         arrivals=link.arrivals)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = describe(lcfg, "slave")

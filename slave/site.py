@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Protocol
@@ -54,6 +54,7 @@ from common.link import (
     StateReport,
 )
 from common.link.protocol import MAX_MS, Message, ScanChunk
+from common.link.timeline import Played, ReferenceTimeline, TimelinePoint
 from common.models.params import QuadParams
 from common.models.state import OMEGA, POS, QUAT, VEL
 from common.sim import kernels as kern
@@ -197,8 +198,18 @@ class SlaveSite:
                  link: Link, *, loop_stats: Callable[[], LoopStats] | None = None,
                  final_stats: Callable[[], LoopStats] | None = None,
                  ground: GroundForce | None = None,
-                 vehicle: BetaflightVehicle | None = None) -> None:
+                 vehicle: BetaflightVehicle | None = None,
+                 timeline: ReferenceTimeline | None = None,
+                 arrivals: deque[Received] | None = None) -> None:
         self.cfg = cfg
+        #: ``[link] playout = "timeline"``: the references' trajectory played at t − H
+        #: (common.link.timeline) instead of the newest reference as it is, fed from the
+        #: endpoint's ``arrivals`` (every genuine reference as it arrived)
+        self.timeline = timeline
+        self._arrivals = arrivals
+        self._timeline_session: int | None = None
+        self._played: Played | None = None
+        self._now_ns = 0
         self.ground = ground  # ground control (design §9): the master's F_u, slave.force_mode
         self.link = link
         #: the world made solid (None with a vehicle given: its own physics) and the sensor
@@ -274,6 +285,8 @@ class SlaveSite:
             self._t0 = t_s
         dt = self.cfg.period_s if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
+        self._now_ns = now_ns
+        self._played = None
         x = self.vehicle.state
         received = self._poll()
         pending: list[Received | None] = [*received] if received else [None]
@@ -354,9 +367,31 @@ class SlaveSite:
             fresh = [rx for rx in refs if rx.confirmed]
             self.unconfirmed += len(refs) - len(fresh)
             refs = fresh
+        if self.timeline is not None and self._arrivals:
+            self._feed_timeline(self._arrivals)
         if refs:
             self._latest = refs[-1]
         return refs
+
+    def _feed_timeline(self, arrivals: deque[Received]) -> None:
+        """Every reference that arrived as a sample of the trajectory, at its send time in
+        this clock (none before the clock offset is known), late ones included."""
+        tl = self.timeline
+        assert tl is not None
+        while arrivals:
+            rx = arrivals.popleft()
+            if rx.header.session != self._timeline_session:
+                if self._timeline_session is not None:
+                    tl.reset()
+                self._timeline_session = rx.header.session
+            arrived = rx.arrival_ns or rx.recv_ns
+            if rx.one_way_ns is not None:
+                tl.observe(arrived, rx.one_way_ns)
+            r = rx.payload
+            if rx.sent_local_ns is None or not isinstance(r, Reference):
+                continue
+            m = map_reference(r)
+            tl.insert(TimelinePoint(rx.sent_local_ns, m.xi, m.xi_dot, m.q_psi))
 
     def _advance_modes(self, t_s: float, now_ns: int, rx: Received | None,
                        x: np.ndarray) -> None:
@@ -501,10 +536,19 @@ class SlaveSite:
                                     (float(guard.lo_m[2]), float(guard.hi_m[2])))
 
     def _virtual_r(self) -> RefR | None:
-        """The newest master reference mapped to R (once per message)."""
+        """The newest master reference mapped to R (once per message); with the
+        timeline, the trajectory at t − H once it has H and a sample (the newest as it is
+        until then, and in ground control, whose predictor wants each reference as sent)."""
         rx = self._latest
         if rx is None:
             return None
+        if (self.timeline is not None and isinstance(rx.payload, Reference)
+                and rx.payload.control == "onboard"):
+            if self._played is None:
+                self._played = self.timeline.play(self._now_ns)
+            p = self._played
+            if p is not None:
+                return RefR(p.xi, p.xi_dot, p.q_psi)
         if self._mapped is None or self._mapped[0] is not rx:
             assert isinstance(rx.payload, Reference)
             self._mapped = (rx, map_reference(rx.payload))
@@ -600,7 +644,10 @@ class SlaveSite:
         if self._latest is None:
             self.last_ref_age_ms = None
             return
-        age = (now_ns - self._latest.sent_ns) / 1e6  # send time in this clock (design §9)
+        if self._played is not None:  # the played instant of the trajectory
+            age = (now_ns - self._played.t_ns) / 1e6
+        else:
+            age = (now_ns - self._latest.sent_ns) / 1e6  # send time in this clock (§9)
         self.last_ref_age_ms = min(max(age, 0.0), MAX_MS)
 
     # -- reporting -----------------------------------------------------------------
@@ -662,6 +709,7 @@ class SlaveSite:
             "link": {k: snap[k] for k in ("sent", "received", "lost", "sessions",
                                           "rtt_ms_p50", "one_way_ms_p50", "authenticated")},
             "delay": snap.get("delay"),
+            "timeline": self.timeline.snapshot() if self.timeline is not None else None,
             "failsafe_events": dict(self.failsafe_count),
             "failsafe_log": self.failsafe_events,
             "mode_transitions": self.transition_count,

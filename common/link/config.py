@@ -42,6 +42,7 @@ from common.link.clock import ClockMode
 from common.link.codec import MIN_KEY_BYTES
 from common.link.playout import PlayoutConfig
 from common.link.protocol import MAX_DATAGRAM_BYTES
+from common.link.timeline import TimelineConfig
 from common.link.transport import (
     DEFAULT_RCVBUF_BYTES,
     Transport,
@@ -93,6 +94,7 @@ class LinkConfig:
                                   doc="line fit of the clock offset over this window")
     clock_bin_s: float = param(1.0, gt=0, le=60, doc="one minimum-RTT sample per bin")
     playout: PlayoutConfig = nested(PlayoutConfig)
+    timeline: TimelineConfig = nested(TimelineConfig)
     # test only (not in configs/default.toml): an artificial clock (offset + skew) on the
     # side(s) named by the role, to test the offset estimator with real processes
     test_clock_offset_s: float = param(0.0, ge=-1e6, le=1e6, test_only=True)

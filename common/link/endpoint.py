@@ -31,6 +31,7 @@ from __future__ import annotations
 import logging
 import secrets
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Self
@@ -167,6 +168,11 @@ class LinkEndpoint(ClosedOnExit):
         self.delay_out = DelayWindow(0.25)  # this endpoint → peer, from the echoes
         self.playout: PlayoutBuffer[Received] = PlayoutBuffer(
             playout or PlayoutConfig(mode="off"), stamp=_released_at)
+        #: ``[link] playout = "timeline"``: every genuine datagram of the peer's session as
+        #: it arrives, those overtaken in the network and those the buffer holds too (the
+        #: slave's reference timeline drains it, common.link.timeline)
+        self.arrivals: deque[Received] | None = (
+            deque(maxlen=4096) if playout is not None and playout.mode == "timeline" else None)
         self._seq = 0
         self._peer_stamp = 0
         self._peer_recv_ns = 0
@@ -197,7 +203,10 @@ class LinkEndpoint(ClosedOnExit):
             clock=link_clock(cfg.clock, test_offset_s=cfg.test_clock_offset_s if test else 0.0,
                              test_skew_ppm=cfg.test_clock_skew_ppm if test else 0.0),
             clock_mode=cfg.clock, clock_window_s=cfg.clock_window_s,
-            clock_bin_s=cfg.clock_bin_s, playout=cfg.playout,
+            clock_bin_s=cfg.clock_bin_s,
+            # the timeline is the slave's; a master with it holds no report (design §9)
+            playout=(replace(cfg.playout, mode="off")
+                     if role == "master" and cfg.playout.mode == "timeline" else cfg.playout),
             confirmed_only=role == "slave" and cfg.key is not None,
         )
 
@@ -316,6 +325,9 @@ class LinkEndpoint(ClosedOnExit):
                 self.playout.observe(now, one_way)
                 if self.timesync.settled:
                     self.delay_in.add(now, one_way)
+        if self.arrivals is not None and genuine and (confirmed or not self.confirmed_only):
+            self.arrivals.append(Received(msg, now, confirmed, arrival_ns=now,
+                                          sent_local_ns=sent, one_way_ns=one_way))
         # A reordered datagram is stale for a receiver that uses each datagram on arrival;
         # the playout buffer can still use it if nothing newer has been released.
         in_time = v is Verdict.STALE and res.reordered and self.playout.admit(h.seq)

@@ -26,6 +26,11 @@ long as it arrives before its playout time.
 * **Late datagrams**: one that arrives after its playout time is used only if it is
   newer than everything already released (so the plant never steps back in time); it
   is counted as *late* either way, and as *stale* when it is dropped.
+* **The timeline beside it** (``[link] playout = "timeline"``, :mod:`common.link.timeline`):
+  the slave's position reference comes from the references' own trajectory, played at
+  t_now − H with H for the error; this buffer, as under ``"auto"``, still orders what
+  the rest of the slave uses (commands, the failsafe timer, the ground loop's F_u, which
+  wants a constant delay). A master (the way down) with ``"timeline"`` holds no report.
 * **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (default):
   off on a clean link — no delay is added to what arrives in order — and on as soon as
   the measured jitter exceeds ``playout_auto_jitter_ms`` (5 ms); off again when it has
@@ -57,8 +62,8 @@ from common.config.schema import derived, param, read_config
 if TYPE_CHECKING:
     from common.config import Section
 
-PlayoutMode = Literal["auto", "on", "off"]
-PLAYOUT_MODES: tuple[PlayoutMode, ...] = ("auto", "on", "off")
+PlayoutMode = Literal["auto", "on", "off", "timeline"]
+PLAYOUT_MODES: tuple[PlayoutMode, ...] = ("auto", "on", "off", "timeline")
 T = TypeVar("T")
 log = logging.getLogger(__name__)
 _MS = 1_000_000
@@ -132,6 +137,14 @@ def slew(current: float, target: float, dt_s: float, up_per_s: float,
     return max(target, current - down_per_s * dt_s)
 
 
+def slew_h(h_ns: float, target_ns: float, dt_s: float, cfg: PlayoutConfig) -> float:
+    """H moved toward its target over ``dt_s``: up at ``slew_up_ms_per_s``; down at
+    ``slew_down_ms_per_s``, or faster far above the target (a start-up transient), with
+    time constant ``shrink_tau_s`` on the excess."""
+    down = max(cfg.slew_down_ms_per_s * _MS, (h_ns - target_ns) / cfg.shrink_tau_s)
+    return slew(h_ns, target_ns, dt_s, cfg.slew_up_ms_per_s * _MS, down)
+
+
 @dataclass(frozen=True)
 class PlayoutCounts:
     offered: int = 0
@@ -200,7 +213,7 @@ class PlayoutBuffer(Generic[T]):
             p99 = d[min(len(d) - 1, math.ceil(0.99 * len(d)) - 1)]
             margin = c.margin_ms * _MS + c.margin_spread * (p99 - p50)
             self.target_ns = min(float(d[k]) + margin, c.max_ms * _MS)
-        if c.mode == "auto":
+        if c.mode in ("auto", "timeline"):
             on = self.spread_ns > c.auto_jitter_ms * _MS
             quiet = self.spread_ns < 0.5 * c.auto_jitter_ms * _MS
             if on and not self.active:
@@ -253,12 +266,8 @@ class PlayoutBuffer(Generic[T]):
                      "" if self.active else "; off until the jitter exceeds "
                      f"{self.cfg.auto_jitter_ms:g} ms")
         elif self._last_slew is not None:
-            dt = max(0.0, (now_ns - self._last_slew) / 1e9)
-            # shrink at the slow rate, or faster when far above the target (a start-up
-            # transient): time constant shrink_tau_s on the excess
-            down = max(c.slew_down_ms_per_s * _MS, (self.H_ns - self.target_ns)
-                       / c.shrink_tau_s)
-            self.H_ns = slew(self.H_ns, self.target_ns, dt, c.slew_up_ms_per_s * _MS, down)
+            self.H_ns = slew_h(self.H_ns, self.target_ns,
+                               max(0.0, (now_ns - self._last_slew) / 1e9), c)
         self._last_slew = now_ns
 
     # -- items ------------------------------------------------------------------------
