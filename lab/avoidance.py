@@ -182,7 +182,7 @@ class Remote:
             raise ValueError(f"world file not found: {name} (give a path, or a name under "
                              f"{config_dir()}, e.g. {DEFAULT_WORLD})")
         ssec = cf.section("sensor", required=False)
-        scfg = SensorConfig.from_section(ssec)
+        scfg = SensorConfig.from_section(ssec).resolved(world_file=True)  # always a world
         if scfg.preset == "off":  # the flights' sensor (tests/support: scan2d)
             scfg = replace(scfg, preset=DEFAULT_SENSOR)
         spec = scfg.spec()

@@ -232,8 +232,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _announce_world(site: SlaveSite) -> None:
-    """One log line: the world flown in and the sensor."""
+    """The log lines of the world flown in, the sensor, and what the "auto" defaults of
+    ``[sensor]`` and ``[avoidance]`` resolved to (slave/world.py)."""
     c, s = site.contacts, site.sensor
+    if site.cfg.world is not None and site.cfg.world.auto_resolved:
+        log.info("slave: %s", site.cfg.world.auto_resolved)
     if c is not None:
         w = c.world
         log.info("slave world: %s (%d obstacles%s), drone radius %g m, on collision: %s",

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -72,13 +72,17 @@ from slave.reference import RefR
 #: obstacle's: 3σ of the noisiest preset's range noise (lidar16, 3 cm) and some.
 ROOM_TOLERANCE_M = 0.1
 
+AVOIDANCE_MODES = ("auto", "on", "off")
+"""``[avoidance] enabled``: "auto" (the default) is on whenever the ``[sensor]`` is."""
+
 
 @dataclass(frozen=True)
 class AvoidanceConfig:
     """``[avoidance]``: the slave's own collision prevention (needs a ``[sensor]``)."""
 
-    enabled: bool = param(False, onoff=True, doc='"on": bound the references by the '
-                                                 'sensed obstacles')
+    enabled: str = param("auto", choices=AVOIDANCE_MODES,
+                         doc='"on": bound the references by the sensed obstacles (needs a '
+                             '[sensor]); "auto": on whenever the sensor is; "off"')
     distance_m: float = param(0.5, gt=0, unit="m", doc="stop this far from an obstacle "
                                                       "(PX4 CP_DIST), surface to surface")
     delay_s: float = param(0.4, ge=0, unit="s", doc="sensor and tracking delay "
@@ -96,6 +100,13 @@ class AvoidanceConfig:
     @classmethod
     def from_section(cls, sec: Section) -> AvoidanceConfig:
         return read_config(cls, sec)
+
+    def resolved(self, sensor: bool) -> AvoidanceConfig:
+        """This section with ``enabled = "auto"`` resolved: "on" with a sensor, "off"
+        without; "on" and "off" as they are (world_parts refuses "on" without one)."""
+        if self.enabled != "auto":
+            return self
+        return replace(self, enabled="on" if sensor else "off")
 
 
 class ObstacleBins:

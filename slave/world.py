@@ -3,8 +3,16 @@
 The slave alone knows its world (docs/world.md): ``python -m slave --world FILE`` (or
 ``[world] file``) loads the obstacles of a TOML file in R, checked against the room (the
 ``[workspace]`` box in R) and the take-off column above the start; ``[sensor]`` puts an
-emulated range sensor on the drone (:mod:`common.world.sensor`). :func:`world_parts`
-builds both; :class:`slave.collision.Contacts` makes the obstacles solid.
+emulated range sensor on the drone (:mod:`common.world.sensor`), and ``[avoidance]`` the
+slave's own collision prevention from it. :func:`world_parts` builds them;
+:class:`slave.collision.Contacts` makes the obstacles solid.
+
+The defaults, ``[sensor] preset = "auto"`` and ``[avoidance] enabled = "auto"``, follow
+the world: with a ``[world] file`` the ``scan2d`` scanner and the avoidance are on (with
+both off, a pilot slamming the sticks in the pillars world at 250 ms collided 4 s after
+take-off; with the scanner, whose scans feed the master's map and its avoidance, not
+once in 60 s), without one (the empty box) both stay off and no scan goes on the wire,
+as before. An explicit "off" is kept with a world.
 """
 
 from __future__ import annotations
@@ -54,7 +62,8 @@ class WorldConfig:
 @dataclass(frozen=True)
 class WorldParts:
     """What the slave flies in: the world, its ``[world]``, the sensor and the avoidance
-    (``[avoidance]`` when enabled; None otherwise)."""
+    (``[avoidance]`` when enabled; None otherwise); ``auto_resolved``: what the "auto"
+    defaults resolved to, for the slave's start-up log ("" when nothing was auto)."""
 
     world: World
     cfg: WorldConfig
@@ -63,6 +72,7 @@ class WorldParts:
     avoidance: AvoidanceConfig | None = None
     scan_budget_bytes_per_s: float = 0.0
     scan_congestion: ScanCongestionConfig = field(default_factory=ScanCongestionConfig)
+    auto_resolved: str = ""
 
 
 def room_r(workspace: Workspace | None, ground_z_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -97,18 +107,25 @@ def world_parts(cf: ConfigFile, params: QuadParams, workspace: Workspace | None,
     else:
         world = World.empty(lo, hi)
     ssec = cf.section("sensor", required=False)
-    scfg = SensorConfig.from_section(ssec)
+    given = SensorConfig.from_section(ssec)
+    scfg = given.resolved(world_file=bool(wcfg.file))
     try:
         spec = scfg.spec()
     except ValueError as exc:
         raise ssec.fail("range_min_m", str(exc).partition(": ")[2]) from None
     asec = cf.section("avoidance", required=False)
-    acfg = AvoidanceConfig.from_section(asec)
-    if acfg.enabled and spec is None:
+    asked = AvoidanceConfig.from_section(asec)
+    acfg = asked.resolved(sensor=spec is not None)
+    if acfg.enabled == "on" and spec is None:
         raise asec.fail("enabled", 'needs a range sensor: set [sensor] preset (e.g. "scan2d")')
     if spec is not None and scfg.budget_bytes_per_s > 0 and spec.range_max_m > MAX_SCAN_RANGE_M:
         raise ssec.fail("range_max_m", f"must be <= {MAX_SCAN_RANGE_M:g} m for the scans on the "
                                        f"wire (or budget_bytes_per_s = 0), got "
                                        f"{spec.range_max_m:g}")
-    return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled else None,
-                      scfg.budget_bytes_per_s, ScanCongestionConfig.from_section(ssec))
+    said = [f"{what} auto -> {value}" for what, was, value in (
+        ("[sensor] preset", given.preset, scfg.preset),
+        ("[avoidance]", asked.enabled, acfg.enabled)) if was == "auto"]
+    where = f"world {wcfg.file}" if wcfg.file else "no world file"
+    return WorldParts(world, wcfg, spec, scfg.seed, acfg if acfg.enabled == "on" else None,
+                      scfg.budget_bytes_per_s, ScanCongestionConfig.from_section(ssec),
+                      f"{where}: {', '.join(said)}" if said else "")

@@ -23,7 +23,9 @@ ways:
 Presets (:data:`PRESETS`): ``lidar16`` (a 16-channel 360° scanning LIDAR of the
 Velodyne VLP-16 class: ±15° in 2° steps, 2° azimuth), ``scan2d`` (a 2D 360° scanner,
 1°, plus one ranger up and one down), ``multiranger`` (5 rangers, front, back, left,
-right and up, 4 m: the Crazyflie multi-ranger deck's layout).
+right and up, 4 m: the Crazyflie multi-ranger deck's layout). ``[sensor] preset = "auto"``
+(the default) is :data:`AUTO_PRESET` with a ``[world] file``, off without one
+(:meth:`SensorConfig.resolved`).
 """
 
 from __future__ import annotations
@@ -41,7 +43,11 @@ from common.models.state import POS, QUAT
 from common.world.geometry import sense_beams
 from common.world.world import World
 
-SENSOR_PRESETS = ("off", "lidar16", "scan2d", "multiranger")
+SENSOR_PRESETS = ("auto", "off", "lidar16", "scan2d", "multiranger")
+AUTO_PRESET = "scan2d"
+"""The preset of ``preset = "auto"`` with a world file: the sensor of the flights among
+obstacles (a pilot slamming the sticks for 60 s in the pillars world at 250 ms collided
+4 s after take-off with the sensor off, not at all with it)."""
 
 
 @dataclass(frozen=True)
@@ -120,8 +126,9 @@ class SensorConfig:
 
     A preset, and every other key adjusts it: a negative value keeps the preset's."""
 
-    preset: str = param("off", choices=SENSOR_PRESETS,
-                        doc='"off", "lidar16", "scan2d" or "multiranger"')
+    preset: str = param("auto", choices=SENSOR_PRESETS,
+                        doc='"auto" (scan2d with a [world] file, else off), "off", '
+                            '"lidar16", "scan2d" or "multiranger"')
     rate_hz: float = param(-1.0, le=500.0, doc="scans per second (< 0: the preset's)")
     range_min_m: float = param(-1.0, doc="nearer returns are invalid (< 0: the preset's)")
     range_max_m: float = param(-1.0, doc="no return beyond (< 0: the preset's)")
@@ -142,8 +149,19 @@ class SensorConfig:
                 raise sec.fail(key, "must be > 0 (or < 0 for the preset's), got 0")
         return c
 
+    def resolved(self, world_file: bool) -> SensorConfig:
+        """This section with ``preset = "auto"`` resolved: :data:`AUTO_PRESET` when a
+        world file is given, "off" when not (the empty box); any other preset as is."""
+        if self.preset != "auto":
+            return self
+        return replace(self, preset=AUTO_PRESET if world_file else "off")
+
     def spec(self) -> SensorSpec | None:
-        """The preset with this section's adjustments (None when off)."""
+        """The preset with this section's adjustments (None when off); "auto" must be
+        :meth:`resolved` first."""
+        if self.preset == "auto":
+            raise RuntimeError('[sensor] preset "auto": resolve it against the world first '
+                               '(SensorConfig.resolved)')
         if self.preset == "off":
             return None
         s = PRESETS[self.preset]

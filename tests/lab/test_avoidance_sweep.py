@@ -281,7 +281,7 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
     u = ObstacleBins(72, 0.5).u
     cut = 0
     for go in (False, True):
-        cfg = AvoidanceConfig(enabled=True, go_no_data=go)
+        cfg = AvoidanceConfig(enabled="on", go_no_data=go)
         sp = np.zeros(ak.SP_SIZE)
         sp[ak.SP_DISTANCE], sp[ak.SP_DELAY], sp[ak.SP_BRAKE] = (cfg.distance_m, cfg.delay_s,
                                                               cfg.brake_accel_m_s2)

@@ -1,8 +1,9 @@
 """The slave's own collision prevention (slave/avoidance.py, docs/world.md).
 
 In-process: the master's reference runs straight through a pillar of the pillars world.
-With the 2D scanner and [avoidance] on, the drone stops at the safety distance and never
-touches it; without, it collides (the same run as tests/slave/test_collision.py). The
+With the 2D scanner and [avoidance] on (a world file's defaults), the drone stops at the
+safety distance and never touches it; with both set off, it collides (the same run as
+tests/slave/test_collision.py). The
 limit cuts only the motion toward an obstacle: sliding along and backing away pass. A
 tilted drone's beams that leave the vertical band still prove their sectors free up to
 there; the descent onto an obstacle below is bounded as the horizontal, the floor is not
@@ -49,14 +50,26 @@ def test_with_avoidance_the_drone_stops_at_the_safety_distance_before_the_pillar
 
 
 def test_without_avoidance_the_same_flight_collides() -> None:
-    sim = WorldSim('sensor.preset="scan2d"')
+    sim = WorldSim('sensor.preset="scan2d"', 'avoidance.enabled="off"')
     sim.fly_through_the_pillar()
     sim.run(1.0)
     assert sim.site.summary()["collisions"] == 1
 
 
+def test_by_default_a_world_brings_the_scanner_and_the_avoidance_and_no_collision() -> None:
+    """The world file alone, the [sensor] and [avoidance] defaults ("auto"): the same
+    flight as with both set on (tests/slave/test_world_auto.py has the resolution)."""
+    sim = WorldSim()
+    sim.fly_through_the_pillar()
+    sim.run(1.0)
+    s = sim.site.summary()
+    assert s["sensor"]["preset"] == "scan2d" and s["avoidance"]["enabled"] is True
+    assert s["collisions"] == 0 and s["final_mode"] == "flying"
+    assert s["min_obstacle_distance_m"] > 0.25, s["min_obstacle_distance_m"]
+
+
 def test_the_pilot_backs_away_and_slides_along_an_obstacle() -> None:
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     bins = ObstacleBins(72, 0.5)
     x = make_state((0.0, 0.0, 1.0))
     d = np.full(72, np.inf)
@@ -78,9 +91,9 @@ def test_no_data_means_no_motion_unless_allowed() -> None:
     x = make_state((0.0, 0.0, 1.0))
     ref = RefR(np.array([1.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([1.0, 0, 0, 0]))
     none = np.full(72, np.nan)
-    out, _ = limit_reference(ref, x, none, bins.u, AvoidanceConfig(enabled=True), R_DRONE)
+    out, _ = limit_reference(ref, x, none, bins.u, AvoidanceConfig(enabled="on"), R_DRONE)
     assert np.allclose(out.xi[:2], 0.0, atol=1e-9) and np.allclose(out.xi_dot[:2], 0.0)
-    go = AvoidanceConfig(enabled=True, go_no_data=True)
+    go = AvoidanceConfig(enabled="on", go_no_data=True)
     assert limit_reference(ref, x, none, bins.u, go, R_DRONE) == (ref, False)
 
 
@@ -126,7 +139,7 @@ def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_t
     where it leaves the band, band_m / tan 20° ≈ 1.37 m (behind: rising toward the
     ceiling alike; the level side beams see the walls). No sector is without data, and
     the pilot may still fly forward (before the carving: forward was refused)."""
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     pitch = np.radians(20.0)
     x = _tilted((0.0, 0.0, 1.5), pitch)
     bins = ObstacleBins(72, 0.5)
@@ -152,7 +165,7 @@ def test_the_drone_is_kept_from_coming_down_onto_an_obstacle_below_not_onto_the_
     no further descent (climbing passes). Over the floor, the floor is not an obstacle:
     the same descent passes. Moved on beside the box, its top, remembered, still bounds
     the descent while it lies within radius + distance of the drone's vertical."""
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     av = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
     x = make_state((2.0, 0.0, 1.5))
     av.sensed(_scan(LOW_BOX, x, tmp_path), 0.0, x)
@@ -179,7 +192,7 @@ def test_the_drone_is_kept_from_coming_down_onto_an_obstacle_below_not_onto_the_
 def test_the_descent_brakes_to_stop_at_the_safety_distance_above_an_obstacle() -> None:
     """The vertical law is the horizontal one: lead ≤ max(g − v τ, 0), speed ≤
     sqrt(2 a_b g), g = d_down − r − distance_m, only toward the obstacle."""
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     u = ObstacleBins(72, 0.5).u
     x = make_state((0.0, 0.0, 2.0))
     x[5] = -0.5                                      # coming down at 0.5 m/s
@@ -198,7 +211,7 @@ def test_the_box_wins_over_the_vertical_bound() -> None:
     """Above the box's top with an obstacle just below (no room left), the reference may
     still come down to the box's top: held at the drone, it would drift on into the
     ceiling (as the sweep's drones did before this)."""
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     u = ObstacleBins(72, 0.5).u
     x = make_state((0.0, 0.0, 2.7))
     free = np.full(72, np.inf)
@@ -267,7 +280,7 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     in the band, and bound the sector. Level again, the beams pass over the top; the
     remembered returns keep that sector bounded (before, it was free to the far wall and
     a reference over the box passed)."""
-    cfg = AvoidanceConfig(enabled=True)
+    cfg = AvoidanceConfig(enabled="on")
     av = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
     tilted = _tilted((0.6, 0.0, 1.8), np.radians(20.0))
     av.sensed(_scan(BOX_BELOW, tilted, tmp_path), 0.0, tilted)

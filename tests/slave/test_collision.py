@@ -1,7 +1,8 @@
 """Collisions are real in the emulator (slave/collision.py, docs/world.md).
 
 In-process :class:`slave.site.SlaveSite` with a fake link and simulated time: a master
-flies the drone into a pillar of the pillars world. By default the motors are cut, the
+flies the drone into a pillar of the pillars world, its sensor and avoidance off (a world
+turns both on by default: tests/slave/test_avoidance.py). The motors are cut, the
 drone falls to the floor and ends landed and disarmed, and the summary counts the
 collision; with ``on_collision = "continue"`` it slides along the pillar and never
 enters it. The distances and the time within the safety distance are those of the
@@ -28,6 +29,9 @@ from tests.support.fake_slave_link import FakeLink
 from tests.support.slave_process import ROOT
 
 DEFAULT = ROOT / "configs" / "default.toml"
+BLIND = ('sensor.preset="off"', 'avoidance.enabled="off"')
+"""No sensor and no avoidance: a world file turns both on by default (slave/world.py),
+and these flights must reach the pillar."""
 PILLAR = np.array([2.0, 0.0])  # obstacle 1 of configs/worlds/pillars.toml, radius 0.15 m
 R_PILLAR, R_DRONE = 0.15, 0.26
 
@@ -59,7 +63,7 @@ class WorldSim(HostileSim):
 
 
 def test_flying_into_a_pillar_cuts_the_motors_and_the_drone_falls_and_disarms() -> None:
-    sim = WorldSim()
+    sim = WorldSim(*BLIND)
     sim.fly_through_the_pillar()
     sim.run(3.0)
     s = sim.site.summary()
@@ -76,7 +80,7 @@ def test_flying_into_a_pillar_cuts_the_motors_and_the_drone_falls_and_disarms() 
 
 
 def test_with_continue_the_drone_slides_along_the_pillar_and_never_enters_it() -> None:
-    sim = WorldSim('world.on_collision="continue"')
+    sim = WorldSim(*BLIND, 'world.on_collision="continue"')
     sim.fly_through_the_pillar(y=0.1)  # off the axis: the contact has a tangent
     sim.run(3.0)
     s = sim.site.summary()
@@ -90,7 +94,7 @@ def test_with_continue_the_drone_slides_along_the_pillar_and_never_enters_it() -
 
 @pytest.mark.parametrize(("x", "within"), [(-0.95, False), (-1.3, True)])
 def test_the_summary_times_the_flight_within_the_safety_distance(x: float, within: bool) -> None:
-    sim = WorldSim()
+    sim = WorldSim(*BLIND)
     sim.fly()
     sim.goal = np.array([x, 0.0, 1.0])
     sim.run(6.0)  # the pillar at (-2, 0): 0.59 m and 0.29 m from the drone's surface

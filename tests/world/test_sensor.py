@@ -120,7 +120,12 @@ def test_the_sensor_section_adjusts_a_preset_and_is_checked() -> None:
         cf = ConfigFile.from_dict({}, "c.toml").with_overrides(sets)
         return SensorConfig.from_section(cf.section("sensor", required=False))
 
-    assert read().spec() is None
+    assert read().preset == "auto"  # resolved against the world (tests/slave/test_world_auto.py)
+    assert read().resolved(world_file=False).spec() is None
+    assert read().resolved(world_file=True).spec() == PRESETS["scan2d"]
+    assert read(preset="off").resolved(world_file=True).spec() is None
+    with pytest.raises(RuntimeError, match="auto"):
+        read().spec()
     s = read(preset="lidar16", rate_hz=5.0, range_max_m=8.0).spec()
     assert s is not None and s.rate_hz == 5.0 and s.range_max_m == 8.0
     assert s.noise_std_m == PRESETS["lidar16"].noise_std_m
