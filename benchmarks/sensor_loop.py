@@ -43,7 +43,7 @@ def fly(seconds: float, world: str, preset: str, tmp: Path, ports: tuple[int, in
     sets = [f'world.file="worlds/{world}.toml"', f'sensor.preset="{preset}"',
             f"link.master_port={ports[0]}", f"link.slave_port={ports[1]}",
             f'master.log_dir="{tmp}"',
-            *(['avoidance.enabled="on"'] if avoidance and preset != "off" else [])]
+            f'avoidance.enabled="{"on" if avoidance and preset != "off" else "off"}"']
     cmd = [sys.executable, "-m", "master", "--headless", "--spawn-slave", "--pilot", "hover",
            "--duration", str(seconds), "--summary", str(summary),
            *(["--realtime"] if realtime else []),

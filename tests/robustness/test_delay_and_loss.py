@@ -63,6 +63,9 @@ DELAY_REORDER = "delay 100ms 20ms reorder 10%"
 LOSS = "loss 20%"
 PILLARS_AND_SCANNER = ('world.file="worlds/pillars.toml"', 'sensor.preset="scan2d"')
 """The loss flight flies among the pillars with a scanner (docs/world.md): no new flight."""
+NO_SLAVE_AVOIDANCE = 'avoidance.enabled="off"'
+"""The loss flight's slave avoidance (on by default with a world file) stays off, as it
+has always flown: the avoidance square below is the flight that turns it on."""
 
 
 def test_delay_100ms_jitter_20ms_reorder_10pct_flight_completes_without_failsafe(flights,
@@ -185,5 +188,6 @@ def flights(request, tmp_path_factory):
                                                        seed=11)),
         "test_twenty_percent_random_loss_flight_completes_without_failsafe": with_own_procs(
             lambda procs, d: fly_master(procs, d, impair=LOSS, seed=12,
-                                        sets=(*SHORT_SQUARE, *PILLARS_AND_SCANNER))),
+                                        sets=(*SHORT_SQUARE, *PILLARS_AND_SCANNER,
+                                              NO_SLAVE_AVOIDANCE))),
     })
