@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CONFIG  ?= configs/default.toml
 ARGS    ?=
 
-.PHONY: warm avoidance-flights setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
+.PHONY: warm avoidance-flights setup test test-fast run train bench bench-page bench-page-real demo figures envelope compensation playout margins-lmi lint chromium netem-check clean betaflight-sitl betaflight-sitl-locked betaflight-compare fuzz soak
 
 setup: $(STAMP)
 
@@ -101,6 +101,12 @@ figures: $(STAMP)
 # build/compensation.{json,png}.
 compensation: $(STAMP)
 	flock /tmp/quadtele-flight.lock $(VPY) -m lab.delay_margin --out build/compensation.json $(ARGS)
+
+# Playout by jitter (design §9): the square through delay 100 / 250 ms with jitter 0, 10,
+# 20, 50 ms normal and 50 ms pareto, without a playout, with the completeness-first buffer
+# and on the timeline (30 flights of 25 s, one at a time, ~17 min). build/playout.{json,png}.
+playout: $(STAMP)
+	flock /tmp/quadtele-flight.lock $(VPY) -m lab.playout --out build/playout.json $(ARGS)
 
 # Certified delay margins (docs/margins.md): LMIs against the exact and the measured margins;
 # writes figures/margins_lmi.json and its figures (then `make docs`). QUICK=1: the smoke run.

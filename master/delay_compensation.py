@@ -40,7 +40,7 @@ from common.config import ConfigFile
 from common.control.envelope import Envelope
 from common.control.ground_loop import ControlConfig, ControlMode, GroundLaw, delay_margin_s
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
-from common.control.reference_lead import roll_forward
+from common.control.reference_lead import continue_rollout, roll_forward
 from common.control.virtual_pid import Sticks
 from common.link import Received, StateReport
 from common.maths.frames import vector_r_to_v, vector_v_to_r
@@ -57,6 +57,8 @@ log = logging.getLogger(__name__)
 AGE_WINDOW = 100
 #: Virtual-drone history kept for the shifted error (s).
 HISTORY_S = 5.0
+#: A rollout is carried on over at most this much (a master stalled longer starts afresh).
+MAX_CARRY_S = 0.1
 #: An error above this (m) counts a flight as diverged in the summary.
 DIVERGED_M = 1.0
 
@@ -111,6 +113,10 @@ class Compensation:
         self.shifted = RunningRms()
         self.loop_delays_s: deque[float] = deque(maxlen=6000)
         self.lead_s: deque[float] = deque(maxlen=6000)
+        #: the last rollout: (started at, its sticks, ĥ_up then, last carried on at)
+        self._rollout: tuple[int, Sticks, float, int] | None = None
+        self.lead_steps = 0  # virtual-drone steps the lead took, fresh and carried on
+        self.lead_fresh = 0  # fresh rollouts
         self.controls_seen: dict[str, int] = {}
         self.fallback_reports = 0
 
@@ -208,8 +214,7 @@ class Compensation:
         xi, xi_dot = tuple(d.x[POS]), tuple(d.x[VEL])
         q, q_psi = tuple(d.x[QUAT]), tuple(d.yaw_quaternion)
         if self.shadow is not None and sticks is not None and d.armed:
-            roll_forward(self.shadow, d, sticks, h_up, self.cfg.lead_dt_s,
-                         self.cfg.lead_max_steps)
+            self._lead(d, sticks, h_up, now_ns)
             s = self.shadow
             xi, xi_dot, q, q_psi = s.x[POS], s.x[VEL], s.x[QUAT], s.yaw_quaternion
             self.lead_s.append(h_up)
@@ -223,6 +228,23 @@ class Compensation:
             F_u = self.ground.force(rep.xi_r, rep.xi_dot_r, vector_v_to_r(np.asarray(xi)),
                                     vector_v_to_r(np.asarray(xi_dot)), h)
         return Shaped(xi, xi_dot, q, q_psi, F_u)
+
+    def _lead(self, d: VirtualDrone, sticks: Sticks, h_up: float, now_ns: int) -> None:
+        """The shadow at ĥ_up ahead of ``d``: the last rollout carried on while the
+        sticks hold (common.control.reference_lead), else a fresh one."""
+        c, r = self.cfg, self._rollout
+        assert self.shadow is not None
+        if r is not None and now_ns - r[0] < c.lead_reanchor_s * 1e9 and self.shadow.armed \
+                and _same_sticks(r[1], sticks, c.lead_stick_tol):
+            advance = (now_ns - r[3]) / 1e9 + (h_up - r[2])
+            if 0.0 <= advance <= MAX_CARRY_S:
+                self.lead_steps += continue_rollout(self.shadow, r[1], advance, c.lead_dt_s)
+                self._rollout = (r[0], r[1], h_up, now_ns)
+                return
+        self.lead_steps += roll_forward(self.shadow, d, sticks, h_up, c.lead_dt_s,
+                                        c.lead_max_steps)
+        self.lead_fresh += 1
+        self._rollout = (now_ns, sticks, h_up, now_ns)
 
     # -- results -----------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -239,6 +261,7 @@ class Compensation:
                 "h_up_ms": rounded(1e3 * self.h_up_s),
                 "loop_delay_ms_p50": rounded(1e3 * float(np.median(loop))) if loop is not None
                 else None,
+                "lead_steps": self.lead_steps, "lead_fresh_rollouts": self.lead_fresh,
                 "lead_ms_p50": rounded(1e3 * float(np.median(self.lead_s))) if self.lead_s
                 else None,
                 "delay_margin_s": {k: rounded(v) for k, v in self.delay_margins_s().items()},
@@ -254,3 +277,9 @@ class Compensation:
             "ground_fallback": self.fallback_reports > 0,
             "diverged": bool(self.fallback_reports > 0 or (mx is not None and mx > DIVERGED_M)),
         }
+
+
+def _same_sticks(a: Sticks, b: Sticks, tol: float) -> bool:
+    """Each axis within ``tol`` (an analog stick's noise is not a new command)."""
+    return (abs(a.roll - b.roll) <= tol and abs(a.pitch - b.pitch) <= tol
+            and abs(a.yaw - b.yaw) <= tol and abs(a.thrust - b.thrust) <= tol)

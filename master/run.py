@@ -122,10 +122,11 @@ def announce(setup: Setup, parts: Parts) -> None:
             f":{relay.ports.master_sends_to}, slave -> :{relay.ports.slave_sends_to})")
     say(f"master: {session.compensation.describe()}")
     ground = session.compensation.cfg.mode == ControlMode.GROUND
-    if ground and not (
-            lcfg.playout.mode == "on" and lcfg.playout.fixed_ms > 0):
-        log.warning("ground control without a fixed playout: the loop delay varies; "
-                    "use --set link.playout='\"on\"' --set link.playout_ms=<H>")
+    if ground and lcfg.playout.mode == "off":
+        log.warning("ground control without a playout buffer: the slave applies each F_u "
+                    "at whatever delay it took; use the default playout (its buffer holds "
+                    "F_u at an adaptive H) or --set link.playout='\"on\"' "
+                    "--set link.playout_ms=<H> for a fixed loop delay")
     elif ground:
         say(f"master: loop delay h = H_up + H_down ≈ {2 * lcfg.playout.fixed_ms:.0f} ms "
             f"(fixed playout {lcfg.playout.fixed_ms:g} ms each way) + sampling")

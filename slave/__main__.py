@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                          ground=ground, vehicle=vehicle,
                          timeline=(ReferenceTimeline(lcfg.timeline, lcfg.playout)
                                    if link.arrivals is not None else None),
-                         arrivals=link.arrivals)
+                         arrivals=link.arrivals, buffer=link.playout)
         loop.sleep = site.idle  # wait on the link between ticks: datagrams stamped on arrival
         _warm_up(site)
         where = describe(lcfg, "slave")

@@ -53,6 +53,7 @@ from common.link import (
     Rejected,
     StateReport,
 )
+from common.link.playout import PlayoutBuffer
 from common.link.protocol import MAX_MS, Message, ScanChunk
 from common.link.timeline import Played, ReferenceTimeline, TimelinePoint
 from common.models.params import QuadParams
@@ -200,13 +201,15 @@ class SlaveSite:
                  ground: GroundForce | None = None,
                  vehicle: BetaflightVehicle | None = None,
                  timeline: ReferenceTimeline | None = None,
-                 arrivals: deque[Received] | None = None) -> None:
+                 arrivals: deque[Received] | None = None,
+                 buffer: PlayoutBuffer[Received] | None = None) -> None:
         self.cfg = cfg
         #: ``[link] playout = "timeline"``: the references' trajectory played at t − H
         #: (common.link.timeline) instead of the newest reference as it is, fed from the
         #: endpoint's ``arrivals`` (every genuine reference as it arrived)
         self.timeline = timeline
         self._arrivals = arrivals
+        self.buffer = buffer  # the endpoint's playout buffer: what the report says of it
         self._timeline_session: int | None = None
         self._played: Played | None = None
         self._now_ns = 0
@@ -671,7 +674,23 @@ class SlaveSite:
             control=self.control,
             command_result=self.mode.result,
             command_reason=self.mode.reason,
+            **self._playout_fields(),
         )
+
+    def _playout_fields(self) -> dict[str, Any]:
+        """What played this tick's reference (wire v5): the timeline, the buffer (while it
+        holds), or nothing; the H shown is the one applied."""
+        tl = self.timeline
+        if self._played is not None and tl is not None and tl.H_ns is not None:
+            c = tl.counts
+            return {"playout": "timeline", "playout_ms": tl.H_ns / 1e6,
+                    "late_fraction": c.late_fraction,
+                    "extrapolated_fraction": c.extrapolated_fraction}
+        b = self.buffer
+        if b is not None and b.buffering and b.H_ns is not None:
+            return {"playout": "buffer", "playout_ms": b.H_ns / 1e6,
+                    "late_fraction": b.counts.late_fraction}
+        return {}
 
     def _send_state(self, t_s: float) -> None:
         try:

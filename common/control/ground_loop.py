@@ -83,6 +83,13 @@ class ControlConfig:
     lead_max_steps: int = param(125, ge=1, le=10_000,
                                 doc="steps of one lead rollout at most: a longer ĥ_up takes "
                                     "longer steps (a bounded cost per reference)")
+    lead_reanchor_s: float = param(0.2, ge=0, le=10,
+                                   doc="while the sticks hold, the last rollout is carried "
+                                       "on; a fresh one from the virtual drone at least "
+                                       "this often (0: every reference)")
+    lead_stick_tol: float = param(0.01, ge=0, le=0.5,
+                                  doc="sticks that moved less than this (each axis) have "
+                                      "not changed, for carrying the rollout on")
     ground_silence_s: float = param(0.3, gt=0, le=5,
                                     doc="slave: no fresh F_u this long -> onboard hold")
     ground_limit_hold_s: float = param(0.5, gt=0, le=60,

@@ -15,6 +15,14 @@ up h_up late, as without lead, but only its effect over ĥ_up is missed.
 :func:`roll_forward` is duck-typed on a copy of the virtual drone (any object with
 ``x``, ``armed``, ``pid._int`` and ``step(sticks, dt)``), so it is pure with respect to
 the drone being flown.
+
+**Continuing the last rollout.** The flow of the virtual drone under constant sticks is
+time-invariant: Φ_H(Φ_dt(x)) = Φ_dt(Φ_H(x)). So while the sticks have not changed, the
+rollout of the next reference is the last one carried on by the time that passed (and
+by the change of ĥ_up), a few steps instead of ĥ_up / dt of them
+(:func:`continue_rollout`); the master starts a fresh one from the virtual drone when
+the sticks change and every ``lead_reanchor_s`` at least, so what the two integrations
+differ by never accumulates.
 """
 
 from __future__ import annotations
@@ -50,6 +58,18 @@ def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
         dt_s = max(dt_s, horizon_s / max_steps)
     n = math.ceil(horizon_s / dt_s - 1e-9)
     last = horizon_s - (n - 1) * dt_s
+    for i in range(n):
+        shadow.step(sticks, dt_s if i < n - 1 else last)
+    return n
+
+
+def continue_rollout(shadow: Any, sticks: Sticks, advance_s: float, dt_s: float) -> int:
+    """Step ``shadow`` (the last rollout) ``advance_s`` further with ``sticks``, in steps of
+    ``dt_s`` (the last shorter); the number of steps (module doc)."""
+    if advance_s <= 0.0:
+        return 0
+    n = math.ceil(advance_s / dt_s - 1e-9)
+    last = advance_s - (n - 1) * dt_s
     for i in range(n):
         shadow.step(sticks, dt_s if i < n - 1 else last)
     return n

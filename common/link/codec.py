@@ -110,6 +110,8 @@ STATE_KEYS: Final = {
     "na": "refs_accepted", "nr": "refs_rejected", "ca": "command_ack",
     "cm": "control",  # wire v2
     "cr": "command_result", "cw": "command_reason",  # wire v3
+    "po": "playout", "ph": "playout_ms", "lf": "late_fraction",  # wire v5
+    "xf": "extrapolated_fraction",
 }
 #: Wire keys of a ScanChunk payload → dataclass field (wire v4).
 SCAN_KEYS: Final = {
@@ -211,6 +213,8 @@ def _state_wire(s: StateReport) -> dict[str, Any]:
         "ra": s.ref_age_ms, "na": s.refs_accepted, "nr": s.refs_rejected,
         "ca": s.command_ack, "cm": s.control,
         "cr": s.command_result.value, "cw": s.command_reason,
+        "po": s.playout, "ph": s.playout_ms, "lf": s.late_fraction,
+        "xf": s.extrapolated_fraction,
     }
 
 
@@ -427,7 +431,7 @@ def _state(p: dict[str, Any]) -> StateReport:
     cr = _str(p["cr"], "command_result")
     if cr not in _RESULTS:
         raise _schema(f"unknown command result {cr[:16]!r}")
-    ra = p["ra"]
+    ra, ph = p["ra"], p["ph"]
     return StateReport(
         xi_r=_floats(p["x"], 3, "xi_r"), xi_dot_r=_floats(p["xd"], 3, "xi_dot_r"),
         q_r=_floats(p["q"], 4, "q_r"), omega_r=_floats(p["w"], 3, "omega_r"),
@@ -441,6 +445,10 @@ def _state(p: dict[str, Any]) -> StateReport:
         refs_rejected=_uint(p["nr"], "refs_rejected"),
         command_ack=_uint(p["ca"], "command_ack"), control=_str(p["cm"], "control"),
         command_result=CommandResult(cr), command_reason=_str(p["cw"], "command_reason"),
+        playout=_str(p["po"], "playout"),
+        playout_ms=None if ph is None else _float(ph, "playout_ms"),
+        late_fraction=_float(p["lf"], "late_fraction"),
+        extrapolated_fraction=_float(p["xf"], "extrapolated_fraction"),
     )
 
 

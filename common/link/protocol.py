@@ -37,11 +37,19 @@ from typing import Final
 #: (why it was refused or aborted), like MAVLink's COMMAND_ACK and MAV_RESULT.
 #: 4: scans — :class:`ScanChunk` (``t`` = ``scan``, slave → master), the range sensor's
 #: scans in datagram-sized chunks with their poses, times and sensor description.
-VERSION: Final = 4
+#: 5: the slave's playout — StateReport ``po`` (what plays its references: off, the
+#: buffer, the timeline), ``ph`` (the H it applies), ``lf`` and ``xf`` (the late and the
+#: extrapolated fractions), so the page shows the up-link's playout as applied.
+VERSION: Final = 5
 
 #: What each wire version added, for the ``bad_version`` hint of an older peer.
 VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3",
-                        4: "the scans of v4"}
+                        4: "the scans of v4", 5: "the playout fields of v5"}
+
+#: What ``StateReport.playout`` may say: the slave uses each reference as it comes, holds
+#: them in the completeness-first buffer (common.link.playout), or plays their timeline
+#: (common.link.timeline).
+PLAYOUTS: Final = ("off", "buffer", "timeline")
 
 #: What ``Reference.control`` may say: the slave's own position loop, or the master's
 #: force command F_u (design §9, ground control).
@@ -217,7 +225,12 @@ class StateReport:
     what the slave applied: "onboard", "ground", or "fallback" (its onboard hold after
     the ground loop misbehaved). ``command_result`` and ``command_reason`` (wire v3) say
     what became of command ``command_ack``: accepted, done, or refused/aborted with one
-    of :data:`REFUSAL_REASONS` / :data:`ABORT_REASONS` (empty otherwise).
+    of :data:`REFUSAL_REASONS` / :data:`ABORT_REASONS` (empty otherwise). ``playout``
+    (wire v5, :data:`PLAYOUTS`) is what plays the references the slave's position loop
+    tracks, ``playout_ms`` the H it applies (None exactly when "off"), ``late_fraction``
+    the share of references that came after their playout time and
+    ``extrapolated_fraction`` the share of control steps past the newest reference
+    (timeline only; 0 otherwise).
     """
 
     xi_r: tuple[float, ...]
@@ -238,8 +251,17 @@ class StateReport:
     control: str = "onboard"
     command_result: CommandResult = CommandResult.NONE
     command_reason: str = ""
+    playout: str = "off"
+    playout_ms: float | None = None
+    late_fraction: float = 0.0
+    extrapolated_fraction: float = 0.0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "playout", str(self.playout))
+        if self.playout_ms is not None:
+            object.__setattr__(self, "playout_ms", float(self.playout_ms))
+        object.__setattr__(self, "late_fraction", float(self.late_fraction))
+        object.__setattr__(self, "extrapolated_fraction", float(self.extrapolated_fraction))
         object.__setattr__(self, "control", str(self.control))
         object.__setattr__(self, "command_result", CommandResult(self.command_result))
         object.__setattr__(self, "command_reason", str(self.command_reason))
@@ -474,9 +496,11 @@ def check_reference(r: Reference) -> str | None:
 def check_state(s: StateReport) -> str | None:
     """Reason code if a state report is not finite, not unit or out of bounds, else None."""
     floats = (*s.xi_r, *s.xi_dot_r, *s.q_r, *s.omega_r, *s.rotor_speeds_rad_s,
-              s.loop_hz, s.period_error_p99_ms)
+              s.loop_hz, s.period_error_p99_ms, s.late_fraction, s.extrapolated_fraction)
     if s.ref_age_ms is not None:
         floats = (*floats, s.ref_age_ms)
+    if s.playout_ms is not None:
+        floats = (*floats, s.playout_ms)
     if not _finite(floats):
         return "non_finite"
     if not _is_unit(s.q_r):
@@ -489,6 +513,8 @@ def check_state(s: StateReport) -> str | None:
         and 0.0 <= s.loop_hz <= MAX_LOOP_HZ
         and 0.0 <= s.period_error_p99_ms <= MAX_MS
         and (s.ref_age_ms is None or 0.0 <= s.ref_age_ms <= MAX_MS)
+        and (s.playout_ms is None or 0.0 <= s.playout_ms <= MAX_MS)
+        and 0.0 <= s.late_fraction <= 1.0 and 0.0 <= s.extrapolated_fraction <= 1.0
         and all(0 <= c <= MAX_COUNTER
                 for c in (s.overruns, s.refs_accepted, s.refs_rejected, s.command_ack))
     )
@@ -498,6 +524,8 @@ def check_state(s: StateReport) -> str | None:
         return "schema"
     if not result_reason_valid(s.command_result, s.command_reason):
         return "schema"
+    if s.playout not in PLAYOUTS or (s.playout == "off") != (s.playout_ms is None):
+        return "schema"  # an H is shown only while one is applied
     return None
 
 

@@ -57,6 +57,9 @@ _REQUIRED_CANDIDATES: Final = ((1.0, 0.0, 0.0, 0.0), (0.25, -0.5, 0.75), (0.0, 0
                                (1.0, 0.0, 0.0), 0.5, 1, "ok", True)
 #: Candidate present values for a field whose default is None (nil on the wire).
 _PRESENT_CANDIDATES: Final = (1.5, (0.5, -0.25, 1.0), (0.5, 0.5, 0.5, 0.5), 1, "ok")
+#: Fields present only beside another's value (a cross-field rule of protocol.py): the
+#: slave's playout H exists exactly while a playout is applied (wire v5).
+_PRESENT_COMPANIONS: Final = {"playout_ms": {"playout": "buffer"}}
 #: Hostile strings; the encoder says which of them a field refuses.
 _BAD_STRINGS: Final = ("", "not-a-token", "x" * 17, "x" * 25, "x" * 33, "bad token",
                        "bell\x07", "ünï", "none ", "REF")
@@ -231,8 +234,10 @@ def _payload_model(mtype: MessageType) -> PayloadModel:
     present = dict(values)
     nil_fields = [f.name for f in dataclasses.fields(ptype) if f.default is None]
     for name in nil_fields:
+        with_ = _PRESENT_COMPANIONS.get(name, {})
         for cand in _PRESENT_CANDIDATES:
-            if encoder_verdict(ptype, {**present, name: cand}) is None:
+            if encoder_verdict(ptype, {**present, **with_, name: cand}) is None:
+                present.update(with_)
                 present[name] = cand
                 break
     base = ptype(**values)

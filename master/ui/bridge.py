@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from common.config import ConfigFile
 from common.control.workspace import Workspace
+from common.link import StateReport
 from master.command_results import CommandOutcome
 from master.session import MasterSession
 from master.ui.guidance import next_step
@@ -135,7 +136,8 @@ class UiBridge:
                             delay.get("one_way_out_ms"), delay.get("one_way_in_ms"),
                             delay.get("offset_ms"), delay.get("playout_ms"),
                             delay.get("late_fraction"),
-                            None if pred is None else 1e3 * pred.horizon_s),
+                            None if pred is None else 1e3 * pred.horizon_s,
+                            *_playout_up(None if ph is None else ph.report)),
             slave_mode=s.slave_mode,
             failsafe="none" if ph is None else ph.report.failsafe,
             pilot=s.pilot_name,
@@ -164,3 +166,12 @@ class UiBridge:
         from dataclasses import asdict
 
         return asdict(self.ui.stats())
+
+
+def _playout_up(report: StateReport | None) -> tuple[str | None, float | None, float | None,
+                                                      float | None]:
+    """The slave's playout as its latest report says it applies it (wire v5)."""
+    if report is None:
+        return None, None, None, None
+    return (report.playout, report.playout_ms, report.late_fraction,
+            report.extrapolated_fraction)

@@ -94,6 +94,14 @@ class LinkStatus:
     """Fraction of state reports that arrived after their playout time."""
     horizon_ms: float | None = None
     """How far ahead the predicted phantom looks (down-link delay + wait)."""
+    playout_up: str | None = None
+    """What plays the references at the slave (wire v5): "off", "buffer", "timeline"."""
+    playout_up_ms: float | None = None
+    """The H the slave applies (None while its playout is off)."""
+    late_up: float | None = None
+    """Fraction of references that reached the slave after their playout time."""
+    extrapolated_up: float | None = None
+    """Fraction of the slave's control steps past its newest reference (timeline)."""
 
     def __post_init__(self) -> None:
         if self.state not in LINK_STATES:

@@ -256,3 +256,56 @@ def test_a_long_lead_takes_at_most_lead_max_steps_and_stays_within_a_centimetre(
     assert roll_forward(shadow, d, s, 1.0, cfg.lead_dt_s, cfg.lead_max_steps) == 125
     assert float(np.linalg.norm(np.array(shadow.x[0:3]) - fine)) < 0.01
     assert roll_forward(shadow, d, s, 0.2, cfg.lead_dt_s, cfg.lead_max_steps) == 100
+
+
+def _fly_lead(reanchor_s: float, sticks_at: list[tuple[float, Sticks]],
+              ages_ms: list[float]) -> tuple[list[np.ndarray], list[np.ndarray], int, int]:
+    """The master's lead over 2 s at 100 Hz, the virtual drone flown with the same sticks
+    at 1 ms steps: the references led (``reanchor_s`` as given) and the references a fresh
+    rollout gives at each tick, the virtual-drone steps the lead took and its fresh
+    rollouts."""
+    from master.delay_compensation import Compensation
+
+    comp = Compensation(CF.with_overrides(['control.lead="on"',
+                                           f"control.lead_reanchor_s={reanchor_s:g}"]), 0.01)
+    fresh = build_drone(CF)
+    d = build_drone(CF)
+    d.armed = True
+    for _ in range(300):  # in the air
+        d.step(Sticks(thrust=0.5), 0.001)
+    led, exact = [], []
+    for k in range(200):
+        t = k * 0.01
+        s = next(st for t0, st in reversed(sticks_at) if t >= t0)
+        comp._ages.append(ages_ms[k % len(ages_ms)])
+        shaped = comp.shape(d, s, 10**9 + round(t * 1e9))
+        led.append(np.asarray(shaped.xi, dtype=float))
+        roll_forward(fresh, d, s, comp.h_up_s, comp.cfg.lead_dt_s, comp.cfg.lead_max_steps)
+        exact.append(np.asarray(fresh.x[0:3], dtype=float))
+        for _ in range(10):
+            d.step(s, 0.001)
+    return led, exact, comp.lead_steps, comp.lead_fresh
+
+
+def test_the_lead_carried_on_while_the_sticks_hold_is_the_fresh_rollout_for_a_tenth() -> None:
+    """Constant sticks for 1 s, then a corner: carried on, every reference within 2 mm
+    of a fresh rollout's, for about a tenth of the steps; with the carry off
+    (lead_reanchor_s = 0) every tick rolls afresh."""
+    sticks = [(0.0, Sticks(roll=0.6, pitch=-0.4, thrust=0.1)),
+              (1.0, Sticks(roll=-0.8, pitch=0.7, yaw=0.5, thrust=-0.1))]
+    ages = [240.0, 260.0, 250.0, 255.0]  # ĥ_up moves a little, as the median does
+    led, exact, steps, fresh = _fly_lead(0.2, sticks, ages)
+    worst = max(float(np.linalg.norm(a - b)) for a, b in zip(led, exact, strict=True))
+    assert worst < 2e-3, worst
+    assert 10 <= fresh <= 12  # every 0.2 s and at the corner
+    _, _, steps_all, fresh_all = _fly_lead(0.0, sticks, ages)
+    assert fresh_all == 200
+    assert steps < 0.2 * steps_all, (steps, steps_all)
+
+
+def test_a_stick_change_starts_a_fresh_rollout_at_once() -> None:
+    sticks = [(0.0, Sticks(pitch=-0.5)), (0.5, Sticks(pitch=0.5))]
+    led, exact, _, fresh = _fly_lead(10.0, sticks, [250.0])  # carry for ever, but
+    assert fresh == 2                                       # the stick change re-anchors
+    assert float(np.linalg.norm(led[50] - exact[50])) < 1e-9  # the change: a fresh rollout
+    assert float(np.linalg.norm(led[49] - exact[49])) > 0.0  # the tick before: carried on

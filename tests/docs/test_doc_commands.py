@@ -101,6 +101,9 @@ RULES: list[Smoke] = [
     _target("compensation", "make -n compensation && python -m lab.delay_margin --help",
             "30 live flights (~13 min; tests/compensation flies its points): expanded, "
             "and its program's --help"),
+    _target("playout", "make -n playout && python -m lab.playout --help",
+            "30 live flights (~17 min; tests/robustness flies the issue's links): expanded, "
+            "and its program's --help"),
     _target("bench", "make -n bench && python -m benchmarks.sim --quick --repeats 1 "
             "--no-rotorpy --no-compile --out {work}/bench.json",
             "--quick, one repeat, no rotorpy install"),

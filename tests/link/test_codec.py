@@ -27,7 +27,14 @@ from common.link.codec import (
     mac_tag,
     seal,
 )
-from common.link.protocol import MAX_DATAGRAM_BYTES, VERSION, Message, MessageType, Reference
+from common.link.protocol import (
+    MAX_DATAGRAM_BYTES,
+    VERSION,
+    Message,
+    MessageType,
+    Reference,
+    StateReport,
+)
 from tests.support.link_factories import KEY, header, message, messages, reference, state
 
 
@@ -371,7 +378,7 @@ def test_version_2_peer_is_rejected_with_the_reason() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert "got 2, this code speaks 4" in str(info.value)
+    assert "got 2, this code speaks 5" in str(info.value)
     assert "command results of v3" in str(info.value) and "update it" in str(info.value)
 
 
@@ -383,12 +390,52 @@ def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert str(info.value).endswith("got 3, this code speaks 4 (a peer from before the "
+    assert str(info.value).endswith("got 3, this code speaks 5 (a peer from before the "
                                     "scans of v4: update it)")
-    w["v"] = 5
+    w["v"] = 6
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert "(a newer peer: update this side)" in str(info.value)
+
+
+def test_version_4_peer_is_rejected_as_one_from_before_the_playout_fields() -> None:
+    """A v4 state (no po, ph, lf, xf) is refused as bad_version, with the v5 hint."""
+    w = _wire(message(state()))
+    w["v"] = 4
+    for k in ("po", "ph", "lf", "xf"):
+        w["p"].pop(k)
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == "bad_version"
+    assert str(info.value).endswith("got 4, this code speaks 5 (a peer from before the "
+                                    "playout fields of v5: update it)")
+
+
+@pytest.mark.parametrize(("po", "ph", "lf", "xf", "reason"), [
+    ("timeline", 120.0, 0.01, 0.002, None),
+    ("buffer", 480.0, 0.012, 0.0, None),
+    ("off", None, 0.0, 0.0, None),
+    ("off", 120.0, 0.0, 0.0, "schema"),       # an H shown while none is applied
+    ("timeline", None, 0.0, 0.0, "schema"),   # a playout without its H
+    ("jitter", 50.0, 0.0, 0.0, "schema"),     # not a playout
+    ("buffer", -1.0, 0.0, 0.0, "out_of_bounds"),
+    ("timeline", 100.0, 1.5, 0.0, "out_of_bounds"),
+    ("timeline", 100.0, 0.0, -0.1, "out_of_bounds"),
+    ("timeline", 100.0, float("nan"), 0.0, "non_finite"),
+])
+def test_the_playout_fields_are_checked(po: str, ph: float | None, lf: float, xf: float,
+                                        reason: str | None) -> None:
+    w = _wire(message(state()))
+    w["p"].update(po=po, ph=ph, lf=lf, xf=xf)
+    if reason is None:
+        s = decode(_pack(w)).payload
+        assert isinstance(s, StateReport)
+        assert (s.playout, s.playout_ms, s.late_fraction, s.extrapolated_fraction) == (
+            po, ph, lf, xf)
+        return
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == reason
 
 
 @pytest.mark.parametrize(("cr", "cw"), [

@@ -112,7 +112,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 4 and "version 4" in DOC and "exactly 4 (`VERSION`)" in DOC
+    assert protocol.VERSION == 5 and "version 5" in DOC and "exactly 5 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
@@ -216,7 +216,9 @@ def _extremes() -> dict[tuple[str, bool], tuple[int, int]]:
                          period_error_p99_ms=f, overruns=big_int, ref_age_ms=age,
                          refs_accepted=big_int, refs_rejected=big_int, command_ack=big_int,
                          control="fallback" if big else "onboard", command_result=cr,
-                         command_reason=cw)
+                         command_reason=cw, playout="timeline" if big else "off",
+                         playout_ms=100 * f if big else None, late_fraction=f if big else 0.0,
+                         extrapolated_fraction=f if big else 0.0)
         out.setdefault(("state", k is not None), []).append(
             len(encode(Message(head("slave", big), st), k)))
     return {kk: (min(v), max(v)) for kk, v in out.items()}

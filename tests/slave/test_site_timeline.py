@@ -136,3 +136,14 @@ def test_a_moving_reference_is_played_without_steps_at_t_minus_h() -> None:
     assert np.median(ages) == pytest.approx(tl.H_ns / 1e6, abs=1.0)
     assert 50 <= tl.H_ns / 1e6 <= 62  # p98 of 30..50 ms, + the 10 ms interval at most
     assert tl.counts.stale / tl.counts.inserted <= 0.02
+    st = s.site.report()  # what the page shows (wire v5): the H applied
+    assert (st.playout, st.playout_ms) == ("timeline", tl.H_ns / 1e6)
+    assert st.late_fraction == tl.counts.late_fraction
+    assert st.extrapolated_fraction == tl.counts.extrapolated_fraction
+
+
+def test_without_the_timeline_the_report_says_off() -> None:
+    s = Sim(timeline=False)
+    s.fly()
+    st = s.site.report()
+    assert (st.playout, st.playout_ms, st.late_fraction) == ("off", None, 0.0)

@@ -96,6 +96,10 @@ _results = (st.sampled_from([CommandResult.NONE, CommandResult.ACCEPTED, Command
             | st.sampled_from(sorted(REFUSAL_REASONS)).map(lambda w: (CommandResult.REFUSED, w))
             | st.sampled_from(sorted(ABORT_REASONS)).map(lambda w: (CommandResult.ABORTED, w)))
 
+# (po, ph): an H exactly while a playout is applied (wire v5)
+_playouts = (st.just(("off", None))
+             | st.tuples(st.sampled_from(["buffer", "timeline"]), st.floats(0, 1e4)))
+
 states = st.builds(
     StateReport, xi_r=_vec(3, MAX_POSITION_M), xi_dot_r=_vec(3, MAX_VELOCITY_M_S),
     q_r=_unit_quaternions(), omega_r=_vec(3, MAX_BODY_RATE_RAD_S),
@@ -103,8 +107,11 @@ states = st.builds(
     failsafe=st.sampled_from(["ok", "hold", "land", "link_lost", "geofence"]),
     armed=st.booleans(), loop_hz=st.floats(0, 1e4), period_error_p99_ms=st.floats(0, 1e3),
     overruns=_u64, ref_age_ms=st.none() | st.floats(0, 1e5), refs_accepted=_u64,
-    refs_rejected=_u64, command_ack=_u64,
+    refs_rejected=_u64, command_ack=_u64, late_fraction=st.floats(0, 1),
+    extrapolated_fraction=st.floats(0, 1),
 ).flatmap(lambda s: _results.map(
-    lambda rw: StateReport(**{**vars(s), "command_result": rw[0], "command_reason": rw[1]})))
+    lambda rw: StateReport(**{**vars(s), "command_result": rw[0], "command_reason": rw[1]})
+)).flatmap(lambda s: _playouts.map(
+    lambda pp: StateReport(**{**vars(s), "playout": pp[0], "playout_ms": pp[1]})))
 
 messages = st.builds(Message, header=headers, payload=references | states)

@@ -9,7 +9,7 @@ import html
 
 import viser
 
-from master.ui.snapshot import PILOT_SOURCES, UiSnapshot
+from master.ui.snapshot import PILOT_SOURCES, LinkStatus, UiSnapshot
 
 LINK_COLOURS = {"up": "#2f9e44", "waiting": "#e8a100", "down": "#e03131",
                 "training": "#7048e8"}
@@ -112,7 +112,8 @@ def status_html(snap: UiSnapshot | None) -> str:
     """The status table: one labelled row per field (labels are stable for tests)."""
     if snap is None:
         rows = [("Link", "waiting"), ("RTT", "—"), ("Loss", "—"), ("Delay / ref age", "—"),
-                ("One-way up / down", "—"), ("Clock offset", "—"), ("Playout H / late", "—"),
+                ("One-way up / down", "—"), ("Clock offset", "—"), ("Playout up", "—"),
+                ("Playout down", "—"),
                 ("Prediction horizon", "—"),
                 ("Slave mode", "unknown"), ("Failsafe", "none"), ("Pilot", "—"),
                 ("Recording", "off"), ("Position ξ_v", "—"), ("Obstacle", "—")]
@@ -127,7 +128,8 @@ def status_html(snap: UiSnapshot | None) -> str:
             ("Delay / ref age", f"{_ms(link.delay_ms)} / {_ms(link.ref_age_ms)}"),
             ("One-way up / down", f"{_ms(link.one_way_up_ms)} / {_ms(link.one_way_down_ms)}"),
             ("Clock offset", _ms(link.clock_offset_ms, 2)),
-            ("Playout H / late", ("off" if link.playout_ms is None else _ms(link.playout_ms))
+            ("Playout up", playout_up_text(link)),
+            ("Playout down", ("off" if link.playout_ms is None else _ms(link.playout_ms))
              + ("" if link.late_fraction is None else f" / {100 * link.late_fraction:.1f} %")),
             ("Prediction horizon", _ms(link.horizon_ms)),
             ("Slave mode", f"<b>{html.escape(snap.slave_mode)}</b>"),
@@ -151,3 +153,19 @@ def status_html(snap: UiSnapshot | None) -> str:
         for k, v in rows)
     return ('<table style="font-family:sans-serif;font-size:0.82em;width:100%;'
             f'border-collapse:collapse">{body}</table>')
+
+
+
+def playout_up_text(link: LinkStatus) -> str:
+    """The slave's playout as applied: "timeline 372 ms · late 2.6 % · extrapolated 0.1 %",
+    "buffer 480 ms · late 1.0 %", "off", or "—" before its first report."""
+    if link.playout_up is None:
+        return "—"
+    if link.playout_up == "off" or link.playout_up_ms is None:
+        return "off"
+    text = f"{html.escape(link.playout_up)} {_ms(link.playout_up_ms, 0)}"
+    if link.late_up is not None:
+        text += f" · late {100 * link.late_up:.1f} %"
+    if link.playout_up == "timeline" and link.extrapolated_up is not None:
+        text += f" · extrapolated {100 * link.extrapolated_up:.1f} %"
+    return text
