@@ -10,7 +10,10 @@ the user-space impairment relay) through ``delay D J`` (normal jitter J) and
   error, late ones extrapolated (:mod:`common.link.timeline`).
 
 Each row: ``{base_delay_ms, jitter_ms, distribution, playout, lead, rms_m,
-rms_shifted_m, refs_sent, dropped, dropped_fraction, h_up_ms, failsafes, exit_code}``;
+rms_shifted_m, phantom_rms_m, predicted_phantom_rms_m, delayed_phantom_rms_m,
+states_received, refs_sent, dropped, dropped_fraction, h_up_ms, failsafes, exit_code}``
+(the phantom errors: the way down, where ``buffer`` holds the states at the master and
+the other two use each as it comes);
 ``dropped`` counts the references the slave could not use (stale at the endpoint for
 ``none``, plus the buffer's stale for ``buffer``, the timeline's stale for
 ``timeline``). Written to ``--out`` (JSON) with a figure of rms_m against the jitter,
@@ -128,7 +131,12 @@ def fly(pt: Point, duration_s: float, port: int, lead: str | None,
     tl = slave.get("timeline") or {}
     pb = (slave.get("delay") or {}).get("playout") or {}
     row.update(lead=bool((s.get("control") or {}).get("lead")), rms_m=s.get("rms_m"),
-               rms_shifted_m=s.get("rms_shifted_m"), refs_sent=sent, dropped=lost,
+               rms_shifted_m=s.get("rms_shifted_m"),
+               phantom_rms_m=s.get("rms_position_error_m"),
+               predicted_phantom_rms_m=s.get("predicted_phantom_rms_m"),
+               delayed_phantom_rms_m=s.get("delayed_phantom_rms_m"),
+               states_received=s.get("states_received"),
+               refs_sent=sent, dropped=lost,
                dropped_fraction=round(lost / sent, 5) if sent else None,
                h_up_ms=tl.get("H_ms") if pt.playout == "timeline" else pb.get("H_ms"),
                extrapolated_fraction=tl.get("extrapolated_fraction"),

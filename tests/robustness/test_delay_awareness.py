@@ -9,9 +9,12 @@ Real ``python -m master --spawn-slave`` flights through the master's relay:
 * heavy jitter with reordering loses ≥ 10× fewer references as stale with the playout
   buffer on, and the square completes without a failsafe;
 * the predicted phantom is ≥ 3× closer to the real drone than the delayed one at 150 ms
-  each way.
+  each way;
+* with the defaults as shipped (the references' timeline, the lead on), the pareto link
+  costs at most 1.2 × the RMS error of a constant 250 ms and drops at most 2 % of the
+  references, and ``delay 100ms 20ms loss 10% duplicate 5% reorder 10%`` at most 0.13 m.
 
-The flights are independent: one module fixture flies four of them two at a time
+The flights are independent: one module fixture flies five of them two at a time
 (:mod:`tests.support.pairs`), each test asserts on its own; the delay schedule flies
 alone (beside another flight a CPU stall can jitter its 50 ms and turn the playout
 buffer on before the first step).
@@ -119,9 +122,11 @@ def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
         procs: Procs, tmp_path: Path) -> None:
     # flown alone, not beside another flight: a CPU stall jitters the 50 ms estimate and
     # turns the playout buffer on before the first step (seen once when paired)
+    # the master's completeness-first buffer (the default "timeline" has none down)
     f = fly_master(procs, tmp_path, seed=22, pilot="hover", stop_when=_hover(28.0),
                    args=["--impair-schedule", SCHEDULE,
-                         "--relay-log", str(tmp_path / "relay.csv")])
+                         "--relay-log", str(tmp_path / "relay.csv")],
+                   sets=(*_short_square(), 'link.playout="auto"'))
     sched = f.summary["relay"]["schedule"]
     est = f.record["/link/delay"]
     t = np.array([m["link_ns"] for m in est])
@@ -201,6 +206,62 @@ def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
     assert s["playout_active"] == {"up": True, "down": True}
 
 
+LOSSY = "delay 100ms 20ms loss 10% duplicate 5% reorder 10%"
+
+
+def _fly_defaults(impair: str, seed: int, square: tuple[str, ...] = ()):
+    """The scripted square of the config (``square``: overrides of it), defaults as
+    shipped."""
+    def fly(procs: Procs, d: Path) -> Flight:
+        return fly_master(procs, d, impair=impair, seed=seed, record=False, sets=square,
+                          timeout_s=90.0)
+    return fly
+
+
+def _dropped(f: Flight) -> int:
+    """References the slave could not use: those lost on the way (the relay's count) and
+    those its timeline found too late to change anything (issue 21's "stale plus
+    late-dropped")."""
+    tl = f.slave["timeline"]
+    assert tl is not None and tl["rule"] == "timeline", "the default playout is the timeline"
+    return int(tl["stale"])
+
+
+def test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay(
+        timeline_pair: Outcomes, request: pytest.FixtureRequest) -> None:
+    """Defaults as shipped (the timeline, the lead on), the config's scripted square: the
+    pareto link's RMS error is at most 1.2 × that of a constant 250 ms, the references it
+    drops at most 2 % of those sent, and no failsafe. (Alone: 0.0436 against 0.0445 m,
+    1.3 % dropped; the completeness-first buffer 0.064 m. The short square of the other
+    flights turns at 1 m/s every second, and there the lead over the pareto link's
+    H ≈ 460 ms, against 260 ms, costs twice the error: 0.212 against 0.106 m, paired.)"""
+    par, const = (timeline_pair.take(f"{request.node.name}/{k}")
+                  for k in ("pareto", "constant"))
+    ratio = par.summary["rms_m"] / const.summary["rms_m"]
+    sent = par.summary["refs_sent"]
+    lost = _dropped(par)
+    tl = par.slave["timeline"]
+    print(f"\n{JITTER}: rms_m {par.summary['rms_m']} m against {const.summary['rms_m']} m "
+          f"under delay 250ms ({ratio:.2f}x); dropped {lost} of {sent} "
+          f"({100 * lost / sent:.2f} %), H {tl['H_ms']:.0f} ms, late {tl['late']}, "
+          f"extrapolated {100 * tl['extrapolated_fraction']:.1f} % of the steps")
+    _completed_without_failsafe(par)
+    _completed_without_failsafe(const)
+    assert ratio <= 1.2, ratio
+    assert lost <= 0.02 * sent, (lost, sent)
+
+
+def test_on_the_timeline_a_lossy_reordering_link_costs_under_13_cm(
+        flights: Outcomes, request: pytest.FixtureRequest) -> None:
+    f = flights.take(request.node.name)
+    tl = f.slave["timeline"]
+    print(f"\n{LOSSY}: rms_m {f.summary['rms_m']} m, H {tl['H_ms']:.0f} ms, late "
+          f"{tl['late']}, stale {tl['stale']}, extrapolated "
+          f"{100 * tl['extrapolated_fraction']:.1f} % of the steps")
+    _completed_without_failsafe(f)
+    assert f.summary["rms_m"] <= 0.13
+
+
 def _fly_phantom(procs: Procs, tmp_path: Path) -> Flight:
     return fly_master(procs, tmp_path, impair="delay 150ms", seed=24, sets=_short_square())
 
@@ -230,8 +291,9 @@ def _short_square() -> tuple[str, ...]:
 @pytest.fixture(scope="module")
 def flights(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
             ) -> Outcomes:
-    """Four of the five flights of this module, two at a time, the longest (the hover)
-    first. (The delay schedule flies alone, in its test.)"""
+    """Five of the eight flights of this module, two at a time, the longest (the hover)
+    first. (The delay schedule flies alone, in its test; the timeline's pareto and
+    constant squares together, in :func:`timeline_pair`.)"""
     return fly_two_at_a_time(request, tmp_path_factory, {
         test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_measured
             .__name__: with_own_procs(_fly_clock),
@@ -239,6 +301,20 @@ def flights(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
         "/off": with_own_procs(_fly_jitter("off")),
         f"{test_playout_buffer_keeps_jittered_references_and_the_square_completes.__name__}"
         "/on": with_own_procs(_fly_jitter("on")),
+        test_on_the_timeline_a_lossy_reordering_link_costs_under_13_cm.__name__:
+            with_own_procs(_fly_defaults(LOSSY, 26, _short_square())),
         test_predicted_phantom_is_three_times_closer_to_the_real_drone_than_the_delayed_one
             .__name__: with_own_procs(_fly_phantom),
+    })
+
+
+@pytest.fixture(scope="module")
+def timeline_pair(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                  ) -> Outcomes:
+    """The pareto and the constant-delay squares, flown together and beside nothing else:
+    a ratio of two flights is fair when both see the same load."""
+    name = test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay.__name__
+    return fly_two_at_a_time(request, tmp_path_factory, {
+        f"{name}/pareto": with_own_procs(_fly_defaults(JITTER, 25)),
+        f"{name}/constant": with_own_procs(_fly_defaults("delay 250ms", 25)),
     })
