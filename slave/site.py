@@ -647,8 +647,8 @@ class SlaveSite:
         if self._latest is None:
             self.last_ref_age_ms = None
             return
-        if self._played is not None:  # the played instant of the trajectory
-            age = (now_ns - self._played.t_ns) / 1e6
+        if self._played is not None:  # what is known of the played instant (an outage
+            age = (now_ns - self._played.known_ns) / 1e6  # makes it grow, as without)
         else:
             age = (now_ns - self._latest.sent_ns) / 1e6  # send time in this clock (§9)
         self.last_ref_age_ms = min(max(age, 0.0), MAX_MS)

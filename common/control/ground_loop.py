@@ -74,7 +74,7 @@ class ControlConfig:
 
     mode: str = param("onboard", choices=CONTROL_MODES)
     predictor: str = param("none", choices=PREDICTORS, doc="ground: (4.91)-(4.92)")
-    lead: bool = param(True, onoff=True, doc="roll the virtual drone forward over ĥ_up")
+    lead: bool = param(False, onoff=True, doc="roll the virtual drone forward over ĥ_up")
     delay_scale: float = param(1.0, gt=0, le=5, doc="ĥ = scale × measured (0.8 … 1.2)")
     lead_dt_s: float = param(0.002, gt=0, le=0.05, doc="step of the reference-lead rollout")
     lead_max_s: float = param(1.0, gt=0, le=5.0,

@@ -43,6 +43,7 @@ from typing import Any, Final
 import msgpack
 
 from common.link.protocol import (
+    FRACTION_STEPS,
     MAX_DATAGRAM_BYTES,
     VERSION,
     VERSION_ADDED,
@@ -213,8 +214,9 @@ def _state_wire(s: StateReport) -> dict[str, Any]:
         "ra": s.ref_age_ms, "na": s.refs_accepted, "nr": s.refs_rejected,
         "ca": s.command_ack, "cm": s.control,
         "cr": s.command_result.value, "cw": s.command_reason,
-        "po": s.playout, "ph": s.playout_ms, "lf": s.late_fraction,
-        "xf": s.extrapolated_fraction,
+        "po": s.playout, "ph": None if s.playout_ms is None else round(s.playout_ms),
+        "lf": round(s.late_fraction * FRACTION_STEPS),
+        "xf": round(s.extrapolated_fraction * FRACTION_STEPS),
     }
 
 
@@ -446,9 +448,9 @@ def _state(p: dict[str, Any]) -> StateReport:
         command_ack=_uint(p["ca"], "command_ack"), control=_str(p["cm"], "control"),
         command_result=CommandResult(cr), command_reason=_str(p["cw"], "command_reason"),
         playout=_str(p["po"], "playout"),
-        playout_ms=None if ph is None else _float(ph, "playout_ms"),
-        late_fraction=_float(p["lf"], "late_fraction"),
-        extrapolated_fraction=_float(p["xf"], "extrapolated_fraction"),
+        playout_ms=None if ph is None else float(_uint(ph, "playout_ms")),
+        late_fraction=_uint(p["lf"], "late_fraction") / FRACTION_STEPS,
+        extrapolated_fraction=_uint(p["xf"], "extrapolated_fraction") / FRACTION_STEPS,
     )
 
 

@@ -74,7 +74,7 @@ _EVAL_EVERY_NS = 100 * _MS  # recompute the percentile target 10 times a second
 class PlayoutConfig:
     """The playout keys of ``[link]``."""
 
-    mode: PlayoutMode = param("timeline", key="playout", choices=PLAYOUT_MODES)
+    mode: PlayoutMode = param("auto", key="playout", choices=PLAYOUT_MODES)
     fixed_ms: float = param(0.0, key="playout_ms", ge=0, le=10_000,
                             doc="> 0 fixed H, 0 adaptive")
     percentile: float = param(99.0, key="playout_percentile", gt=0, le=100)

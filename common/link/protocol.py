@@ -51,6 +51,16 @@ VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results
 #: (common.link.timeline).
 PLAYOUTS: Final = ("off", "buffer", "timeline")
 
+#: The playout's figures are sent as integers (wire v5, a few bytes each at 100 Hz): H in
+#: whole milliseconds, the fractions in steps of 1/10000; a StateReport holds them so.
+FRACTION_STEPS: Final = 10_000
+
+
+def _quantised(x: float, steps: float) -> float:
+    """``x`` rounded to 1/``steps`` (as the wire carries it); non-finite values as they
+    are (the checks refuse them)."""
+    return round(x * steps) / steps if math.isfinite(x) else x
+
 #: What ``Reference.control`` may say: the slave's own position loop, or the master's
 #: force command F_u (design §9, ground control).
 CONTROLS: Final = ("onboard", "ground")
@@ -230,7 +240,8 @@ class StateReport:
     tracks, ``playout_ms`` the H it applies (None exactly when "off"), ``late_fraction``
     the share of references that came after their playout time and
     ``extrapolated_fraction`` the share of control steps past the newest reference
-    (timeline only; 0 otherwise).
+    (timeline only; 0 otherwise). They are held as the wire carries them: H in whole
+    milliseconds, the fractions to 1/:data:`FRACTION_STEPS`.
     """
 
     xi_r: tuple[float, ...]
@@ -259,9 +270,10 @@ class StateReport:
     def __post_init__(self) -> None:
         object.__setattr__(self, "playout", str(self.playout))
         if self.playout_ms is not None:
-            object.__setattr__(self, "playout_ms", float(self.playout_ms))
-        object.__setattr__(self, "late_fraction", float(self.late_fraction))
-        object.__setattr__(self, "extrapolated_fraction", float(self.extrapolated_fraction))
+            object.__setattr__(self, "playout_ms", _quantised(float(self.playout_ms), 1))
+        for name in ("late_fraction", "extrapolated_fraction"):
+            object.__setattr__(self, name, _quantised(float(getattr(self, name)),
+                                                      FRACTION_STEPS))
         object.__setattr__(self, "control", str(self.control))
         object.__setattr__(self, "command_result", CommandResult(self.command_result))
         object.__setattr__(self, "command_reason", str(self.command_reason))

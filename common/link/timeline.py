@@ -114,9 +114,12 @@ class Played:
 
     ``kind`` is "interpolated" (between two samples), "extrapolated" (past the newest,
     within the horizon) or "held" (past the horizon: the position stops there).
-    ``t_ns`` is the played instant of the trajectory (never decreasing)."""
+    ``t_ns`` is the played instant of the trajectory (never decreasing); ``known_ns`` the
+    instant of what is known of it: ``t_ns``, or the newest sample's when playing past
+    it (the reference's age is measured from there: it grows in an outage)."""
 
     t_ns: int
+    known_ns: int
     xi: Array
     xi_dot: Array
     q_psi: Array
@@ -410,7 +413,7 @@ class ReferenceTimeline:
                 self._fade = None
         self._t_played = t
         self._c[kind] += 1
-        out = Played(t, xi, xi_dot, q, kind)
+        out = Played(t, min(t, self._points[-1].t_ns), xi, xi_dot, q, kind)
         self._last = out
         while len(self._points) > 2 and self._points[1].t_ns <= t:  # keep one before t
             self._points.popleft()

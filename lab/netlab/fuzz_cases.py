@@ -297,8 +297,10 @@ class CaseMaker:
             value, reason = 0, "schema"  # session 0
         elif refused and self.rng.random() < 0.4:
             value, reason = self.rng.choice(refused)
-        else:
-            value = self.rng.choice((-1, -(2**63), 1.0, "1", None, True, [], {"n": 1}))
+        else:  # nil is no fault where the key may be nil (the playout's H, wire v5)
+            value = self.rng.choice((-1, -(2**63), 1.0, "1", True, [], {"n": 1})
+                                    if where and key in pm.nilable else
+                                    (-1, -(2**63), 1.0, "1", None, True, [], {"n": 1}))
             reason = "schema"
         holder[key] = value
         return self._sealed("uint", m, reason)

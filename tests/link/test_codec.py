@@ -398,6 +398,18 @@ def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
     assert "(a newer peer: update this side)" in str(info.value)
 
 
+def test_the_playout_is_held_as_the_wire_carries_it() -> None:
+    """H in whole ms, the fractions to 1e-4 (a few bytes a report): a report round-trips
+    exactly, and what the slave computed is rounded once, when the report is made."""
+    from common.link.protocol import StateReport as S
+
+    s = state(playout="timeline", playout_ms=372.4, late_fraction=0.026349,
+              extrapolated_fraction=1 / 3)
+    assert (s.playout_ms, s.late_fraction, s.extrapolated_fraction) == (372.0, 0.0263, 0.3333)
+    back = decode(encode(message(s))).payload
+    assert isinstance(back, S) and back == s
+
+
 def test_version_4_peer_is_rejected_as_one_from_before_the_playout_fields() -> None:
     """A v4 state (no po, ph, lf, xf) is refused as bad_version, with the v5 hint."""
     w = _wire(message(state()))
@@ -412,18 +424,19 @@ def test_version_4_peer_is_rejected_as_one_from_before_the_playout_fields() -> N
 
 
 @pytest.mark.parametrize(("po", "ph", "lf", "xf", "reason"), [
-    ("timeline", 120.0, 0.01, 0.002, None),
-    ("buffer", 480.0, 0.012, 0.0, None),
-    ("off", None, 0.0, 0.0, None),
-    ("off", 120.0, 0.0, 0.0, "schema"),       # an H shown while none is applied
-    ("timeline", None, 0.0, 0.0, "schema"),   # a playout without its H
-    ("jitter", 50.0, 0.0, 0.0, "schema"),     # not a playout
-    ("buffer", -1.0, 0.0, 0.0, "out_of_bounds"),
-    ("timeline", 100.0, 1.5, 0.0, "out_of_bounds"),
-    ("timeline", 100.0, 0.0, -0.1, "out_of_bounds"),
-    ("timeline", 100.0, float("nan"), 0.0, "non_finite"),
+    ("timeline", 120, 100, 20, None),          # H 120 ms, 1 % late, 0.2 % extrapolated
+    ("buffer", 480, 120, 0, None),
+    ("off", None, 0, 0, None),
+    ("off", 120, 0, 0, "schema"),              # an H shown while none is applied
+    ("timeline", None, 0, 0, "schema"),        # a playout without its H
+    ("jitter", 50, 0, 0, "schema"),            # not a playout
+    ("buffer", -1, 0, 0, "schema"),            # not an unsigned integer
+    ("buffer", 120.0, 0, 0, "schema"),         # H in whole ms, not a float
+    ("timeline", 100, 15_000, 0, "out_of_bounds"),  # a fraction above 1
+    ("timeline", 100, 0, 10_001, "out_of_bounds"),
+    ("buffer", 3_600_001, 0, 0, "out_of_bounds"),
 ])
-def test_the_playout_fields_are_checked(po: str, ph: float | None, lf: float, xf: float,
+def test_the_playout_fields_are_checked(po: str, ph: int | None, lf: int, xf: int,
                                         reason: str | None) -> None:
     w = _wire(message(state()))
     w["p"].update(po=po, ph=ph, lf=lf, xf=xf)
@@ -431,7 +444,7 @@ def test_the_playout_fields_are_checked(po: str, ph: float | None, lf: float, xf
         s = decode(_pack(w)).payload
         assert isinstance(s, StateReport)
         assert (s.playout, s.playout_ms, s.late_fraction, s.extrapolated_fraction) == (
-            po, ph, lf, xf)
+            po, None if ph is None else float(ph), lf / 10_000, xf / 10_000)
         return
     with pytest.raises(Rejected) as info:
         decode(_pack(w))

@@ -55,6 +55,7 @@ def _type_ok(doc_type: str, value: object) -> bool:
         "bool": lambda v: type(v) is bool,
         "float": lambda v: type(v) is float,
         "float or nil": lambda v: v is None or type(v) is float,
+        "uint or nil": lambda v: v is None or (type(v) is int and v >= 0),
         "map": lambda v: type(v) is dict,
         "map or nil": lambda v: v is None or type(v) is dict,
         "bin": lambda v: type(v) is bytes,

@@ -10,7 +10,7 @@ Real ``python -m master --spawn-slave`` flights through the master's relay:
   buffer on, and the square completes without a failsafe;
 * the predicted phantom is ≥ 3× closer to the real drone than the delayed one at 150 ms
   each way;
-* with the defaults as shipped (the references' timeline, the lead on), the pareto link
+* on the references' timeline with the lead, the pareto link
   costs at most 1.2 × the RMS error of a constant 250 ms and drops at most 2 % of the
   references, and ``delay 100ms 20ms loss 10% duplicate 5% reorder 10%`` at most 0.13 m.
 
@@ -209,12 +209,16 @@ def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
 LOSSY = "delay 100ms 20ms loss 10% duplicate 5% reorder 10%"
 
 
-def _fly_defaults(impair: str, seed: int, square: tuple[str, ...] = ()):
-    """The scripted square of the config (``square``: overrides of it), defaults as
-    shipped."""
+#: The references' timeline and the reference lead (design §9; not yet the defaults).
+TIMELINE = ('link.playout="timeline"', 'control.lead="on"')
+
+
+def _fly_timeline(impair: str, seed: int, square: tuple[str, ...] = ()):
+    """The scripted square of the config (``square``: overrides of it) on the timeline
+    with the lead."""
     def fly(procs: Procs, d: Path) -> Flight:
-        return fly_master(procs, d, impair=impair, seed=seed, record=False, sets=square,
-                          timeout_s=90.0)
+        return fly_master(procs, d, impair=impair, seed=seed, record=False,
+                          sets=(*square, *TIMELINE), timeout_s=90.0)
     return fly
 
 
@@ -223,13 +227,13 @@ def _dropped(f: Flight) -> int:
     those its timeline found too late to change anything (issue 21's "stale plus
     late-dropped")."""
     tl = f.slave["timeline"]
-    assert tl is not None and tl["rule"] == "timeline", "the default playout is the timeline"
+    assert tl is not None and tl["rule"] == "timeline", "the flight was not on the timeline"
     return int(tl["stale"])
 
 
 def test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay(
         timeline_pair: Outcomes, request: pytest.FixtureRequest) -> None:
-    """Defaults as shipped (the timeline, the lead on), the config's scripted square: the
+    """The timeline with the lead (:data:`TIMELINE`), the config's scripted square: the
     pareto link's RMS error is at most 1.2 × that of a constant 250 ms, the references it
     drops at most 2 % of those sent, and no failsafe. (Alone: 0.0436 against 0.0445 m,
     1.3 % dropped; the completeness-first buffer 0.064 m. The short square of the other
@@ -237,6 +241,10 @@ def test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay(
     H ≈ 460 ms, against 260 ms, costs twice the error: 0.212 against 0.106 m, paired.)"""
     par, const = (timeline_pair.take(f"{request.node.name}/{k}")
                   for k in ("pareto", "constant"))
+    for f in (par, const):  # first what the flight did, then its error
+        _completed_without_failsafe(f)
+        assert f.summary["rms_m"] is not None, {k: f.summary.get(k) for k in (
+            "duration_s", "refs_sent", "states_received", "mission_done", "rms_m")}
     ratio = par.summary["rms_m"] / const.summary["rms_m"]
     sent = par.summary["refs_sent"]
     lost = _dropped(par)
@@ -245,8 +253,6 @@ def test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay(
           f"under delay 250ms ({ratio:.2f}x); dropped {lost} of {sent} "
           f"({100 * lost / sent:.2f} %), H {tl['H_ms']:.0f} ms, late {tl['late']}, "
           f"extrapolated {100 * tl['extrapolated_fraction']:.1f} % of the steps")
-    _completed_without_failsafe(par)
-    _completed_without_failsafe(const)
     assert ratio <= 1.2, ratio
     assert lost <= 0.02 * sent, (lost, sent)
 
@@ -302,7 +308,7 @@ def flights(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
         f"{test_playout_buffer_keeps_jittered_references_and_the_square_completes.__name__}"
         "/on": with_own_procs(_fly_jitter("on")),
         test_on_the_timeline_a_lossy_reordering_link_costs_under_13_cm.__name__:
-            with_own_procs(_fly_defaults(LOSSY, 26, _short_square())),
+            with_own_procs(_fly_timeline(LOSSY, 26, _short_square())),
         test_predicted_phantom_is_three_times_closer_to_the_real_drone_than_the_delayed_one
             .__name__: with_own_procs(_fly_phantom),
     })
@@ -315,6 +321,6 @@ def timeline_pair(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempP
     a ratio of two flights is fair when both see the same load."""
     name = test_on_the_timeline_the_pareto_square_is_within_1_2x_of_a_constant_delay.__name__
     return fly_two_at_a_time(request, tmp_path_factory, {
-        f"{name}/pareto": with_own_procs(_fly_defaults(JITTER, 25)),
-        f"{name}/constant": with_own_procs(_fly_defaults("delay 250ms", 25)),
+        f"{name}/pareto": with_own_procs(_fly_timeline(JITTER, 25)),
+        f"{name}/constant": with_own_procs(_fly_timeline("delay 250ms", 25)),
     })

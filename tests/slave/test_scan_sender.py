@@ -120,12 +120,13 @@ def test_every_preset_keeps_the_scan_budget_and_sends_whole_scans(preset: str) -
 
 
 def test_squeezed_scans_give_way_and_the_state_keeps_its_rate() -> None:
-    """A 64 kB/s bottleneck with a 10-datagram queue under 36.5 kB/s of state (wire v5;
-    33 kB/s and 60 kB/s before) and 40 kB/s of lidar16 scans: every state report goes
-    (100 Hz), the scans get what is left, their drops counted by cause. (Chunks sent on
-    every tick instead of right after a state lose 56 of the 600 states here.)"""
+    """A 62.5 kB/s bottleneck with a 10-datagram queue under 35 kB/s of state and 40 kB/s
+    of lidar16 scans: every state report goes (100 Hz), the scans get what is left,
+    their drops counted by cause. (Chunks sent on every tick instead of right after a
+    state lose 56 of the 600 states here. The wire v5 report is 19 B longer: at the 60 kB/s
+    of v4 this refuses 14 states, 61.5 to 63.5 kB/s none.)"""
     seconds = 6.0
-    wire = Bottleneck(rate=64_000.0, depth=10)
+    wire = Bottleneck(rate=62_500.0, depth=10)
     link, sender = _fly("lidar16", seconds, wire)
     c = sender.counts
     states = link.stats.sent

@@ -137,9 +137,10 @@ def test_a_moving_reference_is_played_without_steps_at_t_minus_h() -> None:
     assert 50 <= tl.H_ns / 1e6 <= 62  # p98 of 30..50 ms, + the 10 ms interval at most
     assert tl.counts.stale / tl.counts.inserted <= 0.02
     st = s.site.report()  # what the page shows (wire v5): the H applied
-    assert (st.playout, st.playout_ms) == ("timeline", tl.H_ns / 1e6)
-    assert st.late_fraction == tl.counts.late_fraction
-    assert st.extrapolated_fraction == tl.counts.extrapolated_fraction
+    assert (st.playout, st.playout_ms) == ("timeline", round(tl.H_ns / 1e6))  # whole ms
+    assert st.late_fraction == pytest.approx(tl.counts.late_fraction, abs=5e-5)
+    assert st.extrapolated_fraction == pytest.approx(tl.counts.extrapolated_fraction,
+                                                     abs=5e-5)
 
 
 def test_without_the_timeline_the_report_says_off() -> None:
@@ -147,3 +148,18 @@ def test_without_the_timeline_the_report_says_off() -> None:
     s.fly()
     st = s.site.report()
     assert (st.playout, st.playout_ms, st.late_fraction) == ("off", None, 0.0)
+
+
+def test_in_an_outage_the_reference_age_grows_as_without_the_timeline() -> None:
+    """The age the slave reports (the master's lead and the outage tests read it) is that
+    of what it knows of the played instant: H while interpolating, and from the newest
+    reference on once it plays past it."""
+    ages = []
+    for timeline in (False, True):
+        s = Sim(timeline=timeline)
+        s.fly()
+        s.run(0.3, send=False)
+        ages.append(s.site.last_ref_age_ms)
+    no_tl, tl = ages
+    assert no_tl is not None and tl is not None
+    assert no_tl > 250 and abs(tl - no_tl) < 15.0, ages  # the 40 ms ± 10 in flight
