@@ -211,6 +211,7 @@ class SlaveSite:
         self._arrivals = arrivals
         self.buffer = buffer  # the endpoint's playout buffer: what the report says of it
         self._timeline_session: int | None = None
+        self._last_arrival_ns: int | None = None  # the newest reference heard (timeline)
         self._played: Played | None = None
         self._now_ns = 0
         self.ground = ground  # ground control (design §9): the master's F_u, slave.force_mode
@@ -388,6 +389,8 @@ class SlaveSite:
                     tl.reset()
                 self._timeline_session = rx.header.session
             arrived = rx.arrival_ns or rx.recv_ns
+            if self._last_arrival_ns is None or arrived > self._last_arrival_ns:
+                self._last_arrival_ns = arrived
             if rx.one_way_ns is not None:
                 tl.observe(arrived, rx.one_way_ns)
             r = rx.payload
@@ -395,6 +398,14 @@ class SlaveSite:
                 continue
             m = map_reference(r)
             tl.insert(TimelinePoint(rx.sent_local_ns, m.xi, m.xi_dot, m.q_psi))
+
+    def _heard_ns(self, newest: Received) -> int:
+        """When the master was last heard: the newest reference handed on, or, with the
+        timeline, the newest to arrive (the buffer still holds what it orders; the link
+        is alive as long as genuine references arrive, and the failsafe keeps the times
+        it has without a buffer)."""
+        a = self._last_arrival_ns
+        return newest.recv_ns if a is None else max(newest.recv_ns, a)
 
     def _advance_modes(self, t_s: float, now_ns: int, rx: Received | None,
                        x: np.ndarray) -> None:
@@ -408,7 +419,7 @@ class SlaveSite:
             newest = self._latest if self._latest is not None else latest
             obs = Observation(
                 t_s=t_s,
-                ref_age_s=max(0.0, (now_ns - newest.recv_ns) / 1e9),
+                ref_age_s=max(0.0, (now_ns - self._heard_ns(newest)) / 1e9),
                 session=latest.header.session,
                 command=r.command,
                 command_counter=r.command_counter,

@@ -28,13 +28,15 @@ class TimelineLink(FakeLink):
     def __init__(self) -> None:
         super().__init__()
         self.arrivals: deque[Received] = deque()
+        self.buffer_holds = False  # the endpoint's buffer hands nothing on (it holds)
 
     def deliver_sent(self, ref: Reference, sent_ns: int, now_ns: int) -> None:
         self.seq += 1
         h = Header("master", 7, self.seq, sent_ns)
         rx = Received(Message(h, ref), now_ns, True, arrival_ns=now_ns, sent_local_ns=sent_ns,
                       one_way_ns=now_ns - sent_ns)
-        self.inbox.append(rx)
+        if not self.buffer_holds:
+            self.inbox.append(rx)
         self.arrivals.append(rx)
         self.stats.accepted += 1
 
@@ -163,3 +165,19 @@ def test_in_an_outage_the_reference_age_grows_as_without_the_timeline() -> None:
     no_tl, tl = ages
     assert no_tl is not None and tl is not None
     assert no_tl > 250 and abs(tl - no_tl) < 15.0, ages  # the 40 ms ± 10 in flight
+
+
+def test_while_references_arrive_a_holding_buffer_is_no_link_loss() -> None:
+    """With the timeline the failsafe times run from the newest reference to arrive, as
+    without a buffer: the completeness-first buffer beside it (which still orders the
+    commands) may hold its stream for a while (switching on, a heavy tail), and that is
+    not silence. When the arrivals stop too, the hold comes 0.5 s after the last one."""
+    s = Sim(timeline=True)
+    s.fly()
+    s.link.buffer_holds = True
+    s.run(1.0)  # 1 s of references arriving, none handed on by the buffer
+    assert s.site.mode.mode is Mode.FLYING, s.modes
+    s.run(0.8, send=False)
+    t_lost = s.last_rx_s
+    hold = s.when(Mode.HOLD, t_lost)
+    assert hold - t_lost == pytest.approx(0.5, abs=0.0021)
