@@ -30,7 +30,8 @@ long as it arrives before its playout time.
   the slave's position reference comes from the references' own trajectory, played at
   t_now − H with H for the error; this buffer, as under ``"auto"``, still orders what
   the rest of the slave uses (commands, the ground loop's F_u, which wants a constant
-  delay); the failsafe timer runs from the newest arrival. A master (the way down) with ``"timeline"`` holds no report.
+  delay); the failsafe timer runs from the newest arrival. A master (the way down) with
+  ``"timeline"`` holds no report.
 * **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (default):
   off on a clean link — no delay is added to what arrives in order — and on as soon as
   the measured jitter exceeds ``playout_auto_jitter_ms`` (5 ms); off again when it has
