@@ -428,6 +428,22 @@ def soak(data: Any, where: str) -> list[str]:
     return out
 
 
+def playout(data: Any, where: str) -> list[str]:
+    rows: list[Mapping[str, Any]] = need(data, "rows", where)
+    lead = data.get("lead")
+    out = [
+        f"The scripted square for {num(need(data, 'duration_s', where), '.0f')} s per flight, "
+        f"one flight at a time, through the relay, the lead "
+        f"{'as configured' if lead is None else lead}; rms_m (real against virtual at the "
+        "same instant) and the references the slave could not use, for each playout of "
+        "`[link] playout` ([design.md §9](design.md#9-delay-on-the-live-link)): none "
+        "(`off`), the completeness-first buffer (`on`) and the timeline (`timeline`). "
+        f"{len(rows)} flights; FS marks a failsafe.",
+        "",
+    ]
+    return out + str(need(data, "table", where)).splitlines()
+
+
 # ---------------------------------------------------------------- the page
 
 
@@ -459,6 +475,9 @@ SOURCES: tuple[Source, ...] = (
     Source("figures/fuzz.json", "Live fuzz campaigns",
            "`make fuzz ARGS=\"--out figures/fuzz.json\"` "
            "(`python -m tests.support.fuzz_campaign`)", fuzz),
+    Source("figures/playout.json", "Playout against jitter on the live link",
+           "`make playout` (`python -m lab.playout --out build/playout.json --lead on "
+           "--duration 25`, copied with its figure into `figures/`)", playout, "playout.png"),
     Source("figures/soak.json", "The soak: an hour of flight",
            "`make soak` (`python -m lab.soak --minutes 60 --out build/soak.json`, copied "
            "with its figure into `figures/`)", soak, "soak.png"),
