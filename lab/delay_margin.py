@@ -105,11 +105,11 @@ def flight_args(control: str, option: str, delay_ms: float, jitter_ms: float,
     return args, imp
 
 
-def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s: float,
-        port: int, playout_margin_ms: float, work: Path, scale: float = 1.0) -> dict[str, Any]:
-    """One flight; its row."""
-    args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms, scale)
-    tag = f"{control}-{option}-{scale:g}-{delay_ms:g}-{port}"  # the port: a point flown twice
+def fly_square(args: list[str], imp: str, duration_s: float, port: int, work: Path,
+               tag: str) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """The scripted square with real processes (``python -m master --spawn-slave``, the
+    relay for ``imp`` when given) for ``duration_s`` on ports ``port`` … ``port + 2``, its
+    logs under ``work/tag``: where its summary goes (missing if it wrote none) and the run."""
     summary = work / f"{tag}.json"
     cmd = [sys.executable, "-m", "master", "--config", str(CONFIG), "--headless",
            "--pilot", "square", "--spawn-slave", "--duration", f"{duration_s:g}",
@@ -120,8 +120,16 @@ def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s
         cmd += ["--impair", imp]
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
            "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=duration_s + 90)
+    return summary, subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                                   timeout=duration_s + 90)
+
+
+def fly(control: str, option: str, delay_ms: float, jitter_ms: float, duration_s: float,
+        port: int, playout_margin_ms: float, work: Path, scale: float = 1.0) -> dict[str, Any]:
+    """One flight; its row."""
+    args, imp = flight_args(control, option, delay_ms, jitter_ms, playout_margin_ms, scale)
+    tag = f"{control}-{option}-{scale:g}-{delay_ms:g}-{port}"  # the port: a point flown twice
+    summary, proc = fly_square(args, imp, duration_s, port, work, tag)
     row: dict[str, Any] = {"control": control,
                            "predictor": option if control == "ground" else "none",
                            "lead": option == "on" if control == "onboard" else False,

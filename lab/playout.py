@@ -31,17 +31,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import tempfile
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-CONFIG = ROOT / "configs" / "default.toml"
+from lab.delay_margin import fly_square
 
 #: ``--playouts`` names → ``[link] playout``.
 PLAYOUTS = {"none": "off", "buffer": "on", "timeline": "timeline"}
@@ -105,19 +101,9 @@ def fly(pt: Point, duration_s: float, port: int, lead: str | None,
         work: Path) -> dict[str, Any]:
     """One flight; its row."""
     tag = (f"{pt.playout}-{pt.base_delay_ms:g}-{pt.jitter_ms:g}{pt.distribution[0]}-{port}")
-    summary = work / f"{tag}.json"
-    cmd = [sys.executable, "-m", "master", "--config", str(CONFIG), "--headless",
-           "--pilot", "square", "--spawn-slave", "--duration", f"{duration_s:g}",
-           "--summary", str(summary), "--impair", pt.impairment,
-           "--set", f'link.playout="{PLAYOUTS[pt.playout]}"',
-           "--set", f"link.master_port={port}", "--set", f"link.slave_port={port + 1}",
-           "--set", f"link.zenoh_port={port + 2}", "--set", f'master.log_dir="{work / tag}"']
-    if lead is not None:
-        cmd += ["--lead", lead]
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
-           "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=duration_s + 90)
+    args = ["--set", f'link.playout="{PLAYOUTS[pt.playout]}"',
+            *([] if lead is None else ["--lead", lead])]
+    summary, proc = fly_square(args, pt.impairment, duration_s, port, work, tag)
     row: dict[str, Any] = {"base_delay_ms": pt.base_delay_ms, "jitter_ms": pt.jitter_ms,
                            "distribution": pt.distribution, "playout": pt.playout,
                            "impairment": pt.impairment, "exit_code": proc.returncode}

@@ -281,5 +281,4 @@ class Compensation:
 
 def _same_sticks(a: Sticks, b: Sticks, tol: float) -> bool:
     """Each axis within ``tol`` (an analog stick's noise is not a new command)."""
-    return (abs(a.roll - b.roll) <= tol and abs(a.pitch - b.pitch) <= tol
-            and abs(a.yaw - b.yaw) <= tol and abs(a.thrust - b.thrust) <= tol)
+    return all(abs(x - y) <= tol for x, y in zip(a.as_tuple(), b.as_tuple(), strict=True))

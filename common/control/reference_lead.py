@@ -56,11 +56,7 @@ def roll_forward(shadow: Any, drone: Any, sticks: Sticks, horizon_s: float,
         return 0
     if max_steps is not None:
         dt_s = max(dt_s, horizon_s / max_steps)
-    n = math.ceil(horizon_s / dt_s - 1e-9)
-    last = horizon_s - (n - 1) * dt_s
-    for i in range(n):
-        shadow.step(sticks, dt_s if i < n - 1 else last)
-    return n
+    return continue_rollout(shadow, sticks, horizon_s, dt_s)
 
 
 def continue_rollout(shadow: Any, sticks: Sticks, advance_s: float, dt_s: float) -> int:
