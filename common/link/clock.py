@@ -156,6 +156,22 @@ def link_clock(mode: ClockMode, *, test_offset_s: float = 0.0,
     return ArtificialClock(base, test_offset_s, test_skew_ppm)
 
 
+def from_monotonic(clock: Callable[[], int]) -> Callable[[int], int] | None:
+    """How to read a ``time.monotonic_ns`` instant (a kernel receive stamp) in ``clock``:
+    the identity for CLOCK_MONOTONIC, the wall clock's current offset for CLOCK_REALTIME,
+    :meth:`ArtificialClock.at` over either; None for any other clock (a test's own), whose
+    receive times stay the poll's."""
+    if clock is time.monotonic_ns:
+        return lambda t: t
+    if clock is time.time_ns:
+        return lambda t: t + time.time_ns() - time.monotonic_ns()
+    if isinstance(clock, ArtificialClock):
+        inner = from_monotonic(clock.base)
+        if inner is not None:
+            return lambda t: clock.at(inner(t))
+    return None
+
+
 # -- the filter ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ClockEstimate:

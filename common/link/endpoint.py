@@ -42,6 +42,7 @@ from common.link.clock import (
     ClockMode,
     DelayWindow,
     TimesyncSample,
+    from_monotonic,
     link_clock,
 )
 from common.link.codec import Rejected, check_key, decode, encode
@@ -162,6 +163,7 @@ class LinkEndpoint(ClosedOnExit):
         self.scan_send_errors = 0
         self._scan_seq = 0
         self._clock = clock
+        self._from_monotonic = from_monotonic(clock)
         self.timesync = ClockEstimator(clock_mode, window_s=clock_window_s, bin_s=clock_bin_s)
         # recent = median of the last 0.25 s: follows a step of the delay within 0.5 s
         self.delay_in = DelayWindow(0.25)   # peer → this endpoint, per received datagram
@@ -261,8 +263,16 @@ class LinkEndpoint(ClosedOnExit):
     # -- receiving -----------------------------------------------------------------------
     def poll(self, max_items: int = MAX_POLL) -> list[Received]:
         """Drain the transport; the accepted messages in arrival order (maybe none)."""
-        for data in self.transport.poll(max_items):
-            self._receive(data, self._clock())
+        stamped = getattr(self.transport, "poll_stamped", None)
+        if stamped is not None and self._from_monotonic is not None:
+            # when the datagram arrived, not when this loop got to it (kernel stamps)
+            for data, rx_ns in stamped(max_items):
+                now = self._clock()
+                self._receive(data, now if rx_ns is None
+                              else min(self._from_monotonic(rx_ns), now))
+        else:
+            for data in self.transport.poll(max_items):
+                self._receive(data, self._clock())
         out = self.playout.release(self._clock())
         if out:
             self._latest = out[-1]

@@ -23,6 +23,14 @@ otherwise see the kernel drop datagrams before the application could count them.
 grants twice the request (the bookkeeping share), capped by ``net.core.rmem_max``; what
 was granted is read back (:attr:`UdpTransport.rcvbuf_bytes`) and logged at debug level,
 and a capped request is never an error.
+
+**Receive times from the kernel.** The socket asks for ``SO_TIMESTAMPNS``: the kernel
+stamps each datagram as it lands in the socket buffer, and :meth:`UdpTransport.poll_stamped`
+hands that time on with the datagram (in ``time.monotonic_ns``'s clock). A receiver whose
+loop was descheduled for a few milliseconds, or one that polls once per control step,
+then measures the network's one-way delay and not its own lateness, and its echo says how
+long the datagram really waited (design §8). Where the option is refused the stamp is
+``None`` and the receiver uses its own time, as :meth:`Transport.poll` does.
 """
 
 from __future__ import annotations
@@ -32,6 +40,9 @@ import ipaddress
 import logging
 import select
 import socket
+import struct
+import sys
+import time
 from types import TracebackType
 from typing import Protocol, Self, runtime_checkable
 
@@ -85,6 +96,42 @@ def _set_rcvbuf(sock: socket.socket, want: int, port: int) -> int:
     return got
 
 
+#: ``SO_TIMESTAMPNS`` (= ``SCM_TIMESTAMPNS``) of Linux's generic socket options, which
+#: Python's :mod:`socket` does not name; its control message is a ``struct timespec``.
+_SO_TIMESTAMPNS: int = 35
+_TIMESPEC = struct.Struct("@qq")
+_ANCBUF: int = socket.CMSG_SPACE(_TIMESPEC.size)
+#: a kernel stamp further than this before the poll is not believed (a clock step)
+_MAX_STAMP_AGE_NS: int = 10 * 1_000_000_000
+
+
+def _enable_rx_stamps(sock: socket.socket, port: int) -> bool:
+    """Ask the kernel to stamp every received datagram; False where it will not."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError as exc:
+        log.debug("UDP port %d: SO_TIMESTAMPNS refused (%s); receive times are the "
+                  "poll's", port, exc)
+        return False
+    return True
+
+
+def kernel_stamp_to_monotonic_ns(ancdata: list[tuple[int, int, bytes]],
+                                 realtime_minus_monotonic_ns: int, now_ns: int) -> int | None:
+    """The receive time of one datagram from its ``SCM_TIMESTAMPNS`` control message,
+    moved from ``CLOCK_REALTIME`` (the kernel's) to ``time.monotonic_ns``'s clock;
+    None without one, or when it is after ``now_ns`` or more than 10 s before it (the
+    wall clock was stepped between the stamp and the poll)."""
+    for level, kind, data in ancdata:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            t = sec * 1_000_000_000 + nsec - realtime_minus_monotonic_ns
+            return t if now_ns - _MAX_STAMP_AGE_NS <= t <= now_ns else None
+    return None
+
+
 @runtime_checkable
 class Transport(Protocol):
     """What :class:`common.link.endpoint.LinkEndpoint` needs from a transport."""
@@ -101,6 +148,11 @@ class Transport(Protocol):
 
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
         """Every datagram received so far (up to ``max_items``), without blocking."""
+
+    # A transport that knows when each datagram arrived may also have
+    # ``poll_stamped(max_items) -> list[tuple[bytes, int | None]]``: the same datagrams,
+    # each with its receive time in ``time.monotonic_ns``'s clock (None: unknown).
+    # UdpTransport has it (kernel stamps); the endpoint uses it when its clock is that one.
 
     def wait(self, timeout_s: float) -> bool:
         """Block up to ``timeout_s`` until a datagram is pending; True if one is."""
@@ -182,6 +234,8 @@ class UdpTransport(ClosedOnExit):
         self.local_port: int = sock.getsockname()[1]
         #: Receive buffer the kernel granted (bytes, as SO_RCVBUF reads back).
         self.rcvbuf_bytes: int = _set_rcvbuf(sock, rcvbuf_bytes, self.local_port)
+        #: True when the kernel stamps each received datagram (:meth:`poll_stamped`).
+        self.rx_stamps: bool = _enable_rx_stamps(sock, self.local_port)
 
     @property
     def peer_port(self) -> int:
@@ -215,12 +269,18 @@ class UdpTransport(ClosedOnExit):
         return True
 
     def poll(self, max_items: int = MAX_POLL) -> list[bytes]:
+        return [data for data, _ in self.poll_stamped(max_items)]
+
+    def poll_stamped(self, max_items: int = MAX_POLL) -> list[tuple[bytes, int | None]]:
+        """:meth:`poll` with each datagram's kernel receive time (monotonic ns, or None
+        where the kernel gave none)."""
         if self._sock is None:
             return []
-        out: list[bytes] = []
+        out: list[tuple[bytes, int | None]] = []
+        offset: int | None = None
         while len(out) < max_items:
             try:
-                data, _addr = self._sock.recvfrom(self._bufsize)
+                data, anc, _flags, _addr = self._sock.recvmsg(self._bufsize, _ANCBUF)
             except BlockingIOError:
                 break
             except ConnectionRefusedError:  # ICMP error queued by an earlier send
@@ -230,7 +290,12 @@ class UdpTransport(ClosedOnExit):
                 self._counts["recv_errors"] += 1
                 log.debug("UDP receive on port %d failed: %s", self.local_port, exc)
                 break
-            out.append(data)
+            stamp: int | None = None
+            if anc:
+                if offset is None:  # once per poll: the two clocks read back to back
+                    offset = time.time_ns() - time.monotonic_ns()
+                stamp = kernel_stamp_to_monotonic_ns(anc, offset, time.monotonic_ns())
+            out.append((data, stamp))
         return out
 
     def wait(self, timeout_s: float) -> bool:

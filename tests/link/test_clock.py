@@ -164,3 +164,21 @@ def test_synced_mode_stamps_with_the_realtime_clock():
     assert abs(clk() - time.time_ns() - 2 * S) < 0.1 * S
     with pytest.raises(ValueError, match="clock mode"):
         base_clock("gps")  # type: ignore[arg-type]
+
+
+def test_a_kernel_stamp_is_read_in_the_endpoints_own_clock() -> None:
+    """Receive stamps come in CLOCK_MONOTONIC; an endpoint on the wall clock, or on a
+    test's offset and skewed clock, reads them in its own; a test's fake clock gets none."""
+    import time
+
+    from common.link.clock import ArtificialClock, from_monotonic
+
+    t = time.monotonic_ns() - 30_000_000
+    assert from_monotonic(time.monotonic_ns)(t) == t  # type: ignore[misc]
+    wall = from_monotonic(time.time_ns)
+    assert wall is not None and abs(wall(t) - (time.time_ns() - 30_000_000)) < 2_000_000
+    skewed = ArtificialClock(time.monotonic_ns, offset_s=2.5, skew_ppm=200.0)
+    conv = from_monotonic(skewed)
+    assert conv is not None and conv(t) == skewed.at(t)
+    assert abs(conv(t) - (skewed() - 30_000_000)) < 2_000_000
+    assert from_monotonic(lambda: 0) is None

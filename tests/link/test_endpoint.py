@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import struct
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -623,3 +624,47 @@ def test_over_zenoh_scans_go_at_the_lowest_data_priority_and_the_rest_at_real_ti
     finally:
         master.close()
         slave.close()
+
+
+def test_a_datagram_read_late_keeps_the_time_it_arrived_and_its_true_delay() -> None:
+    """The kernel stamps each datagram as it lands (SO_TIMESTAMPNS): a receiver that gets
+    to its socket 80 ms late still measures the link's delay and the wait in its echo,
+    not its own lateness."""
+    master, slave = _pair("udp")
+    try:
+        assert isinstance(slave.transport, UdpTransport) and slave.transport.rx_stamps
+        _connect(master, slave)
+        _exchange(master, slave, 20)  # the clock offsets settle (one shared clock here)
+        sent = master.send(reference()).header.stamp_ns
+        time.sleep(0.08)              # the slave's loop is busy elsewhere
+        before_poll = time.monotonic_ns()
+        (rx,) = slave.poll()
+        assert rx.arrival_ns - sent < 5_000_000, (rx.arrival_ns - sent) / 1e6
+        assert before_poll - rx.arrival_ns > 70_000_000
+        assert rx.one_way_ns is not None and rx.one_way_ns < 5_000_000, rx.one_way_ns / 1e6
+        # the echo says the datagram waited ~80 ms at the slave: the master's RTT is the
+        # network's, not the network's plus the slave's lateness
+        slave.send(state())
+        master.wait(0.5)
+        (back,) = master.poll()
+        assert back.header.echo_hold_ns > 70_000_000
+        rtt = back.arrival_ns - back.header.echo_stamp_ns - back.header.echo_hold_ns
+        assert 0 <= rtt < 5_000_000, rtt / 1e6
+    finally:
+        master.close()
+        slave.close()
+
+
+def test_kernel_stamps_from_a_stepped_wall_clock_are_not_believed() -> None:
+    from common.link.transport import kernel_stamp_to_monotonic_ns
+
+    now = 50_000_000_000
+    def anc(realtime_ns: int) -> list[tuple[int, int, bytes]]:
+        sec, nsec = divmod(realtime_ns, 1_000_000_000)
+        return [(socket.SOL_SOCKET, 35, struct.pack("@qq", sec, nsec))]
+    offset = 1_700_000_000 * 1_000_000_000  # realtime − monotonic
+    assert kernel_stamp_to_monotonic_ns(anc(offset + now - 3_000_000), offset, now) == \
+        now - 3_000_000
+    assert kernel_stamp_to_monotonic_ns(anc(offset + now + 1_000_000), offset, now) is None
+    assert kernel_stamp_to_monotonic_ns(anc(offset + now - 11_000_000_000), offset, now) is None
+    assert kernel_stamp_to_monotonic_ns([], offset, now) is None

@@ -43,8 +43,8 @@ HOST_LATENCY_MS = 4.0
 #: how far the clock offset may be off in the suite: half the asymmetric host latency.
 #: The offset comes from two-way exchanges, so a stamp taken late at one end (its busy
 #: loop read the datagram after it arrived) moves the estimate by half that lateness;
-#: alone the error was +0.49 ms, in make test 1.26, 1.38 and 1.52 ms (the playout
-#: branch's kernel receive stamps remove the lateness)
+#: alone the error was +0.49 ms, in make test 1.26-2.02 ms, before the UDP transport took
+#: its receive times from the kernel (SO_TIMESTAMPNS); since, +0.23 ms alone
 OFFSET_TOL_MS = HOST_LATENCY_MS / 2
 
 
