@@ -252,6 +252,7 @@ class ReferenceTimeline:
         self._delays: deque[tuple[int, int]] = deque(maxlen=20_000)
         self._points: deque[TimelinePoint] = deque(maxlen=_MAX_POINTS)
         self._velocities: deque[tuple[int, Array]] = deque(maxlen=2_000)  # (t, ξ̇)
+        self._stamps: deque[int] = deque(maxlen=2_000)  # every sample's t, overtaken too
         self._window_ns = round(p.window_s * 1e9)
         self._last_eval = -1 << 62
         self._last_slew: int | None = None
@@ -296,7 +297,14 @@ class ReferenceTimeline:
         t = np.array([s[0] for s in vs], dtype=float) / 1e9
         self.speed_m_s = float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
         dt = np.diff(t)
-        self.interval_s = float(np.median(dt))
+        # Δ from every sample's instant, in time order: the newest-so-far ones alone skip
+        # those overtaken in the network, and on a reordering link their median interval
+        # was twice the sending one (20 ms for 10), which lowered the drop floor by as much
+        st = self._stamps
+        while st and st[0] < start:
+            st.popleft()
+        self.interval_s = (float(np.median(np.diff(np.sort(np.asarray(st, dtype=float))))) / 1e9
+                           if len(st) >= 2 else float(np.median(dt)))
         ok = dt > 1e-4
         if ok.any():
             a = np.diff(v, axis=0)[ok] / dt[ok, None]
@@ -339,6 +347,7 @@ class ReferenceTimeline:
             self._c["stale"] += 1
             return False
         self._c["inserted"] += 1
+        self._stamps.append(point.t_ns)
         if newest is None or point.t_ns > newest:
             pts.append(point)
             self._velocities.append((point.t_ns, point.xi_dot))
@@ -424,6 +433,7 @@ class ReferenceTimeline:
         the link is the same)."""
         self._points.clear()
         self._velocities.clear()
+        self._stamps.clear()
         self._t_played = None
         self._last = None
         self._fade = None

@@ -233,3 +233,40 @@ def test_h_keeps_the_late_drops_within_max_drop() -> None:
     dropped = float(np.mean(d > h + 10 * MS))  # more than one interval past its instant
     assert dropped <= 0.02 + 1e-3
     assert h == pytest.approx(np.percentile(d, 98) - 10 * MS, abs=2 * MS)
+
+
+def _reordering_link(jitter_ms: float, seconds: float = 25.0,
+                     seed: int = 7) -> tuple[ReferenceTimeline, list[float]]:
+    """References at 100 Hz through 100 ± ``jitter_ms`` (uniform, as the relay's
+    ``delay 100ms 50ms``): overtaken ones arrive after newer ones; the slave ticks at
+    500 Hz."""
+    import heapq
+
+    rng = np.random.default_rng(seed)
+    tl = ReferenceTimeline(TimelineConfig(), PlayoutConfig())
+    arrivals = [(s + round((100 + rng.uniform(-jitter_ms, jitter_ms)) * MS), s)
+                for s in range(0, round(seconds * 1e9), 10 * MS)]
+    heapq.heapify(arrivals)
+    H, now = [], 0
+    while arrivals:
+        now += 2 * MS
+        while arrivals and arrivals[0][0] <= now:
+            a, s = heapq.heappop(arrivals)
+            tl.observe(a, a - s)
+            tl.insert(sine_point(s))
+        tl.play(now)
+        if tl.H_ns is not None:
+            H.append(tl.H_ns / MS)
+    return tl, H
+
+
+def test_on_a_reordering_link_the_interval_is_the_senders_and_drops_stay_within_max_drop(
+        ) -> None:
+    """Δ is the sending interval though a third of the samples are overtaken (the newest
+    arrivals alone are 20 ms apart there), so H stays above the (1 − max_drop) quantile
+    of the delay less Δ and at most ~1 % of the samples are dropped (7.8 % live before)."""
+    tl, H = _reordering_link(50.0)
+    c = tl.counts
+    assert tl.interval_s == pytest.approx(0.010, abs=1e-4)
+    assert np.median(H[len(H) // 2:]) >= 150 - 10 - 3  # q99 of 100 ± 50 less Δ, ± noise
+    assert c.stale / (c.inserted + c.stale) <= 0.015, tl.snapshot()
