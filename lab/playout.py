@@ -24,7 +24,7 @@ Usage::
 
     python -m lab.playout --out build/playout.json [--delays-ms 100,250]
         [--jitters 0,10,20,50,50p] [--playouts none,buffer,timeline] [--duration 25]
-        [--lead on|off] [--jobs 1] [--figure build/playout.png]
+        [--lead on|off|auto] [--jobs 1] [--figure build/playout.png]
 """
 
 from __future__ import annotations
@@ -116,7 +116,8 @@ def fly(pt: Point, duration_s: float, port: int, lead: str | None,
     lost = dropped(slave, pt.playout)
     tl = slave.get("timeline") or {}
     pb = (slave.get("delay") or {}).get("playout") or {}
-    row.update(lead=bool((s.get("control") or {}).get("lead")), rms_m=s.get("rms_m"),
+    lead = (s.get("control") or {}).get("lead")
+    row.update(lead=lead not in (None, False, "off"), rms_m=s.get("rms_m"),
                rms_shifted_m=s.get("rms_shifted_m"),
                phantom_rms_m=s.get("rms_position_error_m"),
                predicted_phantom_rms_m=s.get("predicted_phantom_rms_m"),
@@ -199,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="jitters (ms, comma-separated; a trailing p: pareto)")
     ap.add_argument("--playouts", default="none,buffer,timeline")
     ap.add_argument("--duration", type=float, default=25.0)
-    ap.add_argument("--lead", choices=("on", "off"), default=None,
+    ap.add_argument("--lead", choices=("on", "off", "auto"), default=None,
                     help="the master's reference lead (default: the config's)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--port-base", type=int, default=48900)

@@ -113,7 +113,7 @@ def build_parser() -> OneLineParser:
                     help="where the position loop runs ([control] mode, design §9)")
     ap.add_argument("--predictor", choices=["none", "ftc"],
                     help="ground control: FTC predictor (4.91)-(4.92) or none")
-    ap.add_argument("--lead", choices=["on", "off"],
+    ap.add_argument("--lead", choices=["on", "off", "auto"],
                     help="reference lead: the virtual drone rolled forward over the up-link")
     ap.add_argument("--log-level", default="INFO",
                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])

@@ -38,7 +38,13 @@ import numpy as np
 
 from common.config import ConfigFile
 from common.control.envelope import Envelope
-from common.control.ground_loop import ControlConfig, ControlMode, GroundLaw, delay_margin_s
+from common.control.ground_loop import (
+    ControlConfig,
+    ControlMode,
+    GroundLaw,
+    delay_margin_s,
+    lead_horizon_s,
+)
 from common.control.quaternion_feedback import QuaternionController, QuaternionGains
 from common.control.reference_lead import continue_rollout, roll_forward
 from common.control.virtual_pid import Sticks
@@ -104,7 +110,7 @@ class Compensation:
                                  response=self.response if attitude == "response" else None,
                                  lag_s=self.attitude_lag_s if attitude == "delay" else None)
                        if ground else None)
-        self.shadow = build_drone(cf) if self.cfg.lead else None
+        self.shadow = build_drone(cf) if self.cfg.lead != "off" else None
         self.latest: Received | None = None
         self._ages: deque[float] = deque(maxlen=AGE_WINDOW)
         self._hist_t: deque[int] = deque()
@@ -148,8 +154,10 @@ class Compensation:
             lag = (f" (the attitude loop {how}: first moment {1e3 * m1[0]:.0f} ms"
                    f" on x, y, {1e3 * m1[2]:.0f} ms on z; with it inside, the delay-free"
                    f" loop's phase margin on x is {pm:.0f}°)")
+        auto = (f" (from {c.lead_auto_ms / 2:g} ms of up-link age, all of it from "
+                f"{c.lead_auto_ms:g} ms)" if c.lead == "auto" else "")
         return (f"control {c.mode}, predictor {c.predictor}{lag}, "
-                f"lead {'on' if c.lead else 'off'}"
+                f"lead {c.lead}{auto}"
                 f"; analytic delay margin of the linearised ground loop m s² + (K_p + K_d s)"
                 f" e^(-sh): h* = {m['x']:.3f} s (x, y), {m['z']:.3f} s (z)")
 
@@ -211,9 +219,13 @@ class Compensation:
         h_up = self.h_up_s * self.cfg.delay_scale
         if h_up > self.cfg.lead_max_s:
             h_up = 0.0
+        # auto leads the onboard loop only: in ground control the predictor compensates
+        lead = "off" if self.cfg.lead == "auto" and self.ground is not None else self.cfg.lead
+        h_up = lead_horizon_s(h_up, lead, self.cfg.lead_auto_ms / 1e3)
         xi, xi_dot = tuple(d.x[POS]), tuple(d.x[VEL])
         q, q_psi = tuple(d.x[QUAT]), tuple(d.yaw_quaternion)
-        if self.shadow is not None and sticks is not None and d.armed:
+        if self.shadow is not None and sticks is not None and d.armed and (
+                h_up > 0.0 or self.cfg.lead == "on"):
             self._lead(d, sticks, h_up, now_ns)
             s = self.shadow
             xi, xi_dot, q, q_psi = s.x[POS], s.x[VEL], s.x[QUAT], s.yaw_quaternion

@@ -65,6 +65,20 @@ class ControlMode(StrEnum):
 CONTROL_MODES = tuple(m.value for m in ControlMode)
 PREDICTORS = ("none", "ftc")
 FTC_ATTITUDE = ("delay", "response", "off")
+LEAD_MODES = ("auto", "on", "off")
+
+
+def lead_horizon_s(h_up_s: float, mode: str, auto_s: float) -> float:
+    """How far ahead the reference is led (s): ĥ_up with the lead on, 0 with it off;
+    ``auto``: 0 below ``auto_s``/2, all of ĥ_up from ``auto_s``, linear between, so the
+    reference moves continuously as ĥ_up does (the thesis's unilateral scheme, without a
+    lead, on a link of a few milliseconds; the lead where the delay costs the pilot)."""
+    if mode == "on":
+        return h_up_s
+    if mode != "auto":
+        return 0.0
+    w = min(1.0, max(0.0, (h_up_s - 0.5 * auto_s) / (0.5 * auto_s)))
+    return w * h_up_s
 
 
 @dataclass(frozen=True)
@@ -74,7 +88,12 @@ class ControlConfig:
 
     mode: str = param("onboard", choices=CONTROL_MODES)
     predictor: str = param("none", choices=PREDICTORS, doc="ground: (4.91)-(4.92)")
-    lead: bool = param(False, onoff=True, doc="roll the virtual drone forward over ĥ_up")
+    lead: str = param("auto", choices=LEAD_MODES,
+                      doc="roll the virtual drone forward over ĥ_up: on, off, or auto (on "
+                          "above lead_auto_ms of ĥ_up, ramped in from half of it)")
+    lead_auto_ms: float = param(30.0, gt=0, le=1000,
+                                doc="lead auto: ĥ_up from which the whole of it is led "
+                                    "(none below half of it, linear between)")
     delay_scale: float = param(1.0, gt=0, le=5, doc="ĥ = scale × measured (0.8 … 1.2)")
     lead_dt_s: float = param(0.002, gt=0, le=0.05, doc="step of the reference-lead rollout")
     lead_max_s: float = param(1.0, gt=0, le=5.0,

@@ -26,13 +26,15 @@ long as it arrives before its playout time.
 * **Late datagrams**: one that arrives after its playout time is used only if it is
   newer than everything already released (so the plant never steps back in time); it
   is counted as *late* either way, and as *stale* when it is dropped.
-* **The timeline beside it** (``[link] playout = "timeline"``, :mod:`common.link.timeline`):
+* **The timeline beside it** (``[link] playout = "timeline"``, the default,
+  :mod:`common.link.timeline`):
   the slave's position reference comes from the references' own trajectory, played at
   t_now − H with H for the error; this buffer, as under ``"auto"``, still orders what
   the rest of the slave uses (commands, the ground loop's F_u, which wants a constant
   delay); the failsafe timer runs from the newest arrival. A master (the way down) with
   ``"timeline"`` holds no report.
-* **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (default):
+* **When it is on** (``[link] playout``): ``"on"``, ``"off"``, or ``"auto"`` (and so under
+  ``"timeline"``):
   off on a clean link — no delay is added to what arrives in order — and on as soon as
   the measured jitter exceeds ``playout_auto_jitter_ms`` (5 ms); off again when it has
   stayed below half of that for ``playout_auto_off_s`` (10 s). The jitter is the spread
@@ -75,7 +77,7 @@ _EVAL_EVERY_NS = 100 * _MS  # recompute the percentile target 10 times a second
 class PlayoutConfig:
     """The playout keys of ``[link]``."""
 
-    mode: PlayoutMode = param("auto", key="playout", choices=PLAYOUT_MODES)
+    mode: PlayoutMode = param("timeline", key="playout", choices=PLAYOUT_MODES)
     fixed_ms: float = param(0.0, key="playout_ms", ge=0, le=10_000,
                             doc="> 0 fixed H, 0 adaptive")
     percentile: float = param(99.0, key="playout_percentile", gt=0, le=100)

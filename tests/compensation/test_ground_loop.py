@@ -309,3 +309,37 @@ def test_a_stick_change_starts_a_fresh_rollout_at_once() -> None:
     assert fresh == 2                                       # the stick change re-anchors
     assert float(np.linalg.norm(led[50] - exact[50])) < 1e-9  # the change: a fresh rollout
     assert float(np.linalg.norm(led[49] - exact[49])) > 0.0  # the tick before: carried on
+
+
+def test_lead_auto_leads_nothing_on_a_short_link_all_from_lead_auto_ms_and_is_continuous(
+        ) -> None:
+    """[control] lead = "auto" (the default): no lead below lead_auto_ms/2 of ĥ_up (the
+    thesis's scheme on a link of a few ms), all of ĥ_up from lead_auto_ms, linear between,
+    so the led reference moves with ĥ_up without a step; never in ground control, where
+    the predictor compensates."""
+    from common.control.ground_loop import lead_horizon_s
+    from master.delay_compensation import Compensation
+
+    auto = 0.03
+    assert lead_horizon_s(0.010, "auto", auto) == 0.0
+    assert lead_horizon_s(0.0225, "auto", auto) == pytest.approx(0.5 * 0.0225)
+    assert lead_horizon_s(0.2, "auto", auto) == 0.2
+    assert lead_horizon_s(0.010, "on", auto) == 0.010 and lead_horizon_s(0.2, "off", auto) == 0
+    h = np.linspace(0.0, 0.1, 2001)
+    assert np.max(np.abs(np.diff([lead_horizon_s(x, "auto", auto) for x in h]))) < 2.1e-4
+
+    d = build_drone(CF)
+    d.armed = True
+    s = Sticks(roll=0.0, pitch=-0.5, yaw=0.0, thrust=0.2)
+    for _ in range(300):
+        d.step(s, 0.001)
+    ahead = {}
+    for mode in ("onboard", "ground"):
+        for age_ms in (10.0, 200.0):
+            comp = Compensation(CF.with_overrides([f'control.mode="{mode}"']), 0.002)
+            assert comp.cfg.lead == "auto"
+            comp._ages.append(age_ms)
+            shaped = comp.shape(d, s, 1_000_000_000)
+            ahead[mode, age_ms] = float(np.linalg.norm(np.subtract(shaped.xi, d.x[0:3])))
+    assert ahead["onboard", 10.0] == 0.0 and ahead["onboard", 200.0] > 0.05
+    assert ahead["ground", 10.0] == 0.0 and ahead["ground", 200.0] == 0.0

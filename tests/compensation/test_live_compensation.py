@@ -73,7 +73,7 @@ def test_reference_lead_halves_the_onboard_lag_on_the_square(tmp_path: Path) -> 
     imp = "delay 200ms 20ms"
     off, on = _both(tmp_path, _fly(tmp_path, "off", imp, "square", 40, "--lead", "off"),
                     _fly(tmp_path, "on", imp, "square", 40, "--lead", "on"))
-    assert on["control"]["lead"] is True and on["control"]["lead_ms_p50"] > 150
+    assert on["control"]["lead"] == "on" and on["control"]["lead_ms_p50"] > 150
     assert off["mission_done"] and on["mission_done"]
     assert on["failsafe_events"] == 0 and off["failsafe_events"] == 0
     assert on["rms_m"] <= 0.5 * off["rms_m"], (on["rms_m"], off["rms_m"])

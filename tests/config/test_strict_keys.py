@@ -123,7 +123,7 @@ def test_each_process_checks_the_sections_of_its_own_side():
     ("joystick.rumble_full_m=0.1", "config key joystick.rumble_full_m must be > "
                                    "rumble_threshold_m"),
     ("bilateral.kp_xz=0", "config key bilateral.kp_xz must be > 0, got 0"),
-    ("control.lead=1", "config key control.lead must be one of on, off; got 1"),
+    ("control.lead=1", "config key control.lead must be one of auto, on, off; got 1"),
     ("envelope.tilt_max_deg=95", "config key envelope.tilt_max_deg must be < 90, got 95"),
     ('fleet.vehicles=["a", "a"]', "config key fleet.vehicles has a repeated id"),
     ("master.predictive_display=1", "config key master.predictive_display must be true or "

@@ -209,7 +209,7 @@ def test_playout_buffer_keeps_jittered_references_and_the_square_completes(
 LOSSY = "delay 100ms 20ms loss 10% duplicate 5% reorder 10%"
 
 
-#: The references' timeline and the reference lead (design §9; not yet the defaults).
+#: The references' timeline and the reference lead (design §9: the defaults, said explicitly).
 TIMELINE = ('link.playout="timeline"', 'control.lead="on"')
 
 

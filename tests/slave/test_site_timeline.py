@@ -132,7 +132,9 @@ def test_a_moving_reference_is_played_without_steps_at_t_minus_h() -> None:
     tl = s.site.timeline
     assert tl is not None and tl.H_ns is not None
     assert s.site.mode.mode is Mode.FLYING
-    assert tl.counts.interpolated > 0.9 * tl.counts.played
+    # H at its floor, the median of d + Δ: the sample after an interval's start has come
+    # about half the time there, and nearly always by its end (85 % interpolated)
+    assert tl.counts.interpolated > 0.8 * tl.counts.played
     # 0.5 m/s × 2 ms = 1 mm per tick; the references came 30-50 ms late and out of order
     assert max(steps) < 1.5e-3, max(steps)
     assert np.median(ages) == pytest.approx(tl.H_ns / 1e6, abs=1.0)
