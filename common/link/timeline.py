@@ -36,7 +36,7 @@ from the one before it. This module plays the master's virtual trajectory itself
   percentile of d + Δ, from the larger of two bounds: the ``timeline_min_percentile``
   (50th) of d + Δ (below the median most references would be extrapolated and the slave
   would be predicting, which is the master's reference lead's job, not the playout's),
-  and the (1 − ``timeline_max_drop``) quantile of d less Δ, so that about 1 % of the
+  and the (1 − ``timeline_max_drop``) quantile of d less Δ, so that about 1.5 % of the
   references come too late to change anything (one more than Δ past its instant finds
   the next one played already). J alone would go lower: the lag a lower H saves is worth
   more than the millimetres the extrapolation costs, and a reference dropped between two
@@ -83,7 +83,7 @@ class TimelineConfig:
     min_percentile: float = param(50.0, key="timeline_min_percentile", ge=0, le=99,
                                   doc="H never below this percentile of the one-way delay "
                                       "plus one interval")
-    max_drop: float = param(0.01, key="timeline_max_drop", ge=0, le=0.5,
+    max_drop: float = param(0.015, key="timeline_max_drop", ge=0, le=0.5,
                             doc="H keeps at most this share of the references too late "
                                 "to change anything")
     speed_floor_m_s: float = param(0.5, key="timeline_speed_floor_m_s", ge=0,

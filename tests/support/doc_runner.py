@@ -40,6 +40,9 @@ from tests.support.doc_shell import Terminal
 __all__ = ["Outcome", "Plan", "Smoke", "run_all"]
 
 FOREGROUND_TIMEOUT_S = 120.0
+#: One smoke command at most: make test runs this at idle priority beside the flights,
+#: where `make margins-lmi QUICK=1` once took more than 60 s.
+PLAN_TIMEOUT_S = 180.0
 
 
 @dataclass(frozen=True)
@@ -181,10 +184,11 @@ def _run_single(recipe: Recipe, rules: Sequence[Smoke], root: Path, work: Path,
     t0 = time.monotonic()
     try:
         res = subprocess.run(plan.text.replace("{work}", str(work)), shell=True, cwd=root,
-                             env=env, capture_output=True, text=True, timeout=60)
+                             env=env, capture_output=True, text=True,
+                             timeout=PLAN_TIMEOUT_S)
         rc, out = res.returncode, res.stdout + res.stderr
     except subprocess.TimeoutExpired:
-        rc, out = None, "timed out after 60 s"
+        rc, out = None, f"timed out after {PLAN_TIMEOUT_S:g} s"
     ok, detail = _judge(plan, rc, out)
     return Outcome(command, recipe.kind, plan, rc, time.monotonic() - t0, ok, detail)
 

@@ -72,7 +72,10 @@ def _fly_master_cut(tmp_path: Path) -> tuple[int, str, dict]:
                  log=tmp_path / "master.out").start()
         try:
             assert wait_for(lambda: "command takeoff" in m.output(), 40), m.output()[-2000:]
-            time.sleep(5.0)
+            # cut once the slave flies (in make test a hold during one take-off left it
+            # short of flying 5 s after the command), then hovering for 3 s
+            wait_for(lambda: "-> flying" in sl.output(), 20)
+            time.sleep(3.0)
             m.signal(signal.SIGKILL)
             m.wait(10)
         finally:
@@ -137,7 +140,7 @@ def test_master_cut_slave_holds_then_lands_and_betaflight_disarms(
     rc, out, ss = flights.take(request.node.name)
     assert rc == 0, out[-2000:]
     modes = [t["to"] for t in ss["transitions"]]
-    assert "flying" in modes and "hold" in modes and "landing" in modes, modes
+    assert "flying" in modes and "hold" in modes and "landing" in modes, ss["transitions"]
     assert modes.index("hold") < modes.index("landing")
     assert ss["failsafe_events"].get("link_lost_hold", 0) >= 1
     assert ss["failsafe_events"].get("link_lost_land", 0) >= 1
