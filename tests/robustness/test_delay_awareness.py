@@ -126,11 +126,15 @@ def test_scheduled_delay_steps_are_followed_within_a_second_and_playout_adapts(
         procs: Procs, tmp_path: Path) -> None:
     # flown alone, not beside another flight: a CPU stall jitters the 50 ms estimate and
     # turns the playout buffer on before the first step (seen once when paired)
-    # the master's completeness-first buffer (the default "timeline" has none down)
+    # the master's completeness-first buffer (the default "timeline" has none down), its
+    # switch at 15 ms of jitter: in make test, with the idle lane beside this flight, the
+    # host added up to ~24 ms to a constant 50 ms (H 75-81 ms at the 5 ms default, twice,
+    # with the receive times from the kernel too); 250 ± 30 ms spreads by ~38 ms
     f = fly_master(procs, tmp_path, seed=22, pilot="hover", stop_when=_hover(28.0),
                    args=["--impair-schedule", SCHEDULE,
                          "--relay-log", str(tmp_path / "relay.csv")],
-                   sets=(*_short_square(), 'link.playout="auto"'))
+                   sets=(*_short_square(), 'link.playout="auto"',
+                         "link.playout_auto_jitter_ms=15"))
     sched = f.summary["relay"]["schedule"]
     est = f.record["/link/delay"]
     t = np.array([m["link_ns"] for m in est])
