@@ -284,6 +284,8 @@ def vertical_cut(sign: float, d_z: float, edge: float, z: float, lead_z: float,
     cut = False
     if sign * lead_z > lead_ok:
         lead_z, cut = sign * lead_ok, True
+        if sign * vel_z < 0.0:
+            vel_z = 0.0
     if sign * vel_z > speed_ok:
         vel_z, cut = sign * speed_ok, True
     return lead_z, vel_z, cut
@@ -475,7 +477,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
                 fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
-                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work)
+                          sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work,
+                          lo[2] + ROOM_TOLERANCE_M, hi[2] - ROOM_TOLERANCE_M)
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,
                               sp[SP_RADIUS] + sp[SP_DISTANCE], sp[SP_MEMORY], MEMP[i],
                               MEMT[i], MEMI[i], VG[i])

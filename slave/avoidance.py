@@ -8,49 +8,62 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   horizontal distance of a return within ``band_m`` of the drone's height z, where the
   drone was when the beam was cast. Free space is carved along each ray inside the band
   (OctoMap's idea): a beam cast from within the band whose return lies outside it, or
-  that returned nothing, proves its sector free up to where it leaves the band,
-  s_out = (±``band_m`` − (o_z − z))/d_z along the ray (o its origin, d its direction;
-  never, for a level beam): that point's horizontal distance bounds the sector as a
-  return would (a tilted drone's beams meet the floor or the ceiling beyond it; past it
-  the band is unseen). A level beam without a return marks its sector free; a sector no
-  beam crossed inside the band has *no data*. A sector's distance is its nearest
-  return in the band, within the farthest its beams proved free (a steep beam leaving
-  the band early does not hide a level one's). The room's walls are obstacles here
-  like any other: the box keeps the reference its margin (0.5 m) inside them, but a
-  beginner's drone overshoots that margin, and the walls' braking is what kept it off
-  them (the offline sweep with the walls' returns left out: 471 of 2000 flights touched a
-  wall, against 3).
-  The obstacle returns the vertical remembers (below) bound their sectors too, those
-  within the band and within 45° of the horizontal (:func:`fold_remembered`): a level
-  scan passes over a top just below the drone, which a tilted beam had shown. Between
-  scans the distances follow the drone's own motion, d_i ← d_i − Δξ·u_i.
-* **The vertical.** The returns of every beam (the up and down rangers, a scanner's
-  beams when the drone tilts) of the scans of the last ``memory_s`` — all of them, the
-  horizontal scan's too, as the drone moves through the room they paint the obstacles'
-  sides at the heights it flew — that lie within ρ ≤ r + ``distance_m`` horizontally of
-  the drone's vertical and farther below (above) its centre than ρ (the master's up and
-  down bins: more than 45° from the horizontal) bound the motion down (up): d_down
-  (d_up) the nearest such height difference, followed between scans by the drone's
-  own vertical motion. The room is not an obstacle: a return within
-  :data:`ROOM_TOLERANCE_M` of the room's floor, ceiling or walls is the room's (an
-  obstacle lower than that above the floor counts as floor: the box's floor margin
-  is far above it); the box's floor and ceiling margins bound the vertical as before.
-  Nothing seen below or above is no bound (the box's). The box wins: the bound never
-  holds the reference above the box's top nor below its floor margin (held there, the
-  drone would drift on into the ceiling or the floor with nothing pulling it back).
+  that returned nothing, proves its sector free up to where it leaves the band, s_out =
+  (±``band_m`` − (o_z − z))/d_z along the ray (o its origin, d its direction; never, for
+  a level beam): that point's horizontal distance bounds the sector as a return would (a
+  tilted drone's beams meet the floor or the ceiling beyond it; past it the band is
+  unseen). A return on the room's floor or ceiling (within :data:`ROOM_TOLERANCE_M`), or
+  one in the band but more than 45° below or above the drone (the vertical's, below), is
+  no obstacle of its sector either: its beam proves the sector free up to the return, or
+  to where it leaves the band if that comes first (as obstacles, the down cone's eight
+  returns 45° apart on a top or the floor within ``band_m`` below would hold the drone
+  where it is; a beam tilted low over the floor meets it inside the band). A level beam
+  without a return marks its sector free; a sector no beam crossed inside the band has
+  *no data*. A sector's distance is its nearest return in the band, within the farthest
+  its beams proved free (a steep beam leaving the band early does not hide a level
+  one's). The room's walls are obstacles here like any other: the box keeps the
+  reference its margin (0.5 m) inside them, but a beginner's drone overshoots that
+  margin, and the walls' braking is what kept it off them (the offline sweep with the
+  walls' returns left out: 471 of 2000 flights touched a wall, against 3). The obstacle
+  returns the vertical remembers (below) bound their sectors too, those within the band
+  and within 45° of the horizontal (:func:`fold_remembered`): a level scan passes over a
+  top just below the drone, which a tilted beam had shown. Between scans the distances
+  follow the drone's own motion, d_i ← d_i − Δξ·u_i.
+* **The vertical.** The returns of every beam (the up ranger, the down ranger and the
+  cone around it, a scanner's beams when the drone tilts) of the scans of the last
+  ``memory_s`` — all of them, the horizontal scan's too, as the drone moves through the
+  room they paint the obstacles' sides at the heights it flew — that lie within ρ ≤ r +
+  ``distance_m`` horizontally of the drone's vertical and farther below (above) its
+  centre than ρ (the master's up and down bins: more than 45° from the horizontal) bound
+  the motion down (up): d_down (d_up) the nearest such height difference, followed
+  between scans by the drone's own vertical motion. Straight down, the sphere meets a
+  point only within ρ < r of its vertical; such a point less than 45° below lies within
+  √2 r of its centre, inside the safety distance already, where the sectors bound it
+  (they take the returns within 45° of the horizontal): what the vertical needs is a
+  return on every top that comes under the sphere, not only on the one under its centre
+  — ``scan2d``'s down cone (common/world/sensor.py) sees the tops around the vertical.
+  The room is not an obstacle: a return within :data:`ROOM_TOLERANCE_M` of the room's
+  floor, ceiling or walls is the room's (an obstacle lower than that above the floor
+  counts as floor: the box's floor margin is far above it); the box's floor and ceiling
+  margins bound the vertical as before. Nothing seen below or above is no bound (the
+  box's). The box wins: the bound never holds the reference above the box's top nor
+  below its floor margin (held there, the drone would drift on into the ceiling or the
+  floor with nothing pulling it back).
 * **The limit** (PX4's ``CP_DIST``, ``CP_DELAY``). With u_i the unit vector of sector i
   (and of up, down) and g_i = d_i − r − ``distance_m`` the room left before the safety
   distance (r the airframe's radius), the reference is limited so that the drone stops
   at the safety distance: its lead over the drone toward each sector, (ξ_ref − ξ)·u_i,
   at most max(g_i − v_i τ, 0) with v_i = ξ̇·u_i and τ = ``delay_s``, and its speed
   toward the sector, ξ̇_ref·u_i, at most sqrt(2 a_b max(g_i, 0)) (a_b =
-  ``brake_accel_m_s2``). Only the components *toward* a sector are cut: the pilot
-  slides along an obstacle and can always back away; nothing jumps where nothing is
-  near (the reference passes as the same floats).
-* **No data.** Like PX4 with ``CP_GO_NO_DATA = 0``: no motion into a sector without
-  data (``go_no_data = true`` allows it, and then a beam leaving the band proves its
-  sector free beyond too); data older than ``data_timeout_s`` is none (vertically: no
-  bound).
+  ``brake_accel_m_s2``). Only the components *toward* a sector are cut: the pilot slides
+  along an obstacle and can always back away; nothing jumps where nothing is near (the
+  reference passes as the same floats). Up and down, a reference whose lead was cut
+  keeps no speed away from the obstacle: that is the pilot's reference, beyond the cut,
+  coming back toward the drone, not a way out (kept, it lifted the drone, its reference
+  held at its own height each tick, into the ceiling).
+* **No data.** Like PX4 with ``CP_GO_NO_DATA = 0``: no motion into a sector without data
+  (``go_no_data = true`` allows it, and then a beam leaving the band proves its sector
+  free beyond too); data older than ``data_timeout_s`` is none (vertically: no bound).
 """
 
 from __future__ import annotations
@@ -113,10 +126,13 @@ class ObstacleBins:
     """The nearest obstacle per horizontal sector, free space carved along the rays
     inside the band (module docstring)."""
 
-    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False) -> None:
+    def __init__(self, n_bins: int, band_m: float, go_no_data: bool = False,
+                 room_z: tuple[float, float] = (-math.inf, math.inf)) -> None:
         self.n = n_bins
         self.band_m = band_m
         self.go_no_data = go_no_data
+        #: the room's floor and ceiling heights: their returns are no obstacles here
+        self.room_z = (float(room_z[0]), float(room_z[1]))
         self._w = np.empty((2, n_bins))  # fold_scan's scratch
         a = (np.arange(n_bins) + 0.5) * 2 * math.pi / n_bins
         self.u = np.stack([np.cos(a), np.sin(a)], axis=1)
@@ -134,7 +150,8 @@ class ObstacleBins:
                   np.ascontiguousarray(scan.directions_r, dtype=float),
                   np.ascontiguousarray(scan.ranges_m, dtype=float),
                   float(position[0]), float(position[1]), float(position[2]), self.n,
-                  self.band_m, self.u, d, self.go_no_data, self._w)
+                  self.band_m, self.u, d, self.go_no_data, self._w,
+                  self.room_z[0] + ROOM_TOLERANCE_M, self.room_z[1] - ROOM_TOLERANCE_M)
         if remembered is not None and len(remembered):
             fold_remembered(d, remembered, position, self.band_m, self.u)
         self.d = d
@@ -152,14 +169,18 @@ class ObstacleBins:
 
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array) -> None:
+              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
+              floor_z: float, ceiling_z: float) -> None:
     """The fold of :meth:`ObstacleBins.update` (compiled; the sweep's kernel flies it
     too): the nearest horizontal distance per sector (NaN: no beam crossed the band in
     it, inf: free) of the scan (origins ``o``, directions ``d``, ranges ``r``) from
     (px, py, pz), free space carved along each ray inside the band, into ``out``
     (n_bins,); ``w`` (2, n_bins) scratch: per sector the nearest return in the band and
-    the farthest any beam proved free. A beam more than 60° off the horizontal is not
-    folded here."""
+    the farthest any beam proved free. A return at or below ``floor_z`` or at or above
+    ``ceiling_z`` (the room's floor or ceiling), or one in the band more than 45° below
+    or above (px, py, pz) (the vertical's), is no obstacle: its beam proves its sector
+    free up to the return or to where it leaves the band, the nearer. A beam more than
+    60° off the horizontal is not folded here."""
     for k in range(n_bins):
         out[k] = math.nan
         w[0, k] = math.inf
@@ -173,7 +194,16 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
             continue
         hit = math.isfinite(ri)
         rr = ri if hit else 0.0
-        in_band = hit and abs(o[i, 2] + rr * dz - pz) <= band_m
+        z_hit = o[i, 2] + rr * dz
+        # a return that is no obstacle of its sector: the room's floor or ceiling, or one
+        # in the band but more than 45° below or above the drone (the vertical's)
+        own = hit and not (floor_z < z_hit < ceiling_z)
+        in_band = False
+        if hit and not own and abs(z_hit - pz) <= band_m:
+            steep = abs(z_hit - pz) > math.hypot(o[i, 0] + rr * dx - px,
+                                                 o[i, 1] + rr * dy - py)
+            in_band = not steep
+            own = steep
         h0 = o[i, 2] - pz
         if dz > 0.0:
             s_out = (band_m - h0) / dz
@@ -184,6 +214,8 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
         carved = (not in_band) and abs(h0) <= band_m
         if not (in_band or carved):
             continue
+        if own:                          # free up to the return or the band's edge
+            s_out = min(s_out, rr)
         exits = math.isfinite(s_out)
         s = rr if in_band else (s_out if exits else 0.0)
         k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
@@ -249,7 +281,7 @@ def warm_up() -> None:
     d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
     fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
     fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]), 0.0, 0.0,
-              0.0, 2, 0.5, u, d, False, np.empty((2, 2)))
+              0.0, 2, 0.5, u, d, False, np.empty((2, 2)), -math.inf, math.inf)
 
 
 def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Array:
@@ -359,6 +391,8 @@ def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfi
         lead_ok = max(lead_ok, sign * (edge - float(x[2])))  # the box wins
         if sign * lead_z > lead_ok:
             lead_z, cut_z = sign * lead_ok, True
+            if sign * vel_z < 0.0:  # the cut-off reference coming back, not a way out
+                vel_z = 0.0
         if sign * vel_z > speed_ok:
             vel_z, cut_z = sign * speed_ok, True
     if not (cut_lead or cut_vel or cut_z):
@@ -382,7 +416,8 @@ class Avoidance:
                  room_hi: ArrayLike) -> None:
         self.cfg = cfg
         self.radius_m = radius_m
-        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data)
+        self.bins = ObstacleBins(cfg.bins, cfg.band_m, cfg.go_no_data,
+                                 (float(np.asarray(room_lo)[2]), float(np.asarray(room_hi)[2])))
         warm_up()  # not at the first scan, inside the loop
         self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
                                      cfg.memory_s)

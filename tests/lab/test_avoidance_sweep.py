@@ -230,7 +230,7 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
     reused, older scans forgotten after memory_s): the same (d_up, d_down), and the same
     sectors with the remembered returns folded in."""
     from lab import avoidance_kernels as ak
-    from slave.avoidance import ObstacleBins, VerticalGaps
+    from slave.avoidance import ROOM_TOLERANCE_M, ObstacleBins, VerticalGaps
 
     world = _scan_world()
     sensor = RangeSensor(PRESETS["scan2d"], world, seed=2)
@@ -254,11 +254,12 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
         assert (out[0], out[1]) == (live.up, live.down), k
         seen += math.isfinite(out[0]) + math.isfinite(out[1])
         # the sectors with the remembered returns folded in, as Avoidance.sensed does
-        bins = ObstacleBins(72, 0.5, False)
+        bins = ObstacleBins(72, 0.5, False, (world.room_lo[2], world.room_hi[2]))
         bins.update(scan, t, x[:3], live.points)
         bd = np.empty(72)
         ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, x[0], x[1], x[2], 72,
-                     0.5, bins.u, bd, False, np.empty((2, 72)))
+                     0.5, bins.u, bd, False, np.empty((2, 72)),
+                     world.room_lo[2] + ROOM_TOLERANCE_M, world.room_hi[2] - ROOM_TOLERANCE_M)
         alone = bd.copy()
         ak.fold_remembered(mem_p, mem_t, t, 0.25, x[0], x[1], x[2], 0.5, bins.u, bd)
         np.testing.assert_allclose(bd, bins.d, rtol=0, atol=1e-12, equal_nan=True,

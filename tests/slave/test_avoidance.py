@@ -22,6 +22,7 @@ from common.models.state import make_state
 from common.world.sensor import PRESETS, RangeSensor, Scan
 from common.world.world import World
 from slave.avoidance import (
+    ROOM_TOLERANCE_M,
     Avoidance,
     AvoidanceConfig,
     ObstacleBins,
@@ -207,6 +208,29 @@ def test_the_descent_brakes_to_stop_at_the_safety_distance_above_an_obstacle() -
     assert limit_reference(ref, x, free, u, cfg, R_DRONE, (d_down, math.inf)) == (ref, False)
 
 
+def test_a_cut_off_reference_coming_back_up_does_not_lift_the_drone() -> None:
+    """Inside the safety distance above a top (no room left), the pilot's reference 1.2 m
+    below climbing back at 1 m/s: the descent is cut (the reference at the drone) and so
+    is its upward speed, which there is the reference coming back, not a way out (kept,
+    it lifted the drone with nothing pulling it back: held at its own height each tick,
+    beside a top the cone saw, the sweep's drones climbed into the ceiling). Above the
+    box's top the reference comes down to it, without that speed either."""
+    cfg = AvoidanceConfig(enabled="on")
+    u = ObstacleBins(72, 0.5).u
+    free = np.full(72, np.inf)
+    x = make_state((0.0, 0.0, 2.0))
+    d_down = R_DRONE + cfg.distance_m - 0.05
+    ref = RefR(np.array([0.0, 0.0, 0.8]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0, 0, 0]))
+    out, changed = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, d_down))
+    assert changed and out.xi[2] == pytest.approx(2.0) and out.xi_dot[2] == 0.0
+    x[2] = 2.6
+    out, _ = limit_reference(ref, x, free, u, cfg, R_DRONE, (math.inf, d_down), (0.3, 2.5))
+    assert out.xi[2] == pytest.approx(2.5) and out.xi_dot[2] == 0.0
+    above = RefR(np.array([0.0, 0.0, 2.8]), np.array([0.0, 0.0, 1.0]), ref.q_psi)
+    assert limit_reference(above, x, free, u, cfg, R_DRONE, (math.inf, d_down)) == (above,
+                                                                                    False)
+
+
 def test_the_box_wins_over_the_vertical_bound() -> None:
     """Above the box's top with an obstacle just below (no room left), the reference may
     still come down to the box's top: held at the drone, it would drift on into the
@@ -302,11 +326,47 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     assert (av.bins.d[[0, 71]] > 2.0).all(), av.bins.d[[0, 71]]
 
 
+def _beams(pos: tuple[float, float, float], rows: list[tuple[float, float]]) -> Scan:
+    """A scan by hand from ``pos``: one beam per (angle below the horizontal in °, range),
+    all toward +x (sector 0)."""
+    d = np.array([[math.cos(math.radians(a)), 0.0, -math.sin(math.radians(a))]
+                  for a, _ in rows])
+    n = len(rows)
+    return Scan(0, np.zeros(n), np.tile(pos, (n, 1)), d, d.copy(),
+                np.array([r for _, r in rows]))
+
+
+def test_floor_returns_and_steep_ones_do_not_bound_their_sector_they_prove_it_free(
+        ) -> None:
+    """At 0.4 m, toward +x: a level beam meets a wall 4 m out; a beam 35° down meets the
+    floor 0.57 m out, within the band; one 55° down meets an obstacle's top 0.3 m below,
+    0.21 m out (more than 45° below: the vertical's). Neither of the two is an obstacle
+    of the sector: they prove it free up to them, and the level beam's 4 m stands
+    (counted as obstacles, the down cone's eight returns 45° apart on the floor or on a
+    top within the band held the drone where it was). Without the room (floor, ceiling
+    unknown) the floor return bounds it."""
+    z = 0.4
+    scan = _beams((0.0, 0.0, z), [(0.0, 4.0), (35.0, z / math.sin(math.radians(35.0))),
+                                   (55.0, 0.3 / math.sin(math.radians(55.0)))])
+    room = ObstacleBins(72, 0.5, False, (ROOM_LO[2], ROOM_HI[2]))
+    room.update(scan, 0.0, np.array([0.0, 0.0, z]))
+    assert room.d[0] == pytest.approx(4.0, abs=0.01)     # along the sector's centre, 2.5° off
+    no_room = ObstacleBins(72, 0.5)
+    no_room.update(scan, 0.0, np.array([0.0, 0.0, z]))
+    assert no_room.d[0] == pytest.approx(z / math.tan(math.radians(35.0)), abs=0.01)
+    steep_only = _beams((0.0, 0.0, z), [(0.0, 4.0), (55.0, 0.3 / math.sin(math.radians(55.0)))])
+    no_room.update(steep_only, 0.0, np.array([0.0, 0.0, z]))
+    assert no_room.d[0] == pytest.approx(4.0, abs=0.01)
+
+
 def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_data: bool,
-               u: np.ndarray) -> np.ndarray:
+               u: np.ndarray, room_z: tuple[float, float] = (-math.inf, math.inf)
+               ) -> np.ndarray:
     """The scan's fold of ObstacleBins.update stated in numpy, beam arrays at once (the
     compiled slave.avoidance.fold_scan is checked against it): per sector the nearest
-    return in the band within the farthest any beam proved free, NaN without data."""
+    return in the band within the farthest any beam proved free, NaN without data; a
+    return on the room's floor or ceiling (``room_z``, within ROOM_TOLERANCE_M), or more
+    than 45° below or above the drone, is none, its beam free up to it."""
     r = scan.ranges_m
     dirs = scan.directions_r
     o = scan.origins_r
@@ -315,13 +375,20 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
     ok = (horiz > 0.5) & ~np.isnan(r)  # beams within 60° of the horizontal
     hit = ok & np.isfinite(r)
     z = o[:, 2] + np.where(hit, r, 0.0) * dirs[:, 2]
-    in_band = hit & (np.abs(z - position[2]) <= b)
+    room = hit & ~((z > room_z[0] + ROOM_TOLERANCE_M) & (z < room_z[1] - ROOM_TOLERANCE_M))
+    rel_hit = o[:, :2] + np.where(hit, r, 0.0)[:, None] * dirs[:, :2] - position[:2]
+    steep = np.abs(z - position[2]) > np.hypot(rel_hit[:, 0], rel_hit[:, 1])
+    near = hit & ~room & (np.abs(z - position[2]) <= b)
+    in_band = near & ~steep            # more than 45° below or above: the vertical's
+    own = room | (near & steep)
     # the others prove their sector free up to where they leave the band, when they
-    # start in it: s_out along the ray (inf: a level beam never leaves it)
+    # start in it: s_out along the ray (inf: a level beam never leaves it), or up to the
+    # floor (ceiling) if they meet it first
     h0 = o[:, 2] - position[2]
     dz = dirs[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         s_out = np.where(dz > 0, (b - h0) / dz, np.where(dz < 0, (-b - h0) / dz, np.inf))
+    s_out = np.where(own, np.minimum(s_out, np.where(own, r, np.inf)), s_out)
     carved = ok & ~in_band & (np.abs(h0) <= b)
     ok = in_band | carved
     s = np.where(in_band, r, np.where(carved & np.isfinite(s_out), s_out, 0.0))
@@ -344,23 +411,26 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
 
 def test_the_compiled_fold_is_the_numpy_statement_on_real_scans() -> None:
     """Scanner and lidar scans in the pillars world, level and tilted (the band exits),
-    with and without go_no_data: the same sectors to the last bit (a yaw of 0.3°: no beam
-    on a sector's edge, where numpy's arctan2 and libm's may differ by an ulp)."""
+    with and without go_no_data, with and without the room's floor and ceiling (low, the
+    floor's returns lie in the band): the same sectors to the last bit (a yaw of 0.3°: no
+    beam on a sector's edge, where numpy's arctan2 and libm's may differ by an ulp)."""
     world = World.load(Path(__file__).resolve().parents[2] / "configs" / "worlds" /
                        "pillars.toml", ROOM_LO, ROOM_HI)
     cy, sy = math.cos(math.radians(0.15)), math.sin(math.radians(0.15))
     for preset in ("scan2d", "lidar16"):
         sensor = RangeSensor(PRESETS[preset], world, seed=1)
         for pos, tilt in (((1.5, 0.5, 1.0), 0.0), ((0.3, -1.6, 1.4), 0.2),
-                          ((2.9, 2.5, 0.6), -0.3), ((3.5, 0.2, 2.7), 0.1)):
+                          ((2.9, 2.5, 0.6), -0.3), ((3.5, 0.2, 2.7), 0.1),
+                          ((-1.0, -2.5, 0.35), 0.5)):
             x = make_state(pos)
             c, s = math.cos(tilt / 2), math.sin(tilt / 2)
             x[6:10] = [cy * c, cy * s, sy * s, sy * c]   # q_yaw ⊗ q_roll
             scan = sensor.scan(x)
             p = np.add(pos, [0.05, -0.02, 0.03])
-            for go in (False, True):
-                bins = ObstacleBins(72, 0.5, go)
+            for go, room_z in ((False, (-math.inf, math.inf)), (True, (-math.inf, math.inf)),
+                               (False, (ROOM_LO[2], ROOM_HI[2]))):
+                bins = ObstacleBins(72, 0.5, go, room_z)
                 bins.update(scan, 0.0, p)
-                want = numpy_fold(scan, p, 72, 0.5, go, bins.u)
+                want = numpy_fold(scan, p, 72, 0.5, go, bins.u, room_z)
                 np.testing.assert_array_equal(bins.d, want, err_msg=f"{preset} {pos}")
                 assert np.isfinite(want).sum() > 5, (preset, pos)
