@@ -309,7 +309,7 @@ MAX_SCAN_RANGE_M: Final = (RANGE_CODE_NO_RETURN - 1) * RANGE_STEP_M
 #: Most beams a sensor description may have (a scan's beams are numbered 0 … n−1).
 MAX_SCAN_BEAMS: Final = 32768
 MAX_CHANNELS: Final = 32
-MAX_RANGERS: Final = 8
+MAX_RANGERS: Final = 32
 MAX_SENSOR_RATE_HZ: Final = 500.0
 MIN_AZIMUTH_STEP_DEG: Final = 0.1
 MAX_AZIMUTH_STEP_DEG: Final = 90.0

@@ -22,7 +22,8 @@ ways:
 
 Presets (:data:`PRESETS`): ``lidar16`` (a 16-channel 360° scanning LIDAR of the
 Velodyne VLP-16 class: ±15° in 2° steps, 2° azimuth), ``scan2d`` (a 2D 360° scanner,
-1°, plus one ranger up and one down), ``multiranger`` (5 rangers, front, back, left,
+1°, plus one ranger up, one down and a down-looking cone of 16 around it:
+:func:`down_cone`), ``multiranger`` (5 rangers, front, back, left,
 right and up, 4 m: the Crazyflie multi-ranger deck's layout). ``[sensor] preset = "auto"``
 (the default) is :data:`AUTO_PRESET` with a ``[world] file``, off without one
 (:meth:`SensorConfig.resolved`).
@@ -100,6 +101,25 @@ class SensorSpec:
 _FRONT, _BACK, _LEFT, _RIGHT = (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0)
 _UP, _DOWN = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 
+
+def down_cone(angles_deg: tuple[float, ...], azimuths: int
+              ) -> tuple[tuple[float, float, float], ...]:
+    """Rangers in rings around the body's −z: ``azimuths`` beams at each angle of
+    ``angles_deg`` from it, every other ring turned half an azimuth step (the zones of a
+    multi-zone time-of-flight sensor looking down, e.g. the VL53L5CX class)."""
+    out = []
+    for k, a in enumerate(angles_deg):
+        t = math.radians(a)
+        for j in range(azimuths):
+            az = 2 * math.pi * (j + 0.5 * (k % 2)) / azimuths
+            out.append((math.sin(t) * math.cos(az), math.sin(t) * math.sin(az), -math.cos(t)))
+    return tuple(out)
+
+
+#: scan2d's down-looking cone: rings of 8 at 20° and 40° from the body's −z (docs/world.md,
+#: "The offline avoidance sweep": the single down ray missed the tops the sphere overlaps)
+SCAN2D_CONE_DEG, SCAN2D_CONE_AZIMUTHS = (20.0, 40.0), 8
+
 PRESETS: dict[str, SensorSpec] = {
     # Velodyne VLP-16 class: 16 channels over ±15° (2° apart), 360°; here 2° azimuth at
     # 10 Hz (the VLP-16 does 0.2°: 10x the rays, 300 000 points/s), ±3 cm accuracy.
@@ -107,11 +127,15 @@ PRESETS: dict[str, SensorSpec] = {
                           noise_std_m=0.03, dropout=0.0,
                           channels_deg=tuple(-15.0 + 2.0 * i for i in range(16)),
                           azimuth_step_deg=2.0),
-    # a 2D 360° scanner (1°, 0.15-12 m: the RPLIDAR A-series class) with a ranger up and
-    # one down (time-of-flight, 4 m)
+    # a 2D 360° scanner (1°, 0.15-12 m: the RPLIDAR A-series class) with a ranger up, one
+    # down and a down-looking cone of 16 (time-of-flight, 4 m: a multi-zone sensor of the
+    # VL53L5CX class)
     "scan2d": SensorSpec("scan2d", rate_hz=10.0, range_min_m=0.15, range_max_m=12.0,
                          noise_std_m=0.01, dropout=0.0, channels_deg=(0.0,),
-                         azimuth_step_deg=1.0, rangers=(_UP, _DOWN), ranger_max_m=4.0),
+                         azimuth_step_deg=1.0,
+                         rangers=(_UP, _DOWN, *down_cone(SCAN2D_CONE_DEG,
+                                                         SCAN2D_CONE_AZIMUTHS)),
+                         ranger_max_m=4.0),
     # the Crazyflie multi-ranger deck's layout: 5 time-of-flight rangers, 4 m
     "multiranger": SensorSpec("multiranger", rate_hz=20.0, range_min_m=0.02,
                               range_max_m=4.0, noise_std_m=0.01, dropout=0.0, scanning=False,

@@ -170,7 +170,6 @@ def _payload_case(key: str, value: object) -> dict:
     (lambda: _desc_case("dp", 1.0), "out_of_bounds"),
     (lambda: _desc_case("ch", [math.inf]), "non_finite"),
     (lambda: _desc_case("ch", [0.0] * 33), "not_msgpack"),               # array > 32
-    (lambda: _desc_case("rg", [[1.0, 0.0, 0.0]] * 9), "schema"),        # > 8 rangers
     (lambda: _desc_case("rg", [[2.0, 0.0, 0.0]]), "out_of_bounds"),      # not a unit vector
     (lambda: _desc_case("nm", "bad name"), "schema"),
     (lambda: _desc_case("sc", 1), "schema"),
@@ -178,6 +177,19 @@ def _payload_case(key: str, value: object) -> dict:
 ])
 def test_a_malformed_scan_chunk_is_refused_for_its_reason(case, reason: str) -> None:
     assert _reason_of(case()) == reason
+
+
+def test_more_rangers_than_the_bound_are_refused() -> None:
+    """At most MAX_RANGERS (32, the parser's array bound; a datagram holds ~28 of them):
+    the check refuses more (a datagram could not carry them anyway)."""
+    from common.link.protocol import MAX_RANGERS, check_description
+    from common.link.scans import description_of
+
+    d = description_of(PRESETS["scan2d"])
+    up = (0.0, 0.0, 1.0)
+    assert check_description(dataclasses.replace(d, rangers=(up,) * MAX_RANGERS)) is None
+    assert check_description(dataclasses.replace(d, rangers=(up,) * (MAX_RANGERS + 1))) \
+        == "schema"
 
 
 def test_a_bin_anywhere_but_a_scans_ranges_is_schema() -> None:
@@ -292,16 +304,17 @@ def test_scans_cross_real_udp_and_zenoh_transports(kind: str) -> None:
 def test_a_chunk_naming_another_description_or_beyond_its_beams_is_not_placed() -> None:
     """The assembler places a chunk by the description its id names, and only there."""
     scan2d, lidar = PRESETS["scan2d"], PRESETS["lidar16"]
-    first, later = chunks_of(moving_scan(scan2d), scan2d)
+    first, later, *rest = chunks_of(moving_scan(scan2d), scan2d)
     asm = ScanAssembler()
     asm.add(first, 0, lambda ns: ns / 1e9)  # stores the scan2d description
     alien = lidar_chunks()[1]               # a lidar16 chunk: its id was never described
     with pytest.raises(Rejected) as info:
         asm.add(alien, 0, lambda ns: ns / 1e9)
     assert info.value.reason == "unknown_sensor"
-    beyond = dataclasses.replace(later, first_beam=362 - later.beam_count + 1)
+    beyond = dataclasses.replace(later, first_beam=378 - later.beam_count + 1)
     with pytest.raises(Rejected) as info:
         asm.add(beyond, 0, lambda ns: ns / 1e9)
     assert info.value.reason == "out_of_bounds"
-    asm.add(later, 0, lambda ns: ns / 1e9)
-    assert [len(s.ranges_m) for s in asm.drain(0)] == [362] and lidar.name == "lidar16"
+    for c in (later, *rest):
+        asm.add(c, 0, lambda ns: ns / 1e9)
+    assert [len(s.ranges_m) for s in asm.drain(0)] == [378] and lidar.name == "lidar16"

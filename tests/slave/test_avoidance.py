@@ -326,6 +326,65 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     assert (av.bins.d[[0, 71]] > 2.0).all(), av.bins.d[[0, 71]]
 
 
+#: a low box whose edge (x = 0.15 m) lies under the 0.26 m sphere of a drone at x = 0,
+#: beside its straight-down ray
+EDGE_BOX = """name = "edge"
+[[obstacle]]
+kind = "box"
+center = [0.75, 0.0, 0.4]
+size = [1.2, 1.2, 0.8]
+"""
+
+
+def _descend(spec_rangers: tuple | None, tmp_path: Path) -> tuple[float, float]:
+    """A drone at x = 0 descending from 2.2 m at 0.5 m/s beside EDGE_BOX (the reference
+    0.3 m below it), scanned every 0.1 s with scan2d (its rangers replaced by
+    ``spec_rangers`` if given) and limited by the avoidance; a kinematic drone follows
+    the limited reference's height. (lowest centre height, least gap sphere to box)."""
+    from dataclasses import replace
+
+    f = tmp_path / "edge.toml"
+    f.write_text(EDGE_BOX)
+    world = World.load(f, ROOM_LO, ROOM_HI)
+    spec = PRESETS["scan2d"] if spec_rangers is None else replace(PRESETS["scan2d"],
+                                                                  rangers=spec_rangers)
+    sensor = RangeSensor(spec, world, seed=0)
+    av = Avoidance(AvoidanceConfig(enabled="on"), R_DRONE, ROOM_LO, ROOM_HI)
+    x = make_state((0.0, 0.0, 2.2))
+    lowest, gap = math.inf, math.inf
+    for k in range(400):                      # 4 s at 10 ms
+        t = 0.01 * k
+        if k % 10 == 0:
+            av.sensed(sensor.scan(x, t), t, x)
+        ref = RefR(np.array([0.0, 0.0, x[2] - 0.3]), np.array([0.0, 0.0, -0.5]),
+                   np.array([1.0, 0, 0, 0]))
+        out = av.limit(ref, x, t, 0.01)
+        vz = float(np.clip(out.xi_dot[2], -0.5, 0.0)) if out.xi[2] < x[2] else 0.0
+        x[2] += vz * 0.01
+        x[5] = vz
+        lowest = min(lowest, float(x[2]))
+        gap = min(gap, math.hypot(0.15, max(x[2] - 0.8, 0.0)) - R_DRONE)
+        if gap < 0.0:                         # the sphere meets the edge
+            break
+    return lowest, gap
+
+
+def test_the_down_cone_bounds_the_descent_onto_an_edge_beside_the_down_ray(
+        tmp_path: Path) -> None:
+    """The box's top edge lies 0.15 m from the drone's vertical, under its 0.26 m sphere:
+    straight down, the ranger sees the floor (the room's, no bound). scan2d's down cone
+    sees the top within radius + distance of the vertical and more than 45° below: the
+    descent stops at the safety distance above it (gap ≈ distance_m). With the single
+    down ray of before (the rangers up and down only) the same descent meets the edge."""
+    lowest, gap = _descend(None, tmp_path)
+    print(f"\ncone: lowest {lowest:.3f} m, least gap {gap:.3f} m")
+    assert gap > 0.4 and lowest > 0.8 + 0.7, (lowest, gap)
+    one_ray = ((0.0, 0.0, 1.0), (0.0, 0.0, -1.0))
+    lowest, gap = _descend(one_ray, tmp_path)
+    print(f"one down ray: lowest {lowest:.3f} m, least gap {gap:.3f} m")
+    assert gap < 0.0, (lowest, gap)
+
+
 def _beams(pos: tuple[float, float, float], rows: list[tuple[float, float]]) -> Scan:
     """A scan by hand from ``pos``: one beam per (angle below the horizontal in °, range),
     all toward +x (sector 0)."""
