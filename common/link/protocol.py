@@ -40,11 +40,14 @@ from typing import Final
 #: 5: the slave's playout — StateReport ``po`` (what plays its references: off, the
 #: buffer, the timeline), ``ph`` (the H it applies), ``lf`` and ``xf`` (the late and the
 #: extrapolated fractions), so the page shows the up-link's playout as applied.
-VERSION: Final = 5
+#: 6: a sensor description may carry 32 fixed rangers, not 8 (``scan2d``'s down cone
+#: makes 18); the messages are those of v5.
+VERSION: Final = 6
 
 #: What each wire version added, for the ``bad_version`` hint of an older peer.
 VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3",
-                        4: "the scans of v4", 5: "the playout fields of v5"}
+                        4: "the scans of v4", 5: "the playout fields of v5",
+                        6: "the 32 rangers of v6"}
 
 #: What ``StateReport.playout`` may say: the slave uses each reference as it comes, holds
 #: them in the completeness-first buffer (common.link.playout), or plays their timeline

@@ -378,7 +378,7 @@ def test_version_2_peer_is_rejected_with_the_reason() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert "got 2, this code speaks 5" in str(info.value)
+    assert "got 2, this code speaks 6" in str(info.value)
     assert "command results of v3" in str(info.value) and "update it" in str(info.value)
 
 
@@ -390,9 +390,9 @@ def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert str(info.value).endswith("got 3, this code speaks 5 (a peer from before the "
+    assert str(info.value).endswith("got 3, this code speaks 6 (a peer from before the "
                                     "scans of v4: update it)")
-    w["v"] = 6
+    w["v"] = 7
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert "(a newer peer: update this side)" in str(info.value)
@@ -410,16 +410,22 @@ def test_the_playout_is_held_as_the_wire_carries_it() -> None:
     assert isinstance(back, S) and back == s
 
 
-def test_version_4_peer_is_rejected_as_one_from_before_the_playout_fields() -> None:
-    """A v4 state (no po, ph, lf, xf) is refused as bad_version, with the v5 hint."""
+def test_version_5_peer_is_rejected_as_one_from_before_the_32_rangers() -> None:
+    """A v5 state (the same map as v6) is refused as bad_version, with the v6 hint; a v4
+    one (no po, ph, lf, xf) with the v5 hint."""
     w = _wire(message(state()))
+    w["v"] = 5
+    with pytest.raises(Rejected) as info:
+        decode(_pack(w))
+    assert info.value.reason == "bad_version"
+    assert str(info.value).endswith("got 5, this code speaks 6 (a peer from before the "
+                                    "32 rangers of v6: update it)")
     w["v"] = 4
     for k in ("po", "ph", "lf", "xf"):
         w["p"].pop(k)
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
-    assert info.value.reason == "bad_version"
-    assert str(info.value).endswith("got 4, this code speaks 5 (a peer from before the "
+    assert str(info.value).endswith("got 4, this code speaks 6 (a peer from before the "
                                     "playout fields of v5: update it)")
 
 

@@ -113,7 +113,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 5 and "version 5" in DOC and "exactly 5 (`VERSION`)" in DOC
+    assert protocol.VERSION == 6 and "version 6" in DOC and "exactly 6 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
