@@ -382,20 +382,24 @@ def test_version_2_peer_is_rejected_with_the_reason() -> None:
     assert "command results of v3" in str(info.value) and "update it" in str(info.value)
 
 
-def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
-    """A v3 peer (no scans) is refused as bad_version with the v4 hint, and a newer one
-    is told apart."""
+def _refusal(version: int, drop: tuple[str, ...] = ()) -> str:
+    """What a state of ``version`` (less the keys ``drop``) is refused with: bad_version."""
     w = _wire(message(state()))
-    w["v"] = 3
+    w["v"] = version
+    for k in drop:
+        w["p"].pop(k)
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert str(info.value).endswith("got 3, this code speaks 6 (a peer from before the "
-                                    "scans of v4: update it)")
-    w["v"] = 7
-    with pytest.raises(Rejected) as info:
-        decode(_pack(w))
-    assert "(a newer peer: update this side)" in str(info.value)
+    return str(info.value)
+
+
+def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
+    """A v3 peer (no scans) is refused as bad_version with the v4 hint, and a newer one
+    is told apart."""
+    assert _refusal(3).endswith("got 3, this code speaks 6 (a peer from before the "
+                                "scans of v4: update it)")
+    assert "(a newer peer: update this side)" in _refusal(7)
 
 
 def test_the_playout_is_held_as_the_wire_carries_it() -> None:
@@ -413,20 +417,10 @@ def test_the_playout_is_held_as_the_wire_carries_it() -> None:
 def test_version_5_peer_is_rejected_as_one_from_before_the_32_rangers() -> None:
     """A v5 state (the same map as v6) is refused as bad_version, with the v6 hint; a v4
     one (no po, ph, lf, xf) with the v5 hint."""
-    w = _wire(message(state()))
-    w["v"] = 5
-    with pytest.raises(Rejected) as info:
-        decode(_pack(w))
-    assert info.value.reason == "bad_version"
-    assert str(info.value).endswith("got 5, this code speaks 6 (a peer from before the "
-                                    "32 rangers of v6: update it)")
-    w["v"] = 4
-    for k in ("po", "ph", "lf", "xf"):
-        w["p"].pop(k)
-    with pytest.raises(Rejected) as info:
-        decode(_pack(w))
-    assert str(info.value).endswith("got 4, this code speaks 6 (a peer from before the "
-                                    "playout fields of v5: update it)")
+    assert _refusal(5).endswith("got 5, this code speaks 6 (a peer from before the "
+                                "32 rangers of v6: update it)")
+    assert _refusal(4, ("po", "ph", "lf", "xf")).endswith(
+        "got 4, this code speaks 6 (a peer from before the playout fields of v5: update it)")
 
 
 @pytest.mark.parametrize(("po", "ph", "lf", "xf", "reason"), [
