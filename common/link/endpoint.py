@@ -266,10 +266,11 @@ class LinkEndpoint(ClosedOnExit):
         stamped = getattr(self.transport, "poll_stamped", None)
         if stamped is not None and self._from_monotonic is not None:
             # when the datagram arrived, not when this loop got to it (kernel stamps)
+            # (the transport keeps a stamp only if it is not after its poll, so it is not
+            # after this clock's now either)
             for data, rx_ns in stamped(max_items):
-                now = self._clock()
-                self._receive(data, now if rx_ns is None
-                              else min(self._from_monotonic(rx_ns), now))
+                self._receive(data, self._clock() if rx_ns is None
+                              else self._from_monotonic(rx_ns))
         else:
             for data in self.transport.poll(max_items):
                 self._receive(data, self._clock())

@@ -303,8 +303,8 @@ class ReferenceTimeline:
         st = self._stamps
         while st and st[0] < start:
             st.popleft()
-        self.interval_s = (float(np.median(np.diff(np.sort(np.asarray(st, dtype=float))))) / 1e9
-                           if len(st) >= 2 else float(np.median(dt)))
+        # (every sample in vs is in st too, so st has two here)
+        self.interval_s = float(np.median(np.diff(np.sort(np.asarray(st, dtype=float))))) / 1e9
         ok = dt > 1e-4
         if ok.any():
             a = np.diff(v, axis=0)[ok] / dt[ok, None]
