@@ -211,7 +211,7 @@ def hover_error_m(f: Flight, rel_window: tuple[float, float]) -> float:
 
 
 def pair_jobs(*, key: bytes | None, count: int, seed: int, pool: int = 8_000,
-              progress: Callable[[str], None] | None = None
+              rate: float = RATE, progress: Callable[[str], None] | None = None
               ) -> dict[str, Callable[[Path], Flight]]:
     """The fuzzed hover and its twin as two flight jobs ("fuzzed", "twin") to start
     together; the twin hovers until the fuzzed one's fuzzers are done."""
@@ -220,25 +220,25 @@ def pair_jobs(*, key: bytes | None, count: int, seed: int, pool: int = 8_000,
 
     def fuzzed(p: Procs, d: Path) -> Flight:
         try:
-            return _hover(p, d, key=key, count=count, rate=RATE, fuzz=True, seed=seed,
+            return _hover(p, d, key=key, count=count, rate=rate, fuzz=True, seed=seed,
                           progress=progress, fuzz_done=done, shared=shared, pool=pool)
         finally:  # whatever happens, release the twin
             done.set()
 
     def twin(p: Procs, d: Path) -> Flight:
-        return _hover(p, d, key=key, count=count, rate=RATE, fuzz=False, seed=seed,
+        return _hover(p, d, key=key, count=count, rate=rate, fuzz=False, seed=seed,
                       progress=progress, fuzz_done=done, shared=shared, pool=pool)
 
     return {"fuzzed": with_own_procs(fuzzed), "twin": with_own_procs(twin)}
 
 
 def fly_pair(request: Any, tmp_factory: Any, name: str, *, key: bytes | None, count: int,
-             seed: int) -> Any:
+             seed: int, rate: float = RATE) -> Any:
     """A pytest module's pair (:func:`tests.support.pairs.fly_two_at_a_time`): jobs
     ``name/fuzzed`` and ``name/twin``."""
     from tests.support.pairs import fly_two_at_a_time
 
-    jobs = pair_jobs(key=key, count=count, seed=seed)
+    jobs = pair_jobs(key=key, count=count, seed=seed, rate=rate)
     return fly_two_at_a_time(request, tmp_factory,
                              {f"{name}/{part}": job for part, job in jobs.items()})
 

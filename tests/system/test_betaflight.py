@@ -60,6 +60,11 @@ def _fly_square(tmp_path: Path) -> tuple[int, str, dict]:
               log=tmp_path / "master.out") as m:
         rc = stop_after_disarm(m, 70)
         out = m.output()
+    slave_log = tmp_path / "slave.log"  # the spawned slave's, where a failed start says why
+    if rc != 0 and slave_log.exists():
+        lines = [ln for ln in slave_log.read_text(errors="replace").splitlines()
+                 if " DEBUG " not in ln]
+        out += "\n--- slave.log, last lines ---\n" + "\n".join(lines[-25:])
     return rc, out, read_json(summary) if summary.exists() else {}
 
 
