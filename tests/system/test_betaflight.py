@@ -237,10 +237,15 @@ def test_refused_arm_has_its_reason_and_rc_loss_is_betaflights_failsafe() -> Non
     json.dumps(sm)  # the summary is JSON-ready
 
 
-def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
-    """The path to a real board: the same MSP code over a terminal (a pseudo-terminal
-    pair, raw 8N1 at 115200 as a board's UART) bridged to the SITL's TCP MSP port, as a
-    USB-serial adapter bridges a UART: version, status and RC in and back."""
+#: SITL starts the serial-line test makes before it fails: a fresh SITL in make test once
+#: served MSP for 5 s and never took the RC (its failsafe values read back, BOOTGRACE
+#: left), the firmware quirk :data:`slave.betaflight.fc.START_ATTEMPTS` covers in flight.
+SERIAL_ATTEMPTS = 3
+
+
+def _rc_over_a_serial_line(run_dir: Path, ns_name: str) -> tuple[str | None, str]:
+    """One SITL start: version, status and RC in and back over the pseudo-terminal bridge.
+    (None, what was read) when the RC came back, else (why not, "")."""
     import pty
     import select
     import struct
@@ -250,10 +255,8 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
     from slave.betaflight.sitl import Sitl
     from slave.betaflight.transport import MspPort, raw_8n1
 
-    ensure_sitl()
-    before = our_namespaces()
-    with Namespace(f"qtbf{os.getpid()}-2") as ns:
-        sitl = Sitl(ensure_sitl(), tmp_path / "run", ns)
+    with Namespace(ns_name) as ns:
+        sitl = Sitl(ensure_sitl(), run_dir, ns)
         sitl.start()
         t: threading.Thread | None = None
         line_fd = -1
@@ -306,14 +309,14 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
                 time.sleep(max(0.0, last + 0.02 - time.monotonic()))
             if got != want:
                 st = msp.parse_status_ex(port.ask(msp.MSP_STATUS_EX).payload)
-                pytest.fail(f"RC read back {got}, not {want}, after {frames} frames in "
-                            f"{time.monotonic() - t0:.1f} s (longest gap "
-                            f"{longest * 1e3:.0f} ms, {port.write_errors} not written); "
-                            f"arming disabled by {st.arming_disable_names}")
-            print(f"\nRC read back after {frames} frames, {time.monotonic() - t0:.2f} s "
-                  f"(longest gap {longest * 1e3:.0f} ms)")
+                return (f"RC read back {got}, not {want}, after {frames} frames in "
+                        f"{time.monotonic() - t0:.1f} s (longest gap {longest * 1e3:.0f} "
+                        f"ms, {port.write_errors} not written); arming disabled by "
+                        f"{st.arming_disable_names}, cycle time {st.cycle_time_us} us"), ""
             assert port.parser.bad_checksums == 0
             port.close()
+            return None, (f"RC read back after {frames} frames, {time.monotonic() - t0:.2f} s"
+                          f" (longest gap {longest * 1e3:.0f} ms)")
         finally:
             running = False  # the bridge stops before the descriptors close
             if t is not None:
@@ -321,6 +324,27 @@ def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
             if line_fd >= 0:
                 os.close(line_fd)
             sitl.close()
+
+
+def test_msp_over_a_serial_line_reaches_the_firmware(tmp_path: Path) -> None:
+    """The path to a real board: the same MSP code over a terminal (a pseudo-terminal
+    pair, raw 8N1 at 115200 as a board's UART) bridged to the SITL's TCP MSP port, as a
+    USB-serial adapter bridges a UART: version, status and RC in and back. A start whose
+    firmware never takes the RC is started again, at most :data:`SERIAL_ATTEMPTS` in
+    all, and each failed start is printed."""
+    ensure_sitl()
+    before = our_namespaces()
+    failed: list[str] = []
+    for attempt in range(1, SERIAL_ATTEMPTS + 1):
+        why, done = _rc_over_a_serial_line(tmp_path / f"run{attempt}",
+                                           f"qtbf{os.getpid()}-2")
+        if why is None:
+            print(f"\n{done}, start {attempt} of {SERIAL_ATTEMPTS}; failed starts: {failed}")
+            break
+        failed.append(why)
+    else:
+        pytest.fail(f"no start of {SERIAL_ATTEMPTS} took the RC over the serial line: "
+                    f"{failed}")
     assert our_namespaces() <= before
 
 
