@@ -538,7 +538,9 @@ class MasterSession:
     def _update_error(self, pos: Array) -> None:
         ph = self.phantom
         self.error = None if ph is None else pos - ph.xi_v
-        if not self.flight_on:
+        if not self.flight_on and not self.landing_handed_off:
+            # (after the hand-off the slave reports flying until the LAND reaches it, and
+            # the virtual drone is still above the window's start: the window stays shut)
             started = pos[1] >= self.cfg.error_after_takeoff_m + self.drone.workspace.lo[1]
             if started and ph is not None and ph.report.mode is Mode.FLYING:
                 self.flight_on = True

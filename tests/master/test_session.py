@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections import deque
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -186,23 +189,38 @@ class FakeSlave:
                 self.mode, self.y = Mode.LANDED, 0.0
 
 
-def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits() -> None:
+@pytest.mark.parametrize("up_delay_s", [0.0, 0.5], ids=["no-delay", "LAND-late-0.5s"])
+def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits(
+        up_delay_s: float) -> None:
     """The square's last leg: LAND goes out once, as the virtual drone descends through
     the envelope's floor margin (the slave never follows it lower while flying); the
-    flight's error window closes there; the disarm is held until the slave is down."""
+    flight's error window closes there, and stays closed while the LAND is on its way
+    (``up_delay_s``: the slave still reports flying, the virtual drone is still above
+    the window's start; it had reopened there, and counted the real drone held at the
+    margin against the virtual one going down, for the up-link's delay); the disarm is
+    held until the slave is down."""
     s, slave_link, clock = _linked_session("square")
     margin = s.handoff_height_m
     assert margin > 0.0
     slave = FakeSlave(margin)
     virtual_y_at_land = None
+    sent_at: dict[int, float] = {}  # the master's LAND, by command counter: when it left
+    in_flight: deque[tuple[float, Any]] = deque()
+    ys: list[float] = []  # the virtual drone's height, tick by tick
     for k in range(6000):
         clock.t = k * 0.01
         s.tick()
+        ys.append(float(s.drone.position[1]))
         for rx in slave_link.poll():
+            in_flight.append((clock.t + up_delay_s, rx.payload))
+        while in_flight and in_flight[0][0] <= clock.t + 1e-9:
+            ref = in_flight.popleft()[1]
+            if ref.command is Command.LAND:
+                sent_at.setdefault(ref.command_counter, clock.t - up_delay_s)
             before = len(slave.seen)
-            slave.on_reference(rx.payload, clock.t)
+            slave.on_reference(ref, clock.t)
             if len(slave.seen) > before and slave.seen[-1][0] is Command.LAND:
-                virtual_y_at_land = s.drone.position[1]
+                virtual_y_at_land = ys[round(sent_at[ref.command_counter] / 0.01)]
         slave.step(s.drone.position[1], 0.01)
         p = s.drone.position
         slave_link.send(StateReport(vector_v_to_r([p[0], slave.y, p[2]]), (0, 0, 0),
@@ -221,7 +239,8 @@ def test_landing_is_handed_to_the_slave_at_the_floor_margin_and_disarm_waits() -
     summ = s.summary()
     # the descent below the margin never counts as an error: only the climb from the
     # error window's start (error_after_takeoff_m) up through the margin does
-    assert summ["max_position_error_m"] <= margin - s.cfg.error_after_takeoff_m + 0.01
+    assert summ["max_position_error_m"] <= margin - s.cfg.error_after_takeoff_m + 0.01, summ
+    assert [e for _, e in s.events].count("flight_on") == 1, s.events
     assert slave.mode is Mode.IDLE
 
 

@@ -252,17 +252,13 @@ def test_on_the_timeline_the_pareto_square_errs_little_more_than_a_constant_dela
     to its landing: the pareto link's RMS error against a constant 250 ms, the references
     it drops at most 2 % of those sent, and no failsafe.
 
-    The square's 25 s alone, without the landing, gave 0.0436 against 0.0445 m and
-    0.0446 against 0.0445 m (1.0x, 1.3 % dropped), within the 1.2x asked; the
-    completeness-first buffer with the lead 0.064 m (1.4x). With the landing, where the
-    slave's commands still come through that buffer (H ≈ 500 ms against the timeline's
-    455), the whole flight gave 1.21x alone, and 1.15-1.31x flown side by side. With the
-    references' true interval in the drop floor, H rose by ~40 ms and make test gave 1.38x
-    (timeline_max_drop 0.01, 1.0 % dropped); alone 1.27x at 0.015 (the default: 1.2 %
-    dropped) and 1.23x at 0.02 (1.7 %). The bound here is 1.45x; the 1.2x of the square
-    alone is a figure of the docs, not of this test. (The short square of the other
-    flights turns at 1 m/s every second; there the lead over H ≈ 460 ms, against 260 ms,
-    costs twice the error.)"""
+    Alone, two pairs: 0.0485 against 0.0464 m (1.05x) and 0.0533 against 0.0463 m
+    (1.15x), 37 and 41 stale of ~2900 (H ≈ 447 ms against 261). Before the error window
+    was kept shut after the landing hand-off (master.session), it reopened while the LAND
+    was on its way and counted the real drone held at the floor margin against the
+    virtual one going down, for the up-link's delay plus H: 1.23-1.34x alone, 1.38 and
+    1.55x in make test. The bound here, 1.3x, leaves make test's load its margin over the
+    1.2x asked."""
     par, const = (timeline_pair.take(f"{request.node.name}/{k}")
                   for k in ("pareto", "constant"))
     for f in (par, const):  # first what the flight did, then its error
@@ -277,7 +273,7 @@ def test_on_the_timeline_the_pareto_square_errs_little_more_than_a_constant_dela
           f"under delay 250ms ({ratio:.2f}x); dropped {lost} of {sent} "
           f"({100 * lost / sent:.2f} %), H {tl['H_ms']:.0f} ms, late {tl['late']}, "
           f"extrapolated {100 * tl['extrapolated_fraction']:.1f} % of the steps")
-    assert ratio <= 1.45, ratio
+    assert ratio <= 1.3, ratio
     assert lost <= 0.02 * sent, (lost, sent)
 
 
