@@ -26,7 +26,10 @@ $(STAMP): pyproject.toml
 # do not depend on timing take only the CPU the flights leave: first the fast tests
 # (test-fast's, on both cores, less the few marked `realtime`, which measure in a
 # SCHED_FIFO thread and run with the flights), then the slow ones marked `untimed`.
-# Their output follows the flights' (build/test-idle.log).
+# Their output follows the flights' (build/test-idle.log). The tests marked `load`, which
+# load both cores themselves (the live fuzz: two hovers and two fuzzers), run last, once
+# the idle lane has finished: beside it, CI's fuzzed master kept 40 of its 100 Hz and the
+# slave held for link loss five times.
 UNTIMED_PRIO := chrt --idle 0 $(if $(filter 0,$(shell id -u)),setpriv --inh-caps=-sys_nice --bounding-set=-sys_nice)
 HEADLESS := SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 test: warm
@@ -39,11 +42,14 @@ test: warm
 	     -m "slow and untimed and not sweep" -p no:cacheprovider; \
 	   untimed=$$?; test $$fast -eq 0 && test $$untimed -eq 0 ) > build/test-idle.log 2>&1 & \
 	idle=$$!; \
-	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep) or realtime"; flights=$$?; \
+	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep and not load) or realtime"; \
+	flights=$$?; \
 	echo "== the fast and the untimed slow tests, run alongside at idle priority" \
 	     "(build/test-idle.log):"; \
 	wait $$idle; idle=$$?; cat build/test-idle.log; \
-	test $$flights -eq 0 && test $$idle -eq 0
+	echo "== the tests that load both cores themselves, alone:"; \
+	$(HEADLESS) $(VPY) -m pytest -m "slow and load and not sweep"; load=$$?; \
+	test $$flights -eq 0 && test $$idle -eq 0 && test $$load -eq 0
 
 # numba's on-disk cache (cache=True, next to the sources) filled once: every kernel a
 # flight or a test compiles, so the lanes of make test do not each compile them.
