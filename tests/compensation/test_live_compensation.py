@@ -14,9 +14,6 @@ from tests.support.processes import Ports, Proc, master_cmd, read_json, stop_aft
 
 pytestmark = pytest.mark.slow
 
-GROUND = ["link.playout=\"on\"", "link.playout_ms=180"]
-
-
 def _fly(tmp: Path, name: str, impair: str, pilot: str, duration_s: float, *args: str,
          sets: list[str] | None = None) -> tuple[Proc, Path]:
     ports = Ports()
@@ -41,7 +38,10 @@ def _both(tmp: Path, a: tuple[Proc, Path], b: tuple[Proc, Path]) -> tuple[dict, 
 
 def test_ground_control_needs_the_predictor_at_150ms_each_way(tmp_path: Path) -> None:
     """delay 150ms 20ms each way (h ≈ 0.37 s, about 2x the analytic margin 0.19 s): the
-    plain delayed ground loop is caught unstable; with FTC (4.91)–(4.92) it flies."""
+    plain delayed ground loop is caught unstable; with FTC (4.91)–(4.92) it flies. Every
+    other flag at its default (the ground loop's F_u through the slave's completeness-first
+    buffer, design §9): alone, twice, rms_m 0.189 and 0.191 m, rms_shifted_m 0.089 and
+    0.088 m (with H fixed at 180 ms, as this test flew before: 0.192 and 0.087)."""
     imp = "delay 150ms 20ms"
     # the unstable plain loop swings into a wall of the box before its fallback engages
     # (seen since collisions are real: 1 collision, motors cut); it flies on after the
@@ -49,9 +49,9 @@ def test_ground_control_needs_the_predictor_at_150ms_each_way(tmp_path: Path) ->
     none, ftc = _both(tmp_path,
                       _fly(tmp_path, "none", imp, "square", 40, "--control", "ground",
                            "--predictor", "none",
-                           sets=[*GROUND, 'world.on_collision="continue"']),
+                           sets=['world.on_collision="continue"']),
                       _fly(tmp_path, "ftc", imp, "square", 40, "--control", "ground",
-                           "--predictor", "ftc", sets=GROUND))
+                           "--predictor", "ftc"))
     assert none["control"]["slave_control_seen"].get("ground", 0) > 0, none["control"]
     assert none["diverged"] is True and none["ground_fallback"] is True, none["control"]
     assert ftc["slave"]["collisions"] == 0, ftc["slave"]  # the FTC flight touches nothing
