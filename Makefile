@@ -26,10 +26,11 @@ $(STAMP): pyproject.toml
 # do not depend on timing take only the CPU the flights leave: first the fast tests
 # (test-fast's, on both cores, less the few marked `realtime`, which measure in a
 # SCHED_FIFO thread and run with the flights), then the slow ones marked `untimed`.
-# Their output follows the flights' (build/test-idle.log). The tests marked `load`, which
-# load both cores themselves (the live fuzz: two hovers and two fuzzers), run last, once
-# the idle lane has finished: beside it, CI's fuzzed master kept 40 of its 100 Hz and the
-# slave held for link loss five times.
+# Their output follows the flights' (build/test-idle.log). The tests marked `alone` run
+# last, once the idle lane has finished, with nothing beside them: the live fuzz, which
+# loads both cores itself (beside the idle lane CI's fuzzed master kept 40 of its 100 Hz
+# and the slave held for link loss five times), and the pareto square's ratio to a
+# constant delay (1.05-1.15x alone, 1.94x once beside the idle lane).
 UNTIMED_PRIO := chrt --idle 0 $(if $(filter 0,$(shell id -u)),setpriv --inh-caps=-sys_nice --bounding-set=-sys_nice)
 HEADLESS := SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 test: warm
@@ -42,14 +43,14 @@ test: warm
 	     -m "slow and untimed and not sweep" -p no:cacheprovider; \
 	   untimed=$$?; test $$fast -eq 0 && test $$untimed -eq 0 ) > build/test-idle.log 2>&1 & \
 	idle=$$!; \
-	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep and not load) or realtime"; \
+	$(HEADLESS) $(VPY) -m pytest -m "(slow and not untimed and not sweep and not alone) or realtime"; \
 	flights=$$?; \
 	echo "== the fast and the untimed slow tests, run alongside at idle priority" \
 	     "(build/test-idle.log):"; \
 	wait $$idle; idle=$$?; cat build/test-idle.log; \
-	echo "== the tests that load both cores themselves, alone:"; \
-	$(HEADLESS) $(VPY) -m pytest -m "slow and load and not sweep"; load=$$?; \
-	test $$flights -eq 0 && test $$idle -eq 0 && test $$load -eq 0
+	echo "== the tests that run alone (marked alone):"; \
+	$(HEADLESS) $(VPY) -m pytest -m "slow and alone and not sweep"; alone=$$?; \
+	test $$flights -eq 0 && test $$idle -eq 0 && test $$alone -eq 0
 
 # numba's on-disk cache (cache=True, next to the sources) filled once: every kernel a
 # flight or a test compiles, so the lanes of make test do not each compile them.

@@ -246,6 +246,7 @@ def _dropped(f: Flight) -> int:
     return int(tl["stale"])
 
 
+@pytest.mark.alone  # make test: last, with nothing beside it (the docstring)
 def test_on_the_timeline_the_pareto_square_errs_little_more_than_a_constant_delay(
         timeline_pair: Outcomes, request: pytest.FixtureRequest) -> None:
     """The timeline with the lead (:data:`TIMELINE`), the config's scripted square flown
@@ -257,8 +258,12 @@ def test_on_the_timeline_the_pareto_square_errs_little_more_than_a_constant_dela
     was kept shut after the landing hand-off (master.session), it reopened while the LAND
     was on its way and counted the real drone held at the floor margin against the
     virtual one going down, for the up-link's delay plus H: 1.23-1.34x alone, 1.38 and
-    1.55x in make test. The bound here, 1.3x, leaves make test's load its margin over the
-    1.2x asked."""
+    1.55x in make test. After it, in make test beside the idle lane, it passed twice and
+    once gave 1.94x (0.0887 against 0.0457 m; the loaded master sent 2219 references
+    instead of ~3040, H 491 ms): the pareto flight's lead rolls out over ~450 ms, the
+    constant one's over ~260, and a starved master pays for the longer one. So it is
+    marked ``alone``: make test flies the pair last, once the idle lane has finished. The
+    bound, 1.3x, leaves a margin over the 1.2x asked."""
     par, const = (timeline_pair.take(f"{request.node.name}/{k}")
                   for k in ("pareto", "constant"))
     for f in (par, const):  # first what the flight did, then its error

@@ -16,7 +16,7 @@ Beside make test's idle lane it failed in CI at both rates: at 8,000 a second th
 loop overran on nearly every tick of the fuzz window (5,950 overruns), its kernel dropped
 10.7 % of the datagrams (the master's 16.3 %), genuine references among them, and the
 slave held twice for link loss; at 4,000, the master kept 40 of its 100 Hz, the drops
-were 11.7 and 20.2 %, and the slave held five times. So it is marked ``load``: make test
+were 11.7 and 20.2 %, and the slave held five times. So it is marked ``alone``: make test
 runs it last, once the idle lane has finished, and at half the nightly rate. The short
 run checks the accounting; the load is ``make fuzz``'s.
 
@@ -34,7 +34,7 @@ import pytest
 from tests.support.fuzz_campaign import campaign_rows, check_row, fly_pair
 from tests.support.robustness import flight_row, record_row
 
-pytestmark = [pytest.mark.slow, pytest.mark.load]  # make test: last, alone
+pytestmark = [pytest.mark.slow, pytest.mark.alone]  # make test: last, alone
 
 COUNT = 50_000  # per port, at RATE per second: 12.5 s
 RATE = 4_000.0
