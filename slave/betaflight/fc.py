@@ -27,7 +27,7 @@ from slave.betaflight import msp
 from slave.betaflight.config import ARM_AUX_US, BetaflightConfig, cli_lines
 from slave.betaflight.frames import SERVO_FORMAT
 from slave.betaflight.netns import Namespace
-from slave.betaflight.sitl import Sitl, SitlError
+from slave.betaflight.sitl import Sitl, SitlBindError, SitlError
 from slave.betaflight.transport import MspPort
 
 log = logging.getLogger(__name__)
@@ -83,15 +83,20 @@ class FlightController:
             for attempt in range(1, START_ATTEMPTS + 1):
                 time.sleep(0.2)
                 self.sitl.open_udp()
-                self.port = self.sitl.connect_msp()
-                if self._loop_running():
+                try:
+                    self.port = self.sitl.connect_msp()
+                    why = None if self._loop_running() else \
+                        "the SITL's PID loop did not start (cycle time 0)"
+                except SitlBindError as exc:
+                    why = str(exc)
+                if why is None:
                     break
-                log.warning("betaflight: the SITL's PID loop did not start (cycle time 0, "
-                            "attempt %d of %d): starting it again", attempt, START_ATTEMPTS)
+                log.warning("betaflight: %s (attempt %d of %d): starting it again", why,
+                            attempt, START_ATTEMPTS)
                 self.sitl.close()
                 if attempt == START_ATTEMPTS:
-                    raise SitlError(f"the SITL's PID loop did not start in {START_ATTEMPTS} "
-                                    f"attempts; see {self.run_dir}/sitl.log")
+                    raise SitlError(f"the SITL did not come up in {START_ATTEMPTS} attempts "
+                                    f"(the last: {why}); see {self.run_dir}/sitl.log")
                 self.sitl.start()
             assert self.port is not None
             self.version = msp.parse_fc_version(

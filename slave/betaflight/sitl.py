@@ -49,6 +49,11 @@ class SitlError(RuntimeError):
     """The SITL did not start, answer or take its configuration."""
 
 
+class SitlBindError(SitlError):
+    """This start's firmware could not bind its TCP port ("bind port 5761 for UART1
+    failed!!"): it will never serve MSP; a fresh start may."""
+
+
 class Sitl:
     """One SITL process in ``ns``; :meth:`close` stops it (by PID) and closes sockets."""
 
@@ -110,10 +115,15 @@ class Sitl:
         self.servo.setblocking(False)
 
     def _listening(self) -> bool:
-        """This start's firmware has opened its TCP port (its log says so)."""
+        """This start's firmware has opened its TCP port (its log says so); raises
+        :class:`SitlBindError` when its log says it could not."""
         with open(self.run_dir / "sitl.log", "rb") as fh:
             fh.seek(self._log_offset)
-            return b"bind port 5761 for UART1\n" in fh.read()
+            text = fh.read()
+        if b"bind port 5761 for UART1 failed" in text:
+            raise SitlBindError(f"the SITL could not bind its TCP port {MSP_TCP_PORT}; see "
+                                f"{self.run_dir}/sitl.log")
+        return b"bind port 5761 for UART1\n" in text
 
     def connect_msp(self, timeout_s: float = 5.0) -> MspPort:
         deadline = time.monotonic() + timeout_s
@@ -194,8 +204,14 @@ class Sitl:
 
     def _cli_session(self, lines: Sequence[str], keep_alive: Callable[[], None]
                      ) -> str | None:
-        """One CLI session ending in ``save``; None when the firmware never answered."""
-        port = self.connect_msp()
+        """One CLI session ending in ``save``; None when the firmware never answered or
+        could not bind its port (make test once saw that on a first start in a fresh
+        namespace)."""
+        try:
+            port = self.connect_msp()
+        except SitlBindError as exc:
+            log.warning("betaflight: %s", exc)
+            return None
         text = port.cli(list(lines), keep_alive)
         if "CLI" not in text or "set to" not in text:
             self.close_sockets()
