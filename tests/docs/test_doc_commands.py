@@ -180,7 +180,10 @@ def test_every_command_the_docs_show_runs(tmp_path: Path,
     # registry: the firmware is built here first, as the backend's tests build it
     subprocess.run(["make", "betaflight-sitl"], cwd=ROOT, env=_env(), check=False,
                    timeout=900)
-    outcomes = run_all(recipes, RULES, ROOT, tmp_path, _env())
+    # two at a time, not four: make test runs this in its idle lane beside the timed
+    # flights, which it was seen to disturb (fuzz flights failing 5 of 7 beside it, 1 of 6
+    # without it); the idle lane has the time (its whole was ~11.5 min of the flights' 16)
+    outcomes = run_all(recipes, RULES, ROOT, tmp_path, _env(), workers=2)
     report = _report(outcomes, time.monotonic() - t0)
     (ROOT / "build").mkdir(exist_ok=True)
     (ROOT / "build" / "doc_commands.txt").write_text(report + "\n")
