@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 FDM_PORT = 9003
 SERVO_PORT = 9002
 MSP_TCP_PORT = 5761
+#: what the firmware logs when it binds that port, followed by "\n" or by " failed!!"
+_BIND_LOG = f"bind port {MSP_TCP_PORT} for UART1".encode()
 LOCAL = "127.0.0.1"
 
 
@@ -120,10 +122,10 @@ class Sitl:
         with open(self.run_dir / "sitl.log", "rb") as fh:
             fh.seek(self._log_offset)
             text = fh.read()
-        if b"bind port 5761 for UART1 failed" in text:
+        if _BIND_LOG + b" failed" in text:
             raise SitlBindError(f"the SITL could not bind its TCP port {MSP_TCP_PORT}; see "
                                 f"{self.run_dir}/sitl.log")
-        return b"bind port 5761 for UART1\n" in text
+        return _BIND_LOG + b"\n" in text
 
     def connect_msp(self, timeout_s: float = 5.0) -> MspPort:
         deadline = time.monotonic() + timeout_s
