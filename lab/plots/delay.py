@@ -28,11 +28,21 @@ from common.maths.frames import vector_r_to_v
 from master.prediction import truth_in_master_clock
 
 
+class NoCountedFlightError(ValueError):
+    """The master's timelines are empty: its flight was never counted."""
+
+
 def load(summary_path: Path) -> dict[str, np.ndarray | dict]:
     """Timelines (s from the first sample), positions in V: truth, delayed, predicted."""
     summary = json.loads(summary_path.read_text())
-    with np.load(summary_path.with_suffix(".phantoms.npz")) as z:
+    phantoms = summary_path.with_suffix(".phantoms.npz")
+    with np.load(phantoms) as z:
         t, pred, delayed = z["t_ns"], z["pred_v"], z["delayed_v"]
+    if t.size == 0:
+        raise NoCountedFlightError(
+            f"{phantoms} has no samples: the master records them while the flight is "
+            "counted (the slave flying, the virtual drone past the take-off), and this "
+            "flight never was; fly it longer (--duration)")
     with np.load(summary_path.with_suffix(".slave.truth.npz")) as z:
         tt, xr = z["t_ns"], z["xi_r"]
     d = summary.get("link_delay") or {}
@@ -98,7 +108,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"delay_plot: {need} is missing; fly with --spawn-slave --summary {p}",
                   file=sys.stderr)
             return 2
-    out = plot(load(p), Path(args.out), tuple(args.window) if args.window else None)
+    try:
+        data = load(p)
+    except NoCountedFlightError as exc:
+        print(f"delay_plot: {exc}", file=sys.stderr)
+        return 1
+    out = plot(data, Path(args.out), tuple(args.window) if args.window else None)
     print(f"delay_plot: {out}")
     return 0
 

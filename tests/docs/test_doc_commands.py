@@ -39,6 +39,10 @@ from tests.support.doc_runner import ALL_KINDS, Outcome, Plan, Smoke, plan_for, 
 ROOT = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(os.environ.get("VIRTUAL_ENV", ROOT / ".venv")) / "bin"
 SMOKE_S = 8  # flight length of a smoke run, s: take-off and the first metres of the square
+# a flight whose summary feeds a figure: its counted window (from the take-off's end) must
+# hold the figure's window, also on a starved machine (this test runs at idle priority;
+# CI once counted nothing in 8 s, and the figure had no samples)
+SMOKE_PLOTTED_S = 16
 MAX_SKIPPED = 4
 NO_NETEM = not netem_check().available
 
@@ -50,6 +54,10 @@ def _master(text: str) -> Plan:
     reason = f"headless, {SMOKE_S} s instead of until stopped or its --duration"
     if "betaflight-sitl" in text:
         return _betaflight_flight(text)
+    if "--summary" in text:
+        return Plan(f"{short} --duration {SMOKE_PLOTTED_S}",
+                    f"headless, {SMOKE_PLOTTED_S} s: its summary feeds a figure whose window "
+                    "counts from the take-off's end")
     return Plan(f"{short} --duration {SMOKE_S}", reason)
 
 
@@ -67,7 +75,7 @@ def _betaflight_flight(text: str) -> Plan:
 
 def _window(text: str) -> Plan:
     return Plan(re.sub(r"--window\s+\S+\s+\S+", f"--window 1 {SMOKE_S - 1}", text),
-                f"the window moved inside the {SMOKE_S} s smoke flight that wrote the summary")
+                "the window moved inside the smoke flight that wrote the summary")
 
 
 def _target(name: str, plan: str, reason: str, expect_rc: int = 0,
