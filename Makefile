@@ -29,9 +29,8 @@ $(STAMP): pyproject.toml
 # Their output follows the flights' (build/test-idle.log). The tests marked `alone` run
 # last, once the idle lane has finished, with nothing beside them: the live fuzz, which
 # loads both cores itself (beside the idle lane CI's fuzzed master kept 40 of its 100 Hz
-# and the slave held for link loss five times), the pareto square's ratio to a
-# constant delay (1.05-1.15x alone, 1.94x once beside the idle lane) and the delayed
-# beginners among obstacles (0.222 m from a pillar once beside it, 0.25 m asked).
+# and the slave held for link loss five times), and the pareto square's ratio to a
+# constant delay (1.05-1.15x alone, 1.94x once beside the idle lane).
 UNTIMED_PRIO := chrt --idle 0 $(if $(filter 0,$(shell id -u)),setpriv --inh-caps=-sys_nice --bounding-set=-sys_nice)
 HEADLESS := SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 test: warm

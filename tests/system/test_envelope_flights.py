@@ -33,11 +33,7 @@ from tests.support.processes import CONFIG, TcpDelayProxy, free_port
 pytestmark = pytest.mark.slow
 
 
-# the delayed pair in the unknown rooms flies in make test's last lane, alone: beside the
-# idle lane, CI-like, its slave overran 3430 ticks and the UDP drone came 0.222 m from a
-# pillar (0.25 m asked; 0.411 and 0.376 m for the pair flown again alone)
-@pytest.mark.parametrize("delayed", [False, pytest.param(True, marks=pytest.mark.alone)],
-                         ids=["clean", "delay250ms"])
+@pytest.mark.parametrize("delayed", [False, True], ids=["clean", "delay250ms"])
 def test_beginner_pilots_stay_inside_the_envelope_on_udp_and_zenoh(tmp_path: Path,
                                                                    delayed: bool) -> None:
     base = 20 if delayed else 10
