@@ -83,7 +83,7 @@ def _completed_without_failsafe(f: Flight) -> None:
 
 def _fly_clock(procs: Procs, tmp_path: Path) -> tuple[Flight, Path]:
     return fly_master(procs, tmp_path, impair="delay 40ms 10ms", seed=21, pilot="hover",
-                      stop_when=_hover(20.0), args=["--relay-log", str(tmp_path / "relay.csv")],
+                      stop_when=_hover(30.0), args=["--relay-log", str(tmp_path / "relay.csv")],
                       sets=("link.test_clock_offset_s=1000", "link.test_clock_skew_ppm=100",
                             'link.test_clock_role="slave"')), tmp_path
 
@@ -115,8 +115,10 @@ def test_clock_offset_and_skew_on_the_slave_are_estimated_and_one_way_delays_mea
         assert -2.0 <= excess <= 2.0 + HOST_LATENCY_MS, (d, s[f"one_way_ms_{d}_p50"], applied_p50)
     # the slave's own view of the offset is the mirror image
     assert abs(s["clock_offset_ms_at_slave"] + true_ms) <= OFFSET_TOL_MS
-    # found (±20 ppm is one σ over 20 s); make test once gave 1.75 ppm (offset −0.92 ms):
-    # the filter's resets and samples say whether it had thrown its bins away
+    # found: the skew's error over 100 simulated exchanges of this link (tests/link/
+    # test_clock.py) has σ 15.8 ppm over 20 s of hover and 7.5 over 30 s, hence 30 s (CI's
+    # loaded host gave 170.85 ppm over 20 s once); make test once gave 1.75 ppm (offset
+    # −0.92 ms): the filter's resets and samples say whether it had thrown its bins away
     ld = s["link_delay"]
     assert 30.0 <= s["clock_skew_ppm"] <= 170.0, {k: ld.get(k) for k in (
         "skew_ppm", "clock_resets", "clock_samples", "rtt_min_ms", "offset_ms")}

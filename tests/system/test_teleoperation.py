@@ -173,10 +173,21 @@ def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
         stop = threading.Event()
         sent = {"master": 0, "slave": 0}
         dropped = {"master": 0, "slave": 0}
+        failed: list[BaseException] = []
 
         def flood() -> None:
+            try:
+                _flood()
+            except BaseException as e:  # the test says so, not a thread's warning
+                failed.append(e)
+
+        def _flood() -> None:
+            # mid-flight: after the take-off's command (a loaded host may take 40 s to
+            # get there), with both sockets bound
+            assert wait_for(lambda: "command takeoff" in m.output() or stop.is_set(), 60,
+                            0.1), "the master never sent its take-off"
+            time.sleep(1.0)
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                time.sleep(4.0)
                 at = {name: udp_drops(port) for port, name in ((ports.master, "master"),
                                                                 (ports.slave, "slave"))}
                 while not stop.is_set() and sent["master"] < 600:
@@ -196,6 +207,8 @@ def _fly_through_garbage(tmp_path: Path) -> GarbageFlight:
         stop.set()
         th.join(5)
     out = m.output()
+    assert not failed, f"the flood failed: {failed[0]!r}\n{out[-3000:]}"
+    assert sent["master"] > 0, f"the flood never ran\n{out[-3000:]}"
     return GarbageFlight(rc, out, read_json(summary) if rc == 0 else {}, sent, dropped)
 
 
