@@ -31,7 +31,7 @@ def tick(xi_v, xd_v=(0.0, 0.0, 0.0)) -> None:
     p = {"x": [float(v) for v in xi_v], "xd": [float(v) for v in xd_v], "q": [1.0, 0.0, 0.0, 0.0],
          "qy": [1.0, 0.0, 0.0, 0.0], "c": me["c"], "cn": me["cn"], "pl": "minimal",
          "cm": "onboard", "f": None}  # v2: the slave's own position loop, no force
-    body = msgpack.packb({"v": 6, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
+    body = msgpack.packb({"v": 7, "t": "ref", "id": "master", "ss": me["ss"], "n": me["n"],
                           "ts": now, "ec": ec, "eh": eh, "es": es, "p": p})
     sock.sendto(body + tail(body), addr(args.slave))
     t_end = time.monotonic() + 0.01

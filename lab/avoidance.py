@@ -21,7 +21,7 @@ live object, checked against it in tests/lab/test_avoidance_sweep.py).
 
 **The sensor**: the real sensor model, beam by beam (``[sensor]``, ``scan2d`` unless the
 config names another preset: a 360° 1° scanner at 10 Hz plus one ranger up, one down and
-a down-looking cone of 16, σ 1 cm), each beam cast at the pose of its own tick, its noise from
+a down-looking cone of 24, σ 1 cm), each beam cast at the pose of its own tick, its noise from
 ``numpy.random.default_rng(sensor_seed)`` as :class:`~common.world.sensor.RangeSensor`.
 
 **The master's map**: the cells an occupancy map of those scans would hold occupied —

@@ -476,7 +476,7 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                 st[ST_LANDED] = 1.0
             if advance_sensor(t, x, obs, lo, hi, beams, limits, phases, sp, SS[i],
                               NOISE[i], LOST[i], SBT[i], SBO[i], SBD[i], SBR[i]):
-                fold_scan(SBO[i], SBD[i], SBR[i], x[0], x[1], x[2], u.shape[0],
+                fold_scan(SBO[i], SBD[i], SBR[i], limits, x[0], x[1], x[2], u.shape[0],
                           sp[SP_BAND], u, BD[i], sp[SP_GO_NO_DATA] != 0.0, fold_work,
                           lo[2] + ROOM_TOLERANCE_M, hi[2] - ROOM_TOLERANCE_M)
                 fold_vertical(SBO[i], SBD[i], SBR[i], t, x[0], x[1], x[2], lo, hi,

@@ -10,18 +10,19 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   (OctoMap's idea): a beam cast from within the band whose return lies outside it, or
   that returned nothing, proves its sector free up to where it leaves the band, s_out =
   (±``band_m`` − (o_z − z))/d_z along the ray (o its origin, d its direction; never, for
-  a level beam): that point's horizontal distance bounds the sector as a return would (a
-  tilted drone's beams meet the floor or the ceiling beyond it; past it the band is
-  unseen). A return on the room's floor or ceiling (within :data:`ROOM_TOLERANCE_M`), or
-  one in the band but more than 45° below or above the drone (the vertical's, below), is
-  no obstacle of its sector either: its beam proves the sector free up to the return, or
-  to where it leaves the band if that comes first (as obstacles, the down cone's eight
-  returns 45° apart on a top or the floor within ``band_m`` below would hold the drone
-  where it is; a beam tilted low over the floor meets it inside the band). A level beam
-  without a return marks its sector free; a sector no beam crossed inside the band has
-  *no data*. A sector's distance is its nearest return in the band, within the farthest
-  its beams proved free (a steep beam leaving the band early does not hide a level
-  one's). The room's walls are obstacles here like any other: the box keeps the
+  a level beam), and one without a return no farther than its range limit: that point's
+  horizontal distance bounds the sector as a return would (a tilted drone's beams meet
+  the floor or the ceiling beyond it; past it the band is unseen). A return on the
+  room's floor or ceiling (within :data:`ROOM_TOLERANCE_M`), or one in the band but more
+  than 45° below or above the drone (the vertical's, below), is no obstacle of its
+  sector either: its beam proves the sector free up to the return, or to where it leaves
+  the band if that comes first (as obstacles, the down cone's eight returns 45° apart on
+  a top or the floor within ``band_m`` below would hold the drone where it is; a beam
+  tilted low over the floor meets it inside the band). A level beam without a return
+  marks its sector free up to its range limit; a sector no beam crossed inside the band
+  has *no data*. A sector's distance is its nearest return in the band, within the
+  farthest its beams proved free (a steep beam leaving the band early does not hide a
+  level one's). The room's walls are obstacles here like any other: the box keeps the
   reference its margin (0.5 m) inside them, but a beginner's drone overshoots that
   margin, and the walls' braking is what kept it off them (the offline sweep with the
   walls' returns left out: 471 of 2000 flights touched a wall, against 3). The obstacle
@@ -146,9 +147,11 @@ class ObstacleBins:
         obstacle returns of the last scans (m, 3), those within the band and within 45°
         of the horizontal from ``position`` bounding their sectors too."""
         d = np.empty(self.n)
+        limits = (np.full(len(scan.ranges_m), math.inf) if scan.limits_m is None
+                  else np.ascontiguousarray(scan.limits_m, dtype=float))
         fold_scan(np.ascontiguousarray(scan.origins_r, dtype=float),
                   np.ascontiguousarray(scan.directions_r, dtype=float),
-                  np.ascontiguousarray(scan.ranges_m, dtype=float),
+                  np.ascontiguousarray(scan.ranges_m, dtype=float), limits,
                   float(position[0]), float(position[1]), float(position[2]), self.n,
                   self.band_m, self.u, d, self.go_no_data, self._w,
                   self.room_z[0] + ROOM_TOLERANCE_M, self.room_z[1] - ROOM_TOLERANCE_M)
@@ -168,13 +171,15 @@ class ObstacleBins:
 
 
 @_jit()
-def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_bins: int,
+def fold_scan(o: Array, d: Array, r: Array, lim: Array, px: float, py: float, pz: float,
+              n_bins: int,
               band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
               floor_z: float, ceiling_z: float) -> None:
     """The fold of :meth:`ObstacleBins.update` (compiled; the sweep's kernel flies it
     too): the nearest horizontal distance per sector (NaN: no beam crossed the band in
     it, inf: free) of the scan (origins ``o``, directions ``d``, ranges ``r``) from
-    (px, py, pz), free space carved along each ray inside the band, into ``out``
+    (px, py, pz), free space carved along each ray inside the band (a beam without a
+    return up to its range limit ``lim`` at most), into ``out``
     (n_bins,); ``w`` (2, n_bins) scratch: per sector the nearest return in the band and
     the farthest any beam proved free. A return at or below ``floor_z`` or at or above
     ``ceiling_z`` (the room's floor or ceiling), or one in the band more than 45° below
@@ -216,6 +221,8 @@ def fold_scan(o: Array, d: Array, r: Array, px: float, py: float, pz: float, n_b
             continue
         if own:                          # free up to the return or the band's edge
             s_out = min(s_out, rr)
+        elif not hit:                    # nothing seen: free up to its range limit
+            s_out = min(s_out, lim[i])
         exits = math.isfinite(s_out)
         s = rr if in_band else (s_out if exits else 0.0)
         k = min(int((math.atan2(dy, dx) % two_pi) * n_bins / two_pi), n_bins - 1)
@@ -280,7 +287,8 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the folds before a loop needs them."""
     d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
     fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
-    fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]), 0.0, 0.0,
+    fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]),
+              np.array([4.0]), 0.0, 0.0,
               0.0, 2, 0.5, u, d, False, np.empty((2, 2)), -math.inf, math.inf)
 
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import struct
 import zlib
 from typing import Any, Final
 
@@ -45,6 +46,7 @@ import msgpack
 from common.link.protocol import (
     FRACTION_STEPS,
     MAX_DATAGRAM_BYTES,
+    MAX_RANGERS,
     VERSION,
     VERSION_ADDED,
     Command,
@@ -224,8 +226,17 @@ def _description_wire(d: SensorDescription) -> dict[str, Any]:
     return {
         "nm": d.name, "hz": d.rate_hz, "r0": d.range_min_m, "r1": d.range_max_m,
         "ns": d.noise_std_m, "dp": d.dropout, "sc": d.scanning, "ch": list(d.channels_deg),
-        "az": d.azimuth_step_deg, "rg": [list(r) for r in d.rangers], "rr": d.ranger_max_m,
+        "az": d.azimuth_step_deg, "rg": _rangers_wire(d.rangers), "rr": d.ranger_max_m,
     }
+
+
+#: A ranger on the wire (v7): its unit vector as three little-endian float32.
+_RANGER: Final = struct.Struct("<3f")
+
+
+def _rangers_wire(rangers: tuple[tuple[float, ...], ...]) -> bytes:
+    """``rg``: one bin of 12 bytes a ranger (the description holds them as float32)."""
+    return b"".join(_RANGER.pack(*r) for r in rangers)
 
 
 def _scan_wire(c: ScanChunk) -> dict[str, Any]:
@@ -376,15 +387,16 @@ def _description(d: Any) -> SensorDescription:
     ch, rg = d["ch"], d["rg"]
     if type(ch) is not list or any(type(x) is not float for x in ch):
         raise _schema("channels must be a list of floats")
-    if type(rg) is not list:
-        raise _schema("rangers must be a list of 3-float lists")
+    if (type(rg) is not bytes or len(rg) % _RANGER.size
+            or len(rg) > MAX_RANGERS * _RANGER.size):
+        raise _schema(f"rangers must be a bin of at most {MAX_RANGERS} float32 triples")
     return SensorDescription(
         name=_str(d["nm"], "sensor name"), rate_hz=_float(d["hz"], "rate"),
         range_min_m=_float(d["r0"], "range_min"), range_max_m=_float(d["r1"], "range_max"),
         noise_std_m=_float(d["ns"], "noise"), dropout=_float(d["dp"], "dropout"),
         scanning=_bool(d["sc"], "scanning"), channels_deg=tuple(ch),
         azimuth_step_deg=_float(d["az"], "azimuth step"),
-        rangers=tuple(_floats(r, 3, "ranger") for r in rg),
+        rangers=tuple(_RANGER.unpack_from(rg, i) for i in range(0, len(rg), _RANGER.size)),
         ranger_max_m=_float(d["rr"], "ranger_max"),
     )
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import operator
 import re
+import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -40,14 +41,16 @@ from typing import Final
 #: 5: the slave's playout — StateReport ``po`` (what plays its references: off, the
 #: buffer, the timeline), ``ph`` (the H it applies), ``lf`` and ``xf`` (the late and the
 #: extrapolated fractions), so the page shows the up-link's playout as applied.
-#: 6: a sensor description may carry 32 fixed rangers, not 8 (``scan2d``'s down cone
-#: makes 18); the messages are those of v5.
-VERSION: Final = 6
+#: 6: a sensor description may carry 32 fixed rangers, not 8; the messages are those of v5.
+#: 7: a description's rangers (``rg``) are one ``bin`` of float32 unit vectors, 12 bytes a
+#: ranger, not lists of float64 (28 bytes a ranger): ``scan2d``'s 26 fit a datagram's
+#: first chunk beside its beams; the messages are otherwise those of v6.
+VERSION: Final = 7
 
 #: What each wire version added, for the ``bad_version`` hint of an older peer.
 VERSION_ADDED: Final = {2: "the [control] fields of v2", 3: "the command results of v3",
                         4: "the scans of v4", 5: "the playout fields of v5",
-                        6: "the 32 rangers of v6"}
+                        6: "the 32 rangers of v6", 7: "the float32 rangers of v7"}
 
 #: What ``StateReport.playout`` may say: the slave uses each reference as it comes, holds
 #: them in the completeness-first buffer (common.link.playout), or plays their timeline
@@ -187,6 +190,18 @@ def _vec(value: Iterable[float], n: int, name: str) -> tuple[float, ...]:
     if len(out) != n:
         raise ValueError(f"{name} must be {n} numbers, got {len(out)}")
     return out
+
+
+def _float32(values: tuple[float, ...]) -> tuple[float, ...]:
+    """``values`` rounded to the nearest float32, as the wire carries a ranger (v7);
+    beyond float32's range ±inf (which check_description calls non_finite)."""
+    out = []
+    for v in values:
+        try:
+            out.append(struct.unpack("<f", struct.pack("<f", v))[0])
+        except OverflowError:
+            out.append(math.copysign(math.inf, v))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -346,7 +361,10 @@ class SensorDescription:
                      "azimuth_step_deg", "ranger_max_m"):
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "channels_deg", tuple(float(c) for c in self.channels_deg))
-        object.__setattr__(self, "rangers", tuple(_vec(r, 3, "ranger") for r in self.rangers))
+        # float32 values, as the wire carries them (v7): a description is itself after a
+        # round trip, and so is its id
+        object.__setattr__(self, "rangers", tuple(
+            _float32(_vec(r, 3, "ranger")) for r in self.rangers))
 
     @property
     def azimuths(self) -> int:

@@ -22,7 +22,7 @@ ways:
 
 Presets (:data:`PRESETS`): ``lidar16`` (a 16-channel 360° scanning LIDAR of the
 Velodyne VLP-16 class: ±15° in 2° steps, 2° azimuth), ``scan2d`` (a 2D 360° scanner,
-1°, plus one ranger up, one down and a down-looking cone of 16 around it:
+1°, plus one ranger up, one down and a down-looking cone of 24 around it:
 :func:`down_cone`), ``multiranger`` (5 rangers, front, back, left,
 right and up, 4 m: the Crazyflie multi-ranger deck's layout). ``[sensor] preset = "auto"``
 (the default) is :data:`AUTO_PRESET` with a ``[world] file``, off without one
@@ -74,6 +74,12 @@ class SensorSpec:
     rangers: tuple[tuple[float, float, float], ...] = ()
     ranger_max_m: float = 4.0
 
+    def __post_init__(self) -> None:
+        # the rangers as float32 values, as a scan's description carries them (PROTOCOL.md
+        # §3): the master rebuilds exactly the beams the slave casts
+        object.__setattr__(self, "rangers", tuple(
+            tuple(float(v) for v in np.asarray(r, np.float32)) for r in self.rangers))
+
     def beams(self) -> tuple[Array, Array, Array]:
         """(unit vectors (n, 3) in the body frame, range limits (n,), phases (n,)),
         sorted by phase."""
@@ -116,9 +122,11 @@ def down_cone(angles_deg: tuple[float, ...], azimuths: int
     return tuple(out)
 
 
-#: scan2d's down-looking cone: rings of 8 at 20° and 40° from the body's −z (docs/world.md,
-#: "The offline avoidance sweep": the single down ray missed the tops the sphere overlaps)
-SCAN2D_CONE_DEG, SCAN2D_CONE_AZIMUTHS = (20.0, 40.0), 8
+#: scan2d's down-looking cone: rings of 8 at 20°, 40° and 70° from the body's −z
+#: (docs/world.md, "The offline avoidance sweep"): the single down ray missed the tops the
+#: sphere overlaps; the 70° ring, 20° below the horizontal, sees ahead the tops just below
+#: the drone that the level scan passes over (δ below, ≈ 2.7 δ out)
+SCAN2D_CONE_DEG, SCAN2D_CONE_AZIMUTHS = (20.0, 40.0, 70.0), 8
 
 PRESETS: dict[str, SensorSpec] = {
     # Velodyne VLP-16 class: 16 channels over ±15° (2° apart), 360°; here 2° azimuth at
@@ -128,7 +136,7 @@ PRESETS: dict[str, SensorSpec] = {
                           channels_deg=tuple(-15.0 + 2.0 * i for i in range(16)),
                           azimuth_step_deg=2.0),
     # a 2D 360° scanner (1°, 0.15-12 m: the RPLIDAR A-series class) with a ranger up, one
-    # down and a down-looking cone of 16 (time-of-flight, 4 m: a multi-zone sensor of the
+    # down and a down-looking cone of 24 (time-of-flight, 4 m: multi-zone sensors of the
     # VL53L5CX class)
     "scan2d": SensorSpec("scan2d", rate_hz=10.0, range_min_m=0.15, range_max_m=12.0,
                          noise_std_m=0.01, dropout=0.0, channels_deg=(0.0,),
@@ -204,7 +212,8 @@ class Scan:
     """One completed scan: per beam its sample time (s), origin and unit direction in R,
     its body-frame beam and its range (m; inf: no return, NaN: invalid or dropped);
     ``attitudes_r``: the vehicle's attitude q_r (body → R) at each beam's sample (n, 4),
-    what the link sends with the scan (None where unknown)."""
+    what the link sends with the scan (None where unknown); ``limits_m``: each beam's range
+    limit (m), how far a beam without a return saw nothing (None: unknown, unbounded)."""
 
     index: int
     t_s: Array
@@ -214,6 +223,7 @@ class Scan:
     ranges_m: Array
     compute_s: float = 0.0
     attitudes_r: Array | None = None
+    limits_m: Array | None = None
 
     @property
     def valid(self) -> Array:
@@ -315,7 +325,7 @@ class RangeSensor:
 
     def _complete(self, cost_s: float) -> Scan:
         out = Scan(self.stats.scans, self._t.copy(), self._o.copy(), self._d.copy(),
-                   self.beams, self._r.copy(), cost_s, self._q.copy())
+                   self.beams, self._r.copy(), cost_s, self._q.copy(), self.limits)
         st = self.stats
         st.scans += 1
         st.rays += len(out.ranges_m)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final
@@ -513,7 +514,8 @@ class CaseMaker:
                 (lambda: d.__setitem__("hz", nan_or_inf), "non_finite"),
                 (lambda: d.__setitem__("nm", r.choice(("", "bad name", "x" * 25))), "schema"),
                 (lambda: d.__setitem__("sc", r.choice((1, None, "true"))), "schema"),
-                (lambda: d.__setitem__("rg", [[2.0, 0.0, 0.0]]), "out_of_bounds"),
+                (lambda: d.__setitem__("rg", struct.pack("<3f", 2.0, 0.0, 0.0)),
+                 "out_of_bounds"),  # not a unit vector (v7: a bin of float32 triples)
                 (lambda: p.__setitem__("b", 5), "out_of_bounds"),  # beyond its 5 beams
                 (lambda: d.pop(r.choice(sorted(d))), "schema"),
             ]

@@ -257,7 +257,8 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
         bins = ObstacleBins(72, 0.5, False, (world.room_lo[2], world.room_hi[2]))
         bins.update(scan, t, x[:3], live.points)
         bd = np.empty(72)
-        ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, x[0], x[1], x[2], 72,
+        ak.fold_scan(scan.origins_r, scan.directions_r, scan.ranges_m, scan.limits_m,
+                     x[0], x[1], x[2], 72,
                      0.5, bins.u, bd, False, np.empty((2, 72)),
                      world.room_lo[2] + ROOM_TOLERANCE_M, world.room_hi[2] - ROOM_TOLERANCE_M)
         alone = bd.copy()

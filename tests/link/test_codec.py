@@ -378,7 +378,7 @@ def test_version_2_peer_is_rejected_with_the_reason() -> None:
     with pytest.raises(Rejected) as info:
         decode(_pack(w))
     assert info.value.reason == "bad_version"
-    assert "got 2, this code speaks 6" in str(info.value)
+    assert "got 2, this code speaks 7" in str(info.value)
     assert "command results of v3" in str(info.value) and "update it" in str(info.value)
 
 
@@ -397,9 +397,9 @@ def _refusal(version: int, drop: tuple[str, ...] = ()) -> str:
 def test_version_3_peer_is_rejected_as_one_from_before_the_scans() -> None:
     """A v3 peer (no scans) is refused as bad_version with the v4 hint, and a newer one
     is told apart."""
-    assert _refusal(3).endswith("got 3, this code speaks 6 (a peer from before the "
+    assert _refusal(3).endswith("got 3, this code speaks 7 (a peer from before the "
                                 "scans of v4: update it)")
-    assert "(a newer peer: update this side)" in _refusal(7)
+    assert "(a newer peer: update this side)" in _refusal(8)
 
 
 def test_the_playout_is_held_as_the_wire_carries_it() -> None:
@@ -414,13 +414,20 @@ def test_the_playout_is_held_as_the_wire_carries_it() -> None:
     assert isinstance(back, S) and back == s
 
 
+def test_version_6_peer_is_rejected_as_one_from_before_the_float32_rangers() -> None:
+    """A v6 state (the same map as v7: only a description's rangers changed) is refused
+    as bad_version, with the v7 hint."""
+    assert _refusal(6).endswith("got 6, this code speaks 7 (a peer from before the "
+                                "float32 rangers of v7: update it)")
+
+
 def test_version_5_peer_is_rejected_as_one_from_before_the_32_rangers() -> None:
     """A v5 state (the same map as v6) is refused as bad_version, with the v6 hint; a v4
     one (no po, ph, lf, xf) with the v5 hint."""
-    assert _refusal(5).endswith("got 5, this code speaks 6 (a peer from before the "
+    assert _refusal(5).endswith("got 5, this code speaks 7 (a peer from before the "
                                 "32 rangers of v6: update it)")
     assert _refusal(4, ("po", "ph", "lf", "xf")).endswith(
-        "got 4, this code speaks 6 (a peer from before the playout fields of v5: update it)")
+        "got 4, this code speaks 7 (a peer from before the playout fields of v5: update it)")
 
 
 @pytest.mark.parametrize(("po", "ph", "lf", "xf", "reason"), [

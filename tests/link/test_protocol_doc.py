@@ -113,7 +113,7 @@ def test_commands_modes_and_failsafe_tokens_are_listed() -> None:
 
 
 def test_constants_in_the_text_are_the_codes() -> None:
-    assert protocol.VERSION == 6 and "version 6" in DOC and "exactly 6 (`VERSION`)" in DOC
+    assert protocol.VERSION == 7 and "version 7" in DOC and "exactly 7 (`VERSION`)" in DOC
     assert f"at most **{protocol.MAX_DATAGRAM_BYTES} bytes**" in DOC
     assert codec.TAG_BYTES == 16 and codec.CRC_BYTES == 4 and codec.MIN_KEY_BYTES == 16
     assert "**first 16 bytes**" in DOC and "4 bytes\n  **big-endian**" in DOC
@@ -247,7 +247,7 @@ def test_the_scan_bounds_in_the_text_are_the_codes() -> None:
     assert (f"{protocol.MIN_AZIMUTH_STEP_DEG:g} … {protocol.MAX_AZIMUTH_STEP_DEG:g}"
             in sc["az"][-1])
     assert sc["ch"][1] == f"float[0–{protocol.MAX_CHANNELS}]"
-    assert sc["rg"][1] == f"float[3][0–{protocol.MAX_RANGERS}]"
+    assert sc["rg"][1] == "bin" and f"0–{protocol.MAX_RANGERS} rangers, 12 bytes" in sc["rg"][-1]
     assert f"0 … {protocol.MAX_DESCRIPTION_ID}" in sc["sd"][-1]
     assert f"1 … {protocol.MAX_SCAN_BEAMS}\n(`MAX_SCAN_BEAMS`)" in DOC
     assert f"≤ {protocol.MAX_POSITION_M:g}" in sc["xa"][-1] == sc["xb"][-1]

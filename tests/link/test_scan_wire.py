@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 import time
 
 import msgpack
@@ -170,7 +171,10 @@ def _payload_case(key: str, value: object) -> dict:
     (lambda: _desc_case("dp", 1.0), "out_of_bounds"),
     (lambda: _desc_case("ch", [math.inf]), "non_finite"),
     (lambda: _desc_case("ch", [0.0] * 33), "not_msgpack"),               # array > 32
-    (lambda: _desc_case("rg", [[2.0, 0.0, 0.0]]), "out_of_bounds"),      # not a unit vector
+    (lambda: _desc_case("rg", struct.pack("<3f", 2.0, 0.0, 0.0)), "out_of_bounds"),  # not unit
+    (lambda: _desc_case("rg", [[1.0, 0.0, 0.0]]), "schema"),      # v6's lists of float64
+    (lambda: _desc_case("rg", b"\x00" * 11), "schema"),          # not whole float32 triples
+    (lambda: _desc_case("rg", struct.pack("<3f", 0.0, 0.0, 1.0) * 33), "schema"),  # > 32
     (lambda: _desc_case("nm", "bad name"), "schema"),
     (lambda: _desc_case("sc", 1), "schema"),
     (lambda: _desc_case("hz", 1), "schema"),                             # an int, not a float
@@ -311,10 +315,11 @@ def test_a_chunk_naming_another_description_or_beyond_its_beams_is_not_placed() 
     with pytest.raises(Rejected) as info:
         asm.add(alien, 0, lambda ns: ns / 1e9)
     assert info.value.reason == "unknown_sensor"
-    beyond = dataclasses.replace(later, first_beam=378 - later.beam_count + 1)
+    beyond = dataclasses.replace(later, first_beam=len(scan2d.beams()[0]) - later.beam_count + 1)
     with pytest.raises(Rejected) as info:
         asm.add(beyond, 0, lambda ns: ns / 1e9)
     assert info.value.reason == "out_of_bounds"
     for c in (later, *rest):
         asm.add(c, 0, lambda ns: ns / 1e9)
-    assert [len(s.ranges_m) for s in asm.drain(0)] == [378] and lidar.name == "lidar16"
+    assert [len(s.ranges_m) for s in asm.drain(0)] == [len(scan2d.beams()[0])]
+    assert lidar.name == "lidar16"

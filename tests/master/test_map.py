@@ -42,6 +42,9 @@ class Source:
         return out
 
 
+SCAN2D_BEAMS = len(PRESETS["scan2d"].beams()[0])
+
+
 def scan_at(x: float, y: float, yaw: float = 0.0, preset: str = "scan2d") -> Scan:
     s = RangeSensor(PRESETS[preset], WORLD)
     return s.scan(make_state((x, y, 1.2), attitude=(math.cos(yaw / 2), 0.0, 0.0,
@@ -63,7 +66,7 @@ def test_the_owner_inserts_what_the_source_has_and_nothing_else() -> None:
     assert owner.tick(1.01) == 1 and owner.waiting == 1  # one insert a tick
     assert owner.tick(1.02) == 1 and owner.waiting == 0 and owner.tick(1.03) == 0
     s = owner.summary()
-    assert s["scans"] == 2 and s["beams"] == 2 * 378 and s["occupied"] > 100
+    assert s["scans"] == 2 and s["beams"] == 2 * SCAN2D_BEAMS and s["occupied"] > 100
     assert s["insert_ms_p50"] > 0 and s["insert_ms_max"] >= s["insert_ms_p50"]
 
 
@@ -125,7 +128,7 @@ def _floor_and_ceiling(owner: MapOwner) -> int:
 def test_by_age_a_tile_is_sent_again_only_when_a_colour_step_changes() -> None:
     src = Source()
     owner = MapOwner(MapConfig(draw_hz=2.0, color_by="age", age_full_s=30.0), WS, src)
-    src.pending = [replace(scan_at(0.0, 0.0), t_s=np.full(378, 35_000.0))]  # another clock
+    src.pending = [replace(scan_at(0.0, 0.0), t_s=np.full(SCAN2D_BEAMS, 35_000.0))]  # another clock
     owner.tick(0.0)  # the age counts on the session's clock, from this insert
     first = owner.draw(0.0)
     assert first is not None

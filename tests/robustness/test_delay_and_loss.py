@@ -124,7 +124,8 @@ def test_twenty_percent_random_loss_flight_completes_without_failsafe(flights, r
     assert sl["collisions"] == 0 and 0.2 < sl["min_obstacle_distance_m"] < 1.0, sl
     assert rec_min - 0.05 <= sl["min_obstacle_distance_m"] <= rec_min + 1e-3, (rec_min, sl)
     sensor = sl["sensor"]
-    assert sensor["preset"] == "scan2d" and sensor["rays_per_scan"] == 378, sensor
+    # 360 in the plane + 26 rangers (up, down, the down cone)
+    assert sensor["preset"] == "scan2d" and sensor["rays_per_scan"] == 386, sensor
     assert sensor["scans"] >= 0.9 * 10 * (s["duration_s"] - 2.0), sensor
     assert sensor["returns"] > 0.95 * sensor["rays"], sensor  # a closed room: every beam ends
     record_row(flight_row("b_random_loss", impair, f))

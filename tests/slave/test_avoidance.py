@@ -12,6 +12,7 @@ an obstacle."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import pytest
 
 from common.config import ConfigError, ConfigFile
 from common.models.state import make_state
-from common.world.sensor import PRESETS, RangeSensor, Scan
+from common.world.sensor import PRESETS, RangeSensor, Scan, SensorSpec
 from common.world.world import World
 from slave.avoidance import (
     ROOM_TOLERANCE_M,
@@ -124,13 +125,18 @@ def _tilted(pos: tuple[float, float, float], pitch_rad: float) -> np.ndarray:
     return x
 
 
-def _scan(world_toml: str | None, x: np.ndarray, tmp_path: Path) -> Scan:
+#: scan2d without its down cone's 70° ring (the rings at 20° and 40° only)
+SCAN2D_NO_LOW_RING = replace(PRESETS["scan2d"], rangers=PRESETS["scan2d"].rangers[:18])
+
+
+def _scan(world_toml: str | None, x: np.ndarray, tmp_path: Path,
+          spec: SensorSpec = PRESETS["scan2d"]) -> Scan:
     world = World.empty(ROOM_LO, ROOM_HI)
     if world_toml is not None:
         f = tmp_path / "w.toml"
         f.write_text(world_toml)
         world = World.load(f, ROOM_LO, ROOM_HI)
-    return RangeSensor(PRESETS["scan2d"], world, seed=0).scan(x)
+    return RangeSensor(spec, world, seed=0).scan(x)
 
 
 def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_there(
@@ -138,8 +144,10 @@ def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_t
     """Pitched 20° in the empty room at 1.5 m, the scanner's front beams meet the floor
     ~4 m out, far below the band: no return in it, yet each proves its sector free to
     where it leaves the band, band_m / tan 20° ≈ 1.37 m (behind: rising toward the
-    ceiling alike; the level side beams see the walls). No sector is without data, and
-    the pilot may still fly forward (before the carving: forward was refused)."""
+    ceiling alike, but for the down cone's 70° ring, level there at this pitch, which saw
+    nothing within its 4 m: free to 4 m, not beyond; the level side beams see the walls).
+    No sector is without data, and the pilot may still fly forward (before the carving:
+    forward was refused)."""
     cfg = AvoidanceConfig(enabled="on")
     pitch = np.radians(20.0)
     x = _tilted((0.0, 0.0, 1.5), pitch)
@@ -148,7 +156,8 @@ def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_t
     assert not np.isnan(bins.d).any()
     ahead = bins.d[[0, 71]]                        # the sectors either side of +x
     assert ahead == pytest.approx(0.5 / np.tan(pitch), rel=0.02)
-    assert bins.d[[35, 36]] == pytest.approx(0.5 / np.tan(pitch), rel=0.02)  # behind: up
+    assert bins.d[35] == pytest.approx(0.5 / np.tan(pitch), rel=0.02)  # behind: up
+    assert bins.d[36] == pytest.approx(4.0, abs=0.01)  # the 70° ring's level beam: 4 m
     assert bins.d[[17, 18, 53, 54]] == pytest.approx(4.0, abs=0.1)   # the sides: level, walls
     fwd = RefR(np.array([0.3, 0.0, 1.5]), np.array([0.5, 0.0, 0.0]), np.array([1.0, 0, 0, 0]))
     assert limit_reference(fwd, x, bins.d, bins.u, cfg, R_DRONE) == (fwd, False)
@@ -303,14 +312,15 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     its edge): pitched 20° toward it, the scanner's front beams meet its face at ~1.47 m,
     in the band, and bound the sector. Level again, the beams pass over the top; the
     remembered returns keep that sector bounded (before, it was free to the far wall and
-    a reference over the box passed)."""
+    a reference over the box passed). Without the down cone's 70° ring, which sees such
+    a face level (below), the memory alone holds it."""
     cfg = AvoidanceConfig(enabled="on")
     av = Avoidance(cfg, R_DRONE, ROOM_LO, ROOM_HI)
     tilted = _tilted((0.6, 0.0, 1.8), np.radians(20.0))
-    av.sensed(_scan(BOX_BELOW, tilted, tmp_path), 0.0, tilted)
+    av.sensed(_scan(BOX_BELOW, tilted, tmp_path, SCAN2D_NO_LOW_RING), 0.0, tilted)
     assert av.bins.d[[0, 71]] == pytest.approx(0.9, abs=0.05)
     level = make_state((0.6, 0.0, 1.8))
-    scan = _scan(BOX_BELOW, level, tmp_path)
+    scan = _scan(BOX_BELOW, level, tmp_path, SCAN2D_NO_LOW_RING)
     alone = ObstacleBins(72, 0.5, False)
     alone.update(scan, 0.1, level[:3])
     assert (alone.d[[0, 71]] > 2.0).all(), alone.d[[0, 71]]  # the level beams: over it
@@ -321,9 +331,24 @@ def test_a_top_just_below_the_drone_that_a_tilted_scan_showed_still_bounds_the_w
     out = av.limit(over, level, 0.1, 0.002)
     assert out.xi[0] - 0.6 <= 0.9 - R_DRONE - cfg.distance_m + 1e-9, out.xi
     # a second later the memory has let it go: the level scan alone (free over the top)
-    later = _scan(BOX_BELOW, level, tmp_path)
+    later = _scan(BOX_BELOW, level, tmp_path, SCAN2D_NO_LOW_RING)
     av.sensed(later, 1.2, level)
     assert (av.bins.d[[0, 71]] > 2.0).all(), av.bins.d[[0, 71]]
+
+
+def test_the_down_cones_low_ring_sees_a_face_below_the_level_scan(tmp_path: Path) -> None:
+    """The same drone level at 1.8 m, 0.9 m from the face of the box whose top is at
+    1.6 m: the level scan passes over it, and scan2d's 70° ring (20° below the
+    horizontal) meets the face ~0.33 m below, in the band: its sector ahead is bounded
+    by one scan, with no memory (its neighbour, between the ring's 45° azimuths, not)."""
+    level = make_state((0.6, 0.0, 1.8))
+    bins = ObstacleBins(72, 0.5, False, (ROOM_LO[2], ROOM_HI[2]))
+    bins.update(_scan(BOX_BELOW, level, tmp_path), 0.0, level[:3])
+    assert bins.d[0] == pytest.approx(0.9, abs=0.02), bins.d[0]
+    assert bins.d[71] > 2.0, bins.d[71]
+    without = ObstacleBins(72, 0.5, False, (ROOM_LO[2], ROOM_HI[2]))
+    without.update(_scan(BOX_BELOW, level, tmp_path, SCAN2D_NO_LOW_RING), 0.0, level[:3])
+    assert without.d[0] > 2.0, without.d[0]
 
 
 #: a low box whose edge (x = 0.15 m) lies under the 0.26 m sphere of a drone at x = 0,
@@ -425,7 +450,8 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
     compiled slave.avoidance.fold_scan is checked against it): per sector the nearest
     return in the band within the farthest any beam proved free, NaN without data; a
     return on the room's floor or ceiling (``room_z``, within ROOM_TOLERANCE_M), or more
-    than 45° below or above the drone, is none, its beam free up to it."""
+    than 45° below or above the drone, is none, its beam free up to it; a beam without a
+    return proves no more than its range limit."""
     r = scan.ranges_m
     dirs = scan.directions_r
     o = scan.origins_r
@@ -448,6 +474,8 @@ def numpy_fold(scan: Scan, position: np.ndarray, n: int, band_m: float, go_no_da
     with np.errstate(divide="ignore", invalid="ignore"):
         s_out = np.where(dz > 0, (b - h0) / dz, np.where(dz < 0, (-b - h0) / dz, np.inf))
     s_out = np.where(own, np.minimum(s_out, np.where(own, r, np.inf)), s_out)
+    lim = np.full(len(r), np.inf) if scan.limits_m is None else scan.limits_m
+    s_out = np.where(~hit & ok, np.minimum(s_out, lim), s_out)  # nothing seen: to its limit
     carved = ok & ~in_band & (np.abs(h0) <= b)
     ok = in_band | carved
     s = np.where(in_band, r, np.where(carved & np.isfinite(s_out), s_out, 0.0))

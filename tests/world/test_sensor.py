@@ -26,14 +26,15 @@ def test_the_presets_have_their_beams() -> None:
     el = np.degrees(np.arcsin(lidar.beams[:, 2]))
     assert el.min() == pytest.approx(-15.0) and el.max() == pytest.approx(15.0)
     assert len(np.unique(el.round(6))) == 16
-    assert scan2d.rays_per_scan == 360 + 2 + 16
-    # the down cone: two rings of 8 at 20° and 40° from −z (16 azimuths), within 45° of it
-    cone = scan2d.beams[scan2d.beams[:, 2] < -0.5]
+    assert scan2d.rays_per_scan == 360 + 2 + 24
+    # the down cone: rings of 8 at 20°, 40° and 70° from −z, the 40° ring turned half a
+    # step (16 azimuths in all), the 70° one 20° below the horizontal
+    cone = scan2d.beams[scan2d.beams[:, 2] < -0.05]
     off = np.degrees(np.arccos(-cone[:, 2]))
-    assert sorted(np.unique(off.round(6))) == pytest.approx([0.0, 20.0, 40.0])
+    assert sorted(np.unique(off.round(4))) == pytest.approx([0.0, 20.0, 40.0, 70.0])
     ring = cone[off > 1.0]
-    assert len(ring) == 16 and len(np.unique(np.arctan2(ring[:, 1], ring[:, 0]).round(6))) == 16
-    assert (scan2d.limits[scan2d.beams[:, 2] < -0.5] == 4.0).all()
+    assert len(ring) == 24 and len(np.unique(np.arctan2(ring[:, 1], ring[:, 0]).round(6))) == 16
+    assert (scan2d.limits[scan2d.beams[:, 2] < -0.05] == 4.0).all()
     assert ranger.rays_per_scan == 5 and ranger.limits.max() == 4.0
     for s in (lidar, scan2d, ranger):
         np.testing.assert_allclose(np.linalg.norm(s.beams, axis=1), 1.0)
