@@ -172,8 +172,7 @@ class ObstacleBins:
 
 @_jit()
 def fold_scan(o: Array, d: Array, r: Array, lim: Array, px: float, py: float, pz: float,
-              n_bins: int,
-              band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
+              n_bins: int, band_m: float, u: Array, out: Array, go_no_data: bool, w: Array,
               floor_z: float, ceiling_z: float) -> None:
     """The fold of :meth:`ObstacleBins.update` (compiled; the sweep's kernel flies it
     too): the nearest horizontal distance per sector (NaN: no beam crossed the band in

@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 import operator
 import re
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -192,18 +191,6 @@ def _vec(value: Iterable[float], n: int, name: str) -> tuple[float, ...]:
     return out
 
 
-def _float32(values: tuple[float, ...]) -> tuple[float, ...]:
-    """``values`` rounded to the nearest float32, as the wire carries a ranger (v7);
-    beyond float32's range ±inf (which check_description calls non_finite)."""
-    out = []
-    for v in values:
-        try:
-            out.append(struct.unpack("<f", struct.pack("<f", v))[0])
-        except OverflowError:
-            out.append(math.copysign(math.inf, v))
-    return tuple(out)
-
-
 @dataclass(frozen=True)
 class Reference:
     """Master → slave: the virtual drone's state in frame V and the pilot's command.
@@ -361,10 +348,8 @@ class SensorDescription:
                      "azimuth_step_deg", "ranger_max_m"):
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "channels_deg", tuple(float(c) for c in self.channels_deg))
-        # float32 values, as the wire carries them (v7): a description is itself after a
-        # round trip, and so is its id
-        object.__setattr__(self, "rangers", tuple(
-            _float32(_vec(r, 3, "ranger")) for r in self.rangers))
+        # (float32 values: a SensorSpec's, or the wire's since v7)
+        object.__setattr__(self, "rangers", tuple(_vec(r, 3, "ranger") for r in self.rangers))
 
     @property
     def azimuths(self) -> int:

@@ -20,7 +20,14 @@ import pytest
 
 from common.config import ConfigError, ConfigFile
 from common.models.state import make_state
-from common.world.sensor import PRESETS, RangeSensor, Scan, SensorSpec
+from common.world.sensor import (
+    PRESETS,
+    SCAN2D_CONE_AZIMUTHS,
+    RangeSensor,
+    Scan,
+    SensorSpec,
+    down_cone,
+)
 from common.world.world import World
 from slave.avoidance import (
     ROOM_TOLERANCE_M,
@@ -125,8 +132,9 @@ def _tilted(pos: tuple[float, float, float], pitch_rad: float) -> np.ndarray:
     return x
 
 
-#: scan2d without its down cone's 70° ring (the rings at 20° and 40° only)
-SCAN2D_NO_LOW_RING = replace(PRESETS["scan2d"], rangers=PRESETS["scan2d"].rangers[:18])
+#: scan2d without its down cone's 70° ring: up, down, and the rings at 20° and 40° only
+SCAN2D_NO_LOW_RING = replace(PRESETS["scan2d"], rangers=(
+    (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), *down_cone((20.0, 40.0), SCAN2D_CONE_AZIMUTHS)))
 
 
 def _scan(world_toml: str | None, x: np.ndarray, tmp_path: Path,
