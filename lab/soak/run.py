@@ -61,6 +61,8 @@ PAGE_RE = re.compile(r"operator page at \S+ \(pid (\d+)\)")
 JS_FIELDS = """() => Object.fromEntries([...document.querySelectorAll('td[data-field]')]
     .map(td => [td.dataset.field, td.innerText.trim()]))"""
 PROCS = ("master", "page", "slave")
+#: How long the page may take to draw its status fields before the samples start (s).
+PAGE_READY_S = 120.0
 #: Loop-timing series judged for growth: (name, absolute tolerance) — see lab.soak.judge.
 TIMING = (("master_period_ms_p99", 1.0), ("master_overruns", 5.0),
           ("slave_period_error_p99_ms", 0.1), ("slave_overruns", 5.0))
@@ -144,6 +146,11 @@ def browser_page(url: str, profile: Path) -> Iterator[Any]:
     with chromium_context(profile, 1.0) as ctx:
         page = ctx.pages[0] if ctx.pages else ctx.new_page()
         page.goto(url, timeout=60_000)
+        # the samples start once the page shows its status fields: loaded is not drawn
+        # (at idle priority, beside make test's flights, the first sample 10 s after the
+        # load found the table not yet there)
+        page.wait_for_function(f"() => Object.keys(({JS_FIELDS})()).length > 0",
+                               timeout=PAGE_READY_S * 1e3)
         yield page
 
 

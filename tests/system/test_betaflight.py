@@ -28,7 +28,7 @@ from common.config.paths import DEFAULT_CONFIG
 from common.realtime import request_realtime
 from slave.betaflight import msp
 from slave.betaflight.config import BetaflightConfig
-from slave.betaflight.fc import idle_rc
+from slave.betaflight.fc import START_ATTEMPTS, idle_rc
 from slave.betaflight.start import start_betaflight
 from slave.plant import Motors
 from slave.reference import RefR
@@ -239,8 +239,10 @@ def test_refused_arm_has_its_reason_and_rc_loss_is_betaflights_failsafe() -> Non
 
 #: SITL starts the serial-line test makes before it fails: a fresh SITL in make test once
 #: served MSP for 5 s and never took the RC (its failsafe values read back, BOOTGRACE
-#: left), the firmware quirk :data:`slave.betaflight.fc.START_ATTEMPTS` covers in flight.
-SERIAL_ATTEMPTS = 3
+#: left), the firmware quirk :data:`slave.betaflight.fc.START_ATTEMPTS` covers in flight;
+#: as many as a flight makes (a fresh-clone make test once had three such starts in a
+#: row, each "cycle time 0 us", beside the idle lane)
+SERIAL_ATTEMPTS = START_ATTEMPTS
 
 
 def _rc_over_a_serial_line(run_dir: Path, ns_name: str) -> tuple[str | None, str]:
