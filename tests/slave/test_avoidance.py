@@ -23,6 +23,7 @@ from common.models.state import make_state
 from common.world.sensor import (
     PRESETS,
     SCAN2D_CONE_AZIMUTHS,
+    SCAN2D_CONE_DEG,
     RangeSensor,
     Scan,
     SensorSpec,
@@ -132,9 +133,11 @@ def _tilted(pos: tuple[float, float, float], pitch_rad: float) -> np.ndarray:
     return x
 
 
-#: scan2d without its down cone's 70° ring: up, down, and the rings at 20° and 40° only
+#: scan2d without its down cone's 70° ring: its up and down rangers, and the cone's other
+#: rings (20° and 40°)
+assert SCAN2D_CONE_DEG[-1] == 70.0
 SCAN2D_NO_LOW_RING = replace(PRESETS["scan2d"], rangers=(
-    (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), *down_cone((20.0, 40.0), SCAN2D_CONE_AZIMUTHS)))
+    *PRESETS["scan2d"].rangers[:2], *down_cone(SCAN2D_CONE_DEG[:-1], SCAN2D_CONE_AZIMUTHS)))
 
 
 def _scan(world_toml: str | None, x: np.ndarray, tmp_path: Path,
