@@ -43,6 +43,10 @@ SMOKE_S = 8  # flight length of a smoke run, s: take-off and the first metres of
 # hold the figure's window, also on a starved machine (this test runs at idle priority;
 # CI once counted nothing in 8 s, and the figure had no samples)
 SMOKE_PLOTTED_S = 16
+# at idle priority beside make test's flights a spawned slave can take longer than the
+# master's 20 s (CI: a fleet of three Zenoh slaves had sent no state after 20 s, and the
+# master, starved too, had sent 225 references where ~2,400 are due)
+SPAWN_STARTUP_S = 90
 MAX_SKIPPED = 4
 NO_NETEM = not netem_check().available
 
@@ -54,6 +58,9 @@ def _master(text: str) -> Plan:
     reason = f"headless, {SMOKE_S} s instead of until stopped or its --duration"
     if "betaflight-sitl" in text:
         return _betaflight_flight(text)
+    if "--spawn-slave" in text:
+        short += f" --set master.slave_startup_timeout_s={SPAWN_STARTUP_S}"
+        reason += f"; its slaves given {SPAWN_STARTUP_S} s to start"
     if "--summary" in text:
         return Plan(f"{short} --duration {SMOKE_PLOTTED_S}",
                     f"headless, {SMOKE_PLOTTED_S} s: its summary feeds a figure whose window "
@@ -237,8 +244,11 @@ def test_the_smoke_form_of_a_master_is_headless_and_short() -> None:
                  "shell", RULES)
     assert p is not None
     assert p.text == ("python -m master --spawn-slave --pilot square --headless "
+                      f"--set master.slave_startup_timeout_s={SPAWN_STARTUP_S} "
                       f"--duration {SMOKE_S}")
-    assert "headless" in p.reason
+    assert "headless" in p.reason and f"{SPAWN_STARTUP_S} s to start" in p.reason
+    p = plan_for(_command("python -m master --pilot square"), "shell", RULES)
+    assert p is not None and "slave_startup" not in p.text  # nothing spawned
 
 
 def _command(text: str) -> Command:

@@ -73,7 +73,10 @@ def _fly_master_cut(tmp_path: Path) -> tuple[int, str, dict]:
     ports, ssum = Ports(), tmp_path / "slave.json"
     with Proc(slave_cmd(ports, ssum, "--backend", "betaflight-sitl", "--realtime"),
               log=tmp_path / "slave.out") as sl:
-        m = Proc(master_cmd(tmp_path, ports, "--pilot", "hover"),
+        # --realtime as the square's master: CI's, at normal priority beside the two
+        # SCHED_FIFO slaves and their firmwares, let the slave's fresh reference lapse
+        # 0.5 s after each of three arms (link_lost_disarm), and it never flew
+        m = Proc(master_cmd(tmp_path, ports, "--pilot", "hover", "--realtime"),
                  log=tmp_path / "master.out").start()
         try:
             assert wait_for(lambda: "command takeoff" in m.output(), 40), m.output()[-2000:]
@@ -87,8 +90,15 @@ def _fly_master_cut(tmp_path: Path) -> tuple[int, str, dict]:
             m.kill()
         time.sleep(9.0)  # 0.5 s -> hold, 5 s -> land at 0.4 m/s from 1.5 m
         rc = sl.stop()
-        out = sl.output()
+        out = sl.output() + "\n--- master, last lines ---\n" + m.output()[-2500:]
     return rc if rc is not None else -1, out, read_json(ssum) if ssum.exists() else {}
+
+
+def _transitions(ss: dict) -> str:
+    """The slave's mode changes, one per line with their times and causes (a failure
+    message that pytest's repr does not cut short)."""
+    return "\n".join(f"{t['t_s']:8.3f} s  {t['from']} -> {t['to']}  ({t['cause']})"
+                      for t in ss.get("transitions", []))
 
 
 @pytest.fixture(scope="module")
@@ -145,7 +155,8 @@ def test_master_cut_slave_holds_then_lands_and_betaflight_disarms(
     rc, out, ss = flights.take(request.node.name)
     assert rc == 0, out[-2000:]
     modes = [t["to"] for t in ss["transitions"]]
-    assert "flying" in modes and "hold" in modes and "landing" in modes, ss["transitions"]
+    assert "flying" in modes and "hold" in modes and "landing" in modes, \
+        f"{_transitions(ss)}\n{out[-4000:]}"
     assert modes.index("hold") < modes.index("landing")
     assert ss["failsafe_events"].get("link_lost_hold", 0) >= 1
     assert ss["failsafe_events"].get("link_lost_land", 0) >= 1
