@@ -52,6 +52,17 @@ and turned back into desired angles and a thrust for the PID:
    drone beyond the wall (d < 0) is pushed back (v_b is odd in d). So a stick held toward
    a wall brings the drone to rest *at* the wall with a continuous deceleration; the hard
    clamp of (3.9) stays behind it as the last resort.
+4c. **The slide** (known obstacles, :mod:`common.control.obstacle_avoidance`). A point
+   above or below that caps (floors) the vertical demand takes b_j of it; the blocked
+   part ±b_j ŷ has the tangential share b_j |m_y| m_h along the point's safety sphere
+   (m the unit vector away from it, m_h its horizontal part), which breaks no bound of
+   that point. The blocked part of the whole, |a_v − a_v,free|, is added to the
+   horizontal demand along the b-weighted mean of those shares (times ``slide_gain``),
+   before the horizontal limits of 3–4b, which bound it as any stick. So a descent
+   beside a shelf's top edge slides off the edge instead of hovering above it with the
+   sticks centred (a landing); at most half the blocked part (|m_y| m_h ≤ ½), zero for a
+   point straight below or level, faded out linearly with the horizontal speed (none
+   from :data:`SLIDE_SPEED_M_S` on), and continuous (→ 0 with the blocked part).
 5. **Back to the PID.** If the horizontal demand was not changed the desired angles are
    the stick's, exactly; else the tilt that points the body up axis along
    F = m (a_h, g + a_v) (as :class:`common.control.stick_autopilot.StickAutopilot`):
@@ -184,12 +195,18 @@ G_G, G_M, G_HOVER, G_AUTH, G_LIM, G_WMAX, G_COS_COMP, G_T_PID, G_T_USE = range(9
 G_TAN_TILT, G_A_XY, G_V_XY, G_A_Z, G_V_UP, G_V_DN, G_A_B, G_C, G_V_TD, G_J_Z = range(9, 19)
 G_K_S, G_K_Z, G_K_W = range(19, 22)
 G_X_LO, G_X_HI, G_Y_FLOOR, G_Y_CEIL, G_Z_LO, G_Z_HI, G_TU2, G_TAU, G_K_E = range(22, 31)
-G_OB_DELAY, G_OB_FADE, G_OB_R, G_OB_C = 31, 32, 33, 34
+G_OB_DELAY, G_OB_FADE, G_OB_R, G_OB_C, G_OB_SLIDE = 31, 32, 33, 34, 35
 """Known obstacles: CP_DELAY-like τ_d, the h beyond which a point's bound fades out, the
-radius R = r + d_safe of the drone's safety sphere, the braking curve's blend speed."""
-G_SIZE = 35
+radius R = r + d_safe of the drone's safety sphere, the braking curve's blend speed, the
+gain of the slide (step 4c)."""
+G_SIZE = 36
 NO_POINTS = np.zeros((0, 3))
 """No known obstacle (:func:`govern`'s default)."""
+#: the slide (step 4c) fades out linearly with the horizontal speed, gone at this: it
+#: unsticks a blocked descent near rest (a landing beside an edge); at speed the pilot's
+#: own motion carries the drone off the edge (in the offline sweep the slide at any
+#: speed gave 2 collisions in 2000 flights, each fast past a low top the slave saw late)
+SLIDE_SPEED_M_S = 0.5
 #: the obstacles' bound gains this much (m/s² per m of h) beyond G_OB_FADE: it is gone
 #: (inactive) a metre later, continuously
 OB_FADE_GAIN = 20.0
@@ -232,12 +249,14 @@ class Walls:
 
 def pack_governor(envelope: Envelope, walls: Walls, gains: VirtualPIDGains,
                   thrust_max_N: float, config: GovernorConfig,
-                  obstacles: tuple[float, float, float, float] = (0.0, math.inf, 0.0, 1.0),
+                  obstacles: tuple[float, float, float, float, float] = (
+                      0.0, math.inf, 0.0, 1.0, 0.0),
                   ) -> tuple[float, ...]:
     """The flat parameter tuple of :func:`govern` (layout ``G_*``); checks that the
     pieces fit together. ``obstacles``: the known obstacles' τ_d (``CP_DELAY``), the h
-    beyond which a point's bound fades out, the safety radius R and the braking curve's
-    blend speed c (:meth:`common.control.obstacle_avoidance.ObstacleAvoidance.governor_terms`)."""
+    beyond which a point's bound fades out, the safety radius R, the braking curve's
+    blend speed c and the slide's gain
+    (:meth:`common.control.obstacle_avoidance.ObstacleAvoidance.governor_terms`)."""
     if not gains.tilt_compensation:
         raise ValueError("the envelope governor reads the thrust stick as a vertical "
                          "acceleration, which needs [virtual] tilt_compensation = true")
@@ -267,7 +286,7 @@ def pack_governor(envelope: Envelope, walls: Walls, gains: VirtualPIDGains,
     G[G_TU2] = (envelope.thrust_usable_N / m) ** 2
     G[G_TAU] = attitude_lag_s(gains) * config.lag_scale
     G[G_K_E] = 1.0 / config.lag_error_time_s if config.lag_error_time_s > 0 else 0.0
-    G[G_OB_DELAY], G[G_OB_FADE], G[G_OB_R], G[G_OB_C] = obstacles
+    G[G_OB_DELAY], G[G_OB_FADE], G[G_OB_R], G[G_OB_C], G[G_OB_SLIDE] = obstacles
     return tuple(G)
 
 
@@ -431,6 +450,10 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     # (continuous at 0; a point level with the drone leaves a_v free)
     R_ob, c_ob, tau_d, fade = G[G_OB_R], G[G_OB_C], G[G_OB_DELAY], G[G_OB_FADE]
     n_q = Q.shape[0]
+    # the slide (step 4c): each point's blocked part of the vertical demand, b_j ≥ 0,
+    # and its weighted horizontal direction along the point's surface, Σ b_j |m_y| m_h
+    a_v_free = a_v
+    s_w, s_x, s_z = 0.0, 0.0, 0.0
     for j in range(n_q):
         dx, dy, dz = px - Q[j, 0], py - Q[j, 1], pz - Q[j, 2]
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -444,12 +467,25 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
                            tau_d, fade, a_b, c_ob, k_w)
         if cap < 0.0:
             cap *= my * my
+        b = a_v_free + cap / my if my < 0.0 else -cap / my - a_v_free
+        if b > 0.0:
+            s_w += b
+            s_x += b * abs(my) * dx / r
+            s_z += b * abs(my) * dz / r
         if my < 0.0 and a_v > -cap / my:                 # point above: a ceiling
             a_v = -cap / my
             flags |= F_OBSTACLE
         elif my > 0.0 and a_v < -cap / my:               # point below: a floor
             a_v = -cap / my
             flags |= F_OBSTACLE
+    # the part of the demand the points took, turned along their surfaces: the
+    # tangential share of a blocked ±b ŷ is b |m_y| m_h (step 4c), faded out with the
+    # horizontal speed (gone at SLIDE_SPEED_M_S: a blocked descent at rest, a landing)
+    fade_v = 1.0 - math.sqrt(vx * vx + vz * vz) / SLIDE_SPEED_M_S
+    slide = 0.0
+    if s_w > 0.0 and fade_v > 0.0:
+        slide = G[G_OB_SLIDE] * fade_v * abs(a_v - a_v_free) / s_w
+    slide_x, slide_z = slide * s_x, slide * s_z
     hi = G[G_T_USE] * c_eff / G[G_M] - g                 # usable thrust
     if a_v > hi:
         a_v = hi
@@ -465,6 +501,10 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
     ax = f * (cy * tx + sy * tz)                         # a_h in V = R_y(ψ) (yaw frame)
     az = f * (cy * tz - sy * tx)
     hmod = False                                         # horizontal demand changed
+    if slide_x != 0.0 or slide_z != 0.0:
+        ax += slide_x
+        az += slide_z
+        hmod = True
     n = math.sqrt(ax * ax + az * az)
     A_xy = G[G_A_XY]
     if n > A_xy:
@@ -576,7 +616,8 @@ class EnvelopeGovernor:
     def __init__(self, envelope: Envelope, workspace: Workspace, gains: VirtualPIDGains,
                  thrust_max_N: float = math.inf,
                  config: GovernorConfig | None = None,
-                 obstacles: tuple[float, float, float, float] = (0.0, math.inf, 0.0, 1.0),
+                 obstacles: tuple[float, float, float, float, float] = (
+                     0.0, math.inf, 0.0, 1.0, 0.0),
                  ) -> None:
         self.envelope = envelope
         self.config = config or GovernorConfig()

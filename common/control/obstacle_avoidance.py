@@ -42,7 +42,9 @@ the virtual frame V (y up); a map's points are turned into V once, with q_r←v*
    Along a wall the centripetal term lets the cells beside the wall's normal be passed
    at speed; at the exact distance they still brake a little and push the drone off by
    a few cm/s (measured: 93 % of the free speed along a wall with the stick along it,
-   73 % with the stick also pushing into it).
+   73 % with the stick also pushing into it). A vertical demand that a point above or
+   below blocks slides along that point's surface (the governor's step 4c, gain
+   ``slide_gain``): a landing beside a shelf's top edge slides off it and goes on down.
 
 **No data.** The master's map knows occupied, free and unknown space; only what it has
 seen occupied is an obstacle here: unknown space is free (as PX4 with
@@ -113,6 +115,9 @@ class ObstacleAvoidanceConfig:
                                                           "often (drone time)")
     points_period_s: float = param(0.5, gt=0, unit="s", doc="the map's points are read "
                                                            "this often")
+    slide_gain: float = param(1.0, ge=0, doc="the part of a vertical demand that a point "
+                                            "above or below blocks is turned along its "
+                                            "surface, this much (0: off)")
 
     @classmethod
     def from_section(cls, sec: Section) -> ObstacleAvoidanceConfig:
@@ -263,12 +268,13 @@ class ObstacleAvoidance:
                 self.points_v, np.asarray(p, float), self.cfg.bins, self.cfg.range_m))
             self._t_bins = t_s
 
-    def governor_terms(self) -> tuple[float, float, float, float]:
-        """(τ_d, fade, R, c) for :func:`~common.control.envelope_governor.pack_governor`:
+    def governor_terms(self) -> tuple[float, float, float, float, float]:
+        """(τ_d, fade, R, c, k_sl) for :func:`~common.control.envelope_governor.pack_governor`:
         the delay, the h beyond which a point's bound fades out (a metre before
-        ``range_m``), the safety radius r + d_safe and the braking curve's blend speed."""
+        ``range_m``), the safety radius r + d_safe, the braking curve's blend speed and
+        the slide's gain."""
         return (self.cfg.delay_s, max(self.cfg.range_m - self.R_m - 1.0, 0.0), self.R_m,
-                self.cfg.blend_speed_m_s)
+                self.cfg.blend_speed_m_s, self.cfg.slide_gain)
 
     def points(self, p: ArrayLike) -> Array:
         """The bins' points (V) the governor brakes for at ``p``, and the nearest

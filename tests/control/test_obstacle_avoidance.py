@@ -13,7 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.config import ConfigError, ConfigFile
-from common.control.envelope_governor import F_OBSTACLE, govern
+from common.control.envelope_governor import (
+    F_OBSTACLE,
+    G_AUTH,
+    G_G,
+    G_OB_SLIDE,
+    Z_A_F,
+    govern,
+)
 from common.control.obstacle_avoidance import (
     ObstacleAvoidance,
     ObstacleAvoidanceConfig,
@@ -203,6 +210,70 @@ def test_along_a_wall_only_the_sticks_pass_unchanged() -> None:
     assert d.x[5] <= 0.02
 
 
+def shelf_corner() -> tuple[np.ndarray, tuple[float, float, float]]:
+    """``warehouse``'s long shelf (R: x in [−3.45, −2.95], y in [−2.5, 2.5], 2 m high) as
+    0.1 m cells, in R, and a start in V where a live landing once hovered: 0.19 m above
+    its top, 0.738 m beyond its end (its edge 0.762 m away, R = 0.76 m), at the box's
+    margin (0.5 m from the room's wall)."""
+    box = Box(np.array([-3.45, -2.5, 0.0]), np.array([-2.95, 2.5, 2.0]))
+    start = vector_r_to_v(np.array([[-3.5, -3.238, 2.19]]))[0]
+    return box_surface_points(box, 0.1), (float(start[0]), float(start[1]), float(start[2]))
+
+
+def shelf_edge() -> tuple[np.ndarray, tuple[float, float, float]]:
+    """A shelf 1 m high in the open (V: x in [1, 2], z in [−1.5, 1.5]) as 0.1 m cells, in
+    R, and a start 0.19 m above its top and 0.738 m from its side, in V."""
+    box = Box(np.array([1.0, 0.0, -1.5]), np.array([2.0, 1.0, 1.5]))
+    return vector_v_to_r(box_surface_points(box, 0.1)), (1.0 - 0.738, 1.19, 0.0)
+
+
+def landing_beside(shelf: tuple[np.ndarray, tuple[float, float, float]], slide_gain: float,
+                   thrust: float) -> tuple[float | None, float, VirtualDrone]:
+    """The landing's last phase (the stick pressed down, nothing else) from the shelf's
+    start: (when it touched the floor or None in 12 s, its nearest distance, the drone)."""
+    pts_r, start = shelf
+    pts_v = vector_r_to_v(pts_r)
+    d = build_drone(CF.with_overrides([f"master_avoidance.slide_gain={slide_gain}"]))
+    assert d.avoidance is not None
+    d.avoidance.set_source(lambda: pts_r)
+    d.reset(start)
+    d.armed = True
+    dmin, landed_s = math.inf, None
+    for i in range(12000):
+        d.step(Sticks(0.0, 0.0, 0.0, thrust), DT)
+        dmin = min(dmin, surface_distance(d, pts_v))
+        if d.position[1] < 0.02:
+            landed_s = i * DT
+            break
+    return landed_s, dmin, d
+
+
+@pytest.mark.parametrize("shelf", [shelf_edge, shelf_corner], ids=["edge", "corner"])
+@pytest.mark.parametrize("thrust", [-0.25, -0.6])
+def test_a_landing_above_a_shelfs_edge_slides_off_it_and_lands(shelf: object,
+                                                              thrust: float) -> None:
+    """A live landing once hovered 38 s above a shelf's edge (docs/world.md): the edge
+    floors the descent, and the pressed-down stick has nothing horizontal. Its blocked
+    part now slides the drone off the edge (the governor's step 4c): it lands within 4 s
+    (measured ~2-3 s), never nearer than the safety distance.
+    Shown failing with ``slide_gain = 0`` (the next test)."""
+    assert callable(shelf)
+    landed_s, dmin, d = landing_beside(shelf(), 1.0, thrust)
+    assert landed_s is not None and landed_s <= 4.0, (landed_s, d.position)
+    assert dmin >= D_SAFE - 0.03, f"within {dmin:.3f} m of the shelf"
+
+
+@pytest.mark.parametrize("shelf", [shelf_edge, shelf_corner], ids=["edge", "corner"])
+def test_without_the_slide_the_landing_creeps_down_beside_the_edge(shelf: object) -> None:
+    """``slide_gain = 0``: only the penetration's push moves the drone off the edge, a
+    few mm/s; it takes more than 5 s to land (measured 8 and 11 s here; live, where the
+    map's cells are not a box's faces, it had not landed after 38 s)."""
+    assert callable(shelf)
+    landed_s, dmin, _ = landing_beside(shelf(), 0.0, -0.25)
+    assert landed_s is None or landed_s > 5.0, landed_s
+    assert dmin >= D_SAFE - 0.03
+
+
 def state(p: tuple[float, float, float], v: tuple[float, float, float]) -> list[float]:
     return [*p, *v, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
@@ -271,6 +342,33 @@ def test_the_output_is_continuous_in_the_sticks_and_the_state_near_obstacles() -
                               base_sticks=(0.7, -0.6, 0.2, 0.3), stick_points=2001,
                               stick_tol=0.02, state_sticks=Sticks(0.7, -1.0, 0.5, 0.3),
                               state_tol=0.03)
+    # above a shelf's edge, the thrust stick held down (the jerk-limited demand there
+    # already): the slide (step 4c) acts
+    pts_r, _ = shelf_edge()
+    G, _, _ = params_and_points(pts_r)
+    q = bin_points(vector_r_to_v(pts_r), np.array((1.0 - 0.675, 1.35, 0.0)), 72, 4.0)
+    a_held = G[G_G] * G[G_AUTH] * -0.6
+
+    def held(u: Sticks, xx: list[float], G: tuple[float, ...] = G) -> np.ndarray:
+        z = np.zeros(5)
+        z[Z_A_F] = a_held
+        phi, theta, w, T, _ = compiled_govern(np.array(G), u.roll, u.pitch, u.yaw,
+                                              u.thrust, np.array(xx), z, DT, q)
+        return np.array([phi, theta, w, T])
+
+    # 0.35 m above the top, the edge at 0.761 m: the sweeps stay above the top's level
+    # (crossing it inside the safety distance, the vertical floor of a point level with
+    # the drone jumps from 0 to none, with or without the slide: docs/world.md)
+    start = (1.0 - 0.675, 1.35, 0.0)
+    no_slide = list(G)
+    no_slide[G_OB_SLIDE] = 0.0
+    down, x = Sticks(0.0, 0.0, 0.0, -0.6), state(start, (0.0, 0.0, 0.0))
+    assert held(down, x)[1] > held(down, x, tuple(no_slide))[1] + 0.03  # it slides off
+    for v in ((0.0, 0.0, 0.0), (0.1, -0.3, 0.05)):
+        x = state(start, v)
+        assert_continuous(held, x, base_sticks=(0.2, -0.1, 0.0, -0.6), stick_points=2001,
+                          stick_tol=0.02, state_sticks=Sticks(0.2, -0.1, 0.0, -0.6),
+                          state_tol=0.03)
 
 
 # -- the pieces ------------------------------------------------------------------------
