@@ -467,24 +467,26 @@ def govern(G: Sequence[float], roll: float, pitch: float, yaw: float, thrust: fl
                            tau_d, fade, a_b, c_ob, k_w)
         if cap < 0.0:
             cap *= my * my
-        b = a_v_free + cap / my if my < 0.0 else -cap / my - a_v_free
+        bound = -cap / my                                # a ceiling above, a floor below
+        b = a_v_free - bound if my < 0.0 else bound - a_v_free
         if b > 0.0:
             s_w += b
             s_x += b * abs(my) * dx / r
             s_z += b * abs(my) * dz / r
-        if my < 0.0 and a_v > -cap / my:                 # point above: a ceiling
-            a_v = -cap / my
+        if my < 0.0 and a_v > bound:                     # point above: a ceiling
+            a_v = bound
             flags |= F_OBSTACLE
-        elif my > 0.0 and a_v < -cap / my:               # point below: a floor
-            a_v = -cap / my
+        elif my > 0.0 and a_v < bound:                   # point below: a floor
+            a_v = bound
             flags |= F_OBSTACLE
     # the part of the demand the points took, turned along their surfaces: the
     # tangential share of a blocked ±b ŷ is b |m_y| m_h (step 4c), faded out with the
     # horizontal speed (gone at SLIDE_SPEED_M_S: a blocked descent at rest, a landing)
-    fade_v = 1.0 - math.sqrt(vx * vx + vz * vz) / SLIDE_SPEED_M_S
     slide = 0.0
-    if s_w > 0.0 and fade_v > 0.0:
-        slide = G[G_OB_SLIDE] * fade_v * abs(a_v - a_v_free) / s_w
+    if s_w > 0.0:
+        fade_v = 1.0 - math.sqrt(vx * vx + vz * vz) / SLIDE_SPEED_M_S
+        if fade_v > 0.0:
+            slide = G[G_OB_SLIDE] * fade_v * abs(a_v - a_v_free) / s_w
     slide_x, slide_z = slide * s_x, slide * s_z
     hi = G[G_T_USE] * c_eff / G[G_M] - g                 # usable thrust
     if a_v > hi:

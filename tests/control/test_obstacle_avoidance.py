@@ -62,8 +62,9 @@ def wall_r(z_v: float, cell_m: float = 0.1) -> np.ndarray:
     return vector_v_to_r(pts_v)
 
 
-def drone_with(points_r: np.ndarray | None, at: tuple[float, float, float]) -> VirtualDrone:
-    d = build_drone(CF)
+def drone_with(points_r: np.ndarray | None, at: tuple[float, float, float],
+               cf: ConfigFile = CF) -> VirtualDrone:
+    d = build_drone(cf)
     assert d.avoidance is not None
     if points_r is not None:
         pts = np.array(points_r)
@@ -233,11 +234,8 @@ def landing_beside(shelf: tuple[np.ndarray, tuple[float, float, float]], slide_g
     start: (when it touched the floor or None in 12 s, its nearest distance, the drone)."""
     pts_r, start = shelf
     pts_v = vector_r_to_v(pts_r)
-    d = build_drone(CF.with_overrides([f"master_avoidance.slide_gain={slide_gain}"]))
-    assert d.avoidance is not None
-    d.avoidance.set_source(lambda: pts_r)
-    d.reset(start)
-    d.armed = True
+    d = drone_with(pts_r, start,
+                   CF.with_overrides([f"master_avoidance.slide_gain={slide_gain}"]))
     dmin, landed_s = math.inf, None
     for i in range(12000):
         d.step(Sticks(0.0, 0.0, 0.0, thrust), DT)
