@@ -323,6 +323,7 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
     sp[ak.SP_RANGE_MIN], sp[ak.SP_DT_SUB] = spec.range_min_m, plant.integrator_dt_s
     sp[ak.SP_SUB_PER_CTRL], sp[ak.SP_MEMORY] = sub_per_c, sa.memory_s
     sp[ak.SP_BOX_LO_Z], sp[ak.SP_BOX_HI_Z] = plant.guard.lo_m[2], plant.guard.hi_m[2]
+    sp[ak.SP_REACTION] = sa.reaction_s
     u = np.ascontiguousarray(ObstacleBins(sa.bins, sa.band_m).u)
     BD = np.full((M, sa.bins), np.nan)
     BT = np.full(M, -math.inf)

@@ -54,8 +54,8 @@ AV_SIZE = 5
 # -- the slave's parameters (SP) -------------------------------------------------------
 SP_AVOID, SP_DISTANCE, SP_DELAY, SP_BRAKE, SP_BAND, SP_GO_NO_DATA, SP_TIMEOUT = range(7)
 SP_RADIUS, SP_SAFETY, SP_CUT, SP_GROUND, SP_PERIOD, SP_RANGE_MIN, SP_DT_SUB = range(7, 14)
-SP_SUB_PER_CTRL, SP_MEMORY, SP_BOX_LO_Z, SP_BOX_HI_Z = 14, 15, 16, 17
-SP_SIZE = 18
+SP_SUB_PER_CTRL, SP_MEMORY, SP_BOX_LO_Z, SP_BOX_HI_Z, SP_REACTION = 14, 15, 16, 17, 18
+SP_SIZE = 19
 
 # -- per-vehicle slave statistics (ST) -------------------------------------------------
 ST_COLLISIONS, ST_MIN_OBS, ST_MIN_WALL, ST_SAFETY_S, ST_AVOID_S, ST_SCANS = range(6)
@@ -262,10 +262,19 @@ def cut_toward(w: Array, u: Array, allowed: Array, passes: int) -> bool:
             if over > omax:
                 kmax, omax = k, over
         if omax <= 1e-12:
-            break
+            return cut
         w[0] -= omax * u[kmax, 0]
         w[1] -= omax * u[kmax, 1]
         cut = True
+    t = 1.0
+    for k in range(u.shape[0]):
+        into = u[k, 0] * w[0] + u[k, 1] * w[1]
+        if into - allowed[k] > 1e-12:
+            t = min(t, allowed[k] / into)
+    if t < 1.0:
+        t = max(t, 0.0)
+        w[0] *= t
+        w[1] *= t
     return cut
 
 
@@ -301,13 +310,14 @@ def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: A
     scratch."""
     n = u.shape[0]
     al, asp = work[0], work[1]
+    c = sp[SP_BRAKE] * sp[SP_REACTION]
     for k in range(n):
         g = d[k] - sp[SP_RADIUS] - sp[SP_DISTANCE]
         if math.isnan(g):
             g = math.inf if sp[SP_GO_NO_DATA] != 0.0 else 0.0
         vi = u[k, 0] * x[3] + u[k, 1] * x[4]
         al[k] = max(g - max(vi, 0.0) * sp[SP_DELAY], 0.0)
-        asp[k] = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0))
+        asp[k] = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0) + c * c) - c
     lead, vel = work[2], work[3]
     lead[0], lead[1] = ref[0] - x[0], ref[1] - x[1]
     vel[0], vel[1] = ref[3], ref[4]

@@ -55,10 +55,15 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   distance (r the airframe's radius), the reference is limited so that the drone stops
   at the safety distance: its lead over the drone toward each sector, (ξ_ref − ξ)·u_i,
   at most max(g_i − v_i τ, 0) with v_i = ξ̇·u_i and τ = ``delay_s``, and its speed
-  toward the sector, ξ̇_ref·u_i, at most sqrt(2 a_b max(g_i, 0)) (a_b =
-  ``brake_accel_m_s2``). Only the components *toward* a sector are cut: the pilot slides
-  along an obstacle and can always back away; nothing jumps where nothing is near (the
-  reference passes as the same floats). Up and down, a reference whose lead was cut
+  toward the sector, ξ̇_ref·u_i, at most sqrt(2 a_b g_i + c²) − c (0 for g_i ≤ 0; a_b =
+  ``brake_accel_m_s2``, c = a_b ``reaction_s``: the speed from which the drone still
+  stops if it brakes only ``reaction_s`` later, :func:`approach_speed`). Only the
+  components *toward* a sector are cut (all of them: what the sector-by-sector cuts
+  leave is scaled down where they do not reach a reference within every bound,
+  :func:`cut_toward`): the pilot slides along an obstacle and can always back away;
+  nothing jumps where nothing is near (the reference passes as the same floats).
+  Vertically the speed is sqrt(2 a_b max(g, 0)): the thrust brakes without turning
+  the drone over first. Up and down, a reference whose lead was cut
   keeps no speed away from the obstacle: that is the pilot's reference, beyond the cut,
   coming back toward the drone, not a way out (kept, it lifted the drone, its reference
   held at its own height each tick, into the ceiling).
@@ -102,6 +107,9 @@ class AvoidanceConfig:
     delay_s: float = param(0.4, ge=0, unit="s", doc="sensor and tracking delay "
                                                    "(PX4 CP_DELAY)")
     brake_accel_m_s2: float = param(2.5, gt=0, doc="the braking toward an obstacle")
+    reaction_s: float = param(0.2, ge=0, unit="s", doc="the drone brakes this late: the "
+                                                      "speed allowed toward an obstacle "
+                                                      "leaves room for it")
     bins: int = param(72, ge=4, le=360, doc="horizontal sectors (OBSTACLE_DISTANCE: 72)")
     band_m: float = param(0.5, gt=0, unit="m", doc="returns this close to the drone's "
                                                    "height count")
@@ -343,17 +351,45 @@ class VerticalGaps:
 
 
 def cut_toward(w: Array, u: Array, allowed: Array, passes: int = 3) -> bool:
-    """Cut the 2D vector ``w`` in place so that w·u_i ≤ allowed_i, the worst sector
-    first, a few passes (cutting one component can raise another); True if cut."""
+    """Cut the 2D vector ``w`` in place so that w·u_i ≤ allowed_i (every allowed_i ≥ 0),
+    the worst sector first, a few passes (cutting one component can raise another), so
+    that what is left of ``w`` slides along the obstacles; True if cut.
+
+    Where the passes do not reach a feasible ``w`` (sectors blocked all around the
+    drone, as between two obstacles or in a corner: each cut raises another sector's
+    component, and the passes zigzag), what is left is scaled toward 0 until it is:
+    w ← t w with t = min over the sectors it still exceeds of allowed_i / (w·u_i) < 1,
+    which keeps the others (allowed_i ≥ 0: scaling toward 0 never raises w·u_i beyond
+    it). Without it, a drone between a pillar and a wall kept up to 0.35 m of lead into
+    the pillar inside the safety distance (the offline sweep's pillars at 250 ms, seed
+    202)."""
     cut = False
     for _ in range(passes):
         over = u @ w - allowed
         k = int(np.argmax(over))
         if over[k] <= 1e-12:
-            break
+            return cut
         w -= over[k] * u[k]
         cut = True
+    into = u @ w
+    left = into - allowed > 1e-12
+    if left.any():
+        w *= max(float(np.min(allowed[left] / into[left])), 0.0)
     return cut
+
+
+def approach_speed(gap_m: Array, a_b: float, reaction_s: float) -> Array:
+    """The fastest approach from which the drone, braking at ``a_b`` only after
+    ``reaction_s``, stops within ``gap_m``: v τ + v²/(2 a_b) = g, so
+    v = sqrt(2 a_b g + c²) − c with c = a_b τ (0 for g ≤ 0; τ = 0: sqrt(2 a_b g)).
+
+    τ is the time the drone takes to turn its thrust from pushing toward an obstacle to
+    braking: the attitude loop's reversal, not instantaneous. With sqrt(2 a_b g) alone,
+    a beginner's drone that the reference let accelerate toward a pillar until the
+    last moment kept going for that time and came within 0.15 m of it (the offline
+    sweep's pillars at 250 ms: 19 of 300 flights within 0.25 m)."""
+    c = a_b * reaction_s
+    return np.sqrt(2.0 * a_b * np.maximum(gap_m, 0.0) + c * c) - c
 
 
 def vertical_bound(gap_m: float, v_toward: float, cfg: AvoidanceConfig
@@ -383,7 +419,7 @@ def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfi
     vel = np.asarray(ref.xi_dot[0:2], float).copy()
     v_i = u @ v
     allowed_lead = np.maximum(gap - np.maximum(v_i, 0.0) * cfg.delay_s, 0.0)
-    allowed_speed = np.sqrt(2.0 * cfg.brake_accel_m_s2 * np.maximum(gap, 0.0))
+    allowed_speed = approach_speed(gap, cfg.brake_accel_m_s2, cfg.reaction_s)
     cut_lead = cut_toward(lead, u, allowed_lead)
     cut_vel = cut_toward(vel, u, allowed_speed)
     # the vertical: up (+z) and down (−z) alike

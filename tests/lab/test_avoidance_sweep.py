@@ -131,6 +131,30 @@ def test_with_the_avoidance_off_a_flight_into_an_obstacle_is_a_collision(
     assert len(data["summary"]["colliding"]) == PILOTS
 
 
+@pytest.mark.slow
+@pytest.mark.untimed
+def test_beginners_between_the_pillars_at_250ms_keep_half_the_safety_distance(
+        tmp_path: Path) -> None:
+    """60 seeded beginners, all four sticks for 60 s, in ``pillars`` (the live flights'
+    world) at 250 ms: none comes within half the safety distance, none touches. Five of
+    these 60 came within 0.25 m (the nearest 0.164 m) before the slave's speed left
+    room for its reaction and its cuts were scaled down where they did not meet every
+    sector's bound (docs/world.md, "Avoidance on the slave")."""
+    world = tmp_path / "pillars.toml"
+    world.write_text(Path("configs/worlds/pillars.toml").read_text()
+                      + "\n[random]\nseed = 1\ncount = 0\n")
+    from lab.avoidance import main
+
+    out = tmp_path / "pillars.json"
+    assert main(["--pilots", "60", "--delays", "0.25", "--world", str(world), "--workers",
+                 "1", "--no-progress", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["flights"]
+    half = 0.5 * CF.section("world").float("safety_distance_m")
+    near = sorted((r["min_obstacle_distance_m"], r["seed"]) for r in rows)
+    assert len(rows) == 60 and all(r["collisions"] == 0 for r in rows), near[:5]
+    assert near[0][0] >= half, near[:5]
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--pilots", "0"], "--pilots and --batch must be >= 1"),
     (["--batch", "0"], "--pilots and --batch must be >= 1"),
@@ -290,6 +314,7 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
         sp[ak.SP_GO_NO_DATA], sp[ak.SP_RADIUS] = float(go), 0.26
         box_z = (0.3, 2.5)
         sp[ak.SP_BOX_LO_Z], sp[ak.SP_BOX_HI_Z] = box_z
+        sp[ak.SP_REACTION] = cfg.reaction_s
         for _ in range(200):
             x = make_state(rng.uniform(-2, 2, 3))
             x[3:6] = rng.normal(0, 0.3, 3)
@@ -310,6 +335,25 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
             np.testing.assert_allclose(row[3:6], want.xi_dot, atol=1e-12)
             cut += changed
     assert 50 < cut < 400, cut
+    # crowded: every sector near, the drone at rest (distinct allowances, no ties), so
+    # the worst-first passes zigzag and the last step scales what is left toward 0
+    cfg = AvoidanceConfig(enabled="on")
+    scaled = 0
+    for _ in range(200):
+        x = make_state(rng.uniform(-2, 2, 3))
+        d = rng.uniform(0.8, 1.6, 72)
+        ref = RefR(x[:3] + rng.normal(0, 2, 3), rng.normal(0, 3, 3), np.array([1.0, 0, 0, 0]))
+        want, changed = limit_reference(ref, x, d, u, cfg, 0.26)
+        row = np.concatenate([ref.xi, ref.xi_dot, ref.q_psi])
+        assert ak.limit_reference(row, x, d, u, sp, np.empty((4, 72))) == changed
+        np.testing.assert_allclose(row[:3], want.xi, atol=1e-12)
+        np.testing.assert_allclose(row[3:6], want.xi_dot, atol=1e-12)
+        w = ref.xi[:2] - x[:2]
+        for _ in range(3):  # the passes alone
+            over = u @ w - (d - 0.76)
+            w = w - max(over.max(), 0.0) * u[int(np.argmax(over))]
+        scaled += bool(np.max(u @ w - (d - 0.76)) > 1e-9)  # left infeasible: scaled
+    assert scaled > 20, scaled
 
 
 class _Drone:

@@ -35,6 +35,7 @@ from slave.avoidance import (
     Avoidance,
     AvoidanceConfig,
     ObstacleBins,
+    approach_speed,
     limit_reference,
 )
 from slave.reference import RefR
@@ -89,11 +90,57 @@ def test_the_pilot_backs_away_and_slides_along_an_obstacle() -> None:
     assert changed and out.xi[:2] @ bins.u[0] == pytest.approx(0.1)  # stops in front
     assert out.xi[1] == pytest.approx(0.3, abs=0.05)  # along it: kept (bar the 2.5° bin tilt)
     assert out.xi_dot[1] == pytest.approx(0.5, abs=0.1)
-    assert out.xi_dot[:2] @ bins.u[0] <= np.sqrt(2 * 2.5 * 0.1) + 1e-9
+    assert out.xi_dot[:2] @ bins.u[0] <= approach_speed(0.1, 2.5, cfg.reaction_s) + 1e-9
+    assert approach_speed(0.1, 2.5, cfg.reaction_s) < np.sqrt(2 * 2.5 * 0.1) - 0.2
     back = RefR(np.array([-1.0, 0.0, 1.0]), np.array([-2.0, 0.0, 0.0]), ahead.q_psi)
     assert limit_reference(back, x, d, bins.u, cfg, R_DRONE) == (back, False)
     free = np.full(72, np.inf)
     assert limit_reference(ahead, x, free, bins.u, cfg, R_DRONE) == (ahead, False)
+
+
+def _sector_distances(u: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Each sector's distance to the nearest of some circles around the drone at 0."""
+    d = np.full(len(u), np.inf)
+    for c, r in zip(centres, radii, strict=True):
+        b = u @ c
+        disc = b * b - (c @ c - r * r)
+        hit = (disc > 0) & (b > 0)
+        d = np.where(hit, np.minimum(d, b - np.sqrt(np.where(hit, disc, 0.0))), d)
+    return d
+
+
+def test_between_obstacles_no_lead_and_no_speed_is_left_toward_any_of_them() -> None:
+    """Two to four obstacles around the drone (a pillar and a wall, a corner), some
+    within the safety distance: the worst-first cuts zigzag between them, and the
+    reference they leave must still lead toward no sector by more than it allows, nor
+    move toward it faster. Before the last step of cut_toward (scaling what is left
+    toward 0), up to 0.35 m of lead into a pillar was left (the offline sweep's pillars
+    at 250 ms, seed 202; here 1,000 random rooms)."""
+    cfg = AvoidanceConfig(enabled="on")
+    u = ObstacleBins(72, 0.5).u
+    rng = np.random.default_rng(11)
+    worst_lead = worst_speed = -math.inf
+    cut = 0
+    for _ in range(1000):
+        n = int(rng.integers(2, 5))
+        ang = rng.uniform(0, 2 * np.pi, n)
+        rad = rng.uniform(0.1, 1.5, n)
+        dist = rad + rng.uniform(0.35, 1.2, n)
+        d = _sector_distances(u, np.stack([np.cos(ang), np.sin(ang)], 1) * dist[:, None], rad)
+        x = make_state((0.0, 0.0, 1.5))
+        x[3:5] = rng.normal(0, 0.7, 2)
+        ref = RefR(np.array([*rng.normal(0, 1.5, 2), 1.5]), np.array([*rng.normal(0, 2, 2), 0]),
+                   np.array([1.0, 0, 0, 0]))
+        out, changed = limit_reference(ref, x, d, u, cfg, R_DRONE)
+        cut += changed
+        gap = d - R_DRONE - cfg.distance_m
+        v_i = u @ x[3:5]
+        allowed_lead = np.maximum(gap - np.maximum(v_i, 0) * cfg.delay_s, 0)
+        allowed_speed = approach_speed(gap, cfg.brake_accel_m_s2, cfg.reaction_s)
+        worst_lead = max(worst_lead, float(np.max(u @ (out.xi[:2] - x[:2]) - allowed_lead)))
+        worst_speed = max(worst_speed, float(np.max(u @ out.xi_dot[:2] - allowed_speed)))
+    assert cut > 500
+    assert worst_lead <= 1e-9 and worst_speed <= 1e-9, (worst_lead, worst_speed)
 
 
 def test_no_data_means_no_motion_unless_allowed() -> None:
@@ -176,7 +223,7 @@ def test_a_tilted_drones_beams_leaving_the_band_prove_their_sectors_free_up_to_t
     out, changed = limit_reference(far, x, bins.d, bins.u, cfg, R_DRONE)
     room = 0.5 / np.tan(pitch) - R_DRONE - cfg.distance_m
     assert changed and out.xi[0] == pytest.approx(room, abs=0.02)  # stops short of it
-    assert out.xi_dot[0] == pytest.approx(np.sqrt(2 * 2.5 * room), abs=0.05)
+    assert out.xi_dot[0] == pytest.approx(approach_speed(room, 2.5, cfg.reaction_s), abs=0.05)
 
 
 def test_the_drone_is_kept_from_coming_down_onto_an_obstacle_below_not_onto_the_floor(
