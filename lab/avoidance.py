@@ -358,6 +358,8 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
     MEMT = np.full((M, n_mem), -math.inf)
     MEMI = np.zeros(M, np.int64)
     REF = np.zeros((M, kern.REF_SIZE))
+    HP = np.full((M, ak.NH_MAX, 3), np.nan)
+    NHP = np.zeros(M, np.int64)
     scans_taken = np.zeros(M)
     pending: list[tuple[float, np.ndarray, np.ndarray]] = []   # (arrival, rows, points)
 
@@ -427,7 +429,7 @@ def fly_batch(parts: tuple[Plant, Remote], cfg: AvoidanceSweepConfig, seeds: Seq
         ak.slave_ticks_batch(c_per_link, k * c_per_link, dt_c, Xs, Ss, Cs, REF, Ps, on, last,
                              mon, OBS, N_OBS, lo_r, hi_r, sp, u, BD, BT, BO, ST, beams,
                              limits, phases, SS, NOISE, LOST, NOISE_NEXT, LOST_NEXT, SBT, SBO,
-                             SBD, SBR, OUT, VG, MEMP, MEMT, MEMI)
+                             SBD, SBR, OUT, VG, MEMP, MEMT, MEMI, HP, NHP)
         done_rows = np.flatnonzero(SS[:, ak.SS_COMPLETED] > scans_taken)
         if len(done_rows):  # scans completed: down the link (the same delay), next noise
             scans_taken[done_rows] = SS[done_rows, ak.SS_COMPLETED]

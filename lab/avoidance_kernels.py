@@ -45,7 +45,14 @@ from common.sim import virtual_kernels as vk
 from common.sim.kernels import HAVE_NUMBA, _jit, emulated_run, rk4_quat_step
 from common.sim.numba_cache import drop_stale_cache
 from common.world.geometry import nearest_obstacle, nearest_wall, sense_beams
-from slave.avoidance import ROOM_TOLERANCE_M, fold_points, fold_scan
+from slave.avoidance import (
+    HOLE_POINTS,
+    HOLE_RANGE_M,
+    ROOM_TOLERANCE_M,
+    fold_points,
+    fold_scan,
+    gather_hole_points,
+)
 
 # -- the master's avoidance parameters (AV) -------------------------------------------
 AV_ON, AV_BINS_PERIOD, AV_POINTS_PERIOD, AV_BINS, AV_RANGE = range(5)
@@ -251,6 +258,25 @@ def fold_remembered(mem_p: Array, mem_t: Array, t: float, memory_s: float, px: f
             fold_points(out, mem_p[s], px, py, pz, band_m, u)
 
 
+#: :data:`slave.avoidance.HOLE_POINTS`, :data:`slave.avoidance.HOLE_RANGE_M`
+NH_MAX, HOLE_RANGE_M = HOLE_POINTS, HOLE_RANGE_M
+
+
+@_jit()
+def select_hole_points(mem_p: Array, mem_t: Array, t: float, memory_s: float, px: float,
+                       py: float, pz: float, band_m: float, reach_m: float, hp: Array,
+                       hd: Array) -> int:
+    """:func:`slave.avoidance.hole_points` of the remembered returns of the slots of the
+    last ``memory_s`` from (px, py, pz), into ``hp`` (NH_MAX, 3; ``hd`` their distances,
+    scratch), in no order (the slave's own loop, slot by slot); their count."""
+    n = 0
+    for s in range(mem_t.shape[0]):
+        if t - mem_t[s] <= memory_s:
+            n = gather_hole_points(mem_p[s], px, py, pz, band_m, reach_m, HOLE_RANGE_M,
+                                   hp, hd, n)
+    return n
+
+
 @_jit()
 def cut_toward(w: Array, u: Array, allowed: Array, passes: int) -> bool:
     """:func:`slave.avoidance.cut_toward` on the 2-vector ``w`` in place."""
@@ -302,15 +328,25 @@ def vertical_cut(sign: float, d_z: float, edge: float, z: float, lead_z: float,
 
 @_jit()
 def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: Array,
-                    d_up: float = math.inf, d_down: float = math.inf) -> bool:
+                    d_up: float = math.inf, d_down: float = math.inf,
+                    hp: Array = np.zeros((0, 3)), nh: int = 0,  # noqa: B008 (numba:
+                    hwork: Array = np.zeros((0, 4))  # noqa: B008  no None arrays)
+                    ) -> bool:
     """:func:`slave.avoidance.limit_reference` on the reference row ``ref`` (ξ, ξ̇, q_ψ;
     REF_SIZE) in place, with the sector distances ``d`` and the vertical ones ``d_up``,
     ``d_down`` from the drone at ``x`` (the box's heights ``sp[SP_BOX_LO_Z]``,
-    ``sp[SP_BOX_HI_Z]`` winning); True if it was cut. ``work`` (4, n_bins ≥ 4)
-    scratch."""
+    ``sp[SP_BOX_HI_Z]`` winning) and the first ``nh`` hole points ``hp``
+    (:func:`slave.avoidance.hole_bounds`); True if it was cut. ``work`` (4, n_bins ≥ 4)
+    and ``hwork`` (n_bins + NH_MAX, 4) scratch."""
     n = u.shape[0]
-    al, asp = work[0], work[1]
     c = sp[SP_BRAKE] * sp[SP_REACTION]
+    lead_z, vel_z = ref[2] - x[2], ref[5]
+    lead_z, vel_z, cut_up = vertical_cut(1.0, d_up, sp[SP_BOX_LO_Z], x[2], lead_z, vel_z,
+                                         x[5], sp)
+    lead_z, vel_z, cut_down = vertical_cut(-1.0, d_down, sp[SP_BOX_HI_Z], x[2], lead_z,
+                                           vel_z, x[5], sp)
+    cut_z = cut_up or cut_down
+    al, asp = work[0], work[1]
     for k in range(n):
         g = d[k] - sp[SP_RADIUS] - sp[SP_DISTANCE]
         if math.isnan(g):
@@ -321,14 +357,28 @@ def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: A
     lead, vel = work[2], work[3]
     lead[0], lead[1] = ref[0] - x[0], ref[1] - x[1]
     vel[0], vel[1] = ref[3], ref[4]
-    cut_lead = cut_toward(lead, u, al, 3)
-    cut_vel = cut_toward(vel, u, asp, 3)
-    lead_z, vel_z = ref[2] - x[2], ref[5]
-    lead_z, vel_z, cut_up = vertical_cut(1.0, d_up, sp[SP_BOX_LO_Z], x[2], lead_z, vel_z,
-                                         x[5], sp)
-    lead_z, vel_z, cut_down = vertical_cut(-1.0, d_down, sp[SP_BOX_HI_Z], x[2], lead_z,
-                                           vel_z, x[5], sp)
-    cut_z = cut_up or cut_down
+    if nh > 0:
+        for k in range(n):
+            hwork[k, 0], hwork[k, 1], hwork[k, 2], hwork[k, 3] = u[k, 0], u[k, 1], al[k], asp[k]
+        for j in range(nh):
+            dx, dy, dz = hp[j, 0] - x[0], hp[j, 1] - x[1], hp[j, 2] - x[2]
+            rho = math.hypot(dx, dy)
+            dd = math.hypot(rho, dz)
+            m_h, m_z = rho / dd, dz / dd
+            g = dd - sp[SP_RADIUS] - sp[SP_DISTANCE]
+            vm = (dx * x[3] + dy * x[4] + dz * x[5]) / dd
+            lead_3d = max(g - max(vm, 0.0) * sp[SP_DELAY], 0.0)
+            speed_3d = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0) + c * c) - c
+            k = n + j
+            hwork[k, 0], hwork[k, 1] = dx / rho, dy / rho
+            hwork[k, 2] = max(lead_3d - m_z * lead_z, 0.0) / m_h
+            hwork[k, 3] = max(speed_3d - m_z * vel_z, 0.0) / m_h
+        uu = hwork[:n + nh, 0:2]
+        cut_lead = cut_toward(lead, uu, hwork[:n + nh, 2], 3)
+        cut_vel = cut_toward(vel, uu, hwork[:n + nh, 3], 3)
+    else:
+        cut_lead = cut_toward(lead, u, al, 3)
+        cut_vel = cut_toward(vel, u, asp, 3)
     if not (cut_lead or cut_vel or cut_z):
         return False
     ref[0], ref[1] = x[0] + lead[0], x[1] + lead[1]
@@ -425,7 +475,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                       beams: Array, limits: Array, phases: Array, SS: Array,
                       NOISE: Array, LOST: Array, NOISE_NEXT: Array, LOST_NEXT: Array,
                       SBT: Array, SBO: Array, SBD: Array, SBR: Array, OUT: Array,
-                      VG: Array, MEMP: Array, MEMT: Array, MEMI: NDArray[np.int64]) -> None:
+                      VG: Array, MEMP: Array, MEMT: Array, MEMI: NDArray[np.int64],
+                      HP: Array, NHP: NDArray[np.int64]) -> None:
     """``n_ticks`` slave ticks (each ``dt``, at times (tick0 + j)·dt) of N flying
     drones in series, from the guarded reference REF (N, REF_SIZE) held: the avoidance's
     limit on it (when ``sp[SP_AVOID]``; the bins BD (N, n_bins) measured at BT (N,)
@@ -444,6 +495,8 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
     work = np.empty((5, 13))
     lim_work = np.empty((4, u.shape[0]))
     fold_work = np.empty((2, u.shape[0]))
+    hwork = np.zeros((u.shape[0] + NH_MAX, 4))
+    hd = np.empty(HP.shape[1])
     dist = np.empty(u.shape[0])
     ref = np.empty(REF.shape[1])
     nrm = np.empty(3)
@@ -470,7 +523,9 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                 if not t - BT[i] > sp[SP_TIMEOUT]:
                     rise = x[2] - VG[i, 2]
                     d_up, d_down = VG[i, 0] - rise, VG[i, 1] + rise
-                if limit_reference(ref, x, dist, u, sp, lim_work, d_up, d_down):
+                nh = 0 if t - BT[i] > sp[SP_TIMEOUT] else int(NHP[i])
+                if limit_reference(ref, x, dist, u, sp, lim_work, d_up, d_down, HP[i], nh,
+                                   hwork):
                     st[ST_AVOID_S] += dt
             if st[ST_CRASHED] != 0.0:
                 on[i] = False
@@ -494,6 +549,9 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                               MEMT[i], MEMI[i], VG[i])
                 fold_remembered(MEMP[i], MEMT[i], t, sp[SP_MEMORY], x[0], x[1], x[2],
                                 sp[SP_BAND], u, BD[i])
+                NHP[i] = select_hole_points(MEMP[i], MEMT[i], t, sp[SP_MEMORY], x[0], x[1],
+                                            x[2], sp[SP_BAND], sp[SP_RADIUS] + sp[SP_DISTANCE],
+                                            HP[i], hd)
                 MEMI[i] = (MEMI[i] + 1) % MEMT.shape[1]
                 BT[i] = t
                 BO[i, 0], BO[i, 1] = x[0], x[1]

@@ -50,6 +50,11 @@ In the spirit of PX4's CollisionPrevention, as a last barrier behind the slave's
   box's). The box wins: the bound never holds the reference above the box's top nor
   below its floor margin (held there, the drone would drift on into the ceiling or the
   floor with nothing pulling it back).
+* **The returns between.** A remembered return more than ``band_m`` above or below the
+  drone and outside the vertical's cone counts for neither; the nearest
+  :data:`HOLE_POINTS` of them bound the horizontal reference as sectors of their own,
+  each by the 3D distance and the vertical motion left (:func:`hole_bounds`): a fast
+  diagonal descent onto the edge of a top ahead and below.
 * **The limit** (PX4's ``CP_DIST``, ``CP_DELAY``). With u_i the unit vector of sector i
   (and of up, down) and g_i = d_i − r − ``distance_m`` the room left before the safety
   distance (r the airframe's radius), the reference is limited so that the drone stops
@@ -294,6 +299,8 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the folds before a loop needs them."""
     d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
     fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
+    gather_hole_points(np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, 0.76, 2.5,
+                       np.empty((2, 3)), np.empty(2), 0)
     fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]),
               np.array([4.0]), 0.0, 0.0,
               0.0, 2, 0.5, u, d, False, np.empty((2, 2)), -math.inf, math.inf)
@@ -314,8 +321,10 @@ class VerticalGaps:
     ``reach_m`` (r + ``distance_m``) of the drone's vertical."""
 
     def __init__(self, reach_m: float, room_lo: ArrayLike, room_hi: ArrayLike,
-                 memory_s: float) -> None:
+                 memory_s: float, band_m: float = math.inf) -> None:
         self.reach_m = reach_m
+        self.band_m = band_m
+        self.holes: Array = np.zeros((0, 3))  # hole_points at the last update
         self.room_lo = np.asarray(room_lo, float)
         self.room_hi = np.asarray(room_hi, float)
         self.memory_s = memory_s
@@ -341,6 +350,7 @@ class VerticalGaps:
         self.down = float(-dz[below].max()) if below.any() else math.inf
         self.t_s = t_s
         self.z0 = float(position[2])
+        self.holes = hole_points(p, position, self.band_m, self.reach_m)
 
     def distances(self, t_s: float, position: Array, timeout_s: float) -> tuple[float, float]:
         """(d_up, d_down) from ``position`` (inf: nothing seen, or data too old)."""
@@ -400,28 +410,118 @@ def vertical_bound(gap_m: float, v_toward: float, cfg: AvoidanceConfig
             math.sqrt(2.0 * cfg.brake_accel_m_s2 * max(gap_m, 0.0)))
 
 
+#: The remembered returns that neither a sector (more than ``band_m`` above or below)
+#: nor a vertical gap (outside its 45° cone within r + ``distance_m``) counts: the
+#: nearest :data:`HOLE_POINTS` of them within :data:`HOLE_RANGE_M` beyond r +
+#: ``distance_m`` bound the horizontal reference (:func:`hole_bounds`). Without them a
+#: fast diagonal descent onto a top ahead and below went unseen by both bounds until
+#: ~0.6 m from its edge (the offline sweep: one contact in 2000 flights, seeds 350 and
+#: 494, each with a variant of the defaults).
+HOLE_POINTS, HOLE_RANGE_M = 32, 2.5
+
+
+@_jit()
+def gather_hole_points(points: Array, px: float, py: float, pz: float, band_m: float,
+                       reach_m: float, range_m: float, hp: Array, hd: Array, n: int) -> int:
+    """:func:`hole_points`'s loop (compiled: ~20 000 remembered returns with ``lidar16``
+    at every scan, inside the 500 Hz tick): the rows of ``points`` (m, 3; x NaN:
+    skipped) that count from (px, py, pz) added to the ``n`` already in ``hp`` (n_max, 3;
+    ``hd`` their distances), the nearest kept when it is full, in no order; the new
+    count."""
+    lim = reach_m + range_m
+    jmax, dmax = -1, -1.0
+    for k in range(n):
+        if hd[k] > dmax:
+            jmax, dmax = k, hd[k]
+    for i in range(points.shape[0]):
+        qx = points[i, 0]
+        if math.isnan(qx):
+            continue
+        qy, qz = points[i, 1], points[i, 2]
+        dz = abs(qz - pz)
+        if not dz > band_m:
+            continue
+        rho = math.hypot(qx - px, qy - py)
+        if rho <= reach_m and dz > rho:
+            continue
+        dd = math.sqrt(rho * rho + dz * dz)
+        if not dd <= lim:
+            continue
+        if n < hp.shape[0]:
+            hp[n, 0], hp[n, 1], hp[n, 2], hd[n] = qx, qy, qz, dd
+            if dd > dmax:
+                jmax, dmax = n, dd
+            n += 1
+        elif dd < dmax:
+            hp[jmax, 0], hp[jmax, 1], hp[jmax, 2], hd[jmax] = qx, qy, qz, dd
+            jmax, dmax = 0, hd[0]
+            for k in range(1, n):
+                if hd[k] > dmax:
+                    jmax, dmax = k, hd[k]
+    return n
+
+
+def hole_points(points: Array, position: Array, band_m: float, reach_m: float,
+                n_max: int = HOLE_POINTS, range_m: float = HOLE_RANGE_M) -> Array:
+    """The returns of ``points`` (m, 3) that no sector and no vertical gap counts from
+    ``position``: more than ``band_m`` above or below it, and not within the vertical's
+    cone (within ``reach_m`` of its vertical and steeper than 45°); the ``n_max`` nearest
+    within ``reach_m + range_m``, nearest first."""
+    hp, hd = np.empty((n_max, 3)), np.empty(n_max)
+    n = gather_hole_points(np.ascontiguousarray(points, dtype=float).reshape(-1, 3),
+                           float(position[0]), float(position[1]), float(position[2]),
+                           float(band_m), float(reach_m), float(range_m), hp, hd, 0)
+    order = np.argsort(hd[:n], kind="stable")
+    return np.asarray(hp[:n][order])
+
+
+def hole_bounds(holes: Array, x: Array, lead_z: float, vel_z: float,
+                cfg: AvoidanceConfig, radius_m: float) -> tuple[Array, Array, Array]:
+    """The horizontal bounds that the :func:`hole_points` ``holes`` (n, 3) put on the
+    reference of a drone at ``x`` whose vertical lead and speed are already ``lead_z``,
+    ``vel_z`` (after the vertical's and the box's bounds): (h, lead_ok, speed_ok), h
+    (n, 2) the unit horizontal directions toward the points, and the reference's lead
+    and speed along each h_j at most lead_ok_j, speed_ok_j (all ≥ 0), to be cut with
+    the sectors' (:func:`cut_toward`).
+
+    Each point bounds the motion toward it in 3D as a sector does in the plane: with m =
+    (m_h h, m_z) its unit direction from the drone's centre and g = |q − ξ| − r −
+    ``distance_m``, the lead toward it m·(ξ_ref − ξ) ≤ max(g − (m·ξ̇)⁺ τ, 0) and the
+    speed m·ξ̇_ref ≤ :func:`approach_speed` (g). Only the horizontal part is cut:
+    h·w_h ≤ max(allowed − m_z w_z, 0)/m_h. A drone moving straight up or down never
+    meets such a point (it lies outside the vertical's cone, more than r from the
+    drone's vertical), so the vertical is left to the vertical's and the box's bounds:
+    a cut that lifted the reference away from a point below and ahead held a drone
+    braking at the box's ceiling against it (a first try, in 3D: 6 of 70 re-flown near
+    misses hit the ceiling from below)."""
+    delta = holes - np.asarray(x[0:3], float)[None, :]
+    rho = np.hypot(delta[:, 0], delta[:, 1])
+    dist = np.hypot(rho, delta[:, 2])
+    h = delta[:, 0:2] / rho[:, None]
+    m_h, m_z = rho / dist, delta[:, 2] / dist
+    g = dist - radius_m - cfg.distance_m
+    v_m = (delta @ np.asarray(x[3:6], float)) / dist
+    lead_3d = np.maximum(g - np.maximum(v_m, 0.0) * cfg.delay_s, 0.0)
+    speed_3d = approach_speed(g, cfg.brake_accel_m_s2, cfg.reaction_s)
+    return (h, np.maximum(lead_3d - m_z * lead_z, 0.0) / m_h,
+            np.maximum(speed_3d - m_z * vel_z, 0.0) / m_h)
+
+
 def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfig,
                     radius_m: float, up_down: tuple[float, float] = (math.inf, math.inf),
-                    box_z: tuple[float, float] = (-math.inf, math.inf)
-                    ) -> tuple[RefR, bool]:
+                    box_z: tuple[float, float] = (-math.inf, math.inf),
+                    holes: Array | None = None) -> tuple[RefR, bool]:
     """``ref`` bounded toward every sector and up and down (``up_down``: the distances
     (d_up, d_down) of :class:`VerticalGaps`) (module docstring); ``ref`` itself and
     False when nothing was near. ``box_z``: the heights (lo, hi) of the slave's box,
     which win over the vertical bound: it never holds the reference above the box's top
-    nor below its floor."""
+    nor below its floor. ``holes``: the :func:`hole_points` (n, 3), each bounding the
+    horizontal lead and speed toward it (:func:`hole_bounds`) with the sectors."""
     gap = d - radius_m - cfg.distance_m
     if cfg.go_no_data:
         gap = np.where(np.isnan(gap), np.inf, gap)
     else:
         gap = np.where(np.isnan(gap), 0.0, gap)
-    p, v = x[0:2], x[3:5]
-    lead = np.asarray(ref.xi[0:2], float) - p
-    vel = np.asarray(ref.xi_dot[0:2], float).copy()
-    v_i = u @ v
-    allowed_lead = np.maximum(gap - np.maximum(v_i, 0.0) * cfg.delay_s, 0.0)
-    allowed_speed = approach_speed(gap, cfg.brake_accel_m_s2, cfg.reaction_s)
-    cut_lead = cut_toward(lead, u, allowed_lead)
-    cut_vel = cut_toward(vel, u, allowed_speed)
     # the vertical: up (+z) and down (−z) alike
     lead_z = float(ref.xi[2]) - float(x[2])
     vel_z = float(ref.xi_dot[2])
@@ -438,6 +538,20 @@ def limit_reference(ref: RefR, x: Array, d: Array, u: Array, cfg: AvoidanceConfi
                 vel_z = 0.0
         if sign * vel_z > speed_ok:
             vel_z, cut_z = sign * speed_ok, True
+    # the plane: the sectors, and the returns neither they nor the vertical count
+    p, v = x[0:2], x[3:5]
+    lead = np.asarray(ref.xi[0:2], float) - p
+    vel = np.asarray(ref.xi_dot[0:2], float).copy()
+    v_i = u @ v
+    allowed_lead = np.maximum(gap - np.maximum(v_i, 0.0) * cfg.delay_s, 0.0)
+    allowed_speed = approach_speed(gap, cfg.brake_accel_m_s2, cfg.reaction_s)
+    if holes is not None and len(holes):
+        h, lead_h, speed_h = hole_bounds(holes, x, lead_z, vel_z, cfg, radius_m)
+        u = np.concatenate([u, h])
+        allowed_lead = np.concatenate([allowed_lead, lead_h])
+        allowed_speed = np.concatenate([allowed_speed, speed_h])
+    cut_lead = cut_toward(lead, u, allowed_lead)
+    cut_vel = cut_toward(vel, u, allowed_speed)
     if not (cut_lead or cut_vel or cut_z):
         return ref, False
     xi = np.array(ref.xi, float)
@@ -463,7 +577,7 @@ class Avoidance:
                                  (float(np.asarray(room_lo)[2]), float(np.asarray(room_hi)[2])))
         warm_up()  # not at the first scan, inside the loop
         self.vertical = VerticalGaps(radius_m + cfg.distance_m, room_lo, room_hi,
-                                     cfg.memory_s)
+                                     cfg.memory_s, cfg.band_m)
         self.time_at_limit_s = 0.0
         self.scans = 0
 
@@ -478,8 +592,10 @@ class Avoidance:
         in, see :func:`limit_reference`)."""
         d = self.bins.distances(t_s, x[0:3], self.cfg.data_timeout_s)
         up_down = self.vertical.distances(t_s, x[0:3], self.cfg.data_timeout_s)
+        fresh = t_s - self.vertical.t_s <= self.cfg.data_timeout_s
         out, changed = limit_reference(ref, x, d, self.bins.u, self.cfg, self.radius_m,
-                                       up_down, box_z)
+                                       up_down, box_z,
+                                       self.vertical.holes if fresh else None)
         if changed:
             self.time_at_limit_s += dt_s
         return out

@@ -155,6 +155,29 @@ def test_beginners_between_the_pillars_at_250ms_keep_half_the_safety_distance(
     assert near[0][0] >= half, near[:5]
 
 
+@pytest.mark.slow
+@pytest.mark.untimed
+def test_a_fast_diagonal_descent_onto_a_top_ahead_and_below_is_held_off(
+        tmp_path: Path) -> None:
+    """Pilot 494 of the clutter sweep at 250 ms, with a master as strict as the slave
+    (blend 0.5 m/s, delay 0.4 s): at 4.2 s, 2.1 m/s ahead and 0.9 m/s down, it dives
+    toward the edge of a top that lies more than ``band_m`` below it, outside the
+    vertical's cone, which no sector counted: before the returns neither bound counts
+    bounded the horizontal reference (slave.avoidance.hole_bounds), it touched that
+    edge."""
+    from lab.avoidance import main
+
+    out = tmp_path / "dive.json"
+    assert main(["--pilots", "1", "--seed", "494", "--delays", "0.25", "--workers", "1",
+                 "--no-progress", "--out", str(out),
+                 "--set", "master_avoidance.blend_speed_m_s=0.5",
+                 "--set", "master_avoidance.delay_s=0.4"]) == 0
+    (row,) = json.loads(out.read_text())["flights"]
+    half = 0.5 * CF.section("world").float("safety_distance_m")
+    assert row["collisions"] == 0, row
+    assert row["min_obstacle_distance_m"] >= half, row
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--pilots", "0"], "--pilots and --batch must be >= 1"),
     (["--batch", "0"], "--pilots and --batch must be >= 1"),
@@ -258,12 +281,12 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
 
     world = _scan_world()
     sensor = RangeSensor(PRESETS["scan2d"], world, seed=2)
-    live = VerticalGaps(0.76, world.room_lo, world.room_hi, 0.25)
+    live = VerticalGaps(0.76, world.room_lo, world.room_hi, 0.25, 0.5)
     n_b = sensor.rays_per_scan
     mem_p, mem_t = np.full((4, n_b, 3), np.nan), np.full(4, -math.inf)
     out = np.empty(3)
     rng = np.random.default_rng(3)
-    seen = tightened = 0
+    seen = tightened = holes = 0
     for k in range(12):
         x = make_state((1.6 + 0.05 * k, 0.5, 0.3 + (0.3 * k) % 2.4))
         c, s = math.cos(0.3 * rng.uniform(-1, 1)), math.sin(0.3 * rng.uniform(-1, 1))
@@ -277,6 +300,12 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
                          mem_p, mem_t, k % 4, out)
         assert (out[0], out[1]) == (live.up, live.down), k
         seen += math.isfinite(out[0]) + math.isfinite(out[1])
+        # the returns neither counts, the nearest NH_MAX: the same set
+        hp, hd = np.full((ak.NH_MAX, 3), np.nan), np.empty(ak.NH_MAX)
+        nh = ak.select_hole_points(mem_p, mem_t, t, 0.25, x[0], x[1], x[2], 0.5, 0.76, hp, hd)
+        assert nh == len(live.holes), k
+        np.testing.assert_array_equal(np.sort(hp[:nh], axis=0), np.sort(live.holes, axis=0))
+        holes += nh
         # the sectors with the remembered returns folded in, as Avoidance.sensed does
         bins = ObstacleBins(72, 0.5, False, (world.room_lo[2], world.room_hi[2]))
         bins.update(scan, t, x[:3], live.points)
@@ -292,6 +321,7 @@ def test_the_vertical_gaps_fold_as_the_slaves_vertical_gaps() -> None:
         tightened += int(np.sum(bd < alone))
     assert seen > 3, seen
     assert tightened > 5, tightened  # the memory bounded sectors the scan alone did not
+    assert holes > 20, holes
 
 
 def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
@@ -354,6 +384,23 @@ def test_the_limit_cuts_the_reference_as_the_slaves_avoidance() -> None:
             w = w - max(over.max(), 0.0) * u[int(np.argmax(over))]
         scaled += bool(np.max(u @ w - (d - 0.76)) > 1e-9)  # left infeasible: scaled
     assert scaled > 20, scaled
+    # returns that no sector and no vertical gap counts, bounding the horizontal reference
+    from tests.slave.test_avoidance import random_limit_case
+
+    held = 0
+    for _ in range(300):
+        x, ref, d = random_limit_case(rng, 2.0, 0.5, 1.5)
+        holes = x[:3] + rng.normal(0, 1.0, (int(rng.integers(1, 12)), 3))
+        up_down = (rng.choice([math.inf, rng.uniform(0.3, 2.5)]), math.inf)
+        want, changed = limit_reference(ref, x, d, u, cfg, 0.26, up_down, box_z, holes)
+        row = np.concatenate([ref.xi, ref.xi_dot, ref.q_psi])
+        got = ak.limit_reference(row, x, d, u, sp, np.empty((4, 72)), up_down[0], up_down[1],
+                                 holes, len(holes), np.zeros((72 + ak.NH_MAX, 4)))
+        assert got == changed
+        np.testing.assert_allclose(row[:3], want.xi, atol=1e-12)
+        np.testing.assert_allclose(row[3:6], want.xi_dot, atol=1e-12)
+        held += changed
+    assert held > 100, held
 
 
 class _Drone:

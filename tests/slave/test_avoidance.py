@@ -579,3 +579,93 @@ def test_the_compiled_fold_is_the_numpy_statement_on_real_scans() -> None:
                 want = numpy_fold(scan, p, 72, 0.5, go, bins.u, room_z)
                 np.testing.assert_array_equal(bins.d, want, err_msg=f"{preset} {pos}")
                 assert np.isfinite(want).sum() > 5, (preset, pos)
+
+
+def random_limit_case(rng: np.random.Generator, spread_m: float, speed_sd_m_s: float,
+                      d_min_m: float) -> tuple[np.ndarray, RefR, np.ndarray]:
+    """A random drone (within ``spread_m`` of the origin, its velocity of deviation
+    ``speed_sd_m_s``), reference (1.5 m and 2 m/s of deviation from it) and 72 sector
+    distances (``d_min_m`` to 4 m), for the limit's property tests."""
+    x = make_state(rng.uniform(-spread_m, spread_m, 3))
+    x[3:6] = rng.normal(0, speed_sd_m_s, 3)
+    d = rng.uniform(d_min_m, 4.0, 72)
+    ref = RefR(x[:3] + rng.normal(0, 1.5, 3), rng.normal(0, 2, 3), np.array([1.0, 0, 0, 0]))
+    return x, ref, d
+
+
+def test_a_point_ahead_and_below_the_band_bounds_the_horizontal_reference_only() -> None:
+    """A return 0.7 m below the drone and 0.9 m ahead: more than ``band_m`` below (no
+    sector counts it) and outside the vertical's cone (nor does the vertical), 1.14 m
+    away, 0.38 m beyond the safety distance. A reference diving at it (1.5 m ahead and
+    0.6 m down, 2 m/s and 0.9 m/s) keeps its vertical lead and speed, the vertical's and
+    the box's to bound, and loses what its 3D lead and speed toward the point exceed,
+    horizontally (straight down, the drone never meets the point). Without the
+    point, nothing bounds it. Braking at the box's ceiling
+    with the same point below, the reference's lead down stays (a 3D cut lifted it and
+    the drone hit the ceiling)."""
+    cfg = AvoidanceConfig(enabled="on")
+    u = ObstacleBins(72, 0.5).u
+    free = np.full(72, np.inf)
+    x = make_state((0.0, 0.0, 2.0))
+    x[3], x[5] = 2.0, -0.9
+    point = np.array([[0.9, 0.0, 1.3]])
+    ref = RefR(np.array([1.5, 0.0, 1.4]), np.array([2.0, 0.0, -0.9]), np.array([1.0, 0, 0, 0]))
+    assert limit_reference(ref, x, free, u, cfg, R_DRONE) == (ref, False)
+    out, changed = limit_reference(ref, x, free, u, cfg, R_DRONE, holes=point)
+    assert changed
+    assert out.xi[2] == ref.xi[2] and out.xi_dot[2] == ref.xi_dot[2]   # the vertical's
+    q = point[0] - x[0:3]
+    m = q / np.linalg.norm(q)
+    g = float(np.linalg.norm(q)) - R_DRONE - cfg.distance_m
+    lead_ok = max(g - max(float(m @ x[3:6]), 0.0) * cfg.delay_s, 0.0)
+    speed_ok = float(approach_speed(np.array(g), cfg.brake_accel_m_s2, cfg.reaction_s))
+    m_h, m_z = math.hypot(m[0], m[1]), m[2]
+    # the horizontal parts, the vertical's given (here the dive's lead down alone takes
+    # all of the 3D lead: none is left ahead)
+    assert out.xi[0] - x[0] <= max(lead_ok - m_z * (ref.xi[2] - x[2]), 0.0) / m_h + 1e-9
+    assert out.xi_dot[0] <= max(speed_ok - m_z * ref.xi_dot[2], 0.0) / m_h + 1e-9
+    assert out.xi[0] < 0.2 and out.xi_dot[0] < 0.6          # held off, horizontally
+    assert out.xi[1] == 0.0 and out.xi_dot[1] == 0.0        # nothing sideways
+    # climbing at the box's ceiling, its reference braking down: the lead down is kept
+    x = make_state((0.0, 0.0, 2.55))
+    x[3], x[5] = 1.0, 0.6
+    brake = RefR(np.array([0.8, 0.0, 2.2]), np.array([1.0, 0.0, -0.3]), ref.q_psi)
+    out, changed = limit_reference(brake, x, free, u, cfg, R_DRONE, box_z=(0.3, 2.5),
+                                   holes=np.array([[0.9, 0.0, 1.85]]))
+    assert changed and out.xi[2] == brake.xi[2] and out.xi_dot[2] == brake.xi_dot[2]
+    assert out.xi[0] < brake.xi[0]
+
+
+def test_every_point_and_sector_bound_holds_and_the_vertical_is_left_alone() -> None:
+    """1,000 random drones, references, sectors and remembered points that no sector and
+    no vertical gap counts (slave.avoidance.hole_points): after the limit, the lead and
+    the speed along every point's horizontal direction and every sector's are within
+    their bounds (slave.avoidance.hole_bounds), and the points never change the vertical
+    that the vertical's and the box's bounds left."""
+    from slave.avoidance import hole_bounds, hole_points
+
+    cfg = AvoidanceConfig(enabled="on")
+    u = ObstacleBins(72, 0.5).u
+    rng = np.random.default_rng(11)
+    reach = R_DRONE + cfg.distance_m
+    bounded = 0
+    for _ in range(1000):
+        x, ref, d = random_limit_case(rng, 1.0, 1.0, 0.5)
+        pts = hole_points(x[:3] + rng.normal(0, 1.2, (40, 3)), x[:3], cfg.band_m, reach)
+        up_down = (rng.choice([math.inf, rng.uniform(0.3, 2.5)]),
+                   rng.choice([math.inf, rng.uniform(0.3, 2.5)]))
+        plain, _ = limit_reference(ref, x, d, u, cfg, R_DRONE, up_down, (-1.5, 1.5))
+        out, _ = limit_reference(ref, x, d, u, cfg, R_DRONE, up_down, (-1.5, 1.5), pts)
+        assert out.xi[2] == plain.xi[2] and out.xi_dot[2] == plain.xi_dot[2]
+        if not len(pts):
+            continue
+        h, lead_h, speed_h = hole_bounds(pts, x, float(out.xi[2] - x[2]),
+                                         float(out.xi_dot[2]), cfg, R_DRONE)
+        gap = d - R_DRONE - cfg.distance_m
+        lead_s = np.maximum(gap - np.maximum(u @ x[3:5], 0.0) * cfg.delay_s, 0.0)
+        speed_s = approach_speed(gap, cfg.brake_accel_m_s2, cfg.reaction_s)
+        lead, vel = out.xi[0:2] - x[0:2], out.xi_dot[0:2]
+        assert np.all(h @ lead <= lead_h + 1e-9) and np.all(u @ lead <= lead_s + 1e-9)
+        assert np.all(h @ vel <= speed_h + 1e-9) and np.all(u @ vel <= speed_s + 1e-9)
+        bounded += bool(np.any(out.xi[0:2] != plain.xi[0:2]))
+    assert bounded > 40, bounded
