@@ -52,6 +52,7 @@ from slave.avoidance import (
     fold_points,
     fold_scan,
     gather_hole_points,
+    vertical_extent,
 )
 
 # -- the master's avoidance parameters (AV) -------------------------------------------
@@ -230,20 +231,8 @@ def fold_vertical(o: Array, d: Array, r: Array, t: float, px: float, py: float, 
             mem_p[slot, i, 0] = math.nan
     up, down = math.inf, math.inf
     for s in range(mem_t.shape[0]):
-        if not (t - mem_t[s] <= memory_s):
-            continue
-        for i in range(mem_p.shape[1]):
-            qx = mem_p[s, i, 0]
-            if math.isnan(qx):
-                continue
-            rho = math.hypot(qx - px, mem_p[s, i, 1] - py)
-            if not rho <= reach_m:
-                continue
-            dz = mem_p[s, i, 2] - pz
-            if dz > rho and dz < up:
-                up = dz
-            if -dz > rho and -dz < down:
-                down = -dz
+        if t - mem_t[s] <= memory_s:
+            up, down = vertical_extent(mem_p[s], px, py, pz, reach_m, up, down)
     out[0], out[1], out[2] = up, down, pz
 
 

@@ -299,6 +299,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the folds before a loop needs them."""
     d, u = np.full(2, np.inf), np.array([[1.0, 0.0], [-1.0, 0.0]])
     fold_points(d, np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, u)
+    vertical_extent(np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.76, math.inf, math.inf)
     gather_hole_points(np.array([[1.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, 0.5, 0.76, 2.5,
                        np.empty((2, 3)), np.empty(2), 0)
     fold_scan(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([1.0]),
@@ -313,6 +314,30 @@ def obstacle_returns(scan: Scan, room_lo: ArrayLike, room_hi: ArrayLike) -> Arra
     keep = np.all((p > np.asarray(room_lo) + ROOM_TOLERANCE_M)
                   & (p < np.asarray(room_hi) - ROOM_TOLERANCE_M), axis=1)
     return np.asarray(p[keep])
+
+
+@_jit()
+def vertical_extent(points: Array, px: float, py: float, pz: float, reach_m: float,
+                    up: float, down: float) -> tuple[float, float]:
+    """:meth:`VerticalGaps.update`'s loop (compiled: ~20 000 remembered returns with
+    ``lidar16``, at every scan inside the 500 Hz tick): (d_up, d_down), the nearest
+    height difference of the rows of ``points`` (m, 3; x NaN: skipped) within ρ ≤
+    ``reach_m`` of the vertical through (px, py, pz) and farther than ρ above (below)
+    it, or ``up`` (``down``) if nearer; inf: none."""
+    for i in range(points.shape[0]):
+        qx = points[i, 0]
+        if math.isnan(qx):
+            continue
+        dx, dy = qx - px, points[i, 1] - py
+        rho = math.sqrt(dx * dx + dy * dy)
+        if not rho <= reach_m:
+            continue
+        dz = points[i, 2] - pz
+        if dz > rho and dz < up:
+            up = dz
+        if -dz > rho and -dz < down:
+            down = -dz
+    return up, down
 
 
 class VerticalGaps:
@@ -342,12 +367,9 @@ class VerticalGaps:
             self.memory.popleft()
         p = np.concatenate([pts for _, pts in self.memory])
         self.points = p
-        rho = np.hypot(p[:, 0] - position[0], p[:, 1] - position[1])
-        dz = p[:, 2] - position[2]
-        near = rho <= self.reach_m
-        above, below = near & (dz > rho), near & (-dz > rho)
-        self.up = float(dz[above].min()) if above.any() else math.inf
-        self.down = float(-dz[below].max()) if below.any() else math.inf
+        self.up, self.down = vertical_extent(p, float(position[0]), float(position[1]),
+                                             float(position[2]), self.reach_m, math.inf,
+                                             math.inf)
         self.t_s = t_s
         self.z0 = float(position[2])
         self.holes = hole_points(p, position, self.band_m, self.reach_m)
@@ -441,7 +463,8 @@ def gather_hole_points(points: Array, px: float, py: float, pz: float, band_m: f
         dz = abs(qz - pz)
         if not dz > band_m:
             continue
-        rho = math.hypot(qx - px, qy - py)
+        dx, dy = qx - px, qy - py
+        rho = math.sqrt(dx * dx + dy * dy)  # not math.hypot: 19 ns a call, 20 000 calls
         if rho <= reach_m and dz > rho:
             continue
         dd = math.sqrt(rho * rho + dz * dz)
