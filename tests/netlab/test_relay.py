@@ -205,7 +205,10 @@ def test_directions_have_their_own_impairment():
         slave.wait_for(1, 5.0)
         assert slave.one_way_ms()[0] >= 30.0
         st = relay.stats()
-        assert st.up.delay_p50_ms >= 30.0 and st.down.delay_p50_ms < 5.0
+        # the down direction lacks the 30 ms (not "< 5 ms": under make test-fast's load
+        # a normal-priority relay's wake-up once put its p50 above that)
+        assert st.up.delay_p50_ms >= 30.0
+        assert st.down.delay_p50_ms < st.up.delay_p50_ms - 20.0, (st.down, st.up)
 
 
 @timed
