@@ -267,6 +267,12 @@ def select_hole_points(mem_p: Array, mem_t: Array, t: float, memory_s: float, px
 
 
 @_jit()
+def approach_speed(g: float, a_b: float, c: float) -> float:
+    """:func:`slave.avoidance.approach_speed` of one gap ``g`` (c = a_b τ)."""
+    return math.sqrt(2.0 * a_b * max(g, 0.0) + c * c) - c
+
+
+@_jit()
 def cut_toward(w: Array, u: Array, allowed: Array, passes: int) -> bool:
     """:func:`slave.avoidance.cut_toward` on the 2-vector ``w`` in place."""
     cut = False
@@ -342,7 +348,7 @@ def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: A
             g = math.inf if sp[SP_GO_NO_DATA] != 0.0 else 0.0
         vi = u[k, 0] * x[3] + u[k, 1] * x[4]
         al[k] = max(g - max(vi, 0.0) * sp[SP_DELAY], 0.0)
-        asp[k] = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0) + c * c) - c
+        asp[k] = approach_speed(g, sp[SP_BRAKE], c)
     lead, vel = work[2], work[3]
     lead[0], lead[1] = ref[0] - x[0], ref[1] - x[1]
     vel[0], vel[1] = ref[3], ref[4]
@@ -357,7 +363,7 @@ def limit_reference(ref: Array, x: Array, d: Array, u: Array, sp: Array, work: A
             g = dd - sp[SP_RADIUS] - sp[SP_DISTANCE]
             vm = (dx * x[3] + dy * x[4] + dz * x[5]) / dd
             lead_3d = max(g - max(vm, 0.0) * sp[SP_DELAY], 0.0)
-            speed_3d = math.sqrt(2.0 * sp[SP_BRAKE] * max(g, 0.0) + c * c) - c
+            speed_3d = approach_speed(g, sp[SP_BRAKE], c)
             k = n + j
             hwork[k, 0], hwork[k, 1] = dx / rho, dy / rho
             hwork[k, 2] = max(lead_3d - m_z * lead_z, 0.0) / m_h
@@ -501,18 +507,17 @@ def slave_ticks_batch(n_ticks: int, tick0: int, dt: float, X: Array, S: Array, C
                 ref[m] = REF[i, m]
             if sp[SP_AVOID] != 0.0 and st[ST_CRASHED] == 0.0:
                 d = BD[i]
-                if t - BT[i] > sp[SP_TIMEOUT]:
+                d_up, d_down, nh = math.inf, math.inf, 0
+                if t - BT[i] > sp[SP_TIMEOUT]:  # stale: no data, no bound up or down
                     for k in range(d.shape[0]):
                         dist[k] = math.nan
                 else:
                     sx, sy = x[0] - BO[i, 0], x[1] - BO[i, 1]
                     for k in range(d.shape[0]):
                         dist[k] = d[k] - (u[k, 0] * sx + u[k, 1] * sy)
-                d_up, d_down = math.inf, math.inf
-                if not t - BT[i] > sp[SP_TIMEOUT]:
                     rise = x[2] - VG[i, 2]
                     d_up, d_down = VG[i, 0] - rise, VG[i, 1] + rise
-                nh = 0 if t - BT[i] > sp[SP_TIMEOUT] else int(NHP[i])
+                    nh = int(NHP[i])
                 if limit_reference(ref, x, dist, u, sp, lim_work, d_up, d_down, HP[i], nh,
                                    hwork):
                     st[ST_AVOID_S] += dt

@@ -343,7 +343,9 @@ def vertical_extent(points: Array, px: float, py: float, pz: float, reach_m: flo
 class VerticalGaps:
     """The nearest sensed obstacle straight above and below the drone (module
     docstring): from the obstacle returns of the scans of the last ``memory_s`` within
-    ``reach_m`` (r + ``distance_m``) of the drone's vertical."""
+    ``reach_m`` (r + ``distance_m``) of the drone's vertical; and, from the same
+    returns, the :func:`hole_points` that neither the vertical nor a sector counts
+    (those more than ``band_m`` above or below; none with ``band_m`` inf)."""
 
     def __init__(self, reach_m: float, room_lo: ArrayLike, room_hi: ArrayLike,
                  memory_s: float, band_m: float = math.inf) -> None:
@@ -373,6 +375,11 @@ class VerticalGaps:
         self.t_s = t_s
         self.z0 = float(position[2])
         self.holes = hole_points(p, position, self.band_m, self.reach_m)
+
+    def holes_at(self, t_s: float, timeout_s: float) -> Array | None:
+        """The hole points of the last update, None if they are older than
+        ``timeout_s`` (as :meth:`distances`)."""
+        return None if t_s - self.t_s > timeout_s else self.holes
 
     def distances(self, t_s: float, position: Array, timeout_s: float) -> tuple[float, float]:
         """(d_up, d_down) from ``position`` (inf: nothing seen, or data too old)."""
@@ -615,10 +622,9 @@ class Avoidance:
         in, see :func:`limit_reference`)."""
         d = self.bins.distances(t_s, x[0:3], self.cfg.data_timeout_s)
         up_down = self.vertical.distances(t_s, x[0:3], self.cfg.data_timeout_s)
-        fresh = t_s - self.vertical.t_s <= self.cfg.data_timeout_s
         out, changed = limit_reference(ref, x, d, self.bins.u, self.cfg, self.radius_m,
                                        up_down, box_z,
-                                       self.vertical.holes if fresh else None)
+                                       self.vertical.holes_at(t_s, self.cfg.data_timeout_s))
         if changed:
             self.time_at_limit_s += dt_s
         return out
